@@ -1,0 +1,5 @@
+"""vilrt command line (placeholder until the CLI module lands)."""
+
+
+def main() -> int:
+    return 0

@@ -1,0 +1,200 @@
+/*
+ * Seqlock primitives for vilrt's shared-memory rings, with C11 atomics.
+ *
+ * Python cannot issue ordered loads and stores on a shared buffer, and plain stores
+ * are only accidentally ordered on x86 (TSO). On weakly ordered CPUs (aarch64
+ * vehicle computers) the data of a slot and its sequence word can become visible in
+ * any order unless the accesses carry acquire/release semantics. This module makes
+ * the ordering explicit, following the seqlock recipe of H.-J. Boehm, "Can seqlocks
+ * get along with programming language memory models?" (MSPC 2012):
+ *
+ *   writer: seq.store(odd, relaxed); fence(release); data stores (relaxed atomics);
+ *           seq.store(even, release)
+ *   reader: s1 = seq.load(acquire); data loads (relaxed atomics); fence(acquire);
+ *           s2 = seq.load(relaxed); the copy is valid iff s1 == s2 == expected (even)
+ *
+ * Data is copied with relaxed atomic 8-byte (and trailing 1-byte) accesses, so even a
+ * racing copy is not undefined behaviour. Guarantees:
+ *   - a reader that gets success has a byte-exact copy of one complete record;
+ *   - a record is visible to a reader only after all its bytes are (release/acquire);
+ *   - store_u64/load_u64 give release/acquire ordering for header counters.
+ * Slots and counters must be 8-byte aligned (the ring layout guarantees it).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+
+static int get_region(PyObject *obj, Py_ssize_t offset, Py_ssize_t size, int writable,
+                      Py_buffer *view, unsigned char **ptr)
+{
+    if (PyObject_GetBuffer(obj, view, writable ? PyBUF_WRITABLE : PyBUF_SIMPLE) < 0)
+        return -1;
+    if (offset < 0 || size < 0 || offset + size > view->len) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_IndexError, "region [%zd, %zd) outside buffer of %zd bytes",
+                     offset, offset + size, view->len);
+        return -1;
+    }
+    *ptr = (unsigned char *)view->buf + offset;
+    if (((uintptr_t)*ptr) % 8 != 0) {
+        PyBuffer_Release(view);
+        PyErr_SetString(PyExc_ValueError, "sequence word is not 8-byte aligned");
+        return -1;
+    }
+    return 0;
+}
+
+static void copy_relaxed_load(unsigned char *dst, const unsigned char *src, Py_ssize_t n)
+{
+    Py_ssize_t words = n / 8, i;
+    for (i = 0; i < words; i++) {
+        uint64_t w = __atomic_load_n((const uint64_t *)(src + 8 * i), __ATOMIC_RELAXED);
+        memcpy(dst + 8 * i, &w, 8);
+    }
+    for (i = words * 8; i < n; i++)
+        dst[i] = __atomic_load_n(src + i, __ATOMIC_RELAXED);
+}
+
+static void copy_relaxed_store(unsigned char *dst, const unsigned char *src, Py_ssize_t n)
+{
+    Py_ssize_t words = n / 8, i;
+    for (i = 0; i < words; i++) {
+        uint64_t w;
+        memcpy(&w, src + 8 * i, 8);
+        __atomic_store_n((uint64_t *)(dst + 8 * i), w, __ATOMIC_RELAXED);
+    }
+    for (i = words * 8; i < n; i++)
+        __atomic_store_n(dst + i, src[i], __ATOMIC_RELAXED);
+}
+
+/* load_u64(buffer, offset) -> int, acquire ordering */
+static PyObject *load_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view;
+    unsigned char *p;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "load_u64(buffer, offset)");
+        return NULL;
+    }
+    Py_ssize_t off = PyLong_AsSsize_t(args[1]);
+    if (off == -1 && PyErr_Occurred())
+        return NULL;
+    if (get_region(args[0], off, 8, 0, &view, &p) < 0)
+        return NULL;
+    uint64_t v = __atomic_load_n((uint64_t *)p, __ATOMIC_ACQUIRE);
+    PyBuffer_Release(&view);
+    return PyLong_FromUnsignedLongLong(v);
+}
+
+/* store_u64(buffer, offset, value), release ordering */
+static PyObject *store_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view;
+    unsigned char *p;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "store_u64(buffer, offset, value)");
+        return NULL;
+    }
+    Py_ssize_t off = PyLong_AsSsize_t(args[1]);
+    if (off == -1 && PyErr_Occurred())
+        return NULL;
+    unsigned long long v = PyLong_AsUnsignedLongLong(args[2]);
+    if (v == (unsigned long long)-1 && PyErr_Occurred())
+        return NULL;
+    if (get_region(args[0], off, 8, 1, &view, &p) < 0)
+        return NULL;
+    __atomic_store_n((uint64_t *)p, (uint64_t)v, __ATOMIC_RELEASE);
+    PyBuffer_Release(&view);
+    Py_RETURN_NONE;
+}
+
+/* write_slot(buffer, slot_offset, seq_complete, data): publish one record.
+ * The slot is an 8-byte sequence word followed by len(data) bytes. */
+static PyObject *write_slot(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view, data;
+    unsigned char *p;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "write_slot(buffer, slot_offset, seq_complete, data)");
+        return NULL;
+    }
+    Py_ssize_t off = PyLong_AsSsize_t(args[1]);
+    if (off == -1 && PyErr_Occurred())
+        return NULL;
+    unsigned long long seq = PyLong_AsUnsignedLongLong(args[2]);
+    if (seq == (unsigned long long)-1 && PyErr_Occurred())
+        return NULL;
+    if (seq == 0 || (seq & 1)) {
+        PyErr_SetString(PyExc_ValueError, "seq_complete must be even and non-zero");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[3], &data, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if (get_region(args[0], off, 8 + data.len, 1, &view, &p) < 0) {
+        PyBuffer_Release(&data);
+        return NULL;
+    }
+    uint64_t *seqp = (uint64_t *)p;
+    __atomic_store_n(seqp, (uint64_t)(seq - 1), __ATOMIC_RELAXED);
+    __atomic_thread_fence(__ATOMIC_RELEASE);
+    copy_relaxed_store(p + 8, (const unsigned char *)data.buf, data.len);
+    __atomic_store_n(seqp, (uint64_t)seq, __ATOMIC_RELEASE);
+    PyBuffer_Release(&view);
+    PyBuffer_Release(&data);
+    Py_RETURN_NONE;
+}
+
+/* read_slot(buffer, slot_offset, expected_seq, out) -> observed seq.
+ * Copies len(out) bytes of the slot's record into out. The copy is valid iff the
+ * returned value equals expected_seq; otherwise the slot held another (older: smaller,
+ * newer or being rewritten: larger) record and out may hold garbage. */
+static PyObject *read_slot(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view, out;
+    unsigned char *p;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "read_slot(buffer, slot_offset, expected_seq, out)");
+        return NULL;
+    }
+    Py_ssize_t off = PyLong_AsSsize_t(args[1]);
+    if (off == -1 && PyErr_Occurred())
+        return NULL;
+    unsigned long long expected = PyLong_AsUnsignedLongLong(args[2]);
+    if (expected == (unsigned long long)-1 && PyErr_Occurred())
+        return NULL;
+    if (PyObject_GetBuffer(args[3], &out, PyBUF_WRITABLE) < 0)
+        return NULL;
+    if (get_region(args[0], off, 8 + out.len, 0, &view, &p) < 0) {
+        PyBuffer_Release(&out);
+        return NULL;
+    }
+    uint64_t *seqp = (uint64_t *)p;
+    uint64_t s1 = __atomic_load_n(seqp, __ATOMIC_ACQUIRE);
+    uint64_t result = s1;
+    if (s1 == expected) {
+        copy_relaxed_load((unsigned char *)out.buf, p + 8, out.len);
+        __atomic_thread_fence(__ATOMIC_ACQUIRE);
+        result = __atomic_load_n(seqp, __ATOMIC_RELAXED);
+    }
+    PyBuffer_Release(&view);
+    PyBuffer_Release(&out);
+    return PyLong_FromUnsignedLongLong(result);
+}
+
+static PyMethodDef methods[] = {
+    {"load_u64", (PyCFunction)(void (*)(void))load_u64, METH_FASTCALL, "Acquire-load a u64."},
+    {"store_u64", (PyCFunction)(void (*)(void))store_u64, METH_FASTCALL, "Release-store a u64."},
+    {"write_slot", (PyCFunction)(void (*)(void))write_slot, METH_FASTCALL,
+     "Publish one record into a seqlock slot."},
+    {"read_slot", (PyCFunction)(void (*)(void))read_slot, METH_FASTCALL,
+     "Copy one record out of a seqlock slot; returns the observed sequence word."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_seqlock", "Seqlock primitives with C11 acquire/release atomics.",
+    -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__seqlock(void) { return PyModule_Create(&module); }
