@@ -1,5 +1,194 @@
-"""vilrt command line (placeholder until the CLI module lands)."""
+"""The `vilrt` command.
+
+    vilrt start   [--config F] [--duration S] [--no-dashboard] [--fast] [--namespace N]
+    vilrt status  [--namespace N]         process table of a running instance
+    vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
+    vilrt echo TOPIC [--count K] [--namespace N]   print records as they arrive
+    vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
+
+Exit status: 0 success (for `start`: a clean shutdown), 1 a failure at run time or an unclean
+shutdown, 2 bad usage or a bad config file, 3 no running instance to attach to.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+import threading
+import time
+from pathlib import Path
+
+from rich.console import Console, Group
+from rich.live import Live
+
+from vilrt.config import ClockConfig, ConfigError, load_runtime
+from vilrt.estop import send_command
+from vilrt.shm.instance import InstanceRunning, NoInstance
+from vilrt.shm.topics import Namespace
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
 
 
-def main() -> int:
-    return 0
+def _namespace(args: argparse.Namespace) -> str:
+    if args.namespace:
+        return args.namespace
+    return load_runtime(args.config).instance.namespace
+
+
+def cmd_start(args: argparse.Namespace) -> int:
+    from vilrt.supervisor import Supervisor
+
+    runtime = load_runtime(args.config)
+    if args.fast:
+        runtime = dataclasses.replace(runtime, clock=ClockConfig(mode="lockstep"))
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s",
+                        filename=None if args.no_dashboard else str(Path(args.run_dir or "runs") / "supervisor.log"))
+    sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
+                     run_dir=Path(args.run_dir) if args.run_dir else None)
+    sup.start()
+    console = Console(stderr=True)
+    console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
+                  f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
+    view = None if args.no_dashboard or not console.is_terminal else _LiveView(sup.ns.name, sup.stop)
+    if view:
+        view.start()
+    clean = sup.run()
+    if view:
+        view.join()
+    console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown {'clean' if clean else 'NOT clean'}")
+    return EXIT_OK if clean else EXIT_FAIL
+
+
+class _LiveView(threading.Thread):
+    """A live process table in the terminal while `vilrt start` runs (reads shm only)."""
+
+    def __init__(self, namespace: str, stop):
+        super().__init__(daemon=True)
+        self.namespace, self.stop = namespace, stop
+
+    def run(self) -> None:
+        from vilrt.attach import Instance, estop_line, process_table
+
+        try:
+            inst = Instance(self.namespace)
+        except NoInstance:
+            return
+        with Live(refresh_per_second=4, console=Console(stderr=True), transient=True) as live:
+            while not self.stop.is_set:
+                live.update(Group(process_table(inst), estop_line(inst), "Ctrl-C stops the instance"))
+                time.sleep(0.25)
+
+
+def _attach(args: argparse.Namespace):
+    from vilrt.attach import Instance
+
+    return Instance(_namespace(args))
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from vilrt.attach import estop_line, process_table
+
+    inst = _attach(args)
+    console = Console()
+    console.print(process_table(inst))
+    console.print(estop_line(inst))
+    return EXIT_OK
+
+
+def cmd_topics(args: argparse.Namespace) -> int:
+    from vilrt.attach import topics_table
+
+    Console().print(topics_table(_attach(args)))
+    return EXIT_OK
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    from vilrt.attach import record_to_dict
+
+    inst = _attach(args)
+    reader = inst.reader(args.topic)
+    printed = 0
+    try:
+        while args.count is None or printed < args.count:
+            rec = reader.next()
+            if rec is None:
+                time.sleep(0.005)
+                continue
+            print(json.dumps(record_to_dict(rec)), flush=True)
+            printed += 1
+    except KeyboardInterrupt:
+        pass
+    if reader.lost:
+        print(f"# {reader.lost} records lost (echo was lapped)", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    ns = Namespace(_namespace(args))
+    cmd = {"cmd": "reset", "source": "cli"} if args.reset else {"cmd": "estop", "reason": args.reason, "source": "cli"}
+    send_command(ns, cmd)
+    print(f"vilrt: {'reset' if args.reset else 'e-stop'} request sent to '{ns.name}'")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--config", type=Path, default=None, help="runtime config (default: etc/vilrt.toml)")
+        p.add_argument("--namespace", "-n", default=None, help="instance namespace (default: from the config)")
+
+    p = sub.add_parser("start", help="start and supervise every process of the config")
+    common(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the live view")
+    p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
+    p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
+    p.set_defaults(func=cmd_start)
+
+    p = sub.add_parser("status", help="process table of a running instance")
+    common(p)
+    p.set_defaults(func=cmd_status)
+
+    p = sub.add_parser("topics", help="topics of a running instance: rates, ages, drops")
+    common(p)
+    p.set_defaults(func=cmd_topics)
+
+    p = sub.add_parser("echo", help="print a topic's records as JSON lines as they arrive")
+    common(p)
+    p.add_argument("topic")
+    p.add_argument("--count", type=int, default=None, help="stop after K records")
+    p.set_defaults(func=cmd_echo)
+
+    p = sub.add_parser("estop", help="latch (or --reset) the e-stop of a running instance")
+    common(p)
+    p.add_argument("--reason", default="operator e-stop (vilrt estop)")
+    p.add_argument("--reset", action="store_true", help="reset a latched e-stop once its cause cleared")
+    p.set_defaults(func=cmd_estop)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"vilrt: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except InstanceRunning as exc:
+        print(f"vilrt: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    except (NoInstance, FileNotFoundError) as exc:
+        print(f"vilrt: {exc}", file=sys.stderr)
+        return EXIT_NO_INSTANCE
+    except KeyError as exc:
+        print(f"vilrt: {exc.args[0]}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

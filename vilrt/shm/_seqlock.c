@@ -17,7 +17,8 @@
  * racing copy is not undefined behaviour. Guarantees:
  *   - a reader that gets success has a byte-exact copy of one complete record;
  *   - a record is visible to a reader only after all its bytes are (release/acquire);
- *   - store_u64/load_u64 give release/acquire ordering for header counters.
+ *   - store_u64/load_u64 give release/acquire ordering for header counters;
+ *   - fetch_add_u64 is an atomic read-modify-write (several readers add to one counter).
  * Slots and counters must be 8-byte aligned (the ring layout guarantees it).
  */
 #define PY_SSIZE_T_CLEAN
@@ -109,6 +110,28 @@ static PyObject *store_u64(PyObject *self, PyObject *const *args, Py_ssize_t nar
     Py_RETURN_NONE;
 }
 
+/* fetch_add_u64(buffer, offset, delta) -> previous value, acq_rel ordering */
+static PyObject *fetch_add_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view;
+    unsigned char *p;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "fetch_add_u64(buffer, offset, delta)");
+        return NULL;
+    }
+    Py_ssize_t off = PyLong_AsSsize_t(args[1]);
+    if (off == -1 && PyErr_Occurred())
+        return NULL;
+    unsigned long long d = PyLong_AsUnsignedLongLong(args[2]);
+    if (d == (unsigned long long)-1 && PyErr_Occurred())
+        return NULL;
+    if (get_region(args[0], off, 8, 1, &view, &p) < 0)
+        return NULL;
+    uint64_t prev = __atomic_fetch_add((uint64_t *)p, (uint64_t)d, __ATOMIC_ACQ_REL);
+    PyBuffer_Release(&view);
+    return PyLong_FromUnsignedLongLong(prev);
+}
+
 /* write_slot(buffer, slot_offset, seq_complete, data): publish one record.
  * The slot is an 8-byte sequence word followed by len(data) bytes. */
 static PyObject *write_slot(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -185,6 +208,8 @@ static PyObject *read_slot(PyObject *self, PyObject *const *args, Py_ssize_t nar
 static PyMethodDef methods[] = {
     {"load_u64", (PyCFunction)(void (*)(void))load_u64, METH_FASTCALL, "Acquire-load a u64."},
     {"store_u64", (PyCFunction)(void (*)(void))store_u64, METH_FASTCALL, "Release-store a u64."},
+    {"fetch_add_u64", (PyCFunction)(void (*)(void))fetch_add_u64, METH_FASTCALL,
+     "Atomically add to a u64; returns the previous value."},
     {"write_slot", (PyCFunction)(void (*)(void))write_slot, METH_FASTCALL,
      "Publish one record into a seqlock slot."},
     {"read_slot", (PyCFunction)(void (*)(void))read_slot, METH_FASTCALL,

@@ -1,0 +1,161 @@
+"""Read-only attachment to a running instance, for `vilrt status`, `topics`, `echo` and views.
+
+Attaching only opens readers: it never writes a topic, so any number of tools may attach without
+disturbing the loops.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from rich.table import Table
+
+from vilrt.shm.instance import Manifest, read_manifest
+from vilrt.shm.ring import RingReader
+from vilrt.shm.topics import Namespace, TopicSpec
+from vilrt.supervisor import ProcState
+from vilrt.topics import ESTOP, topic_table
+
+
+@dataclass(frozen=True)
+class ProcessRow:
+    name: str
+    state: str
+    pid: int
+    rate_hz: float
+    nominal_hz: float
+    wake_p50_us: float
+    wake_p99_us: float
+    overruns: int
+    restarts: int
+    heartbeat_age_s: float | None
+
+
+@dataclass(frozen=True)
+class TopicRow:
+    name: str
+    writer: str
+    nominal_hz: float
+    measured_hz: float | None
+    records: int
+    last_t_ns: int | None
+    age_s: float | None
+    lost: int
+
+
+class Instance:
+    """An attached running instance."""
+
+    def __init__(self, namespace: str):
+        self.ns = Namespace(namespace)
+        self.manifest: Manifest = read_manifest(self.ns)
+        self.topics: dict[str, TopicSpec] = topic_table(self.manifest.processes)
+        self._readers: dict[str, RingReader] = {}
+
+    @property
+    def lockstep(self) -> bool:
+        return self.manifest.clock_mode == "lockstep"
+
+    def reader(self, topic: str) -> RingReader:
+        if topic not in self._readers:
+            try:
+                spec = self.topics[topic]
+            except KeyError:
+                raise KeyError(f"unknown topic '{topic}'; known: {', '.join(sorted(self.topics))}") from None
+            self._readers[topic] = self.ns.reader(spec)
+        return self._readers[topic]
+
+    def processes(self) -> list[ProcessRow]:
+        rows = []
+        now = time.monotonic_ns()
+        for name, nominal in self.manifest.processes:
+            health = self.reader(f"health.{name}").latest()
+            sup = self.reader(f"sup.{name}").latest()
+            state = ProcState(int(sup["state"])).name.lower() if sup is not None else "unknown"
+            alive = health is not None and sup is not None and int(health["pid"]) == int(sup["pid"])
+            rows.append(ProcessRow(
+                name=name, state=state, pid=int(sup["pid"]) if sup is not None else 0,
+                rate_hz=float(health["rate_hz"]) if alive else 0.0, nominal_hz=nominal,
+                wake_p50_us=float(health["wake_p50_us"]) if alive else 0.0,
+                wake_p99_us=float(health["wake_p99_us"]) if alive else 0.0,
+                overruns=int(health["overruns"]) if alive else 0,
+                restarts=int(sup["restarts"]) if sup is not None else 0,
+                heartbeat_age_s=(now - int(health["mono_ns"])) * 1e-9 if alive else None,
+            ))
+        return rows
+
+    def topic_rows(self) -> list[TopicRow]:
+        """One row per topic; ages are against the monotonic clock (lock-step: the newest record)."""
+        rows = []
+        for name, spec in self.topics.items():
+            reader = self.reader(name)
+            recent = reader.recent(32)
+            measured = None
+            if len(recent) >= 2:
+                span = int(recent["t_ns"][-1]) - int(recent["t_ns"][0])
+                measured = (len(recent) - 1) * 1e9 / span if span > 0 else None
+            last = int(recent["t_ns"][-1]) if len(recent) else None
+            rows.append(TopicRow(name, spec.writer, spec.rate_hz, measured, reader.write_count, last, None,
+                                 reader.lost_by_readers))
+        stamps = [r.last_t_ns for r in rows if r.last_t_ns is not None]
+        now = max(stamps, default=0) if self.lockstep else time.monotonic_ns()
+        return [dataclasses.replace(r, age_s=(now - r.last_t_ns) * 1e-9) if r.last_t_ns is not None else r
+                for r in rows]
+
+    def estop(self) -> np.void | None:
+        return self.reader(ESTOP.name).latest()
+
+    def close(self) -> None:
+        for reader in self._readers.values():
+            reader.close()
+
+
+def _fmt(value: float | None, spec: str, none: str = "-") -> str:
+    return none if value is None else format(value, spec)
+
+
+def process_table(inst: Instance) -> Table:
+    table = Table(title=f"vilrt '{inst.ns.name}' ({inst.manifest.clock_mode})", expand=False)
+    for col in ("process", "state", "pid", "rate Hz", "wake p50 µs", "wake p99 µs", "overruns", "restarts", "heartbeat age"):
+        table.add_column(col, justify="left" if col in ("process", "state") else "right")
+    for r in inst.processes():
+        style = {"running": "green", "starting": "yellow", "backoff": "red", "failed": "bold red"}.get(r.state, "")
+        table.add_row(r.name, f"[{style}]{r.state}[/]" if style else r.state, str(r.pid),
+                      f"{r.rate_hz:.1f}/{r.nominal_hz:g}", f"{r.wake_p50_us:.0f}", f"{r.wake_p99_us:.0f}",
+                      str(r.overruns), str(r.restarts), _fmt(r.heartbeat_age_s, ".2f") + (" s" if r.heartbeat_age_s is not None else ""))
+    return table
+
+
+def topics_table(inst: Instance) -> Table:
+    table = Table(title=f"topics of '{inst.ns.name}'")
+    for col in ("topic", "writer", "nominal Hz", "measured Hz", "records", "age s", "lost by readers"):
+        table.add_column(col, justify="left" if col in ("topic", "writer") else "right")
+    for r in inst.topic_rows():
+        table.add_row(r.name, r.writer, f"{r.nominal_hz:g}", _fmt(r.measured_hz, ".1f"), str(r.records),
+                      _fmt(r.age_s, ".3f"), str(r.lost))
+    return table
+
+
+def estop_line(inst: Instance) -> str:
+    rec = inst.estop()
+    if rec is None:
+        return "e-stop: unknown"
+    if rec["latched"]:
+        return f"[bold red]E-STOP LATCHED[/]: {rec['reason'].decode()} [source: {rec['source'].decode()}]"
+    return "[green]e-stop clear[/]"
+
+
+def record_to_dict(rec: np.void) -> dict:
+    out = {}
+    for name in rec.dtype.names:
+        value = rec[name]
+        if isinstance(value, bytes):
+            out[name] = value.decode(errors="replace")
+        elif isinstance(value, np.ndarray):
+            out[name] = value.tolist()
+        else:
+            out[name] = value.item()
+    return out

@@ -1,0 +1,205 @@
+"""One clock abstraction, two sources: the real monotonic clock and a lock-step simulated clock.
+
+Process code only calls `clock.now_ns()` and `clock.sleep_until(deadline_ns)`, so the same loop
+runs on the car and in a deterministic experiment.
+
+`RealClock`: CLOCK_MONOTONIC, absolute-deadline sleeps with `clock_nanosleep(TIMER_ABSTIME)`, so a
+preemption between computing and starting the sleep cannot shift the deadline.
+
+Lock-step: the supervisor's `LockstepScheduler` is a discrete-event scheduler over all processes.
+Each process's `LockstepClock.sleep_until(d)` writes its next wake time d into a shared table,
+posts its `done` semaphore and waits on its `go` semaphore. The scheduler repeatedly picks the
+process with the earliest wake time (ties: process table order), sets simulated time to it, posts
+that process's `go` and waits for its `done`. Exactly one process runs at a time and the order
+depends only on the table and the rates, so a run is deterministic and as fast as the CPUs allow.
+Semaphore post/wait are full memory barriers, so the shared table needs no further atomics.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import mmap
+import os
+import time
+from typing import Protocol
+
+import numpy as np
+import posix_ipc
+
+from vilrt.shm.topics import Namespace
+
+CLOCK_MONOTONIC = 1
+TIMER_ABSTIME = 1
+
+
+class Clock(Protocol):
+    def now_ns(self) -> int: ...
+
+    def sleep_until(self, deadline_ns: int) -> bool:
+        """Sleep until `deadline_ns`; False means the process was asked to stop."""
+        ...
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+_libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+_clock_nanosleep = _libc.clock_nanosleep
+_clock_nanosleep.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
+_clock_nanosleep.restype = ctypes.c_int
+
+
+class StopFlag:
+    """Set by a signal handler or a caller; checked by clocks and loops."""
+
+    __slots__ = ("is_set",)
+
+    def __init__(self) -> None:
+        self.is_set = False
+
+    def set(self) -> None:
+        self.is_set = True
+
+
+class RealClock:
+    """The monotonic clock of the machine."""
+
+    def __init__(self, stop: StopFlag | None = None):
+        self.stop = stop or StopFlag()
+        self._ts = _Timespec()
+        self._ts_ref = ctypes.byref(self._ts)
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def sleep_until(self, deadline_ns: int) -> bool:
+        ts = self._ts
+        ts.tv_sec, ts.tv_nsec = divmod(deadline_ns, 1_000_000_000)
+        while not self.stop.is_set:
+            rc = _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, self._ts_ref, None)
+            if rc == 0:
+                return True
+            if rc != errno.EINTR:
+                raise OSError(rc, os.strerror(rc))
+        return False
+
+
+# --- lock-step ---------------------------------------------------------------------------------
+
+_OFF_TIME, _OFF_STOP, _OFF_WAKE = 0, 1, 8  # in u64 words
+_MAX_PROCESSES = 120
+
+
+def _state_name(ns: Namespace) -> str:
+    return f"/{ns.prefix}lockstep"
+
+
+def _sem_name(ns: Namespace, kind: str, process: str) -> str:
+    return f"/{ns.prefix}{kind}.{process}"
+
+
+class _LockstepState:
+    """The shared table: word 0 simulated time, word 1 stop flag, words 8.. next wake per process."""
+
+    def __init__(self, ns: Namespace, create: bool):
+        size = 8 * (_OFF_WAKE + _MAX_PROCESSES)
+        if create:
+            try:
+                posix_ipc.unlink_shared_memory(_state_name(ns))
+            except posix_ipc.ExistentialError:
+                pass
+        shm = posix_ipc.SharedMemory(_state_name(ns), posix_ipc.O_CREX if create else 0, mode=0o600, size=size if create else 0)
+        self._map = mmap.mmap(shm.fd, size)
+        shm.close_fd()
+        self.words = np.frombuffer(self._map, dtype=np.uint64)
+
+
+class LockstepClock:
+    """The process side of the lock-step clock."""
+
+    def __init__(self, ns: Namespace, process: str, index: int, stop: StopFlag | None = None):
+        self.stop = stop or StopFlag()
+        self._state = _LockstepState(ns, create=False)
+        self._words = self._state.words
+        self._index = _OFF_WAKE + index
+        self._go = posix_ipc.Semaphore(_sem_name(ns, "go", process))
+        self._done = posix_ipc.Semaphore(_sem_name(ns, "done", process))
+
+    def now_ns(self) -> int:
+        return int(self._words[_OFF_TIME])
+
+    def sleep_until(self, deadline_ns: int) -> bool:
+        self._words[self._index] = deadline_ns
+        self._done.release()
+        while True:
+            if self.stop.is_set or self._words[_OFF_STOP]:
+                return False
+            try:
+                self._go.acquire(0.5)
+            except posix_ipc.BusyError:
+                continue
+            except posix_ipc.SignalError:
+                continue
+            return not (self.stop.is_set or self._words[_OFF_STOP])
+
+
+class LockstepScheduler:
+    """The supervisor side: owns simulated time and hands out turns one process at a time."""
+
+    def __init__(self, ns: Namespace, processes: list[str]):
+        if len(processes) > _MAX_PROCESSES:
+            raise ValueError(f"lock-step supports at most {_MAX_PROCESSES} processes")
+        self._ns = ns
+        self._state = _LockstepState(ns, create=True)
+        self._words = self._state.words
+        self.names = list(processes)
+        self._go: dict[str, posix_ipc.Semaphore] = {}
+        self._done: dict[str, posix_ipc.Semaphore] = {}
+        for name in processes:
+            self.reset_process(name)
+
+    @property
+    def now_ns(self) -> int:
+        return int(self._words[_OFF_TIME])
+
+    def reset_process(self, name: str) -> None:
+        """Fresh semaphores for a process about to be (re)spawned."""
+        for kind, table in (("go", self._go), ("done", self._done)):
+            sem_name = _sem_name(self._ns, kind, name)
+            try:
+                posix_ipc.unlink_semaphore(sem_name)
+            except posix_ipc.ExistentialError:
+                pass
+            table[name] = posix_ipc.Semaphore(sem_name, posix_ipc.O_CREX, mode=0o600, initial_value=0)
+
+    def next_wake_ns(self, name: str) -> int:
+        return int(self._words[_OFF_WAKE + self.names.index(name)])
+
+    def wait_done(self, name: str, timeout_s: float) -> bool:
+        """Wait for a process to finish its turn (or to register); False on timeout."""
+        try:
+            self._done[name].acquire(timeout_s)
+            return True
+        except (posix_ipc.BusyError, posix_ipc.SignalError):
+            return False
+
+    def give_turn(self, name: str) -> None:
+        """Advance simulated time to the process's wake time and let it run one cycle."""
+        wake = self._words[_OFF_WAKE + self.names.index(name)]
+        if wake > self._words[_OFF_TIME]:
+            self._words[_OFF_TIME] = wake
+        self._go[name].release()
+
+    def stop_all(self) -> None:
+        """Raise the stop flag and wake every process so it can exit its loop."""
+        self._words[_OFF_STOP] = 1
+        for sem in self._go.values():
+            sem.release()
+
+    def close(self) -> None:
+        for table in (self._go, self._done):
+            for sem in table.values():
+                sem.close()

@@ -1,0 +1,252 @@
+"""Typed, frozen configuration loaded from TOML.
+
+Every section of a config file maps onto a frozen dataclass; `build(cls, table, ...)` turns a
+TOML table into that dataclass generically (fields of type bool, int, float, str, Path,
+tuple[X, ...], a Literal, an optional `X | None`, or a nested dataclass; an array of tables
+maps onto `tuple[SomeDataclass, ...]`). Any mismatch raises `ConfigError` naming the file, the
+dotted key, what was expected and what was found, so an operator can fix a file without reading
+code. Defaults live on the dataclasses; a file only states what differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+T = TypeVar("T")
+
+ETC_DIR = Path(__file__).resolve().parent.parent / "etc"  # the checkout's etc/ (installs are editable)
+
+
+class ConfigError(ValueError):
+    """A config file is unreadable or does not match its schema."""
+
+    def __init__(self, file: Path | str, key: str, expected: str, found: str):
+        self.file, self.key, self.expected, self.found = str(file), key, expected, found
+        where = f"{file}: key '{key}'" if key else f"{file}"
+        super().__init__(f"{where}: expected {expected}, found {found}")
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return f"an array of {_type_name(typing.get_args(tp)[0])}"
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return "nothing"
+    if dataclasses.is_dataclass(tp):
+        return f"a table [{tp.__name__}]"
+    if tp is float:
+        return "a number"
+    if tp is Path:
+        return "a path string"
+    return f"a {getattr(tp, '__name__', str(tp))}"
+
+
+def _convert(tp: Any, value: Any, file: Path | str, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(file, key, _type_name(tp), _describe(value))
+        return build(tp, value, file=file, prefix=key)
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise ConfigError(file, key, _type_name(tp), _describe(value))
+        return value
+    if origin in (typing.Union, types.UnionType):
+        for option in typing.get_args(tp):
+            if option is type(None):
+                continue
+            try:
+                return _convert(option, value, file, key)
+            except ConfigError:
+                pass
+        raise ConfigError(file, key, _type_name(tp), _describe(value))
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(file, key, _type_name(tp), _describe(value))
+        item_type = typing.get_args(tp)[0]
+        return tuple(_convert(item_type, item, file, f"{key}[{i}]") for i, item in enumerate(value))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(file, key, "a number", _describe(value))
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(file, key, "an integer", _describe(value))
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(file, key, "true or false", _describe(value))
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(file, key, "a string", _describe(value))
+        return value
+    if tp is Path:
+        if not isinstance(value, str):
+            raise ConfigError(file, key, "a path string", _describe(value))
+        return Path(value)
+    raise TypeError(f"config schema uses unsupported type {tp!r} at {key}")
+
+
+def build(cls: type[T], table: dict[str, Any], *, file: Path | str = "<config>", prefix: str = "") -> T:
+    """Build the frozen dataclass `cls` from a TOML table, validating every key."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        dotted = f"{prefix}.{key}" if prefix else key
+        if key not in fields:
+            raise ConfigError(file, dotted, "one of the keys " + ", ".join(sorted(fields)), "an unknown key")
+        kwargs[key] = _convert(hints[key], value, file, dotted)
+    for name, f in fields.items():
+        if name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            dotted = f"{prefix}.{name}" if prefix else name
+            raise ConfigError(file, dotted, _type_name(hints[name]), "it missing")
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:  # __post_init__ range checks
+        raise ConfigError(file, prefix or cls.__name__, "consistent values", str(exc)) from None
+
+
+def read_toml(path: Path | str) -> dict[str, Any]:
+    """Read a TOML file, turning I/O and syntax errors into a ConfigError."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(path, "", "a readable TOML file", f"{type(exc).__name__}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "", "valid TOML", f"a syntax error ({exc})") from None
+
+
+def load(cls: type[T], path: Path | str) -> T:
+    """Load a whole file into the dataclass `cls`."""
+    return build(cls, read_toml(path), file=path)
+
+
+# ----------------------------------------------------------------------------------------------
+# The runtime's own schema (etc/vilrt.toml)
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    """OS real-time settings for one process; refused settings are logged once and ignored."""
+
+    sched_fifo_priority: int = 0  # 0 = keep SCHED_OTHER; 1..99 = SCHED_FIFO priority
+    cpu_affinity: tuple[int, ...] = ()  # empty = any CPU
+    gc: Literal["default", "disabled"] = "default"  # disabled: gc.freeze() after set-up, no automatic gc
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.sched_fifo_priority <= 99:
+            raise ValueError(f"sched_fifo_priority must be 0..99, got {self.sched_fifo_priority}")
+
+
+@dataclass(frozen=True, slots=True)
+class ProcessConfig:
+    """One supervised process: what to run, how fast, and what happens when it fails."""
+
+    name: str
+    entry: str  # "package.module:factory"; factory(ctx) returns the loop body step(now_ns)
+    rate_hz: float
+    critical: bool = False  # death or silence latches the e-stop
+    restart: Literal["always", "never"] = "always"
+    heartbeat_timeout_s: float | None = None  # None: 5 periods + 0.3 s margin for a noisy VM
+    startup_timeout_s: float = 15.0  # time allowed from spawn to the first heartbeat
+    enabled: bool = True
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ValueError(f"process '{self.name}': rate_hz must be > 0, got {self.rate_hz}")
+        if ":" not in self.entry:
+            raise ValueError(f"process '{self.name}': entry must look like 'module:factory', got {self.entry!r}")
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.rate_hz)
+
+    @property
+    def heartbeat_timeout_ns(self) -> int:
+        if self.heartbeat_timeout_s is not None:
+            return round(self.heartbeat_timeout_s * 1e9)
+        return 5 * self.period_ns + 300_000_000
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorConfig:
+    """Supervisor timing: housekeeping period, shutdown grace, restart backoff."""
+
+    check_period_s: float = 0.02
+    shutdown_grace_s: float = 3.0
+    restart_backoff_initial_s: float = 0.5
+    restart_backoff_max_s: float = 10.0
+    restart_backoff_reset_s: float = 30.0  # a process that ran this long gets its backoff reset
+
+
+@dataclass(frozen=True, slots=True)
+class InstanceConfig:
+    """Identity of a running instance: its shared-memory namespace."""
+
+    namespace: str = "vilrt"
+
+    def __post_init__(self) -> None:
+        if not self.namespace or not all(c.isalnum() or c in "_-" for c in self.namespace):
+            raise ValueError(f"namespace must be letters, digits, '_' or '-', got {self.namespace!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ClockConfig:
+    """Time source: the real monotonic clock, or a lock-step simulated clock."""
+
+    mode: Literal["realtime", "lockstep"] = "realtime"
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeConfig:
+    """The whole of etc/vilrt.toml."""
+
+    instance: InstanceConfig = field(default_factory=InstanceConfig)
+    clock: ClockConfig = field(default_factory=ClockConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    process: tuple[ProcessConfig, ...] = ()
+    source: str = ""  # path of the file this was loaded from (set by load_runtime)
+
+    def __post_init__(self) -> None:
+        names = [p.name for p in self.process]
+        duplicated = sorted({n for n in names if names.count(n) > 1})
+        if duplicated:
+            raise ValueError(f"process names must be unique, repeated: {', '.join(duplicated)}")
+
+    def enabled_processes(self) -> tuple[ProcessConfig, ...]:
+        return tuple(p for p in self.process if p.enabled)
+
+
+DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
+
+
+def load_runtime(path: Path | str | None = None) -> RuntimeConfig:
+    """Load the runtime config (default: etc/vilrt.toml of this checkout)."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    table = read_toml(path)
+    if "source" in table:
+        raise ConfigError(path, "source", "no such key (it is set by the loader)", "a value")
+    cfg = build(RuntimeConfig, table, file=path)
+    return dataclasses.replace(cfg, source=str(path.resolve()))

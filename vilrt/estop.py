@@ -1,0 +1,116 @@
+"""The e-stop latch and the command queue through which operators and tools reach the supervisor.
+
+Only the supervisor writes the `estop` topic. Anyone else (the dashboard, `vilrt estop`) sends a
+JSON command on the POSIX message queue `/vilrt.<namespace>.cmd`:
+`{"cmd": "estop", "reason": ..., "source": ...}` or `{"cmd": "reset", "source": ...}`.
+A latch keeps its first reason until an explicit reset; a reset is refused while its cause
+(a critical process not running) persists.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import posix_ipc
+
+from vilrt.shm.ring import RingWriter
+from vilrt.shm.topics import Namespace
+
+log = logging.getLogger(__name__)
+
+MAX_COMMAND_BYTES = 1024
+
+
+def queue_name(ns: Namespace) -> str:
+    return f"/{ns.prefix}cmd"
+
+
+class EstopLatch:
+    """Latched e-stop state, published on the `estop` topic by its owner (the supervisor)."""
+
+    def __init__(self, writer: RingWriter):
+        self._writer = writer
+        self.latched = False
+        self.reason = ""
+        self.source = ""
+        self.latch_count = 0
+        self.latched_t_ns = 0
+
+    def latch(self, reason: str, source: str, now_ns: int) -> bool:
+        """Latch with a reason; True if this call latched it (False: already latched)."""
+        if self.latched:
+            log.warning("e-stop already latched (%s); also: %s [%s]", self.reason, reason, source)
+            return False
+        self.latched, self.reason, self.source = True, reason, source
+        self.latched_t_ns = now_ns
+        self.latch_count += 1
+        log.error("E-STOP latched: %s [source: %s]", reason, source)
+        self.publish(now_ns)
+        return True
+
+    def reset(self, now_ns: int, source: str) -> None:
+        if self.latched:
+            log.warning("e-stop reset by %s (was: %s)", source, self.reason)
+        self.latched, self.reason, self.source = False, "", source
+        self.publish(now_ns)
+
+    def publish(self, now_ns: int) -> None:
+        r = self._writer.record
+        r["t_ns"] = now_ns
+        r["latched"] = self.latched
+        r["latch_count"] = self.latch_count
+        r["latched_t_ns"] = self.latched_t_ns
+        r["reason"] = self.reason.encode()[:64]
+        r["source"] = self.source.encode()[:32]
+        self._writer.publish()
+
+
+class CommandQueue:
+    """The supervisor's end of the command queue (created and removed by it)."""
+
+    def __init__(self, ns: Namespace):
+        self.name = queue_name(ns)
+        try:
+            posix_ipc.unlink_message_queue(self.name)
+        except posix_ipc.ExistentialError:
+            pass
+        self._mq = posix_ipc.MessageQueue(self.name, posix_ipc.O_CREX, mode=0o600,
+                                          max_messages=8, max_message_size=MAX_COMMAND_BYTES)
+        self.rejected = 0
+
+    def poll(self) -> list[dict]:
+        """All pending well-formed commands; malformed ones are counted and logged."""
+        commands = []
+        while True:
+            try:
+                raw, _ = self._mq.receive(0)
+            except posix_ipc.BusyError:
+                return commands
+            try:
+                cmd = json.loads(raw)
+                if not isinstance(cmd, dict) or cmd.get("cmd") not in ("estop", "reset"):
+                    raise ValueError(f"unknown command {cmd!r}")
+                commands.append(cmd)
+            except ValueError as exc:
+                self.rejected += 1
+                log.warning("rejected command %r: %s", raw[:80], exc)
+
+    def close(self) -> None:
+        self._mq.close()
+        try:
+            posix_ipc.unlink_message_queue(self.name)
+        except posix_ipc.ExistentialError:
+            pass
+
+
+def send_command(ns: Namespace, cmd: dict) -> None:
+    """Send a command to the running supervisor of `ns` (raises FileNotFoundError if none)."""
+    try:
+        mq = posix_ipc.MessageQueue(queue_name(ns))
+    except posix_ipc.ExistentialError:
+        raise FileNotFoundError(f"no running vilrt instance with namespace '{ns.name}'") from None
+    try:
+        mq.send(json.dumps(cmd).encode(), timeout=1.0)
+    finally:
+        mq.close()

@@ -1,0 +1,188 @@
+"""The fixed-rate loop runner, its statistics, and optional real-time OS settings.
+
+Deadlines are absolute on the clock: deadline k = t0 + k * period, so there is no drift. Per
+cycle the runner measures wake latency (wake time - deadline) and compute time. A cycle that
+ends after the next deadline is an overrun: it is counted, the deadlines it made impossible are
+skipped (counted as `missed`) and the schedule re-anchors on the first grid point still ahead,
+so one late cycle never causes a burst of catch-up cycles.
+
+Statistics are kept in preallocated rings of the last `window` cycles; percentiles are computed
+once per statistics period (not per cycle) and published with every heartbeat to the process's
+`health.<name>` topic.
+"""
+
+from __future__ import annotations
+
+import enum
+import gc
+import logging
+import os
+import time
+import traceback
+from collections.abc import Callable
+
+import numpy as np
+
+from vilrt.clock import Clock
+from vilrt.config import RealtimeConfig
+from vilrt.shm.ring import RingWriter
+
+log = logging.getLogger(__name__)
+
+MAX_CONSECUTIVE_ERRORS = 20  # a loop body that keeps raising is a programming error: exit
+
+
+class LoopState(enum.IntEnum):
+    STARTING = 0
+    RUNNING = 1
+    STOPPING = 2
+    STOPPED = 3
+    FAILED = 4
+
+
+class LoopStats:
+    """Rolling loop statistics (microseconds) over the last `window` cycles."""
+
+    def __init__(self, window: int = 1024):
+        self.window = window
+        self.wake_us = np.zeros(window, dtype=np.float64)
+        self.compute_us = np.zeros(window, dtype=np.float64)
+        self.cycles = 0
+        self.overruns = 0
+        self.missed = 0
+        self.step_errors = 0
+
+    def add(self, wake_ns: int, compute_ns: int) -> None:
+        i = self.cycles % self.window
+        self.wake_us[i] = wake_ns * 1e-3
+        self.compute_us[i] = compute_ns * 1e-3
+        self.cycles += 1
+
+    def summary(self) -> dict[str, float]:
+        n = min(self.cycles, self.window)
+        if n == 0:
+            return dict(wake_p50_us=0.0, wake_p99_us=0.0, wake_max_us=0.0,
+                        compute_p50_us=0.0, compute_p99_us=0.0, compute_max_us=0.0)
+        w = self.wake_us[:n]
+        c = self.compute_us[:n]
+        wp = np.percentile(w, (50, 99))
+        cp = np.percentile(c, (50, 99))
+        return dict(wake_p50_us=wp[0], wake_p99_us=wp[1], wake_max_us=w.max(),
+                    compute_p50_us=cp[0], compute_p99_us=cp[1], compute_max_us=c.max())
+
+
+class LoopRunner:
+    """Runs `step(now_ns)` every `period_ns` on `clock` until the clock says stop."""
+
+    def __init__(
+        self,
+        clock: Clock,
+        period_ns: int,
+        step: Callable[[int], None],
+        health: RingWriter | None = None,
+        lost_counter: Callable[[], int] | None = None,
+        stats_period_ns: int = 1_000_000_000,
+    ):
+        self.clock = clock
+        self.period_ns = period_ns
+        self.step = step
+        self.health = health
+        self.lost_counter = lost_counter
+        self.stats = LoopStats()
+        self._stats_every = max(1, stats_period_ns // period_ns)
+        self._summary = self.stats.summary()
+        self._rate_hz = 0.0
+        self._window_start_ns = 0
+        self._window_cycles = 0
+        self.state = LoopState.STARTING
+
+    def run(self) -> LoopState:
+        """Run until stopped; returns the final state (STOPPED, or FAILED after repeated errors)."""
+        clock, period, stats = self.clock, self.period_ns, self.stats
+        deadline = clock.now_ns()
+        self._window_start_ns = deadline
+        consecutive_errors = 0
+        self.state = LoopState.RUNNING
+        while clock.sleep_until(deadline):
+            woke = clock.now_ns()
+            t0 = time.perf_counter_ns()
+            try:
+                self.step(woke)
+                consecutive_errors = 0
+            except Exception:  # a programming error: count it, log it, keep the rate
+                stats.step_errors += 1
+                consecutive_errors += 1
+                if stats.step_errors <= 5 or consecutive_errors == MAX_CONSECUTIVE_ERRORS:
+                    log.error("loop body raised (error %d):\n%s", stats.step_errors, traceback.format_exc())
+                if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
+                    self.state = LoopState.FAILED
+                    break
+            compute = time.perf_counter_ns() - t0
+            stats.add(woke - deadline, compute)
+            end = clock.now_ns()
+            deadline += period
+            if end >= deadline:
+                stats.overruns += 1
+                skipped = (end - deadline) // period + 1
+                stats.missed += skipped
+                deadline += skipped * period
+            if stats.cycles % self._stats_every == 0:
+                self._refresh_summary(end)
+            self._heartbeat()
+        if self.state is not LoopState.FAILED:
+            self.state = LoopState.STOPPED
+        self._heartbeat()
+        return self.state
+
+    def _refresh_summary(self, now_ns: int) -> None:
+        self._summary = self.stats.summary()
+        elapsed = now_ns - self._window_start_ns
+        if elapsed > 0:
+            self._rate_hz = (self.stats.cycles - self._window_cycles) * 1e9 / elapsed
+        self._window_start_ns, self._window_cycles = now_ns, self.stats.cycles
+
+    def _heartbeat(self) -> None:
+        if self.health is None:
+            return
+        r = self.health.record
+        s = self.stats
+        r["t_ns"] = self.clock.now_ns()
+        r["mono_ns"] = time.monotonic_ns()
+        r["pid"] = os.getpid()
+        r["state"] = self.state
+        r["cycles"] = s.cycles
+        r["overruns"] = s.overruns
+        r["missed"] = s.missed
+        r["step_errors"] = s.step_errors
+        r["rate_hz"] = self._rate_hz
+        for key, value in self._summary.items():
+            r[key] = value
+        if self.lost_counter is not None:
+            r["lost"] = self.lost_counter()
+        self.health.publish()
+
+
+def apply_realtime(rt: RealtimeConfig, name: str) -> list[str]:
+    """Apply real-time settings; each refusal is logged once and returned, never raised."""
+    refused = []
+    if rt.cpu_affinity:
+        try:
+            os.sched_setaffinity(0, set(rt.cpu_affinity))
+        except (OSError, ValueError) as exc:
+            refused.append(f"cpu_affinity {list(rt.cpu_affinity)}: {exc}")
+    if rt.sched_fifo_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt.sched_fifo_priority))
+        except (OSError, AttributeError) as exc:
+            refused.append(f"SCHED_FIFO priority {rt.sched_fifo_priority}: {exc}")
+    for message in refused:
+        log.warning("%s: real-time setting refused, running on without it: %s", name, message)
+    return refused
+
+
+def settle_gc(rt: RealtimeConfig) -> None:
+    """After set-up: with gc = "disabled", move all set-up objects out of gc and stop automatic gc."""
+    if rt.gc == "disabled":
+        gc.collect()
+        gc.freeze()
+        gc.disable()

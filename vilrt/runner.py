@@ -1,0 +1,118 @@
+"""Entry point of every supervised process: `python -m vilrt.runner --namespace N --config F --process P`.
+
+Set-up order: die with the supervisor (PR_SET_PDEATHSIG), stop cleanly on SIGTERM/SIGINT, load
+the config, apply real-time settings, open the clock and the health topic, build the loop body
+from the process's `entry` factory, then run the fixed-rate loop. A process module only writes
+`factory(ctx) -> step(now_ns)`; it knows nothing of this file.
+
+Exit codes: 0 clean stop, 1 the loop body failed repeatedly, 2 set-up failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import importlib
+import logging
+import signal
+import sys
+from collections.abc import Callable
+
+from vilrt.clock import Clock, LockstepClock, RealClock, StopFlag
+from vilrt.config import ProcessConfig, RuntimeConfig, load_runtime
+from vilrt.loop import LoopRunner, LoopState, apply_realtime, settle_gc
+from vilrt.shm.ring import RingReader, RingWriter
+from vilrt.shm.topics import Namespace, TopicSpec
+from vilrt.topics import topic_table
+
+PR_SET_PDEATHSIG = 1
+
+
+class ProcessContext:
+    """What a loop body factory gets: its config, the clock, and topic access by name."""
+
+    def __init__(self, runtime: RuntimeConfig, process: ProcessConfig, ns: Namespace, clock: Clock,
+                 topics: dict[str, TopicSpec]):
+        self.runtime = runtime
+        self.process = process
+        self.ns = ns
+        self.clock = clock
+        self.topics = topics
+        self.log = logging.getLogger(f"vilrt.{process.name}")
+        self._readers: list[RingReader] = []
+
+    def writer(self, topic: str) -> RingWriter:
+        spec = self._spec(topic)
+        if spec.writer != self.process.name:
+            raise PermissionError(f"process '{self.process.name}' may not write topic '{topic}' (its writer is '{spec.writer}')")
+        return self.ns.writer(spec)
+
+    def reader(self, topic: str) -> RingReader:
+        reader = self.ns.reader(self._spec(topic))
+        self._readers.append(reader)
+        return reader
+
+    def lost_records(self) -> int:
+        return sum(r.lost for r in self._readers)
+
+    def _spec(self, topic: str) -> TopicSpec:
+        try:
+            return self.topics[topic]
+        except KeyError:
+            raise KeyError(f"unknown topic '{topic}'; known: {', '.join(sorted(self.topics))}") from None
+
+
+def load_factory(entry: str) -> Callable[[ProcessContext], Callable[[int], None]]:
+    module_name, _, attr = entry.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def _die_with_parent() -> None:
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="vilrt.runner")
+    parser.add_argument("--namespace", required=True)
+    parser.add_argument("--config", required=True)
+    parser.add_argument("--process", required=True)
+    parser.add_argument("--clock", choices=("realtime", "lockstep"), required=True)
+    args = parser.parse_args(argv)
+    _die_with_parent()
+    stop = StopFlag()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
+    log = logging.getLogger("vilrt.runner")
+    try:
+        runtime = load_runtime(args.config)
+        processes = runtime.enabled_processes()
+        index, process = next((i, p) for i, p in enumerate(processes) if p.name == args.process)
+        ns = Namespace(args.namespace)
+        apply_realtime(process.realtime, process.name)
+        clock: Clock
+        if args.clock == "lockstep":
+            clock = LockstepClock(ns, process.name, index, stop)
+        else:
+            clock = RealClock(stop)
+        topics = topic_table((p.name, p.rate_hz) for p in processes)
+        ctx = ProcessContext(runtime, process, ns, clock, topics)
+        health = ctx.writer(f"health.{process.name}")
+        step = load_factory(process.entry)(ctx)
+    except Exception:
+        log.exception("set-up failed")
+        return 2
+    settle_gc(process.realtime)
+    runner = LoopRunner(clock, process.period_ns, step, health, ctx.lost_records)
+    state = runner.run()
+    close = getattr(step, "close", None)
+    if close is not None:
+        close()
+    return 0 if state is LoopState.STOPPED else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

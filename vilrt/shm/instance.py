@@ -1,0 +1,146 @@
+"""Ownership of a namespace by one running supervisor, and its manifest.
+
+The supervisor of namespace N holds an exclusive `flock` on `/dev/shm/vilrt.N.lock` for its whole
+life. The kernel drops that lock when the supervisor dies in any way, so a new start that gets
+the lock knows every other `vilrt.N.*` object is stale, removes it and says so; a start that
+cannot get the lock names the running instance instead of corrupting it.
+
+The manifest (`/dev/shm/vilrt.N.manifest`, JSON) tells attaching tools (`vilrt status`,
+`vilrt topics`, `vilrt echo`, the dashboard) which processes and topics the instance runs.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import time
+from dataclasses import dataclass
+
+from vilrt.shm.topics import SHM_DIR, Namespace
+
+
+class InstanceRunning(RuntimeError):
+    """Another live supervisor owns the namespace."""
+
+
+class NoInstance(RuntimeError):
+    """No running instance has this namespace."""
+
+
+@dataclass(frozen=True)
+class Manifest:
+    namespace: str
+    supervisor_pid: int
+    config_path: str
+    clock_mode: str
+    started_unix_ns: int
+    processes: tuple[tuple[str, float], ...]  # (name, rate_hz) in table order
+    topics: tuple[str, ...]
+
+
+def manifest_path(ns: Namespace) -> str:
+    return f"{SHM_DIR}/{ns.prefix}manifest"
+
+
+def lock_path(ns: Namespace) -> str:
+    return f"{SHM_DIR}/{ns.prefix}lock"
+
+
+class InstanceLock:
+    """The exclusive claim of one supervisor on a namespace."""
+
+    def __init__(self, ns: Namespace):
+        self.ns = ns
+        self.path = lock_path(ns)
+        self._fd: int | None = None
+        self.removed_stale: list[str] = []
+
+    def acquire(self) -> None:
+        """Claim the namespace and remove what a crashed instance left behind."""
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise InstanceRunning(f"instance '{self.ns.name}' is already running ({_describe_owner(self.ns)}); "
+                                      f"stop it first or choose another namespace") from None
+            try:  # the previous owner may have unlinked the file between our open and flock
+                if os.fstat(fd).st_ino == os.stat(self.path).st_ino:
+                    break
+            except FileNotFoundError:
+                pass
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+        self.removed_stale = self.ns.remove_all(keep=(self.path,))
+
+    def release(self) -> None:
+        """Remove every object of the namespace, the lock file last, then drop the lock."""
+        if self._fd is None:
+            return
+        self.ns.remove_all(keep=(self.path,))
+        try:
+            os.unlink(self.path)
+        except FileNotFoundError:
+            pass
+        os.close(self._fd)
+        self._fd = None
+
+
+def _describe_owner(ns: Namespace) -> str:
+    try:
+        m = read_manifest(ns)
+        return f"supervisor pid {m.supervisor_pid}, config {m.config_path}"
+    except NoInstance:
+        return "starting or stopping"
+
+
+def write_manifest(ns: Namespace, manifest: Manifest) -> None:
+    path = manifest_path(ns)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(manifest.__dict__, fh)
+    os.replace(tmp, path)
+
+
+def read_manifest(ns: Namespace) -> Manifest:
+    """The manifest of the running instance of `ns`, or NoInstance."""
+    try:
+        with open(manifest_path(ns)) as fh:
+            raw = json.load(fh)
+    except FileNotFoundError:
+        raise NoInstance(f"no running vilrt instance with namespace '{ns.name}'") from None
+    except (OSError, ValueError) as exc:
+        raise NoInstance(f"instance '{ns.name}': unreadable manifest ({exc})") from None
+    if not _pid_alive(raw.get("supervisor_pid", 0)):
+        raise NoInstance(f"instance '{ns.name}' is not running (stale manifest of pid {raw.get('supervisor_pid')})")
+    raw["processes"] = tuple((n, float(r)) for n, r in raw["processes"])
+    raw["topics"] = tuple(raw["topics"])
+    return Manifest(**raw)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def wait_for_instance(ns: Namespace, timeout_s: float) -> Manifest:
+    """Poll until the instance's manifest appears (for tools started right after `vilrt start`)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return read_manifest(ns)
+        except NoInstance:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)

@@ -1,0 +1,394 @@
+"""The supervisor: creates the instance's topics, spawns every process, watches and restarts them.
+
+Responsibilities, in order of a run:
+1. claim the namespace (removing what a crashed instance left), create every topic of the
+   table, write the manifest, spawn each enabled process as a real OS process
+   (`python -m vilrt.runner`, its output in `<run_dir>/<process>.log`);
+2. watch: exit by waitpid, silence by heartbeat age (`health.<process>.mono_ns`), publish its
+   view on `sup.<process>` and the e-stop latch on `estop`, serve e-stop/reset commands, ping
+   the systemd watchdog;
+3. react: a non-critical process is restarted with exponential backoff (restart counter kept);
+   a critical one also latches the e-stop with reason, source and time; a silent one is killed
+   and handled like an exit;
+4. stop on SIGINT/SIGTERM or after `duration`: latch e-stop "shutdown", give processes
+   `shutdown_grace_s` to stop, kill the rest, remove every shared-memory object. `run()`
+   returns True when the shutdown was clean (every process stopped by itself with status 0).
+
+In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
+simulated time, and housekeeping runs between turns.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from vilrt.clock import LockstepScheduler, StopFlag
+from vilrt.config import ProcessConfig, RuntimeConfig
+from vilrt.estop import CommandQueue, EstopLatch
+from vilrt.loop import LoopState
+from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
+from vilrt.shm.ring import RingReader, RingWriter
+from vilrt.shm.topics import Namespace
+from vilrt.systemd import SystemdNotifier
+from vilrt.topics import ESTOP, SUPERVISOR, topic_table
+
+log = logging.getLogger("vilrt.supervisor")
+
+PUBLISH_PERIOD_NS = 100_000_000  # sup.* and estop topics at 10 Hz
+
+
+class ProcState(enum.IntEnum):
+    STOPPED = 0
+    STARTING = 1
+    RUNNING = 2
+    BACKOFF = 3  # waiting to be restarted
+    FAILED = 4  # exited and will not be restarted
+
+
+@dataclass
+class Child:
+    cfg: ProcessConfig
+    health: RingReader
+    sup: RingWriter
+    log_path: Path
+    popen: subprocess.Popen | None = None
+    state: ProcState = ProcState.STOPPED
+    restarts: int = 0
+    last_exit: int = 0
+    started_ns: int = 0  # monotonic time of the current spawn
+    heartbeat_ns: int = 0  # monotonic time of the last heartbeat of the current pid
+    backoff_s: float = 0.0
+    restart_at_ns: int = 0
+    registered: bool = False  # lock-step: has announced its first wake time
+    turn_started_ns: int = 0  # lock-step: wall time its current turn began
+
+    @property
+    def name(self) -> str:
+        return self.cfg.name
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid if self.popen else 0
+
+
+class Supervisor:
+    def __init__(self, runtime: RuntimeConfig, *, namespace: str | None = None,
+                 duration_s: float | None = None, run_dir: Path | None = None):
+        self.runtime = runtime
+        self.ns = Namespace(namespace or runtime.instance.namespace)
+        self.duration_ns = None if duration_s is None else round(duration_s * 1e9)
+        self.processes = runtime.enabled_processes()
+        self.lockstep = runtime.clock.mode == "lockstep"
+        self.stop = StopFlag()
+        self.stop_reason = ""
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.run_dir = (run_dir or Path(os.environ.get("VILRT_RUN_DIR", "runs"))) / f"{stamp}-{self.ns.name}"
+        self.children: list[Child] = []
+        self._lock = InstanceLock(self.ns)
+        self._systemd = SystemdNotifier()
+        self._next_publish_ns = 0
+        self.estop: EstopLatch
+        self._commands: CommandQueue
+        self._scheduler: LockstepScheduler | None = None
+
+    # --- clock used for the supervisor's own records -----------------------------------------
+    def now_ns(self) -> int:
+        return self._scheduler.now_ns if self._scheduler else time.monotonic_ns()
+
+    # --- set-up ------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._lock.acquire()
+        if self._lock.removed_stale:
+            log.warning("removed %d stale objects of a crashed instance '%s': %s", len(self._lock.removed_stale),
+                        self.ns.name, ", ".join(os.path.basename(p) for p in self._lock.removed_stale))
+        try:
+            self._create()
+        except BaseException:
+            self._release()
+            raise
+
+    def _create(self) -> None:
+        table = topic_table((p.name, p.rate_hz) for p in self.processes)
+        for spec in table.values():
+            self.ns.create(spec)
+        self.estop = EstopLatch(self.ns.writer(ESTOP))
+        self._commands = CommandQueue(self.ns)
+        if self.lockstep:
+            self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes])
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        for p in self.processes:
+            self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
+                                       self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
+        write_manifest(self.ns, Manifest(self.ns.name, os.getpid(), self.runtime.source, self.runtime.clock.mode,
+                                         time.time_ns(), tuple((p.name, p.rate_hz) for p in self.processes),
+                                         tuple(table)))
+        self.estop.publish(self.now_ns())
+        for child in self.children:
+            self._spawn(child)
+
+    def _spawn(self, child: Child) -> None:
+        if self._scheduler:
+            self._scheduler.reset_process(child.name)
+            child.registered = False
+        cmd = [sys.executable, "-m", "vilrt.runner", "--namespace", self.ns.name,
+               "--config", self.runtime.source, "--process", child.name,
+               "--clock", self.runtime.clock.mode]
+        with open(child.log_path, "ab") as out:
+            child.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                           start_new_session=True)
+        child.state = ProcState.STARTING
+        child.started_ns = time.monotonic_ns()
+        child.heartbeat_ns = 0
+        log.info("started %s (pid %d)", child.name, child.pid)
+
+    # --- main loop ---------------------------------------------------------------------------
+    def run(self) -> bool:
+        """Supervise until stopped or the duration elapsed; returns True on a clean shutdown."""
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            self._systemd.notify("READY=1")
+            if self._scheduler:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            clean = self._shutdown()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        return clean
+
+    def _on_signal(self, signum: int, _frame) -> None:
+        self.request_stop(f"signal {signal.Signals(signum).name}")
+
+    def request_stop(self, reason: str) -> None:
+        if not self.stop.is_set:
+            self.stop_reason = reason
+        self.stop.set()
+
+    def _run_realtime(self) -> None:
+        period = round(self.runtime.supervisor.check_period_s * 1e9)
+        t_end = None if self.duration_ns is None else time.monotonic_ns() + self.duration_ns
+        next_check = time.monotonic_ns()
+        while not self.stop.is_set:
+            self.housekeeping()
+            if t_end is not None and time.monotonic_ns() >= t_end:
+                self.request_stop("duration elapsed")
+                break
+            next_check += period
+            delay = next_check - time.monotonic_ns()
+            if delay > 0:
+                time.sleep(delay * 1e-9)
+            else:
+                next_check = time.monotonic_ns()
+
+    def _run_lockstep(self) -> None:
+        sched = self._scheduler
+        assert sched is not None
+        housekeeping_period = round(self.runtime.supervisor.check_period_s * 1e9)
+        next_housekeeping = 0
+        self._await_registrations()
+        while not self.stop.is_set:
+            wall = time.monotonic_ns()
+            if wall >= next_housekeeping:
+                self.housekeeping()
+                next_housekeeping = wall + housekeeping_period
+            runnable = [c for c in self.children if c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING)]
+            if not runnable:
+                time.sleep(self.runtime.supervisor.check_period_s)
+                continue
+            child = min(runnable, key=lambda c: sched.next_wake_ns(c.name))  # stable: table order on ties
+            wake = sched.next_wake_ns(child.name)
+            if self.duration_ns is not None and wake > self.duration_ns:
+                self.request_stop("duration elapsed")
+                break
+            self._publish_until(wake)
+            sched.give_turn(child.name)
+            self._await_turn(child)
+
+    def _await_registrations(self) -> None:
+        """Lock-step: wait until every spawned process announced its first wake time."""
+        for child in self.children:
+            while not self.stop.is_set and not child.registered and child.state is ProcState.STARTING:
+                self._poll_registration(child, timeout_s=0.05)
+                self._check_exit(child)
+                self._check_silence(child, time.monotonic_ns())
+
+    def _poll_registration(self, child: Child, timeout_s: float) -> None:
+        assert self._scheduler is not None
+        if self._scheduler.wait_done(child.name, timeout_s):
+            child.registered = True
+
+    def _await_turn(self, child: Child) -> None:
+        assert self._scheduler is not None
+        child.turn_started_ns = time.monotonic_ns()
+        while not self._scheduler.wait_done(child.name, 0.02):
+            self._check_exit(child)
+            if child.popen is None or child.state not in (ProcState.STARTING, ProcState.RUNNING):
+                return
+            if time.monotonic_ns() - child.turn_started_ns > child.cfg.heartbeat_timeout_ns:
+                self._on_silent(child, "did not finish its lock-step turn")
+                return
+            if self.stop.is_set:
+                return
+            self.housekeeping()
+
+    def _publish_until(self, sim_ns: int) -> None:
+        """Lock-step: publish the supervisor's 10 Hz records at their simulated times."""
+        while self._next_publish_ns <= sim_ns:
+            self._publish(self._next_publish_ns)
+            self._next_publish_ns += PUBLISH_PERIOD_NS
+
+    # --- housekeeping ------------------------------------------------------------------------
+    def housekeeping(self) -> None:
+        now = time.monotonic_ns()
+        for cmd in self._commands.poll():
+            self._handle_command(cmd)
+        for child in self.children:
+            self._check_exit(child)
+            self._check_heartbeat(child, now)
+            self._check_silence(child, now)
+            if child.state is ProcState.BACKOFF and now >= child.restart_at_ns and not self.stop.is_set:
+                child.restarts += 1
+                self._spawn(child)
+            if self._scheduler and child.state is ProcState.STARTING and not child.registered:
+                self._poll_registration(child, timeout_s=0)
+        if not self._scheduler and now >= self._next_publish_ns:
+            self._publish(now)
+            self._next_publish_ns = now + PUBLISH_PERIOD_NS
+        self._systemd.ping_watchdog()
+
+    def _publish(self, t_ns: int) -> None:
+        now = time.monotonic_ns()
+        for child in self.children:
+            r = child.sup.record
+            r["t_ns"] = t_ns
+            r["pid"] = child.pid
+            r["state"] = child.state
+            r["restarts"] = child.restarts
+            r["last_exit"] = child.last_exit
+            r["heartbeat_age_ms"] = (now - child.heartbeat_ns) * 1e-6 if child.heartbeat_ns else -1.0
+            child.sup.publish()
+        self.estop.publish(t_ns)
+
+    def _check_heartbeat(self, child: Child, now: int) -> None:
+        if child.state not in (ProcState.STARTING, ProcState.RUNNING):
+            return
+        rec = child.health.latest()
+        if rec is None or int(rec["pid"]) != child.pid:
+            return
+        child.heartbeat_ns = int(rec["mono_ns"])
+        if child.state is ProcState.STARTING and int(rec["state"]) == LoopState.RUNNING:
+            child.state = ProcState.RUNNING
+            log.info("%s is running", child.name)
+
+    def _check_silence(self, child: Child, now: int) -> None:
+        if child.state is ProcState.STARTING and not child.heartbeat_ns:
+            if now - child.started_ns > round(child.cfg.startup_timeout_s * 1e9) and not self._in_turn(child):
+                self._on_silent(child, f"sent no heartbeat within {child.cfg.startup_timeout_s:g} s of start")
+        elif child.state is ProcState.RUNNING and not self._scheduler:
+            age = now - child.heartbeat_ns
+            if age > child.cfg.heartbeat_timeout_ns:
+                self._on_silent(child, f"heartbeat silent for {age / 1e6:.0f} ms")
+
+    def _in_turn(self, child: Child) -> bool:
+        return bool(self._scheduler) and child.registered
+
+    def _on_silent(self, child: Child, why: str) -> None:
+        log.error("%s %s: killing it", child.name, why)
+        if child.cfg.critical:
+            self.estop.latch(f"{child.name} {why}", SUPERVISOR, self.now_ns())
+        if child.popen is not None:
+            child.popen.kill()
+            child.popen.wait()
+            self._on_exit(child, child.popen.returncode)
+
+    def _check_exit(self, child: Child) -> None:
+        if child.popen is None or child.state not in (ProcState.STARTING, ProcState.RUNNING):
+            return
+        rc = child.popen.poll()
+        if rc is not None:
+            self._on_exit(child, rc)
+
+    def _on_exit(self, child: Child, rc: int) -> None:
+        child.last_exit = rc
+        child.popen = None
+        child.registered = False
+        if self.stop.is_set:
+            child.state = ProcState.STOPPED
+            return
+        how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exited with status {rc}"
+        log.error("%s %s (log: %s)", child.name, how, child.log_path)
+        if child.cfg.critical:
+            self.estop.latch(f"critical process {child.name} {how}", SUPERVISOR, self.now_ns())
+        if child.cfg.restart == "always":
+            sup = self.runtime.supervisor
+            ran_ns = time.monotonic_ns() - child.started_ns
+            if ran_ns > sup.restart_backoff_reset_s * 1e9 or child.backoff_s == 0:
+                child.backoff_s = sup.restart_backoff_initial_s
+            else:
+                child.backoff_s = min(child.backoff_s * 2, sup.restart_backoff_max_s)
+            child.restart_at_ns = time.monotonic_ns() + round(child.backoff_s * 1e9)
+            child.state = ProcState.BACKOFF
+            log.info("restarting %s in %.1f s", child.name, child.backoff_s)
+        else:
+            child.state = ProcState.FAILED
+
+    def _handle_command(self, cmd: dict) -> None:
+        source = str(cmd.get("source", "operator"))[:32]
+        if cmd["cmd"] == "estop":
+            self.estop.latch(str(cmd.get("reason", "operator e-stop"))[:64], source, self.now_ns())
+            return
+        blocking = [c.name for c in self.children if c.cfg.critical and c.state is not ProcState.RUNNING]
+        if blocking:
+            log.warning("e-stop reset by %s refused: critical processes not running: %s", source, ", ".join(blocking))
+            return
+        self.estop.reset(self.now_ns(), source)
+
+    # --- shutdown ----------------------------------------------------------------------------
+    def _shutdown(self) -> bool:
+        reason = self.stop_reason or "supervisor exiting"
+        self.stop.set()
+        if not self.estop.latched:
+            self.estop.latch(f"shutdown: {reason}", SUPERVISOR, self.now_ns())
+        if self._scheduler:
+            self._scheduler.stop_all()
+        for child in self.children:
+            if child.popen is not None and child.popen.poll() is None:
+                child.popen.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + self.runtime.supervisor.shutdown_grace_s
+        clean = True
+        for child in self.children:
+            if child.popen is None:
+                continue
+            try:
+                rc = child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.error("%s did not stop within %.1f s: killing it", child.name, self.runtime.supervisor.shutdown_grace_s)
+                child.popen.kill()
+                rc = child.popen.wait()
+            if rc != 0:
+                clean = False
+                log.error("%s stopped with status %d", child.name, rc)
+            child.last_exit, child.popen, child.state = rc, None, ProcState.STOPPED
+        self._release()
+        log.info("stopped (%s), shutdown %s", reason, "clean" if clean else "NOT clean")
+        return clean
+
+    def _release(self) -> None:
+        for child in self.children:
+            child.health.close()
+            child.sup.close()
+        if self._scheduler:
+            self._scheduler.close()
+        commands = getattr(self, "_commands", None)
+        if commands is not None:
+            commands.close()
+        self._lock.release()
