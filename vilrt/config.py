@@ -219,14 +219,14 @@ class ClockConfig:
     mode: Literal["realtime", "lockstep"] = "realtime"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class RuntimeConfig:
-    """The whole of etc/vilrt.toml."""
+    """The whole of etc/vilrt.toml; the process table ([[process]]) is required."""
 
     instance: InstanceConfig = field(default_factory=InstanceConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
-    process: tuple[ProcessConfig, ...] = ()
+    process: tuple[ProcessConfig, ...]
     source: str = ""  # path of the file this was loaded from (set by load_runtime)
 
     def __post_init__(self) -> None:
@@ -234,6 +234,8 @@ class RuntimeConfig:
         duplicated = sorted({n for n in names if names.count(n) > 1})
         if duplicated:
             raise ValueError(f"process names must be unique, repeated: {', '.join(duplicated)}")
+        if not any(p.enabled for p in self.process):
+            raise ValueError("the process table enables no process")
 
     def enabled_processes(self) -> tuple[ProcessConfig, ...]:
         return tuple(p for p in self.process if p.enabled)

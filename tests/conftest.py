@@ -1,0 +1,17 @@
+"""Shared fixtures: a unique shared-memory namespace per test, removed afterwards."""
+
+import itertools
+import os
+
+import pytest
+
+from vilrt.shm.topics import Namespace
+
+_counter = itertools.count()
+
+
+@pytest.fixture
+def ns():
+    namespace = Namespace(f"t{os.getpid()}-{next(_counter)}")
+    yield namespace
+    namespace.remove_all()

@@ -1,0 +1,38 @@
+"""Loop bodies used only by tests (children find this module through PYTHONPATH)."""
+
+import os
+import time
+
+import numpy as np
+
+
+def staller(ctx):
+    """Heartbeats normally until the file named by VILRT_TEST_STALL_FILE exists, then hangs."""
+    flag = os.environ["VILRT_TEST_STALL_FILE"]
+
+    def step(now_ns):
+        if os.path.exists(flag):
+            time.sleep(3600)
+
+    return step
+
+
+class TopicDump:
+    """Reads every record of the demo topics in order; on close saves them for comparison."""
+
+    TOPICS = ("demo.signal", "demo.tracked", "demo.stats")
+
+    def __init__(self, ctx):
+        self.path = os.environ["VILRT_TEST_DUMP"]
+        self.readers = {t: ctx.reader(t) for t in self.TOPICS}
+        self.records = {t: [] for t in self.TOPICS}
+
+    def __call__(self, now_ns):
+        for topic, reader in self.readers.items():
+            while (rec := reader.next()) is not None:
+                self.records[topic].append(rec.copy())
+
+    def close(self):
+        self(0)
+        np.savez(self.path, **{t.replace(".", "_"): np.array(r) for t, r in self.records.items()},
+                 lost=np.array([r.lost for r in self.readers.values()]))

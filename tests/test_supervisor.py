@@ -1,0 +1,143 @@
+"""The supervisor with real OS processes and real shm: restarts, e-stop latching, silence
+detection, commands, clean shutdown, namespace ownership and stale-segment recovery."""
+
+import os
+import signal
+import time
+
+import posix_ipc
+import pytest
+
+from instance_helpers import DEMO_CONFIG, attach, child_env, start, stop, vilrt, wait_for, wait_running, write_config
+
+from vilrt.shm.instance import InstanceLock, InstanceRunning
+
+
+def estop_reason(inst):
+    rec = inst.estop()
+    return rec["reason"].decode() if rec is not None and rec["latched"] else None
+
+
+@pytest.fixture
+def running(tmp_path, ns):
+    """A running demo instance: (instance, supervisor process)."""
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    wait_running(inst)
+    yield inst, proc
+    stop(proc)
+    inst.close()
+
+
+def test_sigterm_gives_clean_exit_and_leaves_nothing_in_dev_shm(running, ns):
+    inst, proc = running
+    assert ns.leftovers(), "the running instance has segments"
+    rc, out = stop(proc)
+    assert rc == 0, out
+    assert "shutdown clean" in out
+    assert ns.leftovers() == []
+    with pytest.raises(posix_ipc.ExistentialError):
+        posix_ipc.MessageQueue(f"/{ns.prefix}cmd")
+
+
+def test_killed_noncritical_process_is_restarted_without_estop(running):
+    inst, _ = running
+    before = {r.name: r for r in inst.processes()}["demo_monitor"]
+    os.kill(before.pid, signal.SIGKILL)
+    after = wait_for(lambda: next((r for r in inst.processes() if r.name == "demo_monitor" and r.restarts == 1
+                                   and r.state == "running"), None), what="demo_monitor restarted")
+    assert after.pid != before.pid
+    assert estop_reason(inst) is None
+
+
+def test_killed_critical_process_latches_estop_with_reason(running):
+    inst, _ = running
+    tracker = {r.name: r for r in inst.processes()}["demo_tracker"]
+    os.kill(tracker.pid, signal.SIGKILL)
+    reason = wait_for(lambda: estop_reason(inst), what="e-stop latched")
+    assert "demo_tracker" in reason and "SIGKILL" in reason
+    rec = inst.estop()
+    assert rec["source"].decode() == "supervisor" and int(rec["latched_t_ns"]) > 0
+    # it stays latched after the process is back, until an explicit reset
+    wait_for(lambda: any(r.name == "demo_tracker" and r.restarts == 1 and r.state == "running"
+                         for r in inst.processes()), what="restart")
+    assert estop_reason(inst) is not None
+    result = vilrt("estop", "--reset", "--namespace", inst.ns.name)
+    assert result.returncode == 0, result.stderr
+    wait_for(lambda: estop_reason(inst) is None, what="e-stop reset")
+    assert int(inst.estop()["latch_count"]) == 1
+
+
+def test_operator_estop_command_latches(running):
+    inst, _ = running
+    result = vilrt("estop", "--reason", "operator test", "--namespace", inst.ns.name)
+    assert result.returncode == 0, result.stderr
+    assert wait_for(lambda: estop_reason(inst), what="e-stop") == "operator test"
+    assert inst.estop()["source"].decode() == "cli"
+
+
+def test_silent_critical_process_is_detected_killed_and_estopped(tmp_path, ns):
+    flag = tmp_path / "stall"
+    config = DEMO_CONFIG + """
+[[process]]
+name = "staller"
+entry = "fixture_procs:staller"
+rate_hz = 50.0
+critical = true
+heartbeat_timeout_s = 0.5
+"""
+    proc = start(write_config(tmp_path, config), ns.name, tmp_path, env=child_env(VILRT_TEST_STALL_FILE=str(flag)))
+    inst = attach(ns.name, proc)
+    try:
+        first = wait_running(inst)["staller"]
+        flag.touch()
+        reason = wait_for(lambda: estop_reason(inst), what="stall detected")
+        assert "staller" in reason and "heartbeat silent" in reason
+        flag.unlink()
+        row = wait_for(lambda: next((r for r in inst.processes() if r.name == "staller" and r.restarts >= 1
+                                     and r.state == "running"), None), what="staller restarted")
+        assert row.pid != first.pid
+    finally:
+        stop(proc)
+        inst.close()
+
+
+def test_second_instance_in_same_namespace_is_refused(running, tmp_path):
+    inst, _ = running
+    result = vilrt("start", "--config", str(write_config(tmp_path)), "--namespace", inst.ns.name,
+                   "--no-dashboard", "--duration", "1")
+    assert result.returncode == 1
+    assert "already running" in result.stderr and str(inst.manifest.supervisor_pid) in result.stderr
+    wait_running(inst)  # the running instance is undisturbed
+
+
+def test_crashed_instance_leftovers_are_removed_by_next_start(tmp_path, ns):
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    wait_running(inst)
+    inst.close()
+    proc.kill()  # supervisor dies without cleaning up; children follow it (PDEATHSIG)
+    proc.wait()
+    assert ns.leftovers(), "a crashed supervisor leaves its segments"
+    lock = InstanceLock(ns)
+    lock.acquire()
+    try:
+        assert any("demo.signal" in p for p in lock.removed_stale)
+        assert ns.leftovers() == [f"/dev/shm/{ns.prefix}lock"]
+        with pytest.raises(InstanceRunning):
+            InstanceLock(ns).acquire()
+    finally:
+        lock.release()
+    assert ns.leftovers() == []
+
+
+def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):
+    result = vilrt("start", "--config", str(write_config(tmp_path)), "--namespace", ns.name,
+                   "--no-dashboard", "--duration", "1.5", "--run-dir", str(tmp_path / "runs"))
+    assert result.returncode == 0, result.stderr
+    assert "duration elapsed" in result.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[process]]\nname = 'x'\n")
+    result = vilrt("start", "--config", str(bad), "--namespace", ns.name)
+    assert result.returncode == 2
+    assert "process[0].entry" in result.stderr and str(bad) in result.stderr
