@@ -119,7 +119,7 @@ _NS = Namespace("prop")
 
 
 @settings(max_examples=60, deadline=None)
-@given(depth=st.integers(2, 12), ops=st.lists(st.tuples(st.sampled_from(["write", "next", "latest"]), st.integers(1, 30)), max_size=25))
+@given(depth=st.integers(2, 12), ops=st.lists(st.tuples(st.sampled_from(["write", "next", "batch", "latest"]), st.integers(1, 30)), max_size=25))
 def test_every_index_is_returned_once_in_order_or_counted_lost(depth, ops):
     s = spec(depth=depth, name="p")
     _NS.create(s)
@@ -138,6 +138,8 @@ def test_every_index_is_returned_once_in_order_or_counted_lost(depth, ops):
                     if rec is None:
                         break
                     returned.append(int(rec["index"]))
+            elif op == "batch":
+                returned += [int(i) for i in reader.next_batch(k)["index"]]
             else:
                 rec = reader.latest()
                 assert (rec is None) == (written == 0)

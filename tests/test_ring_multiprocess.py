@@ -2,7 +2,7 @@
 
 Every record a reader returns must be intact (its checksum matches) and in order, and the
 records it did not return must be exactly the ones it reported lost. One reader is slowed
-down on purpose so that it is lapped many times.
+down on purpose so that it is lapped many times; one reads in batches (`next_batch`).
 """
 
 import multiprocessing as mp
@@ -41,15 +41,25 @@ def writer_main(namespace: str, start) -> None:
         writer.publish()
 
 
-def reader_main(namespace: str, slow: bool, start, results) -> None:
+def _records(reader, batch: bool):
+    """Yield (record, lost before it) from next() or from next_batch()."""
+    while True:
+        lost_before = reader.lost
+        if batch:
+            recs = reader.next_batch(16)
+            for k, rec in enumerate(recs):
+                yield rec, lost_before if k == 0 else reader.lost
+        else:
+            rec = reader.next()
+            if rec is not None:
+                yield rec, lost_before
+
+
+def reader_main(namespace: str, slow: bool, batch: bool, start, results) -> None:
     reader = Namespace(namespace).reader(SPEC)
     start.wait()
     expected, returned, torn, out_of_order, unexplained_gaps = 0, 0, 0, 0, 0
-    while expected < N_RECORDS:
-        lost_before = reader.lost
-        rec = reader.next()
-        if rec is None:
-            continue
+    for rec, lost_before in _records(reader, batch):
         i = int(rec["index"])
         if int(rec["checksum"]) != _checksum(rec["payload"], i) or not np.array_equal(rec["payload"], _payload(i)):
             torn += 1
@@ -61,6 +71,8 @@ def reader_main(namespace: str, slow: bool, start, results) -> None:
         returned += 1
         if slow and returned % 200 == 0:
             time.sleep(0.002)
+        if expected == N_RECORDS:
+            break
     results.put(dict(slow=slow, returned=returned, lost=reader.lost, torn=torn,
                      out_of_order=out_of_order, unexplained_gaps=unexplained_gaps))
 
@@ -69,7 +81,8 @@ def test_one_writer_three_readers_intact_in_order_and_losses_exact(ns):
     ns.create(SPEC)
     ctx = mp.get_context("spawn")
     start, results = ctx.Barrier(4), ctx.Queue()
-    readers = [ctx.Process(target=reader_main, args=(ns.name, slow, start, results)) for slow in (False, False, True)]
+    modes = ((False, False), (False, True), (True, False))  # (slow, batch): plain, batched, lapped
+    readers = [ctx.Process(target=reader_main, args=(ns.name, slow, batch, start, results)) for slow, batch in modes]
     writer = ctx.Process(target=writer_main, args=(ns.name, start))
     for p in readers + [writer]:
         p.start()

@@ -82,6 +82,12 @@ class _LiveView(threading.Thread):
                 time.sleep(0.25)
 
 
+def _console() -> Console:
+    """Terminal width on a terminal; a wide fixed width when piped, so tables never wrap names."""
+    console = Console()
+    return console if console.is_terminal else Console(width=200)
+
+
 def _attach(args: argparse.Namespace):
     from vilrt.attach import Instance
 
@@ -92,7 +98,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     from vilrt.attach import estop_line, process_table
 
     inst = _attach(args)
-    console = Console()
+    console = _console()
     console.print(process_table(inst))
     console.print(estop_line(inst))
     return EXIT_OK
@@ -101,7 +107,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 def cmd_topics(args: argparse.Namespace) -> int:
     from vilrt.attach import topics_table
 
-    Console().print(topics_table(_attach(args)))
+    _console().print(topics_table(_attach(args)))
     return EXIT_OK
 
 

@@ -358,11 +358,12 @@ class Supervisor:
         self.stop.set()
         if not self.estop.latched:
             self.estop.latch(f"shutdown: {reason}", SUPERVISOR, self.now_ns())
-        if self._scheduler:
+        if self._scheduler:  # processes wake up, see the stop flag and leave their loops
             self._scheduler.stop_all()
-        for child in self.children:
-            if child.popen is not None and child.popen.poll() is None:
-                child.popen.send_signal(signal.SIGTERM)
+        else:
+            for child in self.children:
+                if child.popen is not None and child.popen.poll() is None:
+                    child.popen.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + self.runtime.supervisor.shutdown_grace_s
         clean = True
         for child in self.children:

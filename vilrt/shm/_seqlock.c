@@ -205,9 +205,69 @@ static PyObject *read_slot(PyObject *self, PyObject *const *args, Py_ssize_t nar
     return PyLong_FromUnsignedLongLong(result);
 }
 
+/* read_batch(buffer, first_slot_offset_base, stride, depth, first_index, out) -> (copied, observed)
+ * Copies consecutive records first_index, first_index+1, ... (up to len(out) / record size) into
+ * out, stopping at the first record that is not (or no longer) intact. Returns how many were
+ * copied and the sequence word observed at the record where it stopped (0 if it did not stop). */
+static PyObject *read_batch(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view, out;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "read_batch(buffer, base, stride, depth, first_index, record_size, out)");
+        return NULL;
+    }
+    Py_ssize_t base = PyLong_AsSsize_t(args[1]);
+    Py_ssize_t stride = PyLong_AsSsize_t(args[2]);
+    Py_ssize_t depth = PyLong_AsSsize_t(args[3]);
+    unsigned long long first = PyLong_AsUnsignedLongLong(args[4]);
+    Py_ssize_t rec = PyLong_AsSsize_t(args[5]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (depth <= 0 || rec <= 0 || stride < rec + 8 || stride % 8 || base % 8) {
+        PyErr_SetString(PyExc_ValueError, "bad ring geometry");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &view, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(args[6], &out, PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&view);
+        return NULL;
+    }
+    if (base + depth * stride > view.len || ((uintptr_t)view.buf) % 8) {
+        PyBuffer_Release(&view);
+        PyBuffer_Release(&out);
+        PyErr_SetString(PyExc_IndexError, "ring outside buffer");
+        return NULL;
+    }
+    Py_ssize_t max = out.len / rec, copied = 0;
+    uint64_t observed = 0;
+    for (; copied < max; copied++) {
+        uint64_t n = first + (uint64_t)copied;
+        unsigned char *p = (unsigned char *)view.buf + base + (Py_ssize_t)(n % (uint64_t)depth) * stride;
+        uint64_t *seqp = (uint64_t *)p, expected = 2 * n + 2;
+        uint64_t s1 = __atomic_load_n(seqp, __ATOMIC_ACQUIRE);
+        if (s1 != expected) {
+            observed = s1;
+            break;
+        }
+        copy_relaxed_load((unsigned char *)out.buf + copied * rec, p + 8, rec);
+        __atomic_thread_fence(__ATOMIC_ACQUIRE);
+        uint64_t s2 = __atomic_load_n(seqp, __ATOMIC_RELAXED);
+        if (s2 != s1) {
+            observed = s2;
+            break;
+        }
+    }
+    PyBuffer_Release(&view);
+    PyBuffer_Release(&out);
+    return Py_BuildValue("nK", copied, (unsigned long long)observed);
+}
+
 static PyMethodDef methods[] = {
     {"load_u64", (PyCFunction)(void (*)(void))load_u64, METH_FASTCALL, "Acquire-load a u64."},
     {"store_u64", (PyCFunction)(void (*)(void))store_u64, METH_FASTCALL, "Release-store a u64."},
+    {"read_batch", (PyCFunction)(void (*)(void))read_batch, METH_FASTCALL,
+     "Copy consecutive intact records; returns (copied, observed sequence where it stopped)."},
     {"fetch_add_u64", (PyCFunction)(void (*)(void))fetch_add_u64, METH_FASTCALL,
      "Atomically add to a u64; returns the previous value."},
     {"write_slot", (PyCFunction)(void (*)(void))write_slot, METH_FASTCALL,

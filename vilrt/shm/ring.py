@@ -177,6 +177,7 @@ class RingReader(_Ring):
         self.cursor = self.write_count  # index of the next record next() returns
         self.lost = 0
         self.last_index = -1  # index of the record most recently returned
+        self._batch: np.ndarray | None = None
 
     def _read(self, n: int) -> int:
         return _seqlock.read_slot(self._buf, HEADER_SIZE + (n % self.depth) * self.stride, 2 * n + 2, self._out)
@@ -212,6 +213,38 @@ class RingReader(_Ring):
                 self.last_index = r
                 return self._rec
             if seen < 2 * r + 2:  # cannot happen with one well-behaved writer
+                raise LayoutError(f"topic '{self.topic}': slot of record {r} holds older sequence {seen}")
+            newer = max(r + 1, self.write_count - self.depth + 1)
+            self._skip(newer - r)
+            r = newer
+
+    def next_batch(self, max_records: int = 256) -> np.ndarray:
+        """Every record not yet returned, in order, up to `max_records`, in one call (recorders).
+
+        Returns a view into the reader's batch buffer (valid until the next call); an empty array
+        when caught up. Lapping is handled and counted exactly as in `next()`.
+        """
+        if self._batch is None or len(self._batch) < max_records:
+            self._batch = np.zeros(max_records, dtype=self.dtype)
+        out = self._batch[:max_records]
+        r = self.cursor
+        while True:
+            count = self.write_count
+            if r >= count:
+                self.cursor = r
+                return out[:0]
+            oldest = count - self.depth + 1
+            if r < oldest:
+                self._skip(oldest - r)
+                r = oldest
+            want = min(max_records, count - r)
+            copied, seen = _seqlock.read_batch(self._buf, HEADER_SIZE, self.stride, self.depth, r,
+                                               self.dtype.itemsize, out[:want])
+            if copied:
+                self.cursor = r + copied
+                self.last_index = r + copied - 1
+                return out[:copied]
+            if seen < 2 * r + 2:
                 raise LayoutError(f"topic '{self.topic}': slot of record {r} holds older sequence {seen}")
             newer = max(r + 1, self.write_count - self.depth + 1)
             self._skip(newer - r)

@@ -1,0 +1,69 @@
+"""`vilrt status`, `topics`, `echo` and `estop` against a running instance; systemd notify."""
+
+import json
+import socket
+
+import pytest
+
+from instance_helpers import attach, child_env, start, stop, vilrt, wait_running, write_config
+
+
+@pytest.fixture
+def instance(tmp_path, ns):
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    wait_running(inst)
+    yield inst
+    stop(proc)
+    inst.close()
+
+
+def test_status_shows_every_process_with_statistics(instance):
+    result = vilrt("status", "--namespace", instance.ns.name)
+    assert result.returncode == 0, result.stderr
+    for name in ("demo_signal", "demo_tracker", "demo_monitor"):
+        assert name in result.stdout
+    assert "running" in result.stdout and "wake p99" in result.stdout and "e-stop clear" in result.stdout
+
+
+def test_topics_lists_the_table_with_measured_rates(instance):
+    result = vilrt("topics", "--namespace", instance.ns.name)
+    assert result.returncode == 0, result.stderr
+    for topic in ("estop", "demo.signal", "demo.tracked", "health.demo_tracker", "sup.demo_monitor"):
+        assert topic in result.stdout
+    rows = {r.name: r for r in instance.topic_rows()}
+    assert rows["demo.tracked"].measured_hz == pytest.approx(100.0, rel=0.5)
+    assert rows["demo.signal"].records > 0 and rows["demo.signal"].age_s < 5.0
+
+
+def test_echo_prints_records_as_json_lines(instance):
+    result = vilrt("echo", "demo.signal", "--count", "3", "--namespace", instance.ns.name)
+    assert result.returncode == 0, result.stderr
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(lines) == 3
+    assert [l["index"] for l in lines] == list(range(lines[0]["index"], lines[0]["index"] + 3))
+    assert set(lines[0]) == {"t_ns", "value", "rate", "index"}
+
+
+def test_unknown_topic_and_missing_instance_are_clear_errors(instance):
+    result = vilrt("echo", "no.such", "--count", "1", "--namespace", instance.ns.name)
+    assert result.returncode == 2 and "unknown topic 'no.such'" in result.stderr
+    result = vilrt("status", "--namespace", "nobody-runs-this")
+    assert result.returncode == 3 and "no running vilrt instance" in result.stderr
+    result = vilrt("estop", "--namespace", "nobody-runs-this")
+    assert result.returncode == 3
+
+
+def test_systemd_ready_and_watchdog_notifications(tmp_path, ns):
+    sock_path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(sock_path)
+    sock.settimeout(30)
+    proc = start(write_config(tmp_path), ns.name, tmp_path, "--duration", "2",
+                 env=child_env(NOTIFY_SOCKET=sock_path, WATCHDOG_USEC="200000"))
+    try:
+        messages = {sock.recv(256).decode() for _ in range(3)}
+        assert "READY=1" in messages and "WATCHDOG=1" in messages
+    finally:
+        stop(proc)
+        sock.close()

@@ -1,0 +1,42 @@
+"""The lock-step simulated clock: same process code, deterministic, faster than real time."""
+
+import numpy as np
+
+from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
+
+DUMP = """
+[[process]]
+name = "dump"
+entry = "fixture_procs:TopicDump"
+rate_hz = 20.0
+"""
+
+
+def run_lockstep(tmp_path, ns, tag, seconds=4.0):
+    dump = tmp_path / f"{tag}.npz"
+    config = write_config(tmp_path, DEMO_CONFIG + DUMP, clock="lockstep")
+    result = vilrt("start", "--config", str(config), "--namespace", ns.name, "--no-dashboard",
+                   "--duration", str(seconds), "--run-dir", str(tmp_path / "runs"),
+                   env=child_env(VILRT_TEST_DUMP=str(dump)))
+    assert result.returncode == 0, result.stderr
+    return np.load(dump)
+
+
+def test_two_lockstep_runs_give_identical_topic_contents(tmp_path, ns):
+    a = run_lockstep(tmp_path, ns, "a")
+    b = run_lockstep(tmp_path, ns, "b")
+    for topic in ("demo_signal", "demo_tracked", "demo_stats"):
+        assert len(a[topic]) > 0
+        assert a[topic].tobytes() == b[topic].tobytes(), topic
+    assert a["lost"].tolist() == [0, 0, 0]
+
+
+def test_lockstep_time_is_simulated_and_rates_are_exact(tmp_path, ns):
+    seconds = 4.0
+    run = run_lockstep(tmp_path, ns, "c", seconds)
+    signal, tracked = run["demo_signal"], run["demo_tracked"]
+    assert len(signal) == 41 and len(tracked) == 401  # t = 0 .. 4 s inclusive at 10 Hz and 100 Hz
+    assert np.all(np.diff(signal["t_ns"]) == 100_000_000)
+    assert np.all(np.diff(tracked["t_ns"]) == 10_000_000)
+    # the tracker always sees the newest signal, published earlier in the same tick (table order)
+    assert tracked["stale"].sum() == 0 and tracked["input_age_s"].max() < 0.1 + 1e-9

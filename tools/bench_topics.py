@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""Topic latency and throughput: vilrt shm ring vs multiprocessing.Queue, measured in one run.
+
+Setup: one writer and three readers, each in its own OS process, ~100-byte records.
+- throughput: the writer sends N records as fast as it can; each reader consumes what it can;
+  reported: records/s delivered per reader (and, for the ring, records lost to lapping);
+- latency: the writer sends a record every 1 ms stamped with CLOCK_MONOTONIC; readers poll
+  (ring; sched_yield() between empty polls) or block in get() (Queue) and record now - stamp.
+Readers that lag are lapped on the ring (counted in `lost`); the Queue buffers without bound.
+
+    .venv/bin/python tools/bench_topics.py [--records 200000] [--latency-samples 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import time
+
+import numpy as np
+
+from vilrt.shm.topics import Namespace, TopicSpec, record_dtype
+
+DTYPE = record_dtype(("index", "<u8"), ("payload", "<f8", (11,)))  # 104 bytes
+SPEC = TopicSpec("bench", DTYPE, 4096, "writer", 0.0)
+READERS = 3
+END = 2**63  # index of the end marker record
+
+
+def ring_writer(ns, n, period_s, start):
+    w = Namespace(ns).writer(SPEC)
+    rec = w.record
+    start.wait()
+    for i in range(n):
+        rec["index"] = i
+        rec["t_ns"] = time.monotonic_ns()
+        w.publish()
+        if period_s:
+            time.sleep(period_s)
+    rec["index"] = END
+    for _ in range(3):
+        w.publish()
+
+
+def ring_reader(ns, batch, start, out):
+    r = Namespace(ns).reader(SPEC)
+    start.wait()
+    latencies, got, t0 = [], 0, time.perf_counter()
+    yield_cpu, now_ns, end = os.sched_yield, time.monotonic_ns, END
+    if batch:
+        while True:
+            recs = r.next_batch(512)
+            if not len(recs):
+                yield_cpu()  # polling reader: give the CPU away while there is nothing new
+                continue
+            latencies.append(now_ns() - int(recs[-1]["t_ns"]))
+            if recs[-1]["index"] == end:
+                got += len(recs) - 1
+                break
+            got += len(recs)
+    else:
+        while True:
+            rec = r.next()
+            if rec is None:
+                yield_cpu()
+                continue
+            latencies.append(now_ns() - rec["t_ns"])
+            if rec["index"] == end:
+                break
+            got += 1
+    out.put((got, r.lost, time.perf_counter() - t0, np.array(latencies[:-1], dtype=np.int64)))
+
+
+def queue_writer(queues, n, period_s, start):
+    rec = np.zeros(1, dtype=DTYPE)
+    start.wait()
+    for i in range(n):
+        rec["index"] = i
+        rec["t_ns"] = time.monotonic_ns()
+        data = rec.tobytes()
+        for q in queues:
+            q.put(data)
+        if period_s:
+            time.sleep(period_s)
+    for q in queues:
+        q.put(None)
+
+
+def queue_reader(q, start, out):
+    start.wait()
+    latencies, got, t0 = [], 0, time.perf_counter()
+    while (data := q.get()) is not None:
+        now = time.monotonic_ns()
+        rec = np.frombuffer(data, dtype=DTYPE)[0]
+        latencies.append(now - int(rec["t_ns"]))
+        got += 1
+    out.put((got, 0, time.perf_counter() - t0, np.array(latencies)))
+
+
+def run(kind, n, period_s):
+    ctx = mp.get_context("spawn")
+    start, out = ctx.Barrier(READERS + 1), ctx.Queue()
+    if kind.startswith("ring"):
+        ns = Namespace(f"bench{os.getpid()}")
+        ns.create(SPEC)
+        batch = kind == "ring-batch"
+        readers = [ctx.Process(target=ring_reader, args=(ns.name, batch, start, out)) for _ in range(READERS)]
+        writer = ctx.Process(target=ring_writer, args=(ns.name, n, period_s, start))
+    else:
+        queues = [ctx.Queue() for _ in range(READERS)]
+        readers = [ctx.Process(target=queue_reader, args=(q, start, out)) for q in queues]
+        writer = ctx.Process(target=queue_writer, args=(queues, n, period_s, start))
+    for p in readers + [writer]:
+        p.start()
+    results = [out.get() for _ in readers]
+    for p in readers + [writer]:
+        p.join()
+    if kind.startswith("ring"):
+        ns.remove_all()
+    return results
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--records", type=int, default=200_000)
+    ap.add_argument("--latency-samples", type=int, default=3000)
+    args = ap.parse_args()
+    rows = []
+    names = {"ring": "shm ring, next()", "ring-batch": "shm ring, next_batch()", "queue": "multiprocessing.Queue"}
+    for kind in names:
+        thr = run(kind, args.records, 0.0)
+        rate = np.mean([got / secs for got, _, secs, _ in thr])
+        lost = sum(l for _, l, _, _ in thr)
+        lat = np.concatenate([l for _, _, _, l in run(kind, args.latency_samples, 0.001)]) * 1e-3
+        rows.append((kind, rate, lost, *np.percentile(lat, (50, 99)), lat.max()))
+    print(f"\n1 writer, {READERS} readers, {DTYPE.itemsize}-byte records, {args.records} records (throughput), "
+          f"{args.latency_samples} at 1 kHz (latency)\n")
+    print(f"{'transport':<26}{'recv/s per reader':>18}{'lost':>8}{'lat p50 us':>12}{'lat p99 us':>12}{'lat max us':>12}")
+    for kind, rate, lost, p50, p99, mx in rows:
+        print(f"{names[kind]:<26}{rate:>18,.0f}{lost:>8}{p50:>12.1f}{p99:>12.1f}{mx:>12.1f}")
+    queue = rows[-1]
+    for kind, rate, _, p50, _, _ in rows[:-1]:
+        print(f"{names[kind]}: {rate / queue[1]:.1f}x the Queue's throughput, latency p50 {p50 / queue[3]:.2f} of the Queue's")
+
+
+if __name__ == "__main__":
+    main()
