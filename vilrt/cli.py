@@ -44,15 +44,15 @@ def cmd_start(args: argparse.Namespace) -> int:
     runtime = load_runtime(args.config)
     if args.fast:
         runtime = dataclasses.replace(runtime, clock=ClockConfig(mode="lockstep"))
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s",
-                        filename=None if args.no_dashboard else str(Path(args.run_dir or "runs") / "supervisor.log"))
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
-    sup.start()
     console = Console(stderr=True)
+    live = not args.no_dashboard and console.is_terminal
+    _log_to(sup.run_dir / "supervisor.log", also_stderr=not live)
+    sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
                   f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
-    view = None if args.no_dashboard or not console.is_terminal else _LiveView(sup.ns.name, sup.stop)
+    view = _LiveView(sup.ns.name, sup.stop) if live else None
     if view:
         view.start()
     clean = sup.run()
@@ -60,6 +60,15 @@ def cmd_start(args: argparse.Namespace) -> int:
         view.join()
     console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown {'clean' if clean else 'NOT clean'}")
     return EXIT_OK if clean else EXIT_FAIL
+
+
+def _log_to(path: Path, also_stderr: bool) -> None:
+    """Supervisor log: always a file in the run directory, and stderr unless the live view is on."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handlers: list[logging.Handler] = [logging.FileHandler(path)]
+    if also_stderr:
+        handlers.append(logging.StreamHandler())
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", handlers=handlers)
 
 
 class _LiveView(threading.Thread):
