@@ -1,16 +1,22 @@
 #!/usr/bin/env bash
-# Idempotent set-up: creates .venv (once) and (re)installs vilrt with its test extra
-# whenever pyproject.toml or the compiled helper changed. Safe to run before every command.
+# Idempotent set-up: creates .venv (once) and (re)installs vilrt with its test extra whenever
+# pyproject.toml, setup.py or the compiled helper changed. Safe to run before every command.
 set -euo pipefail
 cd "$(dirname "$0")"
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
+    echo "setup: creating .venv with $("$PY" --version)" >&2
     "$PY" -m venv .venv
 fi
 stamp=.venv/.vilrt-installed
-want=$(cat pyproject.toml vilrt/shm/_seqlock.c | sha256sum | cut -d' ' -f1)
+want=$(cat pyproject.toml setup.py vilrt/shm/_seqlock.c | sha256sum | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-    .venv/bin/python -m pip install --quiet --upgrade pip
-    .venv/bin/python -m pip install --quiet -e '.[test]'
+    echo "setup: installing vilrt and its dependencies into .venv (log: .venv/install.log)" >&2
+    if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install -e '.[test]'; } \
+            > .venv/install.log 2>&1; then
+        tail -40 .venv/install.log >&2
+        echo "setup: installation failed; full log in .venv/install.log" >&2
+        exit 1
+    fi
     echo "$want" > "$stamp"
 fi
