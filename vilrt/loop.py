@@ -6,6 +6,10 @@ ends after the next deadline is an overrun: it is counted, the deadlines it made
 skipped (counted as `missed`) and the schedule re-anchors on the first grid point still ahead,
 so one late cycle never causes a burst of catch-up cycles.
 
+With `manual_gc` (config `gc = "disabled"`) the collector never interrupts a cycle: the runner
+collects once per statistics period right after a cycle, when the loop has slack; objects from
+set-up are frozen (`gc.freeze`) so those collections stay short.
+
 Statistics are kept in preallocated rings of the last `window` cycles; percentiles are computed
 once per statistics period (not per cycle) and published with every heartbeat to the process's
 `health.<name>` topic.
@@ -82,6 +86,7 @@ class LoopRunner:
         health: RingWriter | None = None,
         lost_counter: Callable[[], int] | None = None,
         stats_period_ns: int = 1_000_000_000,
+        manual_gc: bool = False,
     ):
         self.clock = clock
         self.period_ns = period_ns
@@ -89,6 +94,7 @@ class LoopRunner:
         self.health = health
         self.lost_counter = lost_counter
         self.stats = LoopStats()
+        self.manual_gc = manual_gc
         self._stats_every = max(1, stats_period_ns // period_ns)
         self._summary = self.stats.summary()
         self._rate_hz = 0.0
@@ -128,6 +134,8 @@ class LoopRunner:
                 deadline += skipped * period
             if stats.cycles % self._stats_every == 0:
                 self._refresh_summary(end)
+                if self.manual_gc:  # automatic gc is off: collect here, in slack time, once per window
+                    gc.collect()
             self._heartbeat()
         if self.state is not LoopState.FAILED:
             self.state = LoopState.STOPPED

@@ -14,6 +14,7 @@ import argparse
 import ctypes
 import importlib
 import logging
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -68,10 +69,14 @@ def load_factory(entry: str) -> Callable[[ProcessContext], Callable[[int], None]
 
 
 def _die_with_parent() -> None:
+    """SIGTERM when the supervisor dies; exit now if it already died before we got here."""
+    parent = os.getppid()
     try:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):
         pass
+    if parent == 1 or os.getppid() != parent:
+        sys.exit(2)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         log.exception("set-up failed")
         return 2
     settle_gc(process.realtime)
-    runner = LoopRunner(clock, process.period_ns, step, health, ctx.lost_records)
+    runner = LoopRunner(clock, process.period_ns, step, health, ctx.lost_records,
+                        manual_gc=process.realtime.gc == "disabled")
     state = runner.run()
     close = getattr(step, "close", None)
     if close is not None:
