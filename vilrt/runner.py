@@ -18,6 +18,7 @@ import os
 import signal
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 from vilrt.clock import Clock, LockstepClock, RealClock, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig, load_runtime
@@ -33,8 +34,9 @@ class ProcessContext:
     """What a loop body factory gets: its config, the clock, and topic access by name."""
 
     def __init__(self, runtime: RuntimeConfig, process: ProcessConfig, ns: Namespace, clock: Clock,
-                 topics: dict[str, TopicSpec]):
+                 topics: dict[str, TopicSpec], run_dir: Path):
         self.runtime = runtime
+        self.run_dir = run_dir
         self.process = process
         self.ns = ns
         self.clock = clock
@@ -85,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", required=True)
     parser.add_argument("--process", required=True)
     parser.add_argument("--clock", choices=("realtime", "lockstep"), required=True)
+    parser.add_argument("--run-dir", required=True, help="this run's directory (logs, recordings)")
     args = parser.parse_args(argv)
     _die_with_parent()
     stop = StopFlag()
@@ -104,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             clock = RealClock(stop)
         topics = topic_table((p.name, p.rate_hz) for p in processes)
-        ctx = ProcessContext(runtime, process, ns, clock, topics)
+        ctx = ProcessContext(runtime, process, ns, clock, topics, Path(args.run_dir))
         health = ctx.writer(f"health.{process.name}")
         step = load_factory(process.entry)(ctx)
     except Exception:

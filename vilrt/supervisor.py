@@ -140,7 +140,7 @@ class Supervisor:
             child.registered = False
         cmd = [sys.executable, "-m", "vilrt.runner", "--namespace", self.ns.name,
                "--config", self.runtime.source, "--process", child.name,
-               "--clock", self.runtime.clock.mode]
+               "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         with open(child.log_path, "ab") as out:
             child.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                                            start_new_session=True)

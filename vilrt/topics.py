@@ -86,7 +86,7 @@ STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_S
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:
-    return TopicSpec(f"health.{process}", HEALTH_DTYPE, 16, process, rate_hz, f"heartbeat and loop statistics of {process}")
+    return TopicSpec(f"health.{process}", HEALTH_DTYPE, 64, process, rate_hz, f"heartbeat and loop statistics of {process}")
 
 
 def supervision_topic(process: str) -> TopicSpec:

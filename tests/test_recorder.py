@@ -1,0 +1,66 @@
+"""The recorder: every topic into MCAP with JSON schemas, config embedded, readable after a crash."""
+
+import json
+import os
+import signal
+
+from mcap.reader import make_reader
+
+from instance_helpers import DEMO_CONFIG, attach, start, stop, vilrt, wait_for, wait_running, write_config
+from vilrt.recording import read_messages, read_metadata
+
+RECORDER = """
+[[process]]
+name = "recorder"
+entry = "vilrt.processes.recorder:recorder"
+rate_hz = 10.0
+"""
+
+
+def recordings(tmp_path):
+    return sorted((tmp_path / "runs").glob("*/recording*.mcap"))
+
+
+def test_lockstep_run_records_every_topic_with_schemas_and_config(tmp_path, ns):
+    config = write_config(tmp_path, DEMO_CONFIG + RECORDER, clock="lockstep")
+    result = vilrt("start", "--config", str(config), "--namespace", ns.name, "--no-dashboard",
+                   "--duration", "3", "--run-dir", str(tmp_path / "runs"))
+    assert result.returncode == 0, result.stderr
+    [path] = recordings(tmp_path)
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert {"estop", "demo.signal", "demo.tracked", "health.demo_tracker", "sup.recorder"} <= topics
+        schema = json.loads(next(s for s in summary.schemas.values() if s.name == "demo.tracked").data)
+        assert schema["properties"]["value"] == {"type": "number"}
+    by_topic = {}
+    for topic, log_time, rec in read_messages(path):
+        by_topic.setdefault(topic, []).append((log_time, rec))
+    tracked = by_topic["demo.tracked"]
+    assert len(tracked) == 301  # t = 0 .. 3 s at 100 Hz: every record, none lost
+    assert [t for t, _ in tracked] == [k * 10_000_000 for k in range(301)]
+    assert all(rec["t_ns"] == t for t, rec in tracked)
+    meta = read_metadata(path)
+    assert "demo_tracker" in meta["vilrt"]["config"] and meta["vilrt"]["clock"] == "lockstep"
+    assert meta["vilrt.summary"]["lost.demo.tracked"] == "0"
+
+
+def test_recording_survives_a_killed_recorder_up_to_the_last_second(tmp_path, ns):
+    proc = start(write_config(tmp_path, DEMO_CONFIG + RECORDER), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        wait_running(inst)
+        first = wait_for(lambda: recordings(tmp_path), what="recording file")[0]
+        # wait until at least one flush happened and holds demo.signal records
+        wait_for(lambda: sum(1 for t, _, _ in read_messages(first) if t == "demo.signal") >= 10, what="flushed data")
+        recorder = next(r for r in inst.processes() if r.name == "recorder")
+        os.kill(recorder.pid, signal.SIGKILL)
+        survived = [rec["index"] for t, _, rec in read_messages(first) if t == "demo.signal"]
+        assert len(survived) >= 10 and survived == list(range(survived[0], survived[0] + len(survived)))
+        # the restarted recorder starts a new file instead of overwriting the old one
+        wait_for(lambda: len(recordings(tmp_path)) == 2, what="second recording after restart")
+    finally:
+        rc, out = stop(proc)
+        inst.close()
+    assert rc == 0, out

@@ -1,0 +1,46 @@
+"""recorder: every topic of the table into one MCAP file per run (`<run_dir>/recording.mcap`).
+
+Each cycle drains every topic in order (`next_batch`), so nothing is lost unless a topic's ring
+is shorter than the recorder's period (counted, and written to the file's metadata at the end).
+The file is flushed and fsynced at least every `FLUSH_PERIOD_NS` of real time, so a crash or
+power cut loses at most that much.
+"""
+
+from __future__ import annotations
+
+import time
+
+from vilrt.recording import RecordingWriter, new_recording_path
+from vilrt.runner import ProcessContext
+
+FLUSH_PERIOD_NS = 1_000_000_000
+
+
+class Recorder:
+    def __init__(self, ctx: ProcessContext):
+        specs = list(ctx.topics.values())
+        self.readers = {spec.name: ctx.reader(spec.name) for spec in specs}
+        for reader in self.readers.values():  # record from the start of the run, not from now
+            reader.cursor = max(0, reader.write_count - reader.depth + 1)
+        self.path = new_recording_path(ctx.run_dir)
+        self.writer = RecordingWriter(self.path, specs, ctx.runtime.source, {
+            "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name})
+        self._next_flush = time.monotonic_ns() + FLUSH_PERIOD_NS
+        ctx.log.info("recording to %s", self.path)
+
+    def __call__(self, now_ns: int) -> None:
+        for name, reader in self.readers.items():
+            while len(batch := reader.next_batch(reader.depth)):
+                self.writer.write(name, batch)
+        if time.monotonic_ns() >= self._next_flush:
+            self.writer.flush()
+            self._next_flush = time.monotonic_ns() + FLUSH_PERIOD_NS
+
+    def close(self) -> None:
+        self(0)
+        self.writer.close({f"lost.{name}": str(r.lost) for name, r in self.readers.items()}
+                          | {"messages": str(self.writer.messages)})
+
+
+def recorder(ctx: ProcessContext) -> Recorder:
+    return Recorder(ctx)
