@@ -24,7 +24,7 @@ def test_default_config_loads_into_frozen_typed_objects():
     cfg = load_runtime()
     assert isinstance(cfg, RuntimeConfig)
     names = [p.name for p in cfg.process]
-    assert names == ["demo_signal", "demo_tracker", "demo_monitor"]
+    assert names == ["demo_signal", "demo_tracker", "demo_monitor", "recorder"]
     tracker = cfg.process[1]
     assert tracker.rate_hz == 100.0 and tracker.critical and tracker.realtime.gc == "disabled"
     assert tracker.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000
