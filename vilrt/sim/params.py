@@ -1,0 +1,116 @@
+"""Parameters of the simulation link and the simulation servers (defaults: paper values where it
+gives them, cited; vilrt choices otherwise, explained).  Mirrored 1:1 by ``etc/sim.toml``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class TrackParams:
+    """The test track as a closed single-lane loop: straight, U-turn, straight, U-turn.
+
+    Paper Fig. TestTrack: straights limited to 22.3 m/s, U-turns to 7.0 m/s.  The zone lengths are
+    fitted to the paper's own modified drive cycles (``EPA_*_modified`` figure data: the PV is held
+    at 7.0 m/s over ~105 m every ~1615 m of travel), which gives a 3230 m loop; REFERENCE.md's
+    "1550 m straights, 95-100 m U-turns, ~3.3 km" is the rounded physical description.
+    """
+
+    straight_length_m: float = 1510.0
+    uturn_length_m: float = 105.0
+    straight_speed_limit_mps: float = 22.3  # paper Fig. TestTrack, v0_bar
+    uturn_speed_limit_mps: float = 7.0  # paper Fig. TestTrack, v1_bar
+    origin_x_m: float = 0.0  # (x, y) of the start of the first straight in the RTK frame
+    origin_y_m: float = 0.0
+    heading_rad: float = 0.0  # direction of the first straight
+    waypoint_spacing_m: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class SimLinkParams:
+    """Client side (the simlink process, 10 Hz)."""
+
+    server_host: str = "127.0.0.1"
+    server_port: int = 47300
+    local_host: str = "127.0.0.1"
+    local_port: int = 0  # 0 = ephemeral
+    vehicle_id: int = 1
+    stale_after_s: float = 0.5  # five missed 10 Hz Sim2V -> surroundings stale
+    resubscribe_interval_s: float = 1.0  # while not receiving, re-send Subscription this often
+    v2v_delay_s: float = 0.1  # paper: V2V delay emulated as 100 ms
+    plan_stale_after_s: float = 0.5
+    clock_filter_window: int = 8
+    max_datagram_bytes: int = 1400
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCycleParams:
+    """Drive-cycle world (paper section "Modified EPA drive cycle experiments")."""
+
+    cycle: str = "us06"  # "us06" or "udds"
+    us06_scale: float = 0.6  # paper: US06 scaled down by 40 %
+    # paper text: UDDS scaled down by 20 %; its figure data (EPA_UDDS_modified) is 0.85 x UDDS,
+    # and the modified cycle must reproduce the figure, so the figure's factor is the default.
+    udds_scale: float = 0.85
+    uturn_decel_mps2: float = 2.0  # paper a_c = -2.0 m/s^2 (section "Speed limit control logic")
+    uturn_exit_accel_mps2: float = 1.5  # fitted to the figure data (the paper does not say)
+    first_uturn_ahead_m: float = 1302.5  # PV start to first U-turn entry, fitted to the figure data
+    start_gap_m: float = 2.0  # paper: PV starts d_min ahead of the ego (Table mpc, d_min = 2.0 m)
+    laps: int = 3  # paper: cycles looped until 3 laps were completed
+    dt_s: float = 0.1
+    plan_horizon_steps: int = 17  # paper Table mpc: N = 17 for MPC-C
+    plan_step_s: float = 1.0  # paper Table mpc: Delta t_h = 1.0 s
+    pv_vehicle_id: int = 1001
+    vehicle_length_m: float = 4.5
+
+
+@dataclass(frozen=True, slots=True)
+class W99Params:
+    """Wiedemann 99 parameters, paper Table wie."""
+
+    cc0_m: float = 3.00
+    cc1_s: float = 1.35
+    cc2_m: float = 8.00
+    cc3_m: float = -8.00
+    cc4_mps: float = -0.35
+    cc5_mps: float = 0.35
+    cc6: float = 11.4  # 1/(m s), given to SUMO in 1e-4 units (REFERENCE.md)
+    cc7_mps2: float = 0.25
+    cc8_mps2: float = 3.50
+    cc9_mps2: float = 1.50
+
+
+@dataclass(frozen=True, slots=True)
+class SumoWorldParams:
+    """SUMO ring world (paper section "Microsimulator experiment")."""
+
+    num_vehicles: int = 74  # paper: single-lane circuit of 74 vehicles
+    num_cavs: int = 0  # paper MPC-C: 5 simulated CAVs in front of the ego
+    dt_s: float = 0.1
+    seed: int = 42
+    vehicle_length_m: float = 4.5
+    max_decel_mps2: float = 5.5  # paper Table mpc u_min
+    emergency_decel_mps2: float = 9.0
+    w99: W99Params = field(default_factory=W99Params)
+    leader_search_m: float = 3300.0
+    ego_vehicle_id_base: int = 0  # SUMO ids of egos: "ego<vehicle_id>"
+    plan_horizon_steps: int = 17
+    plan_step_s: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class SimServerParams:
+    """Server side (``vilrt sim-server``)."""
+
+    host: str = "127.0.0.1"
+    port: int = 47300
+    allowed_peer_host: str = "127.0.0.1"  # datagrams from any other host are WRONG_PEER
+    rate_hz: float = 10.0  # paper: server broadcasts at 10 Hz
+    client_timeout_s: float = 3.0  # a client silent this long is unsubscribed
+    v2v_delay_s: float = 0.1  # paper: 100 ms emulated V2V delay
+    sim2v_max_vehicles: int = 8
+    max_datagram_bytes: int = 1400
+    world: str = "drive_cycle"  # "drive_cycle" or "sumo"
+    track: TrackParams = field(default_factory=TrackParams)
+    drive_cycle: DriveCycleParams = field(default_factory=DriveCycleParams)
+    sumo: SumoWorldParams = field(default_factory=SumoWorldParams)
