@@ -83,11 +83,11 @@ def _all_finite(message: Message) -> bool:
     """True when every float/double field (recursively, repeated included) is finite."""
     for field, value in message.ListFields():
         if field.type == field.TYPE_MESSAGE:
-            items = value if field.label == field.LABEL_REPEATED else (value,)
+            items = value if field.is_repeated else (value,)
             if not all(_all_finite(item) for item in items):
                 return False
         elif field.type in (field.TYPE_DOUBLE, field.TYPE_FLOAT):
-            items = value if field.label == field.LABEL_REPEATED else (value,)
+            items = value if field.is_repeated else (value,)
             if not all(math.isfinite(item) for item in items):
                 return False
     return True

@@ -41,6 +41,7 @@ class SimLinkParams:
     plan_stale_after_s: float = 0.5
     clock_filter_window: int = 8
     max_datagram_bytes: int = 1400
+    kernel_timestamps: bool = True  # wall-clock runs; False in lock-step on a simulated clock
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,7 +55,6 @@ class DriveCycleParams:
     udds_scale: float = 0.85
     uturn_decel_mps2: float = 2.0  # paper a_c = -2.0 m/s^2 (section "Speed limit control logic")
     uturn_exit_accel_mps2: float = 1.5  # fitted to the figure data (the paper does not say)
-    first_uturn_ahead_m: float = 1302.5  # PV start to first U-turn entry, fitted to the figure data
     start_gap_m: float = 2.0  # paper: PV starts d_min ahead of the ego (Table mpc, d_min = 2.0 m)
     laps: int = 3  # paper: cycles looped until 3 laps were completed
     dt_s: float = 0.1
@@ -110,7 +110,10 @@ class SimServerParams:
     v2v_delay_s: float = 0.1  # paper: 100 ms emulated V2V delay
     sim2v_max_vehicles: int = 8
     max_datagram_bytes: int = 1400
+    kernel_timestamps: bool = True  # wall-clock runs; False in lock-step on a simulated clock
     world: str = "drive_cycle"  # "drive_cycle" or "sumo"
+    waypoints_csv: str = ""  # recorded waypoint map (etc/track_waypoints.csv format); "" = from [track]
+    record_path: str = ""  # where to save the virtual-vehicle record (.npz) on exit; "" = not saved
     track: TrackParams = field(default_factory=TrackParams)
     drive_cycle: DriveCycleParams = field(default_factory=DriveCycleParams)
     sumo: SumoWorldParams = field(default_factory=SumoWorldParams)

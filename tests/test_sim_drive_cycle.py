@@ -1,0 +1,72 @@
+"""Drive-cycle world reproduces the paper's modified US06 and UDDS cycles; 3 laps complete."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_helpers import shared_dir
+from vilrt.sim.drive_cycle import (PAPER_FIGURE_TIME_OFFSET_S, PAPER_PV_START_BEFORE_UTURN_M, DriveCycleWorld,
+                                   cycle_scale, load_cycle, modified_cycle)
+from vilrt.sim.params import DriveCycleParams, TrackParams
+from vilrt.sim.track import Track
+
+TRACK = Track.from_params(TrackParams())
+PAPER_START_S = TRACK.uturns[0][0] - PAPER_PV_START_BEFORE_UTURN_M
+
+
+def _paper_curve(name: str) -> np.ndarray:
+    path = shared_dir() / "data" / "paper" / f"EPA_{name}_modified__Modified_EPA_{name}.csv"
+    return np.loadtxt(path, delimiter=",", skiprows=1)
+
+
+@pytest.mark.parametrize("cycle,name", [("us06", "US06"), ("udds", "UDDS")])
+def test_modified_cycle_matches_the_paper_figure(cycle, name):
+    p = DriveCycleParams(cycle=cycle)
+    t, s, v, a = modified_cycle(p, TRACK, PAPER_START_S)
+    paper = _paper_curve(name)
+    t_fig = t + PAPER_FIGURE_TIME_OFFSET_S
+    sel = (t_fig >= paper[0, 0]) & (t_fig <= paper[-1, 0])
+    err = v[sel] - np.interp(t_fig[sel], paper[:, 0], paper[:, 1])
+    rmse = float(np.sqrt(np.mean(err**2)))
+    # baseline: the merely scaled cycle (no U-turn modification) against the same figure
+    cyc_t, cyc_v = load_cycle(cycle)
+    scaled = cycle_scale(p) * np.interp(t[sel], cyc_t, cyc_v)
+    baseline = float(np.sqrt(np.mean((scaled - np.interp(t_fig[sel], paper[:, 0], paper[:, 1])) ** 2)))
+    assert rmse < 0.4, rmse
+    assert rmse < 0.25 * baseline, (rmse, baseline)
+    assert np.percentile(np.abs(err), 95) < 0.8
+
+
+@pytest.mark.parametrize("cycle", ["us06", "udds"])
+def test_uturn_limits_are_respected_and_three_laps_complete(cycle):
+    p = DriveCycleParams(cycle=cycle)
+    t, s, v, a = modified_cycle(p, TRACK, PAPER_START_S)
+    in_uturn = np.array([TRACK.speed_limit(x) < 10 for x in s])
+    assert np.all(v[in_uturn] <= 7.0 + 1e-9)
+    assert a.min() >= -2.0 - 0.05  # the cycle's own decelerations are milder than a_c after scaling
+    assert s[-1] - s[0] >= 3 * TRACK.lap_length_m
+    world = DriveCycleWorld(p, TRACK)
+    world.add_ego(1, PAPER_START_S - 6.5, 0.0)
+    steps = 0
+    while not world.finished and steps < 30000:
+        world.step()
+        steps += 1
+    assert world.finished and world.laps_completed == 3
+    assert abs(world.pv_distance_m - 3 * TRACK.lap_length_m) < 3.0  # finished within one step's travel
+
+
+def test_pv_starts_d_min_ahead_and_its_plan_is_its_future():
+    p = DriveCycleParams(cycle="us06")
+    world = DriveCycleWorld(p, TRACK)
+    world.add_ego(1, 200.0, 0.0)
+    has_leader, (pv,) = world.neighbours(1, 8)
+    assert has_leader and pv.gap_m == pytest.approx(p.start_gap_m)
+    for _ in range(400):  # 40 s into the cycle
+        world.step()
+    plan = world.leader_plan(1)
+    s_now = world.pv_state()[0]
+    assert plan.displacement_m.shape == (17,)
+    for i in (1, 5, 17):
+        assert plan.displacement_m[i - 1] == pytest.approx(world.pv_state(world.time_s + i)[0] - s_now, abs=1e-6)
+    assert plan.terminal_velocity_mps == pytest.approx(world.pv_state(world.time_s + 17)[1], abs=1e-6)

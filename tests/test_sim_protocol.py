@@ -1,0 +1,108 @@
+"""Protocol layer: generated code is current, framing round trips, every drop kind is counted."""
+
+from __future__ import annotations
+
+import math
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vilrt.sim import vil_pb2
+from vilrt.sim.framing import (MAX_DATAGRAM_BYTES, PROTOCOL_VERSION, DropKind, FrameDecoder, HeaderStamper,
+                               MessageType, encode)
+
+SIM_DIR = Path(__file__).resolve().parents[1] / "vilrt" / "sim"
+
+
+def test_generated_code_is_current(tmp_path):
+    """vil_pb2.py is committed; regenerating it from vil.proto must give the same file."""
+    subprocess.run([sys.executable, "-m", "grpc_tools.protoc", f"-I{SIM_DIR}", f"--python_out={tmp_path}",
+                    str(SIM_DIR / "vil.proto")], check=True)
+    assert (tmp_path / "vil_pb2.py").read_text() == (SIM_DIR / "vil_pb2.py").read_text()
+
+
+def _messages():
+    sub = vil_pb2.Subscription(subscribe=True, ok=True)
+    sub.identification.vehicle_id = 7
+    sub.probe.x_m = 1.5
+    v2sim = vil_pb2.V2Sim(vehicle_id=7, ok=True, round_trip_delay_s=0.004)
+    v2sim.probe.velocity_mps = 12.5
+    v2sim.probe.heading_rad = -0.3
+    sim2v = vil_pb2.Sim2V(recipient_vehicle_id=7, has_leader=True, echo_client_send_ns=11, echo_server_receive_ns=22)
+    sim2v.vehicles.add(vehicle_id=3, dx_m=25.0, velocity_mps=10.0, acceleration_mps2=-0.4)
+    v2v = vil_pb2.V2V(vehicle_id=3, recipient_vehicle_id=7, step_s=1.0, terminal_velocity_mps=9.0)
+    v2v.longitudinal_m.extend([1.0, 2.5, 4.0])
+    return [sub, v2sim, sim2v, v2v]
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_every_message_type_round_trips_with_its_preamble(index):
+    msg = _messages()[index]
+    stamper = HeaderStamper(session_id=99)
+    data = encode(stamper.stamp(msg, send_time_ns=123456789))
+    assert data[0] == [0x16, 0x43, 0xEC, 0x6B][index]
+    assert struct.unpack(">H", data[1:3])[0] == len(data) - 3
+    decoder = FrameDecoder()
+    out = decoder.decode(data)
+    assert out == msg and decoder.accept_sequence(out)
+    assert out.header.protocol_version == PROTOCOL_VERSION
+    assert out.header.session_id == 99 and out.header.sequence == 1 and out.header.send_time_ns == 123456789
+    assert decoder.total_dropped == 0
+
+
+def _framed(mtype: int, payload: bytes) -> bytes:
+    return bytes([mtype]) + struct.pack(">H", len(payload)) + payload
+
+
+def test_each_malformation_is_counted_by_its_kind():
+    stamper = HeaderStamper(session_id=5)
+    good = encode(stamper.stamp(vil_pb2.V2Sim(vehicle_id=1), 1))
+    nan_msg = vil_pb2.V2Sim(vehicle_id=1)
+    nan_msg.probe.x_m = math.nan
+    old = vil_pb2.V2Sim(vehicle_id=1)
+    stamper.stamp(old, 2)
+    old.header.protocol_version = PROTOCOL_VERSION + 1
+    no_header = vil_pb2.V2Sim(vehicle_id=1)
+    cases = {
+        DropKind.WRONG_PREAMBLE: b"\x00" + good[1:],
+        DropKind.TRUNCATED: good[:-2],
+        DropKind.OVERSIZED: good + b"\x00",
+        DropKind.UNDECODABLE: _framed(MessageType.V2SIM, b"\xff\xff\xff\xff"),
+        DropKind.WRONG_VERSION: _framed(MessageType.V2SIM, old.SerializeToString()),
+        DropKind.INVALID_VALUE: encode(stamper.stamp(nan_msg, 3)),
+    }
+    decoder = FrameDecoder()
+    for kind, data in cases.items():
+        before = list(decoder.drops)
+        assert decoder.decode(data) is None, kind
+        assert [b - a for a, b in zip(before, decoder.drops)] == [int(k == kind) for k in DropKind], kind
+    assert decoder.decode(_framed(MessageType.V2SIM, no_header.SerializeToString())) is None
+    assert decoder.drops[DropKind.UNDECODABLE] == 2
+    assert decoder.decode(b"") is None and decoder.decode(b"\x43\x00") is None
+    assert decoder.drops[DropKind.TRUNCATED] == 3
+    assert decoder.decode(b"\x43" * (MAX_DATAGRAM_BYTES + 1)) is None
+    assert decoder.drops[DropKind.OVERSIZED] == 2
+
+
+def test_duplicates_and_reordering_are_dropped_and_a_new_session_restarts_the_sequence():
+    decoder = FrameDecoder()
+    first, second = HeaderStamper(1), HeaderStamper(2)
+    m1 = encode(first.stamp(vil_pb2.V2Sim(vehicle_id=1), 10))
+    m2 = encode(first.stamp(vil_pb2.V2Sim(vehicle_id=1), 20))
+    accepted = [decoder.accept_sequence(decoder.decode(d)) for d in (m2, m1, m2)]
+    assert accepted == [True, False, False]
+    assert decoder.drops[DropKind.OUT_OF_ORDER] == 2
+    # other message types of the same sender keep their own sequence
+    assert decoder.accept_sequence(decoder.decode(encode(first.stamp(vil_pb2.V2V(vehicle_id=1), 30))))
+    # a restarted sender (new session) starts again at sequence 1
+    assert decoder.accept_sequence(decoder.decode(encode(second.stamp(vil_pb2.V2Sim(vehicle_id=1), 40))))
+
+
+def test_encode_refuses_a_message_larger_than_a_datagram():
+    v2v = vil_pb2.V2V()
+    v2v.longitudinal_m.extend([1.0] * 400)
+    with pytest.raises(ValueError):
+        encode(HeaderStamper(1).stamp(v2v, 1))
