@@ -1,7 +1,7 @@
 """Write etc/sim_server.toml and etc/simlink.toml from the dataclass defaults in vilrt/sim/params.py
 (keeps the TOML files 1:1 with the dataclasses; tests/test_sim_config.py checks they agree).
 
-    python tools/write_sim_toml.py
+    PYTHONPATH=. python tools/write_sim_toml.py
 """
 
 from __future__ import annotations
