@@ -66,7 +66,8 @@ def test_pv_starts_d_min_ahead_and_its_plan_is_its_future():
         world.step()
     plan = world.leader_plan(1)
     s_now = world.pv_state()[0]
-    assert plan.displacement_m.shape == (17,)
+    assert plan.displacement_m.shape == (18,) and plan.displacement_m[0] == 0.0
     for i in (1, 5, 17):
-        assert plan.displacement_m[i - 1] == pytest.approx(world.pv_state(world.time_s + i)[0] - s_now, abs=1e-6)
+        assert plan.displacement_m[i] == pytest.approx(world.pv_state(world.time_s + i)[0] - s_now, abs=1e-6)
+        assert plan.velocity_mps[i] == pytest.approx(world.pv_state(world.time_s + i)[1], abs=1e-6)
     assert plan.terminal_velocity_mps == pytest.approx(world.pv_state(world.time_s + 17)[1], abs=1e-6)

@@ -56,8 +56,9 @@ def test_subscribe_v2sim_sim2v_v2v_round_trip():
         assert abs(st.gap_m - 2.0) < 1e-6 and st.pv_speed_mps == 0.0
         assert server.clients[1].s_unwrapped_m == EGO_START_S
         # the PV plan (V2V) arrives: N = 17 future displacements, 1 s apart
-        assert st.plan_valid and st.plan_step_s == 1.0 and st.plan_displacement_m.shape == (17,)
-        assert np.all(np.diff(st.plan_displacement_m) >= 0)
+        assert st.plan_valid and st.plan_step_s == 1.0 and st.plan_displacement_m.shape == (18,)
+        assert st.plan_displacement_m[0] == 0.0 and np.all(np.diff(st.plan_displacement_m) >= 0)
+        assert st.plan_velocity_mps.shape == (18,)
         # sequences advance: three Sim2V accepted, nothing dropped anywhere
         assert client.received_sim2v == 3 and client.decoder.total_dropped == 0
         assert server.decoder.total_dropped == 0
@@ -70,7 +71,9 @@ def test_v2v_plans_are_held_for_the_emulated_delay():
     try:
         run_steps(track, server, [client], 0, 2)
         accepted = server.decoder.accepted
-        assert client.send_plan(T0 + 2 * DT, [1.0, 2.0, 3.0], 1.0, 1.0)
+        assert not client.send_plan(T0 + 2 * DT, [0.0, 1.0, float("nan")], [1.0, 1.0, 1.0], 1.0)
+        assert not client.send_plan(T0 + 2 * DT, [0.0, 1.0], [1.0, 1.0, 1.0], 1.0)
+        assert client.send_plan(T0 + 2 * DT, [0.0, 1.0, 2.0, 3.0], [1.0, 1.0, 1.0, 1.0], 1.0)
         assert client.flush_plans(T0 + 2 * DT + DT // 2) == 0  # 50 ms: still held
         assert client.flush_plans(T0 + 3 * DT) == 1  # 100 ms: sent
         settle(server)

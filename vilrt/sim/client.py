@@ -68,8 +68,8 @@ class Surroundings:
     plan_age_s: float = math.inf
     plan_t0_ns: int = 0  # plan time origin on the local clock
     plan_step_s: float = 0.0
-    plan_displacement_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s_i - s_0
-    plan_terminal_velocity_mps: float = math.nan
+    plan_displacement_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s_i - s_0, i = 0..N
+    plan_velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # v_i, i = 0..N
     sim_time_s: float = math.nan
     clock_synced: bool = False
     clock_offset_s: float = 0.0  # server clock minus client clock
@@ -167,8 +167,11 @@ class SimLinkClient:
         st = self.state
         st.plan_t0_ns = self.clock.server_to_local_ns(msg.timestamp_ns)
         st.plan_step_s = msg.step_s
+        if len(msg.longitudinal_m) < 2 or len(msg.velocity_mps) != len(msg.longitudinal_m):
+            self.decoder.count(DropKind.INVALID_VALUE)
+            return False
         st.plan_displacement_m = np.asarray(msg.longitudinal_m, dtype=float)
-        st.plan_terminal_velocity_mps = msg.terminal_velocity_mps
+        st.plan_velocity_mps = np.asarray(msg.velocity_mps, dtype=float)
         self._plan_vehicle_id = msg.vehicle_id
         self._last_plan_ns = rx_ns
         self.received_v2v += 1
@@ -218,16 +221,20 @@ class SimLinkClient:
         self._probe(msg.probe, now_ns, ego)
         return self.udp.send(encode(self.stamper.stamp(msg, now_ns)), self.server_addr)
 
-    def send_plan(self, now_ns: int, displacement_m, terminal_velocity_mps: float, step_s: float,
+    def send_plan(self, now_ns: int, displacement_m, velocity_mps, step_s: float,
                   plan_t0_ns: int | None = None) -> bool:
-        """Queue the ego's MPC plan (s_i - s_0, i = 1..N) for V2V after the emulated delay."""
+        """Queue the ego's MPC plan (s_i - s_0 and v_i, i = 0..N) for V2V after the emulated delay.
+
+        Returns False (nothing queued) for empty, mismatched or non-finite arrays."""
         disp = np.asarray(displacement_m, dtype=float)
-        if disp.size == 0 or not np.all(np.isfinite(disp)) or not math.isfinite(terminal_velocity_mps):
+        vel = np.asarray(velocity_mps, dtype=float)
+        if disp.size < 2 or vel.shape != disp.shape or not (np.all(np.isfinite(disp)) and np.all(np.isfinite(vel))):
             return False
         msg = vil_pb2.V2V(vehicle_id=self.vehicle_id, simulated=False, ok=True, step_s=step_s,
                           timestamp_ns=self.clock.local_to_server_ns(plan_t0_ns or now_ns),
-                          terminal_velocity_mps=terminal_velocity_mps, recipient_vehicle_id=0)
+                          terminal_velocity_mps=float(vel[-1]), recipient_vehicle_id=0)
         msg.longitudinal_m.extend(disp.tolist())
+        msg.velocity_mps.extend(vel.tolist())
         msg.lateral_m.extend([0.0] * disp.size)
         release_ns = now_ns + int(self.params.v2v_delay_s * NS)
         self._pending_plans.append((release_ns, msg))

@@ -177,17 +177,17 @@ class DriveCycleWorld:
         return True, found[:max_count]
 
     def leader_plan(self, ego_id: int) -> Plan | None:
-        """The PV's future positions over the MPC-C horizon (paper: S_r communicated a priori)."""
+        """The PV's future positions over the MPC-C horizon (paper: S_r communicated a priori),
+        samples i = 0..N, N = plan_horizon_steps."""
         if self._traj is None:
             return None
         p = self.params
         s0 = self.pv_state()[0]
-        times = self.time_s + p.plan_step_s * np.arange(1, p.plan_horizon_steps + 1)
+        tau = self.time_s - self._t_start_s + p.plan_step_s * np.arange(p.plan_horizon_steps + 1)
         t, s, v, _ = self._traj
-        tau = times - self._t_start_s
         disp = np.interp(tau, t, s) - s0
-        v_n = float(np.interp(tau[-1], t, v, right=0.0))
-        return Plan(p.pv_vehicle_id, self.time_s, p.plan_step_s, disp, v_n)
+        disp[0] = 0.0
+        return Plan(p.pv_vehicle_id, self.time_s, p.plan_step_s, disp, np.interp(tau, t, v, right=0.0))
 
     def snapshot(self):
         if self._traj is None:

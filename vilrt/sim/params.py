@@ -92,10 +92,8 @@ class SumoWorldParams:
     max_decel_mps2: float = 5.5  # paper Table mpc u_min
     emergency_decel_mps2: float = 9.0
     w99: W99Params = field(default_factory=W99Params)
-    leader_search_m: float = 3300.0
-    ego_vehicle_id_base: int = 0  # SUMO ids of egos: "ego<vehicle_id>"
-    plan_horizon_steps: int = 17
-    plan_step_s: float = 1.0
+    leader_search_m: float = 3300.0  # getLeader look-ahead: a whole lap
+    v2v_delay_s: float = 0.1  # paper: 100 ms emulated V2V delay between simulated CAVs
 
 
 @dataclass(frozen=True, slots=True)

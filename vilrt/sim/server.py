@@ -73,6 +73,7 @@ class SimServer:
         self.recorder = TrafficRecorder()
         self.steps = 0
         self.timed_out_clients = 0
+        self.malformed_plans = 0  # V2V plans with inconsistent array lengths (accepted, not used)
         self.overruns = 0  # real-time periods missed entirely (run())
 
     @property
@@ -158,10 +159,13 @@ class SimServer:
         if session is None or not self.decoder.accept_sequence(msg):
             return False
         session.last_rx_ns = rx_ns
+        if len(msg.longitudinal_m) < 2 or len(msg.velocity_mps) != len(msg.longitudinal_m):
+            self.malformed_plans += 1
+            return True
         age_s = (rx_ns - msg.timestamp_ns) / NS
         self.world.set_ego_plan(msg.vehicle_id, Plan(msg.vehicle_id, self.world.time_s - age_s, msg.step_s,
                                                      np.asarray(msg.longitudinal_m, dtype=float),
-                                                     msg.terminal_velocity_mps))
+                                                     np.asarray(msg.velocity_mps, dtype=float)))
         return True
 
     def _unsubscribe(self, vid: int) -> None:
@@ -208,6 +212,7 @@ class SimServer:
                           terminal_velocity_mps=plan.terminal_velocity_mps, ok=True,
                           recipient_vehicle_id=c.vehicle_id)
         msg.longitudinal_m.extend(plan.displacement_m)
+        msg.velocity_mps.extend(plan.velocity_mps)
         msg.lateral_m.extend([0.0] * len(plan.displacement_m))
         c.pending_plans.append((now_ns + int(self.params.v2v_delay_s * NS), msg))
 

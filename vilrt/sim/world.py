@@ -40,13 +40,18 @@ class Neighbour:
 
 @dataclass(slots=True)
 class Plan:
-    """A V2V plan: along-track displacements ``s_i - s_0`` at ``t0_s + i step_s``, i = 1..N."""
+    """A V2V plan: along-track displacements ``s_i - s_0`` and speeds ``v_i`` at ``t0_s + i step_s``,
+    i = 0..N (so ``displacement_m[0] == 0``)."""
 
     vehicle_id: int
-    t0_s: float  # world time of the plan origin
+    t0_s: float  # world time of the plan origin (sample 0)
     step_s: float
     displacement_m: np.ndarray
-    terminal_velocity_mps: float
+    velocity_mps: np.ndarray
+
+    @property
+    def terminal_velocity_mps(self) -> float:
+        return float(self.velocity_mps[-1])
 
 
 class World(Protocol):
