@@ -1,0 +1,117 @@
+"""Parameters of the high-level car-following controllers (frozen dataclasses).
+
+Defaults are the paper's values; each field cites its table. ``etc/controllers.toml`` holds the
+same defaults with tables/keys mapping 1:1 onto :class:`ControllersConfig` (nested dataclass =
+sub-table); the lead's ``vilrt.config`` loader builds these objects from it.
+Fields marked "(vilrt)" are not in the paper: they are choices of this implementation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class MpcParams:
+    """MPC weights, limits and model (paper Table mpc, eq. mini). Defaults: the MPC-U column."""
+
+    horizon_steps: int = 16                        # N [steps of dt_h]
+    q_a: float = 2050.0                            # acceleration penalty (u and a)
+    q_g: float = 1.0                               # gap penalty
+    headway_s: float = 1.3                         # T, reference headway
+    ref_gap_m: float = 2.0                         # d_r, reference gap
+    min_gap_m: float = 2.0                         # d_min (underline d), minimum gap
+    rho: tuple[float, ...] = (1e6, 5e5, 5e5, 1e6)  # slack penalties rho_1..rho_4
+    accel_slope: tuple[float, ...] = (0.285, -0.121)   # m_1, m_2 [1/s]
+    accel_intercept: tuple[float, ...] = (2.00, 4.83)  # b_1, b_2 [m/s^2]
+    u_min_mps2: float = -5.5                       # underline u, hard braking limit
+    tau_a_s: float = 0.275                         # acceleration lag tau_a (eq. linmodel)
+    dt_h_s: float = 1.0                            # discretisation step Delta t_h
+    free_road_gap_m: float = 150.0                 # (vilrt) virtual PV distance with no PV
+    fallback_plan_max_age_s: float = 3.0           # (vilrt) max age of a plan reused as fallback
+    backend: str = "dense"                         # (vilrt) PIQP "dense" or "sparse" (measured)
+    max_iter: int = 100                            # (vilrt) PIQP iteration limit
+
+
+def _mpc_c_defaults() -> MpcParams:
+    """Paper Table mpc, MPC-C column."""
+    return MpcParams(horizon_steps=17, q_a=4000.0, headway_s=0.0, ref_gap_m=6.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ChanceParams:
+    """MPC-U chance constraint (paper eqs. for Lambda(i), s_alpha and eq. alpha)."""
+
+    sigma_a_mps2: float = 1.0   # (vilrt choice) PV acceleration std; gives the paper's 9.4 m peak
+    alpha_max: float = 0.99999  # overline alpha, at t = 0
+    alpha_min: float = 0.5      # underline alpha, reached at t_f
+    t_f_s: float = 10.0         # t_f
+
+
+@dataclass(frozen=True, slots=True)
+class V2vParams:
+    """MPC-C use of the PV's communicated plan (paper sec. Connected case)."""
+
+    max_plan_age_s: float = 0.5  # (vilrt) older plans -> MPC-U for that step (V2V delay 0.1 s)
+
+
+@dataclass(frozen=True, slots=True)
+class SpeedLimitParams:
+    """Speed limit control logic (paper sec. Speed limit control logic, eqs. vdv, deltas)."""
+
+    a_c_mps2: float = -2.0      # comfortable approach deceleration a_c
+    lead_time_s: float = 0.375  # (vilrt) anticipation: tau_a + one 0.1 s control period
+
+
+@dataclass(frozen=True, slots=True)
+class IdmParams:
+    """Intelligent driver model (paper eq. idm, Table idm). v_0 = the road speed limit."""
+
+    a0_mps2: float = 1.52   # maximum acceleration
+    b0_mps2: float = 3.24   # comfortable deceleration
+    headway_s: float = 1.02  # T
+    s0_m: float = 10.0      # standstill distance
+    delta: float = 4.0      # acceleration exponent
+
+
+@dataclass(frozen=True, slots=True)
+class TargetGeneratorParams:
+    """IDM-based dynamic target generator for speed-profile tests (paper sec. speed tracking)."""
+
+    a0_mps2: float = 2.0    # +-a_0
+    delta: float = 4.0      # exponent (as the IDM)
+
+
+@dataclass(frozen=True, slots=True)
+class W99Params:
+    """Wiedemann 99 (paper Table wie). cc6 in the table's number; applied as cc6 * 1e-4."""
+
+    cc0_m: float = 3.00        # standstill gap
+    cc1_s: float = 1.35        # desired headway (mean)
+    cc2_m: float = 8.00        # following oscillation amplitude
+    cc3: float = -8.00         # distance threshold (entering following) [s]
+    cc4_mps: float = -0.35     # negative speed-difference threshold
+    cc5_mps: float = 0.35      # positive speed-difference threshold
+    cc6: float = 11.4          # speed perception threshold [1e-4 1/(m s)]
+    cc7_mps2: float = 0.25     # acceleration oscillation amplitude
+    cc8_mps2: float = 3.50     # maximum acceleration at 0 km/h
+    cc9_mps2: float = 1.50     # maximum acceleration at 80 km/h
+    driver_x: float = 0.35     # per-driver random variable X (table: 0.35 in the experiments)
+
+
+@dataclass(frozen=True, slots=True)
+class ControllersConfig:
+    """Everything the planner needs to build the configured controller (see controllers.py)."""
+
+    kind: str = "mpc_u"            # (vilrt) "mpc_u" | "mpc_c" | "idm" | "w99"
+    control_dt_s: float = 0.1      # planner period (paper: 10 Hz); v_d = v + a_d * control_dt_s
+    fallback_decel_mps2: float = -3.0  # (vilrt) bounded braking when inputs/plans are unusable
+    u_min_mps2: float = -5.5       # hardware braking limit for IDM/W99 (Table mpc, underline u)
+    mpc_u: MpcParams = field(default_factory=MpcParams)
+    mpc_c: MpcParams = field(default_factory=_mpc_c_defaults)
+    chance: ChanceParams = field(default_factory=ChanceParams)
+    v2v: V2vParams = field(default_factory=V2vParams)
+    speed_limit: SpeedLimitParams = field(default_factory=SpeedLimitParams)
+    idm: IdmParams = field(default_factory=IdmParams)
+    w99: W99Params = field(default_factory=W99Params)
+    target_generator: TargetGeneratorParams = field(default_factory=TargetGeneratorParams)

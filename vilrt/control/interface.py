@@ -1,0 +1,178 @@
+"""The one interface shared by all high-level car-following controllers.
+
+Every controller (MPC-U, MPC-C, IDM, Wiedemann 99) is called the same way, at the planner rate
+(10 Hz on the car, once per simulation step for the simulation server's CAVs):
+
+    cmd = controller.step(ego, pv, limits)
+
+* ``ego``    -- :class:`EgoState`, the ego's own speed/acceleration and the time of the sample.
+* ``pv``     -- :class:`PvInfo` or ``None`` when there is no preceding vehicle (free road).
+* ``limits`` -- :class:`SpeedLimitAhead`, the current road speed limit and the next change ahead.
+
+It returns a :class:`Command`: the desired acceleration ``a_d_mps2`` (u(0) of the paper), the
+desired speed ``v_d_mps`` for the low-level controller, the planned trajectory X* over the
+horizon (fixed-size arrays of ``PLAN_LEN`` samples spaced ``plan_dt_s``, sample 0 = now; the MPC
+sends it to followers over V2V), status ``flags``, solver status, iterations and solve time.
+
+``step`` never raises on bad data: NaN or negative values, a missing PV or a stale V2V plan set a
+:class:`Flag` and produce a safe command. Exceptions are only raised for programming errors
+(wrong types) and at construction time.
+
+Coordinates: positions in a plan are metres along the road in the ego's frame at the time of the
+sample -- the ego's front bumper is at 0, the PV's rear bumper at ``pv.gap_m``. Times are seconds
+on the caller's clock (monotonic or simulated; only differences are used).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+#: Samples in every planned trajectory: N + 1 for the longest horizon of the paper (MPC-C, N = 17).
+PLAN_LEN = 18
+#: Spacing of the planned trajectory samples [s] (paper Table mpc, Delta t_h).
+PLAN_DT_S = 1.0
+
+
+class Flag(enum.IntFlag):
+    """Status bits of a :class:`Command` (0 = nominal)."""
+
+    NONE = 0
+    NO_PV = enum.auto()            # no preceding vehicle: free-road driving (normal, informative)
+    BAD_EGO = enum.auto()          # ego state NaN/inf or negative speed (sanitised or fallback)
+    BAD_PV = enum.auto()           # PV data NaN/inf/negative: fallback command
+    PLAN_STALE = enum.auto()       # MPC-C: V2V plan missing/too old/bad -> MPC-U used this step
+    SOLVER_FAILED = enum.auto()    # QP not solved to tolerance (any PIQP status but SOLVED)
+    FALLBACK_SHIFTED = enum.auto() # command taken from the previous plan, shifted in time
+    FALLBACK_BRAKE = enum.auto()   # bounded braking (no usable plan)
+    COLLISION_SLACK = enum.auto()  # epsilon_1 > 0: the collision constraint had to be relaxed
+    SPEED_SLACK = enum.auto()      # epsilon_2/epsilon_3 > 0: speed bounds relaxed
+    ACCEL_SLACK = enum.auto()      # epsilon_4 > 0: acceleration-state bound relaxed
+    SPEED_LIMIT_BRAKE = enum.auto()  # IDM/W99: the speed-limit switch u+ = min(u, .) is active
+
+
+#: Flags that mean "the command is a fallback, not the controller's nominal output".
+FALLBACK_FLAGS = Flag.FALLBACK_SHIFTED | Flag.FALLBACK_BRAKE
+
+
+@dataclass(slots=True)
+class EgoState:
+    """Ego vehicle state at time ``t_s``: speed [m/s] and actual acceleration [m/s^2]."""
+
+    t_s: float
+    v_mps: float
+    a_mps2: float = 0.0
+
+
+@dataclass(slots=True)
+class PvPlan:
+    """A connected PV's planned trajectory X_r* as received over V2V (paper sec. MPC-C).
+
+    ``t_s`` is the time of sample 0 on the receiver's clock; samples are ``dt_s`` apart.
+    ``s_m`` are positions in any frame fixed along the road (only differences are used: the plan
+    is anchored to the measured gap), ``v_mps`` the planned speeds.
+    """
+
+    t_s: float
+    dt_s: float
+    s_m: np.ndarray
+    v_mps: np.ndarray
+
+
+@dataclass(slots=True)
+class PvInfo:
+    """Preceding vehicle as measured (radar or simulation): bumper-to-bumper gap, speed, accel."""
+
+    gap_m: float
+    v_mps: float
+    a_mps2: float = 0.0
+    plan: PvPlan | None = None
+
+
+@dataclass(slots=True)
+class SpeedLimitAhead:
+    """Road speed limit now and the next change ahead (paper sec. Speed limit control logic).
+
+    ``v_next_mps`` applies from ``distance_m`` ahead of the ego's front bumper; use
+    ``distance_m = inf`` (the default) when no change is known.
+    """
+
+    v_now_mps: float
+    v_next_mps: float = math.nan
+    distance_m: float = math.inf
+
+
+def _zeros() -> np.ndarray:
+    return np.zeros(PLAN_LEN)
+
+
+@dataclass(slots=True)
+class Command:
+    """Output of one controller step (see module docstring)."""
+
+    a_d_mps2: float
+    v_d_mps: float
+    plan_s_m: np.ndarray = field(default_factory=_zeros)
+    plan_v_mps: np.ndarray = field(default_factory=_zeros)
+    plan_a_mps2: np.ndarray = field(default_factory=_zeros)
+    plan_dt_s: float = PLAN_DT_S
+    flags: Flag = Flag.NONE
+    solver_status: str = ""     # PIQP status name for the MPC, "" for rule-based controllers
+    iterations: int = 0
+    solve_time_s: float = 0.0   # problem update + solve wall time (0 for rule-based controllers)
+    mode: str = ""              # controller regime: "mpc_u"/"mpc_c", IDM "idm", W99 "A"/"B"/"f"/"w"
+
+
+class Controller(Protocol):
+    """What the planner calls. Implementations keep their own small state (previous plan etc.)."""
+
+    def step(self, ego: EgoState, pv: PvInfo | None, limits: SpeedLimitAhead) -> Command: ...
+
+    def reset(self) -> None: ...
+
+
+def finite(*values: float) -> bool:
+    """True when every value is a finite float (cheap scalar check, no numpy)."""
+    return all(math.isfinite(x) for x in values)
+
+
+def sanitize_ego(ego: EgoState) -> tuple[float, float, Flag]:
+    """(v, a, flags) usable by a controller: negative speed -> 0, non-finite accel -> 0.
+
+    A non-finite speed cannot be repaired; callers check ``finite(ego.v_mps)`` first.
+    """
+    flags = Flag.NONE
+    v, a = ego.v_mps, ego.a_mps2
+    if v < 0.0:
+        v, flags = 0.0, Flag.BAD_EGO
+    if not math.isfinite(a):
+        a, flags = 0.0, Flag.BAD_EGO
+    return v, a, flags
+
+
+def rollout_plan(v_mps: float, a_d_mps2: float, v_cap_mps: float, out: Command) -> Command:
+    """Fill ``out``'s plan with a constant-acceleration rollout, speed clipped to [0, v_cap].
+
+    Used by the rule-based controllers (IDM, W99) and the bounded-braking fallback so that every
+    command carries a plausible X* for followers. Positions integrate the clipped speed with the
+    trapezoid rule (exact except in the one interval where the clip starts).
+    """
+    dt = out.plan_dt_s
+    v = out.plan_v_mps
+    np.multiply(_SAMPLE_INDEX, a_d_mps2 * dt, out=v)
+    v += v_mps
+    np.clip(v, 0.0, max(v_cap_mps, v_mps), out=v)
+    s = out.plan_s_m
+    s[0] = 0.0
+    np.cumsum((v[1:] + v[:-1]) * (0.5 * dt), out=s[1:])
+    a = out.plan_a_mps2
+    a[:-1] = np.diff(v) / dt
+    a[-1] = a[-2]
+    return out
+
+
+_SAMPLE_INDEX = np.arange(PLAN_LEN, dtype=float)

@@ -1,0 +1,76 @@
+"""Shared step logic of the rule-based baselines (IDM, Wiedemann 99).
+
+A subclass supplies only the car-following law ``_accel``; this class does the rest of the
+:class:`~vilrt.control.interface.Controller` contract, identically for both baselines:
+
+* input checks: non-finite ego speed -> bounded braking from the last good speed (BAD_EGO);
+  negative ego speed -> clamped to 0 (BAD_EGO); a PV with non-finite gap/speed -> bounded braking
+  (BAD_PV); negative PV speed -> clamped (BAD_PV); gap <= 0 -> hardware braking limit (BAD_PV);
+* desired speed v_0 = the speed limit in force (paper: v_0 "desired velocity");
+* the speed-limit switching law u+ (paper sec. Speed limit control logic, see speed_limits.py);
+* clipping to [u_min, +inf), v_d = max(0, v + a_d * control_dt) (the paper's target-generator
+  form v_d = v + a_d dt), and a constant-acceleration plan rollout for followers.
+"""
+
+from __future__ import annotations
+
+import math
+
+from vilrt.control.following_params import ControllersConfig
+from vilrt.control.interface import (Command, EgoState, Flag, PvInfo, SpeedLimitAhead, finite,
+                                     rollout_plan, sanitize_ego)
+from vilrt.control.speed_limits import limit_switch, zone_speed_limit
+
+
+class RuleBasedController:
+    """Base class: see module docstring. Subclasses implement ``_accel`` (and may extend reset)."""
+
+    def __init__(self, cfg: ControllersConfig) -> None:
+        self._cfg = cfg
+        self._last_v_mps = 0.0
+
+    def reset(self) -> None:
+        self._last_v_mps = 0.0
+
+    def _accel(self, v_mps: float, a_mps2: float, pv: PvInfo | None,
+               v0_mps: float) -> tuple[float, str]:
+        """Car-following law: (acceleration, mode) for sanitised inputs; pv None = free road."""
+        raise NotImplementedError
+
+    def step(self, ego: EgoState, pv: PvInfo | None, limits: SpeedLimitAhead) -> Command:
+        cfg = self._cfg
+        if not finite(ego.v_mps):
+            return self._braking(self._last_v_mps, limits, Flag.BAD_EGO)
+        v, a, flags = sanitize_ego(ego)
+        self._last_v_mps = v
+        if pv is None:
+            flags |= Flag.NO_PV
+        else:
+            if not finite(pv.gap_m, pv.v_mps):
+                return self._braking(v, limits, flags | Flag.BAD_PV)
+            if pv.v_mps < 0.0 or not math.isfinite(pv.a_mps2):
+                pv = PvInfo(pv.gap_m, max(pv.v_mps, 0.0),
+                            pv.a_mps2 if math.isfinite(pv.a_mps2) else 0.0)
+                flags |= Flag.BAD_PV
+            if pv.gap_m <= 0.0:
+                return self._finish(v, cfg.u_min_mps2, limits, flags | Flag.BAD_PV, "collision")
+        v0 = zone_speed_limit(limits)
+        if not math.isfinite(v0) or v0 <= 0.0:
+            return self._braking(v, limits, flags | Flag.BAD_EGO)
+        u, mode = self._accel(v, a, pv, v0)
+        u, switched = limit_switch(u, v, limits, cfg.speed_limit)
+        if switched:
+            flags |= Flag.SPEED_LIMIT_BRAKE
+        return self._finish(v, u, limits, flags, mode)
+
+    def _braking(self, v_mps: float, limits: SpeedLimitAhead, flags: Flag) -> Command:
+        return self._finish(v_mps, self._cfg.fallback_decel_mps2, limits,
+                            flags | Flag.FALLBACK_BRAKE, "fallback")
+
+    def _finish(self, v_mps: float, u_mps2: float, limits: SpeedLimitAhead, flags: Flag,
+                mode: str) -> Command:
+        u = max(u_mps2, self._cfg.u_min_mps2)
+        cmd = Command(a_d_mps2=u, v_d_mps=max(0.0, v_mps + u * self._cfg.control_dt_s),
+                      flags=flags, mode=mode)
+        v_cap = limits.v_now_mps if math.isfinite(limits.v_now_mps) else v_mps
+        return rollout_plan(v_mps, u, v_cap, cmd)
