@@ -16,7 +16,7 @@ from control_closed_loop import constant_speed_pv, run
 def test_idm_equilibrium_gap_is_s0_plus_Tv(v_pv):
     cfg = ControllersConfig()
     p = cfg.idm
-    v_limit = 200.0                        # v << v0: the free-road term vanishes
+    v_limit = 100.0                        # v << v0: the free-road term nearly vanishes
     tr = run(IdmController(cfg), 200.0, v0_mps=v_pv, pv=constant_speed_pv(30.0, v_pv),
              limits=lambda s: SpeedLimitAhead(v_limit))
     gap, v = tr.arr("gap")[-50:], tr.arr("v")[-50:]

@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from vilrt.control.controllers import BUILDERS, build_controller
 from vilrt.control.following_params import ControllersConfig, SpeedLimitParams
-from vilrt.control.idm import IdmController
 from vilrt.control.interface import Flag, SpeedLimitAhead
 from vilrt.control.speed_limits import braking_distance_m, limit_switch, moving_speed_limit
-from vilrt.control.w99 import W99Controller
 
 from control_closed_loop import run, speed_at, zone_approach
 
@@ -57,14 +56,21 @@ def test_switch_is_paper_min_u_ac_on_the_nominal_path():
     assert limit_switch(-4.0, 22.3, SpeedLimitAhead(22.3, 7.0, d - 1.0), p) == (-4.0, False)
 
 
-@pytest.mark.parametrize("controller_cls", [IdmController, W99Controller])
-def test_rule_based_reaches_zone_at_or_below_limit(controller_cls):
-    tr = run(controller_cls(ControllersConfig()), 60.0, v0_mps=22.3, limits=zone_approach(ZONE_M),
-             stop_at_s_m=ZONE_M + 5.0)
+@pytest.mark.parametrize("kind", sorted(BUILDERS))
+def test_each_controller_reaches_zone_at_or_below_limit(kind):
+    tr = run(build_controller(ControllersConfig(), kind), 60.0, v0_mps=22.3,
+             limits=zone_approach(ZONE_M), stop_at_s_m=ZONE_M + 5.0)
     assert speed_at(tr, ZONE_M) <= 7.0
     assert speed_at(tr, ZONE_M) >= 6.0                    # not needlessly slow
     a = tr.arr("a")
     assert a.min() >= A_C - 0.25                          # no harder than a_c (+ lag overshoot)
-    # braking starts near delta_s, not long before it
-    assert speed_at(tr, ZONE_M - braking_distance_m(22.3, 7.0, A_C) - 20.0) >= 22.0
-    assert any(c.flags & Flag.SPEED_LIMIT_BRAKE for c in tr.cmds)
+    delta_s = braking_distance_m(22.3, 7.0, A_C)
+    if kind in ("idm", "w99"):       # the switching law starts braking near delta_s
+        assert speed_at(tr, ZONE_M - delta_s - 20.0) >= 22.0
+        assert any(c.flags & Flag.SPEED_LIMIT_BRAKE for c in tr.cmds)
+    else:                            # the MPC spreads it (acceleration penalty), not much earlier
+        assert speed_at(tr, ZONE_M - 2.0 * delta_s) >= 21.5
+    # after the zone start the limit in force is 7.0 and it is kept
+    tr = run(build_controller(ControllersConfig(), kind), 20.0, v0_mps=7.0,
+             limits=lambda s: SpeedLimitAhead(7.0))
+    assert max(tr.v) <= 7.0 + 1e-3

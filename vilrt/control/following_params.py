@@ -31,6 +31,8 @@ class MpcParams:
     fallback_plan_max_age_s: float = 3.0           # (vilrt) max age of a plan reused as fallback
     backend: str = "dense"                         # (vilrt) PIQP "dense" or "sparse" (measured)
     max_iter: int = 100                            # (vilrt) PIQP iteration limit
+    eps_abs: float = 1e-6                          # (vilrt) PIQP abs. tolerance (also duality gap)
+    eps_rel: float = 1e-7                          # (vilrt) PIQP rel. tolerance (also duality gap)
 
 
 def _mpc_c_defaults() -> MpcParams:
@@ -61,6 +63,7 @@ class SpeedLimitParams:
 
     a_c_mps2: float = -2.0      # comfortable approach deceleration a_c
     lead_time_s: float = 0.375  # (vilrt) anticipation: tau_a + one 0.1 s control period
+    mpc_margin_mps: float = 0.1  # (vilrt) MPC: bound lowered for a slower zone is tightened by this
 
 
 @dataclass(frozen=True, slots=True)

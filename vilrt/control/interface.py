@@ -45,6 +45,7 @@ class Flag(enum.IntFlag):
     NO_PV = enum.auto()            # no preceding vehicle: free-road driving (normal, informative)
     BAD_EGO = enum.auto()          # ego state NaN/inf or negative speed (sanitised or fallback)
     BAD_PV = enum.auto()           # PV data NaN/inf/negative: fallback command
+    BAD_LIMITS = enum.auto()       # speed limit NaN/<= 0: fallback command
     PLAN_STALE = enum.auto()       # MPC-C: V2V plan missing/too old/bad -> MPC-U used this step
     SOLVER_FAILED = enum.auto()    # QP not solved to tolerance (any PIQP status but SOLVED)
     FALLBACK_SHIFTED = enum.auto() # command taken from the previous plan, shifted in time
@@ -135,23 +136,54 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
 
+#: Plausibility bounds for inputs: anything beyond is treated as a bad value, not physics.
+MAX_SPEED_MPS = 100.0
+MAX_ABS_ACCEL_MPS2 = 30.0
+
+
 def finite(*values: float) -> bool:
     """True when every value is a finite float (cheap scalar check, no numpy)."""
     return all(math.isfinite(x) for x in values)
 
 
-def sanitize_ego(ego: EgoState) -> tuple[float, float, Flag]:
-    """(v, a, flags) usable by a controller: negative speed -> 0, non-finite accel -> 0.
+def sanitize_ego(ego: EgoState) -> tuple[bool, float, float, Flag]:
+    """(usable, v, a, flags) for a controller.
 
-    A non-finite speed cannot be repaired; callers check ``finite(ego.v_mps)`` first.
+    Unusable (-> fallback): non-finite time or speed, or speed above MAX_SPEED_MPS. Repaired and
+    flagged BAD_EGO: negative speed -> 0; non-finite or implausible acceleration -> 0.
     """
-    flags = Flag.NONE
     v, a = ego.v_mps, ego.a_mps2
+    if not (finite(ego.t_s, v) and v <= MAX_SPEED_MPS):
+        return False, 0.0, 0.0, Flag.BAD_EGO
+    flags = Flag.NONE
     if v < 0.0:
         v, flags = 0.0, Flag.BAD_EGO
-    if not math.isfinite(a):
+    if not (math.isfinite(a) and abs(a) <= MAX_ABS_ACCEL_MPS2):
         a, flags = 0.0, Flag.BAD_EGO
-    return v, a, flags
+    return True, v, a, flags
+
+
+def sanitize_pv(pv: PvInfo) -> tuple[PvInfo | None, Flag]:
+    """(pv or None if unusable, flags). Unusable: non-finite gap or speed, implausible speed.
+
+    Repaired and flagged BAD_PV: negative speed -> 0, bad acceleration -> 0 (plan kept as is;
+    MPC-C checks it separately).
+    """
+    if not (finite(pv.gap_m, pv.v_mps) and pv.v_mps <= MAX_SPEED_MPS):
+        return None, Flag.BAD_PV
+    if pv.v_mps >= 0.0 and math.isfinite(pv.a_mps2) and abs(pv.a_mps2) <= MAX_ABS_ACCEL_MPS2:
+        return pv, Flag.NONE
+    a = pv.a_mps2 if math.isfinite(pv.a_mps2) and abs(pv.a_mps2) <= MAX_ABS_ACCEL_MPS2 else 0.0
+    return PvInfo(pv.gap_m, max(pv.v_mps, 0.0), a, pv.plan), Flag.BAD_PV
+
+
+def limits_usable(limits: SpeedLimitAhead) -> bool:
+    """Current limit in (0, MAX_SPEED]; a known change (finite distance) needs a valid next limit."""
+    if not (0.0 < limits.v_now_mps <= MAX_SPEED_MPS):
+        return False
+    if math.isnan(limits.distance_m):
+        return False
+    return not math.isfinite(limits.distance_m) or 0.0 < limits.v_next_mps <= MAX_SPEED_MPS
 
 
 def rollout_plan(v_mps: float, a_d_mps2: float, v_cap_mps: float, out: Command) -> Command:

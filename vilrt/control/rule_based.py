@@ -3,9 +3,10 @@
 A subclass supplies only the car-following law ``_accel``; this class does the rest of the
 :class:`~vilrt.control.interface.Controller` contract, identically for both baselines:
 
-* input checks: non-finite ego speed -> bounded braking from the last good speed (BAD_EGO);
-  negative ego speed -> clamped to 0 (BAD_EGO); a PV with non-finite gap/speed -> bounded braking
-  (BAD_PV); negative PV speed -> clamped (BAD_PV); gap <= 0 -> hardware braking limit (BAD_PV);
+* input checks (interface.sanitize_*): unusable ego speed -> bounded braking from the last good
+  speed (BAD_EGO); negative ego speed -> clamped to 0 (BAD_EGO); unusable PV gap/speed -> bounded
+  braking (BAD_PV); negative PV speed -> clamped (BAD_PV); gap <= 0 -> hardware braking limit
+  (BAD_PV); no usable speed limit -> bounded braking (BAD_LIMITS);
 * desired speed v_0 = the speed limit in force (paper: v_0 "desired velocity");
 * the speed-limit switching law u+ (paper sec. Speed limit control logic, see speed_limits.py);
 * clipping to [u_min, +inf), v_d = max(0, v + a_d * control_dt) (the paper's target-generator
@@ -17,8 +18,8 @@ from __future__ import annotations
 import math
 
 from vilrt.control.following_params import ControllersConfig
-from vilrt.control.interface import (Command, EgoState, Flag, PvInfo, SpeedLimitAhead, finite,
-                                     rollout_plan, sanitize_ego)
+from vilrt.control.interface import (Command, EgoState, Flag, PvInfo, SpeedLimitAhead,
+                                     limits_usable, rollout_plan, sanitize_ego, sanitize_pv)
 from vilrt.control.speed_limits import limit_switch, zone_speed_limit
 
 
@@ -39,25 +40,22 @@ class RuleBasedController:
 
     def step(self, ego: EgoState, pv: PvInfo | None, limits: SpeedLimitAhead) -> Command:
         cfg = self._cfg
-        if not finite(ego.v_mps):
-            return self._braking(self._last_v_mps, limits, Flag.BAD_EGO)
-        v, a, flags = sanitize_ego(ego)
+        ok, v, a, flags = sanitize_ego(ego)
+        if not ok:
+            return self._braking(self._last_v_mps, limits, flags)
         self._last_v_mps = v
+        if not limits_usable(limits):
+            return self._braking(v, limits, flags | Flag.BAD_LIMITS)
         if pv is None:
             flags |= Flag.NO_PV
         else:
-            if not finite(pv.gap_m, pv.v_mps):
-                return self._braking(v, limits, flags | Flag.BAD_PV)
-            if pv.v_mps < 0.0 or not math.isfinite(pv.a_mps2):
-                pv = PvInfo(pv.gap_m, max(pv.v_mps, 0.0),
-                            pv.a_mps2 if math.isfinite(pv.a_mps2) else 0.0)
-                flags |= Flag.BAD_PV
+            pv, pv_flags = sanitize_pv(pv)
+            flags |= pv_flags
+            if pv is None:
+                return self._braking(v, limits, flags)
             if pv.gap_m <= 0.0:
                 return self._finish(v, cfg.u_min_mps2, limits, flags | Flag.BAD_PV, "collision")
-        v0 = zone_speed_limit(limits)
-        if not math.isfinite(v0) or v0 <= 0.0:
-            return self._braking(v, limits, flags | Flag.BAD_EGO)
-        u, mode = self._accel(v, a, pv, v0)
+        u, mode = self._accel(v, a, pv, zone_speed_limit(limits))
         u, switched = limit_switch(u, v, limits, cfg.speed_limit)
         if switched:
             flags |= Flag.SPEED_LIMIT_BRAKE

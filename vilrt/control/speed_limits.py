@@ -19,6 +19,13 @@ Deliberate choices where the paper is vague or inconsistent:
    zone start (a step); the acceleration limits of each controller shape the speed-up.
 3. Anticipation: the distance is shortened by ``v * lead_time_s`` (default tau_a + one control
    period) so the lagging acceleration and the sampled control still arrive at or below v_bar_1.
+   For the MPC the QP only sees v at whole steps of dt_h = 1 s, so v_bar(i) must also hold over
+   the interval after sample i: it is evaluated at the end of that interval, s~(i+1)
+   (``steps_ahead=1``); without this the ego crossed into the zone ~0.2 m/s too fast. And since
+   the plan is re-solved every 0.1 s, its speed approaches a bound one step ahead only
+   asymptotically from above (it crossed at 7.03 m/s); where the bound is lowered for a slower
+   zone it is therefore tightened by ``mpc_margin_mps`` (0.1 m/s), so the ego is below v_bar_1
+   at the zone start. Cruising at an unchanged limit is not affected.
 4. IDM/W99 switching: within delta_s (+ anticipation) of a lower zone the command is limited to
    the constant deceleration that reaches v_bar_1 at the zone, ``a_req = (v_bar_1^2 - v^2)/(2 d)``.
    On the nominal path a_req = a_c, which is the paper's u+ = min(u, a_c); from a lower speed it
@@ -51,9 +58,11 @@ def has_lower_zone_ahead(limits: SpeedLimitAhead) -> bool:
 
 
 def moving_speed_limit(v_ego_mps: float, limits: SpeedLimitAhead, params: SpeedLimitParams,
-                       dt_h_s: float, out: np.ndarray) -> np.ndarray:
+                       dt_h_s: float, out: np.ndarray, steps_ahead: int = 0,
+                       margin_mps: float = 0.0) -> np.ndarray:
     """v_bar(i) for i = 0..len(out)-1 (paper moving velocity constraint, choices 1-3 above).
 
+    ``steps_ahead`` and ``margin_mps`` are the MPC's sampling corrections of choice 3.
     Writes into ``out`` (no allocation besides small temporaries) and returns it. Invalid limit
     data (NaN, negative) is the caller's to flag; here a NaN next limit means "no change".
     """
@@ -65,11 +74,14 @@ def moving_speed_limit(v_ego_mps: float, limits: SpeedLimitAhead, params: SpeedL
         return out
     v = max(v_ego_mps, 0.0)
     # distance from each predicted position to the zone start, with anticipation (choice 3)
-    d_pred = (d - v * params.lead_time_s) - v * dt_h_s * np.arange(out.shape[0])
+    d_pred = (d - v * params.lead_time_s) - v * dt_h_s * np.arange(steps_ahead, steps_ahead + out.shape[0])
     if v_next < v_now:
         env = np.sqrt(np.maximum(v_next * v_next - 2.0 * params.a_c_mps2 * np.maximum(d_pred, 0.0), 0.0))
         np.minimum(env, v_now, out=out)
         out[d_pred <= 0.0] = v_next
+        if margin_mps > 0.0:
+            lowered = out < v_now
+            out[lowered] = np.maximum(out[lowered] - margin_mps, 0.0)
     else:
         out[d_pred + v * params.lead_time_s <= 0.0] = v_next
     return out

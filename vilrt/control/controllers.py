@@ -1,0 +1,37 @@
+"""Build the configured high-level controller (the planner switches by ``ControllersConfig.kind``).
+
+    from vilrt.control.controllers import build_controller
+    ctl = build_controller(cfg)                  # cfg: ControllersConfig (etc/controllers.toml)
+    cmd = ctl.step(ego, pv, limits)              # see vilrt.control.interface
+
+Kinds: "mpc_u" (paper MPC-U), "mpc_c" (MPC-C, falls back to MPC-U per step without a fresh V2V
+plan), "idm" (IDM baseline), "w99" (Wiedemann 99 baseline). Each call builds an independent
+controller with its own state (one per simulated vehicle in the simulation server).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from vilrt.control.following_params import ControllersConfig
+from vilrt.control.idm import IdmController
+from vilrt.control.interface import Controller
+from vilrt.control.mpc import MpcController
+from vilrt.control.w99 import W99Controller
+
+BUILDERS: dict[str, Callable[[ControllersConfig], Controller]] = {
+    "mpc_u": lambda cfg: MpcController(cfg, "u"),
+    "mpc_c": lambda cfg: MpcController(cfg, "c"),
+    "idm": IdmController,
+    "w99": W99Controller,
+}
+
+
+def build_controller(cfg: ControllersConfig, kind: str | None = None) -> Controller:
+    """A new controller of ``kind`` (default ``cfg.kind``); ValueError for an unknown kind."""
+    kind = cfg.kind if kind is None else kind
+    try:
+        builder = BUILDERS[kind]
+    except KeyError:
+        raise ValueError(f"unknown controller kind {kind!r}; expected one of {sorted(BUILDERS)}") from None
+    return builder(cfg)
