@@ -109,6 +109,7 @@ class CarFollowingQp:
         self._rows_v = slice(n, 2 * n)
         x_l = np.concatenate([np.full(n, p.u_min_mps2), np.zeros(4)])
         x_u = np.full(nz, np.inf)
+        self._x_l, self._x_u = x_l, x_u
 
         self._c = self._c_fix.copy()
         self._h = self._h_fix.copy()
@@ -139,10 +140,11 @@ class CarFollowingQp:
         solver.setup(P, self._c, None, None, G, None, self._h, x_l, x_u)
         return solver
 
-    @property
-    def matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """(P, G) of the condensed QP (for comparisons with other solvers in tools/)."""
-        return self._P, self._G
+    def problem(self) -> dict[str, np.ndarray]:
+        """The QP of the last :meth:`fill_vectors`/:meth:`solve` as copies (for tools/ comparisons):
+        min 1/2 z'Pz + c'z  s.t.  G z <= h,  x_l <= z <= x_u."""
+        return {"P": self._P.copy(), "c": self._c.copy(), "G": self._G.copy(),
+                "h": self._h.copy(), "x_l": self._x_l.copy(), "x_u": self._x_u.copy()}
 
     def fill_vectors(self, v_mps: float, a_mps2: float, s_r: np.ndarray, s_alpha: np.ndarray,
                      v_bar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
