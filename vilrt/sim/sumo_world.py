@@ -123,7 +123,11 @@ class SumoWorld:
 
     # --- state --------------------------------------------------------------------------------
     def _refresh_state(self) -> None:
-        self._state = libsumo.vehicle.getAllSubscriptionResults()
+        """Subscription results of the vehicles in the network (pending insertions report
+        INVALID_DOUBLE_VALUE and are left out)."""
+        invalid = _C.INVALID_DOUBLE_VALUE
+        self._state = {k: r for k, r in libsumo.vehicle.getAllSubscriptionResults().items()
+                       if r[_C.VAR_SPEED] != invalid}
 
     def _s(self, sumo_id: str) -> float:
         st = self._state.get(sumo_id)

@@ -1,0 +1,165 @@
+"""SUMO ring world (libsumo): 74 W99 vehicles circulate without collisions or teleports, the
+embedded ego sees a plausible leader every step, the MPC-C string of 5 CAVs exchanges plans."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_helpers import NS, ego_at
+from vilrt.control.controllers import build_controller
+from vilrt.control.following_params import ControllersConfig
+from vilrt.control.interface import EgoState, Flag, PvInfo, SpeedLimitAhead
+from vilrt.sim.control_adapter import control_library_factory
+from vilrt.sim.params import SimLinkParams, SimServerParams, SumoWorldParams, TrackParams
+from vilrt.sim.sumo_world import SumoWorld
+from vilrt.sim.track import Track
+from vilrt.sim.vehicle_controller import CavObservation
+
+TRACK = Track.from_params(TrackParams())
+LAP = TRACK.lap_length_m
+
+
+class KinematicEgo:
+    """The ego for these tests: vilrt.control's IDM on a point mass (no plant needed here)."""
+
+    def __init__(self, s_m: float) -> None:
+        self.s_m, self.v_mps, self.a_mps2 = s_m, 0.0, 0.0
+        self.ctl = build_controller(ControllersConfig(), "idm")
+
+    def step(self, t_s: float, gap_m: float | None, leader_v: float, dt: float = 0.1) -> None:
+        pv = None if gap_m is None else PvInfo(gap_m, leader_v, 0.0)
+        here = TRACK.speed_limit(self.s_m)
+        cmd = self.ctl.step(EgoState(t_s, self.v_mps, self.a_mps2), pv, _limits(self.s_m, here))
+        self.a_mps2 = cmd.a_d_mps2
+        self.v_mps = max(self.v_mps + self.a_mps2 * dt, 0.0)
+        self.s_m += self.v_mps * dt
+
+
+def _limits(s_m: float, here: float) -> SpeedLimitAhead:
+    best = (math.inf, here)
+    for boundary in [b for zone in TRACK.uturns for b in zone]:
+        d = (boundary - TRACK.wrap(s_m)) % LAP
+        nxt = TRACK.speed_limit(boundary + 1e-3)
+        if nxt != here and 0 < d < best[0]:
+            best = (d, nxt)
+    return SpeedLimitAhead(here, best[1], best[0])
+
+
+def test_ring_of_74_w99_vehicles_with_an_embedded_ego():
+    world = SumoWorld(SumoWorldParams(), TRACK)
+    try:
+        ego = KinematicEgo(100.0)
+        world.add_ego(1, ego.s_m, 0.0)
+        start = None
+        gaps = []
+        for k in range(3000):  # 300 s
+            world.set_ego_state(1, ego.s_m, ego.v_mps)
+            world.step()
+            ids, s, v, a = world.snapshot()
+            assert len(ids) == 74 and len(set(ids.tolist())) == 74  # nobody lost, nobody duplicated
+            if start is None:
+                start = dict(zip(ids.tolist(), s))
+            has_leader, nbrs = world.neighbours(1, 3)
+            assert has_leader  # every step
+            lead = nbrs[0]
+            # the gap agrees with the recorded positions (bumper to bumper, 4.5 m vehicles); during
+            # the step SUMO moved the ego on from its reported position at its reported speed
+            s_lead = s[ids.tolist().index(lead.vehicle_id)]
+            geometric = (s_lead - 4.5 - (ego.s_m + ego.v_mps * 0.1)) % LAP
+            assert lead.gap_m == pytest.approx(geometric, abs=0.05)
+            assert 0.0 < lead.gap_m < 400.0
+            gaps.append(lead.gap_m)
+            ego.step(world.time_s, lead.gap_m, lead.speed_mps)
+        assert world.collisions == 0 and world.teleports == 0 and world.ego_move_errors == 0
+        travelled = np.array([s_i - start[i] for i, s_i in zip(ids.tolist(), s)])
+        assert travelled.min() > 0.5 * LAP  # all keep circulating
+        assert ego.s_m - 100.0 > 0.5 * LAP  # and the ego with them
+        assert min(gaps) > 1.0
+    finally:
+        world.close()
+
+
+def test_mpc_c_string_of_five_cavs_exchanges_plans():
+    cavs = {}
+    base = control_library_factory("mpc_c")
+
+    def factory(vehicle_id):
+        cavs[vehicle_id] = base(vehicle_id)
+        return cavs[vehicle_id]
+
+    world = SumoWorld(SumoWorldParams(num_cavs=5), TRACK, factory)
+    try:
+        ego = KinematicEgo(100.0)
+        world.add_ego(1, ego.s_m, 0.0)
+        assert len(cavs) == 5
+        connected_steps = {vid: 0 for vid in cavs}
+        for k in range(400):  # 40 s
+            world.set_ego_state(1, ego.s_m, ego.v_mps)
+            world.step()
+            for vid, cav in cavs.items():
+                if cav.last_command is not None and not cav.last_command.flags & Flag.PLAN_STALE:
+                    connected_steps[vid] += 1
+            has_leader, nbrs = world.neighbours(1, 1)
+            ego.step(world.time_s, nbrs[0].gap_m if has_leader else None, nbrs[0].speed_mps if has_leader else 0.0)
+        # the 5 CAVs are the vehicles directly ahead of the ego
+        _, ahead = world.neighbours(1, 5)
+        assert sorted(n.vehicle_id for n in ahead) == sorted(cavs) and all(n.vehicle_type == 1 for n in ahead)
+        head = ahead[-1].vehicle_id  # follows a W99 human: no plan -> MPC-U fallback every step
+        assert connected_steps[head] == 0
+        # the four following CAVs ran connected (the leader's plan arrived) nearly every step
+        assert all(connected_steps[n.vehicle_id] >= 390 for n in ahead[:-1])
+        # the ego's leader (last CAV) offers its plan for V2V
+        plan = world.leader_plan(1)
+        assert plan is not None and plan.vehicle_id == ahead[0].vehicle_id
+        assert plan.displacement_m[0] == 0.0 and plan.displacement_m.shape == plan.velocity_mps.shape
+        assert world.collisions == 0 and world.teleports == 0
+    finally:
+        world.close()
+
+
+def test_sumo_world_behind_the_udp_server():
+    """The client sees the SUMO leader through the whole link (lock-step)."""
+    import select
+
+    from vilrt.sim.client import SimLinkClient
+    from vilrt.sim.server import SimServer
+
+    world = SumoWorld(SumoWorldParams(), TRACK)
+    server = SimServer(SimServerParams(port=0, kernel_timestamps=False, world="sumo"), world, TRACK)
+    client = SimLinkClient(SimLinkParams(server_port=server.address[1], kernel_timestamps=False))
+    try:
+        t0 = 1_700_000_000 * NS
+        for k in range(20):
+            now = t0 + k * NS // 10
+            client.step(now, ego_at(TRACK, 100.0, 0.0))
+            select.select([server.udp.sock], [], [], 0.5)
+            server.poll(now)
+            server.step(now)
+            select.select([client.udp.sock], [], [], 0.5)
+            client.poll(now)
+        st = client.surroundings(t0 + 19 * NS // 10)
+        assert st.fresh and st.has_leader and st.pv_id >= 10_000
+        assert st.gap_m == pytest.approx(world.leader_gap(1), abs=1e-6)
+        assert len(server.recorder) == 20 * 74
+    finally:
+        client.close(); server.close(); world.close()
+
+
+def test_ego_inserted_onto_a_virtual_vehicle_displaces_it_and_keeps_74():
+    world = SumoWorld(SumoWorldParams(), TRACK)
+    try:
+        s_v2 = 2 * LAP / 74  # v2's front bumper
+        world.add_ego(1, s_v2 + 1.0, 0.0)
+        for _ in range(50):
+            world.set_ego_state(1, s_v2 + 1.0, 0.0)
+            world.step()
+        ids, s, _, _ = world.snapshot()
+        assert len(ids) == 74 and 10002 in ids.tolist()
+        gaps = [(x - (s_v2 + 1.0)) % LAP for x in s]
+        assert min(g for g in gaps) > 4.5 and max(gaps) < LAP - 4.5  # nobody overlaps the ego
+        assert world.collisions == 0 and world.leader_gap(1) is not None
+    finally:
+        world.close()
