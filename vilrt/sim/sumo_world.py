@@ -86,6 +86,8 @@ class SumoWorld:
         self._cav_plans: dict[str, deque] = {}  # SUMO id -> deque of (publish time, Plan)
         self._leader_cache: dict[str, tuple[str, float] | None] = {}
         self._state: dict[str, dict] = {}
+        libsumo.simulationStep()  # insert the traffic (at rest) so that it can be queried and moved
+        self.time_s = self.dt_s
         self._refresh_state()
 
     # --- set-up -------------------------------------------------------------------------------
@@ -115,6 +117,14 @@ class SumoWorld:
                             departPos=f"{pos:.3f}", departSpeed=f"{max(speed_mps, 0.0):.3f}", departLane="0")
         libsumo.vehicle.subscribe(sumo_id, _SUBSCRIBED)
         self._start_s[sumo_id] = self.track.wrap(s_m)
+
+    def _remove(self, sumo_id: str) -> None:
+        try:
+            libsumo.vehicle.unsubscribe(sumo_id)
+            libsumo.vehicle.remove(sumo_id)
+        except libsumo.TraCIException:  # already gone
+            pass
+        self._state.pop(sumo_id, None)
 
     def _add_virtual(self, sumo_id: str, s_m: float, wire_id: int) -> None:
         self._insert(sumo_id, s_m, "w99", 0.0)
@@ -163,7 +173,7 @@ class SumoWorld:
             ahead = (self._s(vid) - s_m) % lap
             if ahead < length + clearance or ahead > lap - clearance:
                 wire = self._wire_id[vid]
-                libsumo.vehicle.remove(vid)
+                self._remove(vid)
                 positions = sorted([self.track.wrap(self._s(v)) for v in self._wire_id if v != vid] + [self.track.wrap(s_m)])
                 gaps = np.diff(positions + [positions[0] + lap])
                 k = int(np.argmax(gaps))
@@ -185,10 +195,7 @@ class SumoWorld:
         name = self._egos.pop(ego_id, None)
         if name is None:
             return
-        try:
-            libsumo.vehicle.remove(name)
-        except libsumo.TraCIException:  # already gone
-            pass
+        self._remove(name)
         self._wire_id.pop(name, None)
         self._type_of.pop(name, None)
         self._ego_plans.pop(name, None)
