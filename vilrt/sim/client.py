@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import secrets
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -219,7 +220,9 @@ class SimLinkClient:
         self._ego_v_mps = ego.v_mps
         msg = vil_pb2.V2Sim(vehicle_id=self.vehicle_id, ok=True, round_trip_delay_s=self.clock.delay_s)
         self._probe(msg.probe, now_ns, ego)
-        return self.udp.send(encode(self.stamper.stamp(msg, now_ns)), self.server_addr)
+        # t0 of the NTP exchange: the wall clock at transmission in real time, else the lock-step clock
+        t0_ns = time.time_ns() if self.params.kernel_timestamps else now_ns
+        return self.udp.send(encode(self.stamper.stamp(msg, t0_ns)), self.server_addr)
 
     def send_plan(self, now_ns: int, displacement_m, velocity_mps, step_s: float,
                   plan_t0_ns: int | None = None) -> bool:

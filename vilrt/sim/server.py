@@ -200,7 +200,13 @@ class SimServer:
             msg.vehicles.add(vehicle_id=n.vehicle_id, vehicle_type=n.vehicle_type, velocity_mps=n.speed_mps,
                              dx_m=n.gap_m, dy_m=n.lateral_m, heading_rad=n.heading_rad, brake_on=n.brake_on,
                              timestamp_ns=now_ns, acceleration_mps2=n.accel_mps2)
-        self.udp.send(encode(self.stamper.stamp(msg, now_ns)), c.addr)
+        self.udp.send(encode(self.stamper.stamp(msg, self._send_time_ns(now_ns))), c.addr)
+
+    def _send_time_ns(self, now_ns: int) -> int:
+        """t2 of the NTP exchange: the wall clock at transmission in real time (the step's own
+        ``now_ns`` was taken before the world step and the other clients' messages), else the
+        lock-step clock."""
+        return time.time_ns() if self.params.kernel_timestamps else now_ns
 
     def _queue_plan(self, c: ClientSession, now_ns: int) -> None:
         plan = self.world.leader_plan(c.vehicle_id)
