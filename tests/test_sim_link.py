@@ -73,6 +73,7 @@ def test_v2v_plans_are_held_for_the_emulated_delay():
         accepted = server.decoder.accepted
         assert not client.send_plan(T0 + 2 * DT, [0.0, 1.0, float("nan")], [1.0, 1.0, 1.0], 1.0)
         assert not client.send_plan(T0 + 2 * DT, [0.0, 1.0], [1.0, 1.0, 1.0], 1.0)
+        assert not client.send_plan(T0 + 2 * DT, np.arange(200.0), np.ones(200), 1.0)  # > one datagram
         assert client.send_plan(T0 + 2 * DT, [0.0, 1.0, 2.0, 3.0], [1.0, 1.0, 1.0, 1.0], 1.0)
         assert client.flush_plans(T0 + 2 * DT + DT // 2) == 0  # 50 ms: still held
         assert client.flush_plans(T0 + 3 * DT) == 1  # 100 ms: sent

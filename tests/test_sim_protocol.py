@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -17,11 +19,21 @@ from vilrt.sim.framing import (MAX_DATAGRAM_BYTES, PROTOCOL_VERSION, DropKind, F
 SIM_DIR = Path(__file__).resolve().parents[1] / "vilrt" / "sim"
 
 
+def _serialized_descriptor(pb2_source: str) -> bytes:
+    """The schema embedded in generated code (independent of the generator's version banner)."""
+    match = re.search(r"AddSerializedFile\((b'.*?')\)\n", pb2_source, flags=re.S)
+    assert match, "no serialized descriptor in generated code"
+    return ast.literal_eval(match.group(1))
+
+
 def test_generated_code_is_current(tmp_path):
-    """vil_pb2.py is committed; regenerating it from vil.proto must give the same file."""
+    """vil_pb2.py is committed; regenerating it from vil.proto must embed the same schema."""
     subprocess.run([sys.executable, "-m", "grpc_tools.protoc", f"-I{SIM_DIR}", f"--python_out={tmp_path}",
                     str(SIM_DIR / "vil.proto")], check=True)
-    assert (tmp_path / "vil_pb2.py").read_text() == (SIM_DIR / "vil_pb2.py").read_text()
+    fresh = _serialized_descriptor((tmp_path / "vil_pb2.py").read_text())
+    committed = _serialized_descriptor((SIM_DIR / "vil_pb2.py").read_text())
+    assert fresh == committed, "vil.proto changed: regenerate vilrt/sim/vil_pb2.py (see vil.proto header)"
+    assert committed == vil_pb2.DESCRIPTOR.serialized_pb
 
 
 def _messages():

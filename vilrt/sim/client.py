@@ -39,6 +39,7 @@ from vilrt.sim.params import SimLinkParams
 from vilrt.sim.udp import UdpEndpoint
 
 NS = 1_000_000_000
+_HEADER_MARGIN_BYTES = 64  # frame header + the Header message stamped at send time
 
 
 @dataclass(slots=True)
@@ -239,6 +240,8 @@ class SimLinkClient:
         msg.longitudinal_m.extend(disp.tolist())
         msg.velocity_mps.extend(vel.tolist())
         msg.lateral_m.extend([0.0] * disp.size)
+        if msg.ByteSize() + _HEADER_MARGIN_BYTES > self.params.max_datagram_bytes:
+            return False  # too long a plan for one datagram
         release_ns = now_ns + int(self.params.v2v_delay_s * NS)
         self._pending_plans.append((release_ns, msg))
         return True
