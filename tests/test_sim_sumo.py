@@ -16,7 +16,6 @@ from vilrt.sim.control_adapter import control_library_factory
 from vilrt.sim.params import SimLinkParams, SimServerParams, SumoWorldParams, TrackParams
 from vilrt.sim.sumo_world import SumoWorld
 from vilrt.sim.track import Track
-from vilrt.sim.vehicle_controller import CavObservation
 
 TRACK = Track.from_params(TrackParams())
 LAP = TRACK.lap_length_m
