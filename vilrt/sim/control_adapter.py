@@ -14,6 +14,7 @@ from __future__ import annotations
 from vilrt.control.controllers import build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import Command, Controller, EgoState, PvInfo, PvPlan, SpeedLimitAhead
+from vilrt.sim.client import Surroundings
 from vilrt.sim.vehicle_controller import CavCommand, CavObservation, ControllerFactory
 from vilrt.sim.world import Plan
 
@@ -48,3 +49,15 @@ def control_library_factory(kind: str = "mpc_c", cfg: ControllersConfig | None =
         return ControlLibraryCav(vehicle_id, build_controller(config, kind))
 
     return factory
+
+
+def pv_info_from_surroundings(st: Surroundings) -> PvInfo | None:
+    """The planner's view of the PV from the simulation link's :class:`Surroundings`
+    (``None`` without a leader).  The plan is attached only while ``plan_valid``; its time is
+    seconds on the client's clock (``plan_t0_ns / 1e9``), the clock the planner must then use."""
+    if not st.has_leader:
+        return None
+    plan = None
+    if st.plan_valid:
+        plan = PvPlan(st.plan_t0_ns / 1e9, st.plan_step_s, st.plan_displacement_m, st.plan_velocity_mps)
+    return PvInfo(st.gap_m, st.pv_speed_mps, st.pv_accel_mps2, plan)
