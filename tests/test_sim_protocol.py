@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vilrt.sim import vil_pb2
 from vilrt.sim.framing import (MAX_DATAGRAM_BYTES, PROTOCOL_VERSION, DropKind, FrameDecoder, HeaderStamper,
@@ -118,3 +120,14 @@ def test_encode_refuses_a_message_larger_than_a_datagram():
     v2v.longitudinal_m.extend([1.0] * 400)
     with pytest.raises(ValueError):
         encode(HeaderStamper(1).stamp(v2v, 1))
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.binary(max_size=1500))
+def test_decoder_never_raises_and_counts_each_datagram_once(data):
+    decoder = FrameDecoder()
+    msg = decoder.decode(data)
+    if msg is None:
+        assert decoder.total_dropped == 1
+    else:
+        assert decoder.total_dropped == 0 and decoder.accept_sequence(msg) and decoder.accepted == 1
