@@ -31,12 +31,19 @@ from vilrt.sim.track import Track
 TRACK = Track.from_params(TrackParams())
 
 
-def bench_server_step(steps: int) -> list[tuple[str, float, float, float]]:
+def bench_server_step(steps: int, num_cavs: int = 0) -> list[tuple[str, float, float, float]]:
+    """Baseline (bare libsumo step, same world) and full server step; with ``num_cavs`` the
+    simulated CAVs ahead of the ego run vilrt.control's MPC-C."""
     import libsumo
 
     from vilrt.sim.sumo_world import SumoWorld
 
-    world = SumoWorld(SumoWorldParams(), TRACK)
+    factory = None
+    if num_cavs:
+        from vilrt.sim.control_adapter import control_library_factory
+
+        factory = control_library_factory("mpc_c")
+    world = SumoWorld(SumoWorldParams(num_cavs=num_cavs), TRACK, factory)
     server = SimServer(SimServerParams(port=0, kernel_timestamps=False), world, TRACK)
     client = SimLinkClient(SimLinkParams(server_port=server.address[1], kernel_timestamps=False))
     rows = []
@@ -53,14 +60,16 @@ def bench_server_step(steps: int) -> list[tuple[str, float, float, float]]:
             t = time.perf_counter_ns()
             libsumo.simulationStep()
             samples[k] = time.perf_counter_ns() - t
-        rows.append(("libsumo.simulationStep (baseline)", *_stats(samples)))
+        if not num_cavs:
+            rows.append(("libsumo.simulationStep (baseline)", *_stats(samples)))
         world._refresh_state()
         for k in range(steps):
             t = time.perf_counter_ns()
             server.step(now + k)
             samples[k] = time.perf_counter_ns() - t
             client.poll(now)  # keep the client's socket drained (outside the timing)
-        rows.append(("SimServer.step (74 W99 + ego, 1 client)", *_stats(samples)))
+        label = f"SimServer.step (74 incl. {num_cavs} MPC-C CAVs + ego)" if num_cavs else "SimServer.step (74 W99 + ego, 1 client)"
+        rows.append((label, *_stats(samples)))
     finally:
         client.close()
         server.close()
@@ -169,20 +178,20 @@ def main() -> None:
     args = ap.parse_args()
 
     print("\nServer step cost, SUMO ring of 74 W99 vehicles + 1 ego, dt = 0.1 s")
-    print(f"| {'what':42s} | p50 [ms] | p99 [ms] | mean [ms] | real-time factor |")
-    print(f"|{'-' * 44}|----------|----------|-----------|------------------|")
-    for name, p50, p99, mean in bench_server_step(args.steps):
-        print(f"| {name:42s} | {p50:8.3f} | {p99:8.3f} | {mean:9.3f} | {100.0 / mean:14.0f}x |")
+    print(f"| {'what':46s} | p50 [ms] | p99 [ms] | mean [ms] | real-time factor |")
+    print(f"|{'-' * 48}|----------|----------|-----------|------------------|")
+    for name, p50, p99, mean in bench_server_step(args.steps) + bench_server_step(args.steps // 4, num_cavs=5):
+        print(f"| {name:46s} | {p50:8.3f} | {p99:8.3f} | {mean:9.3f} | {100.0 / mean:14.0f}x |")
 
     print("\nV2Sim -> Sim2V round trip on loopback (two OS processes)")
-    print(f"| {'what':42s} | clients | p50 [ms] | p99 [ms] | NTP delay p50 [ms] |")
-    print(f"|{'-' * 44}|---------|----------|----------|--------------------|")
+    print(f"| {'what':46s} | clients | p50 [ms] | p99 [ms] | NTP delay p50 [ms] |")
+    print(f"|{'-' * 48}|---------|----------|----------|--------------------|")
     echo = bench_raw_echo(args.rounds, 120)
-    print(f"| {'bare UDP ping-pong, 120 B (baseline)':42s} | {1:7d} | {np.median(echo):8.3f} | "
+    print(f"| {'bare UDP ping-pong, 120 B (baseline)':46s} | {1:7d} | {np.median(echo):8.3f} | "
           f"{np.percentile(echo, 99):8.3f} | {'-':>18s} |")
     for n in (1, 16):
         rtt, ntp = bench_round_trip(n, args.rounds)
-        print(f"| {'vilrt V2Sim -> server step -> Sim2V':42s} | {n:7d} | {np.median(rtt):8.3f} | "
+        print(f"| {'vilrt V2Sim -> server step -> Sim2V':46s} | {n:7d} | {np.median(rtt):8.3f} | "
               f"{np.percentile(rtt, 99):8.3f} | {np.median(ntp):18.3f} |")
 
 
