@@ -67,3 +67,18 @@ def test_systemd_ready_and_watchdog_notifications(tmp_path, ns):
     finally:
         stop(proc)
         sock.close()
+
+
+def test_sim_server_subcommand_loads_its_config_and_runs(tmp_path):
+    import socket as _socket
+
+    with _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    result = vilrt("sim-server", "--duration-s", "0.5", "--port", str(port))
+    assert result.returncode == 0, result.stderr
+    assert f"drive_cycle world on 127.0.0.1:{port}" in result.stdout
+    bad = tmp_path / "sim.toml"
+    bad.write_text("rate_hz = 'fast'\n")
+    result = vilrt("sim-server", "--config", str(bad))
+    assert result.returncode == 2 and "rate_hz" in result.stderr and str(bad) in result.stderr

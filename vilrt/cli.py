@@ -5,6 +5,7 @@
     vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
     vilrt echo TOPIC [--count K] [--namespace N]   print records as they arrive
     vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
+    vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
 
 Exit status: 0 success (for `start`: a clean shutdown), 1 a failure at run time or an unclean
 shutdown, 2 bad usage or a bad config file, 3 no running instance to attach to.
@@ -149,6 +150,18 @@ def cmd_estop(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sim_server(argv: list[str]) -> int:
+    """`vilrt sim-server`: the simulation server program; its flags override the config file."""
+    from vilrt.config import ETC_DIR, load
+    from vilrt.sim.params import SimServerParams
+    from vilrt.sim.server_main import main as server_main
+
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--config", type=Path, default=ETC_DIR / "sim_server.toml")
+    known, rest = pre.parse_known_args(argv)
+    return server_main(rest, load(SimServerParams, known.config))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -184,12 +197,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reason", default="operator e-stop (vilrt estop)")
     p.add_argument("--reset", action="store_true", help="reset a latched e-stop once its cause cleared")
     p.set_defaults(func=cmd_estop)
+
+    sub.add_parser("sim-server", add_help=False,
+                   help="the simulation server (drive-cycle or SUMO world); see `vilrt sim-server --help`")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
     try:
+        if argv[:1] == ["sim-server"]:
+            return cmd_sim_server(argv[1:])
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except ConfigError as exc:
         print(f"vilrt: config error: {exc}", file=sys.stderr)
