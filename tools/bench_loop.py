@@ -43,11 +43,11 @@ def runner_main(ns_name, seconds, fifo, out):
         if runner.stats.cycles >= cycles - 1:
             clock.stop.set()
 
-    runner = LoopRunner(clock, PERIOD_NS, step, health)
+    runner = LoopRunner(clock, PERIOD_NS, step, health, stats_window=cycles)
     runner.run()
     s = runner.stats
     n = min(s.cycles, s.window)
-    lat = np.sort(s.wake_us[:n])  # the runner's own measurement, last `window` cycles
+    lat = s.wake_us[:n]  # the runner's own measurement of every cycle
     out.put(("LoopRunner (vilrt)", s.cycles, s.overruns, s.missed, lat))
 
 
@@ -125,7 +125,6 @@ def main() -> None:
             print(f"cyclictest output not understood:\n{text[-500:]}")
     else:
         print("cyclictest: not installed (apt-get install rt-tests)")
-    print("\nLoopRunner percentiles cover its last 1024 cycles (its own statistics window).")
 
 
 if __name__ == "__main__":

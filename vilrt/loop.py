@@ -87,13 +87,14 @@ class LoopRunner:
         lost_counter: Callable[[], int] | None = None,
         stats_period_ns: int = 1_000_000_000,
         manual_gc: bool = False,
+        stats_window: int = 1024,
     ):
         self.clock = clock
         self.period_ns = period_ns
         self.step = step
         self.health = health
         self.lost_counter = lost_counter
-        self.stats = LoopStats()
+        self.stats = LoopStats(stats_window)
         self.manual_gc = manual_gc
         self._stats_every = max(1, stats_period_ns // period_ns)
         self._summary = self.stats.summary()
