@@ -105,8 +105,9 @@ def run_variant(cfg: ControllersConfig, variant: str, n: int, seed: int) -> dict
         results["step dense"]["t"].append(time.perf_counter() - t0)
         results["piqp dense"]["t"].append(cmd.solve_time_s)
         results["piqp dense"]["fail"] += cmd.solver_status != "PIQP_SOLVED"
-        qp = dense.qp if not cmd.mode == "mpc_u" or variant == "u" else dense._unconnected.qp
-        prob = qp.problem()
+        if cmd.mode != dense.mode:
+            raise RuntimeError(f"MPC-{variant.upper()} fell back ({cmd.flags!r}): states are not fresh")
+        prob = dense.qp.problem()
         u0 = cmd.a_d_mps2
         cmd_s = sparse_ctl.step(ego, pv, limits)
         results["piqp sparse"]["t"].append(cmd_s.solve_time_s)

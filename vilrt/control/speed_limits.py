@@ -73,9 +73,10 @@ def moving_speed_limit(v_ego_mps: float, limits: SpeedLimitAhead, params: SpeedL
     if not (math.isfinite(d) and math.isfinite(v_next)):
         return out
     v = max(v_ego_mps, 0.0)
-    # distance from each predicted position to the zone start, with anticipation (choice 3)
-    d_pred = (d - v * params.lead_time_s) - v * dt_h_s * np.arange(steps_ahead, steps_ahead + out.shape[0])
+    d_pred = d - v * dt_h_s * np.arange(out.shape[0])   # zone start seen from s~(i)
     if v_next < v_now:
+        # anticipation and end-of-interval evaluation (choice 3) only make braking earlier
+        d_pred -= v * (params.lead_time_s + dt_h_s * steps_ahead)
         env = np.sqrt(np.maximum(v_next * v_next - 2.0 * params.a_c_mps2 * np.maximum(d_pred, 0.0), 0.0))
         np.minimum(env, v_now, out=out)
         out[d_pred <= 0.0] = v_next
@@ -83,7 +84,7 @@ def moving_speed_limit(v_ego_mps: float, limits: SpeedLimitAhead, params: SpeedL
             lowered = out < v_now
             out[lowered] = np.maximum(out[lowered] - margin_mps, 0.0)
     else:
-        out[d_pred + v * params.lead_time_s <= 0.0] = v_next
+        out[d_pred <= 0.0] = v_next                    # raised only once the ego is in the zone
     return out
 
 

@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 
 from vilrt.control.following_params import ControllersConfig, W99Params
-from vilrt.control.interface import PvInfo
+from vilrt.control.interface import Command, EgoState, PvInfo, SpeedLimitAhead
 from vilrt.control.rule_based import RuleBasedController
 
 _V_80_KMH = 80.0 / 3.6
@@ -126,7 +126,7 @@ class W99Controller(RuleBasedController):
         self.following_state = state
         return u, state
 
-    def step(self, ego, pv, limits):  # noqa: D102 - see Controller
+    def step(self, ego: EgoState, pv: PvInfo | None, limits: SpeedLimitAhead) -> Command:
         cmd = super().step(ego, pv, limits)
         self._a_prev_mps2 = cmd.a_d_mps2
         return cmd
