@@ -135,3 +135,18 @@ def test_invalid_parameters_rejected_at_construction():
         MpcController(dataclasses.replace(CFG, mpc_u=MpcParams(horizon_steps=30)), "u")
     with pytest.raises(ValueError):
         MpcController(CFG, "x")
+
+
+def test_mpc_c_anticipates_a_communicated_braking_plan():
+    """The V2V plan is used: a PV that plans to brake in 2 s makes MPC-C slow down now."""
+    now, gap, v = 0.0, 20.0, 15.0
+    cruise = plan_of(constant_speed_pv(gap, v), now)
+    brake = plan_of(braking_pv(gap, v, -2.0, 2.0), now)
+    ego = EgoState(now, v, 0.0)
+    a_cruise = MpcController(CFG, "c").step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2
+    a_brake = MpcController(CFG, "c").step(ego, PvInfo(gap, v, 0.0, brake), SpeedLimitAhead(22.3)).a_d_mps2
+    # MPC-U sees only the current (constant-speed) PV state and cannot tell the two apart
+    a_u = MpcController(CFG, "u").step(ego, PvInfo(gap, v, 0.0, brake), SpeedLimitAhead(22.3)).a_d_mps2
+    assert a_brake < a_cruise - 0.2
+    assert a_u == pytest.approx(
+        MpcController(CFG, "u").step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2)

@@ -21,9 +21,11 @@ filled into preallocated buffers. PIQP is an interior-point method and exposes n
 initial guess (0.7: setup/update/solve only), so it cannot be warm-started; re-use of the
 previous plan happens in mpc.py as the fallback command instead.
 
-Dense vs sparse: both backends are implemented on the identical condensed QP; measured with
-``tools/bench_mpc.py`` on this machine the dense backend (``piqp.DenseSolver``) wins (see the
-table in the bench output / report), so ``MpcParams.backend = "dense"`` is the default.
+Dense vs sparse: both backends are implemented on the identical condensed QP (N + 4 = 20/21
+variables, 7N = 112/119 inequality rows). Measured with ``tools/bench_mpc.py`` (10,000 random
+states, 2-core VM) the dense backend (``piqp.DenseSolver``) wins: update + solve p50 0.21 ms vs
+0.36 ms sparse for MPC-U, 0.25 ms vs 0.43 ms for MPC-C, ~14 interior-point iterations (max 22).
+So ``MpcParams.backend = "dense"`` is the default.
 """
 
 from __future__ import annotations
