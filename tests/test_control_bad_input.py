@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from vilrt.control.controllers import BUILDERS, build_controller
 from vilrt.control.following_params import ControllersConfig
-from vilrt.control.interface import PLAN_LEN, Command, EgoState, Flag, PvInfo, PvPlan, SpeedLimitAhead
+from vilrt.control.interface import (FALLBACK_FLAGS as FALLBACK, PLAN_LEN, Command, EgoState, Flag,
+                                     PvInfo, PvPlan, SpeedLimitAhead)
 
 CFG = ControllersConfig()
 KINDS = sorted(BUILDERS)
@@ -54,9 +55,6 @@ def test_missing_pv_is_free_road(kind):
     assert cmd.flags & Flag.NO_PV and not cmd.flags & FALLBACK
     assert cmd.a_d_mps2 > 0.0            # below the limit on a free road: speed up
     assert_safe(cmd)
-
-
-FALLBACK = Flag.FALLBACK_BRAKE | Flag.FALLBACK_SHIFTED
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -150,3 +150,34 @@ def test_mpc_c_anticipates_a_communicated_braking_plan():
     assert a_brake < a_cruise - 0.2
     assert a_u == pytest.approx(
         MpcController(CFG, "u").step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2)
+
+
+def test_connected_string_over_v2v_plans():
+    """MPC-U leader behind a hard-braking scripted PV, MPC-C follower fed the leader's own X*."""
+    from vilrt.control.interface import plan_for_followers
+    from vilrt.control.lag_model import LagPlant
+
+    pv = braking_pv(CFG.mpc_u.ref_gap_m + CFG.mpc_u.headway_s * 15.0, 15.0, -4.0, 20.0)
+    leader, follower = MpcController(CFG, "u"), MpcController(CFG, "c")
+    car_l, car_f = LagPlant(0.275, 0.0, 15.0), LagPlant(0.275, -11.5, 15.0)
+    length_m = 5.5                                 # leader's rear bumper = front - length
+    gaps, stale = [], 0
+    for k in range(600):
+        t = 0.1 * k
+        s_pv, v_pv, a_pv = pv(t)
+        cmd_l = leader.step(EgoState(t, car_l.v_mps, car_l.a_mps2), PvInfo(s_pv - car_l.s_m, v_pv, a_pv),
+                            SpeedLimitAhead(22.3))
+        gap_f = car_l.s_m - length_m - car_f.s_m
+        cmd_f = follower.step(EgoState(t, car_f.v_mps, car_f.a_mps2),
+                              PvInfo(gap_f, car_l.v_mps, car_l.a_mps2, plan_for_followers(cmd_l, t)),
+                              SpeedLimitAhead(22.3))
+        stale += bool(cmd_f.flags & Flag.PLAN_STALE)
+        gaps.append(gap_f)
+        car_l.step(cmd_l.a_d_mps2, 0.1)
+        car_f.step(cmd_f.a_d_mps2, 0.1)
+    assert stale == 0
+    assert gaps[199] == pytest.approx(CFG.mpc_c.ref_gap_m, abs=0.3)   # holds d_r while cruising
+    # the leader's plan under-predicts its braking at first (it re-plans as the PV brakes), so the
+    # follower closes in, but not below the minimum gap d_min
+    assert min(gaps) >= CFG.mpc_c.min_gap_m - 0.1
+    assert car_l.v_mps == car_f.v_mps == 0.0

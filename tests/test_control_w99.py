@@ -1,6 +1,5 @@
 """Wiedemann 99: following states in their defining situations, steady-state gap CC0 + CC1 v."""
 
-import math
 
 import numpy as np
 import pytest

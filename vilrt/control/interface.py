@@ -208,3 +208,12 @@ def rollout_plan(v_mps: float, a_d_mps2: float, v_cap_mps: float, out: Command) 
 
 
 _SAMPLE_INDEX = np.arange(PLAN_LEN, dtype=float)
+
+
+def plan_for_followers(cmd: Command, t_s: float) -> PvPlan:
+    """The V2V message content of a command computed at ``t_s``: X* as a follower's PvPlan.
+
+    Positions stay in the sender's frame (0 = its front bumper at t_s); the receiver anchors them
+    to its measured gap, so the frame offset does not matter. Arrays are copied.
+    """
+    return PvPlan(t_s=t_s, dt_s=cmd.plan_dt_s, s_m=cmd.plan_s_m.copy(), v_mps=cmd.plan_v_mps.copy())
