@@ -1,6 +1,7 @@
 """Bad input never crashes a controller: it is flagged and the command stays safe."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ CFG = ControllersConfig()
 KINDS = sorted(BUILDERS)
 NAN = math.nan
 LIMITS = SpeedLimitAhead(22.3)
+FUZZ_EXAMPLES = int(os.environ.get("VILRT_FUZZ_EXAMPLES", "60"))   # raise for a longer local fuzz
 
 
 def assert_safe(cmd: Command) -> None:
@@ -71,8 +73,9 @@ def test_nan_ego_speed_and_bad_limits_fall_back(kind):
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 @pytest.mark.parametrize("kind", KINDS)
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=FUZZ_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(v=floats, a=floats, gap=floats, v_pv=floats, a_pv=floats, d=floats, v_next=floats,
        plan_age=floats, has_pv=st.booleans())
 def test_arbitrary_floats_never_raise(kind, v, a, gap, v_pv, a_pv, d, v_next, plan_age, has_pv):

@@ -139,6 +139,8 @@ class Controller(Protocol):
 #: Plausibility bounds for inputs: anything beyond is treated as a bad value, not physics.
 MAX_SPEED_MPS = 100.0
 MAX_ABS_ACCEL_MPS2 = 30.0
+MAX_GAP_M = 1e4             # beyond any sensor or simulation range
+MIN_SPEED_LIMIT_MPS = 1.0
 
 
 def finite(*values: float) -> bool:
@@ -164,12 +166,12 @@ def sanitize_ego(ego: EgoState) -> tuple[bool, float, float, Flag]:
 
 
 def sanitize_pv(pv: PvInfo) -> tuple[PvInfo | None, Flag]:
-    """(pv or None if unusable, flags). Unusable: non-finite gap or speed, implausible speed.
+    """(pv or None if unusable, flags). Unusable: non-finite or implausible gap or speed.
 
     Repaired and flagged BAD_PV: negative speed -> 0, bad acceleration -> 0 (plan kept as is;
     MPC-C checks it separately).
     """
-    if not (finite(pv.gap_m, pv.v_mps) and pv.v_mps <= MAX_SPEED_MPS):
+    if not (finite(pv.gap_m, pv.v_mps) and pv.v_mps <= MAX_SPEED_MPS and pv.gap_m <= MAX_GAP_M):
         return None, Flag.BAD_PV
     if pv.v_mps >= 0.0 and math.isfinite(pv.a_mps2) and abs(pv.a_mps2) <= MAX_ABS_ACCEL_MPS2:
         return pv, Flag.NONE
@@ -178,12 +180,14 @@ def sanitize_pv(pv: PvInfo) -> tuple[PvInfo | None, Flag]:
 
 
 def limits_usable(limits: SpeedLimitAhead) -> bool:
-    """Current limit in (0, MAX_SPEED]; a known change (finite distance) needs a valid next limit."""
-    if not (0.0 < limits.v_now_mps <= MAX_SPEED_MPS):
+    """Limits within [MIN_SPEED_LIMIT, MAX_SPEED]; a known change (finite distance) needs a
+    valid next limit; the distance may be +inf (no change known) but not NaN."""
+    if not MIN_SPEED_LIMIT_MPS <= limits.v_now_mps <= MAX_SPEED_MPS:
         return False
     if math.isnan(limits.distance_m):
         return False
-    return not math.isfinite(limits.distance_m) or 0.0 < limits.v_next_mps <= MAX_SPEED_MPS
+    return (not math.isfinite(limits.distance_m)
+            or MIN_SPEED_LIMIT_MPS <= limits.v_next_mps <= MAX_SPEED_MPS)
 
 
 def rollout_plan(v_mps: float, a_d_mps2: float, v_cap_mps: float, out: Command) -> Command:

@@ -7,7 +7,8 @@ One class, two variants, both behind the shared Controller interface:
   constraint s_alpha(i) = s_r(i) - F^-1(alpha(i)) (chance.py, buffer computed once).
 * ``MpcController(cfg, "c")`` -- MPC-C (MPC-C column): s_r = s_alpha = the PV's communicated
   plan X_r* (no margin). When the plan is missing, older than ``cfg.v2v.max_plan_age_s``, from
-  the future, or malformed, that step is solved by an internal MPC-U and flagged PLAN_STALE.
+  the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [0, 100] m/s), that step
+  is solved by an internal MPC-U and flagged PLAN_STALE.
 
 Per step: sanitise inputs -> build s_r, s_alpha and v_bar(i) (speed_limits.py) into preallocated
 arrays -> update + solve the QP built once (mpc_qp.py) -> command. Outputs a_d = u(0),
@@ -34,7 +35,7 @@ import numpy as np
 
 from vilrt.control.chance import buffer_profile_m
 from vilrt.control.following_params import ControllersConfig
-from vilrt.control.interface import (PLAN_LEN, Command, EgoState, Flag, PvInfo, PvPlan,
+from vilrt.control.interface import (MAX_SPEED_MPS, PLAN_LEN, Command, EgoState, Flag, PvInfo, PvPlan,
                                      SpeedLimitAhead, limits_usable, rollout_plan, sanitize_ego,
                                      sanitize_pv)
 from vilrt.control.mpc_qp import CarFollowingQp, QpSolution
@@ -126,7 +127,9 @@ class MpcController:
         age = now_s - plan.t_s
         if not (-1e-6 <= age <= self._cfg.v2v.max_plan_age_s) or not plan.dt_s > 0.0:
             return False
-        return bool(np.isfinite(plan.s_m).all() and np.isfinite(plan.v_mps).all())
+        s, v = plan.s_m, plan.v_mps
+        return bool(np.isfinite(s).all() and np.isfinite(v).all() and np.abs(s).max() <= 1e6
+                    and v.min() >= 0.0 and v.max() <= MAX_SPEED_MPS)
 
     def _virtual_pv(self) -> None:
         """Free road: a PV free_road_gap_m ahead driving the speed-limit profile v_bar(i)."""
