@@ -7,7 +7,8 @@ One class, two variants, both behind the shared Controller interface:
   constraint s_alpha(i) = s_r(i) - F^-1(alpha(i)) (chance.py, buffer computed once).
 * ``MpcController(cfg, "c")`` -- MPC-C (MPC-C column): s_r = s_alpha = the PV's communicated
   plan X_r* (no margin). When the plan is missing, older than ``cfg.v2v.max_plan_age_s``, from
-  the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [0, 100] m/s), that step
+  the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [-1, 100] m/s:
+  a sender's soft v >= 0 may dip slightly below 0), that step
   is solved by an internal MPC-U and flagged PLAN_STALE.
 
 Per step: sanitise inputs -> build s_r, s_alpha and v_bar(i) (speed_limits.py) into preallocated
@@ -129,7 +130,7 @@ class MpcController:
             return False
         s, v = plan.s_m, plan.v_mps
         return bool(np.isfinite(s).all() and np.isfinite(v).all() and np.abs(s).max() <= 1e6
-                    and v.min() >= 0.0 and v.max() <= MAX_SPEED_MPS)
+                    and v.min() >= -1.0 and v.max() <= MAX_SPEED_MPS)
 
     def _virtual_pv(self) -> None:
         """Free road: a PV free_road_gap_m ahead driving the speed-limit profile v_bar(i)."""
