@@ -7,9 +7,9 @@ One class, two variants, both behind the shared Controller interface:
   constraint s_alpha(i) = s_r(i) - F^-1(alpha(i)) (chance.py, buffer computed once).
 * ``MpcController(cfg, "c")`` -- MPC-C (MPC-C column): s_r = s_alpha = the PV's communicated
   plan X_r* (no margin). When the plan is missing, older than ``cfg.v2v.max_plan_age_s``, from
-  the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [-1, 100] m/s:
-  a sender's soft v >= 0 may dip slightly below 0), that step
-  is solved by an internal MPC-U and flagged PLAN_STALE.
+  the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [-1, 100] m/s -- a
+  sender's soft v >= 0 may dip slightly below 0), that step is solved by an internal MPC-U and
+  flagged PLAN_STALE.
 
 Per step: sanitise inputs -> build s_r, s_alpha and v_bar(i) (speed_limits.py) into preallocated
 arrays -> update + solve the QP built once (mpc_qp.py) -> command. Outputs a_d = u(0),
