@@ -15,7 +15,10 @@ change ahead in 30 % of them; MPC-C gets a fresh V2V plan) are fed to the contro
   solver; qpsolvers re-builds the problem per call, so this includes that overhead).
 
 Times are wall-clock per state (perf_counter) on this machine; the paper's reference is its
-Gurobi average of 2 ms per solve. Also printed: the largest |u(0)| difference to PIQP dense and
+Gurobi average of 2 ms per solve. The 2-core VM is shared, so wall-clock tails include
+preemption by other processes; the ``cpu p99`` column (thread CPU time, which does not run while
+the process is preempted) separates that from solver cost. For the piqp rows it is the CPU time
+of the whole Controller.step (a superset of update + solve). Also printed: the largest |u(0)| difference to PIQP dense and
 how many solves each solver did not finish. Requires the ``test`` extra (osqp, daqp, qpsolvers).
 """
 
@@ -94,29 +97,36 @@ def run_variant(cfg: ControllersConfig, variant: str, n: int, seed: int) -> dict
     dense = MpcController(cfg, variant)
     cfg_sparse = dataclasses.replace(cfg, **{f"mpc_{variant}": dataclasses.replace(p, backend="sparse")})
     sparse_ctl = MpcController(cfg_sparse, variant)
-    results = {name: {"t": [], "du": 0.0, "fail": 0}
+    results = {name: {"t": [], "cpu": [], "du": 0.0, "fail": 0}
                for name in ("piqp dense", "piqp sparse", "step dense", "osqp", "daqp/qpsolvers")}
     osqp_once = None
     for ego, pv, limits in random_states(n, seed, p.headway_s):
         dense.reset()
         sparse_ctl.reset()
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         cmd = dense.step(ego, pv, limits)
         results["step dense"]["t"].append(time.perf_counter() - t0)
+        results["step dense"]["cpu"].append(time.thread_time() - c0)
+        results["piqp dense"]["cpu"].append(results["step dense"]["cpu"][-1])
         results["piqp dense"]["t"].append(cmd.solve_time_s)
         results["piqp dense"]["fail"] += cmd.solver_status != "PIQP_SOLVED"
         if cmd.mode != dense.mode:
             raise RuntimeError(f"MPC-{variant.upper()} fell back ({cmd.flags!r}): states are not fresh")
         prob = dense.qp.problem()
         u0 = cmd.a_d_mps2
+        c0 = time.thread_time()
         cmd_s = sparse_ctl.step(ego, pv, limits)
+        results["piqp sparse"]["cpu"].append(time.thread_time() - c0)
         results["piqp sparse"]["t"].append(cmd_s.solve_time_s)
         results["piqp sparse"]["fail"] += cmd_s.solver_status != "PIQP_SOLVED"
         results["piqp sparse"]["du"] = max(results["piqp sparse"]["du"], abs(cmd_s.a_d_mps2 - u0))
         if osqp_once is None:
             osqp_once = OsqpOnce(prob)
-        for name, (x, dt) in (("osqp", osqp_once.solve(prob)),
-                              ("daqp/qpsolvers", solve_qpsolvers(prob, "daqp"))):
+        for name, call in (("osqp", lambda: osqp_once.solve(prob)),
+                           ("daqp/qpsolvers", lambda: solve_qpsolvers(prob, "daqp"))):
+            c0 = time.thread_time()
+            x, dt = call()
+            results[name]["cpu"].append(time.thread_time() - c0)
             results[name]["t"].append(dt)
             if x is None:
                 results[name]["fail"] += 1
@@ -134,15 +144,16 @@ def main() -> None:
     gc.disable()
     print(f"{args.states} random feasible states per variant; paper: Gurobi {PAPER_GUROBI_MEAN_MS} ms mean")
     print(f"{'variant':8} {'solver':16} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'mean ms':>8} "
-          f"{'vs paper':>9} {'max|du0|':>9} {'failed':>6}")
+          f"{'vs paper':>9} {'cpu p99':>8} {'max|du0|':>9} {'failed':>6}")
     for variant in ("u", "c"):
         res = run_variant(cfg, variant, args.states, args.seed)
         for name, r in res.items():
             t = np.asarray(r["t"]) * 1e3
             p50, p99 = np.percentile(t, [50, 99])
+            cpu99 = np.percentile(np.asarray(r["cpu"]) * 1e3, 99)
             du = "-" if name in ("piqp dense", "step dense") else f"{r['du']:.1e}"
             print(f"MPC-{variant.upper():4} {name:16} {p50:8.3f} {p99:8.3f} {t.max():8.3f} {t.mean():8.3f} "
-                  f"{PAPER_GUROBI_MEAN_MS / t.mean():8.1f}x {du:>9} {r['fail']:6d}")
+                  f"{PAPER_GUROBI_MEAN_MS / t.mean():8.1f}x {cpu99:8.3f} {du:>9} {r['fail']:6d}")
 
 
 if __name__ == "__main__":
