@@ -1,0 +1,131 @@
+"""Pure-pursuit steering on the closed test-track waypoint map (paper section "Low-level
+steering controller design").
+
+    psi = k * atan(2 L sin(alpha) / l_d)          # paper eq. for psi
+    l_d = l_d_min + k_l * v                         # paper eq. for l_d
+
+``alpha`` is the angle between the vehicle heading and the direction from the rear axle to the
+look-ahead point; the look-ahead point is the first point *ahead along the closed loop* whose
+distance from the rear axle equals ``l_d`` (circle / polyline intersection, interpolated inside
+the segment), so the search wraps from the last waypoint to the first.
+
+Choices where the paper is silent (documented defaults, all in ``etc/lowlevel.toml``):
+- The reference point is the rear axle (the classic pure-pursuit geometry, Amidi 1991); the
+  caller converts its RTK antenna position with ``antenna_to_rear_axle_m`` (along heading).
+- ``psi`` is the road-wheel angle in rad, clamped to ``max_steer_rad``; converting it to a
+  steering-motor position (steering ratio, encoder counts) is the actuator driver's job.
+- The nearest waypoint is tracked from call to call with a window of ``search_window``
+  waypoints; if the vehicle is farther than ``relocalize_distance_m`` from that window (first call,
+  RTK jump) a full search of the map is done and flagged in the result.
+- Gains: l_d_min = 4 m, k_l = 0.25 s (l_d = 5.75 m at 7 m/s, 9.6 m at 22.3 m/s), k = 1.
+- Bad input (NaN pose or speed) returns the previous steering command with ``valid=False``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from vilrt.track import Track
+
+
+@dataclass(frozen=True, slots=True)
+class PurePursuitParams:
+    """Pure-pursuit parameters (paper eqs. for psi and l_d; values chosen here, see docstring)."""
+
+    wheelbase_m: float = 2.75  # Mazda CX-7 wheelbase (public spec); the Leaf is 2.70 m
+    gain_k: float = 1.0
+    lookahead_min_m: float = 4.0
+    lookahead_gain_s: float = 0.25
+    max_steer_rad: float = 0.55
+    search_window: int = 30
+    relocalize_distance_m: float = 10.0
+
+
+@dataclass(slots=True)
+class SteeringCommand:
+    """Result of one pure-pursuit step."""
+
+    steer_rad: float
+    lookahead_m: float
+    alpha_rad: float
+    target_x_m: float
+    target_y_m: float
+    nearest_index: int
+    relocalized: bool
+    valid: bool
+
+
+class PurePursuit:
+    """Stateful pure-pursuit tracker (keeps the nearest-waypoint index between calls)."""
+
+    def __init__(self, params: PurePursuitParams, track: Track) -> None:
+        if params.wheelbase_m <= 0 or params.lookahead_min_m <= 0:
+            raise ValueError("wheelbase_m and lookahead_min_m must be positive")
+        self.params = params
+        self.track = track
+        # Plain Python lists: the per-call walk touches a handful of points, where list indexing
+        # is several times cheaper than numpy scalar access.
+        self._x = [float(v) for v in track.x_m]
+        self._y = [float(v) for v in track.y_m]
+        self._n = len(self._x)
+        self._index: int | None = None
+        self._last_steer_rad = 0.0
+
+    def reset(self) -> None:
+        self._index = None
+        self._last_steer_rad = 0.0
+
+    def _nearest_index(self, x_m: float, y_m: float) -> tuple[int, bool]:
+        xs, ys, n = self._x, self._y, self._n
+        if self._index is not None:
+            best_i, best_d2 = self._index, math.inf
+            for k in range(self._index - 2, self._index + self.params.search_window):
+                i = k % n
+                d2 = (xs[i] - x_m) ** 2 + (ys[i] - y_m) ** 2
+                if d2 < best_d2:
+                    best_i, best_d2 = i, d2
+            if best_d2 <= self.params.relocalize_distance_m**2:
+                return best_i, False
+        _, _, seg = self.track.project(x_m, y_m)
+        return seg, True
+
+    def _lookahead_point(self, start: int, x_m: float, y_m: float, l_d: float):
+        """First point ahead of waypoint ``start`` on the closed loop at distance ``l_d``."""
+        xs, ys, n = self._x, self._y, self._n
+        l2 = l_d * l_d
+        i = start
+        for _ in range(n):
+            j = i + 1 if i + 1 < n else 0
+            dxj, dyj = xs[j] - x_m, ys[j] - y_m
+            if dxj * dxj + dyj * dyj >= l2:
+                # Intersect the circle |p - c| = l_d with segment i -> j (take the far root).
+                dxi, dyi = xs[i] - x_m, ys[i] - y_m
+                ex, ey = xs[j] - xs[i], ys[j] - ys[i]
+                a = ex * ex + ey * ey
+                b = 2.0 * (dxi * ex + dyi * ey)
+                c = dxi * dxi + dyi * dyi - l2
+                disc = max(b * b - 4.0 * a * c, 0.0)
+                t = min(max((-b + math.sqrt(disc)) / (2.0 * a), 0.0), 1.0)
+                return xs[i] + t * ex, ys[i] + t * ey
+            i = j
+        return xs[start], ys[start]  # map smaller than l_d: degenerate, caller still gets a point
+
+    def step(self, x_m: float, y_m: float, heading_rad: float, speed_m_s: float) -> SteeringCommand:
+        """One steering update from the rear-axle pose and the estimated speed."""
+        p = self.params
+        if not (math.isfinite(x_m) and math.isfinite(y_m) and math.isfinite(heading_rad)
+                and math.isfinite(speed_m_s)):
+            idx = -1 if self._index is None else self._index
+            return SteeringCommand(self._last_steer_rad, math.nan, math.nan, math.nan, math.nan,
+                                   idx, False, False)
+        idx, relocalized = self._nearest_index(x_m, y_m)
+        self._index = idx
+        l_d = p.lookahead_min_m + p.lookahead_gain_s * max(speed_m_s, 0.0)  # paper eq. l_d
+        tx, ty = self._lookahead_point(idx, x_m, y_m, l_d)
+        alpha = math.atan2(ty - y_m, tx - x_m) - heading_rad
+        alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
+        steer = p.gain_k * math.atan(2.0 * p.wheelbase_m * math.sin(alpha) / l_d)  # paper eq. psi
+        steer = min(max(steer, -p.max_steer_rad), p.max_steer_rad)
+        self._last_steer_rad = steer
+        return SteeringCommand(steer, l_d, alpha, tx, ty, idx, relocalized, True)
