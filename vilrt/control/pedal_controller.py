@@ -1,0 +1,158 @@
+"""Pedal controller of paper Fig. SpeedControl: data-driven feedforward fused with PID.
+
+Per 100 Hz step, given the planner's desired acceleration ``a_d`` and the KF estimates:
+
+    v_d = v_hat + a_d dt                      # paper eq. v_d (dt = this loop's run time)
+    region, P_map = map(v_d, a_d)             # Fig. SSLongiCtrl, with hysteresis
+    P_pid = PID(e = a_d - a_hat)              # paper eq. for P_PID
+    P = w P_map + (1 - w) P_pid               # paper eq. ensemble
+
+then ``P`` is limited to the region's pedal (accelerator region: ``0 <= P <= accel_max``; brake
+and low-speed regions: ``-brake_max <= P <= 0``), and rate-limited to ``rate_limit_per_s``.
+
+Choices where the paper is silent:
+- The region decides which pedal may be pressed; the PID trims that pedal. Because the region
+  has hysteresis, feedback noise near the coast line cannot make the actuator swap pedals. A
+  change of pedal always passes through 0 (the signed, rate-limited position is continuous), so
+  the release mechanism frees one pedal before the other is pressed.
+- The clamp's saturation sign is fed back to the PID for anti-windup (one step later).
+- Standstill hold: with ``v_hat < standstill_speed_m_s`` and ``a_d <= 0`` at least
+  ``standstill_brake`` brake is applied (the creeping car must stay put).
+- Bad inputs never raise: a non-finite ``a_d`` becomes ``fallback_decel_m_s2`` (flag
+  ``BAD_COMMAND``); an invalid/non-finite speed estimate commands ``fallback_brake``
+  (flag ``BAD_ESTIMATE``, PID frozen); a non-finite ``a_hat`` freezes the PID (flag
+  ``BAD_ACCEL``); a non-finite or non-positive ``dt`` uses ``nominal_dt_s`` (flag ``BAD_DT``).
+- ``w`` = ``map_weight`` (paper: tuned manually on the track). Default 0.5, tuned here with the
+  PID gains on the square-wave test of `tests/test_lowlevel_speed_tracking.py` (no notable
+  overshoot, steady-state error within +-0.06 m/s on a 3 % grade).
+
+API: ``PedalController(PedalControllerParams(), PedalMap(map_params)).step(a_d, v_hat, a_hat,
+dt_s, estimate_valid)`` -> :class:`PedalCommand`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from vilrt.control.pedal_map import ACCELERATOR, PedalMap
+from vilrt.control.pid import PID, PIDParams
+
+# PedalCommand.flags bits
+SATURATED = 1
+RATE_LIMITED = 2
+BAD_COMMAND = 4
+BAD_ESTIMATE = 8
+BAD_ACCEL = 16
+BAD_DT = 32
+STANDSTILL_HOLD = 64
+
+
+@dataclass(frozen=True, slots=True)
+class PedalControllerParams:
+    """Ensemble weight, actuator limits and fallbacks (values chosen here; see docstring)."""
+
+    map_weight: float = 0.5
+    accel_max: float = 1.0
+    brake_max: float = 1.0
+    rate_limit_per_s: float = 3.0
+    nominal_dt_s: float = 0.01
+    fallback_decel_m_s2: float = -2.0
+    fallback_brake: float = 0.35
+    standstill_speed_m_s: float = 0.1
+    standstill_brake: float = 0.3
+    pid: PIDParams = field(default_factory=PIDParams)
+
+
+@dataclass(slots=True)
+class PedalCommand:
+    """One pedal step: signed ``pedal`` (> 0 accelerator, < 0 brake) and its parts."""
+
+    pedal: float
+    accelerator: float
+    brake: float
+    region: int
+    v_d_m_s: float
+    p_map: float
+    p_pid: float
+    flags: int
+
+
+class PedalController:
+    """Stateful fused pedal controller (see module docstring)."""
+
+    __slots__ = ("params", "pedal_map", "pid", "_pedal", "_saturation")
+
+    def __init__(self, params: PedalControllerParams, pedal_map: PedalMap) -> None:
+        if not 0.0 <= params.map_weight <= 1.0:
+            raise ValueError("map_weight must be within [0, 1]")
+        if params.accel_max < 0 or params.brake_max < 0 or params.rate_limit_per_s <= 0:
+            raise ValueError("pedal limits must be >= 0 and the rate limit > 0")
+        if params.nominal_dt_s <= 0:
+            raise ValueError("nominal_dt_s must be positive")
+        self.params = params
+        self.pedal_map = pedal_map
+        self.pid = PID(params.pid)
+        self._pedal = 0.0
+        self._saturation = 0
+
+    @property
+    def pedal(self) -> float:
+        return self._pedal
+
+    def reset(self) -> None:
+        self.pid.reset()
+        self.pedal_map.selector.reset()
+        self._pedal = 0.0
+        self._saturation = 0
+
+    def step(self, a_d: float, v_hat: float, a_hat: float, dt_s: float,
+             estimate_valid: bool = True) -> PedalCommand:
+        p = self.params
+        flags = 0
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            dt_s = p.nominal_dt_s
+            flags |= BAD_DT
+        if not math.isfinite(a_d):
+            a_d = p.fallback_decel_m_s2
+            flags |= BAD_COMMAND
+        if not (estimate_valid and math.isfinite(v_hat)):
+            flags |= BAD_ESTIMATE
+            return self._output(-min(p.fallback_brake, p.brake_max), -p.brake_max, 0.0,
+                                0, math.nan, math.nan, self.pid.output, dt_s, flags)
+        v_d = v_hat + a_d * dt_s  # paper eq. v_d
+        p_map, region = self.pedal_map.command(v_d, a_d)
+        if math.isfinite(a_hat):
+            p_pid = self.pid.step(a_d - a_hat, dt_s, self._saturation)  # paper eq. P_PID
+        else:
+            flags |= BAD_ACCEL
+            p_pid = self.pid.output
+        w = p.map_weight
+        target = w * p_map + (1.0 - w) * p_pid  # paper eq. ensemble
+        if region == ACCELERATOR:
+            low, high = 0.0, p.accel_max
+        else:
+            low, high = -p.brake_max, 0.0
+        if v_hat < p.standstill_speed_m_s and a_d <= 0.0:
+            high = min(high, -min(p.standstill_brake, p.brake_max))
+            low = min(low, high)
+            flags |= STANDSTILL_HOLD
+        return self._output(target, low, high, region, v_d, p_map, p_pid, dt_s, flags)
+
+    def _output(self, target: float, low: float, high: float, region: int, v_d: float,
+                p_map: float, p_pid: float, dt_s: float, flags: int) -> PedalCommand:
+        if target > high:
+            self._saturation, target, flags = 1, high, flags | SATURATED
+        elif target < low:
+            self._saturation, target, flags = -1, low, flags | SATURATED
+        else:
+            self._saturation = 0
+        step_max = self.params.rate_limit_per_s * dt_s
+        delta = target - self._pedal
+        if delta > step_max:
+            target, flags = self._pedal + step_max, flags | RATE_LIMITED
+        elif delta < -step_max:
+            target, flags = self._pedal - step_max, flags | RATE_LIMITED
+        self._pedal = target
+        return PedalCommand(target, max(target, 0.0), max(-target, 0.0), region, v_d, p_map,
+                            p_pid, flags)
