@@ -4,6 +4,7 @@ speed-profile test (section "Low-level speed profile tracking performance")."""
 
 from __future__ import annotations
 
+import functools
 import math
 import random
 from dataclasses import dataclass, field
@@ -84,3 +85,16 @@ def steady_state_errors(trace: Trace, period_s: float, window_s: float = 5.0) ->
 def rms(values) -> float:
     values = list(values)
     return math.sqrt(sum(x * x for x in values) / len(values)) if values else math.nan
+
+
+@functools.cache
+def calibrated_map(vehicle_name: str) -> PedalMapParams:
+    """Maps calibrated once per test session by the real calibration code on the in-test plant."""
+    from lowlevel_plant import EV, ICEV, MiniPlant
+
+    from vilrt.control.calibration import CalibrationParams, fit_maps, run_sweeps
+
+    vehicle = {"icev": ICEV, "ev": EV}[vehicle_name]
+    params = CalibrationParams()
+    maps, _ = fit_maps(run_sweeps(MiniPlant(vehicle), params), params, vehicle_name)
+    return maps

@@ -13,9 +13,11 @@ and low-speed regions: ``-brake_max <= P <= 0``), and rate-limited to ``rate_lim
 Choices where the paper is silent:
 - The region decides which pedal may be pressed; the PID trims that pedal. Because the region
   has hysteresis, feedback noise near the coast line cannot make the actuator swap pedals. A
-  change of pedal always passes through 0 (the signed, rate-limited position is continuous), so
-  the release mechanism frees one pedal before the other is pressed.
-- The clamp's saturation sign is fed back to the PID for anti-windup (one step later).
+  change of pedal always stops at 0 for one step (released) before the other pedal is pressed,
+  matching the actuator's release mechanism (paper Fig. MechStruct).
+- Anti-windup: when the fused output is clamped in the direction the PID just integrated, that
+  step's integration is taken back (:meth:`PID.hold_integral`), so the integral never winds up
+  against a pedal limit, the region's pedal restriction or the standstill hold.
 - Standstill hold: with ``v_hat < standstill_speed_m_s`` and ``a_d <= 0`` at least
   ``standstill_brake`` brake is applied (the creeping car must stay put).
 - Bad inputs never raise: a non-finite ``a_d`` becomes ``fallback_decel_m_s2`` (flag
@@ -81,7 +83,7 @@ class PedalCommand:
 class PedalController:
     """Stateful fused pedal controller (see module docstring)."""
 
-    __slots__ = ("params", "pedal_map", "pid", "_pedal", "_saturation")
+    __slots__ = ("params", "pedal_map", "pid", "_pedal")
 
     def __init__(self, params: PedalControllerParams, pedal_map: PedalMap) -> None:
         if not 0.0 <= params.map_weight <= 1.0:
@@ -94,7 +96,6 @@ class PedalController:
         self.pedal_map = pedal_map
         self.pid = PID(params.pid)
         self._pedal = 0.0
-        self._saturation = 0
 
     @property
     def pedal(self) -> float:
@@ -104,7 +105,6 @@ class PedalController:
         self.pid.reset()
         self.pedal_map.selector.reset()
         self._pedal = 0.0
-        self._saturation = 0
 
     def step(self, a_d: float, v_hat: float, a_hat: float, dt_s: float,
              estimate_valid: bool = True) -> PedalCommand:
@@ -123,12 +123,10 @@ class PedalController:
         v_d = v_hat + a_d * dt_s  # paper eq. v_d
         p_map, region = self.pedal_map.command(v_d, a_d)
         if math.isfinite(a_hat):
-            p_pid = self.pid.step(a_d - a_hat, dt_s, self._saturation)  # paper eq. P_PID
+            p_pid = self.pid.step(a_d - a_hat, dt_s)  # paper eq. P_PID
         else:
             flags |= BAD_ACCEL
             p_pid = self.pid.output
-        w = p.map_weight
-        target = w * p_map + (1.0 - w) * p_pid  # paper eq. ensemble
         if region == ACCELERATOR:
             low, high = 0.0, p.accel_max
         else:
@@ -137,16 +135,22 @@ class PedalController:
             high = min(high, -min(p.standstill_brake, p.brake_max))
             low = min(low, high)
             flags |= STANDSTILL_HOLD
+        w = p.map_weight
+        target = w * p_map + (1.0 - w) * p_pid  # paper eq. ensemble
+        increment = self.pid.last_increment
+        if (target > high and increment > 0.0) or (target < low and increment < 0.0):
+            p_pid = self.pid.hold_integral()  # anti-windup: no integration into the limit
+            target = w * p_map + (1.0 - w) * p_pid
         return self._output(target, low, high, region, v_d, p_map, p_pid, dt_s, flags)
 
     def _output(self, target: float, low: float, high: float, region: int, v_d: float,
                 p_map: float, p_pid: float, dt_s: float, flags: int) -> PedalCommand:
         if target > high:
-            self._saturation, target, flags = 1, high, flags | SATURATED
+            target, flags = high, flags | SATURATED
         elif target < low:
-            self._saturation, target, flags = -1, low, flags | SATURATED
-        else:
-            self._saturation = 0
+            target, flags = low, flags | SATURATED
+        if target * self._pedal < 0.0:
+            target = 0.0  # release the engaged pedal first; the other one engages next step
         step_max = self.params.rate_limit_per_s * dt_s
         delta = target - self._pedal
         if delta > step_max:

@@ -5,9 +5,9 @@
 Choices where the paper is silent:
 - Derivative filtering: ``de/dt`` goes through a first-order low-pass with time constant
   ``derivative_tau_s`` (backward Euler), because ``a_hat`` is a noisy 100 Hz estimate.
-- Anti-windup: conditional integration - the caller passes the sign of the downstream
-  saturation of the previous step (``+1`` upper limit, ``-1`` lower limit, ``0`` none) and the
-  integrator does not move further into that limit; in addition the integral term is clamped to
+- Anti-windup: conditional integration - when the caller finds the downstream output saturated
+  in the direction this step's integration moved it, it calls :meth:`PID.hold_integral`, which
+  takes that step's integration back; in addition the integral term is clamped to
   ``+-integrator_limit``.
 - A non-finite error or a non-positive ``dt`` leaves the state untouched and returns the last
   output (the loop never raises on bad data).
@@ -33,7 +33,7 @@ class PIDParams:
 class PID:
     """Discrete PID with derivative filter and conditional-integration anti-windup."""
 
-    __slots__ = ("params", "integral", "_prev_error", "_d_filtered", "output")
+    __slots__ = ("params", "integral", "last_increment", "_prev_error", "_d_filtered", "output")
 
     def __init__(self, params: PIDParams) -> None:
         if params.derivative_tau_s < 0 or params.integrator_limit < 0:
@@ -43,19 +43,21 @@ class PID:
 
     def reset(self, integral: float = 0.0) -> None:
         self.integral = integral  # the integral *term* K_i int e dt, in output units
+        self.last_increment = 0.0
         self._prev_error: float | None = None
         self._d_filtered = 0.0
         self.output = 0.0
 
-    def step(self, error: float, dt_s: float, saturation: int = 0) -> float:
+    def step(self, error: float, dt_s: float) -> float:
         """Advance by ``dt_s`` with error ``e`` and return P_PID."""
         if not (math.isfinite(error) and math.isfinite(dt_s)) or dt_s <= 0.0:
+            self.last_increment = 0.0
             return self.output
         p = self.params
-        increment = p.ki * error * dt_s
-        if not ((saturation > 0 and increment > 0.0) or (saturation < 0 and increment < 0.0)):
-            self.integral = min(max(self.integral + increment, -p.integrator_limit),
-                                p.integrator_limit)
+        previous = self.integral
+        self.integral = min(max(previous + p.ki * error * dt_s, -p.integrator_limit),
+                            p.integrator_limit)
+        self.last_increment = self.integral - previous
         if self._prev_error is None:
             derivative = 0.0
         else:
@@ -64,4 +66,11 @@ class PID:
         self._d_filtered = derivative
         self._prev_error = error
         self.output = p.kp * error + self.integral + p.kd * derivative
+        return self.output
+
+    def hold_integral(self) -> float:
+        """Take back the last step's integration (output saturated that way); returns P_PID."""
+        self.integral -= self.last_increment
+        self.output -= self.last_increment
+        self.last_increment = 0.0
         return self.output
