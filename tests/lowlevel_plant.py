@@ -89,3 +89,8 @@ class MiniPlant:
         self.s_m += 0.5 * (v + v_new) * dt_s
         self.v_m_s, self.a_m_s2 = v_new, a
         return v_new, a
+
+
+def make_plant(vehicle: str) -> MiniPlant:
+    """Factory for ``tools/calibrate_pedals.py --plant lowlevel_plant:make_plant``."""
+    return MiniPlant({"icev": ICEV, "ev": EV}[vehicle])

@@ -145,17 +145,28 @@ def run_sweeps(plant: SweepPlant, p: CalibrationParams) -> CalibrationLog:
 
 
 def read_log_csv(path: str | Path) -> CalibrationLog:
-    """Read a recorded log with columns ``t_s,v_m_s,a_m_s2,pedal`` (signed pedal)."""
+    """Read a recorded dyno-style log with columns ``t_s,v_m_s,a_m_s2,pedal`` (signed pedal).
+
+    The pedal must be held constant during each sweep (samples within ``settle_s`` of a pedal
+    change are discarded); a sweep ends where the pedal changes or the log has a gap > 1 s.
+    """
     with open(path, newline="") as fh:
         rows = [(float(r["t_s"]), float(r["v_m_s"]), float(r["a_m_s2"]), float(r["pedal"]))
                 for r in csv.DictReader(fh)]
     arr = np.array(rows, dtype=float)
     keep = np.all(np.isfinite(arr), axis=1)
     arr = arr[keep]
-    # A new segment wherever the pedal changes sign or the log has a gap (> 1 s).
-    sign = np.sign(arr[:, 3])
-    brk = np.r_[False, (np.diff(sign) != 0) | (np.diff(arr[:, 0]) > 1.0)]
+    brk = np.r_[False, (np.diff(arr[:, 3]) != 0) | (np.diff(arr[:, 0]) > 1.0)]
     return CalibrationLog(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], np.cumsum(brk))
+
+
+def write_log_csv(log: CalibrationLog, path: str | Path) -> None:
+    """Write a log in the format :func:`read_log_csv` reads."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(("t_s", "v_m_s", "a_m_s2", "pedal"))
+        for row in zip(log.t_s, log.v_m_s, log.a_m_s2, log.pedal):
+            w.writerow(tuple(repr(float(x)) for x in row))
 
 
 # -- classification --------------------------------------------------------------------------
@@ -222,23 +233,37 @@ def fit_surface(name: str, v: np.ndarray, a: np.ndarray, target: np.ndarray, gro
         fold = np.searchsorted(labels, groups) % folds
     else:  # too few sweeps to hold whole ones out: interleaved blocks of 20 samples
         fold = (np.arange(v.size) // 20) % folds
+    # Per-fold Gram matrices of the largest design: every candidate order is then scored with
+    # small (n_terms x n_terms) solves instead of refitting the samples.
+    a_orders = orders_a if orders_a is not None else tuple(range(1, max_order + 1))
+    max_a = max(a_orders)
+    X_full = _design(vn, an, max_order, max_a)
+    grams, rhs, yy, counts = [], [], [], []
+    for k in range(folds):
+        m = fold == k
+        Xk, yk = X_full[m], target[m]
+        grams.append(Xk.T @ Xk)
+        rhs.append(Xk.T @ yk)
+        yy.append(float(yk @ yk))
+        counts.append(int(m.sum()))
+    G_all, b_all = sum(grams), sum(rhs)
     best = None
     for order_v in range(1, max_order + 1):
-        for order_a in (orders_a if orders_a is not None else range(1, max_order + 1)):
-            n_terms = (order_v + 1) * (order_a + 1)
-            X = _design(vn, an, order_v, order_a)
+        for order_a in a_orders:
+            cols = np.array([i * (max_a + 1) + j for i in range(order_v + 1) for j in range(order_a + 1)])
             sq_err, count = 0.0, 0
             for k in range(folds):
-                test = fold == k
-                train = ~test
-                if not test.any() or train.sum() < n_terms:
+                if counts[k] == 0 or v.size - counts[k] < cols.size:
                     continue
-                coef, *_ = np.linalg.lstsq(X[train], target[train], rcond=None)
-                sq_err += float(np.sum((X[test] @ coef - target[test]) ** 2))
-                count += int(test.sum())
+                G = (G_all - grams[k])[np.ix_(cols, cols)]
+                b = (b_all - rhs[k])[cols]
+                coef = np.linalg.lstsq(G, b, rcond=None)[0]
+                Gt = grams[k][np.ix_(cols, cols)]
+                sq_err += yy[k] - 2.0 * float(coef @ rhs[k][cols]) + float(coef @ Gt @ coef)
+                count += counts[k]
             if count == 0:
                 continue
-            cv = math.sqrt(sq_err / count)
+            cv = math.sqrt(max(sq_err, 0.0) / count)
             if best is None or cv < best[0]:
                 best = (cv, order_v, order_a)
     if best is None:
