@@ -4,7 +4,8 @@ pedal controller and steering controller wired together (no processes, no shm).
 Per sensor sample, call ``on_ins(t_s, v, a, heading)`` / ``on_rtk(t_s, x, y)``; per control tick
 call ``step(t_s, a_d)`` (``a_d = nan`` when the plan is missing or stale: the pedal controller then
 brakes with its fallback deceleration). The RTK fix is projected onto the track map for the
-filter's path position (with the previous index as a hint) and, for steering, moved from the
+filter's path position (searching around the previous fix; the whole map after an RTK outage or
+when the fix is off the window) and, for steering, moved from the
 antenna to the rear axle and extrapolated to ``t_s`` along the INS heading with ``v_hat`` (RTK
 runs at ~10 Hz, steering at 100 Hz).
 
@@ -72,8 +73,12 @@ class LowLevelController:
         if not (math.isfinite(t_s) and math.isfinite(x_m) and math.isfinite(y_m)):
             self.estimator.update_position(t_s, math.nan)  # counted as a NaN rejection
             return
-        s_m, _, self._track_index = self.track.project(
-            x_m, y_m, hint_index=self._track_index, window=self.params.rtk_projection_window)
+        hint = None if self.estimator.stale(t_s)[2] else self._track_index
+        s_m, lateral_m, index = self.track.project(
+            x_m, y_m, hint_index=hint, window=self.params.rtk_projection_window)
+        if hint is not None and abs(lateral_m) > self.params.steering.relocalize_distance_m:
+            s_m, lateral_m, index = self.track.project(x_m, y_m)  # lost the window: full search
+        self._track_index = index
         if self.estimator.update_position(t_s, s_m):
             self._fix = (t_s, x_m, y_m)
 
