@@ -1,0 +1,120 @@
+"""OBD-II over ISO-TP on a real python-can virtual bus: logger <-> ECU emulator, both addressings."""
+
+import can
+import pytest
+
+from vilrt.drivers.obd_logger import ObdLogger, ObdLoggerParams, ObdSample
+from vilrt.drivers.obd_pids import PIDS, decode_supported_bitmap, encode_pid
+from vilrt.plant.ecu import EcuParams, ObdEcuEmulator, obd_sources
+from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
+
+TICK_NS = 10_000_000
+ALL_PIDS = (0x0C, 0x0D, 0x10, 0x44, 0x06, 0x07)
+MODES = ["11bit", "29bit"]
+
+
+def _rig(bus_pair, mode, pids=ALL_PIDS, rate_hz=8.0):
+    tester_bus, ecu_bus = bus_pair
+    plant = VehiclePlant.from_config(IcevConfig(), v0_mps=18.0)
+    ecu = ObdEcuEmulator(ecu_bus, obd_sources(plant), EcuParams(addressing=mode))
+    logger = ObdLogger(tester_bus, ObdLoggerParams(addressing=mode, pids=pids, rate_hz=rate_hz))
+    return plant, ecu, logger
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_each_pid_matches_plant_truth_within_resolution(bus_pair, mode):
+    plant, ecu, logger = _rig(bus_pair, mode)
+    cmd = PlantCommand(0.25)
+    checked = {pid: 0 for pid in ALL_PIDS}
+    for k in range(100):
+        plant.step(0.01, cmd)
+        truth = {pid: src() for pid, src in obd_sources(plant).items()}   # values the ECU will encode
+        samples = logger.step(k * TICK_NS)
+        ecu.step()                                                      # answers with the same truth
+        samples += logger.step(k * TICK_NS + 1_000_000)
+        for s in samples:
+            assert isinstance(s, ObdSample)
+            half_step = PIDS[s.pid].scale / 2 + 1e-9
+            assert s.value == pytest.approx(truth[s.pid], abs=half_step), PIDS[s.pid].name
+            checked[s.pid] += 1
+    # 1 s at 8 Hz: every PID polled 8 times and every poll answered
+    assert all(n == 8 for n in checked.values()), checked
+    assert logger.timeouts == 0 and logger.malformed == 0 and logger.replies == 48
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_supported_pid_bitmaps(bus_pair, mode):
+    plant, ecu, logger = _rig(bus_pair, mode, pids=(0x0C,))
+    tester_bus = bus_pair[0]
+    logger.link.send(bytes((0x01, 0x00)))      # raw requests through the logger's ISO-TP link
+    logger.link.send(bytes((0x01, 0x40)))
+    logger.link.process()
+    ecu.step()
+    for msg in iter(lambda: tester_bus.recv(0.0), None):
+        logger.link.feed(msg)
+    replies = logger.link.process()
+    assert replies[0][:2] == b"\x41\x00" and replies[1][:2] == b"\x41\x40"
+    assert decode_supported_bitmap(0x00, replies[0][2:]) == {0x06, 0x07, 0x0C, 0x0D, 0x10, 0x20}
+    assert decode_supported_bitmap(0x40, replies[1][2:]) == {0x44}
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_unsupported_pid_gets_no_answer_and_counts_timeout(bus_pair, mode):
+    tester_bus, ecu_bus = bus_pair
+    plant = VehiclePlant.from_config(EvConfig(), v0_mps=10.0)        # the EV ECU has no engine PIDs
+    ecu = ObdEcuEmulator(ecu_bus, obd_sources(plant), EcuParams(addressing=mode))
+    logger = ObdLogger(tester_bus, ObdLoggerParams(addressing=mode, pids=(0x0D, 0x0C), rate_hz=4.0))
+    samples = []
+    for k in range(102):                       # polls at 0, 250, ..., 1000 ms; last reply read at 1010 ms
+        samples += logger.step(k * TICK_NS)
+        ecu.step()
+    assert {s.pid for s in samples} == {0x0D} and len(samples) == 5
+    assert samples[0].value == pytest.approx(36.0, abs=0.5)
+    assert logger.timeouts == 4 and ecu.unanswered == 5
+
+
+def test_unknown_pid_in_config_is_a_startup_error(bus_pair):
+    with pytest.raises(ValueError):
+        ObdLogger(bus_pair[0], ObdLoggerParams(pids=(0x05,)))
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_silent_ecu_counts_timeouts(bus_pair, mode):
+    logger = ObdLogger(bus_pair[0], ObdLoggerParams(addressing=mode, pids=(0x0C, 0x10), rate_hz=8.0,
+                                                    reply_timeout_s=0.1))
+    samples = []
+    for k in range(101):                       # 1 s, nobody answers
+        samples += logger.step(k * TICK_NS)
+    assert samples == []
+    assert logger.requests == 2 * 9            # polls at 0, 125, ..., 1000 ms
+    assert logger.timeouts == 2 * 8            # the last poll's requests are still open
+
+
+def test_malformed_and_foreign_frames_are_counted_and_ignored(bus_pair):
+    plant, ecu, logger = _rig(bus_pair, "11bit", pids=(0x0D,))
+    ecu_bus = bus_pair[1]
+    logger.step(0)
+    bad = [
+        bytes((0x03, 0x41, 0x0D)) + bytes(5),              # well-formed 0x0D reply (0 km/h)
+        bytes((0x03, 0x7F, 0x01, 0x12)) + bytes(4),        # negative response
+        bytes((0x04, 0x41, 0x0C, 0x10, 0x00)) + bytes(3),  # PID not requested
+        bytes((0x02, 0x41, 0x0D)) + bytes(5),              # missing data byte
+        bytes((0x30, 0x00)),                               # stray flow control
+    ]
+    for data in bad:
+        ecu_bus.send(can.Message(arbitration_id=0x7E8, data=data, is_extended_id=False))
+    ecu_bus.send(can.Message(arbitration_id=0x123, data=b"\xff" * 8, is_extended_id=False))
+    ecu_bus.send(can.Message(arbitration_id=0x7E8, data=b"\x02\x41\x0d", is_extended_id=True))
+    samples = logger.step(1_000_000)
+    assert len(samples) == 1 and samples[0].value == 0.0     # the first frame is a valid 0x0D reply (0 km/h)
+    assert logger.malformed >= 4
+    ecu.step()
+    samples = logger.step(2_000_000)
+    assert samples == []                                      # the real reply came after the forged one
+
+
+def test_encode_clamps_and_rounds():
+    assert encode_pid(0x0D, 300.0) == b"\xff"
+    assert encode_pid(0x06, -150.0) == b"\x00"
+    assert encode_pid(0x0C, 812.4) == (round(812.4 * 4)).to_bytes(2, "big")
+    assert encode_pid(0x10, float("nan")) == b"\x00\x00"

@@ -1,0 +1,48 @@
+"""The plant behind its CAN interfaces: actuator commands drive it, command loss brakes it."""
+
+import pytest
+
+from vilrt.drivers.actuator_protocol import MotorDriverState
+from vilrt.drivers.actuators import ActuatorDriver
+from vilrt.plant.bench import BenchPlant
+from vilrt.plant.motor_driver import MotorDriverParams
+from vilrt.plant.vehicle import EvConfig, IcevConfig
+
+TICK_NS = 10_000_000
+
+
+@pytest.mark.parametrize("config", [IcevConfig(), EvConfig()], ids=["icev", "ev"])
+def test_command_loss_brakes_the_car_within_timeout(bus_pair, config):
+    vc_bus, plant_bus = bus_pair
+    bench = BenchPlant(config, plant_bus, plant_bus, MotorDriverParams(command_timeout_s=0.1), v0_mps=15.0)
+    vc = ActuatorDriver(vc_bus)
+    now = 0
+    for _ in range(100):                       # 1 s of accelerator commands
+        vc.send(0.3, 0.0)
+        bench.tick(now, 0.01)
+        vc.poll(now)
+        now += TICK_NS
+    assert bench.plant.state.accel_pedal > 0.2 and bench.plant.state.brake_pedal == 0.0
+    assert vc.feedback.pedal_pos == pytest.approx(bench.plant.state.pedal_pos, abs=1e-4)
+    v_at_loss = bench.plant.state.v_mps
+    brake_seen_ns = None
+    for k in range(100):                       # commands stop for 1 s
+        bench.tick(now, 0.01)
+        if brake_seen_ns is None and bench.plant.state.brake_pedal > 0.0:
+            brake_seen_ns = k * TICK_NS
+        now += TICK_NS
+    # timeout (100 ms) + detection tick + pedal motor travel through the release band (< 100 ms)
+    assert brake_seen_ns is not None and brake_seen_ns <= 200_000_000
+    assert bench.plant.state.v_mps < v_at_loss - 0.8 and bench.plant.state.accel_pedal == 0.0
+    assert vc.poll(now).state == MotorDriverState.TIMEOUT
+
+
+def test_sensors_published_at_their_rates(bus_pair):
+    vc_bus, plant_bus = bus_pair
+    bench = BenchPlant(IcevConfig(), plant_bus, plant_bus, v0_mps=5.0)
+    ins_n = rtk_n = 0
+    for k in range(100):
+        ins, rtk = bench.tick(k * TICK_NS, 0.01)
+        ins_n += ins is not None
+        rtk_n += rtk is not None
+    assert (ins_n, rtk_n) == (100, 10)

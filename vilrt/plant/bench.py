@@ -1,0 +1,43 @@
+"""The simulated vehicle behind its CAN interfaces, one :meth:`BenchPlant.tick` per plant period.
+
+Per tick: the simulated motor driver reads actuator commands and applies its safety rules ->
+``VehiclePlant.step`` -> encoder/status frames, OBD-II ECU replies, Leaf EV-CAN broadcasts (EV only)
+-> INS/RTK samples returned to the caller (the lead's plant process publishes them as the real
+sensors' topics). Buses come from :func:`vilrt.drivers.canbus.open_bus`; actuator and OBD traffic
+may share one bus or use two (each adapter filters by id).
+"""
+
+from __future__ import annotations
+
+import can
+
+from vilrt.plant.ecu import EcuParams, ObdEcuEmulator, obd_sources
+from vilrt.plant.evcan import LeafBroadcaster
+from vilrt.plant.motor_driver import MotorDriverParams, SimulatedMotorDriver
+from vilrt.plant.sensors import InsSample, RtkSample, SensorSuite
+from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
+
+
+class BenchPlant:
+    __slots__ = ("plant", "motor_driver", "ecu", "leaf", "sensors", "_command")
+
+    def __init__(self, config: IcevConfig | EvConfig, actuator_bus: can.BusABC, obd_bus: can.BusABC,
+                 motor: MotorDriverParams = MotorDriverParams(), ecu: EcuParams = EcuParams(), seed: int = 0,
+                 **initial: float) -> None:
+        self.plant = VehiclePlant.from_config(config, seed=seed, **initial)
+        self.motor_driver = SimulatedMotorDriver(actuator_bus, motor)
+        self.ecu = ObdEcuEmulator(obd_bus, obd_sources(self.plant), ecu)
+        self.leaf = LeafBroadcaster(obd_bus) if isinstance(config, EvConfig) else None
+        self.sensors = SensorSuite(config.vehicle.sensors, seed=seed + 1)
+        self._command = PlantCommand()
+
+    def tick(self, now_ns: int, dt_s: float) -> tuple[InsSample | None, RtkSample | None]:
+        st = self.plant.state
+        cmd = self._command
+        cmd.pedal_setpoint, cmd.steer_setpoint_rad = self.motor_driver.step(now_ns, st.pedal_pos, st.steer_pos_rad)
+        st = self.plant.step(dt_s, cmd)
+        self.ecu.step()
+        if self.leaf is not None:
+            pt = self.plant.powertrain
+            self.leaf.step(now_ns, pt.current_a, pt.terminal_v, pt.soc)
+        return self.sensors.poll(now_ns, st.v_mps, st.a_mps2, st.heading_rad, st.x_m, st.y_m)
