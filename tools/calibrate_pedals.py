@@ -5,12 +5,15 @@ Runs chassis-dyno-style sweeps on a simulated vehicle, or reads a recorded log, 
 line and the accelerator / brake / low-speed surfaces (orders by held-out fit error), prints the
 fit table and writes ``etc/pedal_maps/<vehicle>.toml``.
 
-    tools/calibrate_pedals.py --vehicle mazda_cx7 --plant vilrt.plant.calibration:make_plant
-    tools/calibrate_pedals.py --vehicle mazda_cx7 --log runs/dyno.csv      # t_s,v_m_s,a_m_s2,pedal
+    tools/calibrate_pedals.py --vehicle icev                  # simulated Mazda CX-7 (vilrt.plant)
+    tools/calibrate_pedals.py --vehicle ev                    # simulated Nissan Leaf
+    tools/calibrate_pedals.py --vehicle icev --log runs/dyno.csv   # t_s,v_m_s,a_m_s2,pedal
 
-``--plant MODULE:FACTORY``: ``FACTORY(vehicle)`` returns an object with ``reset()`` (standstill)
-and ``step(pedal, dt_s) -> (v_m_s, a_m_s2)``. Sweep and fit settings come from the
-``[calibration]`` table of ``--config`` (default ``etc/lowlevel.toml``).
+``--plant sim`` (default) drives ``vilrt.plant.VehiclePlant`` for ``--vehicle icev|ev`` (flat
+road, i.e. a dyno) and measures with its INS model; ``--plant MODULE:FACTORY`` uses
+``FACTORY(vehicle)``, any object with ``reset()`` (standstill) and
+``step(pedal, dt_s) -> (v_m_s, a_m_s2)``. Sweep and fit settings come from the ``[calibration]``
+table of ``--config`` (default ``etc/lowlevel.toml``).
 """
 
 from __future__ import annotations
@@ -25,6 +28,34 @@ from vilrt.control.calibration import (CalibrationParams, fit_maps, format_repor
                                        pedal_map_to_toml, read_log_csv, run_sweeps, write_log_csv)
 
 
+class SimVehicleSweep:
+    """Sweep adapter for the simulated vehicle: signed pedal set-point in, INS speed and
+    acceleration out (the truth when no INS sample falls due in that step)."""
+
+    def __init__(self, vehicle: str) -> None:
+        from vilrt.plant.sensors import SensorSuite
+        from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
+
+        configs = {"icev": IcevConfig, "ev": EvConfig}
+        if vehicle not in configs:
+            raise SystemExit(f"--plant sim knows vehicles {sorted(configs)}, not {vehicle!r}")
+        self._config = configs[vehicle]()
+        self._make = VehiclePlant.from_config
+        self._sensors_cls = SensorSuite
+        self._command = PlantCommand()
+        self.reset()
+
+    def reset(self) -> None:
+        self._plant = self._make(self._config)
+        self._sensors = self._sensors_cls(self._config.vehicle.sensors)
+
+    def step(self, pedal: float, dt_s: float) -> tuple[float, float]:
+        self._command.pedal_setpoint = pedal
+        st = self._plant.step(dt_s, self._command)
+        ins, _ = self._sensors.poll(st.t_ns, st.v_mps, st.a_mps2, st.heading_rad, st.x_m, st.y_m)
+        return (ins.speed_mps, ins.accel_mps2) if ins is not None else (st.v_mps, st.a_mps2)
+
+
 def load_calibration_params(path: Path) -> CalibrationParams:
     if not path.exists():
         return CalibrationParams()
@@ -35,9 +66,9 @@ def load_calibration_params(path: Path) -> CalibrationParams:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--vehicle", required=True, help="vehicle name, e.g. mazda_cx7 or nissan_leaf")
-    src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument("--plant", help="MODULE:FACTORY making the simulated vehicle")
+    ap.add_argument("--vehicle", required=True, help="vehicle name: icev (Mazda CX-7) or ev (Leaf)")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--plant", default="sim", help="'sim' (vilrt.plant) or MODULE:FACTORY")
     src.add_argument("--log", type=Path, help="recorded CSV log (t_s,v_m_s,a_m_s2,pedal)")
     ap.add_argument("--config", type=Path, default=Path("etc/lowlevel.toml"))
     ap.add_argument("--out", type=Path, help="map file (default etc/pedal_maps/<vehicle>.toml)")
@@ -46,10 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     params = load_calibration_params(args.config)
-    if args.plant:
-        module_name, _, factory_name = args.plant.partition(":")
-        factory = getattr(importlib.import_module(module_name), factory_name)
-        log = run_sweeps(factory(args.vehicle), params)
+    if args.log is None:
+        if args.plant == "sim":
+            plant = SimVehicleSweep(args.vehicle)
+        else:
+            module_name, _, factory_name = args.plant.partition(":")
+            plant = getattr(importlib.import_module(module_name), factory_name)(args.vehicle)
+        log = run_sweeps(plant, params)
         source = f"sweeps on {args.plant}({args.vehicle!r})"
         if args.save_log:
             write_log_csv(log, args.save_log)

@@ -32,7 +32,7 @@ from vilrt.track import Track
 class LowLevelParams:
     """Root of ``etc/lowlevel.toml``."""
 
-    pedal_map_file: str = "etc/pedal_maps/mazda_cx7.toml"
+    pedal_map_file: str = "etc/pedal_maps/icev.toml"
     antenna_to_rear_axle_m: float = 0.0  # RTK antenna ahead of the rear axle, along heading
     rtk_projection_window: int = 40      # waypoints searched around the previous fix
     estimator: EstimatorParams = field(default_factory=EstimatorParams)

@@ -26,7 +26,7 @@ Hysteresis (:class:`RegionSelector`): the current region is left only when ``a_d
 
 The default :class:`PedalMapParams` is an *uncalibrated* zero map (P_map = 0, coast line at 0,
 v_idle = 0); real maps are produced by ``tools/calibrate_pedals.py`` into
-``etc/pedal_maps/<vehicle>.toml``.
+``etc/pedal_maps/<vehicle>.toml`` (shipped: ``icev.toml``, ``ev.toml``).
 """
 
 from __future__ import annotations

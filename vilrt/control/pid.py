@@ -27,7 +27,7 @@ class PIDParams:
     ki: float = 2.5
     kd: float = 0.002
     derivative_tau_s: float = 0.05
-    integrator_limit: float = 0.4
+    integrator_limit: float = 1.0
 
 
 class PID:
