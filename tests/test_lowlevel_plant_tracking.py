@@ -1,18 +1,26 @@
-"""Square-wave speed profile on the project's simulated vehicles (``vilrt.plant``, ICEV and EV)
-with the *shipped* maps ``etc/pedal_maps/{icev,ev}.toml`` produced by tools/calibrate_pedals.py,
-on a +-3 % graded road (paper section "Low-level speed profile tracking performance")."""
+"""The low-level layer on the project's simulated vehicles (``vilrt.plant``, ICEV and EV) with the
+*shipped* maps ``etc/pedal_maps/{icev,ev}.toml`` produced by tools/calibrate_pedals.py: the
+square-wave speed profile on a +-3 % graded road (paper section "Low-level speed profile tracking
+performance") and a whole lap of the test track."""
 
+import dataclasses
+import math
 from pathlib import Path
 
 import pytest
 
 from lowlevel_loop import rms, steady_state_errors
-from lowlevel_real_plant import run_square_wave_real
+from lowlevel_real_plant import CONFIGS, run_square_wave_real
+from test_lowlevel_pure_pursuit import lap_speed_m_s
 from test_lowlevel_speed_tracking import pedal_swaps
 
 from vilrt.control.calibration import load_pedal_map
+from vilrt.control.lowlevel import LowLevelController, LowLevelParams
 from vilrt.control.pedal_controller import PedalControllerParams
 from vilrt.control.pedal_map import ACCELERATOR, BRAKE
+from vilrt.plant.sensors import SensorSuite
+from vilrt.plant.vehicle import PlantCommand, VehiclePlant
+from vilrt.track import Track, TrackParams
 
 REPO = Path(__file__).resolve().parents[1]
 PERIOD_S = 40.0
@@ -38,3 +46,43 @@ def test_shipped_maps_track_square_wave_on_simulated_vehicle(vehicle, record_pro
     assert pedal_swaps(trace.pedal) <= 2 * edges + 2
     assert set(trace.region) >= {ACCELERATOR, BRAKE}
     assert max(v - v0 for v, v0 in zip(trace.v_m_s, trace.v0_m_s) if v0 == 14.0) < 0.3
+
+
+@pytest.mark.parametrize("vehicle", ["icev", "ev"])
+def test_wired_layer_laps_the_track_on_simulated_vehicle(vehicle):
+    """A whole lap of the test track on vilrt.plant through LowLevelController: KF on the plant's
+    INS/RTK models, shipped pedal map, pure pursuit on the steering-wheel motor set-point."""
+    track = Track.from_params(TrackParams())
+    cfg = CONFIGS[vehicle]()
+    lat = cfg.vehicle.lateral
+    params = LowLevelParams()
+    params = dataclasses.replace(params, steering=dataclasses.replace(
+        params.steering, wheelbase_m=lat.wheelbase_m, steering_ratio=lat.steering_ratio))
+    ll = LowLevelController(params, load_pedal_map(REPO / "etc" / "pedal_maps" / f"{vehicle}.toml"),
+                            track)
+    plant = VehiclePlant.from_config(cfg, v0_mps=10.0)  # at the start of straight 1, heading east
+    sensors = SensorSuite(cfg.vehicle.sensors, seed=5)
+    command = PlantCommand()
+    travelled, max_lat, turn_speeds, hint = 0.0, 0.0, [], None
+    while travelled < track.length_m + 10.0:
+        st = plant.step(0.01, command)
+        t = st.t_ns * 1e-9
+        ins, rtk = sensors.poll(st.t_ns, st.v_mps, st.a_mps2, st.heading_rad, st.x_m, st.y_m)
+        if ins is not None:
+            ll.on_ins(ins.t_ns * 1e-9, ins.speed_mps, ins.accel_mps2, ins.heading_rad)
+        if rtk is not None:
+            ll.on_rtk(rtk.t_ns * 1e-9, rtk.x_m, rtk.y_m)
+        s_here, lateral, hint = track.project(st.x_m, st.y_m, hint_index=hint, window=20)
+        travelled = st.s_m
+        if travelled > 30.0:
+            max_lat = max(max_lat, abs(lateral))
+        if track.in_uturn(s_here):
+            turn_speeds.append(st.v_mps)
+        v_target = lap_speed_m_s(track, s_here + 0.5 * st.v_mps, decel_m_s2=1.5)
+        out = ll.step(t, min(max(1.5 * (v_target - st.v_mps), -2.5), 1.5))
+        command.pedal_setpoint = out.pedal.pedal
+        command.steer_setpoint_rad = out.steering.steering_wheel_rad
+        assert math.isfinite(command.pedal_setpoint) and math.isfinite(command.steer_setpoint_rad)
+    print(f"{vehicle}: lap lateral error max {max_lat:.3f} m, U-turn speed max {max(turn_speeds):.2f}")
+    assert max_lat < 0.5  # whole lap, both U-turns
+    assert len(turn_speeds) > 2000 and max(turn_speeds) < 7.6

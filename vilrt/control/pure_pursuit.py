@@ -12,8 +12,9 @@ the segment), so the search wraps from the last waypoint to the first.
 Choices where the paper is silent (documented defaults, all in ``etc/lowlevel.toml``):
 - The reference point is the rear axle (the classic pure-pursuit geometry, Amidi 1991); the
   caller converts its RTK antenna position with ``antenna_to_rear_axle_m`` (along heading).
-- ``psi`` is the road-wheel angle in rad, clamped to ``max_steer_rad``; converting it to a
-  steering-motor position (steering ratio, encoder counts) is the actuator driver's job.
+- ``psi`` is the road-wheel angle in rad, clamped to ``max_steer_rad``; the steering motor's
+  set-point is the steering-wheel angle ``psi * steering_ratio`` (``steering_wheel_rad``, the
+  ``STEER_CMD.SteerPosCmd`` signal of ``actuators.dbc``).
 - The nearest waypoint is tracked from call to call with a window of ``search_window``
   waypoints; if the vehicle is farther than ``relocalize_distance_m`` from that window (first call,
   RTK jump) a full search of the map is done and flagged in the result.
@@ -34,6 +35,7 @@ class PurePursuitParams:
     """Pure-pursuit parameters (paper eqs. for psi and l_d; values chosen here, see docstring)."""
 
     wheelbase_m: float = 2.75  # Mazda CX-7 wheelbase (public spec); the Leaf is 2.70 m
+    steering_ratio: float = 15.9  # steering-wheel / road-wheel angle (CX-7; Leaf 15.6)
     gain_k: float = 1.0
     lookahead_min_m: float = 4.0
     lookahead_gain_s: float = 0.25
@@ -47,6 +49,7 @@ class SteeringCommand:
     """Result of one pure-pursuit step."""
 
     steer_rad: float
+    steering_wheel_rad: float
     lookahead_m: float
     alpha_rad: float
     target_x_m: float
@@ -60,8 +63,8 @@ class PurePursuit:
     """Stateful pure-pursuit tracker (keeps the nearest-waypoint index between calls)."""
 
     def __init__(self, params: PurePursuitParams, track: Track) -> None:
-        if params.wheelbase_m <= 0 or params.lookahead_min_m <= 0:
-            raise ValueError("wheelbase_m and lookahead_min_m must be positive")
+        if params.wheelbase_m <= 0 or params.lookahead_min_m <= 0 or params.steering_ratio <= 0:
+            raise ValueError("wheelbase_m, lookahead_min_m and steering_ratio must be positive")
         self.params = params
         self.track = track
         # Plain Python lists: the per-call walk touches a handful of points, where list indexing
@@ -117,8 +120,8 @@ class PurePursuit:
         if not (math.isfinite(x_m) and math.isfinite(y_m) and math.isfinite(heading_rad)
                 and math.isfinite(speed_m_s)):
             idx = -1 if self._index is None else self._index
-            return SteeringCommand(self._last_steer_rad, math.nan, math.nan, math.nan, math.nan,
-                                   idx, False, False)
+            return SteeringCommand(self._last_steer_rad, self._last_steer_rad * p.steering_ratio,
+                                   math.nan, math.nan, math.nan, math.nan, idx, False, False)
         idx, relocalized = self._nearest_index(x_m, y_m)
         self._index = idx
         l_d = p.lookahead_min_m + p.lookahead_gain_s * max(speed_m_s, 0.0)  # paper eq. l_d
@@ -128,4 +131,5 @@ class PurePursuit:
         steer = p.gain_k * math.atan(2.0 * p.wheelbase_m * math.sin(alpha) / l_d)  # paper eq. psi
         steer = min(max(steer, -p.max_steer_rad), p.max_steer_rad)
         self._last_steer_rad = steer
-        return SteeringCommand(steer, l_d, alpha, tx, ty, idx, relocalized, True)
+        return SteeringCommand(steer, steer * p.steering_ratio, l_d, alpha, tx, ty, idx,
+                               relocalized, True)
