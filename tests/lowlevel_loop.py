@@ -16,7 +16,7 @@ from vilrt.control.pedal_map import PedalMap, PedalMapParams
 DT_S = 0.01
 
 
-def idm_target(v_m_s: float, v0_m_s: float, a0_m_s2: float = 2.0, delta: float = 4.0) -> float:
+def idm_target(v_mps: float, v0_mps: float, a0_mps2: float = 2.0, delta: float = 4.0) -> float:
     """Paper's target generator a_d = a_0 (1 - (v / v_0)^delta) with a_0 = +-2 m/s^2.
 
     Below the target a_0 = +2; above it a_0 = -2 with the ratio inverted, a_d = -2 (1 -
@@ -24,29 +24,29 @@ def idm_target(v_m_s: float, v0_m_s: float, a0_m_s2: float = 2.0, delta: float =
     literal formula with v > v_0 would grow without bound). Both branches meet at v = v_0 with
     the same slope -a_0 delta / v_0.
     """
-    if v_m_s <= v0_m_s:
-        return a0_m_s2 * (1.0 - (max(v_m_s, 0.0) / v0_m_s) ** delta)
-    return -a0_m_s2 * (1.0 - (v0_m_s / v_m_s) ** delta)
+    if v_mps <= v0_mps:
+        return a0_mps2 * (1.0 - (max(v_mps, 0.0) / v0_mps) ** delta)
+    return -a0_mps2 * (1.0 - (v0_mps / v_mps) ** delta)
 
 
 @dataclass
 class Trace:
     t_s: list = field(default_factory=list)
-    v_m_s: list = field(default_factory=list)
-    v0_m_s: list = field(default_factory=list)
+    v_mps: list = field(default_factory=list)
+    v0_mps: list = field(default_factory=list)
     a_d: list = field(default_factory=list)
-    a_m_s2: list = field(default_factory=list)
+    a_mps2: list = field(default_factory=list)
     pedal: list = field(default_factory=list)
     region: list = field(default_factory=list)
 
 
 def run_square_wave(plant, map_params: PedalMapParams, ctrl_params: PedalControllerParams,
-                    levels_m_s=(6.0, 14.0), period_s: float = 40.0, duration_s: float = 120.0,
+                    levels_mps=(6.0, 14.0), period_s: float = 40.0, duration_s: float = 120.0,
                     seed: int = 0) -> tuple[Trace, PedalController]:
     rng = random.Random(seed)
     est = SpeedEstimator(EstimatorParams())
     ctrl = PedalController(ctrl_params, PedalMap(map_params))
-    plant.reset(v_m_s=levels_m_s[0])
+    plant.reset(v_mps=levels_mps[0])
     trace = Trace()
     pedal = 0.0
     n = int(round(duration_s / DT_S))
@@ -58,15 +58,15 @@ def run_square_wave(plant, map_params: PedalMapParams, ctrl_params: PedalControl
         if k % 10 == 0:
             est.update_position(t, plant.s_m + rng.gauss(0.0, 0.02))
         e = est.estimate(t)
-        v0 = levels_m_s[int(t // (period_s / 2.0)) % len(levels_m_s)]
-        a_d = idm_target(e.v_m_s, v0)
-        cmd = ctrl.step(a_d, e.v_m_s, e.a_m_s2, DT_S, e.valid)
+        v0 = levels_mps[int(t // (period_s / 2.0)) % len(levels_mps)]
+        a_d = idm_target(e.v_mps, v0)
+        cmd = ctrl.step(a_d, e.v_mps, e.a_mps2, DT_S, e.valid)
         pedal = cmd.pedal
         trace.t_s.append(t)
-        trace.v_m_s.append(v)
-        trace.v0_m_s.append(v0)
+        trace.v_mps.append(v)
+        trace.v0_mps.append(v0)
         trace.a_d.append(a_d)
-        trace.a_m_s2.append(a)
+        trace.a_mps2.append(a)
         trace.pedal.append(pedal)
         trace.region.append(cmd.region)
     return trace, ctrl
@@ -76,7 +76,7 @@ def steady_state_errors(trace: Trace, period_s: float, window_s: float = 5.0) ->
     """Speed error v - v_0 over the last ``window_s`` of every plateau."""
     half = period_s / 2.0
     out = []
-    for t, v, v0 in zip(trace.t_s, trace.v_m_s, trace.v0_m_s):
+    for t, v, v0 in zip(trace.t_s, trace.v_mps, trace.v0_mps):
         if (t % half) >= half - window_s:
             out.append(v - v0)
     return out

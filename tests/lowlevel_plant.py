@@ -28,8 +28,8 @@ class MiniVehicle:
     pedal_gamma: float = 1.6
     powertrain_tau_s: float = 0.25
     creep_force_n: float = 900.0
-    creep_speed_m_s: float = 2.5
-    coast_brake_n_per_m_s: float = 18.0
+    creep_speed_mps: float = 2.5
+    coast_brake_n_per_mps: float = 18.0
     brake_force_max_n: float = 16000.0
     pedal_rate_per_s: float = 4.0
     grade_amplitude: float = 0.0
@@ -38,8 +38,8 @@ class MiniVehicle:
 
 ICEV = MiniVehicle()
 EV = MiniVehicle(mass_kg=1550.0, cda_m2=0.72, crr=0.010, traction_peak_n=5200.0, power_max_w=80e3,
-                 pedal_gamma=1.15, powertrain_tau_s=0.08, creep_force_n=600.0, creep_speed_m_s=2.0,
-                 coast_brake_n_per_m_s=40.0, brake_force_max_n=14000.0)
+                 pedal_gamma=1.15, powertrain_tau_s=0.08, creep_force_n=600.0, creep_speed_mps=2.0,
+                 coast_brake_n_per_mps=40.0, brake_force_max_n=14000.0)
 
 
 class MiniPlant:
@@ -50,10 +50,10 @@ class MiniPlant:
         self.grade_amplitude = vehicle.grade_amplitude if grade_amplitude is None else grade_amplitude
         self.reset()
 
-    def reset(self, v_m_s: float = 0.0, s_m: float = 0.0) -> None:
-        self.v_m_s = v_m_s
+    def reset(self, v_mps: float = 0.0, s_m: float = 0.0) -> None:
+        self.v_mps = v_mps
         self.s_m = s_m
-        self.a_m_s2 = 0.0
+        self.a_mps2 = 0.0
         self.pedal = 0.0
         self._traction_n = 0.0
 
@@ -65,12 +65,12 @@ class MiniPlant:
         veh = self.vehicle
         dp = max(min(pedal_cmd - self.pedal, veh.pedal_rate_per_s * dt_s), -veh.pedal_rate_per_s * dt_s)
         self.pedal = max(min(self.pedal + dp, 1.0), -1.0)
-        v = self.v_m_s
+        v = self.v_mps
         accel = max(self.pedal, 0.0)
         brake = max(-self.pedal, 0.0)
         traction_target = accel**veh.pedal_gamma * min(veh.traction_peak_n, veh.power_max_w / max(v, 0.1))
-        creep = veh.creep_force_n * max(0.0, 1.0 - v / veh.creep_speed_m_s)
-        coast = -veh.coast_brake_n_per_m_s * max(v - veh.creep_speed_m_s, 0.0) * max(1.0 - 10.0 * accel, 0.0)
+        creep = veh.creep_force_n * max(0.0, 1.0 - v / veh.creep_speed_mps)
+        coast = -veh.coast_brake_n_per_mps * max(v - veh.creep_speed_mps, 0.0) * max(1.0 - 10.0 * accel, 0.0)
         traction_target += creep + coast
         self._traction_n += (traction_target - self._traction_n) * min(dt_s / veh.powertrain_tau_s, 1.0)
         resist = 0.5 * veh.rho_kg_m3 * veh.cda_m2 * v * v + veh.crr * veh.mass_kg * G
@@ -79,7 +79,7 @@ class MiniPlant:
         net = self._traction_n - resist
         if v <= 1e-3 and net - brake_n <= 0.0 and net <= brake_n + veh.crr * veh.mass_kg * G:
             # Standing and the brake (or static friction) holds it.
-            self.v_m_s, self.a_m_s2 = 0.0, 0.0
+            self.v_mps, self.a_mps2 = 0.0, 0.0
             return 0.0, 0.0
         a = (net - brake_n) / veh.mass_kg
         v_new = v + a * dt_s
@@ -87,7 +87,7 @@ class MiniPlant:
             v_new = 0.0
             a = -v / dt_s
         self.s_m += 0.5 * (v + v_new) * dt_s
-        self.v_m_s, self.a_m_s2 = v_new, a
+        self.v_mps, self.a_mps2 = v_new, a
         return v_new, a
 
 

@@ -31,10 +31,10 @@ def graded_config(vehicle: str, grade_amplitude: float, wavelength_m: float = 40
 
 
 def run_square_wave_real(vehicle: str, map_params: PedalMapParams, ctrl_params: PedalControllerParams,
-                         grade_amplitude: float, levels_m_s=(6.0, 14.0), period_s: float = 40.0,
+                         grade_amplitude: float, levels_mps=(6.0, 14.0), period_s: float = 40.0,
                          duration_s: float = 120.0):
     cfg = graded_config(vehicle, grade_amplitude)
-    plant = VehiclePlant.from_config(cfg, v0_mps=levels_m_s[0])
+    plant = VehiclePlant.from_config(cfg, v0_mps=levels_mps[0])
     sensors = SensorSuite(cfg.vehicle.sensors, seed=3)
     est = SpeedEstimator(EstimatorParams())
     ctrl = PedalController(ctrl_params, PedalMap(map_params))
@@ -50,15 +50,15 @@ def run_square_wave_real(vehicle: str, map_params: PedalMapParams, ctrl_params: 
         if rtk is not None:
             est.update_position(rtk.t_ns * 1e-9, math.hypot(rtk.x_m, rtk.y_m))  # straight road
         e = est.estimate(t)
-        v0 = levels_m_s[int(t // (period_s / 2.0)) % len(levels_m_s)]
-        a_d = idm_target(e.v_m_s, v0)
-        cmd = ctrl.step(a_d, e.v_m_s, e.a_m_s2, DT_S, e.valid)
+        v0 = levels_mps[int(t // (period_s / 2.0)) % len(levels_mps)]
+        a_d = idm_target(e.v_mps, v0)
+        cmd = ctrl.step(a_d, e.v_mps, e.a_mps2, DT_S, e.valid)
         command.pedal_setpoint = cmd.pedal
         trace.t_s.append(t)
-        trace.v_m_s.append(st.v_mps)
-        trace.v0_m_s.append(v0)
+        trace.v_mps.append(st.v_mps)
+        trace.v0_mps.append(v0)
         trace.a_d.append(a_d)
-        trace.a_m_s2.append(st.a_mps2)
+        trace.a_mps2.append(st.a_mps2)
         trace.pedal.append(cmd.pedal)
         trace.region.append(cmd.region)
     return trace, ctrl

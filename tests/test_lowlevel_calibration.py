@@ -34,24 +34,24 @@ def true_idle_speed() -> float:
     plant = MiniPlant(ICEV)
     for _ in range(6000):
         plant.step(0.0, 0.01)
-    return plant.v_m_s
+    return plant.v_mps
 
 
-def steady_acceleration(pedal: float, v_m_s: float) -> float:
-    """Acceleration the plant settles to with ``pedal`` held, sampled when passing ``v_m_s``."""
+def steady_acceleration(pedal: float, v_mps: float) -> float:
+    """Acceleration the plant settles to with ``pedal`` held, sampled when passing ``v_mps``."""
     plant = MiniPlant(ICEV)
-    plant.reset(v_m_s=v_m_s - 2.0 if pedal > 0 else v_m_s + 2.0)
+    plant.reset(v_mps=v_mps - 2.0 if pedal > 0 else v_mps + 2.0)
     plant.pedal = pedal
-    while (plant.v_m_s < v_m_s) if pedal > 0 else (plant.v_m_s > v_m_s):
+    while (plant.v_mps < v_mps) if pedal > 0 else (plant.v_mps > v_mps):
         plant.step(pedal, 0.01)
-    return plant.a_m_s2
+    return plant.a_mps2
 
 
 def test_sweeps_classified_and_fitted(icev_log, icev_fit):
     params = CalibrationParams()
     maps, reports = icev_fit
-    assert maps.v_idle_m_s == pytest.approx(true_idle_speed(), abs=0.05)
-    masks = classify(icev_log, maps.v_idle_m_s, params)
+    assert maps.v_idle_mps == pytest.approx(true_idle_speed(), abs=0.05)
+    masks = classify(icev_log, maps.v_idle_mps, params)
     assert all(masks[k].sum() > 500 for k in masks)
     assert not np.any(masks["brake"] & masks["low_speed"])
     assert np.all(icev_log.pedal[masks["accelerator"]] >= 0)
@@ -62,13 +62,13 @@ def test_sweeps_classified_and_fitted(icev_log, icev_fit):
     assert by_name["coast"].order_a == 0
 
 
-@pytest.mark.parametrize("pedal,v_m_s", [(0.3, 8.0), (0.5, 15.0), (-0.2, 15.0), (-0.4, 8.0)])
-def test_maps_invert_the_vehicle(icev_fit, pedal, v_m_s):
+@pytest.mark.parametrize("pedal,v_mps", [(0.3, 8.0), (0.5, 15.0), (-0.2, 15.0), (-0.4, 8.0)])
+def test_maps_invert_the_vehicle(icev_fit, pedal, v_mps):
     """The map returns the pedal that produces a given steady acceleration at a given speed."""
     maps, _ = icev_fit
-    a = steady_acceleration(pedal, v_m_s)
+    a = steady_acceleration(pedal, v_mps)
     pm = PedalMap(maps)
-    p_map, region = pm.command(v_m_s, a)
+    p_map, _ = pm.command(v_mps, a)
     assert p_map == pytest.approx(pedal, abs=0.05)
     assert (p_map > 0) == (pedal > 0)
 
@@ -82,7 +82,7 @@ def test_map_file_round_trip_and_log_path(icev_log, icev_fit, tmp_path):
     csv_path = tmp_path / "log.csv"
     write_log_csv(icev_log, csv_path)
     from_log, _ = fit_maps(read_log_csv(csv_path), params, "icev")
-    assert from_log.v_idle_m_s == pytest.approx(maps.v_idle_m_s)
+    assert from_log.v_idle_mps == pytest.approx(maps.v_idle_mps)
     assert from_log.accelerator.order_v == maps.accelerator.order_v
 
 

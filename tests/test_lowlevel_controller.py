@@ -6,7 +6,7 @@ import random
 
 from lowlevel_loop import calibrated_map
 from lowlevel_plant import ICEV, MiniPlant
-from test_lowlevel_pure_pursuit import lap_speed_m_s
+from test_lowlevel_pure_pursuit import lap_speed_mps
 
 from vilrt.control.lowlevel import LowLevelController, LowLevelParams
 from vilrt.control.pedal_controller import BAD_COMMAND
@@ -20,8 +20,8 @@ def drive(track, seconds, start_s_m, rtk_dropout=None, plan_dropout=None, seed=0
     ll = LowLevelController(LowLevelParams(), calibrated_map("icev"), track)
     plant = MiniPlant(ICEV, grade_amplitude=0.01)
     x, y, heading = track.point_at(start_s_m)
-    v0 = lap_speed_m_s(track, start_s_m)
-    plant.reset(v_m_s=v0)
+    v0 = lap_speed_mps(track, start_s_m)
+    plant.reset(v_mps=v0)
     steer, pedal = 0.0, 0.0
     log = []
     for k in range(int(seconds / DT)):
@@ -35,7 +35,7 @@ def drive(track, seconds, start_s_m, rtk_dropout=None, plan_dropout=None, seed=0
             ll.on_rtk(t, x + rng.gauss(0, 0.02), y + rng.gauss(0, 0.02))
         s_here, lat, _ = track.project(x, y)
         # Stand-in planner: track the speed-limit envelope (braking at 1.5 m/s^2) with a P law.
-        v_target = lap_speed_m_s(track, s_here + 0.5 * v, decel_m_s2=1.5)
+        v_target = lap_speed_mps(track, s_here + 0.5 * v, decel_mps2=1.5)
         a_d = min(max(1.5 * (v_target - v), -2.5), 1.5)
         if plan_dropout and plan_dropout[0] <= t < plan_dropout[1]:
             a_d = math.nan

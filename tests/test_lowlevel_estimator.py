@@ -45,7 +45,7 @@ def run(est: SpeedEstimator, t_end_s: float, rng: random.Random, *, accel=True, 
 def test_converges_with_noisy_sensors_and_variable_dt():
     est = SpeedEstimator(EstimatorParams())
     errs = run(est, 30.0, random.Random(1))
-    settled = [(o.v_m_s - v, o.a_m_s2 - a) for t, o, v, a in errs if 2.0 < t and abs(t - 10) > 1
+    settled = [(o.v_mps - v, o.a_mps2 - a) for t, o, v, a in errs if 2.0 < t and abs(t - 10) > 1
                and abs(t - 20) > 1]
     rms_v = math.sqrt(sum(e[0] ** 2 for e in settled) / len(settled))
     rms_a = math.sqrt(sum(e[1] ** 2 for e in settled) / len(settled))
@@ -63,8 +63,8 @@ def test_nan_speed_is_rejected_and_counted_others_carry_on():
                corrupt=lambda k, z: math.nan if k % nan_every == 0 else z)
     assert est.rejected["ins_speed"]["nan"] == pytest.approx(1200 / nan_every, abs=2)
     out = errs[-1][1]
-    assert out.valid and math.isfinite(out.v_m_s)
-    assert abs(out.v_m_s - errs[-1][2]) < 0.1
+    assert out.valid and math.isfinite(out.v_mps)
+    assert abs(out.v_mps - errs[-1][2]) < 0.1
 
 
 def test_stale_speed_sensor_flagged_position_and_accel_carry_on():
@@ -74,7 +74,7 @@ def test_stale_speed_sensor_flagged_position_and_accel_carry_on():
     t, out, v, a = errs[-1]
     assert out.stale == (False, True, False)
     assert out.valid  # RTK position still observes speed
-    assert abs(out.v_m_s - v) < 0.1
+    assert abs(out.v_mps - v) < 0.1
     # Before the dropout the flag was clear.
     early = [o for tt, o, _, _ in errs if tt < 4.9][-1]
     assert not early.stale[1]
@@ -115,6 +115,6 @@ def test_position_wraps_at_lap_length():
         if k % 10 == 0:
             est.update_position(t, (850.0 + v * t) % lap + rng.gauss(0.0, 0.03))
     out = est.estimate(t)
-    assert abs(out.v_m_s - v) < 0.05
+    assert abs(out.v_mps - v) < 0.05
     assert est.rejected["rtk_position"]["gate"] == 0
     assert out.s_m == pytest.approx((850.0 + v * t) % lap, abs=0.2)

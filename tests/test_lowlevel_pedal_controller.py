@@ -19,10 +19,10 @@ DT = 0.01
 def sloped_map(scale: float = 1.0) -> PedalMapParams:
     """Maps linear in a: accelerator 0.2 + 0.2 an, brake 0.3 - 0.2 an (an = a / 2)."""
     base = linear_coast_map()
-    lin = lambda c0, c1: PolySurfaceParams(order_v=0, order_a=1, v_min_m_s=0.0, v_max_m_s=30.0,
-                                           a_min_m_s2=-2.0, a_max_m_s2=2.0,
+    lin = lambda c0, c1: PolySurfaceParams(order_v=0, order_a=1, v_min_mps=0.0, v_max_mps=30.0,
+                                           a_min_mps2=-2.0, a_max_mps2=2.0,
                                            coefficients=(c0 * scale, c1 * scale))
-    return PedalMapParams(vehicle="t", v_idle_m_s=base.v_idle_m_s, coast=base.coast,
+    return PedalMapParams(vehicle="t", v_idle_mps=base.v_idle_mps, coast=base.coast,
                           accelerator=lin(0.2, 0.2), brake=lin(0.3, -0.2), low_speed=lin(0.1, -0.05))
 
 
@@ -108,8 +108,9 @@ def test_bad_inputs_never_raise_and_fall_back_to_braking():
         ctrl.step(1.0, 10.0, 0.9, DT)
     cmd = ctrl.step(math.nan, 10.0, 0.0, DT)
     assert cmd.flags & BAD_COMMAND and cmd.region == BRAKE  # a_d -> fallback deceleration
+    integral = ctrl.pid.integral
     cmd = ctrl.step(1.0, 10.0, math.nan, DT)
-    assert cmd.flags & BAD_ACCEL
+    assert cmd.flags & BAD_ACCEL and ctrl.pid.integral == integral  # PID frozen
     cmd = ctrl.step(1.0, 10.0, 1.0, math.nan)
     assert cmd.flags & BAD_DT
     prev = cmd.pedal
@@ -121,6 +122,9 @@ def test_bad_inputs_never_raise_and_fall_back_to_braking():
     for _ in range(200):
         cmd = ctrl.step(1.0, 10.0, 1.0, DT, estimate_valid=False)
     assert cmd.pedal == pytest.approx(-params.fallback_brake)
+    ctrl.reset()  # re-engagement starts from released pedals and a clean PID
+    assert ctrl.pid.integral == 0.0 and ctrl.pedal_map.selector.region == 0
+    assert abs(ctrl.step(1.0, 10.0, 1.0, DT).pedal) <= params.rate_limit_per_s * DT
 
 
 def test_standstill_hold():

@@ -39,8 +39,8 @@ def test_underfit_order_is_rejected():
 
 
 def test_surface_clamps_inputs_to_calibrated_range():
-    p = PolySurfaceParams(order_v=1, order_a=1, v_min_m_s=0.0, v_max_m_s=10.0, a_min_m_s2=-1.0,
-                          a_max_m_s2=1.0, coefficients=(0.5, 0.2, 0.1, 0.0))
+    p = PolySurfaceParams(order_v=1, order_a=1, v_min_mps=0.0, v_max_mps=10.0, a_min_mps2=-1.0,
+                          a_max_mps2=1.0, coefficients=(0.5, 0.2, 0.1, 0.0))
     s = PolySurface(p)
     # P = 0.5 + 0.2 an + 0.1 vn (vn, an in [-1, 1])
     assert s(5.0, 0.0) == pytest.approx(0.5)
@@ -52,11 +52,11 @@ def test_surface_clamps_inputs_to_calibrated_range():
 
 def linear_coast_map(v_idle=2.0, h_v=0.3, h_a=0.1) -> PedalMapParams:
     """Coast line a_coast(v) = -0.02 v (m/s^2) over 0..30 m/s; constant maps 0.3 / 0.4 / 0.2."""
-    coast = PolySurfaceParams(order_v=1, order_a=0, v_min_m_s=0.0, v_max_m_s=30.0,
+    coast = PolySurfaceParams(order_v=1, order_a=0, v_min_mps=0.0, v_max_mps=30.0,
                               coefficients=(-0.3, -0.3))  # -0.3 - 0.3 vn = -0.02 v
     const = lambda c: PolySurfaceParams(coefficients=(c,))
-    return PedalMapParams(vehicle="test", v_idle_m_s=v_idle, hysteresis_v_m_s=h_v,
-                          hysteresis_a_m_s2=h_a, coast=coast, accelerator=const(0.3),
+    return PedalMapParams(vehicle="test", v_idle_mps=v_idle, hysteresis_v_mps=h_v,
+                          hysteresis_a_mps2=h_a, coast=coast, accelerator=const(0.3),
                           brake=const(0.4), low_speed=const(0.2))
 
 

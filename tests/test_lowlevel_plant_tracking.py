@@ -11,7 +11,7 @@ import pytest
 
 from lowlevel_loop import rms, steady_state_errors
 from lowlevel_real_plant import CONFIGS, run_square_wave_real
-from test_lowlevel_pure_pursuit import lap_speed_m_s
+from test_lowlevel_pure_pursuit import lap_speed_mps
 from test_lowlevel_speed_tracking import pedal_swaps
 
 from vilrt.control.calibration import load_pedal_map
@@ -35,9 +35,9 @@ def test_shipped_maps_track_square_wave_on_simulated_vehicle(vehicle, record_pro
     trace, ctrl = run_square_wave_real(vehicle, maps, PedalControllerParams(), grade_amplitude=0.03,
                                        period_s=PERIOD_S, duration_s=120.0)
     ss = steady_state_errors(trace, PERIOD_S)
-    acc_err = [ad - a for ad, a in zip(trace.a_d, trace.a_m_s2)]
-    record_property("steady_state_speed_error_max_m_s", max(map(abs, ss)))
-    record_property("accel_tracking_rms_m_s2", rms(acc_err))
+    acc_err = [ad - a for ad, a in zip(trace.a_d, trace.a_mps2)]
+    record_property("steady_state_speed_error_max_mps", max(map(abs, ss)))
+    record_property("accel_tracking_rms_mps2", rms(acc_err))
     print(f"{vehicle} (vilrt.plant): steady-state |v - v0| max {max(map(abs, ss)):.3f} m/s, "
           f"acceleration tracking rms {rms(acc_err):.3f} m/s^2")
     assert max(map(abs, ss)) <= 0.06
@@ -45,7 +45,7 @@ def test_shipped_maps_track_square_wave_on_simulated_vehicle(vehicle, record_pro
     assert ctrl.pedal_map.selector.switches <= 2 * edges + 2
     assert pedal_swaps(trace.pedal) <= 2 * edges + 2
     assert set(trace.region) >= {ACCELERATOR, BRAKE}
-    assert max(v - v0 for v, v0 in zip(trace.v_m_s, trace.v0_m_s) if v0 == 14.0) < 0.3
+    assert max(v - v0 for v, v0 in zip(trace.v_mps, trace.v0_mps) if v0 == 14.0) < 0.3
 
 
 @pytest.mark.parametrize("vehicle", ["icev", "ev"])
@@ -78,7 +78,7 @@ def test_wired_layer_laps_the_track_on_simulated_vehicle(vehicle):
             max_lat = max(max_lat, abs(lateral))
         if track.in_uturn(s_here):
             turn_speeds.append(st.v_mps)
-        v_target = lap_speed_m_s(track, s_here + 0.5 * st.v_mps, decel_m_s2=1.5)
+        v_target = lap_speed_mps(track, s_here + 0.5 * st.v_mps, decel_mps2=1.5)
         out = ll.step(t, min(max(1.5 * (v_target - st.v_mps), -2.5), 1.5))
         command.pedal_setpoint = out.pedal.pedal
         command.steer_setpoint_rad = out.steering.steering_wheel_rad

@@ -10,23 +10,23 @@ from vilrt.track import Track, TrackParams
 DT_S = 0.01
 
 
-def lap_speed_m_s(track: Track, s_m: float, decel_m_s2: float = 2.0) -> float:
+def lap_speed_mps(track: Track, s_m: float, decel_mps2: float = 2.0) -> float:
     """Speed-limit envelope with braking at |a_c| = 2 m/s^2 before each U-turn (paper a_c)."""
     p = track.params
     s = s_m % track.length_m
     if track.in_uturn(s):
-        return p.uturn_speed_limit_m_s
+        return p.uturn_speed_limit_mps
     next_turn = min(b for b in (track.section_starts_m[1], track.section_starts_m[3], track.length_m
                                 + track.section_starts_m[1]) if b > s)
     d = next_turn - s
-    v_brake = math.sqrt(p.uturn_speed_limit_m_s**2 + 2.0 * decel_m_s2 * d)
-    return min(p.straight_speed_limit_m_s, v_brake)
+    v_brake = math.sqrt(p.uturn_speed_limit_mps**2 + 2.0 * decel_mps2 * d)
+    return min(p.straight_speed_limit_mps, v_brake)
 
 
 def drive_lap(track: Track, params: PurePursuitParams, start_offset_m: float = 0.0,
               steer_tau_s: float = 0.1):
     """Kinematic bicycle (rear axle reference) with a first-order steering actuator."""
-    pp = PurePursuit(params, track)
+    pp = PurePursuit(params, track.x_m, track.y_m)
     x, y, heading = 0.0, start_offset_m, 0.0
     steer = 0.0
     s_travelled = 0.0
@@ -38,7 +38,7 @@ def drive_lap(track: Track, params: PurePursuitParams, start_offset_m: float = 0
         max_abs_lat = max(max_abs_lat, abs(lat))
         if s_travelled > 60.0:
             max_abs_lat_after_settle = max(max_abs_lat_after_settle, abs(lat))
-        v = lap_speed_m_s(track, s_here)
+        v = lap_speed_mps(track, s_here)
         cmd = pp.step(x, y, heading, v)
         assert cmd.valid
         steer += (cmd.steer_rad - steer) * DT_S / steer_tau_s
@@ -72,7 +72,7 @@ def test_pure_pursuit_whole_lap_within_lateral_bound(wheelbase_m):
 
 def test_lookahead_search_wraps_around_the_loop():
     track = Track.from_params(TrackParams())
-    pp = PurePursuit(PurePursuitParams(), track)
+    pp = PurePursuit(PurePursuitParams(), track.x_m, track.y_m)
     # Just before the end of the loop, heading along the second U-turn's exit: the look-ahead
     # point must be found after the wrap, at the beginning of straight 1.
     x, y, h = track.point_at(track.length_m - 2.0)
@@ -83,7 +83,7 @@ def test_lookahead_search_wraps_around_the_loop():
 
 def test_pure_pursuit_nan_pose_keeps_last_command():
     track = Track.from_params(TrackParams())
-    pp = PurePursuit(PurePursuitParams(), track)
+    pp = PurePursuit(PurePursuitParams(), track.x_m, track.y_m)
     good = pp.step(1600.0, 5.0, 1.0, 7.0)
     bad = pp.step(math.nan, 5.0, 1.0, 7.0)
     assert not bad.valid and bad.steer_rad == good.steer_rad

@@ -34,12 +34,12 @@ def test_square_wave_steady_state_error_and_no_chatter(name, record_property):
                                   calibrated_map(name), PedalControllerParams(),
                                   period_s=PERIOD_S, duration_s=120.0)
     ss = steady_state_errors(trace, PERIOD_S)
-    acc_err = [ad - a for ad, a in zip(trace.a_d, trace.a_m_s2)]
-    ss_acc = [ad - a for t, ad, a in zip(trace.t_s, trace.a_d, trace.a_m_s2)
+    acc_err = [ad - a for ad, a in zip(trace.a_d, trace.a_mps2)]
+    ss_acc = [ad - a for t, ad, a in zip(trace.t_s, trace.a_d, trace.a_mps2)
               if t % (PERIOD_S / 2) >= PERIOD_S / 2 - 5.0]
-    record_property("steady_state_speed_error_max_m_s", max(map(abs, ss)))
-    record_property("accel_tracking_rms_m_s2", rms(acc_err))
-    record_property("accel_tracking_rms_steady_m_s2", rms(ss_acc))
+    record_property("steady_state_speed_error_max_mps", max(map(abs, ss)))
+    record_property("accel_tracking_rms_mps2", rms(acc_err))
+    record_property("accel_tracking_rms_steady_mps2", rms(ss_acc))
     print(f"{name}: steady-state |v - v0| max {max(map(abs, ss)):.3f} m/s, acceleration "
           f"tracking rms {rms(acc_err):.3f} m/s^2 (steady {rms(ss_acc):.3f})")
     assert max(map(abs, ss)) <= 0.06  # the paper's +-0.06 m/s
@@ -47,7 +47,7 @@ def test_square_wave_steady_state_error_and_no_chatter(name, record_property):
     assert ctrl.pedal_map.selector.switches <= 2 * edges + 2  # no sustained mode chatter
     assert pedal_swaps(trace.pedal) <= 2 * edges + 2
     assert set(trace.region) >= {ACCELERATOR, BRAKE}
-    overshoot = max(v - v0 for v, v0 in zip(trace.v_m_s, trace.v0_m_s) if v0 == 14.0)
+    overshoot = max(v - v0 for v, v0 in zip(trace.v_mps, trace.v0_mps) if v0 == 14.0)
     assert overshoot < 0.3  # "without notable overshoot"
     assert rms(ss_acc) < 0.15
 
@@ -67,7 +67,7 @@ def test_feedback_beats_map_only_on_grade():
 def test_stop_through_low_speed_map_and_hold(name):
     """Brake from 8 m/s to standstill at -1 m/s^2: brake map, then low-speed map, then hold."""
     plant = MiniPlant(VEHICLES[name])
-    plant.reset(v_m_s=8.0)
+    plant.reset(v_mps=8.0)
     est = SpeedEstimator(EstimatorParams())
     ctrl = PedalController(PedalControllerParams(), PedalMap(calibrated_map(name)))
     regions, pedal = [], 0.0
@@ -77,11 +77,11 @@ def test_stop_through_low_speed_map_and_hold(name):
         est.update_acceleration(t, a)
         est.update_speed(t, v)
         e = est.estimate(t)
-        a_d = -1.0 if e.v_m_s > 0.05 else 0.0
-        cmd = ctrl.step(a_d, e.v_m_s, e.a_m_s2, 0.01, e.valid)
+        a_d = -1.0 if e.v_mps > 0.05 else 0.0
+        cmd = ctrl.step(a_d, e.v_mps, e.a_mps2, 0.01, e.valid)
         pedal = cmd.pedal
         regions.append(cmd.region)
     assert regions[0] == BRAKE and LOW_SPEED in regions
     assert regions.index(LOW_SPEED) > regions.index(BRAKE)
-    assert plant.v_m_s == 0.0 and pedal < 0.0  # stopped and held against creep
+    assert plant.v_mps == 0.0 and pedal < 0.0  # stopped and held against creep
     assert ctrl.pedal_map.selector.switches <= 3

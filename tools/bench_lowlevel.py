@@ -51,7 +51,7 @@ def demo_surface(order_v: int = 5, order_a: int = 3) -> PolySurfaceParams:
 def bench_tick(track: Track, ticks: int):
     surf = demo_surface()
     coast = PolySurfaceParams(1, 0, 0.0, 25.0, -1.0, 1.0, (-0.2, -0.2))
-    maps = PedalMapParams(vehicle="bench", v_idle_m_s=2.0, coast=coast, accelerator=surf,
+    maps = PedalMapParams(vehicle="bench", v_idle_mps=2.0, coast=coast, accelerator=surf,
                           brake=surf, low_speed=surf)
     ll = LowLevelController(LowLevelParams(), maps, track)
     rng = random.Random(0)
@@ -72,7 +72,7 @@ def bench_tick(track: Track, ticks: int):
 
 
 def bench_pure_pursuit(track: Track, n: int):
-    pp = PurePursuit(PurePursuitParams(), track)
+    pp = PurePursuit(PurePursuitParams(), track.x_m, track.y_m)
     poses = [track.point_at(100.0 + 0.2 * k) for k in range(n)]
     args = [(x, y + 0.3, h, 15.0) for x, y, h in poses]
     windowed = time_calls(pp.step, args)

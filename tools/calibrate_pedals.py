@@ -7,12 +7,12 @@ fit table and writes ``etc/pedal_maps/<vehicle>.toml``.
 
     tools/calibrate_pedals.py --vehicle icev                  # simulated Mazda CX-7 (vilrt.plant)
     tools/calibrate_pedals.py --vehicle ev                    # simulated Nissan Leaf
-    tools/calibrate_pedals.py --vehicle icev --log runs/dyno.csv   # t_s,v_m_s,a_m_s2,pedal
+    tools/calibrate_pedals.py --vehicle icev --log runs/dyno.csv   # t_s,v_mps,a_mps2,pedal
 
 ``--plant sim`` (default) drives ``vilrt.plant.VehiclePlant`` for ``--vehicle icev|ev`` (flat
 road, i.e. a dyno) and measures with its INS model; ``--plant MODULE:FACTORY`` uses
 ``FACTORY(vehicle)``, any object with ``reset()`` (standstill) and
-``step(pedal, dt_s) -> (v_m_s, a_m_s2)``. Sweep and fit settings come from the ``[calibration]``
+``step(pedal, dt_s) -> (v_mps, a_mps2)``. Sweep and fit settings come from the ``[calibration]``
 table of ``--config`` (default ``etc/lowlevel.toml``).
 """
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicle", required=True, help="vehicle name: icev (Mazda CX-7) or ev (Leaf)")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--plant", default="sim", help="'sim' (vilrt.plant) or MODULE:FACTORY")
-    src.add_argument("--log", type=Path, help="recorded CSV log (t_s,v_m_s,a_m_s2,pedal)")
+    src.add_argument("--log", type=Path, help="recorded CSV log (t_s,v_mps,a_mps2,pedal)")
     ap.add_argument("--config", type=Path, default=Path("etc/lowlevel.toml"))
     ap.add_argument("--out", type=Path, help="map file (default etc/pedal_maps/<vehicle>.toml)")
     ap.add_argument("--save-log", type=Path, help="also write the sweep log as CSV")
@@ -90,8 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         log = read_log_csv(args.log)
         source = f"log {args.log}"
-    maps, reports = fit_maps(log, params, args.vehicle, v_idle_m_s=args.v_idle)
-    report = format_report(reports, maps.v_idle_m_s)
+    maps, reports = fit_maps(log, params, args.vehicle, v_idle_mps=args.v_idle)
+    report = format_report(reports, maps.v_idle_mps)
     print(report)
     out = args.out or Path("etc/pedal_maps") / f"{args.vehicle}.toml"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -3,19 +3,19 @@ sweeps on a vehicle, classification of the samples by region, polynomial-surface
 orders chosen by fit error, and the TOML map file the pedal controller loads.
 
 Sweeps (:func:`run_sweeps`, on any object with ``reset()`` to standstill and
-``step(pedal, dt_s) -> (v_m_s, a_m_s2)``; signed pedal, > 0 accelerator, < 0 brake):
+``step(pedal, dt_s) -> (v_mps, a_mps2)``; signed pedal, > 0 accelerator, < 0 brake):
 - idle: pedals released from standstill -> idle (creep) speed;
-- accelerator: from standstill through each ``accel_positions`` up to ``v_max_m_s``;
-- coast: from ``v_max_m_s`` with pedals released down to idle speed;
-- brake: from ``v_max_m_s`` to standstill through each ``brake_positions``;
+- accelerator: from standstill through each ``accel_positions`` up to ``v_max_mps``;
+- coast: from ``v_max_mps`` with pedals released down to idle speed;
+- brake: from ``v_max_mps`` to standstill through each ``brake_positions``;
 - low speed: from idle speed to standstill through each ``low_speed_brake_positions``
 (the paper: "accelerated from standing to maximum speed through a range of accelerator
 positions ... decelerating the vehicle from maximum speed to standing through a range of brake
 positions ... brought to idle speed and then stopped through a range of brake positions").
-A recorded log (CSV ``t_s,v_m_s,a_m_s2,pedal``) goes through the same classification and fit.
+A recorded log (CSV ``t_s,v_mps,a_mps2,pedal``) goes through the same classification and fit.
 
 Classification (:func:`classify`): samples within ``settle_s`` of a pedal change or below
-``v_stop_m_s`` are dropped (transients and standstill carry no steady-state information); the
+``v_stop_mps`` are dropped (transients and standstill carry no steady-state information); the
 rest is decimated to ``sample_period_s``. Released-pedal samples define the coast line and the
 idle speed and are added with ``P = 0`` to the map of their side, so the accelerator and brake
 maps both meet zero at the coast line (continuous hand-over, as Autoware keeps its maps).
@@ -52,7 +52,7 @@ class CalibrationParams:
     """Sweep and fit settings (``etc/lowlevel.toml`` table ``calibration``; chosen here)."""
 
     dt_s: float = 0.01
-    v_max_m_s: float = 25.0
+    v_max_mps: float = 25.0
     max_sweep_s: float = 120.0
     idle_time_s: float = 40.0
     accel_positions: tuple[float, ...] = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)
@@ -60,14 +60,14 @@ class CalibrationParams:
     low_speed_brake_positions: tuple[float, ...] = (0.02, 0.04, 0.06, 0.08, 0.1, 0.15, 0.2, 0.3)
     approach_pedal: float = 1.0
     settle_s: float = 1.0
-    v_stop_m_s: float = 0.2
+    v_stop_mps: float = 0.2
     sample_period_s: float = 0.1
-    idle_accel_tol_m_s2: float = 0.02
-    idle_speed_max_m_s: float = 5.0
+    idle_accel_tol_mps2: float = 0.02
+    idle_speed_max_mps: float = 5.0
     max_order: int = 5
     folds: int = 5
-    hysteresis_v_m_s: float = 0.3
-    hysteresis_a_m_s2: float = 0.08
+    hysteresis_v_mps: float = 0.3
+    hysteresis_a_mps2: float = 0.08
 
 
 @dataclass(slots=True)
@@ -75,8 +75,8 @@ class CalibrationLog:
     """Time series of one calibration run; ``segment`` numbers the sweeps (resets)."""
 
     t_s: np.ndarray
-    v_m_s: np.ndarray
-    a_m_s2: np.ndarray
+    v_mps: np.ndarray
+    a_mps2: np.ndarray
     pedal: np.ndarray
     segment: np.ndarray
 
@@ -124,11 +124,11 @@ def run_sweeps(plant: SweepPlant, p: CalibrationParams) -> CalibrationLog:
     v_idle = rec.v
 
     def approach() -> None:
-        rec.hold(p.approach_pedal, p.max_sweep_s, stop=lambda v: v >= p.v_max_m_s, record=False)
+        rec.hold(p.approach_pedal, p.max_sweep_s, stop=lambda v: v >= p.v_max_mps, record=False)
 
     for pos in p.accel_positions:
         rec.start()
-        rec.hold(pos, p.max_sweep_s, stop=lambda v: v >= p.v_max_m_s)
+        rec.hold(pos, p.max_sweep_s, stop=lambda v: v >= p.v_max_mps)
     rec.start()
     approach()
     rec.hold(0.0, p.max_sweep_s, stop=lambda v: v <= 1.05 * v_idle + 0.05)
@@ -145,13 +145,13 @@ def run_sweeps(plant: SweepPlant, p: CalibrationParams) -> CalibrationLog:
 
 
 def read_log_csv(path: str | Path) -> CalibrationLog:
-    """Read a recorded dyno-style log with columns ``t_s,v_m_s,a_m_s2,pedal`` (signed pedal).
+    """Read a recorded dyno-style log with columns ``t_s,v_mps,a_mps2,pedal`` (signed pedal).
 
     The pedal must be held constant during each sweep (samples within ``settle_s`` of a pedal
     change are discarded); a sweep ends where the pedal changes or the log has a gap > 1 s.
     """
     with open(path, newline="") as fh:
-        rows = [(float(r["t_s"]), float(r["v_m_s"]), float(r["a_m_s2"]), float(r["pedal"]))
+        rows = [(float(r["t_s"]), float(r["v_mps"]), float(r["a_mps2"]), float(r["pedal"]))
                 for r in csv.DictReader(fh)]
     arr = np.array(rows, dtype=float)
     keep = np.all(np.isfinite(arr), axis=1)
@@ -164,8 +164,8 @@ def write_log_csv(log: CalibrationLog, path: str | Path) -> None:
     """Write a log in the format :func:`read_log_csv` reads."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(("t_s", "v_m_s", "a_m_s2", "pedal"))
-        for row in zip(log.t_s, log.v_m_s, log.a_m_s2, log.pedal):
+        w.writerow(("t_s", "v_mps", "a_mps2", "pedal"))
+        for row in zip(log.t_s, log.v_mps, log.a_mps2, log.pedal):
             w.writerow(tuple(repr(float(x)) for x in row))
 
 
@@ -175,24 +175,24 @@ def _steady_mask(log: CalibrationLog, p: CalibrationParams) -> np.ndarray:
     n = log.t_s.size
     change = np.r_[True, (np.diff(log.pedal) != 0) | (np.diff(log.segment) != 0)]
     last_change_t = np.maximum.accumulate(np.where(change, log.t_s, -np.inf))
-    steady = (log.t_s - last_change_t >= p.settle_s) & (log.v_m_s > p.v_stop_m_s)
+    steady = (log.t_s - last_change_t >= p.settle_s) & (log.v_mps > p.v_stop_mps)
     bucket = np.floor(log.t_s / p.sample_period_s).astype(np.int64)
     first_in_bucket = np.r_[True, np.diff(bucket) != 0] if n else np.zeros(0, bool)
-    return steady & first_in_bucket & np.isfinite(log.a_m_s2) & np.isfinite(log.v_m_s)
+    return steady & first_in_bucket & np.isfinite(log.a_mps2) & np.isfinite(log.v_mps)
 
 
 def estimate_idle_speed(log: CalibrationLog, p: CalibrationParams) -> float:
     """Steady creep speed with the pedals released (0 if the vehicle does not creep)."""
-    m = ((log.pedal == 0) & (np.abs(log.a_m_s2) < p.idle_accel_tol_m_s2)
-         & (log.v_m_s > p.v_stop_m_s) & (log.v_m_s < p.idle_speed_max_m_s))
-    return float(np.median(log.v_m_s[m])) if np.any(m) else 0.0
+    m = ((log.pedal == 0) & (np.abs(log.a_mps2) < p.idle_accel_tol_mps2)
+         & (log.v_mps > p.v_stop_mps) & (log.v_mps < p.idle_speed_max_mps))
+    return float(np.median(log.v_mps[m])) if np.any(m) else 0.0
 
 
-def classify(log: CalibrationLog, v_idle_m_s: float, p: CalibrationParams) -> dict[str, np.ndarray]:
+def classify(log: CalibrationLog, v_idle_mps: float, p: CalibrationParams) -> dict[str, np.ndarray]:
     """Boolean sample masks per map (and the coast line) - see module docstring."""
     steady = _steady_mask(log, p)
     released = log.pedal == 0
-    above_idle = log.v_m_s >= v_idle_m_s
+    above_idle = log.v_mps >= v_idle_mps
     return {
         "coast": steady & released,
         "accelerator": steady & (log.pedal >= 0),
@@ -278,22 +278,22 @@ def fit_surface(name: str, v: np.ndarray, a: np.ndarray, target: np.ndarray, gro
 
 
 def fit_maps(log: CalibrationLog, p: CalibrationParams, vehicle: str,
-             v_idle_m_s: float | None = None) -> tuple[PedalMapParams, list[FitReport]]:
+             v_idle_mps: float | None = None) -> tuple[PedalMapParams, list[FitReport]]:
     """Classify the log and fit the coast line and the three maps."""
-    v_idle = estimate_idle_speed(log, p) if v_idle_m_s is None else v_idle_m_s
+    v_idle = estimate_idle_speed(log, p) if v_idle_mps is None else v_idle_mps
     masks = classify(log, v_idle, p)
     m = masks["coast"]
-    coast, coast_rep = fit_surface("coast", log.v_m_s[m], np.zeros(int(m.sum())), log.a_m_s2[m],
+    coast, coast_rep = fit_surface("coast", log.v_mps[m], np.zeros(int(m.sum())), log.a_mps2[m],
                                    log.segment[m], p.max_order, p.folds, orders_a=(0,))
     surfaces, reports = {}, [coast_rep]
     for name in ("accelerator", "brake", "low_speed"):
         m = masks[name]
         travel = np.abs(log.pedal[m])
-        surfaces[name], rep = fit_surface(name, log.v_m_s[m], log.a_m_s2[m], travel,
+        surfaces[name], rep = fit_surface(name, log.v_mps[m], log.a_mps2[m], travel,
                                           log.segment[m], p.max_order, p.folds)
         reports.append(rep)
-    params = PedalMapParams(vehicle=vehicle, v_idle_m_s=v_idle, hysteresis_v_m_s=p.hysteresis_v_m_s,
-                            hysteresis_a_m_s2=p.hysteresis_a_m_s2, coast=coast, **surfaces)
+    params = PedalMapParams(vehicle=vehicle, v_idle_mps=v_idle, hysteresis_v_mps=p.hysteresis_v_mps,
+                            hysteresis_a_mps2=p.hysteresis_a_mps2, coast=coast, **surfaces)
     return params, reports
 
 
@@ -343,9 +343,9 @@ def load_pedal_map(path: str | Path) -> PedalMapParams:
     return PedalMapParams(**kwargs)
 
 
-def format_report(reports: list[FitReport], v_idle_m_s: float) -> str:
+def format_report(reports: list[FitReport], v_idle_mps: float) -> str:
     """Human-readable fit table (pedal-travel RMSE; the coast line's RMSE is in m/s^2)."""
-    rows = [f"idle speed v_idle = {v_idle_m_s:.3f} m/s",
+    rows = [f"idle speed v_idle = {v_idle_mps:.3f} m/s",
             f"{'map':<12} {'order_v':>7} {'order_a':>7} {'samples':>8} {'rmse':>9} {'cv_rmse':>9}"]
     rows += [f"{r.name:<12} {r.order_v:>7} {r.order_a:>7} {r.n_samples:>8} {r.rmse:>9.4f} "
              f"{r.cv_rmse:>9.4f}" for r in reports]

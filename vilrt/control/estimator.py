@@ -72,8 +72,8 @@ class EstimateOut:
 
     t_s: float
     s_m: float
-    v_m_s: float
-    a_m_s2: float
+    v_mps: float
+    a_mps2: float
     var_v: float
     var_a: float
     stale: tuple[bool, bool, bool]
@@ -173,13 +173,13 @@ class SpeedEstimator:
         self.accepted[name] += 1
         return True
 
-    def update_acceleration(self, t_s: float, a_m_s2: float) -> bool:
+    def update_acceleration(self, t_s: float, a_mps2: float) -> bool:
         """Fuse one INS longitudinal acceleration sample; returns whether it was accepted."""
-        return self._update(ACCEL, t_s, a_m_s2)
+        return self._update(ACCEL, t_s, a_mps2)
 
-    def update_speed(self, t_s: float, v_m_s: float) -> bool:
+    def update_speed(self, t_s: float, v_mps: float) -> bool:
         """Fuse one INS speed sample; returns whether it was accepted."""
-        return self._update(SPEED, t_s, v_m_s)
+        return self._update(SPEED, t_s, v_mps)
 
     def update_position(self, t_s: float, s_m: float) -> bool:
         """Fuse one RTK fix given as path coordinate (m); returns whether it was accepted."""

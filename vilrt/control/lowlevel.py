@@ -57,15 +57,15 @@ class LowLevelController:
         est_params = dataclasses.replace(params.estimator, wrap_length_m=track.length_m)
         self.estimator = SpeedEstimator(est_params)
         self.pedal = PedalController(params.pedal, PedalMap(pedal_map))
-        self.steering = PurePursuit(params.steering, track)
+        self.steering = PurePursuit(params.steering, track.x_m, track.y_m)
         self._heading_rad = math.nan
         self._fix = (math.nan, math.nan, math.nan)  # t_s, x, y of the last usable RTK fix
         self._track_index: int | None = None
         self._last_step_s: float | None = None
 
-    def on_ins(self, t_s: float, v_m_s: float, a_m_s2: float, heading_rad: float) -> None:
-        self.estimator.update_speed(t_s, v_m_s)
-        self.estimator.update_acceleration(t_s, a_m_s2)
+    def on_ins(self, t_s: float, v_mps: float, a_mps2: float, heading_rad: float) -> None:
+        self.estimator.update_speed(t_s, v_mps)
+        self.estimator.update_acceleration(t_s, a_mps2)
         if math.isfinite(heading_rad):
             self._heading_rad = heading_rad
 
@@ -86,14 +86,14 @@ class LowLevelController:
         dt = math.nan if self._last_step_s is None else t_s - self._last_step_s
         self._last_step_s = t_s
         est = self.estimator.estimate(t_s)
-        pedal = self.pedal.step(a_d, est.v_m_s, est.a_m_s2, dt, est.valid)
+        pedal = self.pedal.step(a_d, est.v_mps, est.a_mps2, dt, est.valid)
         t_fix, x, y = self._fix
         h = self._heading_rad
         if est.stale[2] or not math.isfinite(h):
             x = y = math.nan  # no usable pose: steering holds its last command, flagged
         else:
-            ahead = est.v_m_s * (t_s - t_fix) - self.params.antenna_to_rear_axle_m
+            ahead = est.v_mps * (t_s - t_fix) - self.params.antenna_to_rear_axle_m
             x += ahead * math.cos(h)
             y += ahead * math.sin(h)
-        steer = self.steering.step(x, y, h, est.v_m_s)
+        steer = self.steering.step(x, y, h, est.v_mps)
         return LowLevelOutput(est, pedal, steer)

@@ -18,9 +18,9 @@ Choices where the paper is silent:
 - Anti-windup: when the fused output is clamped in the direction the PID just integrated, that
   step's integration is taken back (:meth:`PID.hold_integral`), so the integral never winds up
   against a pedal limit, the region's pedal restriction or the standstill hold.
-- Standstill hold: with ``v_hat < standstill_speed_m_s`` and ``a_d <= 0`` at least
+- Standstill hold: with ``v_hat < standstill_speed_mps`` and ``a_d <= 0`` at least
   ``standstill_brake`` brake is applied (the creeping car must stay put).
-- Bad inputs never raise: a non-finite ``a_d`` becomes ``fallback_decel_m_s2`` (flag
+- Bad inputs never raise: a non-finite ``a_d`` becomes ``fallback_decel_mps2`` (flag
   ``BAD_COMMAND``); an invalid/non-finite speed estimate commands ``fallback_brake``
   (flag ``BAD_ESTIMATE``, PID frozen); a non-finite ``a_hat`` freezes the PID (flag
   ``BAD_ACCEL``); a non-finite or non-positive ``dt`` uses ``nominal_dt_s`` (flag ``BAD_DT``).
@@ -59,22 +59,23 @@ class PedalControllerParams:
     brake_max: float = 1.0
     rate_limit_per_s: float = 3.0
     nominal_dt_s: float = 0.01
-    fallback_decel_m_s2: float = -2.0
+    fallback_decel_mps2: float = -2.0
     fallback_brake: float = 0.35
-    standstill_speed_m_s: float = 0.1
+    standstill_speed_mps: float = 0.1
     standstill_brake: float = 0.3
     pid: PIDParams = field(default_factory=PIDParams)
 
 
 @dataclass(slots=True)
 class PedalCommand:
-    """One pedal step: signed ``pedal`` (> 0 accelerator, < 0 brake) and its parts."""
+    """One pedal step: signed ``pedal`` (> 0 accelerator, < 0 brake) and its parts; ``region`` is
+    the map region used (0 in the invalid-estimate fallback), ``flags`` the bits above."""
 
     pedal: float
     accelerator: float
     brake: float
     region: int
-    v_d_m_s: float
+    v_d_mps: float
     p_map: float
     p_pid: float
     flags: int
@@ -97,11 +98,8 @@ class PedalController:
         self.pid = PID(params.pid)
         self._pedal = 0.0
 
-    @property
-    def pedal(self) -> float:
-        return self._pedal
-
     def reset(self) -> None:
+        """Forget PID, region and pedal state (e.g. when the automation is re-engaged)."""
         self.pid.reset()
         self.pedal_map.selector.reset()
         self._pedal = 0.0
@@ -114,7 +112,7 @@ class PedalController:
             dt_s = p.nominal_dt_s
             flags |= BAD_DT
         if not math.isfinite(a_d):
-            a_d = p.fallback_decel_m_s2
+            a_d = p.fallback_decel_mps2
             flags |= BAD_COMMAND
         if not (estimate_valid and math.isfinite(v_hat)):
             flags |= BAD_ESTIMATE
@@ -126,12 +124,12 @@ class PedalController:
             p_pid = self.pid.step(a_d - a_hat, dt_s)  # paper eq. P_PID
         else:
             flags |= BAD_ACCEL
-            p_pid = self.pid.output
+            p_pid = self.pid.step(math.nan, dt_s)  # PID holds its state and output
         if region == ACCELERATOR:
             low, high = 0.0, p.accel_max
         else:
             low, high = -p.brake_max, 0.0
-        if v_hat < p.standstill_speed_m_s and a_d <= 0.0:
+        if v_hat < p.standstill_speed_mps and a_d <= 0.0:
             high = min(high, -min(p.standstill_brake, p.brake_max))
             low = min(low, high)
             flags |= STANDSTILL_HOLD

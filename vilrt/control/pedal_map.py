@@ -21,7 +21,7 @@ Region thresholds (chosen here where the paper only says "defined from coasting 
   zero above it);
 - the idle speed ``v_idle``: steady creep speed with both pedals released.
 Hysteresis (:class:`RegionSelector`): the current region is left only when ``a_d`` is more than
-``hysteresis_a_m_s2`` beyond the coast line, or ``v_d`` more than ``hysteresis_v_m_s`` beyond
+``hysteresis_a_mps2`` beyond the coast line, or ``v_d`` more than ``hysteresis_v_mps`` beyond
 ``v_idle``, so sensor noise on the boundary cannot toggle the pedals.
 
 The default :class:`PedalMapParams` is an *uncalibrated* zero map (P_map = 0, coast line at 0,
@@ -44,10 +44,10 @@ class PolySurfaceParams:
 
     order_v: int = 0
     order_a: int = 0
-    v_min_m_s: float = 0.0
-    v_max_m_s: float = 1.0
-    a_min_m_s2: float = -1.0
-    a_max_m_s2: float = 1.0
+    v_min_mps: float = 0.0
+    v_max_mps: float = 1.0
+    a_min_mps2: float = -1.0
+    a_max_mps2: float = 1.0
     coefficients: tuple[float, ...] = (0.0,)
     fit_rmse: float = 0.0
     n_samples: int = 0
@@ -58,9 +58,9 @@ class PedalMapParams:
     """The three pedal maps, the coast line and the region thresholds of one vehicle."""
 
     vehicle: str = "uncalibrated"
-    v_idle_m_s: float = 0.0
-    hysteresis_v_m_s: float = 0.3
-    hysteresis_a_m_s2: float = 0.08
+    v_idle_mps: float = 0.0
+    hysteresis_v_mps: float = 0.3
+    hysteresis_a_mps2: float = 0.08
     coast: PolySurfaceParams = field(default_factory=PolySurfaceParams)
     accelerator: PolySurfaceParams = field(default_factory=PolySurfaceParams)
     brake: PolySurfaceParams = field(default_factory=PolySurfaceParams)
@@ -77,19 +77,19 @@ class PolySurface:
         if p.order_v < 0 or p.order_a < 0 or len(p.coefficients) != (p.order_v + 1) * n_a:
             raise ValueError(f"surface needs {(p.order_v + 1) * n_a} coefficients, "
                              f"got {len(p.coefficients)}")
-        if p.v_max_m_s <= p.v_min_m_s or p.a_max_m_s2 <= p.a_min_m_s2:
+        if p.v_max_mps <= p.v_min_mps or p.a_max_mps2 <= p.a_min_mps2:
             raise ValueError("surface ranges must have max > min")
         coeffs = [float(c) for c in p.coefficients]
         # Rows for vn^i, each row's coefficients in descending powers of an (for Horner).
         self._rows = [coeffs[i * n_a:(i + 1) * n_a][::-1] for i in range(p.order_v, -1, -1)]
-        self._v_mid = 0.5 * (p.v_max_m_s + p.v_min_m_s)
-        self._v_half = 0.5 * (p.v_max_m_s - p.v_min_m_s)
-        self._a_mid = 0.5 * (p.a_max_m_s2 + p.a_min_m_s2)
-        self._a_half = 0.5 * (p.a_max_m_s2 - p.a_min_m_s2)
+        self._v_mid = 0.5 * (p.v_max_mps + p.v_min_mps)
+        self._v_half = 0.5 * (p.v_max_mps - p.v_min_mps)
+        self._a_mid = 0.5 * (p.a_max_mps2 + p.a_min_mps2)
+        self._a_half = 0.5 * (p.a_max_mps2 - p.a_min_mps2)
 
-    def __call__(self, v_m_s: float, a_m_s2: float = 0.0) -> float:
-        vn = min(max((v_m_s - self._v_mid) / self._v_half, -1.0), 1.0)
-        an = min(max((a_m_s2 - self._a_mid) / self._a_half, -1.0), 1.0)
+    def __call__(self, v_mps: float, a_mps2: float = 0.0) -> float:
+        vn = min(max((v_mps - self._v_mid) / self._v_half, -1.0), 1.0)
+        an = min(max((a_mps2 - self._a_mid) / self._a_half, -1.0), 1.0)
         total = 0.0
         for row in self._rows:
             r = 0.0
@@ -105,18 +105,18 @@ class RegionSelector:
     __slots__ = ("_coast", "_v_idle", "_h_v", "_h_a", "region", "switches")
 
     def __init__(self, params: PedalMapParams) -> None:
-        if params.hysteresis_v_m_s < 0 or params.hysteresis_a_m_s2 < 0:
+        if params.hysteresis_v_mps < 0 or params.hysteresis_a_mps2 < 0:
             raise ValueError("hysteresis bands must be >= 0")
         self._coast = PolySurface(params.coast)
-        self._v_idle = params.v_idle_m_s
-        self._h_v = params.hysteresis_v_m_s
-        self._h_a = params.hysteresis_a_m_s2
+        self._v_idle = params.v_idle_mps
+        self._h_v = params.hysteresis_v_mps
+        self._h_a = params.hysteresis_a_mps2
         self.region = 0  # unknown until the first update
         self.switches = 0
 
-    def coast_accel(self, v_m_s: float) -> float:
-        """Acceleration with both pedals released at speed ``v_m_s`` (the coast line)."""
-        return self._coast(v_m_s)
+    def coast_accel(self, v_mps: float) -> float:
+        """Acceleration with both pedals released at speed ``v_mps`` (the coast line)."""
+        return self._coast(v_mps)
 
     def raw_region(self, v_d: float, a_d: float) -> int:
         """Region without hysteresis."""

@@ -15,6 +15,7 @@ Choices where the paper is silent (documented defaults, all in ``etc/lowlevel.to
 - ``psi`` is the road-wheel angle in rad, clamped to ``max_steer_rad``; the steering motor's
   set-point is the steering-wheel angle ``psi * steering_ratio`` (``steering_wheel_rad``, the
   ``STEER_CMD.SteerPosCmd`` signal of ``actuators.dbc``).
+- The path is any closed waypoint polyline (``vilrt.track.Track`` generates the test track's).
 - The nearest waypoint is tracked from call to call with a window of ``search_window``
   waypoints; if the vehicle is farther than ``relocalize_distance_m`` from that window (first call,
   RTK jump) a full search of the map is done and flagged in the result.
@@ -27,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from vilrt.track import Track
+import numpy as np
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,15 +63,19 @@ class SteeringCommand:
 class PurePursuit:
     """Stateful pure-pursuit tracker (keeps the nearest-waypoint index between calls)."""
 
-    def __init__(self, params: PurePursuitParams, track: Track) -> None:
+    def __init__(self, params: PurePursuitParams, x_m, y_m) -> None:
+        """``x_m, y_m``: waypoints of the closed path in driving order (e.g. ``Track.x_m/y_m``)."""
         if params.wheelbase_m <= 0 or params.lookahead_min_m <= 0 or params.steering_ratio <= 0:
             raise ValueError("wheelbase_m, lookahead_min_m and steering_ratio must be positive")
+        if len(x_m) != len(y_m) or len(x_m) < 3:
+            raise ValueError("need at least 3 waypoints with matching x and y")
         self.params = params
-        self.track = track
+        self._x_arr = np.asarray(x_m, dtype=float)
+        self._y_arr = np.asarray(y_m, dtype=float)
         # Plain Python lists: the per-call walk touches a handful of points, where list indexing
         # is several times cheaper than numpy scalar access.
-        self._x = [float(v) for v in track.x_m]
-        self._y = [float(v) for v in track.y_m]
+        self._x = self._x_arr.tolist()
+        self._y = self._y_arr.tolist()
         self._n = len(self._x)
         self._index: int | None = None
         self._last_steer_rad = 0.0
@@ -90,8 +95,8 @@ class PurePursuit:
                     best_i, best_d2 = i, d2
             if best_d2 <= self.params.relocalize_distance_m**2:
                 return best_i, False
-        _, _, seg = self.track.project(x_m, y_m)
-        return seg, True
+        d2 = (self._x_arr - x_m) ** 2 + (self._y_arr - y_m) ** 2
+        return int(np.argmin(d2)), True
 
     def _lookahead_point(self, start: int, x_m: float, y_m: float, l_d: float):
         """First point ahead of waypoint ``start`` on the closed loop at distance ``l_d``."""
@@ -114,17 +119,17 @@ class PurePursuit:
             i = j
         return xs[start], ys[start]  # map smaller than l_d: degenerate, caller still gets a point
 
-    def step(self, x_m: float, y_m: float, heading_rad: float, speed_m_s: float) -> SteeringCommand:
+    def step(self, x_m: float, y_m: float, heading_rad: float, speed_mps: float) -> SteeringCommand:
         """One steering update from the rear-axle pose and the estimated speed."""
         p = self.params
         if not (math.isfinite(x_m) and math.isfinite(y_m) and math.isfinite(heading_rad)
-                and math.isfinite(speed_m_s)):
+                and math.isfinite(speed_mps)):
             idx = -1 if self._index is None else self._index
             return SteeringCommand(self._last_steer_rad, self._last_steer_rad * p.steering_ratio,
                                    math.nan, math.nan, math.nan, math.nan, idx, False, False)
         idx, relocalized = self._nearest_index(x_m, y_m)
         self._index = idx
-        l_d = p.lookahead_min_m + p.lookahead_gain_s * max(speed_m_s, 0.0)  # paper eq. l_d
+        l_d = p.lookahead_min_m + p.lookahead_gain_s * max(speed_mps, 0.0)  # paper eq. l_d
         tx, ty = self._lookahead_point(idx, x_m, y_m, l_d)
         alpha = math.atan2(ty - y_m, tx - x_m) - heading_rad
         alpha = (alpha + math.pi) % (2.0 * math.pi) - math.pi
