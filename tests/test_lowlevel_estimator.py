@@ -4,6 +4,8 @@ import math
 import random
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vilrt.control.estimator import EstimatorParams, SpeedEstimator
 
@@ -118,3 +120,26 @@ def test_position_wraps_at_lap_length():
     assert abs(out.v_mps - v) < 0.05
     assert est.rejected["rtk_position"]["gate"] == 0
     assert out.s_m == pytest.approx((850.0 + v * t) % lap, abs=0.2)
+
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(("a", "v", "s")),
+                          st.floats(-1.0, 100.0),
+                          st.floats(allow_nan=True, allow_infinity=True, width=64)),
+                max_size=60))
+def test_garbage_samples_never_break_the_filter(samples):
+    est = SpeedEstimator(EstimatorParams())
+    t = 0.0
+    for k in range(200):  # a converged filter first
+        t = k * 0.01
+        est.update_acceleration(t, 0.5)
+        est.update_speed(t, 10.0 + 0.5 * t)
+        if k % 10 == 0:
+            est.update_position(t, 10.0 * t + 0.25 * t * t)
+    feed = {"a": est.update_acceleration, "v": est.update_speed, "s": est.update_position}
+    for kind, dt, value in samples:
+        feed[kind](t + dt, value)
+    out = est.estimate(t + 101.0)
+    assert all(math.isfinite(x) for x in (out.v_mps, out.a_mps2, out.var_v, out.var_a))
+    assert out.var_v >= 0.0 and out.var_a >= 0.0

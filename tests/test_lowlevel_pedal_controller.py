@@ -4,6 +4,8 @@ import math
 import random
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vilrt.control.pedal_controller import (BAD_ACCEL, BAD_COMMAND, BAD_DT, BAD_ESTIMATE,
                                             RATE_LIMITED, SATURATED, STANDSTILL_HOLD,
@@ -113,6 +115,9 @@ def test_bad_inputs_never_raise_and_fall_back_to_braking():
     assert cmd.flags & BAD_ACCEL and ctrl.pid.integral == integral  # PID frozen
     cmd = ctrl.step(1.0, 10.0, 1.0, math.nan)
     assert cmd.flags & BAD_DT
+    assert ctrl.step(1e9, 10.0, 1.0, DT).flags & BAD_COMMAND  # implausible values are bad too
+    assert ctrl.step(1.0, 10.0, -1e9, DT).flags & BAD_ACCEL
+    assert ctrl.step(1.0, 1e9, 1.0, DT).flags & BAD_ESTIMATE
     prev = cmd.pedal
     for _ in range(200):
         cmd = ctrl.step(1.0, math.nan, 1.0, DT)
@@ -136,3 +141,24 @@ def test_standstill_hold():
     for _ in range(200):
         cmd = ctrl.step(1.0, 0.0, 0.0, DT)  # asked to drive off: hold released
     assert cmd.pedal > 0.0
+
+
+any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(any_float, any_float, any_float, any_float, st.booleans()),
+                min_size=1, max_size=40))
+def test_garbage_inputs_keep_every_output_invariant(steps):
+    params = PedalControllerParams(accel_max=0.8, brake_max=0.9, rate_limit_per_s=3.0)
+    ctrl = PedalController(params, PedalMap(sloped_map()))
+    prev = 0.0
+    for a_d, v_hat, a_hat, dt, valid in steps:
+        cmd = ctrl.step(a_d, v_hat, a_hat, dt, valid)
+        used_dt = dt if (math.isfinite(dt) and dt > 0) else params.nominal_dt_s
+        assert math.isfinite(cmd.pedal)
+        assert -0.9 - 1e-12 <= cmd.pedal <= 0.8 + 1e-12
+        assert abs(cmd.pedal - prev) <= params.rate_limit_per_s * used_dt + 1e-9
+        assert cmd.accelerator == 0.0 or cmd.brake == 0.0
+        assert not (prev > 0.0 > cmd.pedal or prev < 0.0 < cmd.pedal)
+        prev = cmd.pedal

@@ -20,9 +20,10 @@ Choices where the paper is silent:
   against a pedal limit, the region's pedal restriction or the standstill hold.
 - Standstill hold: with ``v_hat < standstill_speed_mps`` and ``a_d <= 0`` at least
   ``standstill_brake`` brake is applied (the creeping car must stay put).
-- Bad inputs never raise: a non-finite ``a_d`` becomes ``fallback_decel_mps2`` (flag
-  ``BAD_COMMAND``); an invalid/non-finite speed estimate commands ``fallback_brake``
-  (flag ``BAD_ESTIMATE``, PID frozen); a non-finite ``a_hat`` freezes the PID (flag
+- Bad inputs never raise: a non-finite ``a_d`` becomes ``fallback_decel_mps2`` and one beyond
+  ``+-max_abs_accel_mps2`` is clipped (flag ``BAD_COMMAND``); an invalid, non-finite or
+  implausible (``|v_hat| > max_speed_mps``) speed estimate commands ``fallback_brake`` (flag
+  ``BAD_ESTIMATE``, PID frozen); a non-finite or implausible ``a_hat`` freezes the PID (flag
   ``BAD_ACCEL``); a non-finite or non-positive ``dt`` uses ``nominal_dt_s`` (flag ``BAD_DT``).
 - ``w`` = ``map_weight`` (paper: tuned manually on the track). Default 0.5, tuned here with the
   PID gains on the square-wave test of `tests/test_lowlevel_speed_tracking.py` (no notable
@@ -63,6 +64,8 @@ class PedalControllerParams:
     fallback_brake: float = 0.35
     standstill_speed_mps: float = 0.1
     standstill_brake: float = 0.3
+    max_abs_accel_mps2: float = 15.0  # plausibility bound for a_d and a_hat
+    max_speed_mps: float = 80.0       # plausibility bound for v_hat
     pid: PIDParams = field(default_factory=PIDParams)
 
 
@@ -114,13 +117,16 @@ class PedalController:
         if not math.isfinite(a_d):
             a_d = p.fallback_decel_mps2
             flags |= BAD_COMMAND
-        if not (estimate_valid and math.isfinite(v_hat)):
+        elif abs(a_d) > p.max_abs_accel_mps2:
+            a_d = math.copysign(p.max_abs_accel_mps2, a_d)
+            flags |= BAD_COMMAND
+        if not (estimate_valid and abs(v_hat) <= p.max_speed_mps):  # also catches NaN
             flags |= BAD_ESTIMATE
             return self._output(-min(p.fallback_brake, p.brake_max), -p.brake_max, 0.0,
                                 0, math.nan, math.nan, self.pid.output, dt_s, flags)
         v_d = v_hat + a_d * dt_s  # paper eq. v_d
         p_map, region = self.pedal_map.command(v_d, a_d)
-        if math.isfinite(a_hat):
+        if abs(a_hat) <= p.max_abs_accel_mps2:  # False for NaN
             p_pid = self.pid.step(a_d - a_hat, dt_s)  # paper eq. P_PID
         else:
             flags |= BAD_ACCEL
