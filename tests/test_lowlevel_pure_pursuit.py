@@ -88,3 +88,16 @@ def test_pure_pursuit_nan_pose_keeps_last_command():
     bad = pp.step(math.nan, 5.0, 1.0, 7.0)
     assert not bad.valid and bad.steer_rad == good.steer_rad
     assert pp.step(1600.5, 5.2, 1.0, 7.0).valid
+
+
+def test_tracks_index_locally_and_relocalises_after_a_jump():
+    track = Track.from_params(TrackParams())
+    pp = PurePursuit(PurePursuitParams(), track.x_m, track.y_m)
+    first = pp.step(100.0, 0.2, 0.0, 10.0)
+    assert first.relocalized and first.nearest_index == 100
+    nxt = pp.step(100.2, 0.2, 0.0, 10.0)
+    assert not nxt.relocalized and nxt.nearest_index == 100
+    x, y, h = track.point_at(2000.0)  # RTK jump onto straight 2
+    jumped = pp.step(x, y, h, 10.0)
+    assert jumped.relocalized and abs(jumped.nearest_index - 2000) <= 1
+    assert abs(jumped.steer_rad) < 0.05  # on the line, heading along it

@@ -146,7 +146,7 @@ def main() -> int:
     rows.append(("full 100 Hz tick (KF+pedal+steer)", stats_us(tick), (1e4, 1e4, 1e4),
                  "10 ms tick budget"))
     windowed, full = bench_pure_pursuit(track, args.ticks)
-    rows.append(("pure pursuit, windowed search", stats_us(windowed), stats_us(full),
+    rows.append(("pure pursuit, local index descent", stats_us(windowed), stats_us(full),
                  "full-map search"))
     horner, polyval = bench_surface(args.ticks)
     rows.append(("pedal surface eval (5x3), Horner", stats_us(horner), stats_us(polyval),

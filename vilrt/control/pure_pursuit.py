@@ -16,9 +16,10 @@ Choices where the paper is silent (documented defaults, all in ``etc/lowlevel.to
   set-point is the steering-wheel angle ``psi * steering_ratio`` (``steering_wheel_rad``, the
   ``STEER_CMD.SteerPosCmd`` signal of ``actuators.dbc``).
 - The path is any closed waypoint polyline (``vilrt.track.Track`` generates the test track's).
-- The nearest waypoint is tracked from call to call with a window of ``search_window``
-  waypoints; if the vehicle is farther than ``relocalize_distance_m`` from that window (first call,
-  RTK jump) a full search of the map is done and flagged in the result.
+- The nearest waypoint is tracked from call to call by local descent from the previous index (at
+  most ``search_window`` waypoints per call; safe because the track never comes back within
+  ``relocalize_distance_m`` of itself); if the vehicle is farther than ``relocalize_distance_m``
+  from the waypoint found (first call, RTK jump) the whole map is searched and the result flagged.
 - Gains: l_d_min = 4 m, k_l = 0.25 s (l_d = 5.75 m at 7 m/s, 9.6 m at 22.3 m/s), k = 1.
 - Bad input (NaN pose or speed) returns the previous steering command with ``valid=False``.
 """
@@ -87,16 +88,21 @@ class PurePursuit:
     def _nearest_index(self, x_m: float, y_m: float) -> tuple[int, bool]:
         xs, ys, n = self._x, self._y, self._n
         if self._index is not None:
-            best_i, best_d2 = self._index, math.inf
-            for k in range(self._index - 2, self._index + self.params.search_window):
-                i = k % n
-                d2 = (xs[i] - x_m) ** 2 + (ys[i] - y_m) ** 2
-                if d2 < best_d2:
-                    best_i, best_d2 = i, d2
-            if best_d2 <= self.params.relocalize_distance_m**2:
-                return best_i, False
-        d2 = (self._x_arr - x_m) ** 2 + (self._y_arr - y_m) ** 2
-        return int(np.argmin(d2)), True
+            # Local descent from the previous index: walk forward (or back) while the next
+            # waypoint is closer, at most search_window steps.
+            i = self._index
+            d2 = (xs[i] - x_m) ** 2 + (ys[i] - y_m) ** 2
+            for step in (1, -1):
+                for _ in range(self.params.search_window):
+                    j = (i + step) % n
+                    dj = (xs[j] - x_m) ** 2 + (ys[j] - y_m) ** 2
+                    if dj >= d2:
+                        break
+                    i, d2 = j, dj
+            if d2 <= self.params.relocalize_distance_m**2:
+                return i, False
+        d2_all = (self._x_arr - x_m) ** 2 + (self._y_arr - y_m) ** 2
+        return int(np.argmin(d2_all)), True
 
     def _lookahead_point(self, start: int, x_m: float, y_m: float, l_d: float):
         """First point ahead of waypoint ``start`` on the closed loop at distance ``l_d``."""
