@@ -5,7 +5,6 @@ import pytest
 from vilrt.drivers.actuator_protocol import MotorDriverState
 from vilrt.drivers.actuators import ActuatorDriver
 from vilrt.plant.bench import BenchPlant
-from vilrt.plant.motor_driver import MotorDriverParams
 from vilrt.plant.vehicle import EvConfig, IcevConfig
 
 TICK_NS = 10_000_000
@@ -14,7 +13,8 @@ TICK_NS = 10_000_000
 @pytest.mark.parametrize("config", [IcevConfig(), EvConfig()], ids=["icev", "ev"])
 def test_command_loss_brakes_the_car_within_timeout(bus_pair, config):
     vc_bus, plant_bus = bus_pair
-    bench = BenchPlant(config, plant_bus, plant_bus, MotorDriverParams(command_timeout_s=0.1), v0_mps=15.0)
+    assert config.motor_driver.command_timeout_s == 0.1
+    bench = BenchPlant(config, plant_bus, plant_bus, v0_mps=15.0)
     vc = ActuatorDriver(vc_bus)
     now = 0
     for _ in range(100):                       # 1 s of accelerator commands

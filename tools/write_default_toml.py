@@ -1,6 +1,6 @@
 """Write the default parameter dataclasses of the vehicle side to TOML under etc/ (1:1 tables/keys).
 
-    python tools/write_default_toml.py          # rewrites etc/vehicles/{icev,ev}.toml, etc/energy.toml
+    python tools/write_default_toml.py          # rewrites the files listed in TARGETS
 
 The dataclass defaults are the source of truth (their docstrings cite the sources);
 tests/test_plant_config.py checks that the files match them.
@@ -15,11 +15,28 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from vilrt.drivers.actuators import ActuatorDriverParams  # noqa: E402
+from vilrt.drivers.canbus import CanBusParams  # noqa: E402
+from vilrt.drivers.obd_logger import LEAF_OBD_LOGGER, ObdLoggerParams  # noqa: E402
 from vilrt.energy.config import EnergyConfig  # noqa: E402
 from vilrt.plant.vehicle import EvConfig, IcevConfig  # noqa: E402
 
+# file -> (parameter object, header); tests/test_plant_config.py checks the files against these
+TARGETS = {
+    "etc/vehicles/icev.toml": (IcevConfig(), "Simulated ICEV (Mazda CX-7): vilrt.plant.vehicle.IcevConfig"),
+    "etc/vehicles/ev.toml": (EvConfig(), "Simulated BEV (Nissan Leaf): vilrt.plant.vehicle.EvConfig"),
+    "etc/energy.toml": (EnergyConfig(), "OBD energy models: vilrt.energy.config.EnergyConfig"),
+    "etc/obd/icev.toml": (ObdLoggerParams(), "OBD logger, Mazda CX-7 (8 Hz, 11-bit): vilrt.drivers.obd_logger.ObdLoggerParams"),
+    "etc/obd/ev.toml": (LEAF_OBD_LOGGER, "OBD logger, Nissan Leaf (4 Hz + EV-CAN): vilrt.drivers.obd_logger.ObdLoggerParams"),
+    "etc/can.toml": (CanBusParams(), "CAN bus of the vehicle computer: vilrt.drivers.canbus.CanBusParams"),
+    "etc/actuators.toml": (ActuatorDriverParams(), "Actuator driver (vehicle computer): vilrt.drivers.actuators.ActuatorDriverParams"),
+}
 
-def _value(v: object) -> str:
+
+HEX_FIELDS = ("pids", "filter_ids", "filter_masks", "ecu_address_29bit")
+
+
+def _value(v: object, hex_ints: bool = False) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -27,9 +44,9 @@ def _value(v: object) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, int):
-        return str(v)
+        return f"0x{v:02X}" if hex_ints else str(v)
     if isinstance(v, tuple):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
+        return "[" + ", ".join(_value(x, hex_ints) for x in v) + "]"
     raise TypeError(f"unsupported TOML value {v!r}")
 
 
@@ -39,12 +56,13 @@ def _tables(obj: object, prefix: str, out: list[str]) -> None:
         v = getattr(obj, f.name)
         (nested if dataclasses.is_dataclass(v) else scalars).append((f.name, v))
     if scalars:
-        doc = (type(obj).__doc__ or "").strip().splitlines()
+        name = type(obj).__name__
+        doc = (type(obj).__doc__ or "").strip()
         out.append("")
-        if doc:
-            out.extend("# " + line.strip() for line in doc)
-        out.append(f"[{prefix}]" if prefix else "")
-        out.extend(f"{k} = {_value(v)}" for k, v in scalars)
+        if prefix:
+            out.append(f"# {name}" if doc.startswith(name + "(") else f"# {name}: " + " ".join(doc.split()))
+            out.append(f"[{prefix}]")
+        out.extend(f"{k} = {_value(v, k in HEX_FIELDS)}" for k, v in scalars)
     for k, v in nested:
         _tables(v, f"{prefix}.{k}" if prefix else k, out)
 
@@ -56,12 +74,8 @@ def to_toml(obj: object, header: str) -> str:
 
 
 def main() -> None:
-    targets = {
-        ROOT / "etc" / "vehicles" / "icev.toml": (IcevConfig(), "Simulated ICEV (Mazda CX-7): vilrt.plant.vehicle.IcevConfig"),
-        ROOT / "etc" / "vehicles" / "ev.toml": (EvConfig(), "Simulated BEV (Nissan Leaf): vilrt.plant.vehicle.EvConfig"),
-        ROOT / "etc" / "energy.toml": (EnergyConfig(), "OBD energy models: vilrt.energy.config.EnergyConfig"),
-    }
-    for path, (obj, header) in targets.items():
+    for rel, (obj, header) in TARGETS.items():
+        path = ROOT / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(to_toml(obj, header), encoding="utf-8")
         print(f"wrote {path.relative_to(ROOT)}")

@@ -40,6 +40,10 @@ class ObdLoggerParams:
     leaf_max_age_s: float = 0.25
 
 
+# The paper's Nissan Leaf set-up: 4 Hz, battery values from EV-CAN, speed over OBD (etc/obd/ev.toml).
+LEAF_OBD_LOGGER = ObdLoggerParams(pids=(0x0D,), rate_hz=4.0, leaf_evcan=True)
+
+
 class ObdSample(NamedTuple):
     t_ns: int            # reception time of the reply
     pid: int

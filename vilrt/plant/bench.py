@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import can
 
-from vilrt.plant.ecu import EcuParams, ObdEcuEmulator, obd_sources
+from vilrt.plant.ecu import ObdEcuEmulator, obd_sources
 from vilrt.plant.evcan import LeafBroadcaster
-from vilrt.plant.motor_driver import MotorDriverParams, SimulatedMotorDriver
+from vilrt.plant.motor_driver import SimulatedMotorDriver
 from vilrt.plant.sensors import InsSample, RtkSample, SensorSuite
 from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
 
@@ -22,11 +22,10 @@ class BenchPlant:
     __slots__ = ("plant", "motor_driver", "ecu", "leaf", "sensors", "_command")
 
     def __init__(self, config: IcevConfig | EvConfig, actuator_bus: can.BusABC, obd_bus: can.BusABC,
-                 motor: MotorDriverParams = MotorDriverParams(), ecu: EcuParams = EcuParams(), seed: int = 0,
-                 **initial: float) -> None:
+                 seed: int = 0, **initial: float) -> None:
         self.plant = VehiclePlant.from_config(config, seed=seed, **initial)
-        self.motor_driver = SimulatedMotorDriver(actuator_bus, motor)
-        self.ecu = ObdEcuEmulator(obd_bus, obd_sources(self.plant), ecu)
+        self.motor_driver = SimulatedMotorDriver(actuator_bus, config.motor_driver)
+        self.ecu = ObdEcuEmulator(obd_bus, obd_sources(self.plant), config.ecu)
         self.leaf = LeafBroadcaster(obd_bus) if isinstance(config, EvConfig) else None
         self.sensors = SensorSuite(config.vehicle.sensors, seed=seed + 1)
         self._command = PlantCommand()

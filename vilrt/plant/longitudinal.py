@@ -23,7 +23,7 @@ G_MPS2 = 9.80665
 
 @dataclass(frozen=True, slots=True)
 class BodyParams:
-    """Chassis and road-load parameters. Defaults: Mazda CX-7 (2010, FWD) from public spec sheets."""
+    """Chassis and road load. Defaults: Mazda CX-7 (2010, FWD, public spec sheets); Leaf values in vilrt.plant.vehicle.LEAF_VEHICLE."""
 
     mass_kg: float = 1750.0            # curb 1,680 kg + driver and instrumentation
     rotating_mass_factor: float = 1.04  # m_eff = factor * m (wheels, driveline inertia)

@@ -16,9 +16,11 @@ from dataclasses import dataclass, field
 
 from vilrt.plant.actuator_motors import ActuatorParams, ServoAxis, split_pedal
 from vilrt.plant.bev import EvParams, EvPowertrain
+from vilrt.plant.ecu import EcuParams
 from vilrt.plant.icev import IcevParams, IcevPowertrain
 from vilrt.plant.lateral import BicycleKinematics, LateralParams
 from vilrt.plant.longitudinal import BodyParams, Longitudinal, Road
+from vilrt.plant.motor_driver import MotorDriverParams
 from vilrt.plant.sensors import SensorParams
 
 
@@ -33,10 +35,12 @@ class VehicleParams:
 
 @dataclass(frozen=True, slots=True)
 class IcevConfig:
-    """``etc/vehicles/icev.toml``: Mazda CX-7."""
+    """``etc/vehicles/icev.toml``: Mazda CX-7 (OBD-II on 11-bit CAN, paper)."""
 
     vehicle: VehicleParams = VehicleParams()
     powertrain: IcevParams = IcevParams()
+    motor_driver: MotorDriverParams = MotorDriverParams()
+    ecu: EcuParams = EcuParams()
 
 
 LEAF_VEHICLE = VehicleParams(
@@ -52,6 +56,8 @@ class EvConfig:
 
     vehicle: VehicleParams = field(default_factory=lambda: LEAF_VEHICLE)
     powertrain: EvParams = EvParams()
+    motor_driver: MotorDriverParams = MotorDriverParams()
+    ecu: EcuParams = EcuParams()
 
 
 @dataclass(slots=True)
