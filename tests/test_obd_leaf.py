@@ -39,13 +39,13 @@ def test_crc_rejects_corruption_and_invalid_voltage_flagged():
     assert invalid is not None and math.isnan(invalid.voltage_v)
 
 
-def test_sign_convention_end_to_end(bus_pair):
+def test_sign_convention_end_to_end(bus_trio):
     """Plant discharging (accelerating) -> positive current in the logger; regen -> negative."""
-    logger_bus, plant_bus = bus_pair
+    vc_bus, logger_bus, plant_bus = bus_trio
     bench = BenchPlant(EvConfig(), plant_bus, plant_bus, v0_mps=15.0)
     logger = ObdLogger(logger_bus, ObdLoggerParams(pids=(0x0D,), rate_hz=4.0, leaf_evcan=True))
     pt = bench.plant.powertrain
-    vc = ActuatorDriver(logger_bus)
+    vc = ActuatorDriver(vc_bus)
     samples = []
     now = 0
     for pedal in (0.5, -0.3):

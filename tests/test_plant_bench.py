@@ -46,3 +46,27 @@ def test_sensors_published_at_their_rates(bus_pair):
         ins_n += ins is not None
         rtk_n += rtk is not None
     assert (ins_n, rtk_n) == (100, 10)
+
+
+@pytest.mark.parametrize("mode", ["11bit", "29bit"])
+def test_obd_and_actuators_share_one_plant_bus(bus_trio, mode):
+    """The bench plant reads its bus once per tick and serves both the motor driver and the ECU."""
+    import dataclasses
+
+    from vilrt.drivers.obd_logger import ObdLogger, ObdLoggerParams
+    from vilrt.plant.ecu import EcuParams
+
+    vc_bus, logger_bus, plant_bus = bus_trio
+    config = dataclasses.replace(IcevConfig(), ecu=EcuParams(addressing=mode))
+    bench = BenchPlant(config, plant_bus, plant_bus, v0_mps=10.0)
+    vc = ActuatorDriver(vc_bus)
+    logger = ObdLogger(logger_bus, ObdLoggerParams(addressing=mode, pids=(0x0D, 0x0C)))
+    samples = []
+    for k in range(50):
+        now = k * TICK_NS
+        vc.send(0.2, 0.0)
+        samples += logger.step(now)
+        bench.tick(now, 0.01)
+        vc.poll(now)
+    assert vc.feedback.state == MotorDriverState.ACTIVE
+    assert {s.pid for s in samples} == {0x0D, 0x0C} and logger.timeouts == 0 and logger.replies == 2 * 4

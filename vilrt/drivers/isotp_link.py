@@ -48,10 +48,6 @@ class IsoTpLink:
             arbitration_id=msg.arbitration_id if arbitration_id is None else arbitration_id,
             data=bytes(msg.data), extended_id=msg.is_extended_id, dlc=len(msg.data)))
 
-    def is_for_me(self, msg: can.Message) -> bool:
-        return self.address.is_for_me(isotp.CanMessage(arbitration_id=msg.arbitration_id, data=bytes(msg.data),
-                                                       extended_id=msg.is_extended_id, dlc=len(msg.data)))
-
     def send(self, payload: bytes) -> None:
         self._layer.send(payload)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import can
 
+from vilrt.drivers.canbus import drain
 from vilrt.plant.ecu import ObdEcuEmulator, obd_sources
 from vilrt.plant.evcan import LeafBroadcaster
 from vilrt.plant.motor_driver import SimulatedMotorDriver
@@ -19,7 +20,7 @@ from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
 
 
 class BenchPlant:
-    __slots__ = ("plant", "motor_driver", "ecu", "leaf", "sensors", "_command")
+    __slots__ = ("plant", "motor_driver", "ecu", "leaf", "sensors", "_command", "_buses")
 
     def __init__(self, config: IcevConfig | EvConfig, actuator_bus: can.BusABC, obd_bus: can.BusABC,
                  seed: int = 0, **initial: float) -> None:
@@ -29,13 +30,15 @@ class BenchPlant:
         self.leaf = LeafBroadcaster(obd_bus) if isinstance(config, EvConfig) else None
         self.sensors = SensorSuite(config.vehicle.sensors, seed=seed + 1)
         self._command = PlantCommand()
+        self._buses = (actuator_bus,) if obd_bus is actuator_bus else (actuator_bus, obd_bus)
 
     def tick(self, now_ns: int, dt_s: float) -> tuple[InsSample | None, RtkSample | None]:
+        frames = [msg for bus in self._buses for msg in drain(bus)]   # each bus read once, frames shared
         st = self.plant.state
         cmd = self._command
-        cmd.pedal_setpoint, cmd.steer_setpoint_rad = self.motor_driver.step(now_ns, st.pedal_pos, st.steer_pos_rad)
+        cmd.pedal_setpoint, cmd.steer_setpoint_rad = self.motor_driver.step(now_ns, st.pedal_pos, st.steer_pos_rad, frames)
         st = self.plant.step(dt_s, cmd)
-        self.ecu.step()
+        self.ecu.step(frames)
         if self.leaf is not None:
             pt = self.plant.powertrain
             self.leaf.step(now_ns, pt.current_a, pt.terminal_v, pt.soc)

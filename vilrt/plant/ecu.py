@@ -10,7 +10,7 @@ request), and are counted in ``unanswered``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 import can
@@ -67,15 +67,19 @@ class ObdEcuEmulator:
         chain = {b for b in BITMAP_PIDS if 0 < b < top}          # "next range supported" bits
         self._bitmaps = {b: encode_supported_bitmap(b, supported | chain) for b in BITMAP_PIDS if b < top}
 
-    def step(self) -> None:
-        """Handle all queued request frames and send the replies."""
-        for msg in drain(self.bus):
-            if msg.is_extended_id != self._extended:
-                continue
-            if msg.arbitration_id == self._functional_id:
-                self.link.feed(msg, arbitration_id=self._physical_id)
-            elif msg.arbitration_id == self._physical_id:
-                self.link.feed(msg)
+    def on_frame(self, msg: can.Message) -> None:
+        """Accept a request frame (functional requests are mapped onto the physical link)."""
+        if msg.is_extended_id != self._extended:
+            return
+        if msg.arbitration_id == self._functional_id:
+            self.link.feed(msg, arbitration_id=self._physical_id)
+        elif msg.arbitration_id == self._physical_id:
+            self.link.feed(msg)
+
+    def step(self, frames: Iterable[can.Message] | None = None) -> None:
+        """Handle request frames (``frames``, or everything queued on the own bus if None) and reply."""
+        for msg in drain(self.bus) if frames is None else frames:
+            self.on_frame(msg)
         for payload in self.link.process():
             self.requests += 1
             reply = self._answer(payload)

@@ -21,6 +21,7 @@ Rules (chosen here; the paper only says the actuators have an emergency stop):
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import can
@@ -155,7 +156,8 @@ class SimulatedMotorDriver:
     """CAN adapter of the simulated motor driver: reads commands, publishes status and encoders.
 
     Call :meth:`step` once per plant tick with the motors' encoder positions; it returns the
-    motor set-points for the plant (``PlantCommand``).
+    motor set-points for the plant (``PlantCommand``). When one bus object is shared with other
+    consumers, the owner drains it once and passes the frames to every consumer.
     """
 
     __slots__ = ("bus", "safety", "_status_codec", "_encoder_codec", "tx_errors")
@@ -167,8 +169,11 @@ class SimulatedMotorDriver:
         self._encoder_codec = SecuredMessage("ENCODER_FEEDBACK")
         self.tx_errors = 0
 
-    def step(self, now_ns: int, pedal_encoder: float, steer_encoder_rad: float) -> tuple[float, float]:
-        for msg in drain(self.bus):
+    def step(self, now_ns: int, pedal_encoder: float, steer_encoder_rad: float,
+             frames: Iterable[can.Message] | None = None) -> tuple[float, float]:
+        """Consume command frames (``frames``, or everything queued on the own bus if None), apply the
+        safety rules, publish status + encoders; returns ``(pedal_setpoint, steer_setpoint_rad)``."""
+        for msg in drain(self.bus) if frames is None else frames:
             self.safety.on_frame(msg, now_ns)
         setpoints = self.safety.update(now_ns)
         s = self.safety
