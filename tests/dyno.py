@@ -15,9 +15,13 @@ def pedal_schedule(seed: int, duration_s: float) -> list[tuple[float, float]]:
     rng = random.Random(seed)
     t, out = 0.0, []
     while t < duration_s:
-        for pedal, length in ((rng.uniform(0.15, 0.95), rng.uniform(3, 9)), (rng.uniform(0.06, 0.2), rng.uniform(5, 20)),
-                              (0.0, rng.uniform(2, 6)), (-rng.uniform(0.15, 0.4), rng.uniform(3, 8)),
-                              (-0.2, rng.uniform(2, 6))):
+        for pedal, length in (
+            (rng.uniform(0.15, 0.95), rng.uniform(3, 9)),
+            (rng.uniform(0.06, 0.2), rng.uniform(5, 20)),
+            (0.0, rng.uniform(2, 6)),
+            (-rng.uniform(0.15, 0.4), rng.uniform(3, 8)),
+            (-0.2, rng.uniform(2, 6)),
+        ):
             t += length
             out.append((t, pedal))
     return out

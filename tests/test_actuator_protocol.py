@@ -30,6 +30,7 @@ def test_every_command_message_has_counter_and_checksum():
 
 def test_etc_dbc_is_the_shipped_file():
     from pathlib import Path
+
     root = Path(__file__).resolve().parents[1]
     etc_db = cantools.database.load_file(str(root / "etc" / "dbc" / "actuators.dbc"))
     assert [m.frame_id for m in etc_db.messages] == [m.frame_id for m in load_dbc("actuators").messages]
@@ -64,11 +65,11 @@ def test_rolling_counter_wraps_and_check_resyncs():
     counters = [frame_counter(codec.encode({"SteerPosCmd": 0.0}).data) for _ in range(20)]
     assert counters == [k % 16 for k in range(20)]
     check = CounterCheck()
-    assert check.accept(7)        # first frame: any counter
+    assert check.accept(7)  # first frame: any counter
     assert check.accept(8)
-    assert not check.accept(10)   # one frame lost
-    assert check.accept(11)       # re-synchronised
-    assert not check.accept(11)   # repeated frame
+    assert not check.accept(10)  # one frame lost
+    assert check.accept(11)  # re-synchronised
+    assert not check.accept(11)  # repeated frame
     check.reset()
     assert check.accept(3)
 

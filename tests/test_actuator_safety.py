@@ -15,10 +15,10 @@ TICK_NS = 10_000_000  # 100 Hz
 class Rig:
     """Vehicle-computer driver and simulated motor driver on one bus, simulated time."""
 
-    def __init__(self, bus_pair, params=MotorDriverParams()):
+    def __init__(self, bus_pair, params=None):
         vc_bus, md_bus = bus_pair
         self.vc = ActuatorDriver(vc_bus)
-        self.md = SimulatedMotorDriver(md_bus, params)
+        self.md = SimulatedMotorDriver(md_bus, params or MotorDriverParams())
         self.now_ns = 0
         self.setpoint = (0.0, 0.0)
 

@@ -8,15 +8,18 @@ from vilrt.drivers.canbus import CanBusParams, can_filters, drain, open_bus
 
 def test_filters_both_id_widths():
     base = dict(interface="virtual", channel="vilrt-factory-filters")
-    rx = open_bus(CanBusParams(**base, filter_ids=(0x7E8, 0x18DAF100), filter_masks=(0x7F8, 0x1FFFFF00),
-                               filter_extended=(False, True)))
+    rx = open_bus(
+        CanBusParams(
+            **base, filter_ids=(0x7E8, 0x18DAF100), filter_masks=(0x7F8, 0x1FFFFF00), filter_extended=(False, True)
+        )
+    )
     tx = open_bus(CanBusParams(**base))
     try:
         sent = [
             can.Message(arbitration_id=0x7E8, data=b"a", is_extended_id=False),
             can.Message(arbitration_id=0x7EF, data=b"b", is_extended_id=False),
-            can.Message(arbitration_id=0x7E0, data=b"c", is_extended_id=False),   # mask 0x7F8 keeps 0x7E8..0x7EF
-            can.Message(arbitration_id=0x7E8, data=b"d", is_extended_id=True),    # wrong width
+            can.Message(arbitration_id=0x7E0, data=b"c", is_extended_id=False),  # mask 0x7F8 keeps 0x7E8..0x7EF
+            can.Message(arbitration_id=0x7E8, data=b"d", is_extended_id=True),  # wrong width
             can.Message(arbitration_id=0x18DAF110, data=b"e", is_extended_id=True),
             can.Message(arbitration_id=0x18DB33F1, data=b"f", is_extended_id=True),
         ]
@@ -36,5 +39,5 @@ def test_filter_tuples_must_match():
 
 
 def test_unknown_interface_is_a_startup_error():
-    with pytest.raises(Exception):
+    with pytest.raises(can.CanInterfaceNotImplementedError):
         open_bus(CanBusParams(interface="no-such-interface", channel="x"))

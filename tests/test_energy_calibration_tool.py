@@ -6,8 +6,8 @@ import tomllib
 from pathlib import Path
 
 import pytest
-
 from dyno import ev_run, icev_run
+
 from vilrt.energy.fuel import FuelModelParams, FuelRow, estimate_fuel_volume_l
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,7 +30,7 @@ def _write(path, header, rows):
 def test_fuel_calibration_writes_a_config_that_reproduces_the_known_volume(tmp_path, capsys):
     rows, truth_l = icev_run(seed=7, duration_s=200.0)
     log = tmp_path / "dyno.csv"
-    _write(log, FuelRow._fields, rows + [("x", 1, 1, 1, 1)])     # one corrupt row is skipped
+    _write(log, FuelRow._fields, rows + [("x", 1, 1, 1, 1)])  # one corrupt row is skipped
     out = tmp_path / "energy.toml"
     assert _tool().main(["fuel", "--log", str(log), "--known-volume-l", f"{truth_l:.6f}", "--out", str(out)]) == 0
     assert "skipped 1" in capsys.readouterr().out

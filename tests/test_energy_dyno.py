@@ -3,8 +3,8 @@
 from dataclasses import replace
 
 import pytest
-
 from dyno import ev_run, icev_run
+
 from vilrt.energy.battery import BatteryEnergyParams, battery_energy, fit_series_resistance
 from vilrt.energy.fuel import FuelModelParams, calibrate_e_f, estimate_fuel_volume_l, fit_trim_bins
 
@@ -16,15 +16,15 @@ def icev_runs():
 
 def test_calibrated_fuel_estimate_within_2_percent(icev_runs):
     (cal_rows, cal_truth_l), (val_rows, val_truth_l) = icev_runs
-    centres, trims = fit_trim_bins(cal_rows, bin_width_gps=10.0)      # E_A_bar bins from logged trims
+    centres, trims = fit_trim_bins(cal_rows, bin_width_gps=10.0)  # E_A_bar bins from logged trims
     params = replace(FuelModelParams(), trim_factor_maf_gps=centres, trim_factor=trims)
-    e_f = calibrate_e_f(cal_rows, cal_truth_l, params)                  # known-volume test (paper test 3)
+    e_f = calibrate_e_f(cal_rows, cal_truth_l, params)  # known-volume test (paper test 3)
     calibrated = replace(params, e_f=e_f)
     assert estimate_fuel_volume_l(cal_rows, calibrated) == pytest.approx(cal_truth_l, rel=1e-9)
     estimate = estimate_fuel_volume_l(val_rows, calibrated)
     print(f"\nfuel: truth {val_truth_l:.3f} L, estimate {estimate:.3f} L, e_F {e_f:.4f}")
     assert estimate == pytest.approx(val_truth_l, rel=0.02)
-    assert 0.0 < e_f < 0.05                                             # plant injector error is 0.02
+    assert 0.0 < e_f < 0.05  # plant injector error is 0.02
     uncorrected = replace(FuelModelParams(), trim_factor_maf_gps=(0.0, 1.0), trim_factor=(1.0, 1.0))
     assert abs(estimate_fuel_volume_l(val_rows, uncorrected) / val_truth_l - 1.0) > 0.02  # correction matters
 

@@ -25,14 +25,14 @@ def test_equations_exact():
     assert airflow_correction_sample(ltft_pct=3.0, stft_pct=-1.0, e_f=0.01) == pytest.approx(1.01)
     assert fuel_rate_gps(28.2, 1.0, 1.0, 14.1, 1.5) == pytest.approx(2.0)
     assert fuel_rate_gps(28.2, 0.8, 1.05, 14.1, 1.5) == pytest.approx(28.2 / (14.1 * 0.8) * 1.05)
-    assert fuel_rate_gps(1.5, 1.99997, 1.0, 14.1, 1.5) == 0.0               # fuel cut-off
+    assert fuel_rate_gps(1.5, 1.99997, 1.0, 14.1, 1.5) == 0.0  # fuel cut-off
 
 
 def test_paper_curve_is_the_default_correction():
     model = FuelModel()
     assert model.ea_bar(50.0) == pytest.approx(1.04436)
     assert model.ea_bar(55.0) == pytest.approx((1.04436 + 1.03361) / 2)
-    assert model.ea_bar(500.0) == pytest.approx(1.01628)                    # clamped
+    assert model.ea_bar(500.0) == pytest.approx(1.01628)  # clamped
 
 
 def test_constant_flow_integrates_exactly():
@@ -50,7 +50,7 @@ def test_gaps_and_bad_samples_are_skipped_and_counted():
     integ = FuelIntegrator(FuelModel(FLAT))
     for t, maf in ((0.0, 14.1), (1.0, 14.1), (1.5, math.nan), (2.0, 14.1), (5.0, 14.1), (5.5, 14.1)):
         integ.add(t, maf, 1.0)
-    integ.add(6.0, 14.1, 0.0)                                              # lambda 0: invalid
+    integ.add(6.0, 14.1, 0.0)  # lambda 0: invalid
     assert integ.mass_g == pytest.approx(1.0 + 0.5)
     assert integ.bad_samples == 2 and integ.skipped_intervals == 1
 
@@ -58,9 +58,9 @@ def test_gaps_and_bad_samples_are_skipped_and_counted():
 def test_bins_average_closed_loop_trims_only():
     rows = []
     for k in range(100):
-        rows.append(FuelRow(k, 5.0, 1.0, 2.0 + (k % 2) * 2.0, 1.0))       # bin 0: trims 3 or 5 -> 1.04
-        rows.append(FuelRow(k, 25.0, 1.0, -1.0, 0.0))                     # bin 2: 0.99
-        rows.append(FuelRow(k, 25.0, 0.8, 0.0, 20.0))                     # open loop: ignored
+        rows.append(FuelRow(k, 5.0, 1.0, 2.0 + (k % 2) * 2.0, 1.0))  # bin 0: trims 3 or 5 -> 1.04
+        rows.append(FuelRow(k, 25.0, 1.0, -1.0, 0.0))  # bin 2: 0.99
+        rows.append(FuelRow(k, 25.0, 0.8, 0.0, 20.0))  # open loop: ignored
     centres, trims = fit_trim_bins(rows, bin_width_gps=10.0)
     assert centres == (5.0, 25.0) and trims == pytest.approx((1.04, 0.99))
 

@@ -55,7 +55,7 @@ def test_sign_convention_end_to_end(bus_trio):
             samples += [s for s in logger.step(now + 1_000_000) if isinstance(s, LeafSample)]
             now += TICK_NS
         last = samples[-1]
-        assert last.current_a == pytest.approx(pt.current_a, abs=0.6)     # <= 1 frame old, 0.5 A/bit
+        assert last.current_a == pytest.approx(pt.current_a, abs=0.6)  # <= 1 frame old, 0.5 A/bit
         assert last.voltage_v == pytest.approx(pt.terminal_v, abs=0.6)
         assert last.soc_pct == pytest.approx(100 * pt.soc, abs=0.2)
         assert (last.current_a > 0) == (pedal > 0)
@@ -81,7 +81,7 @@ def test_logger_counts_bad_leaf_frames(bus_pair):
     plant_bus.send(can.Message(arbitration_id=LEAF_BATTERY_ID, data=bad, is_extended_id=False))
     plant_bus.send(can.Message(arbitration_id=LEAF_BATTERY_ID, data=b"\x00\x01", is_extended_id=False))
     plant_bus.send(can.Message(arbitration_id=0x55B, data=b"\x00" * 7 + b"\x01", is_extended_id=False))
-    assert logger.step(0) == []                  # nothing valid yet -> stale, no sample
+    assert logger.step(0) == []  # nothing valid yet -> stale, no sample
     assert logger.malformed == 3 and logger.leaf_stale == 1
     plant_bus.send(good)
     samples = logger.step(300_000_000)

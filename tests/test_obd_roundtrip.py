@@ -28,9 +28,9 @@ def test_each_pid_matches_plant_truth_within_resolution(bus_pair, mode):
     checked = {pid: 0 for pid in ALL_PIDS}
     for k in range(100):
         plant.step(0.01, cmd)
-        truth = {pid: src() for pid, src in obd_sources(plant).items()}   # values the ECU will encode
+        truth = {pid: src() for pid, src in obd_sources(plant).items()}  # values the ECU will encode
         samples = logger.step(k * TICK_NS)
-        ecu.step()                                                      # answers with the same truth
+        ecu.step()  # answers with the same truth
         samples += logger.step(k * TICK_NS + 1_000_000)
         for s in samples:
             assert isinstance(s, ObdSample)
@@ -46,7 +46,7 @@ def test_each_pid_matches_plant_truth_within_resolution(bus_pair, mode):
 def test_supported_pid_bitmaps(bus_pair, mode):
     plant, ecu, logger = _rig(bus_pair, mode, pids=(0x0C,))
     tester_bus = bus_pair[0]
-    logger.link.send(bytes((0x01, 0x00)))      # raw requests through the logger's ISO-TP link
+    logger.link.send(bytes((0x01, 0x00)))  # raw requests through the logger's ISO-TP link
     logger.link.send(bytes((0x01, 0x40)))
     logger.link.process()
     ecu.step()
@@ -61,11 +61,11 @@ def test_supported_pid_bitmaps(bus_pair, mode):
 @pytest.mark.parametrize("mode", MODES)
 def test_unsupported_pid_gets_no_answer_and_counts_timeout(bus_pair, mode):
     tester_bus, ecu_bus = bus_pair
-    plant = VehiclePlant.from_config(EvConfig(), v0_mps=10.0)        # the EV ECU has no engine PIDs
+    plant = VehiclePlant.from_config(EvConfig(), v0_mps=10.0)  # the EV ECU has no engine PIDs
     ecu = ObdEcuEmulator(ecu_bus, obd_sources(plant), EcuParams(addressing=mode))
     logger = ObdLogger(tester_bus, ObdLoggerParams(addressing=mode, pids=(0x0D, 0x0C), rate_hz=4.0))
     samples = []
-    for k in range(102):                       # polls at 0, 250, ..., 1000 ms; last reply read at 1010 ms
+    for k in range(102):  # polls at 0, 250, ..., 1000 ms; last reply read at 1010 ms
         samples += logger.step(k * TICK_NS)
         ecu.step()
     assert {s.pid for s in samples} == {0x0D} and len(samples) == 5
@@ -80,14 +80,15 @@ def test_unknown_pid_in_config_is_a_startup_error(bus_pair):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_silent_ecu_counts_timeouts(bus_pair, mode):
-    logger = ObdLogger(bus_pair[0], ObdLoggerParams(addressing=mode, pids=(0x0C, 0x10), rate_hz=8.0,
-                                                    reply_timeout_s=0.1))
+    logger = ObdLogger(
+        bus_pair[0], ObdLoggerParams(addressing=mode, pids=(0x0C, 0x10), rate_hz=8.0, reply_timeout_s=0.1)
+    )
     samples = []
-    for k in range(101):                       # 1 s, nobody answers
+    for k in range(101):  # 1 s, nobody answers
         samples += logger.step(k * TICK_NS)
     assert samples == []
-    assert logger.requests == 2 * 9            # polls at 0, 125, ..., 1000 ms
-    assert logger.timeouts == 2 * 8            # the last poll's requests are still open
+    assert logger.requests == 2 * 9  # polls at 0, 125, ..., 1000 ms
+    assert logger.timeouts == 2 * 8  # the last poll's requests are still open
 
 
 def test_malformed_and_foreign_frames_are_counted_and_ignored(bus_pair):
@@ -95,22 +96,22 @@ def test_malformed_and_foreign_frames_are_counted_and_ignored(bus_pair):
     ecu_bus = bus_pair[1]
     logger.step(0)
     bad = [
-        bytes((0x03, 0x41, 0x0D)) + bytes(5),              # well-formed 0x0D reply (0 km/h)
-        bytes((0x03, 0x7F, 0x01, 0x12)) + bytes(4),        # negative response
+        bytes((0x03, 0x41, 0x0D)) + bytes(5),  # well-formed 0x0D reply (0 km/h)
+        bytes((0x03, 0x7F, 0x01, 0x12)) + bytes(4),  # negative response
         bytes((0x04, 0x41, 0x0C, 0x10, 0x00)) + bytes(3),  # PID not requested
-        bytes((0x02, 0x41, 0x0D)) + bytes(5),              # missing data byte
-        bytes((0x30, 0x00)),                               # stray flow control
+        bytes((0x02, 0x41, 0x0D)) + bytes(5),  # missing data byte
+        bytes((0x30, 0x00)),  # stray flow control
     ]
     for data in bad:
         ecu_bus.send(can.Message(arbitration_id=0x7E8, data=data, is_extended_id=False))
     ecu_bus.send(can.Message(arbitration_id=0x123, data=b"\xff" * 8, is_extended_id=False))
     ecu_bus.send(can.Message(arbitration_id=0x7E8, data=b"\x02\x41\x0d", is_extended_id=True))
     samples = logger.step(1_000_000)
-    assert len(samples) == 1 and samples[0].value == 0.0     # the first frame is a valid 0x0D reply (0 km/h)
+    assert len(samples) == 1 and samples[0].value == 0.0  # the first frame is a valid 0x0D reply (0 km/h)
     assert logger.malformed >= 4
     ecu.step()
     samples = logger.step(2_000_000)
-    assert samples == []                                      # the real reply came after the forged one
+    assert samples == []  # the real reply came after the forged one
 
 
 def test_encode_clamps_and_rounds():

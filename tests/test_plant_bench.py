@@ -17,7 +17,7 @@ def test_command_loss_brakes_the_car_within_timeout(bus_pair, config):
     bench = BenchPlant(config, plant_bus, plant_bus, v0_mps=15.0)
     vc = ActuatorDriver(vc_bus)
     now = 0
-    for _ in range(100):                       # 1 s of accelerator commands
+    for _ in range(100):  # 1 s of accelerator commands
         vc.send(0.3, 0.0)
         bench.tick(now, 0.01)
         vc.poll(now)
@@ -26,7 +26,7 @@ def test_command_loss_brakes_the_car_within_timeout(bus_pair, config):
     assert vc.feedback.pedal_pos == pytest.approx(bench.plant.state.pedal_pos, abs=1e-4)
     v_at_loss = bench.plant.state.v_mps
     brake_seen_ns = None
-    for k in range(100):                       # commands stop for 1 s
+    for k in range(100):  # commands stop for 1 s
         bench.tick(now, 0.01)
         if brake_seen_ns is None and bench.plant.state.brake_pedal > 0.0:
             brake_seen_ns = k * TICK_NS

@@ -4,8 +4,8 @@ import dataclasses
 import math
 
 import pytest
-
 from plant_helpers import run
+
 from vilrt.plant.actuator_motors import ServoAxis, ServoParams, split_pedal
 from vilrt.plant.lateral import LateralParams
 from vilrt.plant.longitudinal import G_MPS2, BodyParams, Longitudinal
@@ -18,8 +18,10 @@ def test_coast_deceleration_matches_road_load():
     body = BodyParams()
     lon = Longitudinal(body, v0_mps=25.0)
     lon.step(0.01, 0.0, 0.0, 0.0)
-    expected = -(0.5 * body.air_density_kgpm3 * body.drag_coefficient * body.frontal_area_m2 * 25.0**2
-                 + body.mass_kg * G_MPS2 * body.rolling_resistance) / (body.rotating_mass_factor * body.mass_kg)
+    expected = -(
+        0.5 * body.air_density_kgpm3 * body.drag_coefficient * body.frontal_area_m2 * 25.0**2
+        + body.mass_kg * G_MPS2 * body.rolling_resistance
+    ) / (body.rotating_mass_factor * body.mass_kg)
     assert lon.a_mps2 == pytest.approx(expected, rel=1e-9)
 
 
@@ -52,7 +54,7 @@ def test_accelerator_region_monotone_and_nonlinear(config):
     accel = []
     for pedal in (0.2, 0.4, 0.8):
         plant = VehiclePlant.from_config(config, v0_mps=10.0)
-        run(plant, 1.5, pedal)        # motor travel and torque lag settle, speed still near 10 m/s
+        run(plant, 1.5, pedal)  # motor travel and torque lag settle, speed still near 10 m/s
         accel.append(plant.state.a_mps2)
     assert accel[0] < accel[1] < accel[2]
     assert accel[1] / accel[0] > 2.2 or accel[1] / accel[0] < 1.8  # not a linear map
@@ -86,8 +88,8 @@ def test_bicycle_circle_radius():
     config = IcevConfig()
     lat: LateralParams = config.vehicle.lateral
     plant = VehiclePlant.from_config(config, v0_mps=5.0)
-    steer = 2.0                                   # steering-wheel angle
-    run(plant, 1.0, 0.05, steer)                  # let the steering motor settle
+    steer = 2.0  # steering-wheel angle
+    run(plant, 1.0, 0.05, steer)  # let the steering motor settle
     delta = plant.state.road_wheel_angle_rad
     assert delta == pytest.approx(steer / lat.steering_ratio, rel=1e-3)
     v = plant.state.v_mps
@@ -98,8 +100,12 @@ def test_bicycle_circle_radius():
     for _ in range(5):
         run(plant, 1.0, 0.05, steer)
         st = plant.state
-        pts.append((st.x_m + radius * math.cos(st.heading_rad + math.pi / 2),
-                    st.y_m + radius * math.sin(st.heading_rad + math.pi / 2)))
+        pts.append(
+            (
+                st.x_m + radius * math.cos(st.heading_rad + math.pi / 2),
+                st.y_m + radius * math.sin(st.heading_rad + math.pi / 2),
+            )
+        )
     for cx, cy in pts[1:]:
         assert math.hypot(cx - pts[0][0], cy - pts[0][1]) < 0.02 * radius
 
@@ -125,8 +131,9 @@ def test_nan_command_counted_and_state_stays_finite():
 
 
 def test_grade_profile_from_config():
-    body = dataclasses.replace(BodyParams(), grade_s_m=(0.0, 100.0, 200.0), grade_rad=(0.0, 0.05, 0.0),
-                               grade_period_m=200.0)
+    body = dataclasses.replace(
+        BodyParams(), grade_s_m=(0.0, 100.0, 200.0), grade_rad=(0.0, 0.05, 0.0), grade_period_m=200.0
+    )
     vehicle = dataclasses.replace(IcevConfig().vehicle, body=body)
     plant = VehiclePlant.from_config(IcevConfig(vehicle=vehicle), v0_mps=10.0)
     run(plant, 10.0, 0.3)

@@ -3,8 +3,8 @@
 import statistics
 
 import pytest
-
 from plant_helpers import run
+
 from vilrt.plant.icev import LAMBDA_REPORTED_IN_DFCO
 from vilrt.plant.table import Table1D
 from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
@@ -19,7 +19,7 @@ def test_icev_lambda_goes_rich_at_high_power_only():
         plant.step(0.01, cmd)
         lambdas.append(pt.lambda_cmd)
     assert 0.70 <= min(lambdas) < 0.75
-    assert not pt.closed_loop and pt.stft_pct == 0.0          # open loop while rich
+    assert not pt.closed_loop and pt.stft_pct == 0.0  # open loop while rich
     cruise = VehiclePlant.from_config(IcevConfig(), v0_mps=20.0)
     run(cruise, 3.0, 0.15)
     assert cruise.powertrain.lambda_cmd == 1.0 and cruise.powertrain.closed_loop
@@ -48,7 +48,7 @@ def test_icev_deceleration_fuel_cut():
     run(plant, 2.0, 0.0)
     pt = plant.powertrain
     assert pt.fuel_cut and pt.fuel_rate_gps == 0.0 and pt.lambda_cmd == LAMBDA_REPORTED_IN_DFCO
-    assert plant.state.a_mps2 < -0.3                              # engine braking + road load
+    assert plant.state.a_mps2 < -0.3  # engine braking + road load
 
 
 def test_icev_fuel_trims_scatter_around_the_needed_trim():
@@ -61,7 +61,7 @@ def test_icev_fuel_trims_scatter_around_the_needed_trim():
         plant.step(0.01, cmd)
         stft.append(pt.stft_pct)
         total.append(pt.stft_pct + pt.ltft_pct)
-    assert 1.0 < statistics.pstdev(stft) < 5.0                     # realistic scatter
+    assert 1.0 < statistics.pstdev(stft) < 5.0  # realistic scatter
     e_a_true = Table1D(pt.p.maf_error_gps, pt.p.maf_error_factor)(pt.maf_gps)
     needed = 100 * (e_a_true * (1 + pt.p.injector_error) - 1)
     assert statistics.fmean(total) == pytest.approx(needed, abs=1.0)
@@ -86,7 +86,7 @@ def test_ev_battery_model():
     for _ in range(300):
         plant.step(0.01, cmd)
         regen_powers.append(pt.battery_power_w)
-    assert pt.current_a < 0 and pt.terminal_v > pt.ocv_v                # regen charges
+    assert pt.current_a < 0 and pt.terminal_v > pt.ocv_v  # regen charges
     assert pt.energy_regen_j < e_before
     assert min(regen_powers) >= -config.powertrain.max_charge_power_w - 1e-6
     assert pt.energy_net_j == pytest.approx(pt.energy_discharge_j + pt.energy_regen_j)

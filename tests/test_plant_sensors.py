@@ -30,7 +30,8 @@ def test_rates_and_noise():
 
 
 def test_zero_noise_reports_truth():
-    params = SensorParams(InsParams(speed_noise_mps=0.0, accel_noise_mps2=0.0, heading_noise_rad=0.0),
-                          RtkParams(position_noise_m=0.0))
+    params = SensorParams(
+        InsParams(speed_noise_mps=0.0, accel_noise_mps2=0.0, heading_noise_rad=0.0), RtkParams(position_noise_m=0.0)
+    )
     ins, rtk = _collect(SensorSuite(params), 0.1)
     assert ins[0][1:] == (10.0, 0.5, 1.0) and rtk[0][1:] == (100.0, -50.0)

@@ -1,6 +1,7 @@
 """Calibrate the OBD energy models from a log (paper section "OBD-II energy measurement methods").
 
-    python tools/calibrate_energy.py fuel --log dyno.csv --known-volume-l 11.36 [--bin-width-gps 10] [--out etc/energy.toml]
+    python tools/calibrate_energy.py fuel --log dyno.csv --known-volume-l 11.36 \
+        [--bin-width-gps 10] [--out etc/energy.toml]
     python tools/calibrate_energy.py battery --log leaf.csv [--out etc/energy.toml]
 
 fuel:    CSV columns t_s, maf_gps, lambda_cmd, stft_pct, ltft_pct (OBD PIDs 0x10, 0x44, 0x06, 0x07).
@@ -25,7 +26,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 from toml_dump import to_toml  # noqa: E402
-from vilrt.energy.battery import BatteryEnergyParams, battery_energy, fit_series_resistance  # noqa: E402
+
+from vilrt.energy.battery import battery_energy, fit_series_resistance  # noqa: E402
 from vilrt.energy.config import EnergyConfig  # noqa: E402
 from vilrt.energy.fuel import FuelRow, calibrate_e_f, estimate_fuel_volume_l, fit_trim_bins  # noqa: E402
 
@@ -57,8 +59,10 @@ def calibrate_fuel(args: argparse.Namespace, config: EnergyConfig) -> EnergyConf
     print(f"{'MAF bin [g/s]':>14} {'E_A_bar':>9}")
     for c, t in zip(centres, trims):
         print(f"{c:14.1f} {t - e_f:9.4f}")
-    print(f"e_F = {e_f:.5f}; estimated volume {estimate_fuel_volume_l(rows, params):.3f} L "
-          f"(known {args.known_volume_l:.3f} L) from {len(rows)} samples")
+    print(
+        f"e_F = {e_f:.5f}; estimated volume {estimate_fuel_volume_l(rows, params):.3f} L "
+        f"(known {args.known_volume_l:.3f} L) from {len(rows)} samples"
+    )
     return replace(config, fuel=params)
 
 
@@ -87,8 +91,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     config = (calibrate_fuel if args.model == "fuel" else calibrate_battery)(args, EnergyConfig())
     if args.out:
-        args.out.write_text(to_toml(config, [f"Calibrated by tools/calibrate_energy.py {args.model} from {args.log.name}",
-                                             "vilrt.energy.config.EnergyConfig"]), encoding="utf-8")
+        args.out.write_text(
+            to_toml(
+                config,
+                [
+                    f"Calibrated by tools/calibrate_energy.py {args.model} from {args.log.name}",
+                    "vilrt.energy.config.EnergyConfig",
+                ],
+            ),
+            encoding="utf-8",
+        )
         print(f"wrote {args.out}")
     return 0
 

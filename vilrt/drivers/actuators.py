@@ -35,8 +35,17 @@ class ActuatorDriverParams:
 class ActuatorFeedback:
     """Latest decoded feedback (mutable, updated in place by :meth:`ActuatorDriver.poll`)."""
 
-    __slots__ = ("pedal_pos", "steer_pos_rad", "state", "relay_closed", "failsafe", "rejected_by_driver",
-                 "timeouts_by_driver", "last_rx_ns", "stale")
+    __slots__ = (
+        "pedal_pos",
+        "steer_pos_rad",
+        "state",
+        "relay_closed",
+        "failsafe",
+        "rejected_by_driver",
+        "timeouts_by_driver",
+        "last_rx_ns",
+        "stale",
+    )
 
     def __init__(self) -> None:
         self.pedal_pos = 0.0
@@ -53,9 +62,21 @@ class ActuatorFeedback:
 class ActuatorDriver:
     """Send pedal/steering set-points, read actuator feedback."""
 
-    __slots__ = ("bus", "params", "feedback", "bad_frames", "nan_commands", "tx_errors",
-                 "_pedal_codec", "_steer_codec", "_status_codec", "_encoder_codec",
-                 "_status_check", "_encoder_check", "_timeout_ns")
+    __slots__ = (
+        "bus",
+        "params",
+        "feedback",
+        "bad_frames",
+        "nan_commands",
+        "tx_errors",
+        "_pedal_codec",
+        "_steer_codec",
+        "_status_codec",
+        "_encoder_codec",
+        "_status_check",
+        "_encoder_check",
+        "_timeout_ns",
+    )
 
     def __init__(self, bus: can.BusABC, params: ActuatorDriverParams = ActuatorDriverParams()) -> None:
         self.bus = bus
@@ -81,8 +102,9 @@ class ActuatorDriver:
             steer_pos_rad = self.feedback.steer_pos_rad if not math.isfinite(steer_pos_rad) else steer_pos_rad
         lim = self.params.steer_limit_rad
         frames = (
-            self._pedal_codec.encode({"PedalPosCmd": max(-1.0, min(1.0, pedal_pos)),
-                                      "Enable": int(enable), "EstopRequest": int(estop)}),
+            self._pedal_codec.encode(
+                {"PedalPosCmd": max(-1.0, min(1.0, pedal_pos)), "Enable": int(enable), "EstopRequest": int(estop)}
+            ),
             self._steer_codec.encode({"SteerPosCmd": max(-lim, min(lim, steer_pos_rad))}),
         )
         for frame in frames:
@@ -92,8 +114,11 @@ class ActuatorDriver:
                 self.tx_errors += 1
 
     def _accept(self, msg: can.Message, check: CounterCheck) -> bool:
-        if msg.is_extended_id or not checksum_ok(msg.arbitration_id, msg.data) \
-                or not check.accept(frame_counter(msg.data)):
+        if (
+            msg.is_extended_id
+            or not checksum_ok(msg.arbitration_id, msg.data)
+            or not check.accept(frame_counter(msg.data))
+        ):
             self.bad_frames += 1
             return False
         return True

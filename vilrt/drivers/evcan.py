@@ -24,8 +24,8 @@ VOLTAGE_INVALID_RAW = 0x3FF
 
 
 class LeafBattery(NamedTuple):
-    current_a: float      # positive = discharge
-    voltage_v: float      # NaN when the BMS flags it invalid
+    current_a: float  # positive = discharge
+    voltage_v: float  # NaN when the BMS flags it invalid
     counter: int
 
 
@@ -48,8 +48,11 @@ class LeafCodec:
     def encode_battery(self, current_a: float, voltage_v: float, counter: int) -> can.Message:
         """``voltage_v`` NaN -> the invalid marker 0x3FF. Values are clamped to the signal ranges."""
         current = max(-512.0, min(511.5, current_a if math.isfinite(current_a) else 0.0))
-        data = self._battery.encode({"LB_Current": current, "LB_Voltage": 0.0, "LB_Counter": counter % 4, "LB_CRC": 0},
-                                    scaling=True, strict=False)
+        data = self._battery.encode(
+            {"LB_Current": current, "LB_Voltage": 0.0, "LB_Counter": counter % 4, "LB_CRC": 0},
+            scaling=True,
+            strict=False,
+        )
         buf = bytearray(data)
         raw_v = VOLTAGE_INVALID_RAW if not math.isfinite(voltage_v) else min(0x3FE, max(0, round(voltage_v / 0.5)))
         buf[2] = raw_v >> 2

@@ -24,7 +24,10 @@ class IsoTpLink:
         self.tx_errors = 0
         self._rx: deque[isotp.CanMessage] = deque()
         self._layer = isotp.TransportLayerLogic(
-            rxfn=self._rxfn, txfn=self._txfn, address=address, error_handler=self._on_error,
+            rxfn=self._rxfn,
+            txfn=self._txfn,
+            address=address,
+            error_handler=self._on_error,
             params={"tx_padding": tx_padding, "blocking_send": False, "tx_data_min_length": 8},
         )
 
@@ -33,8 +36,9 @@ class IsoTpLink:
 
     def _txfn(self, msg: isotp.CanMessage) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
-                                      is_extended_id=msg.is_extended_id))
+            self.bus.send(
+                can.Message(arbitration_id=msg.arbitration_id, data=msg.data, is_extended_id=msg.is_extended_id)
+            )
         except can.CanError:
             self.tx_errors += 1
 
@@ -44,9 +48,14 @@ class IsoTpLink:
     def feed(self, msg: can.Message, arbitration_id: int | None = None) -> None:
         """Queue a received frame (optionally re-addressed, e.g. a functional request onto the
         physical id) for the next :meth:`process`."""
-        self._rx.append(isotp.CanMessage(
-            arbitration_id=msg.arbitration_id if arbitration_id is None else arbitration_id,
-            data=bytes(msg.data), extended_id=msg.is_extended_id, dlc=len(msg.data)))
+        self._rx.append(
+            isotp.CanMessage(
+                arbitration_id=msg.arbitration_id if arbitration_id is None else arbitration_id,
+                data=bytes(msg.data),
+                extended_id=msg.is_extended_id,
+                dlc=len(msg.data),
+            )
+        )
 
     def send(self, payload: bytes) -> None:
         self._layer.send(payload)

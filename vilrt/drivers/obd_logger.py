@@ -32,7 +32,7 @@ from vilrt.drivers.obd_pids import PIDS, decode_pid
 class ObdLoggerParams:
     addressing: str = "11bit"
     pids: tuple[int, ...] = (0x0C, 0x0D, 0x10, 0x44, 0x06, 0x07)
-    rate_hz: float = 8.0                 # paper: 8 Hz (Mazda), 4 Hz (Leaf)
+    rate_hz: float = 8.0  # paper: 8 Hz (Mazda), 4 Hz (Leaf)
     reply_timeout_s: float = 0.1
     ecu_index_11bit: int = 0
     ecu_address_29bit: int = 0x10
@@ -45,23 +45,42 @@ LEAF_OBD_LOGGER = ObdLoggerParams(pids=(0x0D,), rate_hz=4.0, leaf_evcan=True)
 
 
 class ObdSample(NamedTuple):
-    t_ns: int            # reception time of the reply
+    t_ns: int  # reception time of the reply
     pid: int
     name: str
-    value: float         # SAE units (see vilrt.drivers.obd_pids)
+    value: float  # SAE units (see vilrt.drivers.obd_pids)
 
 
 class LeafSample(NamedTuple):
     t_ns: int
-    current_a: float     # positive = discharge
-    voltage_v: float     # NaN if the BMS flagged it invalid
-    soc_pct: float       # NaN until the first 0x55B
+    current_a: float  # positive = discharge
+    voltage_v: float  # NaN if the BMS flagged it invalid
+    soc_pct: float  # NaN until the first 0x55B
 
 
 class ObdLogger:
-    __slots__ = ("params", "bus", "link", "leaf", "requests", "replies", "timeouts", "malformed", "leaf_frames",
-                 "leaf_stale", "_period_ns", "_timeout_ns", "_leaf_age_ns", "_next_poll_ns", "_pending",
-                 "_extended", "_rx_id", "_leaf_battery", "_leaf_battery_ns", "_soc_pct")
+    __slots__ = (
+        "params",
+        "bus",
+        "link",
+        "leaf",
+        "requests",
+        "replies",
+        "timeouts",
+        "malformed",
+        "leaf_frames",
+        "leaf_stale",
+        "_period_ns",
+        "_timeout_ns",
+        "_leaf_age_ns",
+        "_next_poll_ns",
+        "_pending",
+        "_extended",
+        "_rx_id",
+        "_leaf_battery",
+        "_leaf_battery_ns",
+        "_soc_pct",
+    )
 
     def __init__(self, bus: can.BusABC, params: ObdLoggerParams = ObdLoggerParams()) -> None:
         unknown = [p for p in params.pids if p not in PIDS]
@@ -79,7 +98,7 @@ class ObdLogger:
         self._timeout_ns = round(params.reply_timeout_s * 1e9)
         self._leaf_age_ns = round(params.leaf_max_age_s * 1e9)
         self._next_poll_ns: int | None = None
-        self._pending: dict[int, int] = {}      # pid -> request time
+        self._pending: dict[int, int] = {}  # pid -> request time
         self._extended = is_extended(params.addressing)
         self._rx_id = address.get_rx_arbitration_id()
         self._leaf_battery = None
@@ -105,7 +124,7 @@ class ObdLogger:
         return samples
 
     def _poll(self, now_ns: int, samples: list) -> None:
-        self.timeouts += len(self._pending)      # still open from the previous cycle
+        self.timeouts += len(self._pending)  # still open from the previous cycle
         self._pending.clear()
         for pid in self.params.pids:
             self.link.send(bytes((0x01, pid)))

@@ -23,7 +23,7 @@ from typing import NamedTuple
 class PidSpec(NamedTuple):
     name: str
     n_bytes: int
-    scale: float     # physical = (raw - offset) * scale
+    scale: float  # physical = (raw - offset) * scale
     offset: int
 
 

@@ -32,7 +32,7 @@ class BatteryEnergyParams:
 class BatteryEnergy(NamedTuple):
     net_kwh: float
     discharge_kwh: float
-    regen_kwh: float      # <= 0
+    regen_kwh: float  # <= 0
 
 
 class BatteryEnergyIntegrator:
@@ -57,7 +57,7 @@ class BatteryEnergyIntegrator:
         if self._last is not None:
             dt = t_s - self._last[0]
             if 0.0 < dt <= self.params.max_gap_s:
-                term = (self._last[1] + power) * dt / 2.0          # paper eq. (ebattery)
+                term = (self._last[1] + power) * dt / 2.0  # paper eq. (ebattery)
                 if term >= 0.0:
                     self.discharge_j += term
                 else:
@@ -68,8 +68,9 @@ class BatteryEnergyIntegrator:
 
     @property
     def result(self) -> BatteryEnergy:
-        return BatteryEnergy((self.discharge_j + self.regen_j) / J_PER_KWH, self.discharge_j / J_PER_KWH,
-                             self.regen_j / J_PER_KWH)
+        return BatteryEnergy(
+            (self.discharge_j + self.regen_j) / J_PER_KWH, self.discharge_j / J_PER_KWH, self.regen_j / J_PER_KWH
+        )
 
 
 def battery_energy(t_s, voltage_v, current_a, params: BatteryEnergyParams = BatteryEnergyParams()) -> BatteryEnergy:

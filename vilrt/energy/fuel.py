@@ -28,10 +28,44 @@ from typing import NamedTuple
 
 import numpy as np
 
-PAPER_MAF_GPS = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, 120.0,
-                 130.0, 140.0, 150.0, 160.0)
-PAPER_EA_BAR = (1.03647, 1.02761, 1.02599, 1.02783, 1.03650, 1.04436, 1.03361, 1.02186, 1.00744,
-                1.00036, 1.01518, 1.01956, 1.01256, 1.01314, 1.01768, 1.02021, 1.01628)
+PAPER_MAF_GPS = (
+    0.0,
+    10.0,
+    20.0,
+    30.0,
+    40.0,
+    50.0,
+    60.0,
+    70.0,
+    80.0,
+    90.0,
+    100.0,
+    110.0,
+    120.0,
+    130.0,
+    140.0,
+    150.0,
+    160.0,
+)
+PAPER_EA_BAR = (
+    1.03647,
+    1.02761,
+    1.02599,
+    1.02783,
+    1.03650,
+    1.04436,
+    1.03361,
+    1.02186,
+    1.00744,
+    1.00036,
+    1.01518,
+    1.01956,
+    1.01256,
+    1.01314,
+    1.01768,
+    1.02021,
+    1.01628,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,7 +178,9 @@ def estimate_fuel_volume_l(rows: list[FuelRow], params: FuelModelParams) -> floa
     return integ.volume_l
 
 
-def fit_trim_bins(rows: list[FuelRow], bin_width_gps: float = 10.0, min_samples: int = 5) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def fit_trim_bins(
+    rows: list[FuelRow], bin_width_gps: float = 10.0, min_samples: int = 5
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Mean trim factor 1 + (LTFT+STFT)/100 of closed-loop samples per MAF bin (centres, means).
 
     Bins with fewer than ``min_samples`` samples are left out (interpolation bridges them).

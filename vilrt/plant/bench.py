@@ -22,8 +22,14 @@ from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
 class BenchPlant:
     __slots__ = ("plant", "motor_driver", "ecu", "leaf", "sensors", "_command", "_buses")
 
-    def __init__(self, config: IcevConfig | EvConfig, actuator_bus: can.BusABC, obd_bus: can.BusABC,
-                 seed: int = 0, **initial: float) -> None:
+    def __init__(
+        self,
+        config: IcevConfig | EvConfig,
+        actuator_bus: can.BusABC,
+        obd_bus: can.BusABC,
+        seed: int = 0,
+        **initial: float,
+    ) -> None:
         self.plant = VehiclePlant.from_config(config, seed=seed, **initial)
         self.motor_driver = SimulatedMotorDriver(actuator_bus, config.motor_driver)
         self.ecu = ObdEcuEmulator(obd_bus, obd_sources(self.plant), config.ecu)
@@ -33,10 +39,12 @@ class BenchPlant:
         self._buses = (actuator_bus,) if obd_bus is actuator_bus else (actuator_bus, obd_bus)
 
     def tick(self, now_ns: int, dt_s: float) -> tuple[InsSample | None, RtkSample | None]:
-        frames = [msg for bus in self._buses for msg in drain(bus)]   # each bus read once, frames shared
+        frames = [msg for bus in self._buses for msg in drain(bus)]  # each bus read once, frames shared
         st = self.plant.state
         cmd = self._command
-        cmd.pedal_setpoint, cmd.steer_setpoint_rad = self.motor_driver.step(now_ns, st.pedal_pos, st.steer_pos_rad, frames)
+        cmd.pedal_setpoint, cmd.steer_setpoint_rad = self.motor_driver.step(
+            now_ns, st.pedal_pos, st.steer_pos_rad, frames
+        )
         st = self.plant.step(dt_s, cmd)
         self.ecu.step(frames)
         if self.leaf is not None:

@@ -48,7 +48,7 @@ class EvParams:
     loss_torque_w: float = 2500.0
     aux_power_w: float = 400.0
     battery_capacity_ah: float = 66.2
-    series_resistance_ohm: float = 0.1   # paper: R_s = 0.1 Ohm
+    series_resistance_ohm: float = 0.1  # paper: R_s = 0.1 Ohm
     ocv_soc: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     ocv_v: tuple[float, ...] = (316.8, 340.8, 347.5, 353.3, 359.0, 363.8, 368.6, 374.4, 381.1, 388.8, 396.5)
     soc_initial: float = 0.8
@@ -59,9 +59,22 @@ class EvParams:
 class EvPowertrain:
     """Motor, inverter and battery state and truth. Call :meth:`step` once per plant sub-step."""
 
-    __slots__ = ("p", "wheel_radius_m", "_ocv", "torque_nm", "motor_rpm", "soc", "ocv_v", "current_a",
-                 "terminal_v", "battery_power_w", "energy_discharge_j", "energy_regen_j", "regen_force_n",
-                 "_g_over_r")
+    __slots__ = (
+        "p",
+        "wheel_radius_m",
+        "_ocv",
+        "torque_nm",
+        "motor_rpm",
+        "soc",
+        "ocv_v",
+        "current_a",
+        "terminal_v",
+        "battery_power_w",
+        "energy_discharge_j",
+        "energy_regen_j",
+        "regen_force_n",
+        "_g_over_r",
+    )
 
     def __init__(self, params: EvParams, wheel_radius_m: float) -> None:
         self.p = params
@@ -97,8 +110,10 @@ class EvPowertrain:
         if self.motor_rpm >= p.motor_max_rpm:
             drive_limit = 0.0
         fade = self._regen_fade(v_mps)
-        regen_limit_nm = fade * (p.regen_max_torque_nm if omega < 1.0 else min(p.regen_max_torque_nm, p.regen_max_power_w / omega))
-        demand = accel_pedal ** p.pedal_exponent
+        regen_limit_nm = fade * (
+            p.regen_max_torque_nm if omega < 1.0 else min(p.regen_max_torque_nm, p.regen_max_power_w / omega)
+        )
+        demand = accel_pedal**p.pedal_exponent
         coast_n = fade * p.coast_regen_force_n if demand <= 1e-4 else 0.0
         wanted_regen_nm = (coast_n + brake_demand_n) / (self._g_over_r * p.driveline_efficiency)
         regen_nm = min(wanted_regen_nm, regen_limit_nm)
@@ -117,17 +132,19 @@ class EvPowertrain:
     def _battery(self, dt_s: float, omega: float, creep_power_w: float) -> None:
         p = self.p
         mech_w = self.torque_nm * omega + creep_power_w
-        loss_w = p.loss_const_w + p.loss_frac * abs(mech_w) + p.loss_torque_w * (self.torque_nm / p.motor_max_torque_nm) ** 2
+        loss_w = (
+            p.loss_const_w + p.loss_frac * abs(mech_w) + p.loss_torque_w * (self.torque_nm / p.motor_max_torque_nm) ** 2
+        )
         power = min(p.max_discharge_power_w, max(-p.max_charge_power_w, mech_w + loss_w + p.aux_power_w))
         r = p.series_resistance_ohm
         ocv = self._ocv(self.soc)
         disc = ocv * ocv - 4.0 * r * power
-        current = (ocv - math.sqrt(max(disc, 0.0))) / (2.0 * r)   # positive = discharge
+        current = (ocv - math.sqrt(max(disc, 0.0))) / (2.0 * r)  # positive = discharge
         self.ocv_v = ocv
         self.current_a = current
         self.terminal_v = ocv - r * current
         self.battery_power_w = self.terminal_v * current
-        energy = ocv * current * dt_s                               # = (V_T I + R_s I^2) dt
+        energy = ocv * current * dt_s  # = (V_T I + R_s I^2) dt
         if energy >= 0.0:
             self.energy_discharge_j += energy
         else:

@@ -25,9 +25,9 @@ MODE_01 = 0x01
 
 @dataclass(frozen=True, slots=True)
 class EcuParams:
-    addressing: str = "11bit"        # "11bit" (Mazda CX-7 in the paper) or "29bit"
-    ecu_index_11bit: int = 0         # replies on 0x7E8 + index
-    ecu_address_29bit: int = 0x10    # replies on 0x18DAF1xx
+    addressing: str = "11bit"  # "11bit" (Mazda CX-7 in the paper) or "29bit"
+    ecu_index_11bit: int = 0  # replies on 0x7E8 + index
+    ecu_address_29bit: int = 0x10  # replies on 0x18DAF1xx
 
 
 def obd_sources(plant) -> dict[int, Callable[[], float]]:
@@ -36,18 +36,36 @@ def obd_sources(plant) -> dict[int, Callable[[], float]]:
     sources: dict[int, Callable[[], float]] = {0x0D: lambda: st.v_mps * 3.6}
     pt = plant.powertrain
     if hasattr(pt, "maf_gps"):
-        sources.update({
-            0x0C: lambda: pt.engine_rpm, 0x10: lambda: pt.maf_gps, 0x44: lambda: pt.lambda_cmd,
-            0x06: lambda: pt.stft_pct, 0x07: lambda: pt.ltft_pct,
-        })
+        sources.update(
+            {
+                0x0C: lambda: pt.engine_rpm,
+                0x10: lambda: pt.maf_gps,
+                0x44: lambda: pt.lambda_cmd,
+                0x06: lambda: pt.stft_pct,
+                0x07: lambda: pt.ltft_pct,
+            }
+        )
     return sources
 
 
 class ObdEcuEmulator:
-    __slots__ = ("params", "bus", "link", "sources", "requests", "answered", "unanswered",
-                 "_functional_id", "_physical_id", "_extended", "_bitmaps")
+    __slots__ = (
+        "params",
+        "bus",
+        "link",
+        "sources",
+        "requests",
+        "answered",
+        "unanswered",
+        "_functional_id",
+        "_physical_id",
+        "_extended",
+        "_bitmaps",
+    )
 
-    def __init__(self, bus: can.BusABC, sources: Mapping[int, Callable[[], float]], params: EcuParams = EcuParams()) -> None:
+    def __init__(
+        self, bus: can.BusABC, sources: Mapping[int, Callable[[], float]], params: EcuParams = EcuParams()
+    ) -> None:
         unknown = set(sources) - set(PIDS)
         if unknown:
             raise ValueError(f"no scaling for PIDs {sorted(unknown)}")
@@ -64,7 +82,7 @@ class ObdEcuEmulator:
         self._extended = params.addressing == "29bit"
         supported = set(sources)
         top = max(supported, default=0)
-        chain = {b for b in BITMAP_PIDS if 0 < b < top}          # "next range supported" bits
+        chain = {b for b in BITMAP_PIDS if 0 < b < top}  # "next range supported" bits
         self._bitmaps = {b: encode_supported_bitmap(b, supported | chain) for b in BITMAP_PIDS if b < top}
 
     def on_frame(self, msg: can.Message) -> None:

@@ -18,7 +18,9 @@ Model (choices documented here because the paper gives none of them):
 - Injector (fuel-system) error e_F_true: delivered fuel = commanded / (1 + e_F_true).
 - Closed-loop trims deliver lambda 1 on average (trims add, as in eq. mafcorrdef): STFT = needed
   trim - LTFT + AR(1) scatter + a transient term proportional to d ln(MAF)/dt (gas-exchange/delay
-  effect); LTFT per MAF cell slowly learns the needed trim, needed = 100 (E_A_true (1+e_F) - 1). True fuel = MAF/(AFR_s lambda_c) (1 + (STFT+LTFT)/100) / (1 + e_F_true).
+  effect); LTFT per MAF cell slowly learns the needed trim, needed = 100 (E_A_true (1+e_F) - 1).
+- True fuel = MAF/(AFR_s lambda_c) (1 + (STFT+LTFT)/100) / (1 + e_F_true) (zero in DFCO).
+- The ECU starts adapted: each LTFT cell holds the needed trim at its middle MAF.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ class IcevParams:
     gear_ratios: tuple[float, ...] = (3.538, 2.060, 1.404, 1.000, 0.713, 0.582)
     final_drive: float = 4.11
     driveline_efficiency: float = 0.90
-    upshift_rpm: tuple[float, ...] = (1700.0, 5500.0)    # at zero / full pedal
+    upshift_rpm: tuple[float, ...] = (1700.0, 5500.0)  # at zero / full pedal
     downshift_rpm: tuple[float, ...] = (1100.0, 2800.0)  # at zero / full pedal
     pedal_exponent: float = 1.6
     torque_time_constant_s: float = 0.35
@@ -61,20 +63,53 @@ class IcevParams:
     friction_torque_per_rpm: float = 0.006
     accessory_power_w: float = 800.0
     indicated_efficiency: float = 0.37
-    fuel_lhv_jpkg: float = 41.9e6        # E10
-    fuel_density_kgpl: float = 0.745     # E10
-    afr_stoich: float = 14.1             # paper: E10
+    fuel_lhv_jpkg: float = 41.9e6  # E10
+    fuel_density_kgpl: float = 0.745  # E10
+    afr_stoich: float = 14.1  # paper: E10
     lambda_min: float = 0.70
     enrich_power_fraction: float = 0.55
     dfco_min_rpm: float = 1200.0
     dfco_min_speed_mps: float = 4.0
     dfco_air_gps: float = 1.5
-    maf_error_gps: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0,
-                                         100.0, 110.0, 120.0, 130.0, 140.0, 150.0, 160.0)
-    maf_error_factor: tuple[float, ...] = (1.0365, 1.0276, 1.0260, 1.0278, 1.0365, 1.0444, 1.0336,
-                                           1.0219, 1.0074, 1.0004, 1.0152, 1.0196, 1.0126, 1.0131,
-                                           1.0177, 1.0202, 1.0163)
-    injector_error: float = 0.02          # e_F_true
+    maf_error_gps: tuple[float, ...] = (
+        0.0,
+        10.0,
+        20.0,
+        30.0,
+        40.0,
+        50.0,
+        60.0,
+        70.0,
+        80.0,
+        90.0,
+        100.0,
+        110.0,
+        120.0,
+        130.0,
+        140.0,
+        150.0,
+        160.0,
+    )
+    maf_error_factor: tuple[float, ...] = (
+        1.0365,
+        1.0276,
+        1.0260,
+        1.0278,
+        1.0365,
+        1.0444,
+        1.0336,
+        1.0219,
+        1.0074,
+        1.0004,
+        1.0152,
+        1.0196,
+        1.0126,
+        1.0131,
+        1.0177,
+        1.0202,
+        1.0163,
+    )
+    injector_error: float = 0.02  # e_F_true
     ltft_cell_edges_gps: tuple[float, ...] = (12.0, 35.0, 80.0)
     ltft_time_constant_s: float = 40.0
     stft_noise_pct: float = 2.5
@@ -86,9 +121,25 @@ class IcevPowertrain:
     """State and truth of the engine + gearbox. Call :meth:`step` once per plant sub-step."""
 
     __slots__ = (
-        "p", "_torque_max", "_maf_error", "_rng", "gear", "engine_rpm", "torque_nm", "maf_gps",
-        "lambda_cmd", "stft_pct", "ltft_pct_cells", "ltft_pct", "fuel_rate_gps", "fuel_mass_g",
-        "closed_loop", "fuel_cut", "_noise_pct", "_ln_maf", "wheel_radius_m",
+        "p",
+        "_torque_max",
+        "_maf_error",
+        "_rng",
+        "gear",
+        "engine_rpm",
+        "torque_nm",
+        "maf_gps",
+        "lambda_cmd",
+        "stft_pct",
+        "ltft_pct_cells",
+        "ltft_pct",
+        "fuel_rate_gps",
+        "fuel_mass_g",
+        "closed_loop",
+        "fuel_cut",
+        "_noise_pct",
+        "_ln_maf",
+        "wheel_radius_m",
     )
 
     def __init__(self, params: IcevParams, wheel_radius_m: float, seed: int = 0) -> None:
@@ -116,8 +167,10 @@ class IcevPowertrain:
         """LTFT cells of an ECU that has already adapted: the needed trim at each cell's middle MAF."""
         p = self.p
         edges = (0.0, *p.ltft_cell_edges_gps, p.maf_error_gps[-1])
-        return [100.0 * (self._maf_error(0.5 * (lo + hi)) * (1.0 + p.injector_error) - 1.0)
-                for lo, hi in zip(edges, edges[1:])]
+        return [
+            100.0 * (self._maf_error(0.5 * (lo + hi)) * (1.0 + p.injector_error) - 1.0)
+            for lo, hi in zip(edges, edges[1:])
+        ]
 
     @property
     def fuel_volume_l(self) -> float:
@@ -143,7 +196,7 @@ class IcevPowertrain:
     def step(self, dt_s: float, v_mps: float, accel_pedal: float) -> float:
         """Advance by dt at vehicle speed v; returns the drive force at the wheels [N]."""
         p = self.p
-        demand = accel_pedal ** p.pedal_exponent
+        demand = accel_pedal**p.pedal_exponent
         self._shift(v_mps, demand)
         ratio = self._overall_ratio(self.gear)
         locked = self._locked_rpm(v_mps, self.gear)

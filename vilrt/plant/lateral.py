@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True, slots=True)
 class LateralParams:
-    wheelbase_m: float = 2.75          # Mazda CX-7
-    steering_ratio: float = 15.9       # steering-wheel angle / road-wheel angle
+    wheelbase_m: float = 2.75  # Mazda CX-7
+    steering_ratio: float = 15.9  # steering-wheel angle / road-wheel angle
     max_road_wheel_angle_rad: float = 0.61
 
 

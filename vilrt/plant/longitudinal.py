@@ -23,17 +23,18 @@ G_MPS2 = 9.80665
 
 @dataclass(frozen=True, slots=True)
 class BodyParams:
-    """Chassis and road load. Defaults: Mazda CX-7 (2010, FWD, public spec sheets); Leaf values in vilrt.plant.vehicle.LEAF_VEHICLE."""
+    """Chassis and road load. Defaults: Mazda CX-7 (2010, FWD, public spec sheets);
+    Leaf values in vilrt.plant.vehicle.LEAF_VEHICLE."""
 
-    mass_kg: float = 1750.0            # curb 1,680 kg + driver and instrumentation
+    mass_kg: float = 1750.0  # curb 1,680 kg + driver and instrumentation
     rotating_mass_factor: float = 1.04  # m_eff = factor * m (wheels, driveline inertia)
     drag_coefficient: float = 0.34
     frontal_area_m2: float = 2.65
     rolling_resistance: float = 0.011
     air_density_kgpm3: float = 1.2
-    wheel_radius_m: float = 0.362       # 235/60 R18
-    brake_max_decel_mps2: float = 9.0   # at full brake pedal
-    brake_exponent: float = 1.5         # progressive brake pedal
+    wheel_radius_m: float = 0.362  # 235/60 R18
+    brake_max_decel_mps2: float = 9.0  # at full brake pedal
+    brake_exponent: float = 1.5  # progressive brake pedal
     brake_time_constant_s: float = 0.08
     # road grade [rad] against travelled distance s, repeated every grade_period_m (empty = flat)
     grade_s_m: tuple[float, ...] = ()
@@ -72,7 +73,7 @@ class Longitudinal:
     def brake_demand_n(self, brake_pedal: float) -> float:
         """Total brake force the pedal asks for (before the lag, before regen blending)."""
         b = self.body
-        return b.brake_max_decel_mps2 * b.mass_kg * brake_pedal ** b.brake_exponent
+        return b.brake_max_decel_mps2 * b.mass_kg * brake_pedal**b.brake_exponent
 
     def road_load_n(self, v_mps: float, grade_rad: float) -> tuple[float, float]:
         """(aero + grade force, rolling-resistance magnitude) at speed v."""
@@ -86,16 +87,16 @@ class Longitudinal:
         alpha = dt_s / (self.body.brake_time_constant_s + dt_s)
         self.brake_force_n += alpha * (friction_brake_demand_n - self.brake_force_n)
         load, roll = self.road_load_n(self.v_mps, grade_rad)
-        push = drive_force_n - load            # everything except the Coulomb-like forces
+        push = drive_force_n - load  # everything except the Coulomb-like forces
         resist = self.brake_force_n + roll
         v = self.v_mps
-        if v <= 1e-6 and push <= resist:       # held at standstill
+        if v <= 1e-6 and push <= resist:  # held at standstill
             a = 0.0
             v_new = 0.0
         else:
             a = (push - resist) / self._m_eff
             v_new = v + a * dt_s
-            if v_new < 0.0:                    # stopped within this step
+            if v_new < 0.0:  # stopped within this step
                 a = -v / dt_s
                 v_new = 0.0
         self.s_m += 0.5 * (v + v_new) * dt_s

@@ -51,9 +51,21 @@ class MotorDriverSafety:
     """Validates command frames and decides the pedal/steering motor set-points."""
 
     __slots__ = (
-        "params", "state", "rejected", "timeouts", "_timeout_ns", "_pedal_check", "_steer_check",
-        "_pedal_codec", "_steer_codec", "_last_pedal_ns", "_last_steer_ns", "_valid_run",
-        "_pedal_cmd", "_steer_cmd", "_enabled",
+        "params",
+        "state",
+        "rejected",
+        "timeouts",
+        "_timeout_ns",
+        "_pedal_check",
+        "_steer_check",
+        "_pedal_codec",
+        "_steer_codec",
+        "_last_pedal_ns",
+        "_last_steer_ns",
+        "_valid_run",
+        "_pedal_cmd",
+        "_steer_cmd",
+        "_enabled",
     )
 
     def __init__(self, params: MotorDriverParams = MotorDriverParams()) -> None:
@@ -140,8 +152,7 @@ class MotorDriverSafety:
 
     def update(self, now_ns: int) -> tuple[float, float]:
         """Check the command timeout and return ``(pedal_setpoint, steer_setpoint_rad)``."""
-        watched = self.state in (MotorDriverState.ACTIVE, MotorDriverState.BAD_COUNTER,
-                                 MotorDriverState.BAD_CHECKSUM)
+        watched = self.state in (MotorDriverState.ACTIVE, MotorDriverState.BAD_COUNTER, MotorDriverState.BAD_CHECKSUM)
         if watched and self._stale(now_ns):
             self.timeouts += 1
             self.state = MotorDriverState.TIMEOUT
@@ -169,25 +180,32 @@ class SimulatedMotorDriver:
         self._encoder_codec = SecuredMessage("ENCODER_FEEDBACK")
         self.tx_errors = 0
 
-    def step(self, now_ns: int, pedal_encoder: float, steer_encoder_rad: float,
-             frames: Iterable[can.Message] | None = None) -> tuple[float, float]:
+    def step(
+        self, now_ns: int, pedal_encoder: float, steer_encoder_rad: float, frames: Iterable[can.Message] | None = None
+    ) -> tuple[float, float]:
         """Consume command frames (``frames``, or everything queued on the own bus if None), apply the
         safety rules, publish status + encoders; returns ``(pedal_setpoint, steer_setpoint_rad)``."""
         for msg in drain(self.bus) if frames is None else frames:
             self.safety.on_frame(msg, now_ns)
         setpoints = self.safety.update(now_ns)
         s = self.safety
-        status = self._status_codec.encode({
-            "State": int(s.state), "EstopRelayClosed": int(s.relay_closed),
-            "FailsafeActive": int(s.failsafe), "RejectedFrames": s.rejected % 256,
-            "Timeouts": s.timeouts % 256,
-        })
+        status = self._status_codec.encode(
+            {
+                "State": int(s.state),
+                "EstopRelayClosed": int(s.relay_closed),
+                "FailsafeActive": int(s.failsafe),
+                "RejectedFrames": s.rejected % 256,
+                "Timeouts": s.timeouts % 256,
+            }
+        )
         pedal_encoder = pedal_encoder if math.isfinite(pedal_encoder) else 0.0
         steer_encoder_rad = steer_encoder_rad if math.isfinite(steer_encoder_rad) else 0.0
-        encoders = self._encoder_codec.encode({
-            "PedalPos": max(-1.0, min(1.0, pedal_encoder)),
-            "SteerPos": max(-12.0, min(12.0, steer_encoder_rad)),
-        })
+        encoders = self._encoder_codec.encode(
+            {
+                "PedalPos": max(-1.0, min(1.0, pedal_encoder)),
+                "SteerPos": max(-12.0, min(12.0, steer_encoder_rad)),
+            }
+        )
         for frame in (status, encoders):
             try:
                 self.bus.send(frame)

@@ -60,14 +60,19 @@ class SensorSuite:
         self._next_ins_ns = 0
         self._next_rtk_ns = 0
 
-    def poll(self, t_ns: int, speed_mps: float, accel_mps2: float, heading_rad: float,
-             x_m: float, y_m: float) -> tuple[InsSample | None, RtkSample | None]:
+    def poll(
+        self, t_ns: int, speed_mps: float, accel_mps2: float, heading_rad: float, x_m: float, y_m: float
+    ) -> tuple[InsSample | None, RtkSample | None]:
         gauss = self._rng.gauss
         ins = rtk = None
         if t_ns >= self._next_ins_ns:
             p = self.params.ins
-            ins = InsSample(t_ns, speed_mps + gauss(0.0, p.speed_noise_mps), accel_mps2 + gauss(0.0, p.accel_noise_mps2),
-                            math.remainder(heading_rad + gauss(0.0, p.heading_noise_rad), math.tau))
+            ins = InsSample(
+                t_ns,
+                speed_mps + gauss(0.0, p.speed_noise_mps),
+                accel_mps2 + gauss(0.0, p.accel_noise_mps2),
+                math.remainder(heading_rad + gauss(0.0, p.heading_noise_rad), math.tau),
+            )
             self._next_ins_ns = max(self._next_ins_ns + self._ins_period_ns, t_ns - self._ins_period_ns // 2)
         if t_ns >= self._next_rtk_ns:
             p = self.params.rtk

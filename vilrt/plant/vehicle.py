@@ -44,8 +44,9 @@ class IcevConfig:
 
 
 LEAF_VEHICLE = VehicleParams(
-    body=BodyParams(mass_kg=1620.0, drag_coefficient=0.28, frontal_area_m2=2.27, rolling_resistance=0.009,
-                    wheel_radius_m=0.316),
+    body=BodyParams(
+        mass_kg=1620.0, drag_coefficient=0.28, frontal_area_m2=2.27, rolling_resistance=0.009, wheel_radius_m=0.316
+    ),
     lateral=LateralParams(wheelbase_m=2.70, steering_ratio=15.6),
 )
 
@@ -62,16 +63,30 @@ class EvConfig:
 
 @dataclass(slots=True)
 class PlantCommand:
-    pedal_setpoint: float = 0.0        # signed: > 0 accelerator, < 0 brake, in [-1, 1]
-    steer_setpoint_rad: float = 0.0    # steering-wheel angle
+    pedal_setpoint: float = 0.0  # signed: > 0 accelerator, < 0 brake, in [-1, 1]
+    steer_setpoint_rad: float = 0.0  # steering-wheel angle
 
 
 class PlantState:
     """Truth of the vehicle after the last step (one object, updated in place)."""
 
-    __slots__ = ("t_ns", "v_mps", "a_mps2", "s_m", "x_m", "y_m", "heading_rad", "yaw_rate_radps",
-                 "grade_rad", "pedal_pos", "accel_pedal", "brake_pedal", "steer_pos_rad", "road_wheel_angle_rad",
-                 "friction_brake_n")
+    __slots__ = (
+        "t_ns",
+        "v_mps",
+        "a_mps2",
+        "s_m",
+        "x_m",
+        "y_m",
+        "heading_rad",
+        "yaw_rate_radps",
+        "grade_rad",
+        "pedal_pos",
+        "accel_pedal",
+        "brake_pedal",
+        "steer_pos_rad",
+        "road_wheel_angle_rad",
+        "friction_brake_n",
+    )
 
     def __init__(self) -> None:
         for name in self.__slots__:
@@ -82,11 +97,29 @@ class PlantState:
 class VehiclePlant:
     """Vehicle dynamics + powertrain; ``powertrain`` is an :class:`IcevPowertrain` or :class:`EvPowertrain`."""
 
-    __slots__ = ("params", "powertrain", "state", "bad_commands", "_pedal", "_steer", "_long", "_lat",
-                 "_road", "_is_ev", "_t_s")
+    __slots__ = (
+        "params",
+        "powertrain",
+        "state",
+        "bad_commands",
+        "_pedal",
+        "_steer",
+        "_long",
+        "_lat",
+        "_road",
+        "_is_ev",
+        "_t_s",
+    )
 
-    def __init__(self, params: VehicleParams, powertrain: IcevPowertrain | EvPowertrain, v0_mps: float = 0.0,
-                 x0_m: float = 0.0, y0_m: float = 0.0, heading0_rad: float = 0.0) -> None:
+    def __init__(
+        self,
+        params: VehicleParams,
+        powertrain: IcevPowertrain | EvPowertrain,
+        v0_mps: float = 0.0,
+        x0_m: float = 0.0,
+        y0_m: float = 0.0,
+        heading0_rad: float = 0.0,
+    ) -> None:
         self.params = params
         self.powertrain = powertrain
         self._is_ev = isinstance(powertrain, EvPowertrain)
@@ -101,7 +134,7 @@ class VehiclePlant:
         self._publish()
 
     @classmethod
-    def from_config(cls, config: IcevConfig | EvConfig, seed: int = 0, **initial: float) -> "VehiclePlant":
+    def from_config(cls, config: IcevConfig | EvConfig, seed: int = 0, **initial: float) -> VehiclePlant:
         """Build the plant for a vehicle config (ICEV or EV)."""
         r = config.vehicle.body.wheel_radius_m
         if isinstance(config, EvConfig):
