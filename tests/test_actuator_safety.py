@@ -131,3 +131,16 @@ def test_vehicle_computer_counts_corrupt_feedback(bus_pair):
     md_bus.send(can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False))
     fb = rig.vc.poll(0)
     assert rig.vc.bad_frames == 1 and fb.stale
+
+
+def test_garbage_during_timeout_keeps_the_first_cause(bus_pair):
+    rig = Rig(bus_pair)
+    for _ in range(5):
+        rig.tick(0.5)
+    for _ in range(15):
+        rig.tick(None)
+    assert rig.md.safety.state == MotorDriverState.TIMEOUT
+    bus_pair[0].send(can.Message(arbitration_id=PEDAL_CMD_ID, data=bytes(8), is_extended_id=False))
+    for _ in range(15):
+        fb = rig.tick(None)
+    assert fb.state == MotorDriverState.TIMEOUT and fb.timeouts_by_driver == 1 and fb.rejected_by_driver == 1

@@ -97,7 +97,7 @@ class MotorDriverSafety:
     def _reject(self, state: MotorDriverState) -> None:
         self.rejected += 1
         self._valid_run = 0
-        if self.state != MotorDriverState.ESTOP:
+        if self.state not in (MotorDriverState.ESTOP, MotorDriverState.TIMEOUT):  # keep the first cause
             self.state = state
 
     def _frame_valid(self, frame_id: int, data: bytes | bytearray, check: CounterCheck) -> bool:
