@@ -43,10 +43,10 @@ class EvParams:
     creep_speed_mps: float = 2.0
     pedal_exponent: float = 1.3
     torque_time_constant_s: float = 0.06
-    loss_const_w: float = 250.0
-    loss_frac: float = 0.04
+    loss_const_w: float = 400.0
+    loss_frac: float = 0.08
     loss_torque_w: float = 2500.0
-    aux_power_w: float = 400.0
+    aux_power_w: float = 600.0
     battery_capacity_ah: float = 66.2
     series_resistance_ohm: float = 0.1  # paper: R_s = 0.1 Ohm
     ocv_soc: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)

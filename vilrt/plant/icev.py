@@ -11,7 +11,9 @@ Model (choices documented here because the paper gives none of them):
   (paper Fig. SSLongiCtrl region 3, "below idling").
 - Gearbox: rpm-threshold shifting that rises with pedal, with hysteresis; a slipping converter
   raises rpm towards ``stall_rpm`` at low speed and high pedal.
-- Fuel: Willans line. True air mass = AFR_s * (P_brake + P_friction + P_accessory) / (eta_i LHV).
+- Fuel: Willans line. True air mass = AFR_s * (P_brake + P_friction + P_accessory) / (eta_i LHV),
+  friction incl. a pumping torque that falls linearly with pedal demand (throttling). Calibrated to
+  ~9 L/100 km at a steady 80 km/h and ~1.3 L/h at idle (CX-7 EPA highway 24 mpg = 9.8 L/100 km).
 - Commanded lambda: 1 (closed loop) until the power fraction exceeds ``enrich_power_fraction``, then
   linearly rich down to ``lambda_min`` (0.70) at rated power (open loop, STFT = 0, trims frozen).
 - ECU MAF estimate = true air / E_A_true(MAF), with E_A_true the paper's Fig. mafcorr curve.
@@ -61,8 +63,9 @@ class IcevParams:
     creep_speed_mps: float = 2.0
     friction_torque_nm: float = 18.0
     friction_torque_per_rpm: float = 0.006
+    pumping_torque_nm: float = 20.0  # throttling loss at closed throttle, vanishing at full load
     accessory_power_w: float = 800.0
-    indicated_efficiency: float = 0.37
+    indicated_efficiency: float = 0.35
     fuel_lhv_jpkg: float = 41.9e6  # E10
     fuel_density_kgpl: float = 0.745  # E10
     afr_stoich: float = 14.1  # paper: E10
@@ -207,7 +210,9 @@ class IcevPowertrain:
 
         torque_target = demand * self._torque_max(self.engine_rpm)
         self.torque_nm += dt_s / (p.torque_time_constant_s + dt_s) * (torque_target - self.torque_nm)
-        friction_nm = p.friction_torque_nm + p.friction_torque_per_rpm * self.engine_rpm
+        friction_nm = (
+            p.friction_torque_nm + p.friction_torque_per_rpm * self.engine_rpm + p.pumping_torque_nm * (1.0 - demand)
+        )
         creep = p.creep_force_n * max(0.0, 1.0 - v_mps / p.creep_speed_mps)
         engine_brake_blend = min(1.0, max(0.0, (v_mps - p.creep_speed_mps) / 2.0))
         force = self.torque_nm * ratio * p.driveline_efficiency / self.wheel_radius_m + creep

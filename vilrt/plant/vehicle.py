@@ -45,7 +45,7 @@ class IcevConfig:
 
 LEAF_VEHICLE = VehicleParams(
     body=BodyParams(
-        mass_kg=1620.0, drag_coefficient=0.28, frontal_area_m2=2.27, rolling_resistance=0.009, wheel_radius_m=0.316
+        mass_kg=1620.0, drag_coefficient=0.28, frontal_area_m2=2.29, rolling_resistance=0.0095, wheel_radius_m=0.316
     ),
     lateral=LateralParams(wheelbase_m=2.70, steering_ratio=15.6),
 )
