@@ -32,7 +32,7 @@ def _drive(bus_trio, config, logger_params, seconds, on_sample):
 
 
 def test_icev_fuel_over_obd(bus_trio):
-    integ = FuelIntegrator(FuelModel())            # paper's E_A_bar curve, e_F = 0
+    integ = FuelIntegrator(FuelModel())  # paper's E_A_bar curve, e_F = 0
     rows = FuelRowAssembler()
 
     def on_sample(s):

@@ -119,3 +119,31 @@ def test_encode_clamps_and_rounds():
     assert encode_pid(0x06, -150.0) == b"\x00"
     assert encode_pid(0x0C, 812.4) == (round(812.4 * 4)).to_bytes(2, "big")
     assert encode_pid(0x10, float("nan")) == b"\x00\x00"
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_multi_pid_physical_request_gets_multi_frame_reply(bus_pair, mode):
+    """Up to six PIDs per request (J1979); the longer reply uses ISO-TP flow control."""
+    import isotp
+
+    from vilrt.drivers.isotp_link import IsoTpLink
+
+    tester_bus, ecu_bus = bus_pair
+    plant = VehiclePlant.from_config(IcevConfig(), v0_mps=18.0)
+    ecu = ObdEcuEmulator(ecu_bus, obd_sources(plant), EcuParams(addressing=mode))
+    if mode == "11bit":
+        address = isotp.Address(isotp.AddressingMode.Normal_11bits, txid=0x7E0, rxid=0x7E8)
+    else:
+        address = isotp.Address(isotp.AddressingMode.NormalFixed_29bits, source_address=0xF1, target_address=0x10)
+    tester = IsoTpLink(tester_bus, address)
+    tester.send(bytes((0x01, 0x0C, 0x0D, 0x10, 0x05)))  # 0x05 unsupported: left out of the reply
+    replies = []
+    for _ in range(10):
+        tester.process()
+        ecu.step()
+        for msg in iter(lambda: tester_bus.recv(0.0), None):
+            tester.feed(msg)
+        replies += tester.process()
+    expected = b"\x41" + b"\x0c" + encode_pid(0x0C, plant.powertrain.engine_rpm) + b"\x0d" + encode_pid(0x0D, 18 * 3.6)
+    expected += b"\x10" + encode_pid(0x10, plant.powertrain.maf_gps)
+    assert replies == [expected] and len(expected) > 7 and ecu.answered == 1
