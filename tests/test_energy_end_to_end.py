@@ -1,8 +1,8 @@
 """Whole chain over a real python-can bus: plant -> ECU / EV-CAN -> OBD logger -> energy estimate."""
 
 import pytest
-
 from dyno import pedal_schedule
+
 from vilrt.drivers.actuators import ActuatorDriver
 from vilrt.drivers.obd_logger import LEAF_OBD_LOGGER, LeafSample, ObdLogger, ObdLoggerParams, ObdSample
 from vilrt.energy.battery import BatteryEnergyIntegrator
