@@ -15,5 +15,5 @@ import cantools
 @cache
 def load_dbc(name: str) -> cantools.database.can.Database:
     """Parse ``vilrt/data/dbc/<name>.dbc`` once per process (``name`` e.g. ``"actuators"``)."""
-    text = resources.files("vilrt.data").joinpath("dbc", f"{name}.dbc").read_text(encoding="utf-8")
+    text = resources.files("vilrt").joinpath("data", "dbc", f"{name}.dbc").read_text(encoding="utf-8")
     return cantools.database.load_string(text, database_format="dbc")
