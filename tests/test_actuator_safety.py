@@ -9,6 +9,8 @@ from vilrt.drivers.actuator_protocol import PEDAL_CMD_ID, MotorDriverState, Secu
 from vilrt.drivers.actuators import ActuatorDriver
 from vilrt.plant.motor_driver import MotorDriverParams, SimulatedMotorDriver
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 TICK_NS = 10_000_000  # 100 Hz
 
 

@@ -10,6 +10,8 @@ from vilrt.energy.fuel import FuelIntegrator, FuelModel, FuelRowAssembler
 from vilrt.plant.bench import BenchPlant
 from vilrt.plant.vehicle import EvConfig, IcevConfig
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 TICK_NS = 10_000_000
 
 

@@ -10,6 +10,8 @@ from vilrt.drivers.obd_logger import ObdLogger, ObdLoggerParams
 from vilrt.plant.ecu import ObdEcuEmulator, obd_sources
 from vilrt.plant.vehicle import IcevConfig, VehiclePlant
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 IDS = st.sampled_from([0x7E8, 0x7DF, 0x7E0, 0x1DB, 0x55B, 0x18DAF110, 0x18DB33F1, 0x123])
 FRAMES = st.lists(st.tuples(IDS, st.binary(min_size=0, max_size=8), st.booleans()), max_size=20)
 

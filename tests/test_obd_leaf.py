@@ -13,6 +13,8 @@ from vilrt.plant.bench import BenchPlant
 from vilrt.plant.evcan import LeafBroadcaster
 from vilrt.plant.vehicle import EvConfig
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 TICK_NS = 10_000_000
 
 

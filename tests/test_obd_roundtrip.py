@@ -8,6 +8,8 @@ from vilrt.drivers.obd_pids import PIDS, decode_supported_bitmap, encode_pid
 from vilrt.plant.ecu import EcuParams, ObdEcuEmulator, obd_sources
 from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 TICK_NS = 10_000_000
 ALL_PIDS = (0x0C, 0x0D, 0x10, 0x44, 0x06, 0x07)
 MODES = ["11bit", "29bit"]

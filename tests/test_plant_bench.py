@@ -7,6 +7,8 @@ from vilrt.drivers.actuators import ActuatorDriver
 from vilrt.plant.bench import BenchPlant
 from vilrt.plant.vehicle import EvConfig, IcevConfig
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 TICK_NS = 10_000_000
 
 

@@ -1,7 +1,10 @@
-"""Shared fixtures: python-can ``virtual`` buses (in-process, real python-can) with unique channels."""
+"""CAN test fixtures: fresh python-can ``virtual`` buses (in-process, real python-can).
+
+Test modules load them with ``pytest_plugins = ("can_fixtures",)``; kept out of
+conftest.py so this branch does not collide with the project's shared conftest.
+"""
 
 import itertools
-from pathlib import Path
 
 import pytest
 
@@ -31,11 +34,3 @@ def bus_trio():
     yield tuple(buses)
     for b in buses:
         b.shutdown()
-
-
-def shared_dir() -> Path:
-    """The project's ``shared/`` reference folder, found by walking up from this file."""
-    for parent in Path(__file__).resolve().parents:
-        if (parent / "shared").is_dir():
-            return parent / "shared"
-    raise FileNotFoundError("shared/ reference folder not found above tests/")
