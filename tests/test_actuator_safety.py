@@ -9,16 +9,18 @@ from vilrt.drivers.actuator_protocol import PEDAL_CMD_ID, MotorDriverState, Secu
 from vilrt.drivers.actuators import ActuatorDriver
 from vilrt.plant.motor_driver import MotorDriverParams, SimulatedMotorDriver
 
+pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures
+
 TICK_NS = 10_000_000  # 100 Hz
 
 
 class Rig:
     """Vehicle-computer driver and simulated motor driver on one bus, simulated time."""
 
-    def __init__(self, bus_pair, params=MotorDriverParams()):
+    def __init__(self, bus_pair, params=None):
         vc_bus, md_bus = bus_pair
         self.vc = ActuatorDriver(vc_bus)
-        self.md = SimulatedMotorDriver(md_bus, params)
+        self.md = SimulatedMotorDriver(md_bus, params or MotorDriverParams())
         self.now_ns = 0
         self.setpoint = (0.0, 0.0)
 
@@ -131,3 +133,16 @@ def test_vehicle_computer_counts_corrupt_feedback(bus_pair):
     md_bus.send(can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False))
     fb = rig.vc.poll(0)
     assert rig.vc.bad_frames == 1 and fb.stale
+
+
+def test_garbage_during_timeout_keeps_the_first_cause(bus_pair):
+    rig = Rig(bus_pair)
+    for _ in range(5):
+        rig.tick(0.5)
+    for _ in range(15):
+        rig.tick(None)
+    assert rig.md.safety.state == MotorDriverState.TIMEOUT
+    bus_pair[0].send(can.Message(arbitration_id=PEDAL_CMD_ID, data=bytes(8), is_extended_id=False))
+    for _ in range(15):
+        fb = rig.tick(None)
+    assert fb.state == MotorDriverState.TIMEOUT and fb.timeouts_by_driver == 1 and fb.rejected_by_driver == 1

@@ -11,14 +11,18 @@ Model (choices documented here because the paper gives none of them):
   (paper Fig. SSLongiCtrl region 3, "below idling").
 - Gearbox: rpm-threshold shifting that rises with pedal, with hysteresis; a slipping converter
   raises rpm towards ``stall_rpm`` at low speed and high pedal.
-- Fuel: Willans line. True air mass = AFR_s * (P_brake + P_friction + P_accessory) / (eta_i LHV).
+- Fuel: Willans line. True air mass = AFR_s * (P_brake + P_friction + P_accessory) / (eta_i LHV),
+  friction incl. a pumping torque that falls linearly with pedal demand (throttling). Calibrated to
+  ~9 L/100 km at a steady 80 km/h and ~1.3 L/h at idle (CX-7 EPA highway 24 mpg = 9.8 L/100 km).
 - Commanded lambda: 1 (closed loop) until the power fraction exceeds ``enrich_power_fraction``, then
   linearly rich down to ``lambda_min`` (0.70) at rated power (open loop, STFT = 0, trims frozen).
 - ECU MAF estimate = true air / E_A_true(MAF), with E_A_true the paper's Fig. mafcorr curve.
 - Injector (fuel-system) error e_F_true: delivered fuel = commanded / (1 + e_F_true).
 - Closed-loop trims deliver lambda 1 on average (trims add, as in eq. mafcorrdef): STFT = needed
   trim - LTFT + AR(1) scatter + a transient term proportional to d ln(MAF)/dt (gas-exchange/delay
-  effect); LTFT per MAF cell slowly learns the needed trim, needed = 100 (E_A_true (1+e_F) - 1). True fuel = MAF/(AFR_s lambda_c) (1 + (STFT+LTFT)/100) / (1 + e_F_true).
+  effect); LTFT per MAF cell slowly learns the needed trim, needed = 100 (E_A_true (1+e_F) - 1).
+- True fuel = MAF/(AFR_s lambda_c) (1 + (STFT+LTFT)/100) / (1 + e_F_true) (zero in DFCO).
+- The ECU starts adapted: each LTFT cell holds the needed trim at its middle MAF.
 """
 
 from __future__ import annotations
@@ -50,7 +54,7 @@ class IcevParams:
     gear_ratios: tuple[float, ...] = (3.538, 2.060, 1.404, 1.000, 0.713, 0.582)
     final_drive: float = 4.11
     driveline_efficiency: float = 0.90
-    upshift_rpm: tuple[float, ...] = (1700.0, 5500.0)    # at zero / full pedal
+    upshift_rpm: tuple[float, ...] = (1700.0, 5500.0)  # at zero / full pedal
     downshift_rpm: tuple[float, ...] = (1100.0, 2800.0)  # at zero / full pedal
     pedal_exponent: float = 1.6
     torque_time_constant_s: float = 0.35
@@ -59,22 +63,56 @@ class IcevParams:
     creep_speed_mps: float = 2.0
     friction_torque_nm: float = 18.0
     friction_torque_per_rpm: float = 0.006
+    pumping_torque_nm: float = 20.0  # throttling loss at closed throttle, vanishing at full load
     accessory_power_w: float = 800.0
-    indicated_efficiency: float = 0.37
-    fuel_lhv_jpkg: float = 41.9e6        # E10
-    fuel_density_kgpl: float = 0.745     # E10
-    afr_stoich: float = 14.1             # paper: E10
+    indicated_efficiency: float = 0.35
+    fuel_lhv_jpkg: float = 41.9e6  # E10
+    fuel_density_kgpl: float = 0.745  # E10
+    afr_stoich: float = 14.1  # paper: E10
     lambda_min: float = 0.70
     enrich_power_fraction: float = 0.55
     dfco_min_rpm: float = 1200.0
     dfco_min_speed_mps: float = 4.0
     dfco_air_gps: float = 1.5
-    maf_error_gps: tuple[float, ...] = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0,
-                                         100.0, 110.0, 120.0, 130.0, 140.0, 150.0, 160.0)
-    maf_error_factor: tuple[float, ...] = (1.0365, 1.0276, 1.0260, 1.0278, 1.0365, 1.0444, 1.0336,
-                                           1.0219, 1.0074, 1.0004, 1.0152, 1.0196, 1.0126, 1.0131,
-                                           1.0177, 1.0202, 1.0163)
-    injector_error: float = 0.02          # e_F_true
+    maf_error_gps: tuple[float, ...] = (
+        0.0,
+        10.0,
+        20.0,
+        30.0,
+        40.0,
+        50.0,
+        60.0,
+        70.0,
+        80.0,
+        90.0,
+        100.0,
+        110.0,
+        120.0,
+        130.0,
+        140.0,
+        150.0,
+        160.0,
+    )
+    maf_error_factor: tuple[float, ...] = (
+        1.0365,
+        1.0276,
+        1.0260,
+        1.0278,
+        1.0365,
+        1.0444,
+        1.0336,
+        1.0219,
+        1.0074,
+        1.0004,
+        1.0152,
+        1.0196,
+        1.0126,
+        1.0131,
+        1.0177,
+        1.0202,
+        1.0163,
+    )
+    injector_error: float = 0.02  # e_F_true
     ltft_cell_edges_gps: tuple[float, ...] = (12.0, 35.0, 80.0)
     ltft_time_constant_s: float = 40.0
     stft_noise_pct: float = 2.5
@@ -86,9 +124,25 @@ class IcevPowertrain:
     """State and truth of the engine + gearbox. Call :meth:`step` once per plant sub-step."""
 
     __slots__ = (
-        "p", "_torque_max", "_maf_error", "_rng", "gear", "engine_rpm", "torque_nm", "maf_gps",
-        "lambda_cmd", "stft_pct", "ltft_pct_cells", "ltft_pct", "fuel_rate_gps", "fuel_mass_g",
-        "closed_loop", "fuel_cut", "_noise_pct", "_ln_maf", "wheel_radius_m",
+        "p",
+        "_torque_max",
+        "_maf_error",
+        "_rng",
+        "gear",
+        "engine_rpm",
+        "torque_nm",
+        "maf_gps",
+        "lambda_cmd",
+        "stft_pct",
+        "ltft_pct_cells",
+        "ltft_pct",
+        "fuel_rate_gps",
+        "fuel_mass_g",
+        "closed_loop",
+        "fuel_cut",
+        "_noise_pct",
+        "_ln_maf",
+        "wheel_radius_m",
     )
 
     def __init__(self, params: IcevParams, wheel_radius_m: float, seed: int = 0) -> None:
@@ -116,8 +170,10 @@ class IcevPowertrain:
         """LTFT cells of an ECU that has already adapted: the needed trim at each cell's middle MAF."""
         p = self.p
         edges = (0.0, *p.ltft_cell_edges_gps, p.maf_error_gps[-1])
-        return [100.0 * (self._maf_error(0.5 * (lo + hi)) * (1.0 + p.injector_error) - 1.0)
-                for lo, hi in zip(edges, edges[1:])]
+        return [
+            100.0 * (self._maf_error(0.5 * (lo + hi)) * (1.0 + p.injector_error) - 1.0)
+            for lo, hi in zip(edges, edges[1:])
+        ]
 
     @property
     def fuel_volume_l(self) -> float:
@@ -143,7 +199,7 @@ class IcevPowertrain:
     def step(self, dt_s: float, v_mps: float, accel_pedal: float) -> float:
         """Advance by dt at vehicle speed v; returns the drive force at the wheels [N]."""
         p = self.p
-        demand = accel_pedal ** p.pedal_exponent
+        demand = accel_pedal**p.pedal_exponent
         self._shift(v_mps, demand)
         ratio = self._overall_ratio(self.gear)
         locked = self._locked_rpm(v_mps, self.gear)
@@ -154,7 +210,9 @@ class IcevPowertrain:
 
         torque_target = demand * self._torque_max(self.engine_rpm)
         self.torque_nm += dt_s / (p.torque_time_constant_s + dt_s) * (torque_target - self.torque_nm)
-        friction_nm = p.friction_torque_nm + p.friction_torque_per_rpm * self.engine_rpm
+        friction_nm = (
+            p.friction_torque_nm + p.friction_torque_per_rpm * self.engine_rpm + p.pumping_torque_nm * (1.0 - demand)
+        )
         creep = p.creep_force_n * max(0.0, 1.0 - v_mps / p.creep_speed_mps)
         engine_brake_blend = min(1.0, max(0.0, (v_mps - p.creep_speed_mps) / 2.0))
         force = self.torque_nm * ratio * p.driveline_efficiency / self.wheel_radius_m + creep
