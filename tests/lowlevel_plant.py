@@ -1,5 +1,7 @@
-"""Minimal in-test longitudinal vehicle for the low-level tests (stands in for vilrt.plant until
-that lands). Deliberately nonlinear and region dependent (paper Fig. SSLongiCtrl):
+"""Minimal in-test longitudinal vehicle for the low-level tests: small, fast and fully known, so
+the tests can set grade and powertrain character directly (the same behaviours are also tested
+on the project's simulated vehicle, ``vilrt.plant``, in test_lowlevel_plant_tracking.py).
+Deliberately nonlinear and region dependent (paper Fig. SSLongiCtrl):
 
 - accelerator: traction = p^gamma * min(F_peak, P_max / v), through a first-order powertrain lag;
 - pedals released: automatic-transmission creep force below ``v_creep`` (the idle speed emerges
