@@ -109,14 +109,14 @@ class FuelRowAssembler:
 
 def airflow_correction_sample(ltft_pct: float, stft_pct: float, e_f: float) -> float:
     """E_A of one sample, paper eq. (mafcorrdef)."""
-    return 1.0 + (ltft_pct + stft_pct) / 100.0 - e_f
+    return 1.0 + (ltft_pct + stft_pct) / 100.0 - e_f  # paper eq. (mafcorrdef)
 
 
 def fuel_rate_gps(maf_gps: float, lambda_cmd: float, ea_bar: float, afr_stoich: float, lambda_fuel_cut: float) -> float:
     """Fuel mass flow [g/s], paper eq. (fuelest); zero in fuel cut-off."""
     if lambda_cmd >= lambda_fuel_cut:
         return 0.0
-    return maf_gps / (afr_stoich * lambda_cmd) * ea_bar
+    return maf_gps / (afr_stoich * lambda_cmd) * ea_bar  # paper eq. (fuelest)
 
 
 class FuelModel:
@@ -187,7 +187,7 @@ def fit_trim_bins(
     """
     arr = np.array([(r.maf_gps, r.lambda_cmd, r.stft_pct, r.ltft_pct) for r in rows], dtype=float).reshape(-1, 4)
     ok = np.isfinite(arr).all(axis=1) & (np.abs(arr[:, 1] - 1.0) < 1e-3)
-    maf, trim = arr[ok, 0], 1.0 + (arr[ok, 2] + arr[ok, 3]) / 100.0
+    maf, trim = arr[ok, 0], airflow_correction_sample(arr[ok, 3], arr[ok, 2], e_f=0.0)  # E_A + e_F
     if maf.size == 0:
         raise ValueError("no closed-loop samples to calibrate the MAF correction")
     idx = np.floor(maf / bin_width_gps).astype(int)
@@ -196,7 +196,7 @@ def fit_trim_bins(
         sel = idx == j
         if sel.sum() >= min_samples:
             centres.append(float(maf[sel].mean()))
-            means.append(float(trim[sel].mean()))
+            means.append(float(trim[sel].mean()))  # paper: E_A_bar = bin mean (+ e_F)
     return tuple(centres), tuple(means)
 
 
