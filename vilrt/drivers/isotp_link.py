@@ -15,6 +15,8 @@ import isotp
 
 
 class IsoTpLink:
+    """One ISO-TP address pair on a bus; counts protocol errors (``errors``) and send failures."""
+
     __slots__ = ("bus", "address", "errors", "tx_errors", "_rx", "_layer")
 
     def __init__(self, bus: can.BusABC, address: isotp.Address, tx_padding: int = 0xCC) -> None:

@@ -59,6 +59,8 @@ class LeafSample(NamedTuple):
 
 
 class ObdLogger:
+    """Polling OBD-II client on one bus (its own bus object: it drains every queued frame)."""
+
     __slots__ = (
         "params",
         "bus",
@@ -106,6 +108,8 @@ class ObdLogger:
         self._soc_pct = math.nan
 
     def step(self, now_ns: int) -> list[ObdSample | LeafSample]:
+        """Read queued frames, expire open requests, send the requests that are due; returns the
+        samples completed in this call (``now_ns``: the caller's clock, also the sample stamp)."""
         samples: list[ObdSample | LeafSample] = []
         for msg in drain(self.bus):
             self._on_frame(msg, now_ns)

@@ -20,6 +20,8 @@ from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
 
 
 class BenchPlant:
+    """:class:`VehiclePlant` + simulated motor driver + ECU emulator (+ Leaf EV-CAN for the EV)."""
+
     __slots__ = ("plant", "motor_driver", "ecu", "leaf", "sensors", "_command", "_buses")
 
     def __init__(

@@ -49,6 +49,8 @@ def obd_sources(plant) -> dict[int, Callable[[], float]]:
 
 
 class ObdEcuEmulator:
+    """One emulated engine ECU on one addressing (11- or 29-bit), answering from ``sources``."""
+
     __slots__ = (
         "params",
         "bus",

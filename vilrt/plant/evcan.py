@@ -11,6 +11,8 @@ SOC_PERIOD_NS = 100_000_000
 
 
 class LeafBroadcaster:
+    """Sends 0x1DB / 0x55B on their periods from the battery truth given to :meth:`step`."""
+
     __slots__ = ("bus", "codec", "tx_errors", "_next_battery_ns", "_next_soc_ns", "_battery_counter", "_soc_counter")
 
     def __init__(self, bus: can.BusABC) -> None:
