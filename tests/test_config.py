@@ -24,12 +24,23 @@ def test_default_config_loads_into_frozen_typed_objects():
     cfg = load_runtime()
     assert isinstance(cfg, RuntimeConfig)
     names = [p.name for p in cfg.process]
-    assert names == ["demo_signal", "demo_tracker", "demo_monitor", "recorder"]
-    tracker = cfg.process[1]
-    assert tracker.rate_hz == 100.0 and tracker.critical and tracker.realtime.gc == "disabled"
-    assert tracker.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000
+    assert names == ["plant", "lowlevel", "planner", "simlink", "simserver", "obdlogger", "recorder"]
+    lowlevel = cfg.process[1]
+    assert lowlevel.rate_hz == 100.0 and lowlevel.critical and lowlevel.realtime.gc == "disabled"
+    assert lowlevel.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000
+    assert cfg.experiment.controller == "mpc_u" and cfg.experiment.estop_decel_mps2 == -3.0
     with pytest.raises(AttributeError):
-        tracker.rate_hz = 5.0  # frozen
+        lowlevel.rate_hz = 5.0  # frozen
+
+
+def test_overrides_apply_on_top_of_the_file_and_are_validated(tmp_path):
+    cfg = load_runtime(overrides=("experiment.controller=idm", "clock.mode=lockstep", "experiment.plan_max_age_s=0.3"))
+    assert cfg.experiment.controller == "idm" and cfg.clock.mode == "lockstep" and cfg.experiment.plan_max_age_s == 0.3
+    assert cfg.overrides == ("experiment.controller=idm", "clock.mode=lockstep", "experiment.plan_max_age_s=0.3")
+    with pytest.raises(ConfigError, match="experiment.controller"):
+        load_runtime(overrides=("experiment.controller=pid",))
+    with pytest.raises(ConfigError, match="section.key=value"):
+        load_runtime(overrides=("nonsense",))
 
 
 def test_integer_is_accepted_where_a_number_is_expected(tmp_path):

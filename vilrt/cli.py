@@ -14,7 +14,6 @@ shutdown, 2 bad usage or a bad config file, 3 no running instance to attach to.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import sys
@@ -25,7 +24,7 @@ from pathlib import Path
 from rich.console import Console, Group
 from rich.live import Live
 
-from vilrt.config import ClockConfig, ConfigError, load_runtime
+from vilrt.config import ConfigError, load_runtime
 from vilrt.estop import send_command
 from vilrt.shm.instance import InstanceRunning, NoInstance
 from vilrt.shm.topics import Namespace
@@ -42,9 +41,14 @@ def _namespace(args: argparse.Namespace) -> str:
 def cmd_start(args: argparse.Namespace) -> int:
     from vilrt.supervisor import Supervisor
 
-    runtime = load_runtime(args.config)
+    overrides = list(args.set)
+    for key, value in (("scenario", args.scenario), ("controller", args.controller), ("vehicle", args.vehicle)):
+        if value is not None:
+            value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
+            overrides.append(f"experiment.{key}={json.dumps(value)}")
     if args.fast:
-        runtime = dataclasses.replace(runtime, clock=ClockConfig(mode="lockstep"))
+        overrides.append('clock.mode="lockstep"')
+    runtime = load_runtime(args.config, tuple(overrides))
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
@@ -176,6 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the live view")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
+    p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
+    p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
+                   help="car-following controller of the planner")
+    p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
     p.set_defaults(func=cmd_start)
 
     p = sub.add_parser("status", help="process table of a running instance")

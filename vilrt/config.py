@@ -219,6 +219,31 @@ class ClockConfig:
     mode: Literal["realtime", "lockstep"] = "realtime"
 
 
+@dataclass(frozen=True, slots=True)
+class ExperimentConfig:
+    """What the bench runs: scenario (traffic), controller (planner), vehicle (plant and maps).
+
+    The sub-configs of each process live in their own files under etc/ (controllers.toml,
+    lowlevel.toml, sim_server.toml, simlink.toml, vehicles/<vehicle>.toml, obd/<vehicle>.toml,
+    pedal_maps/<vehicle>.toml, energy.toml, track.toml).
+    """
+
+    scenario: Literal["us06", "udds", "microsim"] = "us06"
+    controller: Literal["mpc_u", "mpc_c", "idm", "w99"] = "mpc_u"
+    vehicle: Literal["icev", "ev"] = "icev"
+    can_interface: str = "vilrt_shm"  # "socketcan" on the car
+    can_channel: str = "vehicle"
+    estop_decel_mps2: float = -3.0  # controlled stop of the low level when the e-stop is latched
+    plan_max_age_s: float = 0.5  # the low level rejects an older plan (brakes)
+    ego_max_age_s: float = 0.3  # the planner rejects an older ego state (plans braking)
+    collision_slack_estop_m: float = 2.0  # e-stop when the MPC needs more collision slack than this
+    stale_grace_s: float = 5.0  # after start, topic-staleness e-stop rules wait this long
+
+    def __post_init__(self) -> None:
+        if not self.estop_decel_mps2 < 0:
+            raise ValueError(f"estop_decel_mps2 must be negative, got {self.estop_decel_mps2}")
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RuntimeConfig:
     """The whole of etc/vilrt.toml; the process table ([[process]]) is required."""
@@ -226,8 +251,10 @@ class RuntimeConfig:
     instance: InstanceConfig = field(default_factory=InstanceConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     process: tuple[ProcessConfig, ...]
     source: str = ""  # path of the file this was loaded from (set by load_runtime)
+    overrides: tuple[str, ...] = ()  # "section.key=value" applied on top of the file (set by load_runtime)
 
     def __post_init__(self) -> None:
         names = [p.name for p in self.process]
@@ -244,11 +271,37 @@ class RuntimeConfig:
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
 
 
-def load_runtime(path: Path | str | None = None) -> RuntimeConfig:
-    """Load the runtime config (default: etc/vilrt.toml of this checkout)."""
+def apply_override(table: dict[str, Any], override: str, file: Path | str) -> None:
+    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings)."""
+    key, sep, raw = override.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(file, override, "an override like section.key=value", repr(override))
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    *path, last = key.strip().split(".")
+    node = table
+    for part in path:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(file, key, "a table on the way to the key", _describe(node))
+    node[last] = value
+
+
+def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()) -> RuntimeConfig:
+    """Load the runtime config (default: etc/vilrt.toml of this checkout), then apply overrides."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
     table = read_toml(path)
-    if "source" in table:
-        raise ConfigError(path, "source", "no such key (it is set by the loader)", "a value")
+    for key in ("source", "overrides"):
+        if key in table:
+            raise ConfigError(path, key, "no such key (it is set by the loader)", "a value")
+    for override in overrides:
+        apply_override(table, override, path)
     cfg = build(RuntimeConfig, table, file=path)
-    return dataclasses.replace(cfg, source=str(path.resolve()))
+    return dataclasses.replace(cfg, source=str(path.resolve()), overrides=tuple(overrides))
+
+
+def load_etc(cls: type[T], name: str) -> T:
+    """Load a sub-config file from etc/ (e.g. "controllers.toml") into its dataclass."""
+    return load(cls, ETC_DIR / name)

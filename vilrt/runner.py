@@ -88,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--process", required=True)
     parser.add_argument("--clock", choices=("realtime", "lockstep"), required=True)
     parser.add_argument("--run-dir", required=True, help="this run's directory (logs, recordings)")
+    parser.add_argument("--set", action="append", default=[], help="config override section.key=value")
     args = parser.parse_args(argv)
     _die_with_parent()
     stop = StopFlag()
@@ -96,10 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
     log = logging.getLogger("vilrt.runner")
     try:
-        runtime = load_runtime(args.config)
+        runtime = load_runtime(args.config, tuple(args.set))
         processes = runtime.enabled_processes()
         index, process = next((i, p) for i, p in enumerate(processes) if p.name == args.process)
         ns = Namespace(args.namespace)
+        os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
         apply_realtime(process.realtime, process.name)
         clock: Clock
         if args.clock == "lockstep":

@@ -33,6 +33,7 @@ from pathlib import Path
 from vilrt.clock import LockstepScheduler, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.estop import CommandQueue, EstopLatch
+from vilrt.estop_rules import RULES, violation
 from vilrt.loop import LoopState
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
 from vilrt.shm.ring import RingReader, RingWriter
@@ -95,6 +96,8 @@ class Supervisor:
         self._lock = InstanceLock(self.ns)
         self._systemd = SystemdNotifier()
         self._next_publish_ns = 0
+        self._rules_armed_ns: int | None = None  # clock time from which the e-stop rules apply
+        self._rule_readers: list = []
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
@@ -123,7 +126,12 @@ class Supervisor:
         self._commands = CommandQueue(self.ns)
         if self.lockstep:
             self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes])
+            # every process runs from simulated time 0: arm the rules deterministically
+            self._rules_armed_ns = round(self.runtime.experiment.stale_grace_s * 1e9)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        writers = {p.name for p in self.processes}
+        self._rule_readers = [(rule, self.ns.reader(table[rule.topic])) for rule in RULES
+                              if rule.topic in table and table[rule.topic].writer in writers]
         for p in self.processes:
             self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
                                        self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
@@ -141,6 +149,8 @@ class Supervisor:
         cmd = [sys.executable, "-m", "vilrt.runner", "--namespace", self.ns.name,
                "--config", self.runtime.source, "--process", child.name,
                "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
+        for override in self.runtime.overrides:
+            cmd += ["--set", override]
         with open(child.log_path, "ab") as out:
             child.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                                            start_new_session=True)
@@ -276,7 +286,22 @@ class Supervisor:
             r["last_exit"] = child.last_exit
             r["heartbeat_age_ms"] = (now - child.heartbeat_ns) * 1e-6 if child.heartbeat_ns else -1.0
             child.sup.publish()
+        self._check_rules(t_ns)
         self.estop.publish(t_ns)
+
+    def _check_rules(self, now_ns: int) -> None:
+        """Latch the e-stop on the first broken topic rule (after the start-up grace)."""
+        if self._rules_armed_ns is None:
+            if all(c.state is ProcState.RUNNING for c in self.children):
+                self._rules_armed_ns = now_ns + round(self.runtime.experiment.stale_grace_s * 1e9)
+            return
+        if now_ns < self._rules_armed_ns or self.estop.latched:
+            return
+        for rule, reader in self._rule_readers:
+            reason = violation(rule, reader.latest(), now_ns, self.runtime.experiment)
+            if reason is not None:
+                self.estop.latch(reason, "rules", now_ns)
+                return
 
     def _check_heartbeat(self, child: Child, now: int) -> None:
         if child.state not in (ProcState.STARTING, ProcState.RUNNING):
@@ -387,6 +412,8 @@ class Supervisor:
         for child in self.children:
             child.health.close()
             child.sup.close()
+        for _, reader in self._rule_readers:
+            reader.close()
         if self._scheduler:
             self._scheduler.close()
         commands = getattr(self, "_commands", None)

@@ -82,7 +82,69 @@ DEMO_STATS = TopicSpec(
     "every demo.tracked record counted in order",
 )
 
-STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS)
+# --- the vehicle stack (vilrt.processes.*) ------------------------------------------------------
+
+PLAN_LEN = 18  # samples of a planned trajectory (vilrt.control.interface.PLAN_LEN: N + 1 for N = 17)
+
+INS = TopicSpec(
+    "sensors.ins",
+    record_dtype(("speed_mps", "<f8"), ("accel_mps2", "<f8"), ("heading_rad", "<f8")),
+    512, "plant", 100.0, "INS navigation solution (gravity-compensated acceleration)")
+RTK = TopicSpec(
+    "sensors.rtk",
+    record_dtype(("x_m", "<f8"), ("y_m", "<f8")),
+    128, "plant", 10.0, "RTK-GNSS position of the antenna in the track frame")
+PLANT_TRUTH = TopicSpec(
+    "plant.truth",
+    record_dtype(("s_m", "<f8"), ("x_m", "<f8"), ("y_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"),
+                 ("heading_rad", "<f8"), ("pedal_pos", "<f8"), ("steer_pos_rad", "<f8"),
+                 ("fuel_l", "<f8"), ("battery_kwh", "<f8"), ("failsafe", "u1")),
+    512, "plant", 100.0, "the simulated car's truth (bench only), to score estimates")
+EGO = TopicSpec(
+    "ego.state",
+    record_dtype(("s_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"), ("v_var", "<f8"), ("a_var", "<f8"),
+                 ("x_m", "<f8"), ("y_m", "<f8"), ("heading_rad", "<f8"), ("valid", "u1"),
+                 ("stale_sensors", "u1"),  # bit 0 INS acceleration, 1 INS speed, 2 RTK
+                 ("a_d_mps2", "<f8"),  # the acceleration actually commanded this cycle
+                 ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),
+                 ("mode", "u1"),  # see processes.lowlevel.Mode
+                 ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_failsafe", "u1")),
+    512, "lowlevel", 100.0, "estimated ego state and the low-level commands")
+PLAN = TopicSpec(
+    "planner.plan",
+    record_dtype(("a_d_mps2", "<f8"), ("v_d_mps", "<f8"), ("plan_dt_s", "<f8"),
+                 ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
+                 ("plan_a_mps2", "<f8", (PLAN_LEN,)), ("flags", "<u4"), ("mode", "S8"), ("controller", "S8"),
+                 ("solver_status", "S24"), ("iterations", "<u4"), ("solve_us", "<f8"),
+                 ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("speed_limit_mps", "<f8"),
+                 ("collision_slack_m", "<f8"), ("inputs_ok", "u1")),  # 0: stale ego state -> bounded braking was planned
+    64, "planner", 10.0, "the high-level command a_d, v_d and the planned trajectory X*")
+SURROUNDINGS = TopicSpec(
+    "sim.surroundings",
+    record_dtype(("fresh", "u1"), ("subscribed", "u1"), ("has_leader", "u1"), ("pv_id", "<i8"),
+                 ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("pv_a_mps2", "<f8"), ("age_s", "<f8"),
+                 ("plan_valid", "u1"), ("plan_t0_ns", "<i8"), ("plan_step_s", "<f8"), ("plan_len", "u1"),
+                 ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
+                 ("sim_time_s", "<f8"), ("clock_offset_s", "<f8"), ("delay_s", "<f8"), ("drops", "<u8")),
+    64, "simlink", 10.0, "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
+SIM_SERVER = TopicSpec(
+    "sim.server",
+    record_dtype(("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
+                 ("finished", "u1"), ("drops", "<u8"), ("overruns", "<u8")),
+    64, "simserver", 10.0, "the embedded simulation server's state")
+OBD = TopicSpec(
+    "obd.samples",
+    record_dtype(("pid", "<i4"), ("name", "S24"), ("value", "<f8")),
+    1024, "obdlogger", 50.0, "every decoded OBD-II / EV-CAN sample (pid -1: Leaf current, -2 voltage, -3 SOC)")
+ENERGY = TopicSpec(
+    "energy",
+    record_dtype(("fuel_l", "<f8"), ("fuel_rate_lph", "<f8"), ("battery_kwh", "<f8"),
+                 ("battery_out_kwh", "<f8"), ("regen_kwh", "<f8"), ("power_kw", "<f8"),
+                 ("obd_timeouts", "<u8"), ("obd_malformed", "<u8"), ("samples", "<u8")),
+    64, "obdlogger", 8.0, "live energy from OBD-II (paper eqs. fuelest, ebattery)")
+
+STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, INS, RTK, PLANT_TRUTH, EGO, PLAN,
+                                        SURROUNDINGS, SIM_SERVER, OBD, ENERGY)
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:

@@ -126,6 +126,7 @@ class Command:
     iterations: int = 0
     solve_time_s: float = 0.0   # problem update + solve wall time (0 for rule-based controllers)
     mode: str = ""              # controller regime: "mpc_u"/"mpc_c", IDM "idm", W99 "A"/"B"/"f"/"w"
+    collision_slack_m: float = 0.0  # MPC epsilon_1: how far the collision constraint was relaxed
 
 
 class Controller(Protocol):

@@ -62,6 +62,7 @@ class LowLevelController:
         self._fix = (math.nan, math.nan, math.nan)  # t_s, x, y of the last usable RTK fix
         self._track_index: int | None = None
         self._last_step_s: float | None = None
+        self._pose = (math.nan, math.nan, math.nan)
 
     def on_ins(self, t_s: float, v_mps: float, a_mps2: float, heading_rad: float) -> None:
         self.estimator.update_speed(t_s, v_mps)
@@ -95,5 +96,11 @@ class LowLevelController:
             ahead = est.v_mps * (t_s - t_fix) - self.params.antenna_to_rear_axle_m
             x += ahead * math.cos(h)
             y += ahead * math.sin(h)
+        self._pose = (x, y, h)
         steer = self.steering.step(x, y, h, est.v_mps)
         return LowLevelOutput(est, pedal, steer)
+
+    def pose(self) -> tuple[float, float, float]:
+        """(x, y, heading) of the rear axle at the last step: the RTK fix dead-reckoned to now
+        (NaN without a usable fix) -- what the vehicle reports to the simulation (V2Sim)."""
+        return self._pose

@@ -144,7 +144,8 @@ class MpcController:
         a_d = float(sol.u[0])
         cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_mps + a_d * self._cfg.control_dt_s),
                       plan_dt_s=self._p.dt_h_s, flags=flags, solver_status=sol.status,
-                      iterations=sol.iterations, solve_time_s=sol.solve_time_s, mode=self.mode)
+                      iterations=sol.iterations, solve_time_s=sol.solve_time_s, mode=self.mode,
+                      collision_slack_m=float(sol.slack[0]))
         self._fill_plan(cmd, sol.states)
         return cmd
 

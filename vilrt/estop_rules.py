@@ -1,0 +1,51 @@
+"""E-stop rules on topic contents: stale inputs and unsafe values latch the e-stop.
+
+The supervisor evaluates every rule whose topic is written by a process of the running table, at
+10 Hz, once `experiment.stale_grace_s` has passed since every process first ran. A rule trips on
+age (the newest record is older than `max_age_s`, or there is none) or on a field value. Process
+death and silence are the supervisor's own triggers; the operator's key, `vilrt estop` and
+SIGTERM come through the command queue and signal handlers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from vilrt.config import ExperimentConfig
+
+
+@dataclass(frozen=True)
+class EstopRule:
+    topic: str
+    reason: str
+    max_age_s: float | None = None  # trip when the newest record is older (or missing)
+    field: str | None = None  # trip when trips(record[field], experiment) is true
+    trips: Callable[[Any, ExperimentConfig], bool] | None = None
+
+
+RULES: tuple[EstopRule, ...] = (
+    EstopRule("planner.plan", "stale plan (planner silent)", max_age_s=0.5),
+    EstopRule("sensors.ins", "stale INS", max_age_s=0.3),
+    EstopRule("sensors.rtk", "stale RTK", max_age_s=1.0),
+    EstopRule("ego.state", "no valid state estimate (sensors stale)", field="valid", trips=lambda v, e: not v),
+    EstopRule("ego.state", "lost actuator feedback", field="actuator_ok", trips=lambda v, e: not v),
+    EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", max_age_s=0.5),
+    EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", field="fresh", trips=lambda v, e: not v),
+    EstopRule("planner.plan", "collision-constraint slack beyond threshold", field="collision_slack_m",
+              trips=lambda v, e: v > e.collision_slack_estop_m),
+)
+
+
+def violation(rule: EstopRule, record, now_ns: int, experiment: ExperimentConfig) -> str | None:
+    """The e-stop reason if `record` (newest of the rule's topic, or None) breaks `rule`."""
+    if rule.max_age_s is not None:
+        if record is None:
+            return f"{rule.reason}: no {rule.topic} record"
+        age_s = (now_ns - int(record["t_ns"])) * 1e-9
+        if age_s > rule.max_age_s:
+            return f"{rule.reason}: {rule.topic} {age_s:.2f} s old"
+    if rule.field is not None and record is not None and rule.trips(record[rule.field], experiment):
+        return f"{rule.reason}: {rule.topic}.{rule.field} = {record[rule.field]}"
+    return None

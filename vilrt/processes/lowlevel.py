@@ -1,0 +1,88 @@
+"""lowlevel (100 Hz, critical): estimator, pedal and steering control, actuator frames on CAN.
+
+Inputs: every INS and RTK sample (in order), the newest plan, the e-stop latch. Output:
+`ego.state` (estimate + commands) and PEDAL_CMD / STEER_CMD frames to the motor driver.
+
+The braking fallback is owned here, independent of the planner (issue "Emergency stop"):
+- e-stop latched -> `Mode.ESTOP_STOP`: a controlled stop at `experiment.estop_decel_mps2`, then
+  held at standstill by the pedal controller;
+- plan missing or older than `experiment.plan_max_age_s` -> `Mode.NO_PLAN`: a_d = NaN, which the
+  pedal controller turns into its bounded fallback braking;
+- if this process dies, the motor driver's command timeout brakes on the actuator side.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+from vilrt.config import ETC_DIR, load_etc
+from vilrt.control.calibration import load_pedal_map
+from vilrt.control.lowlevel import LowLevelController, LowLevelParams
+from vilrt.drivers.actuators import ActuatorDriver, ActuatorDriverParams
+from vilrt.processes.bench import bench_bus, track
+from vilrt.runner import ProcessContext
+
+
+class Mode(enum.IntEnum):
+    NORMAL = 0
+    NO_PLAN = 1  # plan missing or stale: bounded fallback braking
+    ESTOP_STOP = 2  # e-stop latched: controlled stop
+
+
+class LowLevelProcess:
+    def __init__(self, ctx: ProcessContext):
+        self.exp = exp = ctx.runtime.experiment
+        params = load_etc(LowLevelParams, "lowlevel.toml")
+        pedal_map = load_pedal_map(ETC_DIR / "pedal_maps" / f"{exp.vehicle}.toml")
+        self.llc = LowLevelController(params, pedal_map, track())
+        self.bus = bench_bus(exp)
+        self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))
+        self.ins, self.rtk = ctx.reader("sensors.ins"), ctx.reader("sensors.rtk")
+        self.plan, self.estop = ctx.reader("planner.plan"), ctx.reader("estop")
+        self.out = ctx.writer("ego.state")
+        self.plan_max_age_ns = round(exp.plan_max_age_s * 1e9)
+
+    def __call__(self, now_ns: int) -> None:
+        llc = self.llc
+        while len(batch := self.ins.next_batch(64)):
+            for r in batch:
+                llc.on_ins(r["t_ns"] * 1e-9, r["speed_mps"], r["accel_mps2"], r["heading_rad"])
+        while len(batch := self.rtk.next_batch(16)):
+            for r in batch:
+                llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"])
+        a_d, mode, plan_age_s = self._command(now_ns)
+        out = llc.step(now_ns * 1e-9, a_d)
+        feedback = self.actuator.poll(now_ns)
+        self.actuator.send(out.pedal.pedal, out.steering.steering_wheel_rad, enable=True)
+        est = out.estimate
+        r = self.out.record
+        r["t_ns"] = now_ns
+        r["s_m"], r["v_mps"], r["a_mps2"], r["v_var"], r["a_var"] = est.s_m, est.v_mps, est.a_mps2, est.var_v, est.var_a
+        x, y, heading = llc.pose()
+        r["x_m"], r["y_m"], r["heading_rad"] = x, y, heading
+        r["valid"] = est.valid
+        r["stale_sensors"] = est.stale[0] | est.stale[1] << 1 | est.stale[2] << 2
+        r["a_d_mps2"], r["pedal"], r["steer_rad"] = a_d, out.pedal.pedal, out.steering.steering_wheel_rad
+        r["pedal_flags"] = int(out.pedal.flags)
+        r["mode"], r["plan_age_s"] = mode, plan_age_s
+        r["actuator_ok"], r["actuator_failsafe"] = not feedback.stale, feedback.failsafe
+        self.out.publish()
+
+    def _command(self, now_ns: int) -> tuple[float, Mode, float]:
+        """(a_d, mode, plan age): the planner's a_d unless the e-stop or a stale plan overrides it."""
+        plan = self.plan.latest()
+        age_s = math.inf if plan is None else (now_ns - int(plan["t_ns"])) * 1e-9
+        estop = self.estop.latest()
+        if estop is not None and estop["latched"]:
+            return self.exp.estop_decel_mps2, Mode.ESTOP_STOP, age_s
+        if plan is None or now_ns - int(plan["t_ns"]) > self.plan_max_age_ns or not math.isfinite(plan["a_d_mps2"]):
+            return math.nan, Mode.NO_PLAN, age_s
+        return float(plan["a_d_mps2"]), Mode.NORMAL, age_s
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def lowlevel(ctx: ProcessContext) -> LowLevelProcess:
+    return LowLevelProcess(ctx)

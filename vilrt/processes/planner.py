@@ -1,0 +1,71 @@
+"""planner (10 Hz, critical): the configured car-following controller (MPC-U, MPC-C, IDM, W99).
+
+Reads the newest `ego.state` and `sim.surroundings`, computes the speed limits ahead from the
+track, runs `vilrt.control` and publishes a_d, v_d and the plan X* on `planner.plan` (the simlink
+sends that plan to followers over V2V). An ego state older than `experiment.ego_max_age_s` or
+flagged invalid is not planned on: the controller gets no usable ego state, which makes it
+return its bounded-braking fallback, and `inputs_ok = 0` says why.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vilrt.config import load_etc
+from vilrt.control.controllers import build_controller
+from vilrt.control.following_params import ControllersConfig
+from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead
+from vilrt.processes.bench import SpeedZones, track
+from vilrt.runner import ProcessContext
+
+
+def pv_from_record(sur) -> PvInfo | None:
+    """The PV as the controllers take it, from a `sim.surroundings` record (None: no leader)."""
+    if sur is None or not sur["has_leader"]:
+        return None
+    plan = None
+    n = int(sur["plan_len"])
+    if sur["plan_valid"] and n >= 2:
+        plan = PvPlan(int(sur["plan_t0_ns"]) * 1e-9, float(sur["plan_step_s"]),
+                      np.array(sur["plan_s_m"][:n]), np.array(sur["plan_v_mps"][:n]))
+    return PvInfo(float(sur["gap_m"]), float(sur["pv_v_mps"]), float(sur["pv_a_mps2"]), plan)
+
+
+class PlannerProcess:
+    def __init__(self, ctx: ProcessContext):
+        exp = ctx.runtime.experiment
+        self.kind = exp.controller
+        self.controller = build_controller(load_etc(ControllersConfig, "controllers.toml"), exp.controller)
+        self.zones = SpeedZones(track())
+        self.ego, self.surroundings = ctx.reader("ego.state"), ctx.reader("sim.surroundings")
+        self.out = ctx.writer("planner.plan")
+        self.ego_max_age_ns = round(exp.ego_max_age_s * 1e9)
+
+    def __call__(self, now_ns: int) -> None:
+        ego = self.ego.latest()
+        t_s = now_ns * 1e-9
+        inputs_ok = ego is not None and bool(ego["valid"]) and now_ns - int(ego["t_ns"]) <= self.ego_max_age_ns
+        if inputs_ok:
+            state = EgoState(t_s, float(ego["v_mps"]), float(ego["a_mps2"]))
+            v_now, v_next, distance = self.zones.ahead(float(ego["s_m"]))
+        else:
+            state = EgoState(t_s, math.nan, math.nan)
+            v_now, v_next, distance = self.zones.ahead(0.0)
+        pv = pv_from_record(self.surroundings.latest())
+        cmd = self.controller.step(state, pv, SpeedLimitAhead(v_now, v_next, distance))
+        r = self.out.record
+        r["t_ns"] = now_ns
+        r["a_d_mps2"], r["v_d_mps"], r["plan_dt_s"] = cmd.a_d_mps2, cmd.v_d_mps, cmd.plan_dt_s
+        r["plan_s_m"], r["plan_v_mps"], r["plan_a_mps2"] = cmd.plan_s_m, cmd.plan_v_mps, cmd.plan_a_mps2
+        r["flags"], r["mode"], r["controller"] = int(cmd.flags), cmd.mode.encode()[:8], self.kind.encode()
+        r["solver_status"], r["iterations"], r["solve_us"] = cmd.solver_status.encode()[:24], cmd.iterations, cmd.solve_time_s * 1e6
+        r["gap_m"] = pv.gap_m if pv is not None else math.nan
+        r["pv_v_mps"] = pv.v_mps if pv is not None else math.nan
+        r["speed_limit_mps"], r["collision_slack_m"], r["inputs_ok"] = v_now, cmd.collision_slack_m, inputs_ok
+        self.out.publish()
+
+
+def planner(ctx: ProcessContext) -> PlannerProcess:
+    return PlannerProcess(ctx)

@@ -1,0 +1,67 @@
+"""simlink (10 Hz, critical): the UDP client of the simulation server (`vilrt.sim.client`).
+
+Sends the ego's V2Sim from `ego.state`, the ego's MPC plan from `planner.plan` over V2V (with the
+emulated delay), and publishes the virtual traffic around the ego on `sim.surroundings`.
+
+Clocks: in real time the client runs on the wall clock (its NTP exchange uses kernel receive
+timestamps, CLOCK_REALTIME); plan times are converted between that and the runtime's monotonic
+clock with the offset measured each cycle. In lock-step runs the client uses the simulated clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+from vilrt.config import load_etc
+from vilrt.sim.client import EgoState, SimLinkClient
+from vilrt.sim.params import SimLinkParams
+from vilrt.runner import ProcessContext
+from vilrt.topics import PLAN_LEN
+
+
+class SimlinkProcess:
+    def __init__(self, ctx: ProcessContext):
+        params = load_etc(SimLinkParams, "simlink.toml")
+        if ctx.runtime.clock.mode == "lockstep":
+            params = dataclasses.replace(params, kernel_timestamps=False)
+        self.client = SimLinkClient(params)
+        self.wall_clock = params.kernel_timestamps
+        self.ego, self.plan = ctx.reader("ego.state"), ctx.reader("planner.plan")
+        self.out = ctx.writer("sim.surroundings")
+        self._last_plan = -1
+
+    def __call__(self, now_ns: int) -> None:
+        wall_offset = time.time_ns() - now_ns if self.wall_clock else 0  # client clock - runtime clock
+        ego = self.ego.latest()
+        if ego is None:
+            state = EgoState(math.nan, math.nan, math.nan, math.nan, timestamp_ns=now_ns + wall_offset)
+        else:
+            state = EgoState(float(ego["x_m"]), float(ego["y_m"]), float(ego["v_mps"]), float(ego["heading_rad"]),
+                             brake_on=bool(ego["pedal"] < 0), timestamp_ns=int(ego["t_ns"]) + wall_offset)
+        plan = self.plan.latest()
+        if plan is not None and self.plan.last_index != self._last_plan:
+            self._last_plan = self.plan.last_index
+            s = plan["plan_s_m"]
+            self.client.send_plan(now_ns + wall_offset, s - s[0], plan["plan_v_mps"], float(plan["plan_dt_s"]),
+                                  int(plan["t_ns"]) + wall_offset)
+        sur = self.client.step(now_ns + wall_offset, state)
+        r = self.out.record
+        r["t_ns"] = now_ns
+        r["fresh"], r["subscribed"], r["has_leader"], r["pv_id"] = sur.fresh, sur.subscribed, sur.has_leader, sur.pv_id
+        r["gap_m"], r["pv_v_mps"], r["pv_a_mps2"], r["age_s"] = sur.gap_m, sur.pv_speed_mps, sur.pv_accel_mps2, sur.age_s
+        n = min(PLAN_LEN, len(sur.plan_displacement_m))
+        r["plan_valid"], r["plan_t0_ns"], r["plan_step_s"], r["plan_len"] = sur.plan_valid and n >= 2, sur.plan_t0_ns - wall_offset, sur.plan_step_s, n
+        r["plan_s_m"][:n], r["plan_v_mps"][:n] = sur.plan_displacement_m[:n], sur.plan_velocity_mps[:n]
+        r["plan_s_m"][n:], r["plan_v_mps"][n:] = math.nan, math.nan
+        r["sim_time_s"], r["clock_offset_s"], r["delay_s"] = sur.sim_time_s, sur.clock_offset_s, sur.round_trip_delay_s
+        r["drops"] = sum(self.client.drop_counts().values())
+        self.out.publish()
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def simlink(ctx: ProcessContext) -> SimlinkProcess:
+    return SimlinkProcess(ctx)

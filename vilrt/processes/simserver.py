@@ -1,0 +1,68 @@
+"""simserver (bench, 10 Hz): the simulation server embedded in `vilrt start` (`vilrt.sim.server`).
+
+The world comes from the experiment's scenario: `us06` / `udds` -> the modified drive-cycle PV,
+`microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
+ego runs MPC-C). Each cycle it receives the clients' datagrams, steps the world and broadcasts.
+In lock-step runs it is stepped by the simulated clock; the virtual-vehicle record of the run
+is saved to `<run_dir>/traffic.npz` when it stops.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from vilrt.config import load_etc
+from vilrt.runner import ProcessContext
+from vilrt.sim.params import SimServerParams
+from vilrt.sim.server import SimServer
+from vilrt.sim.server_main import build_track, build_world, cav_controller_factory
+
+PAPER_MPC_C_CAVS = 5  # paper: a string of 5 simulated CAVs ahead of the ego in the MPC-C microsimulation
+
+
+def server_params(ctx: ProcessContext) -> SimServerParams:
+    params = load_etc(SimServerParams, "sim_server.toml")
+    exp = ctx.runtime.experiment
+    if exp.scenario == "microsim":
+        cavs = PAPER_MPC_C_CAVS if exp.controller == "mpc_c" else 0
+        params = dataclasses.replace(params, world="sumo", sumo=dataclasses.replace(params.sumo, num_cavs=cavs))
+    else:
+        params = dataclasses.replace(params, world="drive_cycle",
+                                     drive_cycle=dataclasses.replace(params.drive_cycle, cycle=exp.scenario))
+    if ctx.runtime.clock.mode == "lockstep":
+        params = dataclasses.replace(params, kernel_timestamps=False)
+    return params
+
+
+class SimServerProcess:
+    def __init__(self, ctx: ProcessContext):
+        self.params = params = server_params(ctx)
+        track = build_track(params)
+        factory = cav_controller_factory("mpc_c") if params.world == "sumo" and params.sumo.num_cavs else None
+        self.world = build_world(params, track, factory)
+        self.server = SimServer(params, self.world, track)
+        self.out = ctx.writer("sim.server")
+        self.record_path = ctx.run_dir / "traffic.npz"
+
+    def __call__(self, now_ns: int) -> None:
+        server = self.server
+        t = time.time_ns() if self.params.kernel_timestamps else now_ns
+        server.poll(t)
+        server.step(t)
+        r = self.out.record
+        r["t_ns"] = now_ns
+        r["sim_time_s"], r["steps"], r["clients"] = self.world.time_s, server.steps, len(server.clients)
+        r["finished"], r["drops"], r["overruns"] = self.world.finished, sum(server.drop_counts().values()), server.overruns
+        self.out.publish()
+
+    def close(self) -> None:
+        self.server.recorder.save(self.record_path)
+        self.server.close()
+        close_world = getattr(self.world, "close", None)
+        if close_world is not None:
+            close_world()
+
+
+def simserver(ctx: ProcessContext) -> SimServerProcess:
+    return SimServerProcess(ctx)
