@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from vilrt.sim.client import EgoState, SimLinkClient
-from vilrt.sim.params import SimLinkParams, SimServerParams, TrackParams
+from vilrt.sim.params import SimLinkParams, SimServerParams
 from vilrt.sim.server import SimServer
-from vilrt.sim.track import Track
+from vilrt.track import Track, TrackParams
 
 NS = 1_000_000_000
 

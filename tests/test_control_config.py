@@ -1,26 +1,6 @@
-"""etc/controllers.toml holds exactly the dataclass defaults, key for key."""
-
-import dataclasses
-import tomllib
-from pathlib import Path
+"""The controller defaults are the paper's tables (etc/controllers.toml 1:1: tests/test_etc_defaults.py)."""
 
 from vilrt.control.following_params import ControllersConfig
-
-TOML = Path(__file__).resolve().parents[1] / "etc" / "controllers.toml"
-
-
-def as_plain(obj):
-    if dataclasses.is_dataclass(obj):
-        return {f.name: as_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, tuple):
-        return [as_plain(x) for x in obj]
-    return obj
-
-
-def test_toml_matches_dataclass_defaults_one_to_one():
-    with TOML.open("rb") as f:
-        data = tomllib.load(f)
-    assert data == as_plain(ControllersConfig())
 
 
 def test_paper_tables_in_defaults():

@@ -2,8 +2,6 @@
 
 import subprocess
 import sys
-import tomllib
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +11,7 @@ from lowlevel_plant import ICEV, MiniPlant
 
 from vilrt.control.calibration import (CalibrationParams, classify, fit_maps, load_pedal_map,
                                        pedal_map_to_toml, read_log_csv, run_sweeps, write_log_csv)
-from vilrt.control.lowlevel import LowLevelParams
 from vilrt.control.pedal_map import PedalMap
-from vilrt.track import TrackParams
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -99,18 +95,3 @@ def test_tool_writes_map_from_log(icev_log, tmp_path):
     assert "accelerator" in res.stdout and "cv_rmse" in res.stdout
     loaded = load_pedal_map(out)
     assert loaded.vehicle == "icev" and loaded.accelerator.n_samples > 500
-
-
-def _as_toml_data(obj):
-    if isinstance(obj, dict):
-        return {k: _as_toml_data(v) for k, v in obj.items()}
-    if isinstance(obj, tuple):
-        return [_as_toml_data(v) for v in obj]
-    return obj
-
-
-@pytest.mark.parametrize("path,defaults", [("etc/lowlevel.toml", LowLevelParams()),
-                                           ("etc/track.toml", TrackParams())])
-def test_shipped_toml_matches_dataclass_defaults(path, defaults):
-    with open(REPO / path, "rb") as fh:
-        assert tomllib.load(fh) == _as_toml_data(asdict(defaults))

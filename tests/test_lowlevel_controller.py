@@ -19,7 +19,7 @@ def drive(track, seconds, start_s_m, rtk_dropout=None, plan_dropout=None, seed=0
     rng = random.Random(seed)
     ll = LowLevelController(LowLevelParams(), calibrated_map("icev"), track)
     plant = MiniPlant(ICEV, grade_amplitude=0.01)
-    x, y, heading = track.point_at(start_s_m)
+    x, y, heading = track.position(start_s_m)
     v0 = lap_speed_mps(track, start_s_m)
     plant.reset(v_mps=v0)
     steer, pedal = 0.0, 0.0
@@ -49,13 +49,13 @@ def drive(track, seconds, start_s_m, rtk_dropout=None, plan_dropout=None, seed=0
 
 def test_wired_layer_drives_through_uturn_at_speed_limits():
     track = Track.from_params(TrackParams())
-    start = track.section_starts_m[1] - 250.0  # 250 m before U-turn 1
+    start = track.uturns[0][0] - 250.0  # 250 m before U-turn 1
     log = drive(track, 50.0, start)
     settled = [r for r in log if r[0] > 3.0]
     assert max(abs(r[2]) for r in settled) < 0.5  # lateral error, U-turn included
     in_turn = [r for r in settled if track.in_uturn(r[1])]
     assert in_turn and max(r[3] for r in in_turn) < 7.0 + 0.6  # entering the 7.0 m/s zone
-    deep = [r[3] for r in in_turn if track.section_starts_m[1] + 20.0 < r[1] < track.section_starts_m[2]]
+    deep = [r[3] for r in in_turn if track.uturns[0][0] + 20.0 < r[1] < track.uturns[0][1]]
     assert abs(sum(deep) / len(deep) - 7.0) < 0.15  # and holding it through the U-turn
     assert max(abs(r[1] - r[5].estimate.s_m) for r in settled) < 1.0  # KF path position
     assert all(r[5].steering.valid and r[5].estimate.valid for r in settled)

@@ -20,7 +20,7 @@ from vilrt.control.pedal_controller import PedalControllerParams
 from vilrt.control.pedal_map import ACCELERATOR, BRAKE
 from vilrt.plant.sensors import SensorSuite
 from vilrt.plant.vehicle import PlantCommand, VehiclePlant
-from vilrt.track import Track, TrackParams
+from vilrt.track import Track
 
 REPO = Path(__file__).resolve().parents[1]
 PERIOD_S = 40.0
@@ -51,8 +51,9 @@ def test_shipped_maps_track_square_wave_on_simulated_vehicle(vehicle, record_pro
 @pytest.mark.parametrize("vehicle", ["icev", "ev"])
 def test_wired_layer_laps_the_track_on_simulated_vehicle(vehicle):
     """A whole lap of the test track on vilrt.plant through LowLevelController: KF on the plant's
-    INS/RTK models, shipped pedal map, pure pursuit on the steering-wheel motor set-point."""
-    track = Track.from_params(TrackParams())
+    INS/RTK models, shipped pedal map and waypoint map, pure pursuit on the steering-wheel motor
+    set-point."""
+    track = Track.from_csv(REPO / "etc" / "track_waypoints.csv")
     cfg = CONFIGS[vehicle]()
     lat = cfg.vehicle.lateral
     params = LowLevelParams()
@@ -64,7 +65,7 @@ def test_wired_layer_laps_the_track_on_simulated_vehicle(vehicle):
     sensors = SensorSuite(cfg.vehicle.sensors, seed=5)
     command = PlantCommand()
     travelled, max_lat, turn_speeds, hint = 0.0, 0.0, [], None
-    while travelled < track.length_m + 10.0:
+    while travelled < track.lap_length_m + 10.0:
         st = plant.step(0.01, command)
         t = st.t_ns * 1e-9
         ins, rtk = sensors.poll(st.t_ns, st.v_mps, st.a_mps2, st.heading_rad, st.x_m, st.y_m)

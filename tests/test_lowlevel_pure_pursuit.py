@@ -12,15 +12,14 @@ DT_S = 0.01
 
 def lap_speed_mps(track: Track, s_m: float, decel_mps2: float = 2.0) -> float:
     """Speed-limit envelope with braking at |a_c| = 2 m/s^2 before each U-turn (paper a_c)."""
-    p = track.params
-    s = s_m % track.length_m
+    s = track.wrap(s_m)
+    v_turn = track.speed_limit(track.uturns[0][0])
     if track.in_uturn(s):
-        return p.uturn_speed_limit_mps
-    next_turn = min(b for b in (track.section_starts_m[1], track.section_starts_m[3], track.length_m
-                                + track.section_starts_m[1]) if b > s)
-    d = next_turn - s
-    v_brake = math.sqrt(p.uturn_speed_limit_mps**2 + 2.0 * decel_mps2 * d)
-    return min(p.straight_speed_limit_mps, v_brake)
+        return v_turn
+    entries = [entry for entry, _ in track.uturns]
+    d = min((entry - s) % track.lap_length_m for entry in entries)
+    v_brake = math.sqrt(v_turn**2 + 2.0 * decel_mps2 * d)
+    return min(track.speed_limit(s), v_brake)
 
 
 def drive_lap(track: Track, params: PurePursuitParams, start_offset_m: float = 0.0,
@@ -33,7 +32,7 @@ def drive_lap(track: Track, params: PurePursuitParams, start_offset_m: float = 0
     max_abs_lat = 0.0
     max_abs_lat_after_settle = 0.0
     hint = None
-    while s_travelled < track.length_m + 20.0:
+    while s_travelled < track.lap_length_m + 20.0:
         s_here, lat, hint = track.project(x, y, hint_index=hint, window=20)
         max_abs_lat = max(max_abs_lat, abs(lat))
         if s_travelled > 60.0:
@@ -47,16 +46,6 @@ def drive_lap(track: Track, params: PurePursuitParams, start_offset_m: float = 0
         heading += v / params.wheelbase_m * math.tan(steer) * DT_S
         s_travelled += v * DT_S
     return max_abs_lat, max_abs_lat_after_settle
-
-
-def test_track_geometry_matches_reference():
-    track = Track.from_params(TrackParams())
-    assert track.length_m == pytest.approx(3300.0, abs=20.0)  # "closed loop of ~3.3 km"
-    uturn = track.section_starts_m[2] - track.section_starts_m[1]
-    assert 95.0 <= uturn <= 100.0
-    x_end, y_end, _ = track.point_at(track.length_m - 1e-6)
-    assert math.hypot(x_end, y_end) < 1e-3  # the loop closes
-    assert track.speed_limit_at(10.0) == 22.3 and track.speed_limit_at(1600.0) == 7.0
 
 
 @pytest.mark.parametrize("wheelbase_m", [2.75, 2.70])
@@ -75,7 +64,7 @@ def test_lookahead_search_wraps_around_the_loop():
     pp = PurePursuit(PurePursuitParams(), track.x_m, track.y_m)
     # Just before the end of the loop, heading along the second U-turn's exit: the look-ahead
     # point must be found after the wrap, at the beginning of straight 1.
-    x, y, h = track.point_at(track.length_m - 2.0)
+    x, y, h = track.position(track.lap_length_m - 2.0)
     cmd = pp.step(x, y, h, 20.0)
     assert cmd.valid and cmd.target_x_m > 0.0 and abs(cmd.target_y_m) < 0.2
     assert math.hypot(cmd.target_x_m - x, cmd.target_y_m - y) == pytest.approx(cmd.lookahead_m, rel=1e-3)
@@ -97,7 +86,7 @@ def test_tracks_index_locally_and_relocalises_after_a_jump():
     assert first.relocalized and first.nearest_index == 100
     nxt = pp.step(100.2, 0.2, 0.0, 10.0)
     assert not nxt.relocalized and nxt.nearest_index == 100
-    x, y, h = track.point_at(2000.0)  # RTK jump onto straight 2
+    x, y, h = track.position(2000.0)  # RTK jump onto straight 2
     jumped = pp.step(x, y, h, 10.0)
     assert jumped.relocalized and abs(jumped.nearest_index - 2000) <= 1
     assert abs(jumped.steer_rad) < 0.05  # on the line, heading along it

@@ -9,9 +9,9 @@ from sim_helpers import NS, ego_at, lockstep_pair
 from vilrt.sim.client import SimLinkClient
 from vilrt.sim.clocksync import ClockSync, extrapolate_position, ntp_offset_delay_ns
 from vilrt.sim.drive_cycle import DriveCycleWorld
-from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams, TrackParams
+from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams
 from vilrt.sim.server import SimServer
-from vilrt.sim.track import Track
+from vilrt.track import Track, TrackParams
 
 MS = 1_000_000
 

@@ -8,8 +8,8 @@ import pytest
 from sim_helpers import shared_dir
 from vilrt.sim.drive_cycle import (PAPER_FIGURE_TIME_OFFSET_S, PAPER_PV_START_BEFORE_UTURN_M, DriveCycleWorld,
                                    cycle_scale, load_cycle, modified_cycle)
-from vilrt.sim.params import DriveCycleParams, TrackParams
-from vilrt.sim.track import Track
+from vilrt.sim.params import DriveCycleParams
+from vilrt.track import Track, TrackParams
 
 TRACK = Track.from_params(TrackParams())
 PAPER_START_S = TRACK.uturns[0][0] - PAPER_PV_START_BEFORE_UTURN_M

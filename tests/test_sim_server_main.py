@@ -13,8 +13,8 @@ import numpy as np
 
 from sim_helpers import ego_at
 from vilrt.sim.client import SimLinkClient
-from vilrt.sim.params import SimLinkParams, TrackParams
-from vilrt.sim.track import Track
+from vilrt.sim.params import SimLinkParams
+from vilrt.track import Track, TrackParams
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -13,9 +13,9 @@ from vilrt.control.controllers import build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import EgoState, Flag, PvInfo, SpeedLimitAhead
 from vilrt.sim.control_adapter import control_library_factory
-from vilrt.sim.params import SimLinkParams, SimServerParams, SumoWorldParams, TrackParams
+from vilrt.sim.params import SimLinkParams, SimServerParams, SumoWorldParams
 from vilrt.sim.sumo_world import SumoWorld
-from vilrt.sim.track import Track
+from vilrt.track import Track, TrackParams
 
 TRACK = Track.from_params(TrackParams())
 LAP = TRACK.lap_length_m

@@ -61,7 +61,7 @@ def bench_tick(track: Track, ticks: int):
     for k in range(ticks):
         t = k * 0.01
         s = 200.0 + v * t
-        x, y, h = track.point_at(s)
+        x, y, h = track.position(s)
         t0 = clock()
         ll.on_ins(t, v + rng.gauss(0, 0.03), rng.gauss(0, 0.1), h)
         if k % 10 == 0:
@@ -73,7 +73,7 @@ def bench_tick(track: Track, ticks: int):
 
 def bench_pure_pursuit(track: Track, n: int):
     pp = PurePursuit(PurePursuitParams(), track.x_m, track.y_m)
-    poses = [track.point_at(100.0 + 0.2 * k) for k in range(n)]
+    poses = [track.position(100.0 + 0.2 * k) for k in range(n)]
     args = [(x, y + 0.3, h, 15.0) for x, y, h in poses]
     windowed = time_calls(pp.step, args)
 

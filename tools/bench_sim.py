@@ -24,9 +24,9 @@ import numpy as np
 
 from vilrt.sim.client import EgoState, SimLinkClient
 from vilrt.sim.drive_cycle import DriveCycleWorld
-from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams, SumoWorldParams, TrackParams
+from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams, SumoWorldParams
 from vilrt.sim.server import SimServer
-from vilrt.sim.track import Track
+from vilrt.track import Track, TrackParams
 
 TRACK = Track.from_params(TrackParams())
 

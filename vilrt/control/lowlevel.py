@@ -9,6 +9,9 @@ when the fix is off the window) and, for steering, moved from the
 antenna to the rear axle and extrapolated to ``t_s`` along the INS heading with ``v_hat`` (RTK
 runs at ~10 Hz, steering at 100 Hz).
 
+The track is the shared waypoint map of :mod:`vilrt.track`, normally
+``Track.from_csv("etc/track_waypoints.csv")`` (the same map the simulation server uses).
+
 ``LowLevelParams`` is the ``etc/lowlevel.toml`` root: tables ``estimator`` (with
 ``ins_accel / ins_speed / rtk_position``), ``pedal`` (with ``pid``), ``steering`` and
 ``calibration``; ``pedal_map_file`` names the vehicle's calibrated map.
@@ -54,7 +57,7 @@ class LowLevelController:
     def __init__(self, params: LowLevelParams, pedal_map: PedalMapParams, track: Track) -> None:
         self.params = params
         self.track = track
-        est_params = dataclasses.replace(params.estimator, wrap_length_m=track.length_m)
+        est_params = dataclasses.replace(params.estimator, wrap_length_m=track.lap_length_m)
         self.estimator = SpeedEstimator(est_params)
         self.pedal = PedalController(params.pedal, PedalMap(pedal_map))
         self.steering = PurePursuit(params.steering, track.x_m, track.y_m)

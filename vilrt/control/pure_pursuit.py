@@ -15,7 +15,8 @@ Choices where the paper is silent (documented defaults, all in ``etc/lowlevel.to
 - ``psi`` is the road-wheel angle in rad, clamped to ``max_steer_rad``; the steering motor's
   set-point is the steering-wheel angle ``psi * steering_ratio`` (``steering_wheel_rad``, the
   ``STEER_CMD.SteerPosCmd`` signal of ``actuators.dbc``).
-- The path is any closed waypoint polyline (``vilrt.track.Track`` generates the test track's).
+- The path is any closed waypoint polyline (``vilrt.track.Track`` holds the test
+  track's waypoint map).
 - The nearest waypoint is tracked from call to call by local descent from the previous index (at
   most ``search_window`` waypoints per call; safe because the track never comes back within
   ``relocalize_distance_m`` of itself); if the vehicle is farther than ``relocalize_distance_m``

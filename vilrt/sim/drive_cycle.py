@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from vilrt.sim.params import DriveCycleParams
-from vilrt.sim.track import Track
+from vilrt.track import Track
 from vilrt.sim.world import Neighbour, Plan, VehicleType
 
 CYCLE_DIR = Path(__file__).resolve().parent.parent / "data" / "cycles"

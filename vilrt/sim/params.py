@@ -1,29 +1,10 @@
 """Parameters of the simulation link and the simulation servers (defaults: paper values where it
-gives them, cited; vilrt choices otherwise, explained).  Mirrored 1:1 by ``etc/sim.toml``."""
+gives them, cited; vilrt choices otherwise, explained).  Mirrored 1:1 by ``etc/sim_server.toml``
+and ``etc/simlink.toml``; the track itself is ``vilrt.track`` (``etc/track.toml``, ``etc/track_waypoints.csv``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
-
-@dataclass(frozen=True, slots=True)
-class TrackParams:
-    """The test track as a closed single-lane loop: straight, U-turn, straight, U-turn.
-
-    Paper Fig. TestTrack: straights limited to 22.3 m/s, U-turns to 7.0 m/s.  The zone lengths are
-    fitted to the paper's own modified drive cycles (``EPA_*_modified`` figure data: the PV is held
-    at 7.0 m/s over ~105 m every ~1615 m of travel), which gives a 3230 m loop; REFERENCE.md's
-    "1550 m straights, 95-100 m U-turns, ~3.3 km" is the rounded physical description.
-    """
-
-    straight_length_m: float = 1510.0
-    uturn_length_m: float = 105.0
-    straight_speed_limit_mps: float = 22.3  # paper Fig. TestTrack, v0_bar
-    uturn_speed_limit_mps: float = 7.0  # paper Fig. TestTrack, v1_bar
-    origin_x_m: float = 0.0  # (x, y) of the start of the first straight in the RTK frame
-    origin_y_m: float = 0.0
-    heading_rad: float = 0.0  # direction of the first straight
-    waypoint_spacing_m: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,8 +91,9 @@ class SimServerParams:
     max_datagram_bytes: int = 1400
     kernel_timestamps: bool = True  # wall-clock runs; False in lock-step on a simulated clock
     world: str = "drive_cycle"  # "drive_cycle" or "sumo"
-    waypoints_csv: str = ""  # recorded waypoint map (etc/track_waypoints.csv format); "" = from [track]
+    # the track's waypoint map (vilrt.track; generated from etc/track.toml or recorded on a track);
+    # a relative path is relative to the checkout (the parent of etc/)
+    waypoints_csv: str = "etc/track_waypoints.csv"
     record_path: str = ""  # where to save the virtual-vehicle record (.npz) on exit; "" = not saved
-    track: TrackParams = field(default_factory=TrackParams)
     drive_cycle: DriveCycleParams = field(default_factory=DriveCycleParams)
     sumo: SumoWorldParams = field(default_factory=SumoWorldParams)

@@ -37,7 +37,7 @@ from vilrt.sim.clocksync import extrapolate_position
 from vilrt.sim.framing import DropKind, FrameDecoder, HeaderStamper, encode
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.recorder import TrafficRecorder
-from vilrt.sim.track import Track
+from vilrt.track import Track
 from vilrt.sim.udp import UdpEndpoint
 from vilrt.sim.world import Plan, World
 
@@ -124,7 +124,7 @@ class SimServer:
             if existing is not None and existing.addr == addr:
                 self._unsubscribe(vid)
             return True
-        s_m, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
+        s_m, _, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
         if existing is None:
             self.world.add_ego(vid, s_m, msg.probe.velocity_mps)
         elif existing.session_id != msg.header.session_id:
@@ -143,7 +143,7 @@ class SimServer:
         session = self._session_for(msg.vehicle_id, addr)
         if session is None or not self.decoder.accept_sequence(msg):
             return False
-        s_wrapped, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
+        s_wrapped, _, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
         lap = self.track.lap_length_m
         step_m = (s_wrapped - session.s_unwrapped_m + lap / 2) % lap - lap / 2
         session.s_unwrapped_m += step_m

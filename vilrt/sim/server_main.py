@@ -18,15 +18,17 @@ import signal
 import sys
 import time
 
+from vilrt.config import ETC_DIR
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
-from vilrt.sim.track import Track
+from vilrt.track import Track
 from vilrt.sim.vehicle_controller import ControllerFactory
 
 
 def build_track(params: SimServerParams) -> Track:
-    return Track.from_csv(params.waypoints_csv) if params.waypoints_csv else Track.from_params(params.track)
+    """The waypoint map ``waypoints_csv`` (relative paths: from the checkout, the parent of etc/)."""
+    return Track.from_csv(ETC_DIR.parent / params.waypoints_csv)
 
 
 def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None):

@@ -16,7 +16,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from vilrt.sim.track import Track
+from vilrt.track import Track
 
 
 @dataclass(frozen=True, slots=True)

@@ -36,7 +36,7 @@ import numpy as np
 
 from vilrt.sim.params import SumoWorldParams
 from vilrt.sim.sumo_net import lane_position, write_loop_net
-from vilrt.sim.track import Track
+from vilrt.track import Track
 from vilrt.sim.vehicle_controller import CavObservation, ControllerFactory
 from vilrt.sim.world import Neighbour, Plan, VehicleType
 

@@ -2,7 +2,7 @@
 
 A world advances in fixed steps of ``dt_s`` and knows vehicles by along-track position ``s`` of
 their front bumper (metres, unwrapped: it keeps growing lap after lap).  The server maps the
-egos' reported (x, y) onto ``s`` with the track's waypoint map (``vilrt.sim.track``) before
+egos' reported (x, y) onto ``s`` with the track's waypoint map (``vilrt.track``) before
 handing them over, so worlds never see the RTK frame.
 """
 

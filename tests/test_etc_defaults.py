@@ -1,4 +1,6 @@
-"""etc/ TOML files map 1:1 onto the parameter dataclasses and hold their defaults."""
+"""Every etc/ defaults file maps 1:1 onto its parameter dataclass and holds its defaults (the files
+tools/write_default_toml.py writes, and the hand-commented ones it only lists). The generated
+waypoint map is checked by tests/test_track.py."""
 
 import dataclasses
 import importlib.util
@@ -12,6 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("write_default_toml", ROOT / "tools" / "write_default_toml.py")
 _tool = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_tool)
+
+EXPECTED = {rel: obj for rel, (obj, _) in _tool.TARGETS.items()} | _tool.HAND_WRITTEN
 
 
 def _build(cls, table: dict):
@@ -31,9 +35,9 @@ def _build(cls, table: dict):
     return cls(**kwargs)
 
 
-@pytest.mark.parametrize("rel", sorted(_tool.TARGETS))
+@pytest.mark.parametrize("rel", sorted(EXPECTED))
 def test_toml_matches_dataclass_defaults(rel):
-    expected, _ = _tool.TARGETS[rel]
+    expected = EXPECTED[rel]
     with open(ROOT / rel, "rb") as f:
         table = tomllib.load(f)
     assert _build(type(expected), table) == expected

@@ -1,0 +1,82 @@
+"""The one test-track module (vilrt.track): geometry of the default (drive-cycle fitted) track,
+(x, y) <-> s mapping, speed zones, and the shipped waypoint map is the generator's output."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vilrt.track import Track, TrackParams, main
+
+ETC_MAP = Path(__file__).resolve().parents[1] / "etc" / "track_waypoints.csv"
+ETC_PARAMS = Path(__file__).resolve().parents[1] / "etc" / "track.toml"
+
+
+def test_shipped_waypoint_map_is_generated_from_the_shipped_params(tmp_path):
+    assert main([str(tmp_path / "wp.csv"), str(ETC_PARAMS)]) == 0
+    assert (tmp_path / "wp.csv").read_text() == ETC_MAP.read_text()
+
+
+def test_default_geometry_is_the_drive_cycle_fit():
+    track = Track.from_params(TrackParams())
+    # 1510 m straights + 105 m U-turns (fitted to the paper's modified drive cycles): 3230 m loop
+    assert track.lap_length_m == pytest.approx(3230.0)
+    assert track.uturns == ((1510.0, 1615.0), (3125.0, 3230.0))
+    x_end, y_end, _ = track.position(track.lap_length_m - 1e-6)
+    assert math.hypot(x_end, y_end) < 1e-3  # the loop closes
+    # the U-turn is a semicircle: straight 2 runs back at y = 2 r
+    assert track.position(2000.0)[1] == pytest.approx(2 * 105.0 / math.pi)
+    assert track.speed_limit(10.0) == 22.3 and track.speed_limit(1600.0) == 7.0
+    assert track.in_uturn(3229.0) and not track.in_uturn(3230.5)
+
+
+@pytest.mark.parametrize("params", [TrackParams(), TrackParams(origin_x_m=-300.0, origin_y_m=42.0, heading_rad=2.2)])
+def test_position_and_projection_are_inverse_around_the_loop(params):
+    track = Track.from_params(params)
+    for s in np.linspace(0.0, track.lap_length_m, 97, endpoint=False):
+        x, y, heading = track.position(s)
+        # 0.8 m to the right of the lane centre
+        s_back, lateral, _ = track.project(x + 0.8 * math.sin(heading), y - 0.8 * math.cos(heading))
+        assert min(abs(s_back - s), track.lap_length_m - abs(s_back - s)) < 0.05
+        assert lateral == pytest.approx(-0.8, abs=0.02)
+
+
+def test_interpolated_heading_is_the_tangent_in_the_uturn():
+    track = Track.from_params(TrackParams())
+    r = 105.0 / math.pi
+    s = 1510.0 + 40.5  # between two waypoints of U-turn 1
+    assert track.position(s)[2] == pytest.approx(40.5 / r, abs=1e-6)
+    # across the +-pi wrap of the heading (U-turn 2 after its midpoint)
+    s = 3125.0 + 52.5
+    h = track.position(s)[2]
+    assert math.cos(h - (math.pi + 52.5 / r)) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_windowed_projection_matches_the_full_search():
+    track = Track.from_params(TrackParams())
+    x, y, _ = track.position(1560.3)
+    full = track.project(x + 0.3, y)
+    near = track.project(x + 0.3, y, hint_index=full[2] + 5, window=20)
+    assert near == pytest.approx(full)
+    # the window wraps over the end of the loop
+    x, y, _ = track.position(3229.6)
+    assert track.project(x, y, hint_index=3, window=10)[0] == pytest.approx(3229.6, abs=1e-6)
+
+
+def test_speed_zones_and_map_loaded_from_csv():
+    track = Track.from_csv(ETC_MAP)
+    p = TrackParams()
+    assert track.lap_length_m == pytest.approx(2 * (p.straight_length_m + p.uturn_length_m), abs=0.01)
+    assert [round(e) for zone in track.uturns for e in zone] == [1510, 1615, 3125, 3230]
+    assert track.speed_limit(100.0) == 22.3 and track.speed_limit(1550.0) == 7.0
+    assert track.distance_ahead(3200.0, 10.0) == pytest.approx(40.0)
+
+
+def test_bad_waypoint_map_is_a_startup_error(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("s_m,x_m,y_m,heading_rad,speed_limit_mps\n0,0,0,0,22.3\n")
+    with pytest.raises(ValueError):
+        Track.from_csv(bad)
