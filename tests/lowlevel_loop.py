@@ -1,6 +1,7 @@
 """Closed 100 Hz loop for the low-level tests: noisy INS/RTK sensors -> Kalman estimator ->
 fused pedal controller -> in-test plant, driven by the IDM-based target generator of the paper's
-speed-profile test (section "Low-level speed profile tracking performance")."""
+speed-profile test (section "Low-level speed profile tracking performance"), fed the measured
+(estimated) speed as the paper's v_d = v + a_d dt reads (vilrt.control.idm.IdmTargetGenerator)."""
 
 from __future__ import annotations
 
@@ -10,23 +11,12 @@ import random
 from dataclasses import dataclass, field
 
 from vilrt.control.estimator import EstimatorParams, SpeedEstimator
+from vilrt.control.following_params import TargetGeneratorParams
+from vilrt.control.idm import IdmTargetGenerator
 from vilrt.control.pedal_controller import PedalController, PedalControllerParams
 from vilrt.control.pedal_map import PedalMap, PedalMapParams
 
 DT_S = 0.01
-
-
-def idm_target(v_mps: float, v0_mps: float, a0_mps2: float = 2.0, delta: float = 4.0) -> float:
-    """Paper's target generator a_d = a_0 (1 - (v / v_0)^delta) with a_0 = +-2 m/s^2.
-
-    Below the target a_0 = +2; above it a_0 = -2 with the ratio inverted, a_d = -2 (1 -
-    (v_0 / v)^delta), so the deceleration is bounded by |a_0| as the paper's "+-2" implies (the
-    literal formula with v > v_0 would grow without bound). Both branches meet at v = v_0 with
-    the same slope -a_0 delta / v_0.
-    """
-    if v_mps <= v0_mps:
-        return a0_mps2 * (1.0 - (max(v_mps, 0.0) / v0_mps) ** delta)
-    return -a0_mps2 * (1.0 - (v0_mps / v_mps) ** delta)
 
 
 @dataclass
@@ -42,11 +32,13 @@ class Trace:
 
 def run_square_wave(plant, map_params: PedalMapParams, ctrl_params: PedalControllerParams,
                     levels_mps=(6.0, 14.0), period_s: float = 40.0, duration_s: float = 120.0,
-                    seed: int = 0) -> tuple[Trace, PedalController]:
+                    seed: int = 0, measured_speed: bool = True) -> tuple[Trace, PedalController]:
+    """``measured_speed=False`` runs the target generator on its own integrated speed instead."""
     rng = random.Random(seed)
     est = SpeedEstimator(EstimatorParams())
     ctrl = PedalController(ctrl_params, PedalMap(map_params))
     plant.reset(v_mps=levels_mps[0])
+    target = IdmTargetGenerator(TargetGeneratorParams(), levels_mps[0])
     trace = Trace()
     pedal = 0.0
     n = int(round(duration_s / DT_S))
@@ -59,7 +51,7 @@ def run_square_wave(plant, map_params: PedalMapParams, ctrl_params: PedalControl
             est.update_position(t, plant.s_m + rng.gauss(0.0, 0.02))
         e = est.estimate(t)
         v0 = levels_mps[int(t // (period_s / 2.0)) % len(levels_mps)]
-        a_d = idm_target(e.v_mps, v0)
+        a_d, _ = target.step(v0, DT_S, v_measured_mps=e.v_mps if measured_speed else None)
         cmd = ctrl.step(a_d, e.v_mps, e.a_mps2, DT_S, e.valid)
         pedal = cmd.pedal
         trace.t_s.append(t)

@@ -6,9 +6,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from lowlevel_loop import Trace, idm_target
+from lowlevel_loop import Trace
 
 from vilrt.control.estimator import EstimatorParams, SpeedEstimator
+from vilrt.control.following_params import TargetGeneratorParams
+from vilrt.control.idm import IdmTargetGenerator
 from vilrt.control.pedal_controller import PedalController, PedalControllerParams
 from vilrt.control.pedal_map import PedalMap, PedalMapParams
 from vilrt.plant.longitudinal import BodyParams
@@ -39,6 +41,7 @@ def run_square_wave_real(vehicle: str, map_params: PedalMapParams, ctrl_params: 
     est = SpeedEstimator(EstimatorParams())
     ctrl = PedalController(ctrl_params, PedalMap(map_params))
     command = PlantCommand()
+    target = IdmTargetGenerator(TargetGeneratorParams(), levels_mps[0])
     trace = Trace()
     for k in range(int(round(duration_s / DT_S))):
         st = plant.step(DT_S, command)
@@ -51,7 +54,7 @@ def run_square_wave_real(vehicle: str, map_params: PedalMapParams, ctrl_params: 
             est.update_position(rtk.t_ns * 1e-9, math.hypot(rtk.x_m, rtk.y_m))  # straight road
         e = est.estimate(t)
         v0 = levels_mps[int(t // (period_s / 2.0)) % len(levels_mps)]
-        a_d = idm_target(e.v_mps, v0)
+        a_d, _ = target.step(v0, DT_S, v_measured_mps=e.v_mps)
         cmd = ctrl.step(a_d, e.v_mps, e.a_mps2, DT_S, e.valid)
         command.pedal_setpoint = cmd.pedal
         trace.t_s.append(t)

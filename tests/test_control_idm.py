@@ -49,3 +49,18 @@ def test_target_generator_reaches_profile_speeds_bounded():
     assert gen.v_mps == pytest.approx(10.0, abs=0.3)
     a, v = gen.step(math.nan, 0.05)                       # bad profile sample: hold speed
     assert a == 0.0 and v == pytest.approx(gen.v_mps)
+
+
+def test_target_generator_driven_by_measured_speed():
+    p = TargetGeneratorParams()
+    gen = IdmTargetGenerator(p, 0.0)
+    a, v = gen.step(14.0, 0.01, v_measured_mps=7.0)   # paper: a_d from the measured v
+    assert a == pytest.approx(p.a0_mps2 * (1.0 - 0.5**p.delta))
+    assert v == pytest.approx(7.0 + a * 0.01) and gen.v_mps == v
+    a, _ = gen.step(6.0, 0.01, v_measured_mps=12.0)   # above v_0: bounded braking
+    assert a == pytest.approx(-p.a0_mps2 * (1.0 - 0.5**p.delta))
+    a, v = gen.step(6.0, 0.01, v_measured_mps=6.0)    # at v_0 the target rests on the measurement
+    assert a == 0.0 and v == 6.0
+    before = gen.v_mps
+    a, v = gen.step(10.0, 0.01, v_measured_mps=math.nan)  # bad sample: own speed for this step
+    assert a > 0.0 and v == pytest.approx(before + a * 0.01)

@@ -85,3 +85,16 @@ def test_stop_through_low_speed_map_and_hold(name):
     assert regions.index(LOW_SPEED) > regions.index(BRAKE)
     assert plant.v_mps == 0.0 and pedal < 0.0  # stopped and held against creep
     assert ctrl.pedal_map.selector.switches <= 3
+
+
+def test_target_generator_needs_the_measured_speed():
+    """Why the loop feeds the measured speed to the generator (vilrt.control.idm): the pedal
+    controller closes the loop on acceleration only, so a target that integrates its own speed
+    lets the speed error drift far beyond the paper's +-0.06 m/s."""
+    errors = {}
+    for measured in (True, False):
+        trace, _ = run_square_wave(MiniPlant(ICEV, grade_amplitude=GRADE), calibrated_map("icev"),
+                                   PedalControllerParams(), period_s=PERIOD_S, duration_s=120.0,
+                                   measured_speed=measured)
+        errors[measured] = max(map(abs, steady_state_errors(trace, PERIOD_S)))
+    assert errors[True] <= 0.06 and errors[False] > 0.3

@@ -9,9 +9,17 @@
   profile tests: a_d = a_0 (1 - (v/v_0)^delta), v_d = v + a_d dt, with a_0 = +-2 m/s^2. The paper
   gives one formula with "a_0 = +-2"; with a_0 = -2 the formula would accelerate above v_0 and is
   unbounded when v_0 -> 0, so we choose the mirrored form for deceleration:
-  a_d = -a_0 (1 - (v_0/v)^delta) when v > v_0. Both branches are bounded by a_0 and vanish at v_0.
-  Its v is the generator's own integrated target speed (not the measured speed), so the target is
-  smooth regardless of measurement noise.
+  a_d = -a_0 (1 - (v_0/v)^delta) when v > v_0. Both branches are bounded by a_0 and vanish at v_0
+  with the same slope -a_0 delta / v_0.
+
+  Which v: ``step(v0, dt)`` integrates its own target speed (v = the previous v_d), so the target
+  is smooth regardless of measurement noise -- right for a planner-like reference. The paper's
+  v_d = v + a_d dt reads v as the *measured* speed, and that is what its low-level test needs:
+  the pedal controller feeds back only the acceleration error, so with the self-integrating form
+  nothing closes the loop on speed and the steady-state speed error grows (~0.76 m/s in our
+  square-wave test), whereas with the measured speed a_d itself vanishes only at v = v_0.
+  ``step(v0, dt, v_measured_mps=v)`` is that mode; a non-finite measurement falls back to the
+  generator's own speed for that step (bad input never crashes the loop).
 """
 
 from __future__ import annotations
@@ -67,10 +75,17 @@ class IdmTargetGenerator:
     def reset(self, v_init_mps: float = 0.0) -> None:
         self.v_mps = max(v_init_mps, 0.0)
 
-    def step(self, v0_mps: float, dt_s: float) -> tuple[float, float]:
-        """Advance by dt toward the profile speed v_0; returns (a_d, v_d). NaN v_0 holds speed."""
+    def step(self, v0_mps: float, dt_s: float, v_measured_mps: float | None = None) -> tuple[float, float]:
+        """Advance by dt toward the profile speed v_0; returns (a_d, v_d). NaN v_0 holds speed.
+
+        Without ``v_measured_mps`` v is the generator's own previous v_d; with it, v is the
+        measured speed (paper v_d = v + a_d dt; see the module docstring), unless it is NaN/inf.
+        """
         p = self._p
-        v = self.v_mps
+        if v_measured_mps is not None and math.isfinite(v_measured_mps):
+            v = max(v_measured_mps, 0.0)
+        else:
+            v = self.v_mps
         if not math.isfinite(v0_mps) or v0_mps < 0.0:
             a_d = 0.0
         elif v <= v0_mps:
