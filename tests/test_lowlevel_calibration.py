@@ -10,8 +10,9 @@ import pytest
 from lowlevel_plant import ICEV, MiniPlant
 
 from vilrt.control.calibration import (CalibrationParams, classify, fit_maps, load_pedal_map,
-                                       pedal_map_to_toml, read_log_csv, run_sweeps, write_log_csv)
+                                       read_log_csv, run_sweeps, write_log_csv)
 from vilrt.control.pedal_map import PedalMap
+from vilrt.toml_dump import to_toml
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,7 +74,7 @@ def test_map_file_round_trip_and_log_path(icev_log, icev_fit, tmp_path):
     params = CalibrationParams()
     maps, _ = icev_fit
     path = tmp_path / "icev.toml"
-    path.write_text(pedal_map_to_toml(maps, "test header\nsecond line"))
+    path.write_text(to_toml(maps, ["test header", "second line"]))
     assert load_pedal_map(path) == maps
     csv_path = tmp_path / "log.csv"
     write_log_csv(icev_log, csv_path)

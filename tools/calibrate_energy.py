@@ -23,13 +23,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools"))
-
-from toml_dump import to_toml  # noqa: E402
 
 from vilrt.energy.battery import battery_energy, fit_series_resistance  # noqa: E402
 from vilrt.energy.config import EnergyConfig  # noqa: E402
 from vilrt.energy.fuel import FuelRow, calibrate_e_f, estimate_fuel_volume_l, fit_trim_bins  # noqa: E402
+from vilrt.toml_dump import to_toml  # noqa: E402
 
 
 def read_columns(path: Path, names: tuple[str, ...]) -> list[tuple[float, ...]]:

@@ -3,7 +3,7 @@
     python tools/write_default_toml.py          # rewrites the files listed in TARGETS and DATA_FILES
 
 The dataclass defaults are the source of truth (their docstrings cite the sources). TARGETS are
-TOML files written by ``toml_dump.to_toml``; DATA_FILES are generated data (the track's waypoint
+TOML files written by ``vilrt.toml_dump.to_toml``; DATA_FILES are generated data (the track's waypoint
 map). HAND_WRITTEN files carry hand comments and are not rewritten, only checked.
 tests/test_etc_defaults.py checks that all of them match the defaults.
 """
@@ -15,9 +15,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools"))
-
-from toml_dump import to_toml  # noqa: E402
 
 from vilrt.control.following_params import ControllersConfig  # noqa: E402
 from vilrt.control.lowlevel import LowLevelParams  # noqa: E402
@@ -27,6 +24,7 @@ from vilrt.drivers.obd_logger import LEAF_OBD_LOGGER, ObdLoggerParams  # noqa: E
 from vilrt.energy.config import EnergyConfig  # noqa: E402
 from vilrt.plant.vehicle import EvConfig, IcevConfig  # noqa: E402
 from vilrt.sim.params import SimLinkParams, SimServerParams  # noqa: E402
+from vilrt.toml_dump import to_toml  # noqa: E402
 from vilrt.track import Track, TrackParams  # noqa: E402
 
 # file -> (parameter object, header); tests/test_etc_defaults.py checks the files against these

@@ -297,37 +297,9 @@ def fit_maps(log: CalibrationLog, p: CalibrationParams, vehicle: str,
     return params, reports
 
 
-# -- map files -------------------------------------------------------------------------------
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
-
-
-def pedal_map_to_toml(params: PedalMapParams, header: str = "") -> str:
-    """TOML text whose tables and keys map 1:1 onto :class:`PedalMapParams`."""
-    lines = [f"# {h}" if h else "#" for h in header.splitlines()]
-    nested = []
-    for f in fields(params):
-        value = getattr(params, f.name)
-        if isinstance(value, PolySurfaceParams):
-            nested.append((f.name, value))
-        else:
-            lines.append(f"{f.name} = {_toml_value(value)}")
-    for name, surface in nested:
-        lines += ["", f"[{name}]"]
-        lines += [f"{f.name} = {_toml_value(getattr(surface, f.name))}" for f in fields(surface)]
-    return "\n".join(lines) + "\n"
-
-
+# -- map files (written with vilrt.toml_dump.to_toml) -----------------------------------------
 def load_pedal_map(path: str | Path) -> PedalMapParams:
-    """Build :class:`PedalMapParams` from a map file written by :func:`pedal_map_to_toml` (the
+    """Build :class:`PedalMapParams` from a map file written by :func:`vilrt.toml_dump.to_toml` (the
     lead's config loader does the validating load; this is the plain constructor)."""
     with open(path, "rb") as fh:
         data = tomllib.load(fh)

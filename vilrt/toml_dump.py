@@ -1,6 +1,9 @@
 """Dump a (nested) parameter dataclass as TOML whose tables and keys map 1:1 onto its fields.
 
-Used by the tools that write config files (write_default_toml.py, calibrate_energy.py).
+The one TOML writer of vilrt: tools/write_default_toml.py (etc/ defaults), tools/calibrate_energy.py
+(energy config) and tools/calibrate_pedals.py (pedal maps) write their files with :func:`to_toml`;
+reading back is the lead's ``vilrt.config`` loader. Sub-tables get their dataclass docstring as a
+comment; integer fields named in ``HEX_FIELDS`` (CAN/OBD identifiers) are written in hex.
 """
 
 from __future__ import annotations
