@@ -28,6 +28,8 @@ from vilrt.sim.vehicle_controller import ControllerFactory
 
 def build_track(params: SimServerParams) -> Track:
     """The waypoint map ``waypoints_csv`` (relative paths: from the checkout, the parent of etc/)."""
+    if not params.waypoints_csv:
+        raise ValueError("sim-server: waypoints_csv must name the track's waypoint map (etc/track_waypoints.csv)")
     return Track.from_csv(ETC_DIR.parent / params.waypoints_csv)
 
 
