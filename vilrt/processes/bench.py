@@ -12,7 +12,8 @@ from vilrt.config import ExperimentConfig, load_etc
 from vilrt.drivers.canbus import CanBusParams, open_bus
 from vilrt.plant.vehicle import EvConfig, IcevConfig
 from vilrt.sim.params import SimServerParams
-from vilrt.sim.track import Track
+from vilrt.sim.server_main import build_track
+from vilrt.track import Track
 
 
 def vehicle_config(exp: ExperimentConfig) -> IcevConfig | EvConfig:
@@ -21,9 +22,8 @@ def vehicle_config(exp: ExperimentConfig) -> IcevConfig | EvConfig:
 
 
 def track() -> Track:
-    """The test track of this checkout (the simulation server's map: RTK (x, y) <-> s)."""
-    params = load_etc(SimServerParams, "sim_server.toml")
-    return Track.from_csv(params.waypoints_csv) if params.waypoints_csv else Track.from_params(params.track)
+    """The test track: the waypoint map the simulation server uses too (RTK (x, y) <-> s)."""
+    return build_track(load_etc(SimServerParams, "sim_server.toml"))
 
 
 def bench_bus(exp: ExperimentConfig) -> can.BusABC:
