@@ -238,6 +238,7 @@ class ExperimentConfig:
     ego_max_age_s: float = 0.3  # the planner rejects an older ego state (plans braking)
     collision_slack_estop_m: float = 2.0  # e-stop when the MPC needs more collision slack than this
     stale_grace_s: float = 5.0  # after start, topic-staleness e-stop rules wait this long
+    start_s_m: float = 20.0  # where the car starts on the track (clear of the lap seam at s = 0)
 
     def __post_init__(self) -> None:
         if not self.estop_decel_mps2 < 0:

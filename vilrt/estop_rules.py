@@ -21,20 +21,23 @@ class EstopRule:
     topic: str
     reason: str
     max_age_s: float | None = None  # trip when the newest record is older (or missing)
-    field: str | None = None  # trip when trips(record[field], experiment) is true
-    trips: Callable[[Any, ExperimentConfig], bool] | None = None
+    field: str | None = None  # the field a value rule watches (named in the reason)
+    trips: Callable[[Any, ExperimentConfig], bool] | None = None  # trips(record, experiment)
 
 
 RULES: tuple[EstopRule, ...] = (
     EstopRule("planner.plan", "stale plan (planner silent)", max_age_s=0.5),
     EstopRule("sensors.ins", "stale INS", max_age_s=0.3),
     EstopRule("sensors.rtk", "stale RTK", max_age_s=1.0),
-    EstopRule("ego.state", "no valid state estimate (sensors stale)", field="valid", trips=lambda v, e: not v),
-    EstopRule("ego.state", "lost actuator feedback", field="actuator_ok", trips=lambda v, e: not v),
+    EstopRule("ego.state", "no valid state estimate (sensors stale)", field="valid", trips=lambda r, e: not r["valid"]),
+    EstopRule("ego.state", "lost actuator feedback", field="actuator_ok", trips=lambda r, e: not r["actuator_ok"]),
     EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", max_age_s=0.5),
-    EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", field="fresh", trips=lambda v, e: not v),
+    EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", field="fresh",
+              trips=lambda r, e: not r["fresh"]),
+    # while moving: at standstill behind a close PV (the start of a drive cycle) the MPC-U buffer is
+    # violated by design and the car simply waits; in motion it means the safe gap is being lost
     EstopRule("planner.plan", "collision-constraint slack beyond threshold", field="collision_slack_m",
-              trips=lambda v, e: v > e.collision_slack_estop_m),
+              trips=lambda r, e: r["collision_slack_m"] > e.collision_slack_estop_m and r["v_d_mps"] > 1.0),
 )
 
 
@@ -46,6 +49,6 @@ def violation(rule: EstopRule, record, now_ns: int, experiment: ExperimentConfig
         age_s = (now_ns - int(record["t_ns"])) * 1e-9
         if age_s > rule.max_age_s:
             return f"{rule.reason}: {rule.topic} {age_s:.2f} s old"
-    if rule.field is not None and record is not None and rule.trips(record[rule.field], experiment):
+    if rule.trips is not None and record is not None and rule.trips(record, experiment):
         return f"{rule.reason}: {rule.topic}.{rule.field} = {record[rule.field]}"
     return None

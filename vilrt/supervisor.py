@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vilrt import faults
 from vilrt.clock import LockstepScheduler, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.estop import CommandQueue, EstopLatch
@@ -122,6 +123,7 @@ class Supervisor:
         table = topic_table((p.name, p.rate_hz) for p in self.processes)
         for spec in table.values():
             self.ns.create(spec)
+        faults.create(self.ns)
         self.estop = EstopLatch(self.ns.writer(ESTOP))
         self._commands = CommandQueue(self.ns)
         if self.lockstep:

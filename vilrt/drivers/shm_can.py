@@ -17,7 +17,8 @@ than a ring (`RING_DEPTH` frames) behind a sender, which is counted in `frames_l
 of different senders are merged by their send timestamps. A receiver sees only frames sent
 after it opened. The namespace defaults to `$VILRT_NAMESPACE`, else "vilrt"; the supervisor
 removes every ring of its namespace at start and exit, and a node unlinks its own ring on
-`shutdown()`.
+`shutdown()`. While the instance's CAN_CUT fault switch (`vilrt.faults`) is set, frames are
+dropped at the sender, as on a cut bus.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import time
 import can
 import numpy as np
 
+from vilrt.faults import Fault, FaultSwitches
 from vilrt.shm.ring import LayoutError, RingReader, RingWriter
 from vilrt.shm.topics import SHM_DIR, Namespace, record_dtype
 
@@ -71,6 +73,8 @@ class ShmBus(can.BusABC):
         self._next_discovery = 0
         self.frames_lost = 0
         self.peers_rejected = 0
+        self.frames_cut = 0  # dropped while the CAN_CUT fault switch was set
+        self._faults = FaultSwitches(self._ns)
         if receive_own_messages:
             self._peers[self._tx_name] = RingReader(self._tx_name, "own", FRAME_DTYPE, RING_DEPTH)
         self._discover(self._opened_ns, at_open=True)
@@ -80,6 +84,9 @@ class ShmBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.dlc > 64 or len(msg.data) > 64:
             raise can.CanOperationError(f"vilrt_shm: frame data too long ({len(msg.data)} bytes)")
+        if self._faults.active() & Fault.CAN_CUT:
+            self.frames_cut += 1  # a cut bus: the frame never reaches anyone
+            return
         r = self._tx.record
         r["t_ns"] = time.monotonic_ns()
         r["arbitration_id"] = msg.arbitration_id

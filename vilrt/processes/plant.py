@@ -3,11 +3,15 @@
 It plays the part of the real car and its sensors: the motor driver, OBD-II ECU and (EV) Leaf
 EV-CAN frames on the bench CAN bus (`vilrt_shm`), INS and RTK samples on `sensors.ins` /
 `sensors.rtk` (the topics the real sensor drivers publish on the car), and its truth on
-`plant.truth` for scoring. The car starts at rest at the start of the track's first straight.
+`plant.truth` for scoring. The NAN_INS / NAN_RTK fault switches (`vilrt.faults`) make the
+sensors report NaN, for fault tests. The car starts at rest at `experiment.start_s_m` on the first straight.
 """
 
 from __future__ import annotations
 
+import math
+
+from vilrt.faults import Fault, FaultSwitches
 from vilrt.plant.bench import BenchPlant
 from vilrt.processes.bench import bench_bus, track, vehicle_config
 from vilrt.runner import ProcessContext
@@ -17,27 +21,34 @@ class PlantProcess:
     def __init__(self, ctx: ProcessContext):
         exp = ctx.runtime.experiment
         self.track = track()
-        x0, y0, heading0 = self.track.position(0.0)
+        x0, y0, heading0 = self.track.position(exp.start_s_m)
         self.bus = bench_bus(exp)
         self.bench = BenchPlant(vehicle_config(exp), self.bus, self.bus, seed=0, x0_m=x0, y0_m=y0, heading0_rad=heading0)
         self.dt_s = 1.0 / ctx.process.rate_hz
+        self.start_s_m = exp.start_s_m
         self.ins, self.rtk, self.truth = ctx.writer("sensors.ins"), ctx.writer("sensors.rtk"), ctx.writer("plant.truth")
         self._ev = self.bench.leaf is not None
+        self.faults = FaultSwitches(ctx.ns)
 
     def __call__(self, now_ns: int) -> None:
         ins, rtk = self.bench.tick(now_ns, self.dt_s)
+        faults = self.faults.active()
         if ins is not None:
             r = self.ins.record
             r["t_ns"], r["speed_mps"], r["accel_mps2"], r["heading_rad"] = ins.t_ns, ins.speed_mps, ins.accel_mps2, ins.heading_rad
+            if faults & Fault.NAN_INS:
+                r["speed_mps"] = r["accel_mps2"] = r["heading_rad"] = math.nan
             self.ins.publish()
         if rtk is not None:
             r = self.rtk.record
             r["t_ns"], r["x_m"], r["y_m"] = rtk.t_ns, rtk.x_m, rtk.y_m
+            if faults & Fault.NAN_RTK:
+                r["x_m"] = r["y_m"] = math.nan
             self.rtk.publish()
         st, pt = self.bench.plant.state, self.bench.plant.powertrain
         r = self.truth.record
         r["t_ns"] = now_ns
-        r["s_m"] = self.track.wrap(st.s_m)
+        r["s_m"] = self.track.wrap(self.start_s_m + st.s_m)
         r["x_m"], r["y_m"], r["v_mps"], r["a_mps2"], r["heading_rad"] = st.x_m, st.y_m, st.v_mps, st.a_mps2, st.heading_rad
         r["pedal_pos"], r["steer_pos_rad"] = st.pedal_pos, st.steer_pos_rad
         r["fuel_l"] = 0.0 if self._ev else pt.fuel_volume_l

@@ -26,6 +26,7 @@ class SimlinkProcess:
         params = load_etc(SimLinkParams, "simlink.toml")
         if ctx.runtime.clock.mode == "lockstep":
             params = dataclasses.replace(params, kernel_timestamps=False)
+        self.log = ctx.log
         self.client = SimLinkClient(params)
         self.wall_clock = params.kernel_timestamps
         self.ego, self.plan = ctx.reader("ego.state"), ctx.reader("planner.plan")
@@ -60,6 +61,8 @@ class SimlinkProcess:
         self.out.publish()
 
     def close(self) -> None:
+        drops = {k: v for k, v in self.client.drop_counts().items() if v}
+        self.log.info("invalid ego states %d, datagrams dropped: %s", self.client.invalid_ego_states, drops or "none")
         self.client.close()
 
 

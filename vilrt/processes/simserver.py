@@ -37,6 +37,7 @@ def server_params(ctx: ProcessContext) -> SimServerParams:
 
 class SimServerProcess:
     def __init__(self, ctx: ProcessContext):
+        self.log = ctx.log
         self.params = params = server_params(ctx)
         track = build_track(params)
         factory = cav_controller_factory("mpc_c") if params.world == "sumo" and params.sumo.num_cavs else None
@@ -57,6 +58,9 @@ class SimServerProcess:
         self.out.publish()
 
     def close(self) -> None:
+        drops = {k: v for k, v in self.server.drop_counts().items() if v}
+        self.log.info("%d steps, %d clients timed out, datagrams dropped: %s", self.server.steps,
+                      self.server.timed_out_clients, drops or "none")
         self.server.recorder.save(self.record_path)
         self.server.close()
         close_world = getattr(self.world, "close", None)
