@@ -1,0 +1,87 @@
+"""The whole bench stack (plant, lowlevel, planner, simlink, simserver, obdlogger, recorder) as real
+processes in lock-step: each controller completes a run, and each fault ends in its reaction."""
+
+import numpy as np
+import pytest
+
+from stack_helpers import kill, run_stack, stall, switch
+from vilrt.faults import Fault
+
+TRUTH_MIN_GAP_M = 0.0
+
+
+def gaps(run):
+    g = run.series("sim.surroundings", "gap_m")
+    has = run.series("sim.surroundings", "has_leader") > 0
+    return g[has & np.isfinite(g)]
+
+
+@pytest.mark.parametrize("controller", ["mpc_u", "mpc_c", "idm", "w99"])
+def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, controller):
+    run = run_stack(tmp_path, ns.name, 60.0, f'experiment.controller="{controller}"')
+    assert run.returncode == 0, run.output
+    assert run.estops() == []
+    v = run.series("plant.truth", "v_mps")
+    s = run.series("ego.state", "s_m")
+    assert v.max() > 8.0, "the car must really drive the cycle"
+    assert gaps(run).min() > TRUTH_MIN_GAP_M, "no collision"
+    assert run.series("planner.plan", "inputs_ok").mean() > 0.95
+    controllers = {r["controller"] for r in run.topics["planner.plan"]}
+    assert controllers == {controller}
+    fuel_true = run.series("plant.truth", "fuel_l")[-1]
+    fuel_obd = run.series("energy", "fuel_l")[-1]
+    assert fuel_true > 0 and abs(fuel_obd - fuel_true) / fuel_true < 0.05  # OBD estimate tracks the truth
+    assert np.isfinite(s).all() and np.abs(run.series("plant.truth", "y_m")).max() < 5.0
+
+
+def assert_controlled_stop_after(run, t_fault_s):
+    """The car comes to rest after the fault with no collision, decelerating no harder than a
+    controlled stop (failsafe or e-stop braking, never a crash)."""
+    t = run.times("plant.truth")
+    v = run.series("plant.truth", "v_mps")
+    a = run.series("plant.truth", "a_mps2")
+    after = t > t_fault_s
+    assert v[-1] < 0.2, f"still moving at {v[-1]:.2f} m/s at the end"
+    assert a[after].min() > -8.0
+    assert gaps(run).min() > TRUTH_MIN_GAP_M
+
+
+EXPECTED_KILL = {  # process -> (e-stop expected, reason fragment)
+    "plant": (True, "plant"),
+    "lowlevel": (True, "lowlevel"),
+    "planner": (True, "planner"),
+    "simlink": (True, "simlink"),
+    "simserver": (True, "surroundings"),
+    "obdlogger": (False, ""),
+    "recorder": (False, ""),
+}
+
+
+@pytest.mark.parametrize("process", list(EXPECTED_KILL))
+def test_kill_9_each_process(tmp_path, ns, process):
+    run = run_stack(tmp_path, ns.name, 30.0, fault=kill(process), fault_at_s=12.0)
+    assert run.returncode in (0, 1), run.output
+    estop_expected, fragment = EXPECTED_KILL[process]
+    latches = run.estops()
+    if estop_expected:
+        assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
+        assert_controlled_stop_after(run, 12.0)
+    else:
+        assert latches == [], [r["reason"] for r in latches]
+        assert run.series("plant.truth", "v_mps")[-1] > 1.0  # the drive went on
+    restarts = [r["restarts"] for r in run.topics[f"sup.{process}"]]
+    assert max(restarts) >= 1, "the supervisor restarted it"
+    assert run.recordings and len(run.topics["ego.state"]) > 1000  # readable, up to and past the fault
+
+
+@pytest.mark.parametrize("fault, fragment", [
+    (stall("planner"), "planner"),
+    (stall("simserver"), "surroundings"),
+    (switch(Fault.CAN_CUT), "actuator feedback"),
+    (switch(Fault.NAN_INS | Fault.NAN_RTK), "no valid state estimate"),
+], ids=["stall-planner", "stop-simserver", "cut-can-bus", "nan-sensors"])
+def test_fault_ends_in_estop_and_a_controlled_stop(tmp_path, ns, fault, fragment):
+    run = run_stack(tmp_path, ns.name, 30.0, fault=fault, fault_at_s=12.0)
+    latches = run.estops()
+    assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
+    assert_controlled_stop_after(run, 12.0)
