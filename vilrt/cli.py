@@ -6,6 +6,7 @@
     vilrt echo TOPIC [--count K] [--namespace N]   print records as they arrive
     vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
+    vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
 
 Exit status: 0 success (for `start`: a clean shutdown), 1 a failure at run time or an unclean
 shutdown, 2 bad usage or a bad config file, 3 no running instance to attach to.
@@ -166,6 +167,31 @@ def cmd_sim_server(argv: list[str]) -> int:
     return server_main(rest, load(SimServerParams, known.config))
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    """`vilrt report`: the paper's metrics of a recording (table or JSON on stdout) and PNG plots."""
+    from vilrt.report import RecordingError, load_run, metrics, plot, render_table
+
+    try:
+        run = load_run(args.recording)
+    except RecordingError as exc:
+        print(f"vilrt: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    result = metrics(run, lap_length_m=args.lap_m)
+    try:
+        plots = [] if args.no_plots else plot(run, args.out or run.path.parent, x_axis=args.x, lap_length_m=args.lap_m)
+    except OSError as exc:
+        print(f"vilrt: cannot write the plots: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    if args.json:
+        print(json.dumps(result.to_dict() | {"plots": [str(p) for p in plots]}, indent=2))
+    else:
+        console = _console()
+        console.print(render_table(result))
+        for path in plots:
+            console.print(f"plot: {path}", highlight=False, soft_wrap=True)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -207,6 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reason", default="operator e-stop (vilrt estop)")
     p.add_argument("--reset", action="store_true", help="reset a latched e-stop once its cause cleared")
     p.set_defaults(func=cmd_estop)
+
+    p = sub.add_parser("report", help="the paper's metrics and plots of a recording (RUN.mcap)")
+    p.add_argument("recording", type=Path, help="an MCAP recording, e.g. runs/<run>/recording.mcap")
+    p.add_argument("--out", type=Path, default=None, help="directory for the PNG plots (default: next to the recording)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
+    p.add_argument("--x", choices=("time", "position"), default="time", help="x axis of the plots")
+    p.add_argument("--lap-m", type=float, default=None, help="lap length [m] for the per-lap table (default: from the config)")
+    p.add_argument("--no-plots", action="store_true", help="metrics only")
+    p.set_defaults(func=cmd_report)
 
     sub.add_parser("sim-server", add_help=False,
                    help="the simulation server (drive-cycle or SUMO world); see `vilrt sim-server --help`")
