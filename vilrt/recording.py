@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -142,7 +143,7 @@ def _records(path: Path | str) -> Iterator[object]:
     with open(path, "rb") as fh:
         try:
             yield from StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True).records
-        except (McapError, EOFError, ValueError, OSError):
+        except (McapError, EOFError, ValueError, OSError, struct.error):  # struct.error: cut inside a record
             return
 
 
