@@ -148,10 +148,13 @@ def test_stale_link_no_leader_and_nan_gaps_are_not_scored(tmp_path):
     fresh = np.ones(n, dtype=np.uint8)
     fresh[30:40] = 0
     gap[20:40] = 500.0  # would dominate if it were counted
-    data = {"ego.state": records("ego.state", n, v_mps=10.0, valid=1),
+    v = np.full(n, 10.0)
+    v[50:55] = np.nan  # a bad estimate: skipped, the speed is interpolated across it
+    data = {"ego.state": records("ego.state", n, v_mps=v, valid=1),
             "sim.surroundings": records("sim.surroundings", n, gap_m=gap, has_leader=has_leader, fresh=fresh)}
     m = metrics(load_run(write(tmp_path / "r.mcap", data)))
     assert m.run.headway_samples == 70 and m.run.max_gap_m == pytest.approx(20.0)
+    assert m.run.avg_headway_s == pytest.approx(2.0) and m.run.distance_m == pytest.approx(99.0)
 
 
 def test_missing_topics_still_report_the_rest_and_say_what_is_missing(tmp_path):
@@ -246,6 +249,11 @@ def test_cli_bad_files_are_clear_errors_with_exit_2(tmp_path, capsys, content, m
         path.write_bytes(content)
     assert main(["report", str(path)]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_directory_instead_of_a_file(tmp_path, capsys):
+    assert main(["report", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
 
 
 def test_a_recording_without_messages_is_an_error(tmp_path, capsys):
