@@ -1,6 +1,7 @@
 """The `vilrt` command.
 
     vilrt start   [--config F] [--duration S] [--no-dashboard] [--fast] [--namespace N]
+    vilrt dash    [--namespace N]         live dashboard of a running instance (e e-stop, r reset, q quit)
     vilrt status  [--namespace N]         process table of a running instance
     vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
     vilrt echo TOPIC [--count K] [--namespace N]   print records as they arrive
@@ -21,8 +22,7 @@ import threading
 import time
 from pathlib import Path
 
-from rich.console import Console, Group
-from rich.live import Live
+from rich.console import Console
 
 from vilrt.config import ConfigError, load_runtime
 from vilrt.estop import send_command
@@ -52,17 +52,19 @@ def cmd_start(args: argparse.Namespace) -> int:
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
-    live = not args.no_dashboard and console.is_terminal
+    live = not args.no_dashboard and sys.stdout.isatty()
     _log_to(sup.run_dir / "supervisor.log", also_stderr=not live)
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
                   f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
-    view = _LiveView(sup.ns.name, sup.stop) if live else None
+    view = _DashboardThread(sup) if live else None
     if view:
         view.start()
     clean = sup.run()
     if view:
         view.join()
+        if view.error:
+            console.print(f"vilrt: the dashboard failed ({view.error}); the instance ran on without it")
     console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown {'clean' if clean else 'NOT clean'}")
     return EXIT_OK if clean else EXIT_FAIL
 
@@ -76,24 +78,24 @@ def _log_to(path: Path, also_stderr: bool) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", handlers=handlers)
 
 
-class _LiveView(threading.Thread):
-    """A live process table in the terminal while `vilrt start` runs (reads shm only)."""
+class _DashboardThread(threading.Thread):
+    """The dashboard while `vilrt start` runs: it ends with the supervisor's stop flag, and its
+    `q` key requests the supervisor's clean stop. A failing dashboard never stops the instance."""
 
-    def __init__(self, namespace: str, stop):
-        super().__init__(daemon=True)
-        self.namespace, self.stop = namespace, stop
+    def __init__(self, sup):
+        super().__init__(name="dashboard", daemon=True)
+        self.sup = sup
+        self.error = ""
 
     def run(self) -> None:
-        from vilrt.attach import Instance, estop_line, process_table
+        from vilrt.dashboard import Dashboard
 
         try:
-            inst = Instance(self.namespace)
-        except NoInstance:
-            return
-        with Live(refresh_per_second=4, console=Console(stderr=True), transient=True) as live:
-            while not self.stop.is_set:
-                live.update(Group(process_table(inst), estop_line(inst), "Ctrl-C stops the instance"))
-                time.sleep(0.25)
+            Dashboard(self.sup.ns.name, stop=self.sup.stop, quit_label="stop instance",
+                      on_quit=lambda: self.sup.request_stop("operator quit (dashboard)")).run()
+        except Exception as exc:  # noqa: BLE001 - reported after the run, logged with its traceback
+            logging.getLogger("vilrt.dashboard").exception("dashboard failed")
+            self.error = f"{type(exc).__name__}: {exc}"
 
 
 def _console() -> Console:
@@ -146,6 +148,12 @@ def cmd_echo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_dash(args: argparse.Namespace) -> int:
+    from vilrt.dashboard import run_dash
+
+    return run_dash(_namespace(args))
+
+
 def cmd_estop(args: argparse.Namespace) -> int:
     ns = Namespace(_namespace(args))
     cmd = {"cmd": "reset", "source": "cli"} if args.reset else {"cmd": "estop", "reason": args.reason, "source": "cli"}
@@ -177,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds (simulated seconds with --fast)")
-    p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the live view")
+    p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
@@ -201,6 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("topic")
     p.add_argument("--count", type=int, default=None, help="stop after K records")
     p.set_defaults(func=cmd_echo)
+
+    p = sub.add_parser("dash", help="live dashboard of a running instance (e: e-stop, r: reset, q: quit)")
+    common(p)
+    p.set_defaults(func=cmd_dash)
 
     p = sub.add_parser("estop", help="latch (or --reset) the e-stop of a running instance")
     common(p)

@@ -1,0 +1,450 @@
+"""The operator's terminal dashboard (`vilrt dash`, and the default view of `vilrt start`).
+
+It attaches to a running instance through shared memory exactly like `vilrt status`: it only
+opens readers and takes the newest record of each topic (`RingReader.latest`), so any number of
+dashboards may attach and none ever slows a loop down. It refreshes at `REFRESH_HZ`.
+
+Panels (all from the topic table, `vilrt.topics`):
+- e-stop: state, reason, source and how long ago it latched (a red banner when latched);
+- processes: state, measured/nominal rate, wake latency p99, overruns, restarts, heartbeat age;
+- vehicle (`ego.state`, `sim.surroundings`): speed, acceleration, PV gap, time headway
+  (gap / v, '-' below `HEADWAY_MIN_SPEED_MPS`, as the paper discards v < 0.1 m/s), the
+  low-level mode;
+- controller (`planner.plan`): controller, its mode, decoded `Flag` bits, a_d / v_d, solver
+  status, iterations and solve time;
+- energy and link (`energy`, `sim.surroundings`, `sim.server`): fuel [L] for the ICEV or
+  battery energy [kWh] for the EV, surroundings freshness and age, clock offset, one-way delay,
+  drops, simulation time;
+- a key help line: `e` latches the e-stop, `r` requests a reset, `q` quits (in `vilrt start`:
+  stops the instance).
+
+Degradation (deliberate choices):
+- a value that is missing (topic never written, e.g. under the demo config), NaN or infinite is
+  shown as '-';
+- the frame always fits the terminal: every line is cropped with an ellipsis instead of wrapping;
+  when the height is short, panels fall back to a one-line form and then are dropped, lowest
+  priority first (link/energy, controller, vehicle); the e-stop line, the process table and the
+  key line are kept longest;
+- colour follows rich's detection (`NO_COLOR`, `TERM=dumb`, not a terminal); without colour the
+  latched e-stop is still unmistakable (capitals, reverse video where supported);
+- the vehicle is taken to be an EV when the `energy` record carries battery energy (any of
+  discharge, regen or power non-zero), otherwise fuel is shown;
+- an instance that stops (or is replaced by a new one under the same namespace) ends the
+  dashboard with "instance stopped" and exit status 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from rich import box
+from rich.console import Console, Group, RenderableType
+from rich.live import Live
+from rich.panel import Panel
+from rich.table import Table
+from rich.text import Text
+
+from vilrt.attach import Instance, ProcessRow
+from vilrt.clock import StopFlag
+from vilrt.control.interface import Flag
+from vilrt.estop import send_command
+from vilrt.shm.instance import NoInstance, read_manifest
+from vilrt.terminal import KeyReader
+from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS
+
+REFRESH_HZ = 4.0
+DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
+HEADWAY_MIN_SPEED_MPS = 0.1
+DASH = "-"
+PANEL_WIDTH = 34  # width of one vehicle-side panel; as many side by side as the terminal allows
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+@dataclass
+class Snapshot:
+    """Everything one frame shows: copies of the newest records (None: never written)."""
+
+    namespace: str
+    clock_mode: str
+    processes: list[ProcessRow]
+    estop: np.void | None = None
+    ego: np.void | None = None
+    plan: np.void | None = None
+    surroundings: np.void | None = None
+    energy: np.void | None = None
+    server: np.void | None = None
+    now_ns: int = 0  # the instance's clock: monotonic, or in lock-step the newest e-stop record
+    uptime_s: float | None = None
+    notice: str = ""  # outcome of the operator's last key, shown on the key line
+    quit_label: str = "quit"
+
+
+def read_snapshot(inst: Instance) -> Snapshot:
+    """One frame's data; topics absent from the instance count as never written."""
+    records = {}
+    for spec in (ESTOP, EGO, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER):
+        try:
+            rec = inst.reader(spec.name).latest()
+        except (KeyError, FileNotFoundError):
+            rec = None
+        records[spec.name] = None if rec is None else rec.copy()
+    estop = records[ESTOP.name]
+    lockstep = inst.lockstep
+    now_ns = int(estop["t_ns"]) if lockstep and estop is not None else time.monotonic_ns()
+    return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
+                    records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
+                    now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9)
+
+
+def instance_alive(inst: Instance) -> bool:
+    """The attached instance still runs (the same supervisor, not a successor under its name)."""
+    try:
+        return read_manifest(inst.ns) == inst.manifest
+    except NoInstance:
+        return False
+
+
+# --- formatting -------------------------------------------------------------------------------
+
+def fmt(value, spec: str, unit: str = "") -> str:
+    """`value` formatted, or '-' when missing, NaN or infinite."""
+    if value is None:
+        return DASH
+    value = float(value)
+    if not math.isfinite(value):
+        return DASH
+    return f"{value:{spec}}{' ' + unit if unit else ''}"
+
+
+def text_field(rec: np.void | None, name: str) -> str:
+    if rec is None:
+        return DASH
+    return rec[name].decode(errors="replace") or DASH
+
+
+def flag_names(bits: int) -> str:
+    """Decoded `vilrt.control.interface.Flag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
+    known = functools.reduce(lambda a, b: a | b, Flag)
+    names = [f.name for f in Flag if f.value and bits & f.value]
+    if unknown := bits & ~known.value:
+        names.append(f"0x{unknown:x}")
+    return "|".join(names) or "ok"
+
+
+@functools.cache
+def lowlevel_mode_names() -> dict[int, str]:
+    """Names of `ego.state.mode` (imported once, on the first ego record: the module is large)."""
+    from vilrt.processes.lowlevel import Mode
+
+    return {m.value: m.name for m in Mode}
+
+
+def headway_s(gap_m: float | None, v_mps: float | None) -> float | None:
+    """Time headway gap / v; None below HEADWAY_MIN_SPEED_MPS or when either is missing."""
+    if gap_m is None or v_mps is None or not (math.isfinite(gap_m) and math.isfinite(v_mps)):
+        return None
+    return gap_m / v_mps if v_mps >= HEADWAY_MIN_SPEED_MPS else None
+
+
+def _line(*parts: tuple[str, str] | str) -> Text:
+    """One cropped line from plain strings and (text, style) pairs."""
+    return Text.assemble(*parts, no_wrap=True, overflow="ellipsis")
+
+
+def _kv_table(rows: list[tuple[str, str]]) -> Table:
+    grid = Table.grid(padding=(0, 1))
+    grid.add_column(style="dim", no_wrap=True, min_width=max(len(k) for k, _ in rows))
+    grid.add_column(no_wrap=True, overflow="ellipsis")
+    for key, value in rows:
+        grid.add_row(key, value)
+    return grid
+
+
+# --- panels: each has a full and a one-line form -----------------------------------------------
+
+def estop_full(snap: Snapshot) -> RenderableType:
+    rec = snap.estop
+    if rec is None or not rec["latched"]:
+        return estop_line(snap)
+    body = Text.assemble(("E-STOP LATCHED", "bold reverse"), "\n", text_field(rec, "reason"), "\n",
+                         f"source: {text_field(rec, 'source')}   {_latched_when(snap)}",
+                         justify="center", no_wrap=True, overflow="ellipsis")
+    return Panel(body, box=box.HEAVY, style="bold white on red", padding=(0, 1))
+
+
+def estop_line(snap: Snapshot) -> Text:
+    rec = snap.estop
+    if rec is None:
+        return _line(("e-stop: unknown", "yellow"))
+    if rec["latched"]:
+        return _line(("E-STOP LATCHED", "bold reverse red"), f" {text_field(rec, 'reason')} "
+                     f"[{text_field(rec, 'source')}] {_latched_when(snap)}")
+    return _line(("e-stop clear", "green"), f"  (latched {int(rec['latch_count'])}x since start)")
+
+
+def _latched_when(snap: Snapshot) -> str:
+    t_ns = int(snap.estop["latched_t_ns"])
+    if snap.clock_mode == "lockstep":
+        return f"at sim t={t_ns * 1e-9:.1f} s"
+    return f"{(snap.now_ns - t_ns) * 1e-9:.1f} s ago"
+
+
+_STATE_STYLE = {"running": "green", "starting": "yellow", "backoff": "red", "failed": "bold red"}
+
+
+_WIDE_COLUMNS = ("process", "state", "pid", "rate/nominal Hz", "wake p99 µs", "overruns", "restarts", "heartbeat")
+_NARROW_COLUMNS = ("process", "state", "Hz", "p99 µs", "ovr", "rst", "hb age")
+WIDE_TABLE_MIN_WIDTH = 90
+
+
+def process_table(snap: Snapshot, width: int) -> Table:
+    """The process table; narrow terminals get fewer, shorter columns (cells never wrap)."""
+    wide = width >= WIDE_TABLE_MIN_WIDTH
+    table = Table(box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1), show_edge=False, expand=False)
+    for name in _WIDE_COLUMNS if wide else _NARROW_COLUMNS:
+        table.add_column(name, justify="left" if name in ("process", "state") else "right", no_wrap=True,
+                         overflow="ellipsis")
+    for r in snap.processes:
+        state = Text(r.state, style=_STATE_STYLE.get(r.state, ""))
+        tail = [f"{r.wake_p99_us:.0f}", str(r.overruns), str(r.restarts), fmt(r.heartbeat_age_s, ".2f", "s")]
+        if wide:
+            table.add_row(r.name, state, str(r.pid), f"{r.rate_hz:.1f}/{r.nominal_hz:g}", *tail)
+        else:
+            table.add_row(r.name, state, f"{r.rate_hz:.1f}", *tail)
+    return table
+
+
+def process_line(snap: Snapshot) -> Text:
+    states = [r.state for r in snap.processes]
+    running = states.count("running")
+    bad = [r.name for r in snap.processes if r.state != "running"]
+    return _line(f"processes: {running}/{len(states)} running", (f"  not running: {', '.join(bad)}" if bad else "", "red"))
+
+
+def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
+    ego, sur = snap.ego, snap.surroundings
+    v = float(ego["v_mps"]) if ego is not None else None
+    gap = float(sur["gap_m"]) if sur is not None and sur["has_leader"] else None
+    mode = DASH
+    if ego is not None:
+        mode = lowlevel_mode_names().get(int(ego["mode"]), str(int(ego["mode"])))
+        if not ego["valid"]:
+            mode += " (estimate invalid)"
+    return [("speed", fmt(v, ".2f", "m/s")),
+            ("accel", fmt(ego["a_mps2"] if ego is not None else None, "+.2f", "m/s²")),
+            ("PV gap", fmt(gap, ".1f", "m")),
+            ("headway", fmt(headway_s(gap, v), ".2f", "s")),
+            ("PV speed", fmt(sur["pv_v_mps"] if gap is not None else None, ".2f", "m/s")),
+            ("lowlevel", mode)]
+
+
+def _controller_values(snap: Snapshot) -> list[tuple[str, str]]:
+    plan = snap.plan
+    if plan is None:
+        return [(k, DASH) for k in ("controller", "mode", "flags", "a_d / v_d", "solver", "solve")]
+    solve = f"{fmt(plan['solve_us'] * 1e-3, '.2f', 'ms')}, {int(plan['iterations'])} it"
+    return [("controller", text_field(plan, "controller")),
+            ("mode", text_field(plan, "mode") + ("" if plan["inputs_ok"] else " (inputs stale)")),
+            ("flags", flag_names(int(plan["flags"]))),
+            ("a_d / v_d", f"{fmt(plan['a_d_mps2'], '+.2f')} m/s² / {fmt(plan['v_d_mps'], '.2f')} m/s"),
+            ("solver", text_field(plan, "solver_status")),
+            ("solve", solve)]
+
+
+def _energy_values(snap: Snapshot) -> list[tuple[str, str]]:
+    e, sur, srv = snap.energy, snap.surroundings, snap.server
+    if e is None:
+        energy = [("energy", DASH)]
+    elif e["battery_out_kwh"] or e["regen_kwh"] or e["power_kw"]:
+        energy = [("energy", f"{fmt(e['battery_kwh'], '.3f', 'kWh')} (regen {fmt(e['regen_kwh'], '.3f')})"),
+                  ("power", fmt(e["power_kw"], "+.1f", "kW"))]
+    else:
+        energy = [("fuel", fmt(e["fuel_l"], ".3f", "L")), ("fuel rate", fmt(e["fuel_rate_lph"], ".2f", "L/h"))]
+    if sur is None:
+        link = [("link", DASH)]
+    else:
+        link = [("link", f"{'fresh' if sur['fresh'] else 'STALE'}, age {fmt(sur['age_s'], '.2f', 's')}"),
+                ("offset/delay", f"{fmt(sur['clock_offset_s'] * 1e3, '+.1f')} / {fmt(sur['delay_s'] * 1e3, '.1f')} ms"),
+                ("drops", str(int(sur["drops"])))]
+    sim = [("sim time", fmt(srv["sim_time_s"], ".1f", "s") + (" (finished)" if srv["finished"] else ""))] if srv is not None else []
+    return energy + link + sim
+
+
+def _values_line(title: str, values: list[tuple[str, str]]) -> Text:
+    return _line((f"{title}: ", "bold"), "  ".join(f"{k} {v}" for k, v in values))
+
+
+@dataclass(frozen=True)
+class SidePanel:
+    title: str
+    values: Callable[[Snapshot], list[tuple[str, str]]]
+
+    def full(self, snap: Snapshot) -> Panel:
+        return Panel(_kv_table(self.values(snap)), title=self.title, title_align="left", box=box.ROUNDED,
+                     width=PANEL_WIDTH, padding=(0, 1))
+
+    def line(self, snap: Snapshot) -> Text:
+        return _values_line(self.title, self.values(snap))
+
+
+SIDE_PANELS = (SidePanel("vehicle", _vehicle_values), SidePanel("controller", _controller_values),
+               SidePanel("energy & link", _energy_values))  # in priority order
+
+
+def header_line(snap: Snapshot) -> Text:
+    up = "" if snap.uptime_s is None else f"  up {int(snap.uptime_s) // 3600:d}:{int(snap.uptime_s) // 60 % 60:02d}:{int(snap.uptime_s) % 60:02d}"
+    return _line(("vilrt ", "bold"), f"'{snap.namespace}' ({snap.clock_mode}){up}")
+
+
+def key_line(snap: Snapshot) -> Text:
+    return _line(("e", "bold"), " e-stop  ", ("r", "bold"), " reset  ", ("q", "bold"), f" {snap.quit_label}",
+                 (f"   {snap.notice}" if snap.notice else "", "yellow"))
+
+
+# --- layout -----------------------------------------------------------------------------------
+
+@dataclass
+class _Slot:
+    """One block of the frame: its candidate forms, best first (drop when none fits)."""
+
+    priority: int  # lower = kept longer
+    forms: list[RenderableType]
+    choice: int = 0
+    height: list[int] = field(default_factory=list)
+
+
+def render(snap: Snapshot, console: Console, width: int, height: int) -> RenderableType:
+    """The frame for a `width` x `height` terminal: never taller or wider than that."""
+    per_row = max(1, min(len(SIDE_PANELS), width // (PANEL_WIDTH + 1)))
+    slots = [
+        _Slot(0, [estop_full(snap), estop_line(snap)]),
+        _Slot(6, [header_line(snap)]),
+        _Slot(1, [process_table(snap, width), process_line(snap)]),
+    ]
+    for i in range(0, len(SIDE_PANELS), per_row):  # rows of side-by-side panels, in priority order
+        panels = SIDE_PANELS[i:i + per_row]
+        lines = Group(*(p.line(snap) for p in panels))
+        if width >= PANEL_WIDTH:
+            row = Table.grid(padding=(0, 1))
+            row.add_row(*(p.full(snap) for p in panels))
+            slots.append(_Slot(2 + i, [row, lines]))
+        else:
+            slots.append(_Slot(2 + i, [lines]))
+    key = _Slot(0, [key_line(snap)])
+    slots.append(key)
+    options = console.options.update(width=width, height=None)
+    for slot in slots:
+        slot.height = [len(console.render_lines(form, options, pad=False)) for form in slot.forms]
+    _fit(slots, height)
+    chosen = [s.forms[s.choice] for s in slots if s.choice < len(s.forms)]
+    return Group(*chosen)
+
+
+def _fit(slots: list[_Slot], height: int) -> None:
+    """Degrade the lowest-priority slots (next form, then drop) until the frame fits `height`."""
+    def total() -> int:
+        return sum(s.height[s.choice] for s in slots if s.choice < len(s.forms))
+
+    for slot in sorted(slots, key=lambda s: -s.priority):  # lowest priority first
+        while total() > height and slot.choice < len(slot.forms):
+            slot.choice += 1
+    # still too tall (tiny terminal): even the kept blocks are cut from the bottom by the screen
+
+
+# --- running ----------------------------------------------------------------------------------
+
+class Dashboard:
+    """The live dashboard of one attached instance.
+
+    `stop` ends it from outside (the supervisor's stop flag in `vilrt start`); `on_quit` is what
+    `q` does (default: leave the dashboard; `vilrt start` passes the supervisor's `request_stop`).
+    """
+
+    def __init__(self, namespace: str, console: Console | None = None, *, stop: StopFlag | None = None,
+                 on_quit=None, quit_label: str = "quit"):
+        self.inst = Instance(namespace)
+        self.console = console or Console()
+        self.stop = stop or StopFlag()
+        self.on_quit = on_quit
+        self.quit_label = quit_label
+        self.notice = ""
+        if any(name == EGO.writer for name, _ in self.inst.manifest.processes):
+            lowlevel_mode_names()  # pay the import before the first frame, not during the display
+
+    def run(self) -> int:
+        """Show the dashboard until `q`, the stop flag, Ctrl-C or the instance stopping; exit status."""
+        dumb = self.console.is_dumb_terminal
+        period_s = 1.0 / (DUMB_REFRESH_HZ if dumb else REFRESH_HZ)
+        stopped = False
+        try:
+            live_view = contextlib.nullcontext() if dumb else Live(
+                console=self.console, screen=True, auto_refresh=False, redirect_stdout=False,
+                redirect_stderr=False, vertical_overflow="crop")
+            with KeyReader() as keys, live_view as live:
+                while not self.stop.is_set:
+                    if not instance_alive(self.inst):
+                        stopped = True
+                        break
+                    frame = self.frame()
+                    if dumb:
+                        self.console.print(frame)
+                    else:
+                        live.update(frame, refresh=True)
+                    for key in keys.poll(period_s):
+                        if self.handle_key(key):
+                            break
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.inst.close()
+        if stopped:
+            self.console.print(f"vilrt dash: instance '{self.inst.ns.name}' stopped")
+        return 0
+
+    def frame(self) -> RenderableType:
+        snap = read_snapshot(self.inst)
+        snap.notice, snap.quit_label = self.notice, self.quit_label
+        size = self.console.size
+        return render(snap, self.console, size.width, size.height)
+
+    def handle_key(self, key: str) -> bool:
+        """Act on one key; True when the dashboard should end."""
+        key = key.lower()
+        if key == "q":
+            if self.on_quit is not None:
+                self.on_quit()
+            self.stop.set()
+            return True
+        if key == "e":
+            self._send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
+                       "e-stop requested")
+        elif key == "r":
+            self._send({"cmd": "reset", "source": "dashboard"},
+                       "reset requested (refused while a critical process is down)")
+        return False
+
+    def _send(self, cmd: dict, notice: str) -> None:
+        try:
+            send_command(self.inst.ns, cmd)
+            self.notice = f"{notice} at {time.strftime('%H:%M:%S')}"
+        except (FileNotFoundError, OSError) as exc:  # instance gone or queue full: say so, keep going
+            self.notice = f"could not send: {exc}"
+
+
+def run_dash(namespace: str) -> int:
+    """`vilrt dash`: SIGTERM and SIGHUP (an SSH session ending) leave cleanly, like `q`."""
+    dash = Dashboard(namespace)
+    previous = {s: signal.signal(s, lambda *_: dash.stop.set()) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return dash.run()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
