@@ -63,7 +63,7 @@ REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
 HEADWAY_MIN_SPEED_MPS = 0.1
 DASH = "-"
-PANEL_WIDTH = 34  # width of one vehicle-side panel; as many side by side as the terminal allows
+PANEL_WIDTH = 34  # least width of one vehicle-side panel; as many side by side as the terminal allows
 
 
 # --- reading ----------------------------------------------------------------------------------
@@ -287,9 +287,9 @@ class SidePanel:
     title: str
     values: Callable[[Snapshot], list[tuple[str, str]]]
 
-    def full(self, snap: Snapshot) -> Panel:
+    def full(self, snap: Snapshot, width: int) -> Panel:
         return Panel(_kv_table(self.values(snap)), title=self.title, title_align="left", box=box.ROUNDED,
-                     width=PANEL_WIDTH, padding=(0, 1))
+                     width=width, padding=(0, 1))
 
     def line(self, snap: Snapshot) -> Text:
         return _values_line(self.title, self.values(snap))
@@ -323,7 +323,8 @@ class _Slot:
 
 def render(snap: Snapshot, console: Console, width: int, height: int) -> RenderableType:
     """The frame for a `width` x `height` terminal: never taller or wider than that."""
-    per_row = max(1, min(len(SIDE_PANELS), width // (PANEL_WIDTH + 1)))
+    per_row = max(1, min(len(SIDE_PANELS), (width + 1) // (PANEL_WIDTH + 1)))
+    panel_width = max(PANEL_WIDTH, (width + 1) // per_row - 1)  # share the row's width
     slots = [
         _Slot(0, [estop_full(snap), estop_line(snap)]),
         _Slot(6, [header_line(snap)]),
@@ -334,7 +335,7 @@ def render(snap: Snapshot, console: Console, width: int, height: int) -> Rendera
         lines = Group(*(p.line(snap) for p in panels))
         if width >= PANEL_WIDTH:
             row = Table.grid(padding=(0, 1))
-            row.add_row(*(p.full(snap) for p in panels))
+            row.add_row(*(p.full(snap, panel_width) for p in panels))
             slots.append(_Slot(2 + i, [row, lines]))
         else:
             slots.append(_Slot(2 + i, [lines]))
