@@ -2,7 +2,6 @@
 
 import io
 import math
-import os
 import re
 import shlex
 import shutil
@@ -14,46 +13,14 @@ import uuid
 import pytest
 from rich.console import Console
 
+from dash_fixtures import PROCESSES, SyntheticInstance
 from instance_helpers import TESTS_DIR, attach, child_env, start, stop, wait_for, wait_running, write_config
 from vilrt.attach import Instance
 from vilrt.control.interface import Flag
 from vilrt.dashboard import flag_names, headway_s, read_snapshot, render
-from vilrt.shm.instance import Manifest, write_manifest
-from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS, topic_table
+from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS
 
-PROCESSES = (("lowlevel", 100.0), ("planner", 10.0), ("obdlogger", 50.0))
 REPO = TESTS_DIR.parent
-
-
-class SyntheticInstance:
-    """The topics of a vehicle-stack instance in a test namespace, written by the test itself."""
-
-    def __init__(self, ns):
-        self.ns = ns
-        self.table = topic_table(PROCESSES)
-        for spec in self.table.values():
-            ns.create(spec)
-        self.writers = {}
-        write_manifest(ns, Manifest(ns.name, os.getpid(), "synthetic.toml", "realtime", 0, PROCESSES,
-                                    tuple(self.table)))
-        for name, rate in PROCESSES:  # every process running with a fresh heartbeat
-            self.publish(f"sup.{name}", pid=os.getpid(), state=2, restarts=1)
-            self.publish(f"health.{name}", pid=os.getpid(), rate_hz=rate, wake_p99_us=123.0, overruns=4,
-                         mono_ns=time.monotonic_ns())
-
-    def publish(self, topic: str, **fields) -> None:
-        if topic not in self.writers:
-            self.writers[topic] = self.ns.writer(self.table[topic])
-        w = self.writers[topic]
-        w.rec[0] = 0
-        w.record["t_ns"] = time.monotonic_ns()
-        for key, value in fields.items():
-            w.record[key] = value
-        w.publish()
-
-    def close(self) -> None:
-        for w in self.writers.values():
-            w.close()
 
 
 @pytest.fixture

@@ -41,13 +41,14 @@ import math
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from rich import box
-from rich.console import Console, Group, RenderableType
+from rich.console import Console, ConsoleOptions, Group, RenderableType
 from rich.live import Live
 from rich.panel import Panel
+from rich.segment import Segment
 from rich.table import Table
 from rich.text import Text
 
@@ -311,53 +312,80 @@ def key_line(snap: Snapshot) -> Text:
 
 # --- layout -----------------------------------------------------------------------------------
 
-@dataclass
 class _Slot:
-    """One block of the frame: its candidate forms, best first (drop when none fits)."""
+    """One block of the frame: its candidate forms, best first (dropped when none fits).
 
-    priority: int  # lower = kept longer
-    forms: list[RenderableType]
-    choice: int = 0
-    height: list[int] = field(default_factory=list)
+    Each form is rendered at most once, on demand, and its lines are reused for the frame."""
+
+    def __init__(self, priority: int, forms: list[Callable[[], RenderableType]]):
+        self.priority = priority  # lower = kept longer
+        self.forms = forms
+        self.choice = 0
+        self._lines: dict[int, list[list[Segment]]] = {}
+
+    def lines(self, console: Console, options: ConsoleOptions) -> list[list[Segment]]:
+        if self.choice >= len(self.forms):
+            return []
+        if self.choice not in self._lines:
+            self._lines[self.choice] = console.render_lines(self.forms[self.choice](), options, pad=False)
+        return self._lines[self.choice]
+
+
+class _Lines:
+    """Lines rendered already (no second layout pass when the frame is drawn)."""
+
+    def __init__(self, lines: list[list[Segment]]):
+        self.lines = lines
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions):
+        new_line = Segment.line()
+        for line in self.lines:
+            yield from line
+            yield new_line
+
+
+def _side_by_side(panels: list[RenderableType], width: int, console: Console, options: ConsoleOptions) -> _Lines:
+    """Fixed-width panels in one row, joined line by line (cheaper than a grid table)."""
+    columns = [console.render_lines(p, options.update(width=width), pad=True) for p in panels]
+    rows = max(len(c) for c in columns)
+    blank = [Segment(" " * width)]
+    gap = Segment(" ")
+    return _Lines([[seg for i, col in enumerate(columns)
+                    for seg in ([gap] if i else []) + (col[r] if r < len(col) else blank)]
+                   for r in range(rows)])
 
 
 def render(snap: Snapshot, console: Console, width: int, height: int) -> RenderableType:
     """The frame for a `width` x `height` terminal: never taller or wider than that."""
+    options = console.options.update(width=width, height=None)
     per_row = max(1, min(len(SIDE_PANELS), (width + 1) // (PANEL_WIDTH + 1)))
     panel_width = max(PANEL_WIDTH, (width + 1) // per_row - 1)  # share the row's width
     slots = [
-        _Slot(0, [estop_full(snap), estop_line(snap)]),
-        _Slot(6, [header_line(snap)]),
-        _Slot(1, [process_table(snap, width), process_line(snap)]),
+        _Slot(0, [lambda: estop_full(snap), lambda: estop_line(snap)]),
+        _Slot(6, [lambda: header_line(snap)]),
+        _Slot(1, [lambda: process_table(snap, width), lambda: process_line(snap)]),
     ]
     for i in range(0, len(SIDE_PANELS), per_row):  # rows of side-by-side panels, in priority order
         panels = SIDE_PANELS[i:i + per_row]
-        lines = Group(*(p.line(snap) for p in panels))
+        forms = [lambda panels=panels: Group(*(p.line(snap) for p in panels))]
         if width >= PANEL_WIDTH:
-            row = Table.grid(padding=(0, 1))
-            row.add_row(*(p.full(snap, panel_width) for p in panels))
-            slots.append(_Slot(2 + i, [row, lines]))
-        else:
-            slots.append(_Slot(2 + i, [lines]))
-    key = _Slot(0, [key_line(snap)])
-    slots.append(key)
-    options = console.options.update(width=width, height=None)
-    for slot in slots:
-        slot.height = [len(console.render_lines(form, options, pad=False)) for form in slot.forms]
-    _fit(slots, height)
-    chosen = [s.forms[s.choice] for s in slots if s.choice < len(s.forms)]
-    return Group(*chosen)
+            forms.insert(0, lambda panels=panels: _side_by_side([p.full(snap, panel_width) for p in panels],
+                                                                panel_width, console, options))
+        slots.append(_Slot(2 + i, forms))
+    slots.append(_Slot(0, [lambda: key_line(snap)]))
+    _fit(slots, height, console, options)
+    lines = [line for slot in slots for line in slot.lines(console, options)]
+    return _Lines(lines[:height])  # a terminal too small for even the one-line forms: cut at the bottom
 
 
-def _fit(slots: list[_Slot], height: int) -> None:
+def _fit(slots: list[_Slot], height: int, console: Console, options: ConsoleOptions) -> None:
     """Degrade the lowest-priority slots (next form, then drop) until the frame fits `height`."""
     def total() -> int:
-        return sum(s.height[s.choice] for s in slots if s.choice < len(s.forms))
+        return sum(len(s.lines(console, options)) for s in slots)
 
     for slot in sorted(slots, key=lambda s: -s.priority):  # lowest priority first
         while total() > height and slot.choice < len(slot.forms):
             slot.choice += 1
-    # still too tall (tiny terminal): even the kept blocks are cut from the bottom by the screen
 
 
 # --- running ----------------------------------------------------------------------------------
