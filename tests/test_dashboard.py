@@ -14,7 +14,8 @@ import pytest
 from rich.console import Console
 
 from dash_fixtures import PROCESSES, SyntheticInstance
-from instance_helpers import TESTS_DIR, attach, child_env, start, stop, wait_for, wait_running, write_config
+from instance_helpers import (TESTS_DIR, attach, child_env, start, stop, vilrt, wait_for, wait_running,
+                              write_config)
 from vilrt.attach import Instance
 from vilrt.control.interface import Flag
 from vilrt.dashboard import flag_names, headway_s, read_snapshot, render
@@ -143,6 +144,11 @@ def test_no_colour_terminals_get_no_colour_codes(synthetic, monkeypatch, env):
     assert "E-STOP LATCHED" in out.getvalue() and "operator e-stop" in out.getvalue()
 
 
+def test_dash_without_an_instance_is_a_clear_error():
+    result = vilrt("dash", "--namespace", "nobody-runs-this")
+    assert result.returncode == 3 and "no running vilrt instance" in result.stderr
+
+
 # --- live, under tmux -------------------------------------------------------------------------
 
 class Tmux:
@@ -207,12 +213,16 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
         dash = tmux.session("dash", sys.executable, "-m", "vilrt.cli", "dash", "--namespace", ns.name)
         text = tmux.wait_screen(dash, "demo_tracker", "demo_monitor", "e-stop clear", "q quit")
         assert re.search(r"demo_tracker\s+running", text), text
+        again = tmux.session("again", sys.executable, "-m", "vilrt.cli", "dash", "--namespace", ns.name,
+                             width=60, height=15)  # a second dashboard, attached at the same time
+        tmux.wait_screen(again, "demo_tracker", "e-stop clear")
 
         tmux.keys(dash, "e")
         wait_for(lambda: inst.estop()["latched"], 10, "e-stop latched")
         rec = inst.estop()
         assert rec["source"] == b"dashboard" and b"dashboard" in rec["reason"]
         tmux.wait_screen(dash, "E-STOP LATCHED", "source: dashboard")
+        tmux.wait_screen(again, "E-STOP LATCHED", "source: dashboard")
 
         tmux.keys(dash, "r")  # every critical process runs: the supervisor accepts the reset
         wait_for(lambda: not inst.estop()["latched"], 10, "e-stop reset")
@@ -227,9 +237,6 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
         tmux.keys(interrupted, "C-c")  # Ctrl-C also leaves cleanly and restores the terminal
         tmux.wait_screen(interrupted, "[exit status 0] [tty icanon]")
 
-        again = tmux.session("again", sys.executable, "-m", "vilrt.cli", "dash", "--namespace", ns.name,
-                             width=60, height=15)
-        tmux.wait_screen(again, "demo_tracker")
         rc, out = stop(proc)
         assert rc == 0, out
         tmux.wait_screen(again, f"instance '{ns.name}' stopped", "[exit status 0] [tty icanon]")
