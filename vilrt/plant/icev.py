@@ -118,6 +118,7 @@ class IcevParams:
     stft_noise_pct: float = 2.5
     stft_noise_time_constant_s: float = 0.4
     stft_transient_gain_pct_s: float = 4.0
+    stft_limit_pct: float = 25.0  # ECU authority of the short-term trim (typical +-25 %)
 
 
 class IcevPowertrain:
@@ -257,5 +258,6 @@ class IcevPowertrain:
             self.stft_pct = 0.0
             return
         needed_pct = 100.0 * (e_a_true * (1.0 + p.injector_error) - 1.0) - self.ltft_pct
-        self.stft_pct = needed_pct + self._noise_pct + p.stft_transient_gain_pct_s * dln
+        stft = needed_pct + self._noise_pct + p.stft_transient_gain_pct_s * dln
+        self.stft_pct = min(p.stft_limit_pct, max(-p.stft_limit_pct, stft))  # a step in MAF (DFCO exit) saturates
         self.ltft_pct_cells[cell] += dt_s / p.ltft_time_constant_s * needed_pct
