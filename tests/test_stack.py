@@ -6,6 +6,7 @@ import pytest
 
 from stack_helpers import kill, run_stack, stall, switch
 from vilrt.faults import Fault
+from vilrt.report import load_run, metrics
 
 TRUTH_MIN_GAP_M = 0.0
 
@@ -34,6 +35,12 @@ def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, contr
     # fuel cut-off toggling between samples is its hardest case (the 2 % claim is the dyno test)
     assert fuel_true > 0 and abs(fuel_obd - fuel_true) / fuel_true < 0.10
     assert np.isfinite(s).all() and np.abs(run.series("plant.truth", "y_m")).max() < 5.0
+    report = metrics(load_run(run.recordings[0]))  # what `vilrt report` prints
+    assert report.controller == controller and report.scenario == "us06" and report.estop_latches == 0
+    whole = report.run
+    assert 40.0 < whole.travel_time_s <= 60.0 and whole.distance_m > 200.0
+    assert 0.5 < whole.avg_headway_s < 10.0 and 2.0 < whole.mean_gap_m < whole.max_gap_m < 150.0
+    assert whole.net_fuel_l == pytest.approx(fuel_obd, rel=0.05)
 
 
 def assert_controlled_stop_after(run, t_fault_s):

@@ -31,8 +31,8 @@ relative to the first message of the recording.
   Which of the two is reported follows ``experiment.vehicle`` of the embedded config, or, without
   one, whichever series is non-zero.
 - *Energy economy*: net fuel per distance [L/100 km] or net energy per distance [kWh/km].
-- *E-stop*: number of latches in the recording (``estop.latch_count`` increase, plus one when the
-  first record is already latched), total latched time (sample-and-hold of ``estop.latched`` up to
+- *E-stop*: number of operational latches in the recording (distinct latch times; the
+  supervisor's "shutdown" latch at the end of a run is not counted), total latched time (sample-and-hold of ``estop.latched`` up to
   the end of the recording) and each latch's time, reason and source.
 - *Estimate vs truth* (bench only, when ``plant.truth`` is recorded): the net OBD estimate minus
   the net simulated truth (``plant.truth.fuel_l`` / ``battery_kwh``) over the same window, in
@@ -51,6 +51,7 @@ Missing topics never fail a report: a metric that cannot be computed is ``None``
 from __future__ import annotations
 
 import math
+import json
 import tomllib
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -160,14 +161,24 @@ def load_run(path: Path | str) -> RunData:
         topics[topic] = {k: v[order] for k, v in data.items()}
     metadata = read_metadata(path)
     return RunData(path, t_first, (t_last - t_first) * 1e-9, topics, dict(counts),
-                   _parse_config(metadata.get("vilrt", {}).get("config", "")), metadata, complete)
+                   _effective_config(metadata.get("vilrt", {})), metadata, complete)
 
 
-def _parse_config(text: str) -> dict:
+def _effective_config(meta: dict[str, str]) -> dict:
+    """The embedded config file, with what the recorder says was in effect on top of it: the
+    experiment after command-line overrides, and the track's lap length."""
     try:
-        return tomllib.loads(text) if text else {}
+        config = tomllib.loads(meta["config"]) if meta.get("config") else {}
     except tomllib.TOMLDecodeError:
-        return {}
+        config = {}
+    try:
+        if "experiment" in meta:
+            config["experiment"] = json.loads(meta["experiment"])
+        if "lap_length_m" in meta:
+            config["track"] = {"lap_length_m": float(meta["lap_length_m"])}
+    except ValueError:
+        pass
+    return config
 
 
 def lap_length_from_config(config: dict) -> float | None:
@@ -452,12 +463,13 @@ def _window(inp: _Inputs, start_s: float, end_s: float, complete: bool = True) -
 
 
 def _estop(run: RunData) -> tuple[int | None, float | None, tuple[EstopEvent, ...]]:
+    """Operational latches only: the supervisor's own "shutdown: ..." latch at the end of every
+    run is not an e-stop event of the drive."""
     if not run.has("estop"):
         return None, None, ()
     e = run.topics["estop"]
-    latched = e["latched"] == 1
-    count = e["latch_count"][np.isfinite(e["latch_count"])]
-    n = int(count[-1] - count[0]) + int(latched[0]) if count.size else int(np.sum(np.diff(latched.astype(int)) > 0))
+    shutdown = np.array([str(r).startswith("shutdown") for r in e["reason"]], dtype=bool)
+    latched = (e["latched"] == 1) & ~shutdown
     held = np.diff(np.append(e["t_s"], max(run.end_s, e["t_s"][-1])))
     events, seen = [], set()
     for i in np.flatnonzero(latched):
@@ -466,6 +478,7 @@ def _estop(run: RunData) -> tuple[int | None, float | None, tuple[EstopEvent, ..
             seen.add(key)
             t = (key - run.t0_ns) * 1e-9 if np.isfinite(key) else e["t_s"][i]
             events.append(EstopEvent(float(t), e["reason"][i], e["source"][i]))
+    n = len(events)
     return n, float(np.sum(held[latched])), tuple(events)
 
 

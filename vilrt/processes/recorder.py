@@ -8,8 +8,11 @@ power cut loses at most that much.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 
+from vilrt.processes.bench import track
 from vilrt.recording import RecordingWriter, new_recording_path
 from vilrt.runner import ProcessContext
 
@@ -24,7 +27,10 @@ class Recorder:
             reader.cursor = max(0, reader.write_count - reader.depth + 1)
         self.path = new_recording_path(ctx.run_dir)
         self.writer = RecordingWriter(self.path, specs, ctx.runtime.source, {
-            "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name})
+            "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name,
+            "overrides": json.dumps(list(ctx.runtime.overrides)),
+            "experiment": json.dumps(dataclasses.asdict(ctx.runtime.experiment)),  # in effect, overrides applied
+            "lap_length_m": f"{track().lap_length_m:.3f}"})
         self._next_flush = time.monotonic_ns() + FLUSH_PERIOD_NS
         ctx.log.info("recording to %s", self.path)
 
