@@ -1,0 +1,140 @@
+#!/usr/bin/env python3
+"""The full bench stack on this machine: real-time loop quality, CPU and memory, and --fast speed-up.
+
+1. Real time: `vilrt start --no-dashboard` on the default config for `--seconds` (default 600),
+   with cyclictest (Debian rt-tests, if installed) measuring the same machine at 100 Hz in the
+   same run. Every 5 s it samples each process's CPU time (/proc/<pid>/stat), RSS (VmRSS) and
+   its `health.<process>` record (windowed wake-latency percentiles, overruns).
+2. Lock-step: `vilrt start --fast --duration D` and the wall time it took -> speed-up factor.
+
+    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_loop import parse_cyclictest  # noqa: E402  (same cyclictest parsing as the loop benchmark)
+
+from vilrt.attach import Instance  # noqa: E402
+from vilrt.shm.instance import NoInstance  # noqa: E402
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def attach(namespace: str, proc: subprocess.Popen) -> Instance:
+    for _ in range(600):
+        if proc.poll() is not None:
+            raise SystemExit(f"vilrt start exited early:\n{proc.stdout.read()}")
+        try:
+            inst = Instance(namespace)
+            if all(r.state == "running" for r in inst.processes()):
+                return inst
+            inst.close()
+        except (NoInstance, FileNotFoundError):
+            pass
+        time.sleep(0.1)
+    raise SystemExit("the stack did not come up")
+
+
+def realtime(seconds: float, run_dir: str) -> None:
+    ns = f"benchstack{os.getpid()}"
+    proc = subprocess.Popen([sys.executable, "-m", "vilrt.cli", "start", "--no-dashboard", "--namespace", ns,
+                             "--duration", str(seconds + 30), "--run-dir", run_dir],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    inst = attach(ns, proc)
+    exe = shutil.which("cyclictest")
+    ct = (subprocess.Popen([exe, "-q", "-m", "-i", "10000", "-D", f"{int(seconds)}s", "-h", "60000"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) if exe else None)
+    names = [name for name, _ in inst.manifest.processes]
+    rates = dict(inst.manifest.processes)
+    pids = {r.name: r.pid for r in inst.processes()}
+    cpu0 = {n: cpu_seconds(p) for n, p in pids.items()}
+    rss = {n: [rss_mb(p)] for n, p in pids.items()}
+    p50 = {n: [] for n in names}
+    p99 = {n: [] for n in names}
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        time.sleep(5.0)
+        for n in names:
+            rec = inst.reader(f"health.{n}").latest()
+            if rec is not None and int(rec["pid"]) == pids[n]:
+                p50[n].append(float(rec["wake_p50_us"]))
+                p99[n].append(float(rec["wake_p99_us"]))
+            rss[n].append(rss_mb(pids[n]))
+    elapsed = time.monotonic() - t0
+    final = {r.name: r for r in inst.processes()}
+    health = {n: inst.reader(f"health.{n}").latest() for n in names}
+    cpu = {n: (cpu_seconds(pids[n]) - cpu0[n]) / elapsed * 100 for n in names}
+    estop = inst.estop()
+    inst.close()
+    ct_text = ct.communicate()[0] if ct else ""
+    proc.terminate()
+    proc.communicate(timeout=60)
+    print(f"\nfull bench stack in real time for {elapsed:.0f} s on {os.cpu_count()} CPUs "
+          f"(windowed wake latency: median of the 5-s p50s, max of the p99s)\n")
+    print(f"{'process':<12}{'Hz':>6}{'CPU %':>8}{'wake p50 us':>13}{'wake p99 us':>13}{'overruns':>10}"
+          f"{'restarts':>10}{'RSS MB start':>14}{'RSS MB end':>12}")
+    for n in names:
+        h = health[n]
+        print(f"{n:<12}{rates[n]:>6g}{cpu[n]:>8.1f}{np.median(p50[n]) if p50[n] else float('nan'):>13.0f}"
+              f"{max(p99[n]) if p99[n] else float('nan'):>13.0f}{int(h['overruns']) if h is not None else -1:>10}"
+              f"{final[n].restarts:>10}{rss[n][0]:>14.1f}{rss[n][-1]:>12.1f}")
+    print(f"{'total':<12}{'':>6}{sum(cpu.values()):>8.1f}")
+    parsed = parse_cyclictest(ct_text) if ct_text else None
+    if parsed:
+        total, c50, c99, cmax, _ = parsed
+        print(f"{'cyclictest':<12}{100:>6}{'':>8}{c50:>13.0f}{c99:>13.0f}{'max ' + format(cmax, '.0f'):>10}")
+    else:
+        print("cyclictest: not installed (apt-get install rt-tests)")
+    latched = estop is not None and bool(estop["latched"])
+    print(f"e-stop at the end: {'LATCHED: ' + estop['reason'].decode() if latched else 'clear'}")
+
+
+def fast(seconds: float, run_dir: str) -> None:
+    t0 = time.monotonic()
+    result = subprocess.run([sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
+                             "--namespace", f"benchfast{os.getpid()}", "--duration", str(seconds),
+                             "--run-dir", run_dir], capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    status = "clean" if result.returncode == 0 else f"exit {result.returncode}"
+    print(f"\n--fast: {seconds:g} simulated s in {wall:.1f} s wall (incl. ~2 s start-up) = {seconds / wall:.1f}x "
+          f"real time ({status})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=600.0)
+    ap.add_argument("--fast-seconds", type=float, default=120.0)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as run_dir:
+        realtime(args.seconds, run_dir)
+        fast(args.fast_seconds, run_dir)
+
+
+if __name__ == "__main__":
+    main()
