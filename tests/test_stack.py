@@ -11,10 +11,10 @@ from vilrt.report import load_run, metrics
 TRUTH_MIN_GAP_M = 0.0
 
 
-def gaps(run):
+def gaps(run, until_s=np.inf):
     g = run.series("sim.surroundings", "gap_m")
     has = run.series("sim.surroundings", "has_leader") > 0
-    return g[has & np.isfinite(g)]
+    return g[has & np.isfinite(g) & (run.times("sim.surroundings") < until_s)]
 
 
 @pytest.mark.parametrize("controller", ["mpc_u", "mpc_c", "idm", "w99"])
@@ -43,16 +43,17 @@ def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, contr
     assert whole.net_fuel_l == pytest.approx(fuel_obd, rel=0.05)
 
 
-def assert_controlled_stop_after(run, t_fault_s):
+def assert_controlled_stop_after(run, t_fault_s, world_restarted=False):
     """The car comes to rest after the fault with no collision, decelerating no harder than a
-    controlled stop (failsafe or e-stop braking, never a crash)."""
+    controlled stop (failsafe or e-stop braking, never a crash). A restarted simulation server
+    starts a new world (its PV placed afresh next to the stopping ego): gaps count until then."""
     t = run.times("plant.truth")
     v = run.series("plant.truth", "v_mps")
     a = run.series("plant.truth", "a_mps2")
     after = t > t_fault_s
     assert v[-1] < 0.2, f"still moving at {v[-1]:.2f} m/s at the end"
     assert a[after].min() > -8.0
-    assert gaps(run).min() > TRUTH_MIN_GAP_M
+    assert gaps(run, t_fault_s if world_restarted else np.inf).min() > TRUTH_MIN_GAP_M
 
 
 EXPECTED_KILL = {  # process -> (e-stop expected, reason fragment)
@@ -74,7 +75,7 @@ def test_kill_9_each_process(tmp_path, ns, process):
     latches = run.estops()
     if estop_expected:
         assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
-        assert_controlled_stop_after(run, 12.0)
+        assert_controlled_stop_after(run, 12.0, world_restarted=process == "simserver")
     else:
         assert latches == [], [r["reason"] for r in latches]
         assert run.series("plant.truth", "v_mps")[-1] > 1.0  # the drive went on
@@ -93,4 +94,20 @@ def test_fault_ends_in_estop_and_a_controlled_stop(tmp_path, ns, fault, fragment
     run = run_stack(tmp_path, ns.name, 30.0, fault=fault, fault_at_s=12.0)
     latches = run.estops()
     assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
-    assert_controlled_stop_after(run, 12.0)
+    assert_controlled_stop_after(run, 12.0, world_restarted="surroundings" in fragment)
+
+
+def test_default_config_runs_in_real_time_and_stops_cleanly_with_duration(tmp_path, ns):
+    """The README's `vilrt start` on the default config, as from a fresh clone (real time)."""
+    from instance_helpers import vilrt
+
+    result = vilrt("start", "--duration", "20", "--no-dashboard", "--namespace", ns.name,
+                   "--run-dir", str(tmp_path / "runs"), timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "shutdown clean" in result.stderr
+    assert "E-STOP latched: shutdown: duration elapsed" in result.stderr
+    assert result.stderr.count("E-STOP latched") == 1, "no e-stop before the end of the run"
+    assert ns.leftovers() == []
+    [recording] = sorted((tmp_path / "runs").glob("*/recording.mcap"))
+    report = metrics(load_run(recording))
+    assert report.run is not None and report.run.distance_m > 10.0  # the car drove off behind the PV

@@ -130,10 +130,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--fast-seconds", type=float, default=120.0)
+    ap.add_argument("--run-dir", default=None, help="keep the runs (logs, recordings) here (default: a new temp dir)")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as run_dir:
-        realtime(args.seconds, run_dir)
-        fast(args.fast_seconds, run_dir)
+    run_dir = args.run_dir or tempfile.mkdtemp(prefix="vilrt-bench-")
+    realtime(args.seconds, run_dir)
+    fast(args.fast_seconds, run_dir)
+    print(f"runs kept in {run_dir} (vilrt report <run>/recording.mcap)")
 
 
 if __name__ == "__main__":

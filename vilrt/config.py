@@ -235,7 +235,8 @@ class ExperimentConfig:
     can_channel: str = "vehicle"
     estop_decel_mps2: float = -3.0  # controlled stop of the low level when the e-stop is latched
     plan_max_age_s: float = 0.5  # the low level rejects an older plan (brakes)
-    ego_max_age_s: float = 0.3  # the planner rejects an older ego state (plans braking)
+    ego_max_age_s: float = 0.5  # the planner rejects an older ego state (plans braking)
+    actuator_feedback_max_age_s: float = 0.5  # e-stop when the motor driver has been silent this long
     collision_slack_estop_m: float = 2.0  # e-stop when the MPC needs more collision slack than this
     stale_grace_s: float = 5.0  # after start, topic-staleness e-stop rules wait this long
     start_s_m: float = 20.0  # where the car starts on the track (clear of the lap seam at s = 0)

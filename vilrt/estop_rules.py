@@ -25,13 +25,16 @@ class EstopRule:
     trips: Callable[[Any, ExperimentConfig], bool] | None = None  # trips(record, experiment)
 
 
+# Ages allow for this VM's pauses (cyclictest sees single pauses of up to ~230 ms that stop every
+# process at once) on top of each topic's period: one late cycle must never latch the e-stop.
 RULES: tuple[EstopRule, ...] = (
-    EstopRule("planner.plan", "stale plan (planner silent)", max_age_s=0.5),
-    EstopRule("sensors.ins", "stale INS", max_age_s=0.3),
+    EstopRule("planner.plan", "stale plan (planner silent)", max_age_s=0.6),
+    EstopRule("sensors.ins", "stale INS", max_age_s=0.5),
     EstopRule("sensors.rtk", "stale RTK", max_age_s=1.0),
     EstopRule("ego.state", "no valid state estimate (sensors stale)", field="valid", trips=lambda r, e: not r["valid"]),
-    EstopRule("ego.state", "lost actuator feedback", field="actuator_ok", trips=lambda r, e: not r["actuator_ok"]),
-    EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", max_age_s=0.5),
+    EstopRule("ego.state", "lost actuator feedback", field="actuator_feedback_age_s",
+              trips=lambda r, e: not r["actuator_ok"] and r["actuator_feedback_age_s"] > e.actuator_feedback_max_age_s),
+    EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", max_age_s=0.6),
     EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", field="fresh",
               trips=lambda r, e: not r["fresh"]),
     # while moving: at standstill behind a close PV (the start of a drive cycle) the MPC-U buffer is

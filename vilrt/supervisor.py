@@ -15,7 +15,8 @@ Responsibilities, in order of a run:
    returns True when the shutdown was clean (every process stopped by itself with status 0).
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
-simulated time, and housekeeping runs between turns.
+simulated time, and housekeeping runs between turns. Simulated time stands still while a process
+is being restarted, so a run does not depend on how long a restart takes on the wall clock.
 """
 
 from __future__ import annotations
@@ -212,6 +213,11 @@ class Supervisor:
             if wall >= next_housekeeping:
                 self.housekeeping()
                 next_housekeeping = wall + housekeeping_period
+            if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
+                   for c in self.children):
+                # a restart takes no simulated time: the world waits for the process to be back
+                time.sleep(self.runtime.supervisor.check_period_s)
+                continue
             runnable = [c for c in self.children if c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING)]
             if not runnable:
                 time.sleep(self.runtime.supervisor.check_period_s)

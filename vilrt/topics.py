@@ -108,7 +108,8 @@ EGO = TopicSpec(
                  ("a_d_mps2", "<f8"),  # the acceleration actually commanded this cycle
                  ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),
                  ("mode", "u1"),  # see processes.lowlevel.Mode
-                 ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_failsafe", "u1")),
+                 ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_feedback_age_s", "<f8"),
+                 ("actuator_failsafe", "u1")),
     512, "lowlevel", 100.0, "estimated ego state and the low-level commands")
 PLAN = TopicSpec(
     "planner.plan",
@@ -129,9 +130,9 @@ SURROUNDINGS = TopicSpec(
     64, "simlink", 10.0, "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
 SIM_SERVER = TopicSpec(
     "sim.server",
-    record_dtype(("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
+    record_dtype(("port", "<u4"), ("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
                  ("finished", "u1"), ("drops", "<u8"), ("overruns", "<u8")),
-    64, "simserver", 10.0, "the embedded simulation server's state")
+    64, "simserver", 10.0, "the embedded simulation server's state (its UDP port, for the simlink)")
 OBD = TopicSpec(
     "obd.samples",
     record_dtype(("pid", "<i4"), ("name", "S24"), ("value", "<f8")),

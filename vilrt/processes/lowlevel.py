@@ -67,6 +67,7 @@ class LowLevelProcess:
         r["pedal_flags"] = int(out.pedal.flags)
         r["mode"], r["plan_age_s"] = mode, plan_age_s
         r["actuator_ok"], r["actuator_failsafe"] = not feedback.stale, feedback.failsafe
+        r["actuator_feedback_age_s"] = math.inf if feedback.last_rx_ns is None else (now_ns - feedback.last_rx_ns) * 1e-9
         self.out.publish()
 
     def _command(self, now_ns: int) -> tuple[float, Mode, float]:

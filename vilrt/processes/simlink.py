@@ -27,13 +27,35 @@ class SimlinkProcess:
         if ctx.runtime.clock.mode == "lockstep":
             params = dataclasses.replace(params, kernel_timestamps=False)
         self.log = ctx.log
-        self.client = SimLinkClient(params)
+        self.params = params
         self.wall_clock = params.kernel_timestamps
+        # with an embedded server (bench) the client connects to the port it publishes on sim.server
+        embedded = "sim.server" in ctx.topics and any(p.name == "simserver" for p in ctx.runtime.enabled_processes())
+        self.server_state = ctx.reader("sim.server") if embedded else None
+        self.client: SimLinkClient | None = None if embedded else SimLinkClient(params)
         self.ego, self.plan = ctx.reader("ego.state"), ctx.reader("planner.plan")
         self.out = ctx.writer("sim.surroundings")
         self._last_plan = -1
 
+    def _connect(self) -> SimLinkClient | None:
+        """The client; with an embedded server, (re)created whenever the server publishes a new
+        port (first start, or a restart after a crash: the client then subscribes afresh)."""
+        if self.server_state is None:
+            return self.client
+        server = self.server_state.latest()
+        port = int(server["port"]) if server is not None else 0
+        if port > 0 and (self.client is None or self.client.server_addr[1] != port):
+            if self.client is not None:
+                self.client.close()
+            self.client = SimLinkClient(dataclasses.replace(self.params, server_port=port))
+            self.log.info("connected to the embedded simulation server on port %d", port)
+        return self.client
+
     def __call__(self, now_ns: int) -> None:
+        if self._connect() is None:  # no server yet: surroundings stay "not fresh"
+            self.out.record["t_ns"], self.out.record["fresh"] = now_ns, False
+            self.out.publish()
+            return
         wall_offset = time.time_ns() - now_ns if self.wall_clock else 0  # client clock - runtime clock
         ego = self.ego.latest()
         if ego is None:
@@ -61,6 +83,8 @@ class SimlinkProcess:
         self.out.publish()
 
     def close(self) -> None:
+        if self.client is None:
+            return
         drops = {k: v for k, v in self.client.drop_counts().items() if v}
         self.log.info("invalid ego states %d, datagrams dropped: %s", self.client.invalid_ego_states, drops or "none")
         self.client.close()

@@ -4,7 +4,8 @@ The world comes from the experiment's scenario: `us06` / `udds` -> the modified 
 `microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
 ego runs MPC-C). Each cycle it receives the clients' datagrams, steps the world and broadcasts.
 In lock-step runs it is stepped by the simulated clock; the virtual-vehicle record of the run
-is saved to `<run_dir>/traffic.npz` when it stops.
+is saved to `<run_dir>/traffic.npz` when it stops. It binds a free UDP port and publishes it on
+`sim.server`; the simlink of the same instance connects there.
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ def server_params(ctx: ProcessContext) -> SimServerParams:
                                      drive_cycle=dataclasses.replace(params.drive_cycle, cycle=exp.scenario))
     if ctx.runtime.clock.mode == "lockstep":
         params = dataclasses.replace(params, kernel_timestamps=False)
-    return params
+    # embedded: a free port of its own, published on sim.server for the simlink, so that parallel
+    # instances never share a server
+    return dataclasses.replace(params, port=0)
 
 
 class SimServerProcess:
@@ -53,6 +56,7 @@ class SimServerProcess:
         server.step(t)
         r = self.out.record
         r["t_ns"] = now_ns
+        r["port"] = server.address[1]
         r["sim_time_s"], r["steps"], r["clients"] = self.world.time_s, server.steps, len(server.clients)
         r["finished"], r["drops"], r["overruns"] = self.world.finished, sum(server.drop_counts().values()), server.overruns
         self.out.publish()

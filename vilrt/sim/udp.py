@@ -23,7 +23,7 @@ class UdpEndpoint:
 
     def __init__(self, host: str, port: int, max_datagram_bytes: int, kernel_timestamps: bool) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # no SO_REUSEADDR: two servers on one port would silently share (and split) the traffic
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.kernel_timestamps = kernel_timestamps
