@@ -8,6 +8,7 @@
     vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
+    vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean shutdown), 1 a failure at run time or an unclean
 shutdown, 2 bad usage or a bad config file, 3 no running instance to attach to.
@@ -200,6 +201,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    """`vilrt soak`: the bench stack under randomized fault injection; 1 on any unexpected reaction."""
+    from vilrt.soak import SoakOptions, run_soak
+    from vilrt.soak_faults import parse_duration, parse_kinds
+
+    try:
+        duration_s = parse_duration(args.duration)
+        kinds = parse_kinds(args.faults)
+    except ValueError as exc:
+        print(f"vilrt: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    opts = SoakOptions(duration_s=duration_s, fast=args.fast, seed=args.seed, interval_s=args.fault_interval,
+                       namespace=args.namespace or "vilrt-soak", config=args.config, kinds=kinds,
+                       **({"run_dir": Path(args.run_dir)} if args.run_dir else {}))
+    return run_soak(opts, _console())
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -254,6 +272,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lap-m", type=float, default=None, help="lap length [m] for the per-lap table (default: from the config)")
     p.add_argument("--no-plots", action="store_true", help="metrics only")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("soak", help="long bench run with randomized fault injection and a summary")
+    common(p)
+    p.add_argument("--duration", default="1h", help="run length: 1h, 30m, 600s (simulated with --fast)")
+    p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
+    p.add_argument("--seed", type=int, default=None, help="seed of the fault schedule (default: random, printed)")
+    p.add_argument("--fault-interval", type=float, default=20.0, help="minimum seconds between faults")
+    p.add_argument("--faults", default="kill,stall,pause,link-outage,bus-outage,nan-sensors,bad-can,bad-udp",
+                   help="comma-separated fault kinds to draw from (default: the whole catalogue)")
+    p.add_argument("--run-dir", default=None, help="where the run goes (default: ./runs or $VILRT_RUN_DIR)")
+    p.set_defaults(func=cmd_soak)
 
     sub.add_parser("sim-server", add_help=False,
                    help="the simulation server (drive-cycle or SUMO world); see `vilrt sim-server --help`")
