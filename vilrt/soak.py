@@ -41,14 +41,15 @@ import can
 from rich.console import Console
 
 from vilrt.attach import Instance
-from vilrt.config import load_runtime
+from vilrt.config import load_etc, load_runtime
 from vilrt.estop import send_command
 from vilrt.faults import Fault, FaultSwitches
 from vilrt.recording import read_metadata
 from vilrt.shm.instance import NoInstance
 from vilrt.soak_faults import (Expectation, FaultKind, Observation, PlannedFault, expectation, make_schedule,
                                verdict)
-from vilrt.soak_inject import send_bad_can, send_bad_udp, udp_ports_of
+from vilrt.sim.params import SimServerParams
+from vilrt.soak_inject import send_bad_can, send_bad_udp, udp_port_bound, udp_ports_of
 from vilrt.soak_report import FaultResult, ProcessStats, SoakSummary, print_summary
 
 WINDOW_S = 3.0  # stack seconds a reaction is watched for after the fault (and its hold) ended
@@ -56,7 +57,6 @@ STABLE_S = 1.0  # stack seconds the e-stop must stay clear after a reset to coun
 WALL_CAP_S = 90.0  # wall seconds any single wait may take before the run is declared stuck
 REACTION_CAP_S = 30.0  # wall seconds a missing reaction is waited for beyond the window
 POLL_S = 0.02
-SIM_SERVER_PORT_DEFAULT = 47300
 
 
 class StackError(RuntimeError):
@@ -229,6 +229,8 @@ class Soak:
         runtime = load_runtime(opts.config)
         self.critical = frozenset(p.name for p in runtime.process if p.critical)
         self.can_channel = runtime.experiment.can_channel
+        self.server_port = load_etc(SimServerParams, "sim_server.toml").port
+        self.warnings: list[str] = []
         self.stack: Stack
         self.sampler: Sampler
         self.results: list[FaultResult] = []
@@ -286,7 +288,7 @@ class Soak:
         if kind is FaultKind.BAD_UDP:
             client_pid = self.stack.processes().get("simlink")
             client_ports = udp_ports_of(client_pid.pid) if client_pid and client_pid.pid else []
-            server = send_bad_udp([SIM_SERVER_PORT_DEFAULT], fault.seed, fault.size)
+            server = send_bad_udp([self.server_port], fault.seed, fault.size)
             link = send_bad_udp(client_ports, fault.seed, fault.size) if client_ports else 0
             return {"server_datagrams": server, "link_datagrams": link, "client_ports": client_ports}
         raise ValueError(f"unknown fault kind {kind}")
@@ -360,6 +362,12 @@ class Soak:
     def run(self) -> SoakSummary:
         opts = self.opts
         seed = opts.seed if opts.seed is not None else random.SystemRandom().randrange(2**31)
+        if udp_port_bound(self.server_port):
+            self.warnings.append(
+                f"UDP port {self.server_port} (etc/sim_server.toml) was already bound before the stack started: another "
+                "vilrt instance on this machine shares it (SO_REUSEADDR), so the two links steal each other's "
+                "datagrams and unexpected 'stale surroundings' e-stops are to be expected")
+            self.console.print(f"[bold yellow]soak: warning:[/] {self.warnings[-1]}")
         self.stack = st = Stack(opts, self.console)
         self.sampler = Sampler(st, period_s=max(1.0, opts.duration_s / 360))
         # the soak's own bench-bus node, open for the whole run: receivers discover a new node only
@@ -396,7 +404,7 @@ class Soak:
             seed=seed, duration_s=opts.duration_s, clock="lockstep" if st.lockstep else "realtime",
             namespace=st.ns.name, run_dir=str(st.run_dir), faults=self.results,
             processes=process_stats(self.sampler, st.inst.manifest.processes, final_restarts), lost_by_readers=lost_by_readers,
-            recorder_lost=recorder_lost, recordings=recordings, stack_exit=rc, error=error)
+            recorder_lost=recorder_lost, recordings=recordings, stack_exit=rc, error=error, warnings=self.warnings)
         path = st.run_dir / "soak_summary.json"
         path.write_text(json.dumps(summary.to_dict(), indent=2))
         try:

@@ -94,6 +94,7 @@ class SoakSummary:
     recordings: list[dict]
     stack_exit: int | None
     error: str = ""
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def unexpected(self) -> list[FaultResult]:
@@ -176,6 +177,8 @@ def lost_table(summary: SoakSummary) -> Table:
 def print_summary(summary: SoakSummary, console: Console) -> None:
     for table in (fault_table(summary), loop_table(summary), memory_table(summary), lost_table(summary)):
         console.print(table)
+    for warning in summary.warnings:
+        console.print(f"[bold yellow]warning:[/] {warning}")
     if summary.error:
         console.print(f"[bold red]soak aborted:[/] {summary.error}")
     files = ", ".join(r["file"] for r in summary.recordings) or "none"

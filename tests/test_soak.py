@@ -1,0 +1,186 @@
+"""`vilrt soak`: the fault schedule, the verdict logic, the malformed inputs, and a short lock-step
+soak of the real bench stack in which every fault must get its expected reaction."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from instance_helpers import child_env
+from vilrt.drivers.actuator_protocol import checksum_ok
+from vilrt.sim.framing import FrameDecoder
+from vilrt.soak import missing
+from vilrt.soak_faults import (BURST_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind, Observation,
+                               PlannedFault, expectation, make_schedule, parse_duration, parse_kinds, verdict)
+from vilrt.soak_inject import ACTUATOR_IDS, bad_can_frames, bad_datagrams, udp_ports_of
+
+PROCESSES = [("plant", 100.0), ("lowlevel", 100.0), ("planner", 10.0), ("simlink", 10.0), ("simserver", 10.0),
+             ("obdlogger", 50.0), ("recorder", 10.0)]
+CRITICAL = frozenset({"plant", "lowlevel", "planner", "simlink"})
+
+
+# --- schedule -------------------------------------------------------------------------------------
+def test_schedule_is_reproducible_from_its_seed():
+    a = make_schedule(7, 3600, 20, PROCESSES)
+    assert a == make_schedule(7, 3600, 20, PROCESSES)
+    assert a != make_schedule(8, 3600, 20, PROCESSES)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_schedule_respects_interval_window_and_targets(seed):
+    interval, duration = 15.0, 1800.0
+    plan = make_schedule(seed, duration, interval, PROCESSES, start_s=10.0)
+    times = [f.at_s for f in plan]
+    assert times[0] == 10.0 and times[-1] <= duration - interval
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert min(gaps) >= interval - 1e-3 and max(gaps) <= 1.5 * interval + 1e-3
+    names = {n for n, _ in PROCESSES}
+    for f in plan:
+        if f.kind in (FaultKind.KILL, FaultKind.STALL, FaultKind.PAUSE, FaultKind.LINK_OUTAGE):
+            assert f.target in names
+        else:
+            assert f.target == ""
+    assert all(f.target != "simserver" for f in plan if f.kind is FaultKind.STALL)
+    assert all(f.target in ("planner", "simlink", "simserver", "recorder") for f in plan if f.kind is FaultKind.PAUSE)
+    assert all(f.target == "simserver" for f in plan if f.kind is FaultKind.LINK_OUTAGE)
+    assert all(f.hold_s == PAUSE_S for f in plan if f.kind is FaultKind.PAUSE)
+    assert all(HOLD_RANGE_S[0] <= f.hold_s <= HOLD_RANGE_S[1] for f in plan
+               if f.kind in (FaultKind.BUS_OUTAGE, FaultKind.NAN_SENSORS))
+    assert all(BURST_RANGE[0] <= f.size <= BURST_RANGE[1] for f in plan if f.kind in (FaultKind.BAD_CAN, FaultKind.BAD_UDP))
+
+
+def test_schedule_draws_every_kind_before_repeating_one():
+    plan = make_schedule(3, 1000, 10, PROCESSES)
+    n = len(FaultKind)
+    for start in range(0, len(plan) - n + 1, n):
+        assert {f.kind for f in plan[start:start + n]} == set(FaultKind)
+
+
+def test_schedule_honours_the_kinds_and_skips_kinds_without_target():
+    plan = make_schedule(1, 600, 10, PROCESSES, kinds=(FaultKind.BAD_CAN, FaultKind.KILL))
+    assert {f.kind for f in plan} == {FaultKind.BAD_CAN, FaultKind.KILL}
+    no_server = [p for p in PROCESSES if p[0] != "simserver"]
+    assert make_schedule(1, 600, 10, no_server, kinds=(FaultKind.LINK_OUTAGE,)) == []
+    assert make_schedule(1, 15, 10, PROCESSES) == []  # too short for one fault after warm-up
+    with pytest.raises(ValueError):
+        make_schedule(1, 600, 0, PROCESSES)
+
+
+def test_parse_duration_and_kinds():
+    assert parse_duration("1h") == 3600 and parse_duration("30m") == 1800
+    assert parse_duration("600s") == 600 and parse_duration("90") == 90
+    for bad in ("", "h", "-5m", "ten"):
+        with pytest.raises(ValueError):
+            parse_duration(bad)
+    assert parse_kinds("kill, bad-can") == (FaultKind.KILL, FaultKind.BAD_CAN)
+    with pytest.raises(ValueError, match="known"):
+        parse_kinds("kill,explode")
+
+
+# --- verdict --------------------------------------------------------------------------------------
+def fault(kind, target=""):
+    return PlannedFault(10.0, kind, target)
+
+
+def test_kill_of_a_critical_process_expects_its_estop_and_restart():
+    exp = expectation(fault(FaultKind.KILL, "planner"), CRITICAL)
+    good = Observation("critical process planner killed by SIGKILL", {"planner": 1})
+    assert verdict(exp, good) == []
+    assert not missing(exp, good)
+    assert verdict(exp, Observation(None, {"planner": 1})) == ["no e-stop (expected one mentioning planner)"]
+    assert missing(exp, Observation(None, {"planner": 1}))
+    wrong = verdict(exp, Observation("lost actuator feedback", {"planner": 1}))
+    assert len(wrong) == 1 and "mentions none of planner" in wrong[0]
+    assert verdict(exp, Observation("planner did not finish its lock-step turn", {})) == ["planner was not restarted"]
+    extra = verdict(exp, Observation("critical process planner killed", {"planner": 1, "lowlevel": 1}))
+    assert extra == ["unexpected restart of lowlevel"]
+
+
+def test_loss_of_a_non_critical_process_expects_a_restart_and_no_estop():
+    exp = expectation(fault(FaultKind.STALL, "recorder"), CRITICAL)
+    assert exp.estop is None and exp.restarts == ("recorder",)
+    assert verdict(exp, Observation(None, {"recorder": 1})) == []
+    assert verdict(exp, Observation("stale plan", {"recorder": 1})) == ["unexpected e-stop 'stale plan'"]
+    # the sim server is not critical, but the link it feeds is: its loss latches stale surroundings
+    link = expectation(fault(FaultKind.LINK_OUTAGE, "simserver"), CRITICAL)
+    assert verdict(link, Observation("stale surroundings (simulation link lost): ...", {"simserver": 1})) == []
+
+
+def test_bursts_expect_every_bad_input_counted_and_nothing_else():
+    exp = expectation(fault(FaultKind.BAD_UDP), CRITICAL, server_datagrams=40, link_datagrams=40)
+    assert verdict(exp, Observation(rises={"server_drops": 45, "link_drops": 40})) == []
+    short = verdict(exp, Observation(rises={"server_drops": 45, "link_drops": 39}))
+    assert short == ["link_drops rose by 39 (expected >= 40)"]
+    assert missing(exp, Observation(rises={"server_drops": 45, "link_drops": 39}))
+    can = expectation(fault(FaultKind.BAD_CAN), CRITICAL)
+    assert verdict(can, Observation(rises={"motor_failsafe": 3})) == []
+    assert verdict(can, Observation(rises={"motor_failsafe": 0})) == ["motor_failsafe rose by 0 (expected >= 1)"]
+    assert verdict(can, Observation("stale INS", rises={"motor_failsafe": 2})) == ["unexpected e-stop 'stale INS'"]
+
+
+def test_switch_faults_and_pause_and_recovery():
+    bus = expectation(fault(FaultKind.BUS_OUTAGE), CRITICAL)
+    assert verdict(bus, Observation("lost actuator feedback: ego.state.actuator_ok = 0")) == []
+    nan = expectation(fault(FaultKind.NAN_SENSORS), CRITICAL)
+    assert verdict(nan, Observation("no valid state estimate (sensors stale)")) == []
+    pause = expectation(fault(FaultKind.PAUSE, "planner"), CRITICAL)
+    assert pause == Expectation(None) and verdict(pause, Observation()) == []
+    assert verdict(pause, Observation(recovered=False, recovery_note="e-stop would not stay reset")) == [
+        "no recovery: e-stop would not stay reset"]
+
+
+# --- malformed inputs are really malformed --------------------------------------------------------
+def test_bad_can_frames_fail_the_actuator_checks_and_are_reproducible():
+    frames = bad_can_frames(5, 80)
+    assert [(f.arbitration_id, bytes(f.data)) for f in frames] == [(f.arbitration_id, bytes(f.data)) for f in bad_can_frames(5, 80)]
+    actuator = [f for f in frames if f.arbitration_id in ACTUATOR_IDS]
+    assert len(actuator) >= 40
+    assert not any(checksum_ok(f.arbitration_id, f.data) for f in actuator)
+
+
+def test_bad_datagrams_are_all_rejected_by_the_real_decoder():
+    decoder = FrameDecoder()
+    datagrams = bad_datagrams(9, 60)
+    assert all(decoder.decode(d) is None for d in datagrams)
+    assert sum(decoder.drop_counts().values()) == len(datagrams)
+
+
+def test_udp_ports_of_finds_a_bound_socket_of_a_process():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        assert sock.getsockname()[1] in udp_ports_of(os.getpid())
+    assert udp_ports_of(2**22 + 12345) == []  # no such process
+
+
+# --- a short lock-step soak of the real stack -----------------------------------------------------
+def test_short_lockstep_soak_gets_the_expected_reaction_to_every_fault(tmp_path, ns):
+    args = [sys.executable, "-m", "vilrt.cli", "soak", "--fast", "--duration", "90s", "--seed", "0",
+            "--fault-interval", "8", "--namespace", ns.name, "--run-dir", str(tmp_path / "runs")]
+    proc = subprocess.run(args, capture_output=True, text=True, env=child_env(), timeout=300)
+    summaries = list((tmp_path / "runs").glob(f"*-{ns.name}/soak_summary.json"))
+    assert len(summaries) == 1, proc.stdout + proc.stderr
+    summary = json.loads(summaries[0].read_text())
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    faults = summary["faults"]
+    assert len({f["fault"]["kind"] for f in faults}) >= 4
+    assert all(f["ok"] and f["problems"] == [] for f in faults), [(f["fault"], f["observed"]) for f in faults if not f["ok"]]
+    assert all(f["observed"]["recovered"] for f in faults)
+    # one progress line and one table row per fault
+    for f in faults:
+        assert f"#{f['index']:<3} {f['fault']['kind']}" in proc.stdout
+    for title in ("faults injected", "loop statistics", "memory (RSS MiB)", "records lost"):
+        assert title in proc.stdout
+    assert "SOAK PASSED" in proc.stdout
+    procs = {p["name"]: p for p in summary["processes"]}
+    assert set(procs) == {n for n, _ in PROCESSES} | {"supervisor"}
+    for name, p in procs.items():
+        assert len(p["rss_mib"]) >= 5 and p["rss_max_mib"] >= p["rss_start_mib"] > 10.0, name
+        if name != "supervisor":
+            assert p["cycles"] > 0 and p["overruns"] is not None, name
+    killed = {f["fault"]["target"] for f in faults if f["fault"]["kind"] in ("kill", "stall", "link-outage")}
+    assert all(procs[t]["restarts"] >= 1 for t in killed)
+    assert summary["records_lost"] == 0 and summary["passed"]
+    assert summary["recordings"] and summary["recordings"][-1]["closed"]
