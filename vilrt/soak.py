@@ -20,6 +20,9 @@ signal handlers on the main thread) stays exactly the product an operator runs, 
 own work (reading /proc, sending bursts, rendering tables) never delays a housekeeping cycle or a
 lock-step turn, and a bug in the soak tool cannot take the supervisor down with it.
 
+A fault is injected when it is due but never before the previous one has recovered, so a run
+ends after its last planned fault, which can be later than `duration` when recoveries were slow.
+
 Time: windows and the schedule are in stack seconds (simulated in lock-step, wall otherwise), read
 from the supervisor's `estop` records; every wait also has a wall-clock cap so a frozen stack
 ends the run with an error instead of hanging it.
@@ -392,6 +395,8 @@ class Soak:
             lost_by_readers = {r.name: r.lost for r in st.inst.topic_rows() if r.lost}
         except StackError as exc:
             error = str(exc)
+        except KeyboardInterrupt:  # Ctrl-C ends a long soak early, with the summary of what ran
+            error = "interrupted by the operator"
         finally:
             self.can_bus.shutdown()
             try:

@@ -1,7 +1,8 @@
 """The summary of a soak run: its data (JSON-ready dataclasses) and its rich tables.
 
 Tables: every fault with its reaction and verdict; loop statistics per process (wake latency p99
-at its worst sample, overruns and cycles summed over every pid the process had, restarts); memory
+at its worst sample, overruns and cycles summed over the last sample of every pid the process had,
+so what a killed pid did after its last sample is missing; restarts); memory
 per process (RSS at the first sample after warm-up, at the end, the maximum, and a growth flag);
 records lost (topic `lost_by_readers` counters and the recorder's `lost.*` metadata).
 
