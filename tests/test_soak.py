@@ -184,3 +184,11 @@ def test_short_lockstep_soak_gets_the_expected_reaction_to_every_fault(tmp_path,
     assert all(procs[t]["restarts"] >= 1 for t in killed)
     assert summary["records_lost"] == 0 and summary["passed"]
     assert summary["recordings"] and summary["recordings"][-1]["closed"]
+
+
+@pytest.mark.parametrize("flag, value", [("--duration", "ten"), ("--faults", "kill,explode")])
+def test_soak_bad_usage_exits_2_before_starting_anything(tmp_path, ns, flag, value):
+    proc = subprocess.run([sys.executable, "-m", "vilrt.cli", "soak", flag, value, "--namespace", ns.name,
+                           "--run-dir", str(tmp_path / "runs")], capture_output=True, text=True, env=child_env(), timeout=60)
+    assert proc.returncode == 2 and value.split(",")[-1] in proc.stderr
+    assert not (tmp_path / "runs").exists()
