@@ -37,7 +37,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
@@ -49,9 +49,9 @@ from vilrt.estop import send_command
 from vilrt.faults import Fault, FaultSwitches
 from vilrt.recording import read_metadata
 from vilrt.shm.instance import NoInstance
+from vilrt.sim.params import SimServerParams
 from vilrt.soak_faults import (Expectation, FaultKind, Observation, PlannedFault, expectation, make_schedule,
                                verdict)
-from vilrt.sim.params import SimServerParams
 from vilrt.soak_inject import send_bad_can, send_bad_udp, udp_port_bound, udp_ports_of
 from vilrt.soak_report import FaultResult, ProcessStats, SoakSummary, print_summary
 
@@ -239,7 +239,7 @@ class Soak:
         self.results: list[FaultResult] = []
 
     # waiting ---------------------------------------------------------------------------------
-    def wait_until(self, done, what: str, cap_s: float = WALL_CAP_S, on_poll=None) -> bool:
+    def wait_until(self, done, cap_s: float = WALL_CAP_S, on_poll=None) -> bool:
         """Poll (sampling as it goes) until `done()`; False after `cap_s` wall seconds."""
         deadline = time.monotonic() + cap_s
         while True:
@@ -254,7 +254,7 @@ class Soak:
             time.sleep(POLL_S)
 
     def wait_stack_time(self, t_s: float, on_poll=None) -> None:
-        if not self.wait_until(lambda: self.stack.now_s() >= t_s, f"stack time {t_s:.1f} s", on_poll=on_poll):
+        if not self.wait_until(lambda: self.stack.now_s() >= t_s, on_poll=on_poll):
             raise StackError(f"stack time stuck at {self.stack.now_s():.1f} s (waiting for {t_s:.1f} s)")
 
     # injection -------------------------------------------------------------------------------
@@ -327,7 +327,7 @@ class Soak:
         def window_over() -> bool:
             return st.now_s() >= t_window and not missing(expected, obs)
 
-        if not self.wait_until(window_over, "the reaction", cap_s=REACTION_CAP_S, on_poll=watch) and st.now_s() < t_window:
+        if not self.wait_until(window_over, cap_s=REACTION_CAP_S, on_poll=watch) and st.now_s() < t_window:
             raise StackError(f"stack time stuck during the window of fault #{index}")
         if fault.kind in (FaultKind.STALL, FaultKind.LINK_OUTAGE) and details.get("pid"):
             try:  # not killed by the supervisor (judged below): let it go on rather than leave it stopped
@@ -344,18 +344,18 @@ class Soak:
     def recover(self) -> tuple[bool, str]:
         """Wait until every process runs, then reset the e-stop until it stays clear."""
         st = self.stack
-        if not self.wait_until(lambda: all(r.state == "running" for r in st.processes().values()), "all running"):
+        if not self.wait_until(lambda: all(r.state == "running" for r in st.processes().values())):
             down = [n for n, r in st.processes().items() if r.state != "running"]
             return False, f"not running again: {', '.join(down)}"
         deadline = time.monotonic() + WALL_CAP_S
         while time.monotonic() < deadline:
-            latched, count, reason = st.estop()
+            latched, count, _ = st.estop()
             if latched:
                 send_command(st.ns, {"cmd": "reset", "source": "soak"})
-                self.wait_until(lambda: not st.estop()[0], "reset", cap_s=2.0)
+                self.wait_until(lambda: not st.estop()[0], cap_s=2.0)
                 continue
             t_stable = st.now_s() + STABLE_S
-            self.wait_until(lambda: st.now_s() >= t_stable or st.estop()[1] != count, "stable", cap_s=10.0)
+            self.wait_until(lambda: st.now_s() >= t_stable or st.estop()[1] != count, cap_s=10.0)
             if st.estop()[1] == count and not st.estop()[0]:
                 return True, ""
         latched, _, reason = st.estop()
@@ -380,7 +380,7 @@ class Soak:
         lost_by_readers: dict[str, int] = {}
         final_restarts: dict[str, int] = {}
         try:
-            if not self.wait_until(lambda: all(r.state == "running" for r in st.processes().values()), "start-up"):
+            if not self.wait_until(lambda: all(r.state == "running" for r in st.processes().values())):
                 raise StackError("not every process started")
             plan = make_schedule(seed, opts.duration_s, opts.interval_s, st.inst.manifest.processes, kinds=opts.kinds)
             self.console.print(f"soak: seed {seed}, {len(plan)} faults planned over {opts.duration_s:g} s "
