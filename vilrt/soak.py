@@ -44,15 +44,14 @@ import can
 from rich.console import Console
 
 from vilrt.attach import Instance
-from vilrt.config import load_etc, load_runtime
+from vilrt.config import load_runtime
 from vilrt.estop import send_command
 from vilrt.faults import Fault, FaultSwitches
 from vilrt.recording import read_metadata
 from vilrt.shm.instance import NoInstance
-from vilrt.sim.params import SimServerParams
 from vilrt.soak_faults import (Expectation, FaultKind, Observation, PlannedFault, expectation, make_schedule,
                                verdict)
-from vilrt.soak_inject import send_bad_can, send_bad_udp, udp_port_bound, udp_ports_of
+from vilrt.soak_inject import send_bad_can, send_bad_udp, udp_ports_of
 from vilrt.soak_report import FaultResult, ProcessStats, SoakSummary, print_summary
 
 WINDOW_S = 3.0  # stack seconds a reaction is watched for after the fault (and its hold) ended
@@ -232,7 +231,6 @@ class Soak:
         runtime = load_runtime(opts.config)
         self.critical = frozenset(p.name for p in runtime.process if p.critical)
         self.can_channel = runtime.experiment.can_channel
-        self.server_port = load_etc(SimServerParams, "sim_server.toml").port
         self.warnings: list[str] = []
         self.stack: Stack
         self.sampler: Sampler
@@ -291,7 +289,9 @@ class Soak:
         if kind is FaultKind.BAD_UDP:
             client_pid = self.stack.processes().get("simlink")
             client_ports = udp_ports_of(client_pid.pid) if client_pid and client_pid.pid else []
-            server = send_bad_udp([self.server_port], fault.seed, fault.size)
+            state = self.stack.inst.reader("sim.server").latest()  # the embedded server's own port
+            server_ports = [int(state["port"])] if state is not None and state["port"] else []
+            server = send_bad_udp(server_ports, fault.seed, fault.size)
             link = send_bad_udp(client_ports, fault.seed, fault.size) if client_ports else 0
             return {"server_datagrams": server, "link_datagrams": link, "client_ports": client_ports}
         raise ValueError(f"unknown fault kind {kind}")
@@ -365,12 +365,6 @@ class Soak:
     def run(self) -> SoakSummary:
         opts = self.opts
         seed = opts.seed if opts.seed is not None else random.SystemRandom().randrange(2**31)
-        if udp_port_bound(self.server_port):
-            self.warnings.append(
-                f"UDP port {self.server_port} (etc/sim_server.toml) was already bound before the stack started: another "
-                "vilrt instance on this machine shares it (SO_REUSEADDR), so the two links steal each other's "
-                "datagrams and unexpected 'stale surroundings' e-stops are to be expected")
-            self.console.print(f"[bold yellow]soak: warning:[/] {self.warnings[-1]}")
         self.stack = st = Stack(opts, self.console)
         self.sampler = Sampler(st, period_s=max(1.0, opts.duration_s / 360))
         # the soak's own bench-bus node, open for the whole run: receivers discover a new node only

@@ -90,16 +90,6 @@ def send_bad_udp(ports: list[int], seed: int, count: int) -> int:
     return sent
 
 
-def udp_port_bound(port: int) -> bool:
-    """True if some socket on this machine is bound to local UDP `port` (IPv4)."""
-    try:
-        with open("/proc/net/udp") as fh:
-            rows = fh.read().splitlines()[1:]
-    except OSError:
-        return False
-    return any(len(c := row.split()) > 1 and int(c[1].split(":")[1], 16) == port for row in rows)
-
-
 def udp_ports_of(pid: int) -> list[int]:
     """Local UDP ports (IPv4) of the sockets process `pid` holds, from /proc (empty if gone)."""
     try:
