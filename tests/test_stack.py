@@ -35,6 +35,8 @@ def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, contr
     # fuel cut-off toggling between samples is its hardest case (the 2 % claim is the dyno test)
     assert fuel_true > 0 and abs(fuel_obd - fuel_true) / fuel_true < 0.10
     assert np.isfinite(s).all() and np.abs(run.series("plant.truth", "y_m")).max() < 5.0
+    exchanged = {(r["sent"], r["type"]) for r in run.topics["sim.messages"]}  # every sim message recorded
+    assert {(1, "Subscription"), (1, "V2Sim"), (0, "Sim2V"), (1, "V2V"), (0, "V2V")} <= exchanged
     report = metrics(load_run(run.recordings[0]))  # what `vilrt report` prints
     assert report.controller == controller and report.scenario == "us06" and report.estop_latches == 0
     whole = report.run

@@ -128,6 +128,10 @@ SURROUNDINGS = TopicSpec(
                  ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
                  ("sim_time_s", "<f8"), ("clock_offset_s", "<f8"), ("delay_s", "<f8"), ("drops", "<u8")),
     64, "simlink", 10.0, "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
+SIM_MESSAGES = TopicSpec(
+    "sim.messages",
+    record_dtype(("sent", "u1"), ("type", "S12"), ("truncated", "u1"), ("json", "S1400")),
+    512, "simlink", 40.0, "every protobuf message the simlink sent or accepted, as protobuf JSON (for the recorder)")
 SIM_SERVER = TopicSpec(
     "sim.server",
     record_dtype(("port", "<u4"), ("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
@@ -145,7 +149,7 @@ ENERGY = TopicSpec(
     64, "obdlogger", 8.0, "live energy from OBD-II (paper eqs. fuelest, ebattery)")
 
 STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, INS, RTK, PLANT_TRUTH, EGO, PLAN,
-                                        SURROUNDINGS, SIM_SERVER, OBD, ENERGY)
+                                        SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, OBD, ENERGY)
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:

@@ -1,7 +1,8 @@
 """simlink (10 Hz, critical): the UDP client of the simulation server (`vilrt.sim.client`).
 
 Sends the ego's V2Sim from `ego.state`, the ego's MPC plan from `planner.plan` over V2V (with the
-emulated delay), and publishes the virtual traffic around the ego on `sim.surroundings`.
+emulated delay), and publishes the virtual traffic around the ego on `sim.surroundings` and every
+message it sent or accepted on `sim.messages` (protobuf JSON), so recordings keep the exchange.
 
 Clocks: in real time the client runs on the wall clock (its NTP exchange uses kernel receive
 timestamps, CLOCK_REALTIME); plan times are converted between that and the runtime's monotonic
@@ -13,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+
+from google.protobuf.json_format import MessageToJson
 
 from vilrt.config import load_etc
 from vilrt.sim.client import EgoState, SimLinkClient
@@ -33,6 +36,9 @@ class SimlinkProcess:
         embedded = "sim.server" in ctx.topics and any(p.name == "simserver" for p in ctx.runtime.enabled_processes())
         self.server_state = ctx.reader("sim.server") if embedded else None
         self.client: SimLinkClient | None = None if embedded else SimLinkClient(params)
+        if self.client is not None:
+            self.client.journal = []
+        self.messages = ctx.writer("sim.messages")
         self.ego, self.plan = ctx.reader("ego.state"), ctx.reader("planner.plan")
         self.out = ctx.writer("sim.surroundings")
         self._last_plan = -1
@@ -48,6 +54,7 @@ class SimlinkProcess:
             if self.client is not None:
                 self.client.close()
             self.client = SimLinkClient(dataclasses.replace(self.params, server_port=port))
+            self.client.journal = []
             self.log.info("connected to the embedded simulation server on port %d", port)
         return self.client
 
@@ -81,6 +88,19 @@ class SimlinkProcess:
         r["sim_time_s"], r["clock_offset_s"], r["delay_s"] = sur.sim_time_s, sur.clock_offset_s, sur.round_trip_delay_s
         r["drops"] = sum(self.client.drop_counts().values())
         self.out.publish()
+        self._publish_journal(now_ns)
+
+    def _publish_journal(self, now_ns: int) -> None:
+        """Every message sent or accepted this cycle onto `sim.messages` (the recorder keeps them)."""
+        journal = self.client.journal
+        r = self.messages.record
+        for sent, msg in journal:
+            text = MessageToJson(msg, indent=None).encode()
+            r["t_ns"] = now_ns  # the runtime clock; the message's own header carries its send time
+            r["sent"], r["type"] = sent, type(msg).__name__.encode()[:12]
+            r["truncated"], r["json"] = len(text) > 1400, text[:1400]
+            self.messages.publish()
+        journal.clear()
 
     def close(self) -> None:
         if self.client is None:

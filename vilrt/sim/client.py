@@ -99,6 +99,9 @@ class SimLinkClient:
         self._pending_plans: deque[tuple[int, vil_pb2.V2V]] = deque()
         self._plan_vehicle_id = -1
         self.invalid_ego_states = 0  # step()/send_v2sim() calls with non-finite ego values
+        # (sent, message) of every message sent and every valid message received since the owner last
+        # cleared it, for recording; None (the default) keeps no journal
+        self.journal: list | None = None
 
     # --- one 10 Hz period -------------------------------------------------------------------
     def step(self, now_ns: int, ego: EgoState) -> Surroundings:
@@ -118,6 +121,8 @@ class SimLinkClient:
             msg = self.decoder.decode(data)
             if msg is None:
                 continue
+            if self.journal is not None:
+                self.journal.append((False, msg))
             if isinstance(msg, vil_pb2.Sim2V):
                 ok = self._on_sim2v(msg, rx_ns)
             elif isinstance(msg, vil_pb2.V2V):
@@ -210,7 +215,7 @@ class SimLinkClient:
         self._last_subscribe_sent_ns = now_ns
         if not subscribe:
             self.state.subscribed = False
-        return self.udp.send(encode(self.stamper.stamp(msg, now_ns)), self.server_addr)
+        return self._send(msg, now_ns)
 
     def send_v2sim(self, now_ns: int, ego: EgoState) -> bool:
         """Send the ego state; non-finite values are not sent (error flag semantics: counted)."""
@@ -223,7 +228,7 @@ class SimLinkClient:
         self._probe(msg.probe, now_ns, ego)
         # t0 of the NTP exchange: the wall clock at transmission in real time, else the lock-step clock
         t0_ns = time.time_ns() if self.params.kernel_timestamps else now_ns
-        return self.udp.send(encode(self.stamper.stamp(msg, t0_ns)), self.server_addr)
+        return self._send(msg, t0_ns)
 
     def send_plan(self, now_ns: int, displacement_m, velocity_mps, step_s: float,
                   plan_t0_ns: int | None = None) -> bool:
@@ -246,12 +251,19 @@ class SimLinkClient:
         self._pending_plans.append((release_ns, msg))
         return True
 
+    def _send(self, msg, send_ns: int) -> bool:
+        """Stamp, frame and send one message to the server (and journal it)."""
+        stamped = self.stamper.stamp(msg, send_ns)
+        if self.journal is not None:
+            self.journal.append((True, stamped))
+        return self.udp.send(encode(stamped), self.server_addr)
+
     def flush_plans(self, now_ns: int) -> int:
         """Send the queued plans whose emulated V2V delay has elapsed."""
         sent = 0
         while self._pending_plans and self._pending_plans[0][0] <= now_ns:
             _, msg = self._pending_plans.popleft()
-            sent += self.udp.send(encode(self.stamper.stamp(msg, now_ns)), self.server_addr)
+            sent += self._send(msg, now_ns)
         return sent
 
     # --- state --------------------------------------------------------------------------------
