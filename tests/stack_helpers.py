@@ -1,5 +1,6 @@
 """Run the whole bench stack (`vilrt start --fast`) from a test, inject a fault, read the recording."""
 
+import json
 import os
 import signal
 import subprocess
@@ -72,7 +73,8 @@ def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, f
         for topic, _, rec in read_messages(path):
             run.topics.setdefault(topic, []).append(rec)
     for topic, recs in run.topics.items():  # a restarted recorder re-records what its ring still held
-        run.topics[topic] = sorted({r["t_ns"]: r for r in recs}.values(), key=lambda r: r["t_ns"])
+        unique = {json.dumps(r, sort_keys=True): r for r in recs}
+        run.topics[topic] = sorted(unique.values(), key=lambda r: r["t_ns"])
     return run
 
 
