@@ -108,7 +108,7 @@ def realtime(seconds: float, run_dir: str) -> None:
     parsed = parse_cyclictest(ct_text) if ct_text else None
     if parsed:
         total, c50, c99, cmax, _ = parsed
-        print(f"{'cyclictest':<12}{100:>6}{'':>8}{c50:>13.0f}{c99:>13.0f}{'max ' + format(cmax, '.0f'):>10}")
+        print(f"{'cyclictest':<12}{100:>6}{'':>8}{c50:>13.0f}{c99:>13.0f}   (max {cmax:.0f} us)")
     else:
         print("cyclictest: not installed (apt-get install rt-tests)")
     latched = estop is not None and bool(estop["latched"])
