@@ -263,9 +263,88 @@ static PyObject *read_batch(PyObject *self, PyObject *const *args, Py_ssize_t na
     return Py_BuildValue("nK", copied, (unsigned long long)observed);
 }
 
+/* read_next(buffer, base, stride, depth, count_offset, cursor, out) -> (status, cursor, skipped)
+ * The in-order read of one reader in one call: acquire-load the write count; when the cursor is
+ * behind the oldest intact record, or the record was overwritten while copying, skip ahead to the
+ * oldest record still intact (counting what was skipped); copy record `cursor` into out.
+ * status 1: copied (cursor advanced past it); 0: caught up; -1: a slot holds an older sequence
+ * than its record (corrupt segment). */
+static PyObject *read_next(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    Py_buffer view, out;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "read_next(buffer, base, stride, depth, count_offset, cursor, out)");
+        return NULL;
+    }
+    Py_ssize_t base = PyLong_AsSsize_t(args[1]);
+    Py_ssize_t stride = PyLong_AsSsize_t(args[2]);
+    Py_ssize_t depth = PyLong_AsSsize_t(args[3]);
+    Py_ssize_t count_off = PyLong_AsSsize_t(args[4]);
+    unsigned long long cursor = PyLong_AsUnsignedLongLong(args[5]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (depth <= 0 || stride % 8 || base % 8 || count_off % 8) {
+        PyErr_SetString(PyExc_ValueError, "bad ring geometry");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &view, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(args[6], &out, PyBUF_WRITABLE) < 0) {
+        PyBuffer_Release(&view);
+        return NULL;
+    }
+    if (base + depth * stride > view.len || count_off + 8 > view.len || out.len + 8 > stride ||
+        ((uintptr_t)view.buf) % 8) {
+        PyBuffer_Release(&view);
+        PyBuffer_Release(&out);
+        PyErr_SetString(PyExc_IndexError, "ring outside buffer");
+        return NULL;
+    }
+    const uint64_t d = (uint64_t)depth;
+    const uint64_t *countp = (const uint64_t *)((unsigned char *)view.buf + count_off);
+    uint64_t r = cursor, skipped = 0;
+    int status = 0;
+    for (;;) {
+        uint64_t count = __atomic_load_n(countp, __ATOMIC_ACQUIRE);
+        if (r >= count)
+            break;
+        if (count >= d && r < count - d + 1) { /* the slot of count - depth may be under rewrite */
+            skipped += count - d + 1 - r;
+            r = count - d + 1;
+            continue;
+        }
+        unsigned char *p = (unsigned char *)view.buf + base + (Py_ssize_t)(r % d) * stride;
+        uint64_t *seqp = (uint64_t *)p, expected = 2 * r + 2;
+        uint64_t seen = __atomic_load_n(seqp, __ATOMIC_ACQUIRE);
+        if (seen == expected) {
+            copy_relaxed_load((unsigned char *)out.buf, p + 8, out.len);
+            __atomic_thread_fence(__ATOMIC_ACQUIRE);
+            seen = __atomic_load_n(seqp, __ATOMIC_RELAXED);
+            if (seen == expected) {
+                r += 1;
+                status = 1;
+                break;
+            }
+        }
+        if (seen < expected) {
+            status = -1;
+            break;
+        }
+        uint64_t now = __atomic_load_n(countp, __ATOMIC_ACQUIRE); /* lapped while reading: skip */
+        uint64_t newer = (now >= d && now - d + 1 > r + 1) ? now - d + 1 : r + 1;
+        skipped += newer - r;
+        r = newer;
+    }
+    PyBuffer_Release(&view);
+    PyBuffer_Release(&out);
+    return Py_BuildValue("iKK", status, (unsigned long long)r, (unsigned long long)skipped);
+}
+
 static PyMethodDef methods[] = {
     {"load_u64", (PyCFunction)(void (*)(void))load_u64, METH_FASTCALL, "Acquire-load a u64."},
     {"store_u64", (PyCFunction)(void (*)(void))store_u64, METH_FASTCALL, "Release-store a u64."},
+    {"read_next", (PyCFunction)(void (*)(void))read_next, METH_FASTCALL,
+     "One in-order read with lapping handled; returns (status, cursor, skipped)."},
     {"read_batch", (PyCFunction)(void (*)(void))read_batch, METH_FASTCALL,
      "Copy consecutive intact records; returns (copied, observed sequence where it stopped)."},
     {"fetch_add_u64", (PyCFunction)(void (*)(void))fetch_add_u64, METH_FASTCALL,

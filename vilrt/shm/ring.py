@@ -196,27 +196,16 @@ class RingReader(_Ring):
 
     def next(self) -> Any:
         """The next record in order, or None when caught up. Counts records lost to lapping."""
-        r = self.cursor
-        while True:
-            count = self.write_count
-            if r >= count:
-                self.cursor = r
-                return None
-            oldest = count - self.depth + 1  # slot of record count-depth may be under rewrite
-            if r < oldest:
-                self._skip(oldest - r)
-                r = oldest
-                continue
-            seen = self._read(r)
-            if seen == 2 * r + 2:
-                self.cursor = r + 1
-                self.last_index = r
-                return self._rec
-            if seen < 2 * r + 2:  # cannot happen with one well-behaved writer
-                raise LayoutError(f"topic '{self.topic}': slot of record {r} holds older sequence {seen}")
-            newer = max(r + 1, self.write_count - self.depth + 1)
-            self._skip(newer - r)
-            r = newer
+        status, self.cursor, skipped = _seqlock.read_next(self._buf, HEADER_SIZE, self.stride, self.depth,
+                                                          _OFF_COUNT, self.cursor, self._out)
+        if skipped:
+            self._skip(skipped)
+        if status == 1:
+            self.last_index = self.cursor - 1
+            return self._rec
+        if status < 0:  # cannot happen with one well-behaved writer
+            raise LayoutError(f"topic '{self.topic}': slot of record {self.cursor} holds an older sequence")
+        return None
 
     def next_batch(self, max_records: int = 256) -> np.ndarray:
         """Every record not yet returned, in order, up to `max_records`, in one call (recorders).
