@@ -141,3 +141,18 @@ def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):
     result = vilrt("start", "--config", str(bad), "--namespace", ns.name)
     assert result.returncode == 2
     assert "process[0].entry" in result.stderr and str(bad) in result.stderr
+
+
+def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_path, ns):
+    broken = DEMO_CONFIG + """
+[[process]]
+name = "broken"
+entry = "no_such_module:factory"
+rate_hz = 10.0
+"""
+    result = vilrt("start", "--config", str(write_config(tmp_path, broken, clock="lockstep")), "--namespace", ns.name,
+                   "--no-dashboard", "--duration", "30", "--run-dir", str(tmp_path / "runs"))
+    assert result.returncode == 1
+    assert "broken failed to start 3 times in a row" in result.stderr
+    assert "stopped (broken cannot start)" in result.stderr
+    assert ns.leftovers() == []

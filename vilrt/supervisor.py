@@ -46,6 +46,7 @@ from vilrt.topics import ESTOP, SUPERVISOR, topic_table
 log = logging.getLogger("vilrt.supervisor")
 
 PUBLISH_PERIOD_NS = 100_000_000  # sup.* and estop topics at 10 Hz
+MAX_START_FAILURES = 3  # consecutive exits before the first heartbeat: the process cannot start
 
 
 class ProcState(enum.IntEnum):
@@ -71,6 +72,7 @@ class Child:
     backoff_s: float = 0.0
     restart_at_ns: int = 0
     registered: bool = False  # lock-step: has announced its first wake time
+    start_failures: int = 0  # consecutive exits before reaching RUNNING
     turn_started_ns: int = 0  # lock-step: wall time its current turn began
 
     @property
@@ -320,6 +322,7 @@ class Supervisor:
         child.heartbeat_ns = int(rec["mono_ns"])
         if child.state is ProcState.STARTING and int(rec["state"]) == LoopState.RUNNING:
             child.state = ProcState.RUNNING
+            child.start_failures = 0
             log.info("%s is running", child.name)
 
     def _check_silence(self, child: Child, now: int) -> None:
@@ -361,6 +364,15 @@ class Supervisor:
         log.error("%s %s (log: %s)", child.name, how, child.log_path)
         if child.cfg.critical:
             self.estop.latch(f"critical process {child.name} {how}", SUPERVISOR, self.now_ns())
+        if child.state is ProcState.STARTING:
+            child.start_failures += 1
+        if child.start_failures >= MAX_START_FAILURES:
+            child.state = ProcState.FAILED
+            log.error("%s failed to start %d times in a row: giving up (see %s)", child.name,
+                      child.start_failures, child.log_path)
+            if self._scheduler:  # simulated time waits for restarts: a run cannot go on without it
+                self.request_stop(f"{child.name} cannot start")
+            return
         if child.cfg.restart == "always":
             sup = self.runtime.supervisor
             ran_ns = time.monotonic_ns() - child.started_ns
@@ -412,6 +424,10 @@ class Supervisor:
                 clean = False
                 log.error("%s stopped with status %d", child.name, rc)
             child.last_exit, child.popen, child.state = rc, None, ProcState.STOPPED
+        failed = [c.name for c in self.children if c.state is ProcState.FAILED]
+        if failed:
+            clean = False
+            log.error("processes that could not be kept running: %s", ", ".join(failed))
         self._release()
         log.info("stopped (%s), shutdown %s", reason, "clean" if clean else "NOT clean")
         return clean
