@@ -61,7 +61,7 @@ class EstopLatch:
         r["latched"] = self.latched
         r["latch_count"] = self.latch_count
         r["latched_t_ns"] = self.latched_t_ns
-        r["reason"] = self.reason.encode()[:64]
+        r["reason"] = self.reason.encode()[:160]
         r["source"] = self.source.encode()[:32]
         self._writer.publish()
 

@@ -389,7 +389,7 @@ class Supervisor:
     def _handle_command(self, cmd: dict) -> None:
         source = str(cmd.get("source", "operator"))[:32]
         if cmd["cmd"] == "estop":
-            self.estop.latch(str(cmd.get("reason", "operator e-stop"))[:64], source, self.now_ns())
+            self.estop.latch(str(cmd.get("reason", "operator e-stop"))[:160], source, self.now_ns())
             return
         blocking = [c.name for c in self.children if c.cfg.critical and c.state is not ProcState.RUNNING]
         if blocking:

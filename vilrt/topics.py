@@ -23,7 +23,7 @@ ESTOP_DTYPE = record_dtype(
     ("latched", "u1"),  # 1 while the e-stop is latched
     ("latch_count", "<u4"),  # how many times it latched since start
     ("latched_t_ns", "<i8"),  # clock time of the current latch
-    ("reason", "S64"),
+    ("reason", "S160"),
     ("source", "S32"),
 )
 
