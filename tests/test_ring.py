@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vilrt.shm.ring import LayoutError, RingReader, RingWriter
+from vilrt.shm.ring import LayoutError
 from vilrt.shm.topics import Namespace, TopicSpec, record_dtype
 
 DTYPE = record_dtype(("index", "<u8"), ("value", "<f8"), ("tag", "S5"))

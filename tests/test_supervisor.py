@@ -3,7 +3,6 @@ detection, commands, clean shutdown, namespace ownership and stale-segment recov
 
 import os
 import signal
-import time
 
 import posix_ipc
 import pytest
