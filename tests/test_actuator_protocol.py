@@ -15,10 +15,22 @@ from vilrt.drivers.crc import crc8_j1850, crc8_leaf
 from vilrt.drivers.dbc import load_dbc
 
 
-def test_crc8_known_check_values():
-    # Standard CRC catalogue check values over b"123456789".
+# The first 32 entries of the Nissan LBC CRC-8 lookup table as published in the Leaf CAN-bridge
+# firmware (dalathegreat/leaf_can_bridge_3_port, `crctable[256]` in its main source): with init 0
+# and no xor-out, the CRC of the single byte b is table[b].
+LEAF_CRC_TABLE_HEAD = (0, 133, 143, 10, 155, 30, 20, 145, 179, 54, 60, 185, 40, 173, 167, 34,
+                       227, 102, 108, 233, 120, 253, 247, 114, 80, 213, 223, 90, 203, 78, 68, 193)
+
+
+def test_crc8_j1850_catalogue_check_value():
+    # CRC RevEng catalogue, CRC-8/SAE-J1850: check = 0x4B over b"123456789".
     assert crc8_j1850(b"123456789") == 0x4B
-    assert crc8_leaf(b"") == 0
+
+
+def test_crc8_leaf_matches_the_published_lookup_table():
+    assert tuple(crc8_leaf(bytes([b])) for b in range(32)) == LEAF_CRC_TABLE_HEAD
+    # A two-byte message is table[table[b0] ^ b1]: the table drives multi-byte frames too.
+    assert crc8_leaf(bytes([1, 0x85])) == 0
 
 
 def test_every_command_message_has_counter_and_checksum():

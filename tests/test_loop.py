@@ -3,7 +3,7 @@
 import logging
 
 from vilrt.config import RealtimeConfig
-from vilrt.loop import LoopRunner, LoopState, apply_realtime
+from vilrt.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, apply_realtime
 from vilrt.shm.topics import TopicSpec
 from vilrt.topics import HEALTH_DTYPE
 
@@ -34,7 +34,7 @@ class ScriptedClock:
 
 
 def run(clock, health=None):
-    runner = LoopRunner(clock, PERIOD, clock.step, health)
+    runner = LoopRunner(clock, PERIOD, clock.step, health, compute_timer=clock.now_ns)
     assert runner.run() is LoopState.STOPPED
     return runner
 
@@ -81,7 +81,7 @@ def test_a_body_that_always_raises_fails_the_loop():
 
     runner = LoopRunner(clock, PERIOD, step)
     assert runner.run() is LoopState.FAILED
-    assert len(clock.deadlines) < 1000
+    assert len(clock.deadlines) == MAX_CONSECUTIVE_ERRORS and runner.stats.step_errors == MAX_CONSECUTIVE_ERRORS
 
 
 def test_heartbeat_carries_loop_statistics(ns):
@@ -92,7 +92,8 @@ def test_heartbeat_carries_loop_statistics(ns):
     rec = ns.reader(spec).latest()
     assert int(rec["cycles"]) == 250 and int(rec["state"]) == LoopState.STOPPED
     assert abs(float(rec["rate_hz"]) - 100.0) < 1e-3
-    assert float(rec["wake_p99_us"]) == 100.0 and float(rec["compute_p50_us"]) >= 0
+    assert float(rec["wake_p99_us"]) == 100.0
+    assert float(rec["compute_p50_us"]) == 2000.0 and float(rec["compute_max_us"]) == 2000.0
 
 
 def test_refused_realtime_settings_are_logged_not_raised(caplog):

@@ -14,8 +14,6 @@ from vilrt.drivers.obd_logger import ObdLogger, ObdLoggerParams
 from vilrt.plant.bench import BenchPlant
 from vilrt.plant.vehicle import IcevConfig
 
-pytest.importorskip("vilrt.drivers.shm_can")
-
 
 def plant_process(channel: str, ready, stop) -> None:
     """The simulated car at 100 Hz on the monotonic clock until ``stop``."""

@@ -88,6 +88,7 @@ class LoopRunner:
         stats_period_ns: int = 1_000_000_000,
         manual_gc: bool = False,
         stats_window: int = 1024,
+        compute_timer: Callable[[], int] = time.perf_counter_ns,
     ):
         self.clock = clock
         self.period_ns = period_ns
@@ -96,6 +97,7 @@ class LoopRunner:
         self.lost_counter = lost_counter
         self.stats = LoopStats(stats_window)
         self.manual_gc = manual_gc
+        self.compute_timer = compute_timer  # CPU-side time of the body (real ns even in lock-step)
         self._stats_every = max(1, stats_period_ns // period_ns)
         self._summary = self.stats.summary()
         self._rate_hz = 0.0
@@ -109,10 +111,11 @@ class LoopRunner:
         deadline = clock.now_ns()
         self._window_start_ns = deadline
         consecutive_errors = 0
+        timer = self.compute_timer
         self.state = LoopState.RUNNING
         while clock.sleep_until(deadline):
             woke = clock.now_ns()
-            t0 = time.perf_counter_ns()
+            t0 = timer()
             try:
                 self.step(woke)
                 consecutive_errors = 0
@@ -124,7 +127,7 @@ class LoopRunner:
                 if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
                     self.state = LoopState.FAILED
                     break
-            compute = time.perf_counter_ns() - t0
+            compute = timer() - t0
             stats.add(woke - deadline, compute)
             end = clock.now_ns()
             deadline += period
