@@ -5,7 +5,6 @@ import multiprocessing as mp
 import os
 import time
 
-import pytest
 
 from vilrt.drivers.actuator_protocol import MotorDriverState
 from vilrt.drivers.actuators import ActuatorDriver
