@@ -1,10 +1,9 @@
 """The bench plant as its own OS process on the shared-memory CAN bus (``vilrt_shm``): the vehicle
-computer's drivers talk to it exactly as to the car. Skipped where the lead's plugin is absent."""
+computer's drivers talk to it exactly as to the car."""
 
 import multiprocessing as mp
 import os
 import time
-
 
 from vilrt.drivers.actuator_protocol import MotorDriverState
 from vilrt.drivers.actuators import ActuatorDriver
