@@ -25,10 +25,13 @@ def ego_at(track: Track, s_m: float, v_mps: float) -> EgoState:
     return EgoState(x, y, v_mps, heading)
 
 
-def lockstep_pair(world_factory, n_clients: int = 1, **client_overrides):
-    """A server on an ephemeral port and ``n_clients`` clients, all on a simulated clock."""
+def lockstep_pair(world_factory, n_clients: int = 1, server_overrides: dict | None = None, **client_overrides):
+    """A server on an ephemeral port hosting vehicles 1..n_clients and ``n_clients`` clients with
+    those ids, all on a simulated clock."""
     track = Track.from_params(TrackParams())
-    server = SimServer(SimServerParams(port=0, kernel_timestamps=False), world_factory(track), track)
+    server_params = SimServerParams(port=0, kernel_timestamps=False, vehicle_ids=tuple(range(1, n_clients + 1)),
+                                    **(server_overrides or {}))
+    server = SimServer(server_params, world_factory(track), track)
     port = server.address[1]
     clients = [SimLinkClient(SimLinkParams(server_port=port, vehicle_id=i + 1, kernel_timestamps=False,
                                            **client_overrides)) for i in range(n_clients)]

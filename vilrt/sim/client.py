@@ -20,6 +20,10 @@ Behaviour:
   ``dx + (v_pv - v_ego) Delta t / 2`` (vilrt reading of the paper's sentence).
 - V2V: ``send_plan`` queues the ego's MPC plan and sends it ``v2v_delay_s`` later (paper: 100 ms);
   the PV's plan arrives from the server already delayed by the server.
+- Server session: datagrams are taken only from ``server_host:server_port`` and from one server
+  session (each subscription has its own on the server).  Another session id is adopted only while
+  the link is stale (a restarted server, or a new subscription after the server timed us out);
+  while Sim2V are fresh it is SESSION_CONFLICT.  Only Sim2V make the link fresh.
 """
 
 from __future__ import annotations
@@ -86,13 +90,15 @@ class SimLinkClient:
         self.vehicle_id = params.vehicle_id
         self.udp = UdpEndpoint(params.local_host, params.local_port, params.max_datagram_bytes, params.kernel_timestamps)
         self.server_addr = (params.server_host, params.server_port)
-        self.decoder = FrameDecoder(params.max_datagram_bytes)
+        self.key = params.auth_key.encode()
+        self.decoder = FrameDecoder(params.max_datagram_bytes, self.key)
         self.stamper = HeaderStamper(secrets.randbits(63))
         self.clock = ClockSync(params.clock_filter_window)
         self.state = Surroundings()
         self.received_sim2v = 0
         self.received_v2v = 0
         self._last_sim2v_ns: int | None = None
+        self._server_session: int | None = None
         self._last_plan_ns: int | None = None
         self._last_subscribe_sent_ns: int | None = None
         self._ego_v_mps = 0.0
@@ -128,7 +134,7 @@ class SimLinkClient:
             elif isinstance(msg, vil_pb2.V2V):
                 ok = self._on_v2v(msg, rx_ns)
             elif isinstance(msg, vil_pb2.Subscription):
-                ok = self._on_subscription_ack(msg)
+                ok = self._on_subscription_ack(msg, rx_ns)
             else:
                 self.decoder.count(DropKind.UNEXPECTED_TYPE)
                 ok = False
@@ -136,14 +142,23 @@ class SimLinkClient:
         return accepted
 
     # --- receive handlers -------------------------------------------------------------------
-    def _addressed_to_us(self, recipient: int) -> bool:
+    def _admit(self, msg, recipient: int, rx_ns: int) -> bool:
+        """Recipient, server session and sequence window checks (each refusal counted)."""
         if recipient != self.vehicle_id:
             self.decoder.count(DropKind.UNKNOWN_CLIENT)
             return False
-        return True
+        session = msg.header.session_id
+        if session != self._server_session:
+            if self._server_session is not None and self._is_fresh(rx_ns):
+                self.decoder.count(DropKind.SESSION_CONFLICT)
+                return False
+            if self._server_session is not None:
+                self.decoder.forget_session(self._server_session)
+            self._server_session = session
+        return self.decoder.accept_sequence(msg)
 
     def _on_sim2v(self, msg: vil_pb2.Sim2V, rx_ns: int) -> bool:
-        if not self._addressed_to_us(msg.recipient_vehicle_id) or not self.decoder.accept_sequence(msg):
+        if not self._admit(msg, msg.recipient_vehicle_id, rx_ns):
             return False
         if msg.echo_client_send_ns:
             self.clock.add_sample(msg.echo_client_send_ns, msg.echo_server_receive_ns, msg.header.send_time_ns, rx_ns)
@@ -169,7 +184,7 @@ class SimLinkClient:
         return True
 
     def _on_v2v(self, msg: vil_pb2.V2V, rx_ns: int) -> bool:
-        if not self._addressed_to_us(msg.recipient_vehicle_id) or not self.decoder.accept_sequence(msg):
+        if not self._admit(msg, msg.recipient_vehicle_id, rx_ns):
             return False
         st = self.state
         st.plan_t0_ns = self.clock.server_to_local_ns(msg.timestamp_ns)
@@ -184,8 +199,8 @@ class SimLinkClient:
         self.received_v2v += 1
         return True
 
-    def _on_subscription_ack(self, msg: vil_pb2.Subscription) -> bool:
-        if not self._addressed_to_us(msg.identification.vehicle_id) or not self.decoder.accept_sequence(msg):
+    def _on_subscription_ack(self, msg: vil_pb2.Subscription, rx_ns: int) -> bool:
+        if not self._admit(msg, msg.identification.vehicle_id, rx_ns):
             return False
         self.state.subscribed = bool(msg.subscribe and msg.ok)
         return True
@@ -256,7 +271,7 @@ class SimLinkClient:
         stamped = self.stamper.stamp(msg, send_ns)
         if self.journal is not None:
             self.journal.append((True, stamped))
-        return self.udp.send(encode(stamped), self.server_addr)
+        return self.udp.send(encode(stamped, self.key), self.server_addr)
 
     def flush_plans(self, now_ns: int) -> int:
         """Send the queued plans whose emulated V2V delay has elapsed."""

@@ -23,6 +23,9 @@ class SimLinkParams:
     clock_filter_window: int = 8
     max_datagram_bytes: int = 1400
     kernel_timestamps: bool = True  # wall-clock runs; False in lock-step on a simulated clock
+    # shared key of the HMAC-SHA256 tag on every datagram (vilrt.sim.framing); "" = off. Must equal
+    # the server's. Recommended on a track network (>= 32 random characters); the loopback bench needs none.
+    auth_key: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +87,12 @@ class SimServerParams:
     host: str = "127.0.0.1"
     port: int = 47300
     allowed_peer_host: str = "127.0.0.1"  # datagrams from any other host are WRONG_PEER
+    # the ego vehicle ids this server hosts: a Subscription for any other id is refused (UNKNOWN_CLIENT),
+    # so no process that can reach the port can put a vehicle of its own into the world
+    vehicle_ids: tuple[int, ...] = (1,)
+    # shared key of the HMAC-SHA256 tag on every datagram (vilrt.sim.framing); "" = off. Must equal
+    # the clients'. Recommended on a track network (>= 32 random characters); the loopback bench needs none.
+    auth_key: str = ""
     rate_hz: float = 10.0  # paper: server broadcasts at 10 Hz
     client_timeout_s: float = 3.0  # a client silent this long is unsubscribed
     v2v_delay_s: float = 0.1  # paper: 100 ms emulated V2V delay

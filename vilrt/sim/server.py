@@ -9,15 +9,26 @@ Two ways to drive it:
 - lock-step: the caller (the supervisor's simulated clock) calls ``poll(now_ns)`` and
   ``step(now_ns)`` itself.
 
-Per step: clients silent for ``client_timeout_s`` are unsubscribed; each ego's last reported
+Per step: clients that sent no V2Sim for ``client_timeout_s`` are unsubscribed; each ego's last reported
 (x, y) is projected onto the track and moved forward over its one-way delay (paper
 s+ = s + v Delta t / 2, with the Delta t the client reports); the world advances one ``dt_s``;
 every virtual vehicle is recorded; each client gets a Sim2V (its leader first) and, when the world
 has one, the leader's V2V plan after the emulated V2V delay.
 
+Sessions (issue 16: one datagram must not take the experiment over):
+- the server hosts only the vehicle ids of ``vehicle_ids``: a Subscription for any other id is
+  UNKNOWN_CLIENT (no local process can put a vehicle of its own into the world);
+- a subscription is bound to the peer's address *and* port and to its session id; while it is
+  live, a Subscription for the same id from another address or session is SESSION_CONFLICT, so a
+  new session (a restarted client) needs the old one's Unsubscription or its timeout;
+- only the state-carrying V2Sim keeps a session alive (a V2V plan does not);
+- each subscription gets a server session of its own (a random id and per-type sequences
+  counted from 1), so the client sees consecutive sequence numbers and a fresh session after
+  it resubscribes.
 Origin checks: a datagram from a host other than ``allowed_peer_host``, or a V2Sim/V2V for a
-vehicle id subscribed from another address, is WRONG_PEER; a V2Sim/V2V from a vehicle id with no
-subscription is UNKNOWN_CLIENT.  Both are counted and dropped.
+vehicle id subscribed from another address, is WRONG_PEER; from the right address with another
+session id, SESSION_CONFLICT; a V2Sim/V2V for a vehicle id with no subscription, UNKNOWN_CLIENT.
+Every one is counted and dropped; the sequence window (``vilrt.sim.sequence``) is applied last.
 """
 
 from __future__ import annotations
@@ -49,7 +60,8 @@ class ClientSession:
     vehicle_id: int
     addr: tuple[str, int]
     session_id: int
-    last_rx_ns: int
+    stamper: HeaderStamper  # the server side of this subscription's session
+    last_rx_ns: int  # the subscription, then the latest accepted V2Sim
     s_unwrapped_m: float  # odometer-like along-track position of the ego's front bumper
     v_mps: float = 0.0
     round_trip_delay_s: float = 0.0
@@ -67,8 +79,8 @@ class SimServer:
         self.world = world
         self.track = track
         self.udp = UdpEndpoint(params.host, params.port, params.max_datagram_bytes, params.kernel_timestamps)
-        self.decoder = FrameDecoder(params.max_datagram_bytes)
-        self.stamper = HeaderStamper(secrets.randbits(63))
+        self.key = params.auth_key.encode()
+        self.decoder = FrameDecoder(params.max_datagram_bytes, self.key)
         self.clients: dict[int, ClientSession] = {}
         self.recorder = TrafficRecorder()
         self.steps = 0
@@ -102,45 +114,48 @@ class SimServer:
             accepted += ok
         return accepted
 
-    def _session_for(self, vehicle_id: int, addr: tuple[str, int]) -> ClientSession | None:
-        session = self.clients.get(vehicle_id)
+    def _session_for(self, msg: vil_pb2.V2Sim | vil_pb2.V2V, addr: tuple[str, int]) -> ClientSession | None:
+        """The live subscription ``msg`` belongs to, or None after counting why it belongs to none."""
+        session = self.clients.get(msg.vehicle_id)
         if session is None:
             self.decoder.count(DropKind.UNKNOWN_CLIENT)
             return None
         if session.addr != addr:
             self.decoder.count(DropKind.WRONG_PEER)
             return None
+        if session.session_id != msg.header.session_id:
+            self.decoder.count(DropKind.SESSION_CONFLICT)
+            return None
         return session
 
     def _on_subscription(self, msg: vil_pb2.Subscription, addr, rx_ns: int) -> bool:
         vid = msg.identification.vehicle_id
-        existing = self.clients.get(vid)
-        if existing is not None and existing.addr != addr and existing.session_id == msg.header.session_id:
-            self.decoder.count(DropKind.WRONG_PEER)
+        session = self.clients.get(vid)
+        if vid not in self.params.vehicle_ids or (session is None and not msg.subscribe):
+            self.decoder.count(DropKind.UNKNOWN_CLIENT)
+            return False
+        if session is not None and (session.addr != addr or session.session_id != msg.header.session_id):
+            self.decoder.count(DropKind.SESSION_CONFLICT)  # bound until it unsubscribes or times out
             return False
         if not self.decoder.accept_sequence(msg):
             return False
         if not msg.subscribe:
-            if existing is not None and existing.addr == addr:
-                self._unsubscribe(vid)
+            self._unsubscribe(vid)
             return True
-        s_m, _, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
-        if existing is None:
+        if session is None:
+            s_m, _, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
             self.world.add_ego(vid, s_m, msg.probe.velocity_mps)
-        elif existing.session_id != msg.header.session_id:
-            self.decoder.forget_session(existing.session_id)
-        if existing is None or existing.session_id != msg.header.session_id or existing.addr != addr:
-            self.clients[vid] = ClientSession(vid, addr, msg.header.session_id, rx_ns, s_m, msg.probe.velocity_mps)
-        else:
-            existing.last_rx_ns = rx_ns
+            session = self.clients[vid] = ClientSession(vid, addr, msg.header.session_id,
+                                                        HeaderStamper(secrets.randbits(63)), rx_ns, s_m,
+                                                        msg.probe.velocity_mps)
         ack = vil_pb2.Subscription(subscribe=True, ok=True)
         ack.identification.simulated = True
         ack.identification.vehicle_id = vid
-        self.udp.send(encode(self.stamper.stamp(ack, rx_ns)), addr)
+        self._send(session, ack, rx_ns)
         return True
 
     def _on_v2sim(self, msg: vil_pb2.V2Sim, addr, rx_ns: int) -> bool:
-        session = self._session_for(msg.vehicle_id, addr)
+        session = self._session_for(msg, addr)
         if session is None or not self.decoder.accept_sequence(msg):
             return False
         s_wrapped, _, _ = self.track.project(msg.probe.x_m, msg.probe.y_m)
@@ -155,10 +170,9 @@ class SimServer:
         return True
 
     def _on_v2v(self, msg: vil_pb2.V2V, addr, rx_ns: int) -> bool:
-        session = self._session_for(msg.vehicle_id, addr)
+        session = self._session_for(msg, addr)
         if session is None or not self.decoder.accept_sequence(msg):
             return False
-        session.last_rx_ns = rx_ns
         if len(msg.longitudinal_m) < 2 or len(msg.velocity_mps) != len(msg.longitudinal_m):
             self.malformed_plans += 1
             return True
@@ -200,7 +214,11 @@ class SimServer:
             msg.vehicles.add(vehicle_id=n.vehicle_id, vehicle_type=n.vehicle_type, velocity_mps=n.speed_mps,
                              dx_m=n.gap_m, dy_m=n.lateral_m, heading_rad=n.heading_rad, brake_on=n.brake_on,
                              timestamp_ns=now_ns, acceleration_mps2=n.accel_mps2)
-        self.udp.send(encode(self.stamper.stamp(msg, self._send_time_ns(now_ns))), c.addr)
+        self._send(c, msg, self._send_time_ns(now_ns))
+
+    def _send(self, c: ClientSession, msg, send_ns: int) -> None:
+        """Stamp ``msg`` in ``c``'s session, frame (and tag) it and send it to ``c``."""
+        self.udp.send(encode(c.stamper.stamp(msg, send_ns), self.key), c.addr)
 
     def _send_time_ns(self, now_ns: int) -> int:
         """t2 of the NTP exchange: the wall clock at transmission in real time (the step's own
@@ -225,7 +243,7 @@ class SimServer:
     def _flush_plans(self, c: ClientSession, now_ns: int) -> None:
         while c.pending_plans and c.pending_plans[0][0] <= now_ns:
             _, msg = c.pending_plans.popleft()
-            self.udp.send(encode(self.stamper.stamp(msg, now_ns)), c.addr)
+            self._send(c, msg, now_ns)
 
     # --- real time --------------------------------------------------------------------------
     def run(self, stop: Callable[[], bool] = lambda: False, wall_ns: Callable[[], int] = time.time_ns,
