@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import random
-import select
 
 import numpy as np
 
-from sim_helpers import NS, ego_at, lockstep_pair
+from sim_helpers import DT, EGO_START_S, NS, T0, ego_at, lockstep_pair, run_steps, settle
 from vilrt.sim import vil_pb2
 from vilrt.sim.client import SimLinkClient
 from vilrt.sim.drive_cycle import DriveCycleWorld
@@ -15,34 +14,9 @@ from vilrt.sim.framing import DropKind, HeaderStamper, encode
 from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams
 from vilrt.sim.server import SimServer
 
-T0 = 1_700_000_000 * NS
-DT = NS // 10
-EGO_START_S = 100.0
-
 
 def world_factory(track):
     return DriveCycleWorld(DriveCycleParams(cycle="us06"), track)
-
-
-def settle(*socks, timeout_s=0.5):
-    """Wait until a socket is readable (loopback delivery), never longer than timeout_s."""
-    select.select([s.udp.sock for s in socks], [], [], timeout_s)
-
-
-def run_steps(track, server, clients, k0, n, speeds=None):
-    """n lock-step periods: clients send, server receives and steps, clients receive."""
-    for k in range(k0, k0 + n):
-        now = T0 + k * DT
-        for i, c in enumerate(clients):
-            s = EGO_START_S - 30.0 * i
-            c.step(now, ego_at(track, s, 0.0 if speeds is None else speeds[i]))
-        settle(server)
-        server.poll(now)
-        server.step(now)
-        settle(*clients)
-        for c in clients:
-            c.poll(now)
-    return T0 + (k0 + n - 1) * DT
 
 
 def test_subscribe_v2sim_sim2v_v2v_round_trip():

@@ -15,8 +15,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vilrt.sim import vil_pb2
-from vilrt.sim.framing import (MAX_DATAGRAM_BYTES, PROTOCOL_VERSION, DropKind, FrameDecoder, HeaderStamper,
-                               MessageType, encode)
+from vilrt.sim.framing import (MAX_DATAGRAM_BYTES, PROTOCOL_VERSION, TAG_BYTES, DropKind, FrameDecoder,
+                               HeaderStamper, MessageType, encode)
+from vilrt.sim.sequence import SequenceWindow
 
 SIM_DIR = Path(__file__).resolve().parents[1] / "vilrt" / "sim"
 
@@ -131,3 +132,75 @@ def test_decoder_never_raises_and_counts_each_datagram_once(data):
         assert decoder.total_dropped == 1
     else:
         assert decoder.total_dropped == 0 and decoder.accept_sequence(msg) and decoder.accepted == 1
+
+
+# --- sequence windows (vilrt.sim.sequence) ---------------------------------------------------------
+def _offer_all(window: SequenceWindow, sequences) -> list[str]:
+    return [window.offer(s).value for s in sequences]
+
+
+def test_a_jump_beyond_the_window_is_ignored_and_the_stream_goes_on():
+    w = SequenceWindow(window=20, resync_run=3)
+    assert _offer_all(w, [5, 6, 6 + 10**6, 7, 27, 48]) == ["accepted", "accepted", "jump", "accepted", "accepted", "jump"]
+    assert w.anchor == 27
+    # jumps that are not consistent with each other never re-anchor, however many
+    assert set(_offer_all(w, [10**9 - 10**6 * i for i in range(50)])) == {"jump"} and w.anchor == 27
+
+
+def test_a_consistent_run_beyond_the_window_re_anchors_the_stream():
+    w = SequenceWindow(window=20, resync_run=3)
+    # the sender really jumped (a loss longer than the window): three messages re-anchor
+    assert _offer_all(w, [1, 500, 501, 503, 504]) == ["accepted", "jump", "jump", "resynced", "accepted"]
+    # an in-window message ends a run
+    assert _offer_all(w, [900, 901, 505, 902, 903]) == ["jump", "jump", "accepted", "jump", "jump"]
+
+
+def test_a_forged_in_window_jump_is_undone_by_the_real_senders_run_unless_authenticated():
+    w = SequenceWindow(window=20, resync_run=3)
+    assert _offer_all(w, [10, 30, 11, 12, 13, 14]) == ["accepted", "accepted", "old", "old", "resynced", "accepted"]
+    keyed = SequenceWindow(window=20, resync_run=3, backward_resync=False)
+    # with a key nothing can be forged: a run behind the anchor is a replay and stays dropped
+    assert _offer_all(keyed, [10, 11, 12, 13, 1, 2, 3, 4, 5, 12, 14]) == ["accepted"] * 4 + ["old"] * 6 + ["accepted"]
+
+
+def test_the_decoder_counts_jumps_and_resyncs():
+    decoder = FrameDecoder()
+    stamper = HeaderStamper(4)
+    messages = [stamper.stamp(vil_pb2.V2Sim(vehicle_id=1), 1) for _ in range(3)]
+    forged = vil_pb2.V2Sim(vehicle_id=1)
+    forged.CopyFrom(messages[0])
+    forged.header.sequence = 10**6
+    assert [decoder.accept_sequence(m) for m in (messages[0], forged, messages[1], messages[2])] == [True, False, True, True]
+    assert decoder.drops[DropKind.SEQUENCE_JUMP] == 1 and decoder.resyncs == 0
+
+
+# --- authentication ---------------------------------------------------------------------------------
+KEY = b"k" * 32
+
+
+def test_a_tagged_datagram_round_trips_and_any_change_is_a_bad_tag():
+    msg = _messages()[1]
+    data = encode(HeaderStamper(3).stamp(msg, 1), KEY)
+    assert len(data) == len(encode(msg)) + TAG_BYTES
+    assert FrameDecoder(key=KEY).decode(data) == msg
+    tampered = [bytes([data[0]]) + data[1:10] + bytes([data[10] ^ 1]) + data[11:],  # payload byte
+                data[:-1] + bytes([data[-1] ^ 0x80]),  # tag byte
+                encode(msg, b"another key of thirty-two bytes!")]
+    decoder = FrameDecoder(key=KEY)
+    assert all(decoder.decode(d) is None for d in tampered)
+    assert decoder.drops[DropKind.BAD_TAG] == 3 and decoder.total_dropped == 3
+
+
+def test_ends_that_disagree_on_authentication_count_bad_tags():
+    msg = encode(HeaderStamper(3).stamp(_messages()[0], 1))
+    keyed, keyless = FrameDecoder(key=KEY), FrameDecoder()
+    assert keyed.decode(msg) is None and keyed.drops[DropKind.BAD_TAG] == 1  # no tag
+    assert keyless.decode(encode(_messages()[0], KEY)) is None and keyless.drops[DropKind.BAD_TAG] == 1
+    assert keyed.decode(msg + b"\x00" * 5) is None and keyed.drops[DropKind.TRUNCATED] == 1  # a cut tag
+
+
+@settings(max_examples=1000, deadline=None)
+@given(st.binary(max_size=1500))
+def test_a_keyed_decoder_never_raises_and_counts_each_datagram_once(data):
+    decoder = FrameDecoder(key=KEY)
+    assert decoder.decode(data) is None and decoder.total_dropped == 1
