@@ -7,15 +7,20 @@ import socket
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from instance_helpers import child_env
 from vilrt.drivers.actuator_protocol import checksum_ok
-from vilrt.sim.framing import FrameDecoder
+from vilrt.sim import vil_pb2
+from vilrt.sim.framing import DropKind, FrameDecoder
 from vilrt.soak import missing
-from vilrt.soak_faults import (BURST_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind, Observation,
-                               PlannedFault, expectation, make_schedule, parse_duration, parse_kinds, verdict)
-from vilrt.soak_inject import ACTUATOR_IDS, bad_can_frames, bad_datagrams, udp_ports_of
+from vilrt.soak_faults import (BURST_RANGE, FORGED_KINDS, FORGED_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind,
+                               Observation, PlannedFault, expectation, make_schedule, parse_duration, parse_kinds,
+                               verdict)
+from vilrt.soak_inject import (ACTUATOR_IDS, FORGED_JUMP, bad_can_frames, bad_datagrams, forged_jumps, forged_sim2v,
+                               forged_subscriptions, forged_v2sim, journal_entry, send_as, udp_ports_of,
+                               udp_sockets_of)
 
 PROCESSES = [("plant", 100.0), ("lowlevel", 100.0), ("planner", 10.0), ("simlink", 10.0), ("simserver", 10.0),
              ("obdlogger", 50.0), ("recorder", 10.0)]
@@ -50,6 +55,7 @@ def test_schedule_respects_interval_window_and_targets(seed):
     assert all(HOLD_RANGE_S[0] <= f.hold_s <= HOLD_RANGE_S[1] for f in plan
                if f.kind in (FaultKind.BUS_OUTAGE, FaultKind.NAN_SENSORS))
     assert all(BURST_RANGE[0] <= f.size <= BURST_RANGE[1] for f in plan if f.kind in (FaultKind.BAD_CAN, FaultKind.BAD_UDP))
+    assert all(FORGED_RANGE[0] <= f.size <= FORGED_RANGE[1] for f in plan if f.kind in FORGED_KINDS)
 
 
 def test_schedule_draws_every_kind_before_repeating_one():
@@ -121,6 +127,21 @@ def test_bursts_expect_every_bad_input_counted_and_nothing_else():
     assert verdict(can, Observation("stale INS", rises={"motor_failsafe": 2})) == ["unexpected e-stop 'stale INS'"]
 
 
+def test_forged_datagrams_expect_exactly_one_drop_each_and_nothing_else():
+    exp = expectation(fault(FaultKind.FORGED_V2SIM_JUMP), CRITICAL, server_datagrams=4)
+    assert verdict(exp, Observation(rises={"server_drops": 4, "link_drops": 0})) == []
+    # a takeover: the forgery was accepted (nothing counted) and the real traffic is dropped
+    taken = verdict(exp, Observation(rises={"server_drops": 30}))
+    assert taken == ["server_drops rose by 30 (expected <= 4: real traffic dropped)"]
+    assert verdict(exp, Observation(rises={"server_drops": 0})) == ["server_drops rose by 0 (expected >= 4)"]
+    link = expectation(fault(FaultKind.FORGED_SIM2V_JUMP), CRITICAL, link_datagrams=2)
+    assert link.rising == link.at_most == (("link_drops", 2),)
+    assert verdict(link, Observation("stale surroundings", rises={"link_drops": 2})) == [
+        "unexpected e-stop 'stale surroundings'"]
+    # nothing could be sent: nothing may happen
+    assert expectation(fault(FaultKind.FORGED_VEHICLE), CRITICAL) == Expectation(None, at_most=(("server_drops", 0),))
+
+
 def test_switch_faults_and_pause_and_recovery():
     bus = expectation(fault(FaultKind.BUS_OUTAGE), CRITICAL)
     assert verdict(bus, Observation("lost actuator feedback: ego.state.actuator_ok = 0")) == []
@@ -146,6 +167,50 @@ def test_bad_datagrams_are_all_rejected_by_the_real_decoder():
     datagrams = bad_datagrams(9, 60)
     assert all(decoder.decode(d) is None for d in datagrams)
     assert sum(decoder.drop_counts().values()) == len(datagrams)
+
+
+def test_forged_datagrams_are_well_formed_and_their_jumps_never_re_anchor():
+    decoder = FrameDecoder()
+    real = vil_pb2.V2Sim(vehicle_id=1)
+    real.header.protocol_version, real.header.session_id, real.header.sequence = 1, 42, 7
+    assert decoder.accept_sequence(real)
+    jumps = [decoder.decode(d) for d in forged_jumps(forged_v2sim(1, 5.0, 6.0), 42, 7, 10)]
+    assert all(m.header.sequence >= 7 + FORGED_JUMP for m in jumps)
+    assert not any(decoder.accept_sequence(m) for m in jumps) and decoder.drops[DropKind.SEQUENCE_JUMP] == 10
+    sim2v = decoder.decode(forged_jumps(forged_sim2v(1), 43, 1, 1)[0])
+    assert sim2v.recipient_vehicle_id == 1 and sim2v.has_leader
+    subs = [decoder.decode(d) for d in forged_subscriptions([1, 1, 9], 5.0, 6.0, seed=3)]
+    assert [m.identification.vehicle_id for m in subs] == [1, 1, 9]
+    assert len({m.header.session_id for m in subs}) == 3
+
+
+def test_journal_entry_reads_the_newest_message_of_a_type():
+    records = np.zeros(3, dtype=[("sent", "u1"), ("type", "S12"), ("truncated", "u1"), ("json", "S1400")])
+    for rec, (sent, kind, seq) in zip(records, [(1, "V2Sim", 4), (0, "Sim2V", 9), (1, "V2Sim", 5)]):
+        rec["sent"], rec["type"] = sent, kind.encode()
+        rec["json"] = json.dumps({"header": {"sessionId": "77", "sequence": str(seq)}}).encode()
+    assert journal_entry(records, True, "V2Sim")["header"]["sequence"] == "5"
+    assert journal_entry(records, False, "Sim2V")["header"]["sequence"] == "9"
+    assert journal_entry(records, False, "V2V") is None
+
+
+def test_send_as_sends_from_another_processes_socket():
+    child = subprocess.Popen([sys.executable, "-c", "import socket, sys; s = socket.socket(socket.AF_INET, "
+                              "socket.SOCK_DGRAM); s.bind(('127.0.0.1', 0)); print(s.getsockname()[1], flush=True); "
+                              "sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        port = int(child.stdout.readline())
+        fd = udp_sockets_of(child.pid)[port]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+            rx.bind(("127.0.0.1", 0))
+            rx.settimeout(5.0)
+            assert send_as(child.pid, fd, [b"forged"], rx.getsockname()[1]) == 1
+            data, addr = rx.recvfrom(100)
+        assert data == b"forged" and addr == ("127.0.0.1", port)
+    finally:
+        child.stdin.close()
+        child.wait(timeout=10)
+    assert send_as(child.pid, fd, [b"x"], port) == 0  # the process is gone
 
 
 def test_udp_ports_of_finds_a_bound_socket_of_a_process():

@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--seed", type=int, default=None, help="seed of the fault schedule (default: random, printed)")
     p.add_argument("--fault-interval", type=float, default=20.0, help="minimum seconds between faults")
-    p.add_argument("--faults", default="kill,stall,pause,link-outage,bus-outage,nan-sensors,bad-can,bad-udp",
+    p.add_argument("--faults", default="kill,stall,pause,link-outage,bus-outage,nan-sensors,bad-can,bad-udp,"
+                   "forged-v2sim-jump,forged-sim2v-jump,forged-takeover,forged-vehicle",
                    help="comma-separated fault kinds to draw from (default: the whole catalogue)")
     p.add_argument("--run-dir", default=None, help="where the run goes (default: ./runs or $VILRT_RUN_DIR)")
     p.set_defaults(func=cmd_soak)

@@ -5,7 +5,7 @@
 It starts the default bench stack as a child `vilrt start --no-dashboard` process, attaches to
 it through shared memory like any operator tool, and on a seeded schedule (`vilrt.soak_faults`)
 injects faults: kill -9, stalls, pauses, link and bus outages, NaN sensors, bursts of bad CAN
-frames and UDP datagrams (`vilrt.soak_inject`). For each fault it watches a window for the
+frames and UDP datagrams, forged datagrams (`vilrt.soak_inject`). For each fault it watches a window for the
 reaction (e-stop latch and reason, restarts on `sup.<process>`, drop counters, the motor driver's
 failsafe), judges it against the fault kind's expectation, clears the fault, waits until every
 process runs again and resets the e-stop (retrying until its cause has cleared). Throughout, it
@@ -49,9 +49,11 @@ from vilrt.estop import send_command
 from vilrt.faults import Fault, FaultSwitches
 from vilrt.recording import read_metadata
 from vilrt.shm.instance import NoInstance
-from vilrt.soak_faults import (Expectation, FaultKind, Observation, PlannedFault, expectation, make_schedule,
-                               verdict)
-from vilrt.soak_inject import send_bad_can, send_bad_udp, udp_ports_of
+from vilrt.soak_faults import (FORGED_KINDS, Expectation, FaultKind, Observation, PlannedFault, expectation,
+                               make_schedule, verdict)
+from vilrt.soak_inject import (FOREIGN_VEHICLE_ID, forged_jumps, forged_sim2v, forged_subscriptions, forged_v2sim,
+                               journal_entry, send_as, send_bad_can, send_bad_udp, send_udp, udp_ports_of,
+                               udp_sockets_of)
 from vilrt.soak_report import FaultResult, ProcessStats, SoakSummary, print_summary
 
 WINDOW_S = 3.0  # stack seconds a reaction is watched for after the fault (and its hold) ended
@@ -294,7 +296,40 @@ class Soak:
             server = send_bad_udp(server_ports, fault.seed, fault.size)
             link = send_bad_udp(client_ports, fault.seed, fault.size) if client_ports else 0
             return {"server_datagrams": server, "link_datagrams": link, "client_ports": client_ports}
+        if kind in FORGED_KINDS:
+            return self.inject_forged(fault)
         raise ValueError(f"unknown fault kind {kind}")
+
+    def inject_forged(self, fault: PlannedFault) -> dict:
+        """Forged datagrams (see `vilrt.soak_inject`); `skipped` says why none could be sent."""
+        procs = self.stack.processes()
+        link_pid, server_pid = procs["simlink"].pid, procs["simserver"].pid
+        link_sockets = udp_sockets_of(link_pid) if link_pid else {}
+        state = self.stack.inst.reader("sim.server").latest()
+        server_port = int(state["port"]) if state is not None else 0
+        journal = self.stack.inst.reader("sim.messages").recent(256)
+        v2sim = journal_entry(journal, sent=True, type_name="V2Sim")
+        if len(link_sockets) != 1 or not server_port or v2sim is None:
+            return {"skipped": "no simlink socket, server port or V2Sim to forge from"}
+        link_port, link_fd = next(iter(link_sockets.items()))
+        vid, probe = int(v2sim.get("vehicleId", 0)), v2sim.get("probe", {})
+        x, y = float(probe.get("xM", 0.0)), float(probe.get("yM", 0.0))
+        kind, count = fault.kind, fault.size
+        if kind is FaultKind.FORGED_V2SIM_JUMP:
+            header = v2sim["header"]
+            datagrams = forged_jumps(forged_v2sim(vid, x + 300.0, y), int(header["sessionId"]),
+                                     int(header["sequence"]), count)
+            return {"server_datagrams": send_as(link_pid, link_fd, datagrams, server_port)}
+        if kind is FaultKind.FORGED_SIM2V_JUMP:
+            sim2v = journal_entry(journal, sent=False, type_name="Sim2V")
+            server_fd = udp_sockets_of(server_pid).get(server_port) if server_pid else None
+            if sim2v is None or server_fd is None:
+                return {"skipped": "no Sim2V or server socket to forge from"}
+            header = sim2v["header"]
+            datagrams = forged_jumps(forged_sim2v(vid), int(header["sessionId"]), int(header["sequence"]), count)
+            return {"link_datagrams": send_as(server_pid, server_fd, datagrams, link_port)}
+        ids = [vid] * count if kind is FaultKind.FORGED_TAKEOVER else list(range(FOREIGN_VEHICLE_ID, FOREIGN_VEHICLE_ID + count))
+        return {"server_datagrams": send_udp([server_port], forged_subscriptions(ids, x, y, fault.seed))}
 
     def run_fault(self, index: int, fault: PlannedFault) -> FaultResult:
         st = self.stack

@@ -20,6 +20,14 @@ Catalogue (one `FaultKind` each; times in stack seconds: simulated in lock-step,
               failsafe until valid commands resume; no e-stop, no restart.
 - BAD_UDP     a burst of malformed datagrams to the sim server (and the simlink client when its
               port is found): drop counters rise; no e-stop, no restart.
+- FORGED_V2SIM_JUMP / FORGED_SIM2V_JUMP  well-formed V2Sim (to the server, from the simlink's
+              address) / Sim2V (to the simlink, from the server's address) of the real session,
+              10^6 sequence numbers ahead (issue 16, attacks 1 and 2);
+  FORGED_TAKEOVER  Subscriptions for the ego's vehicle id in new sessions from another port
+              (attack 3); FORGED_VEHICLE  Subscriptions for vehicle ids the server does not host
+              (attack 4). Each forged datagram must be counted as exactly one drop and change
+              nothing else: the drop counter rises by exactly the datagrams sent (a takeover
+              would drop the real traffic too, or count nothing), no e-stop, no restart.
 
 Reaction fragments of a lost process (`LOSS_REASONS`) are chosen from the e-stop triggers that
 can win the race in real time: a stalled plant can be noticed first as stale INS/RTK, a stalled
@@ -38,6 +46,7 @@ from dataclasses import dataclass, field
 PAUSE_S = 0.3  # wall seconds a PAUSE keeps its process stopped (heartbeat timeouts >= 0.8 s at 10 Hz)
 HOLD_RANGE_S = (1.0, 3.0)  # duration of BUS_OUTAGE / NAN_SENSORS
 BURST_RANGE = (20, 100)  # frames or datagrams per burst
+FORGED_RANGE = (1, 10)  # forged datagrams per attack
 WARMUP_S = 10.0  # first fault after start-up and the e-stop rules' grace time
 
 LOSS_REASONS: dict[str, tuple[str, ...]] = {  # process -> e-stop reason fragments its loss may latch
@@ -58,6 +67,14 @@ class FaultKind(enum.StrEnum):
     NAN_SENSORS = "nan-sensors"
     BAD_CAN = "bad-can"
     BAD_UDP = "bad-udp"
+    FORGED_V2SIM_JUMP = "forged-v2sim-jump"
+    FORGED_SIM2V_JUMP = "forged-sim2v-jump"
+    FORGED_TAKEOVER = "forged-takeover"
+    FORGED_VEHICLE = "forged-vehicle"
+
+
+FORGED_KINDS = (FaultKind.FORGED_V2SIM_JUMP, FaultKind.FORGED_SIM2V_JUMP, FaultKind.FORGED_TAKEOVER,
+                FaultKind.FORGED_VEHICLE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,7 +83,7 @@ class PlannedFault:
     kind: FaultKind
     target: str = ""  # process name for KILL / STALL / PAUSE / LINK_OUTAGE
     hold_s: float = 0.0  # BUS_OUTAGE / NAN_SENSORS: stack seconds; PAUSE: wall seconds
-    size: int = 0  # BAD_CAN / BAD_UDP: frames or datagrams
+    size: int = 0  # BAD_CAN / BAD_UDP / FORGED_*: frames or datagrams
     seed: int = 0  # content of a burst
 
 
@@ -99,6 +116,8 @@ def make_schedule(seed: int, duration_s: float, interval_s: float, processes: Se
         if kind is FaultKind.PAUSE:
             hold = PAUSE_S
         size = rng.randint(*BURST_RANGE) if kind in (FaultKind.BAD_CAN, FaultKind.BAD_UDP) else 0
+        if kind in FORGED_KINDS:
+            size = rng.randint(*FORGED_RANGE)
         plan.append(PlannedFault(round(t, 3), kind, target, round(hold, 3), size, rng.getrandbits(32)))
         t += interval_s * rng.uniform(1.0, 1.5)
     return plan
@@ -109,6 +128,7 @@ class Expectation:
     estop: tuple[str, ...] | None  # None: no e-stop may latch; else one fragment must be in the reason
     restarts: tuple[str, ...] = ()  # processes the supervisor must restart (no others may restart)
     rising: tuple[tuple[str, int], ...] = ()  # (counter, minimum increase) (see `Observation.rises`)
+    at_most: tuple[tuple[str, int], ...] = ()  # (counter, maximum increase)
 
 
 def expectation(fault: PlannedFault, critical: frozenset[str], server_datagrams: int = 0,
@@ -128,6 +148,10 @@ def expectation(fault: PlannedFault, critical: frozenset[str], server_datagrams:
     if kind is FaultKind.BAD_UDP:
         rising = (("server_drops", server_datagrams),) if server_datagrams else ()
         return Expectation(None, rising=rising + ((("link_drops", link_datagrams),) if link_datagrams else ()))
+    if kind in FORGED_KINDS:
+        exact = (("link_drops", link_datagrams),) if kind is FaultKind.FORGED_SIM2V_JUMP else (
+            ("server_drops", server_datagrams),)
+        return Expectation(None, rising=tuple((c, n) for c, n in exact if n), at_most=exact)
     return Expectation(None)  # PAUSE
 
 
@@ -170,6 +194,9 @@ def verdict(expected: Expectation, obs: Observation) -> list[str]:
     for counter, minimum in expected.rising:
         if obs.rises.get(counter, 0) < minimum:
             problems.append(f"{counter} rose by {obs.rises.get(counter, 0)} (expected >= {minimum})")
+    for counter, maximum in expected.at_most:
+        if obs.rises.get(counter, 0) > maximum:
+            problems.append(f"{counter} rose by {obs.rises.get(counter, 0)} (expected <= {maximum}: real traffic dropped)")
     if not obs.recovered:
         problems.append(f"no recovery: {obs.recovery_note}")
     return problems

@@ -50,6 +50,7 @@ class FaultResult:
         e = self.expected
         parts = ["no e-stop" if e.estop is None else "e-stop: " + " / ".join(e.estop)]
         parts += [f"restart {p}" for p in e.restarts] + [f"{c} +>={n}" for c, n in e.rising]
+        parts += [f"{c} +<={n}" for c, n in e.at_most]
         return "; ".join(parts)
 
     def progress_line(self) -> str:
