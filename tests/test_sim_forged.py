@@ -56,6 +56,21 @@ def link():
     server.close()
 
 
+@pytest.fixture
+def another_client():
+    """Makes further clients of a server (another local port and session), closed at the end."""
+    made = []
+
+    def make(server, vehicle_id: int = 1) -> SimLinkClient:
+        made.append(SimLinkClient(SimLinkParams(server_port=server.address[1], vehicle_id=vehicle_id,
+                                                kernel_timestamps=False)))
+        return made[-1]
+
+    yield make
+    for c in made:
+        c.close()
+
+
 def test_a_forged_v2sim_jump_from_the_clients_address_is_ignored(link):
     """Attack 1: a V2Sim 10^6 sequence numbers ahead must not freeze the ego in the simulation."""
     track, server, client = link
@@ -101,71 +116,58 @@ def test_a_forged_sim2v_jump_from_the_servers_address_is_ignored(link):
     assert client.decoder.drops[DropKind.SEQUENCE_JUMP] == 1
 
 
-def test_a_subscription_for_a_live_vehicle_from_another_port_is_refused(link):
+def test_a_subscription_for_a_live_vehicle_from_another_port_is_refused(link, another_client):
     """Attack 3: a new session for vehicle 1 from any local port must not replace the real one."""
     track, server, client = link
-    rogue = SimLinkClient(SimLinkParams(server_port=server.address[1], vehicle_id=1, kernel_timestamps=False))
-    try:
-        run_steps(track, server, [client], 0, 3)
-        rogue.send_subscription(T0 + 3 * DT, ego_at(track, EGO_START_S + 800.0, 0.0), subscribe=True)
-        rogue.send_subscription(T0 + 3 * DT, ego_at(track, EGO_START_S + 800.0, 0.0), subscribe=False)
-        now = run_steps(track, server, [client], 3, 5)
-        assert server.clients[1].addr == client.udp.address
-        assert server.clients[1].s_unwrapped_m == EGO_START_S
-        assert client.surroundings(now).fresh and client.decoder.total_dropped == 0
-        rogue.poll(now)
-        assert rogue.received_sim2v == 0
-        assert server.decoder.drops[DropKind.SESSION_CONFLICT] == 2
-    finally:
-        rogue.close()
+    rogue = another_client(server)
+    run_steps(track, server, [client], 0, 3)
+    rogue.send_subscription(T0 + 3 * DT, ego_at(track, EGO_START_S + 800.0, 0.0), subscribe=True)
+    rogue.send_subscription(T0 + 3 * DT, ego_at(track, EGO_START_S + 800.0, 0.0), subscribe=False)
+    now = run_steps(track, server, [client], 3, 5)
+    assert server.clients[1].addr == client.udp.address
+    assert server.clients[1].s_unwrapped_m == EGO_START_S
+    assert client.surroundings(now).fresh and client.decoder.total_dropped == 0
+    rogue.poll(now)
+    assert rogue.received_sim2v == 0
+    assert server.decoder.drops[DropKind.SESSION_CONFLICT] == 2
 
 
-def test_a_subscription_for_a_vehicle_id_the_server_does_not_host_is_refused(link):
+def test_a_subscription_for_a_vehicle_id_the_server_does_not_host_is_refused(link, another_client):
     """Attack 4: no local process can put a vehicle of its own in front of the ego."""
     track, server, client = link
-    stranger = SimLinkClient(SimLinkParams(server_port=server.address[1], vehicle_id=9, kernel_timestamps=False))
-    try:
-        run_steps(track, server, [client], 0, 3)
-        stranger.send_subscription(T0 + 3 * DT, ego_at(track, EGO_START_S + 1.0, 0.0), subscribe=True)
-        now = run_steps(track, server, [client], 3, 3)
-        assert 9 not in server.clients and set(server.world._egos) == {1}
-        assert server.decoder.drops[DropKind.UNKNOWN_CLIENT] == 1
-        assert client.surroundings(now).pv_id == PV_ID
-    finally:
-        stranger.close()
+    run_steps(track, server, [client], 0, 3)
+    another_client(server, 9).send_subscription(T0 + 3 * DT, ego_at(track, EGO_START_S + 1.0, 0.0), subscribe=True)
+    now = run_steps(track, server, [client], 3, 3)
+    assert 9 not in server.clients and set(server.world._egos) == {1}
+    assert server.decoder.drops[DropKind.UNKNOWN_CLIENT] == 1
+    assert client.surroundings(now).pv_id == PV_ID
 
 
-def test_a_restarted_client_gets_a_new_session_after_its_unsubscription(link):
+def test_a_restarted_client_gets_a_new_session_after_its_unsubscription(link, another_client):
     track, server, client = link
     run_steps(track, server, [client], 0, 3)
     client.close(T0 + 3 * DT, ego_at(track, EGO_START_S, 0.0))
     settle(server)
     server.poll(T0 + 3 * DT)
     assert 1 not in server.clients
-    restarted = SimLinkClient(SimLinkParams(server_port=server.address[1], vehicle_id=1, kernel_timestamps=False))
-    try:
-        now = run_steps(track, server, [restarted], 4, 3)
-        assert restarted.surroundings(now).fresh and server.clients[1].addr == restarted.udp.address
-        assert server.decoder.drops[DropKind.SESSION_CONFLICT] == 0
-    finally:
-        restarted.close()
+    restarted = another_client(server)
+    now = run_steps(track, server, [restarted], 4, 3)
+    assert restarted.surroundings(now).fresh and server.clients[1].addr == restarted.udp.address
+    assert server.decoder.drops[DropKind.SESSION_CONFLICT] == 0
 
 
-def test_a_client_that_restarted_without_unsubscribing_gets_in_after_the_timeout(link):
+def test_a_client_that_restarted_without_unsubscribing_gets_in_after_the_timeout(link, another_client):
     track, server, client = link
     run_steps(track, server, [client], 0, 3)
     client.udp.close()  # killed: no Unsubscription
-    restarted = SimLinkClient(SimLinkParams(server_port=server.address[1], vehicle_id=1, kernel_timestamps=False))
-    try:
-        timeout_steps = round(server.params.client_timeout_s * NS / DT)
-        drive(track, server, restarted, 3, timeout_steps - 2, 0.0, wait_client=False)
-        assert server.clients[1].session_id == client.stamper.session_id  # still the old, live one
-        assert server.decoder.drops[DropKind.SESSION_CONFLICT] >= 1 and not restarted.state.fresh
-        now = drive(track, server, restarted, timeout_steps + 1, 15, 0.0, wait_client=False)
-        assert server.timed_out_clients == 1 and server.clients[1].addr == restarted.udp.address
-        assert restarted.surroundings(now).fresh and restarted.state.gap_m == pytest.approx(2.0)
-    finally:
-        restarted.close()
+    restarted = another_client(server)
+    timeout_steps = round(server.params.client_timeout_s * NS / DT)
+    drive(track, server, restarted, 3, timeout_steps - 2, 0.0, wait_client=False)
+    assert server.clients[1].session_id == client.stamper.session_id  # still the old, live one
+    assert server.decoder.drops[DropKind.SESSION_CONFLICT] >= 1 and not restarted.state.fresh
+    now = drive(track, server, restarted, timeout_steps + 1, 15, 0.0, wait_client=False)
+    assert server.timed_out_clients == 1 and server.clients[1].addr == restarted.udp.address
+    assert restarted.surroundings(now).fresh and restarted.state.gap_m == pytest.approx(2.0)
 
 
 def test_a_server_restart_is_adopted_by_the_client_only_once_its_link_is_stale(link):
