@@ -83,7 +83,8 @@ def _stats(ns: np.ndarray) -> tuple[float, float, float]:
 
 # --- round trip ---------------------------------------------------------------------------------
 def _server_process(port_q, stop, n_clients: int) -> None:
-    server = SimServer(SimServerParams(port=0), DriveCycleWorld(DriveCycleParams(), TRACK), TRACK)
+    params = SimServerParams(port=0, vehicle_ids=tuple(range(1, n_clients + 1)))  # hosts every client
+    server = SimServer(params, DriveCycleWorld(DriveCycleParams(), TRACK), TRACK)
     port_q.put(server.address[1])
     seen = {}
     while not stop.is_set():
