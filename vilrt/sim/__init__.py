@@ -2,8 +2,9 @@
 and control timing", "Experimental scenario description", Appendix "Protocol buffer structure").
 
 Modules, one job each:
-- ``vil.proto`` / ``vil_pb2``: the four message types; ``framing``: preamble + length framing and
-  the validating decoder with per-kind drop counters; ``udp``: non-blocking socket with kernel
+- ``vil.proto`` / ``vil_pb2``: the four message types; ``framing``: preamble + length framing,
+  the optional HMAC tag and the validating decoder with per-kind drop counters; ``sequence``: the
+  per-stream sequence windows that resynchronise; ``udp``: non-blocking socket with kernel
   receive timestamps; ``clocksync``: NTP offset/delay and s+ = s + v Delta t / 2.
 - ``client``: ``SimLinkClient.step(now_ns, EgoState) -> Surroundings`` (the simlink process, 10 Hz).
 - ``server``: ``SimServer`` (real time ``run()`` or lock-step ``poll()``/``step()``), any number of

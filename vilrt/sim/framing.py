@@ -132,7 +132,7 @@ class FrameDecoder:
         self._streams: dict[tuple[int, int], SequenceWindow] = {}
 
     def count(self, kind: DropKind) -> None:
-        """Count a drop decided by the caller (unknown client, wrong peer, unexpected type)."""
+        """Count a drop decided by the caller (unknown client, wrong peer, session conflict, unexpected type)."""
         self.drops[kind] += 1
 
     def drop_counts(self) -> dict[str, int]:
