@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from vilrt.config import ConfigError, RuntimeConfig, load_runtime
+from vilrt.config import ETC_DIR, ETC_DIR_ENV, ConfigError, RuntimeConfig, etc_dir, load_etc, load_runtime, use_etc_dir
 
 GOOD_PROCESS = """
 [[process]]
@@ -57,7 +57,21 @@ def test_integer_is_accepted_where_a_number_is_expected(tmp_path):
         (GOOD_PROCESS.replace('entry = "m:f"\n', ""), "process[0].entry", "a str", "it missing"),
         (GOOD_PROCESS + "\n[clock]\nmode = 'warp'\n", "clock.mode", "one of 'realtime', 'lockstep'", "str 'warp'"),
         (GOOD_PROCESS + "critical = 1\n", "process[0].critical", "true or false", "int 1"),
-        (GOOD_PROCESS + "[process.realtime]\nsched_fifo_priority = 150\n", "process[0].realtime", "consistent values", "0..99"),
+        (GOOD_PROCESS + "[process.realtime]\nsched_fifo_priority = 150\n", "process[0].realtime.sched_fifo_priority",
+         "an integer in [0, 99]", "int 150"),
+        (GOOD_PROCESS + "[process.realtime]\ncpu_affinity = [0, -1]\n", "process[0].realtime.cpu_affinity[1]",
+         "an integer in [0, 1023]", "int -1"),
+        (GOOD_PROCESS.replace("10.0", "1e12"), "process[0].rate_hz", "a number in [0.1, 1000]", "float 1000000000000.0"),
+        (GOOD_PROCESS.replace("10.0", "nan"), "process[0].rate_hz", "a finite number", "float nan"),
+        (GOOD_PROCESS + "heartbeat_timeout_s = -1.0\n", "process[0].heartbeat_timeout_s", "a number in [0.01, 600]", "-1.0"),
+        (GOOD_PROCESS + "heartbeat_timeout_s = 0.1\n", "process[0].heartbeat_timeout_s", "consistent values", "two periods"),
+        (GOOD_PROCESS.replace('"m:f"', '"m:"'), "process[0].entry", "consistent values", "module:factory"),
+        (GOOD_PROCESS + "\n[supervisor]\ncheck_period_s = -0.02\n", "supervisor.check_period_s", "a number in", "-0.02"),
+        (GOOD_PROCESS + "\n[supervisor]\nrestart_backoff_max_s = 0.1\n", "supervisor.restart_backoff_max_s",
+         "consistent values", ">= restart_backoff_initial_s"),
+        (GOOD_PROCESS + "\n[experiment]\nstale_grace_s = inf\n", "experiment.stale_grace_s", "a finite number", "inf"),
+        (GOOD_PROCESS + "\n[experiment]\nestop_decel_mps2 = 3.0\n", "experiment.estop_decel_mps2", "a number in [-10, -0.1]", "3.0"),
+        (GOOD_PROCESS + "\n[instance]\nnamespace = 'a/b'\n", "instance.namespace", "consistent values", "letters"),
         (GOOD_PROCESS + "[process.realtime]\ncpu_affinity = 'all'\n", "process[0].realtime.cpu_affinity", "an array of a int", "str 'all'"),
     ],
 )
@@ -70,6 +84,32 @@ def test_bad_file_names_file_key_expected_and_found(tmp_path, text, key, expecte
     assert f"'{key}'" in message
     assert expected in err.value.expected
     assert found in err.value.found
+
+
+def test_override_with_nan_is_refused_with_its_key():
+    with pytest.raises(ConfigError) as err:
+        load_runtime(overrides=("experiment.stale_grace_s=nan",))
+    assert err.value.key == "experiment.stale_grace_s" and err.value.expected == "a finite number"
+
+
+def test_binary_file_is_a_config_error_not_a_decode_error(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"[supervisor]\ncheck_period_s = 0.02\n\xff\xfe\x00garbage")
+    with pytest.raises(ConfigError, match="a UTF-8 text file") as err:
+        load_runtime(path)
+    assert str(path) in str(err.value) and "0xff" in err.value.found
+
+
+def test_sub_configs_are_read_from_the_directory_of_the_runtime_config(tmp_path, monkeypatch):
+    monkeypatch.delenv(ETC_DIR_ENV, raising=False)
+    assert etc_dir() == ETC_DIR and load_runtime().etc_dir == ETC_DIR
+    runtime = load_runtime(write(tmp_path, GOOD_PROCESS))
+    assert runtime.etc_dir == tmp_path
+    use_etc_dir(runtime.etc_dir)
+    assert etc_dir() == tmp_path
+    with pytest.raises(ConfigError, match="FileNotFoundError") as err:
+        load_etc(RuntimeConfig, "controllers.toml")
+    assert err.value.file == str(tmp_path / "controllers.toml")
 
 
 def test_syntax_error_is_reported_with_the_file(tmp_path):

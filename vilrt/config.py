@@ -6,11 +6,21 @@ tuple[X, ...], a Literal, an optional `X | None`, or a nested dataclass; an arra
 maps onto `tuple[SomeDataclass, ...]`). Any mismatch raises `ConfigError` naming the file, the
 dotted key, what was expected and what was found, so an operator can fix a file without reading
 code. Defaults live on the dataclasses; a file only states what differs.
+
+Numbers must be finite, and a field declared with `between(lo, hi)` must lie in that range (the
+bound sits next to the field). A `__post_init__` that checks values against each other raises
+`FieldError(key, why)`, so the message still names the dotted key.
+
+Sub-config files (controllers.toml, vehicles/<vehicle>.toml, ...) are read from the directory of
+the runtime config a run uses (`RuntimeConfig.etc_dir`): `load_etc` resolves names there once a
+process has called `use_etc_dir`, else in the checkout's etc/.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
 import tomllib
 import types
 import typing
@@ -21,6 +31,7 @@ from typing import Any, Literal, TypeVar
 T = TypeVar("T")
 
 ETC_DIR = Path(__file__).resolve().parent.parent / "etc"  # the checkout's etc/ (installs are editable)
+ETC_DIR_ENV = "VILRT_ETC_DIR"  # the sub-config directory of this process's run (set by use_etc_dir)
 
 
 class ConfigError(ValueError):
@@ -30,6 +41,19 @@ class ConfigError(ValueError):
         self.file, self.key, self.expected, self.found = str(file), key, expected, found
         where = f"{file}: key '{key}'" if key else f"{file}"
         super().__init__(f"{where}: expected {expected}, found {found}")
+
+
+class FieldError(ValueError):
+    """Raised by a config dataclass's `__post_init__` for one field (`key`, relative to its table)."""
+
+    def __init__(self, key: str, why: str):
+        self.key = key
+        super().__init__(why)
+
+
+def between(lo: float, hi: float, default: Any = dataclasses.MISSING) -> Any:
+    """A numeric config field whose values (each item of a tuple) must lie in [lo, hi]."""
+    return field(default=default, metadata={"range": (lo, hi)})
 
 
 def _describe(value: Any) -> str:
@@ -85,6 +109,8 @@ def _convert(tp: Any, value: Any, file: Path | str, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(file, key, "a number", _describe(value))
+        if not math.isfinite(value):
+            raise ConfigError(file, key, "a finite number", _describe(value))
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -115,14 +141,30 @@ def build(cls: type[T], table: dict[str, Any], *, file: Path | str = "<config>",
         if key not in fields:
             raise ConfigError(file, dotted, "one of the keys " + ", ".join(sorted(fields)), "an unknown key")
         kwargs[key] = _convert(hints[key], value, file, dotted)
+        _check_range(fields[key], kwargs[key], file, dotted)
     for name, f in fields.items():
         if name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             dotted = f"{prefix}.{name}" if prefix else name
             raise ConfigError(file, dotted, _type_name(hints[name]), "it missing")
     try:
         return cls(**kwargs)
-    except ValueError as exc:  # __post_init__ range checks
+    except FieldError as exc:  # __post_init__ checks of one field against others
+        raise ConfigError(file, f"{prefix}.{exc.key}" if prefix else exc.key, "consistent values", str(exc)) from None
+    except ValueError as exc:  # other __post_init__ checks
         raise ConfigError(file, prefix or cls.__name__, "consistent values", str(exc)) from None
+
+
+def _check_range(f: dataclasses.Field, value: Any, file: Path | str, key: str) -> None:
+    """Refuse a value (or tuple item) outside the field's `between(lo, hi)` range."""
+    bounds = f.metadata.get("range")
+    if bounds is None or value is None:
+        return
+    lo, hi = bounds
+    for item_key, item in ([(f"{key}[{i}]", v) for i, v in enumerate(value)] if isinstance(value, tuple)
+                           else [(key, value)]):
+        if not lo <= item <= hi:
+            kind = "an integer" if isinstance(item, int) else "a number"
+            raise ConfigError(file, item_key, f"{kind} in [{lo:g}, {hi:g}]", _describe(item))
 
 
 def read_toml(path: Path | str) -> dict[str, Any]:
@@ -133,6 +175,8 @@ def read_toml(path: Path | str) -> dict[str, Any]:
             return tomllib.load(fh)
     except OSError as exc:
         raise ConfigError(path, "", "a readable TOML file", f"{type(exc).__name__}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(path, "", "a UTF-8 text file", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(path, "", "valid TOML", f"a syntax error ({exc})") from None
 
@@ -150,13 +194,9 @@ def load(cls: type[T], path: Path | str) -> T:
 class RealtimeConfig:
     """OS real-time settings for one process; refused settings are logged once and ignored."""
 
-    sched_fifo_priority: int = 0  # 0 = keep SCHED_OTHER; 1..99 = SCHED_FIFO priority
-    cpu_affinity: tuple[int, ...] = ()  # empty = any CPU
+    sched_fifo_priority: int = between(0, 99, 0)  # 0 = keep SCHED_OTHER; 1..99 = SCHED_FIFO priority
+    cpu_affinity: tuple[int, ...] = between(0, 1023, ())  # empty = any CPU
     gc: Literal["default", "disabled"] = "default"  # disabled: gc.freeze() after set-up, no automatic gc
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.sched_fifo_priority <= 99:
-            raise ValueError(f"sched_fifo_priority must be 0..99, got {self.sched_fifo_priority}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,19 +205,21 @@ class ProcessConfig:
 
     name: str
     entry: str  # "package.module:factory"; factory(ctx) returns the loop body step(now_ns)
-    rate_hz: float
+    rate_hz: float = between(0.1, 1000.0)
     critical: bool = False  # death or silence latches the e-stop
     restart: Literal["always", "never"] = "always"
-    heartbeat_timeout_s: float | None = None  # None: 5 periods + 0.3 s margin for a noisy VM
-    startup_timeout_s: float = 15.0  # time allowed from spawn to the first heartbeat
+    heartbeat_timeout_s: float | None = between(0.01, 600.0, None)  # None: 5 periods + 0.3 s margin for a noisy VM
+    startup_timeout_s: float = between(0.1, 600.0, 15.0)  # time allowed from spawn to the first heartbeat
     enabled: bool = True
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
 
     def __post_init__(self) -> None:
-        if not self.rate_hz > 0:
-            raise ValueError(f"process '{self.name}': rate_hz must be > 0, got {self.rate_hz}")
-        if ":" not in self.entry:
-            raise ValueError(f"process '{self.name}': entry must look like 'module:factory', got {self.entry!r}")
+        module, sep, factory = self.entry.partition(":")
+        if not (sep and module and factory):
+            raise FieldError("entry", f"process '{self.name}': entry must look like 'module:factory', got {self.entry!r}")
+        if self.heartbeat_timeout_s is not None and self.heartbeat_timeout_s * self.rate_hz < 2:
+            raise FieldError("heartbeat_timeout_s", f"process '{self.name}': heartbeat_timeout_s must cover at least "
+                                                    f"two periods ({2 / self.rate_hz:g} s), got {self.heartbeat_timeout_s:g}")
 
     @property
     def period_ns(self) -> int:
@@ -194,11 +236,16 @@ class ProcessConfig:
 class SupervisorConfig:
     """Supervisor timing: housekeeping period, shutdown grace, restart backoff."""
 
-    check_period_s: float = 0.02
-    shutdown_grace_s: float = 3.0
-    restart_backoff_initial_s: float = 0.5
-    restart_backoff_max_s: float = 10.0
-    restart_backoff_reset_s: float = 30.0  # a process that ran this long gets its backoff reset
+    check_period_s: float = between(0.001, 1.0, 0.02)
+    shutdown_grace_s: float = between(0.0, 60.0, 3.0)
+    restart_backoff_initial_s: float = between(0.01, 600.0, 0.5)
+    restart_backoff_max_s: float = between(0.01, 3600.0, 10.0)
+    restart_backoff_reset_s: float = between(0.0, 86400.0, 30.0)  # a process that ran this long gets its backoff reset
+
+    def __post_init__(self) -> None:
+        if self.restart_backoff_max_s < self.restart_backoff_initial_s:
+            raise FieldError("restart_backoff_max_s", f"restart_backoff_max_s must be >= restart_backoff_initial_s "
+                                                      f"({self.restart_backoff_initial_s:g}), got {self.restart_backoff_max_s:g}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,7 +256,7 @@ class InstanceConfig:
 
     def __post_init__(self) -> None:
         if not self.namespace or not all(c.isalnum() or c in "_-" for c in self.namespace):
-            raise ValueError(f"namespace must be letters, digits, '_' or '-', got {self.namespace!r}")
+            raise FieldError("namespace", f"namespace must be letters, digits, '_' or '-', got {self.namespace!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,17 +280,13 @@ class ExperimentConfig:
     vehicle: Literal["icev", "ev"] = "icev"
     can_interface: str = "vilrt_shm"  # "socketcan" on the car
     can_channel: str = "vehicle"
-    estop_decel_mps2: float = -3.0  # controlled stop of the low level when the e-stop is latched
-    plan_max_age_s: float = 0.5  # the low level rejects an older plan (brakes)
-    ego_max_age_s: float = 0.5  # the planner rejects an older ego state (plans braking)
-    actuator_feedback_max_age_s: float = 0.5  # e-stop when the motor driver has been silent this long
-    collision_slack_estop_m: float = 2.0  # e-stop when the MPC needs more collision slack than this
-    stale_grace_s: float = 5.0  # after start, topic-staleness e-stop rules wait this long
-    start_s_m: float = 20.0  # where the car starts on the track (clear of the lap seam at s = 0)
-
-    def __post_init__(self) -> None:
-        if not self.estop_decel_mps2 < 0:
-            raise ValueError(f"estop_decel_mps2 must be negative, got {self.estop_decel_mps2}")
+    estop_decel_mps2: float = between(-10.0, -0.1, -3.0)  # controlled stop of the low level when the e-stop is latched
+    plan_max_age_s: float = between(0.01, 10.0, 0.5)  # the low level rejects an older plan (brakes)
+    ego_max_age_s: float = between(0.01, 10.0, 0.5)  # the planner rejects an older ego state (plans braking)
+    actuator_feedback_max_age_s: float = between(0.01, 10.0, 0.5)  # e-stop when the motor driver has been silent this long
+    collision_slack_estop_m: float = between(0.0, 100.0, 2.0)  # e-stop when the MPC needs more collision slack than this
+    stale_grace_s: float = between(0.0, 600.0, 5.0)  # after start, topic-staleness e-stop rules wait this long
+    start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -262,12 +305,17 @@ class RuntimeConfig:
         names = [p.name for p in self.process]
         duplicated = sorted({n for n in names if names.count(n) > 1})
         if duplicated:
-            raise ValueError(f"process names must be unique, repeated: {', '.join(duplicated)}")
+            raise FieldError("process", f"process names must be unique, repeated: {', '.join(duplicated)}")
         if not any(p.enabled for p in self.process):
-            raise ValueError("the process table enables no process")
+            raise FieldError("process", "the process table enables no process")
 
     def enabled_processes(self) -> tuple[ProcessConfig, ...]:
         return tuple(p for p in self.process if p.enabled)
+
+    @property
+    def etc_dir(self) -> Path:
+        """Where this run's sub-config files live: the directory of its runtime config file."""
+        return Path(self.source).parent if self.source else ETC_DIR
 
 
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
@@ -304,6 +352,16 @@ def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()
     return dataclasses.replace(cfg, source=str(path.resolve()), overrides=tuple(overrides))
 
 
+def use_etc_dir(path: Path) -> None:
+    """Make `load_etc` of this process (and of the processes it starts) read from `path`."""
+    os.environ[ETC_DIR_ENV] = str(path)
+
+
+def etc_dir() -> Path:
+    """The sub-config directory of this process: the one given to `use_etc_dir`, else etc/."""
+    return Path(os.environ.get(ETC_DIR_ENV) or ETC_DIR)
+
+
 def load_etc(cls: type[T], name: str) -> T:
-    """Load a sub-config file from etc/ (e.g. "controllers.toml") into its dataclass."""
-    return load(cls, ETC_DIR / name)
+    """Load a sub-config file of this run (e.g. "controllers.toml") into its dataclass."""
+    return load(cls, etc_dir() / name)
