@@ -10,8 +10,10 @@
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
-Exit status: 0 success (for `start`: a clean shutdown), 1 a failure at run time or an unclean
-shutdown, 2 bad usage or a bad config file, 3 no running instance to attach to.
+Exit status: 0 success (for `start`: a clean run, stopped by the operator or its duration), 1 a
+failure at run time or an unclean run (a process given up or failing at shutdown, a critical
+process restarted, the e-stop latched for a fault), 2 bad usage or a bad config file (file and
+dotted key on stderr), 3 no running instance to attach to.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import threading
 import time
@@ -28,7 +31,7 @@ from rich.console import Console
 
 from vilrt.config import ConfigError, load_runtime
 from vilrt.estop import send_command
-from vilrt.shm.instance import InstanceRunning, NoInstance
+from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.topics import Namespace
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
@@ -67,7 +70,8 @@ def cmd_start(args: argparse.Namespace) -> int:
         view.join()
         if view.error:
             console.print(f"vilrt: the dashboard failed ({view.error}); the instance ran on without it")
-    console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown {'clean' if clean else 'NOT clean'}")
+    console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown "
+                  + ("clean" if clean else "NOT clean: " + "; ".join(sup.problems)), highlight=False, soft_wrap=True)
     return EXIT_OK if clean else EXIT_FAIL
 
 
@@ -158,6 +162,7 @@ def cmd_dash(args: argparse.Namespace) -> int:
 
 def cmd_estop(args: argparse.Namespace) -> int:
     ns = Namespace(_namespace(args))
+    read_manifest(ns)  # NoInstance (exit 3) unless the instance's supervisor is alive
     cmd = {"cmd": "reset", "source": "cli"} if args.reset else {"cmd": "estop", "reason": args.reason, "source": "cli"}
     send_command(ns, cmd)
     print(f"vilrt: {'reset' if args.reset else 'e-stop'} request sent to '{ns.name}'")
@@ -218,17 +223,37 @@ def cmd_soak(args: argparse.Namespace) -> int:
     return run_soak(opts, _console())
 
 
+def _namespace_arg(text: str) -> str:
+    """--namespace: the characters a shared-memory name allows."""
+    try:
+        return Namespace(text).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _duration_arg(text: str) -> float:
+    """--duration: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--config", type=Path, default=None, help="runtime config (default: etc/vilrt.toml)")
-        p.add_argument("--namespace", "-n", default=None, help="instance namespace (default: from the config)")
+        p.add_argument("--namespace", "-n", type=_namespace_arg, default=None,
+                       help="instance namespace (default: from the config)")
 
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
-    p.add_argument("--duration", type=float, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--duration", type=_duration_arg, default=None, help="stop after S seconds (simulated seconds with --fast)")
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")

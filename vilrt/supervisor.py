@@ -12,7 +12,12 @@ Responsibilities, in order of a run:
    and handled like an exit;
 4. stop on SIGINT/SIGTERM or after `duration`: latch e-stop "shutdown", give processes
    `shutdown_grace_s` to stop, kill the rest, remove every shared-memory object. `run()`
-   returns True when the shutdown was clean (every process stopped by itself with status 0).
+   returns True when the run was clean: every process stopped by itself with status 0, none was
+   given up, no critical process was restarted and the e-stop latched for no fault (an operator's
+   e-stop is not a fault). Otherwise `problems` says what happened.
+
+Before anything exists, the constructor runs the pre-flight (`vilrt.preflight`): every entry is
+resolved and every config file the processes will read is validated, or ConfigError is raised.
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
 simulated time, and housekeeping runs between turns. Simulated time stands still while a process
@@ -37,6 +42,7 @@ from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.estop import CommandQueue, EstopLatch
 from vilrt.estop_rules import RULES, violation
 from vilrt.loop import LoopState
+from vilrt.preflight import preflight
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace
@@ -87,6 +93,7 @@ class Child:
 class Supervisor:
     def __init__(self, runtime: RuntimeConfig, *, namespace: str | None = None,
                  duration_s: float | None = None, run_dir: Path | None = None):
+        preflight(runtime)
         self.runtime = runtime
         self.ns = Namespace(namespace or runtime.instance.namespace)
         self.duration_ns = None if duration_s is None else round(duration_s * 1e9)
@@ -94,6 +101,8 @@ class Supervisor:
         self.lockstep = runtime.clock.mode == "lockstep"
         self.stop = StopFlag()
         self.stop_reason = ""
+        self.problems: list[str] = []  # why the run was not clean (filled at shutdown)
+        self._fault_latches: list[str] = []  # reasons of the e-stop latches for faults
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = (run_dir or Path(os.environ.get("VILRT_RUN_DIR", "runs"))) / f"{stamp}-{self.ns.name}"
         self.children: list[Child] = []
@@ -310,7 +319,7 @@ class Supervisor:
         for rule, reader in self._rule_readers:
             reason = violation(rule, reader.latest(), now_ns, self.runtime.experiment)
             if reason is not None:
-                self.estop.latch(reason, "rules", now_ns)
+                self._latch_fault(reason, "rules", now_ns)
                 return
 
     def _check_heartbeat(self, child: Child, now: int) -> None:
@@ -340,7 +349,7 @@ class Supervisor:
     def _on_silent(self, child: Child, why: str) -> None:
         log.error("%s %s: killing it", child.name, why)
         if child.cfg.critical:
-            self.estop.latch(f"{child.name} {why}", SUPERVISOR, self.now_ns())
+            self._latch_fault(f"{child.name} {why}", SUPERVISOR, self.now_ns())
         if child.popen is not None:
             child.popen.kill()
             child.popen.wait()
@@ -363,7 +372,7 @@ class Supervisor:
         how = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exited with status {rc}"
         log.error("%s %s (log: %s)", child.name, how, child.log_path)
         if child.cfg.critical:
-            self.estop.latch(f"critical process {child.name} {how}", SUPERVISOR, self.now_ns())
+            self._latch_fault(f"critical process {child.name} {how}", SUPERVISOR, self.now_ns())
         if child.state is ProcState.STARTING:
             child.start_failures += 1
         if child.start_failures >= MAX_START_FAILURES:
@@ -385,6 +394,11 @@ class Supervisor:
             log.info("restarting %s in %.1f s", child.name, child.backoff_s)
         else:
             child.state = ProcState.FAILED
+
+    def _latch_fault(self, reason: str, source: str, now_ns: int) -> None:
+        """Latch the e-stop for a fault (not an operator's request); the run is then not clean."""
+        if self.estop.latch(reason, source, now_ns):
+            self._fault_latches.append(reason)
 
     def _handle_command(self, cmd: dict) -> None:
         source = str(cmd.get("source", "operator"))[:32]
@@ -410,7 +424,6 @@ class Supervisor:
                 if child.popen is not None and child.popen.poll() is None:
                     child.popen.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + self.runtime.supervisor.shutdown_grace_s
-        clean = True
         for child in self.children:
             if child.popen is None:
                 continue
@@ -421,16 +434,28 @@ class Supervisor:
                 child.popen.kill()
                 rc = child.popen.wait()
             if rc != 0:
-                clean = False
-                log.error("%s stopped with status %d", child.name, rc)
+                self.problems.append(f"{child.name} stopped with status {rc}")
             child.last_exit, child.popen, child.state = rc, None, ProcState.STOPPED
+        self.problems += self._run_problems()
+        self._release()
+        for problem in self.problems:
+            log.error("run not clean: %s", problem)
+        log.info("stopped (%s), shutdown %s", reason, "NOT clean" if self.problems else "clean")
+        return not self.problems
+
+    def _run_problems(self) -> list[str]:
+        """What happened during the run that an operator must hear of: given-up processes,
+        restarts of critical processes, e-stop latches for faults."""
+        problems = []
         failed = [c.name for c in self.children if c.state is ProcState.FAILED]
         if failed:
-            clean = False
-            log.error("processes that could not be kept running: %s", ", ".join(failed))
-        self._release()
-        log.info("stopped (%s), shutdown %s", reason, "clean" if clean else "NOT clean")
-        return clean
+            problems.append(f"processes that could not be kept running: {', '.join(failed)}")
+        for child in self.children:
+            if child.cfg.critical and child.restarts:
+                problems.append(f"critical process {child.name} was restarted {child.restarts} time(s)")
+        if self._fault_latches:
+            problems.append(f"e-stop latched {len(self._fault_latches)} time(s) for faults, first: {self._fault_latches[0]}")
+        return problems
 
     def _release(self) -> None:
         for child in self.children:

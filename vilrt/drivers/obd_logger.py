@@ -25,6 +25,7 @@ from vilrt.drivers.canbus import drain
 from vilrt.drivers.evcan import LEAF_BATTERY_ID, LEAF_SOC_ID, LeafCodec
 from vilrt.drivers.isotp_link import IsoTpLink
 from vilrt.drivers.obd_addressing import is_extended, tester_address
+from vilrt.config import FieldError
 from vilrt.drivers.obd_pids import PIDS, decode_pid
 
 
@@ -38,6 +39,11 @@ class ObdLoggerParams:
     ecu_address_29bit: int = 0x10
     leaf_evcan: bool = False
     leaf_max_age_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        unknown = [p for p in self.pids if p not in PIDS]
+        if unknown:
+            raise FieldError("pids", f"no decoder for PIDs {unknown}")
 
 
 # The paper's Nissan Leaf set-up: 4 Hz, battery values from EV-CAN, speed over OBD (etc/obd/ev.toml).
@@ -85,9 +91,6 @@ class ObdLogger:
     )
 
     def __init__(self, bus: can.BusABC, params: ObdLoggerParams = ObdLoggerParams()) -> None:
-        unknown = [p for p in params.pids if p not in PIDS]
-        if unknown:
-            raise ValueError(f"no decoder for PIDs {unknown}")
         self.params = params
         self.bus = bus
         ecu = params.ecu_index_11bit if params.addressing == "11bit" else params.ecu_address_29bit

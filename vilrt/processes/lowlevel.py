@@ -16,7 +16,7 @@ from __future__ import annotations
 import enum
 import math
 
-from vilrt.config import ETC_DIR, load_etc
+from vilrt.config import etc_dir, load_etc
 from vilrt.control.calibration import load_pedal_map
 from vilrt.control.lowlevel import LowLevelController, LowLevelParams
 from vilrt.drivers.actuators import ActuatorDriver, ActuatorDriverParams
@@ -34,7 +34,7 @@ class LowLevelProcess:
     def __init__(self, ctx: ProcessContext):
         self.exp = exp = ctx.runtime.experiment
         params = load_etc(LowLevelParams, "lowlevel.toml")
-        pedal_map = load_pedal_map(ETC_DIR / "pedal_maps" / f"{exp.vehicle}.toml")
+        pedal_map = load_pedal_map(etc_dir() / "pedal_maps" / f"{exp.vehicle}.toml")
         self.llc = LowLevelController(params, pedal_map, track())
         self.bus = bench_bus(exp)
         self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))

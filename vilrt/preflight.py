@@ -1,0 +1,97 @@
+"""Pre-flight: load and validate everything a run will use before any process starts.
+
+`preflight(runtime)` resolves the `entry` of every enabled process (module imported, factory
+found) and loads every sub-config file those processes read, with the same loaders the processes
+use. Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
+is refused with exit status 2 by `vilrt start` instead of surfacing in a child's log.
+
+`CHECKS` is the table of what each process module reads; a module that is not in it (a demo or
+test process) reads no sub-config.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from vilrt.config import ConfigError, RuntimeConfig, etc_dir, load, load_etc, use_etc_dir
+from vilrt.runner import load_factory
+
+
+def preflight(runtime: RuntimeConfig) -> None:
+    """Raise ConfigError for the first bad entry or sub-config of the enabled processes."""
+    use_etc_dir(runtime.etc_dir)  # the processes inherit it: they read the files checked here
+    for index, process in enumerate(runtime.process):
+        if process.enabled:
+            _resolve_entry(runtime, index, process.entry)
+    modules = {p.entry.partition(":")[0] for p in runtime.enabled_processes()}
+    checks = dict.fromkeys(check for module, needed in CHECKS.items() if module in modules for check in needed)
+    for check in checks:  # each file once, in table order
+        check(runtime)
+
+
+def _resolve_entry(runtime: RuntimeConfig, index: int, entry: str) -> None:
+    key = f"process[{index}].entry"
+    try:
+        factory = load_factory(entry)
+    except Exception as exc:  # noqa: BLE001 - any import failure is this entry's fault, reported as such
+        raise ConfigError(runtime.source, key, "an importable 'module:factory'", f"{entry!r} ({type(exc).__name__}: {exc})") from None
+    if not callable(factory):
+        raise ConfigError(runtime.source, key, "a callable factory", f"{entry!r} (a {type(factory).__name__})")
+
+
+# --- what each process module reads (the loaders it uses) -----------------------------------------
+def _vehicle(runtime: RuntimeConfig) -> None:
+    from vilrt.processes.bench import vehicle_config
+
+    vehicle_config(runtime.experiment)
+
+
+def _track(runtime: RuntimeConfig) -> None:
+    from vilrt.sim.params import SimServerParams
+    from vilrt.sim.server_main import build_track
+
+    params = load_etc(SimServerParams, "sim_server.toml")
+    try:
+        build_track(params)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(etc_dir() / "sim_server.toml", "waypoints_csv", "a readable waypoint map", str(exc)) from None
+
+
+def _lowlevel(runtime: RuntimeConfig) -> None:
+    from vilrt.control.lowlevel import LowLevelParams
+    from vilrt.control.pedal_map import PedalMapParams
+    from vilrt.drivers.actuators import ActuatorDriverParams
+
+    load_etc(LowLevelParams, "lowlevel.toml")
+    load(PedalMapParams, etc_dir() / "pedal_maps" / f"{runtime.experiment.vehicle}.toml")
+    load_etc(ActuatorDriverParams, "actuators.toml")
+
+
+def _controllers(runtime: RuntimeConfig) -> None:
+    from vilrt.control.following_params import ControllersConfig
+
+    load_etc(ControllersConfig, "controllers.toml")
+
+
+def _simlink(runtime: RuntimeConfig) -> None:
+    from vilrt.sim.params import SimLinkParams
+
+    load_etc(SimLinkParams, "simlink.toml")
+
+
+def _obd(runtime: RuntimeConfig) -> None:
+    from vilrt.drivers.obd_logger import ObdLoggerParams
+    from vilrt.energy.config import EnergyConfig
+
+    load_etc(EnergyConfig, "energy.toml")
+    load_etc(ObdLoggerParams, f"obd/{runtime.experiment.vehicle}.toml")
+
+
+CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
+    "vilrt.processes.plant": (_vehicle, _track),
+    "vilrt.processes.lowlevel": (_lowlevel, _track),
+    "vilrt.processes.planner": (_controllers, _track),
+    "vilrt.processes.simlink": (_simlink,),
+    "vilrt.processes.simserver": (_track,),
+    "vilrt.processes.obdlogger": (_obd,),
+}
