@@ -17,6 +17,11 @@ def staller(ctx):
     return step
 
 
+def broken_setup(ctx):
+    """A process whose set-up always fails (its entry resolves: only the child finds the fault)."""
+    raise RuntimeError("this process cannot set up")
+
+
 class TopicDump:
     """Reads every record of the demo topics in order; on close saves them for comparison."""
 

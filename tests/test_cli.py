@@ -3,9 +3,12 @@
 import json
 import socket
 
+import posix_ipc
 import pytest
 
 from instance_helpers import attach, child_env, start, stop, vilrt, wait_running, write_config
+from vilrt.estop import queue_name
+from vilrt.shm.instance import InstanceLock
 
 
 @pytest.fixture
@@ -52,6 +55,27 @@ def test_unknown_topic_and_missing_instance_are_clear_errors(instance):
     assert result.returncode == 3 and "no running vilrt instance" in result.stderr
     result = vilrt("estop", "--namespace", "nobody-runs-this")
     assert result.returncode == 3
+
+
+def test_estop_on_a_dead_instance_exits_3_even_with_its_command_queue_left(tmp_path, ns):
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    wait_running(inst)
+    inst.close()
+    proc.kill()  # the supervisor dies without cleaning up: its manifest and command queue stay
+    proc.wait()
+    try:
+        posix_ipc.MessageQueue(queue_name(ns)).close()  # the leftover queue a request would go into
+        result = vilrt("estop", "--namespace", ns.name)
+        assert result.returncode == 3, result.stdout + result.stderr
+        assert "is not running" in result.stderr and "request sent" not in result.stdout
+        result = vilrt("estop", "--reset", "--namespace", ns.name)
+        assert result.returncode == 3
+    finally:
+        lock = InstanceLock(ns)  # what the next start does: remove the crashed instance's objects
+        lock.acquire()
+        lock.release()
+        posix_ipc.unlink_message_queue(queue_name(ns))
 
 
 def test_systemd_ready_and_watchdog_notifications(tmp_path, ns):

@@ -75,6 +75,43 @@ def test_operator_estop_command_latches(running):
     assert inst.estop()["source"].decode() == "cli"
 
 
+def run_and_stop(tmp_path, ns, action) -> tuple[int, str]:
+    """Run the demo instance, call `action(inst, rows)` once it runs, stop it: (exit status, output)."""
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        action(inst, wait_running(inst))
+    finally:
+        rc, out = stop(proc)
+        inst.close()
+    return rc, out
+
+
+def kill_and_await_restart(inst, row):
+    os.kill(row.pid, signal.SIGKILL)
+    wait_for(lambda: any(r.name == row.name and r.restarts == 1 and r.state == "running" for r in inst.processes()),
+             what=f"{row.name} restarted")
+
+
+def test_a_run_whose_critical_process_was_restarted_is_not_clean(tmp_path, ns):
+    rc, out = run_and_stop(tmp_path, ns, lambda inst, rows: kill_and_await_restart(inst, rows["demo_tracker"]))
+    assert rc == 1, out
+    assert "shutdown NOT clean" in out
+    assert "critical process demo_tracker was restarted 1 time(s)" in out
+    assert "e-stop latched 1 time(s) for faults, first: critical process demo_tracker killed by SIGKILL" in out
+
+
+def test_an_operator_estop_and_a_noncritical_restart_keep_the_run_clean(tmp_path, ns):
+    def operator_estop_and_kill_monitor(inst, rows):
+        assert vilrt("estop", "--reason", "operator test", "--namespace", ns.name).returncode == 0
+        wait_for(lambda: estop_reason(inst), what="e-stop")
+        kill_and_await_restart(inst, rows["demo_monitor"])
+
+    rc, out = run_and_stop(tmp_path, ns, operator_estop_and_kill_monitor)
+    assert rc == 0, out
+    assert "shutdown clean" in out
+
+
 def test_silent_critical_process_is_detected_killed_and_estopped(tmp_path, ns):
     flag = tmp_path / "stall"
     config = DEMO_CONFIG + """
@@ -146,7 +183,7 @@ def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_pat
     broken = DEMO_CONFIG + """
 [[process]]
 name = "broken"
-entry = "no_such_module:factory"
+entry = "fixture_procs:broken_setup"
 rate_hz = 10.0
 """
     result = vilrt("start", "--config", str(write_config(tmp_path, broken, clock="lockstep")), "--namespace", ns.name,

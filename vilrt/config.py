@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import tomllib
 import types
 import typing
@@ -168,17 +169,49 @@ def _check_range(f: dataclasses.Field, value: Any, file: Path | str, key: str) -
 
 
 def read_toml(path: Path | str) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax errors into a ConfigError."""
+    """Read a TOML file, turning I/O, encoding and syntax errors into a ConfigError (with the
+    dotted key of the offending line where it has one, else its line number)."""
     path = Path(path)
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+        raw = path.read_bytes()
     except OSError as exc:
         raise ConfigError(path, "", "a readable TOML file", f"{type(exc).__name__}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ConfigError(path, "", "a UTF-8 text file", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}") from None
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(path, f"line {line}", "a UTF-8 text file",
+                          f"byte 0x{raw[exc.start]:02x} at offset {exc.start}") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, "", "valid TOML", f"a syntax error ({exc})") from None
+        at = re.search(r"at line (\d+)", str(exc))
+        key = _key_at_line(text.splitlines(), int(at[1])) if at else ""
+        raise ConfigError(path, key, "valid TOML", f"a syntax error ({exc})") from None
+
+
+_HEADER = re.compile(r"\s*(\[\[?)\s*([^\]\s]+)\s*\]")
+_ASSIGNMENT = re.compile(r"\s*([\w.\-\"']+)\s*=")
+
+
+def _key_at_line(lines: list[str], lineno: int) -> str:
+    """The dotted key that line `lineno` (1-based) of a TOML text assigns or declares, for the
+    messages of syntax errors; "line N" when the line holds neither."""
+    table, arrays = "", {}
+    for line in lines[:lineno - 1]:
+        header = _HEADER.match(line)
+        if header and header[1] == "[[":
+            arrays[header[2]] = arrays.get(header[2], -1) + 1
+            table = f"{header[2]}[{arrays[header[2]]}]"
+        elif header:
+            table = header[2]
+    line = lines[lineno - 1] if 0 < lineno <= len(lines) else ""
+    header, assignment = _HEADER.match(line), _ASSIGNMENT.match(line)
+    if header:
+        return header[2]
+    if assignment:
+        return f"{table}.{assignment[1]}" if table else assignment[1]
+    return f"line {lineno}"
 
 
 def load(cls: type[T], path: Path | str) -> T:
