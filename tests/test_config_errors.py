@@ -141,3 +141,18 @@ def test_bad_config_exits_2_naming_file_and_key(case, tmp_path, ns):
 
 def test_the_table_covers_at_least_36_bad_configurations():
     assert len({c.id for c in CASES}) == len(CASES) >= 36
+
+
+@pytest.mark.parametrize("args, says", [
+    (("--duration", "nan"), "expected seconds > 0"),
+    (("--duration", "-5"), "expected seconds > 0"),
+    (("--namespace", "a/b"), "namespace must be"),
+    (("--run-dir", "{file}"), "cannot create the run directory"),
+], ids=["duration-nan", "duration-negative", "namespace", "run-dir-is-a-file"])
+def test_bad_start_arguments_exit_2_without_traceback(args, says, tmp_path, ns):
+    (tmp_path / "file").touch()
+    args = tuple(a.replace("{file}", str(tmp_path / "file")) for a in args)
+    result = vilrt("start", "--fast", "--no-dashboard", "--duration", "1", "--namespace", ns.name, *args)
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert "Traceback" not in result.stderr and says in result.stderr, result.stderr
+    assert ns.leftovers() == []

@@ -58,7 +58,11 @@ def cmd_start(args: argparse.Namespace) -> int:
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
     live = not args.no_dashboard and sys.stdout.isatty()
-    _log_to(sup.run_dir / "supervisor.log", also_stderr=not live)
+    try:
+        _log_to(sup.run_dir / "supervisor.log", also_stderr=not live)
+    except OSError as exc:
+        print(f"vilrt: cannot create the run directory: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
                   f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
