@@ -100,16 +100,18 @@ def test_binary_file_is_a_config_error_not_a_decode_error(tmp_path):
     assert str(path) in str(err.value) and "0xff" in err.value.found
 
 
-def test_sub_configs_are_read_from_the_directory_of_the_runtime_config(tmp_path, monkeypatch):
+def test_sub_configs_are_read_from_the_configured_directory(tmp_path, monkeypatch):
     monkeypatch.delenv(ETC_DIR_ENV, raising=False)
     assert etc_dir() == ETC_DIR and load_runtime().etc_dir == ETC_DIR
-    runtime = load_runtime(write(tmp_path, GOOD_PROCESS))
-    assert runtime.etc_dir == tmp_path
+    assert load_runtime(write(tmp_path, GOOD_PROCESS)).etc_dir == ETC_DIR  # unset: the checkout's etc/
+    (tmp_path / "mine").mkdir()
+    runtime = load_runtime(write(tmp_path, GOOD_PROCESS + "\n[instance]\netc_dir = 'mine'\n"))
+    assert runtime.etc_dir == tmp_path / "mine"
     use_etc_dir(runtime.etc_dir)
-    assert etc_dir() == tmp_path
+    assert etc_dir() == tmp_path / "mine"
     with pytest.raises(ConfigError, match="FileNotFoundError") as err:
         load_etc(RuntimeConfig, "controllers.toml")
-    assert err.value.file == str(tmp_path / "controllers.toml")
+    assert err.value.file == str(tmp_path / "mine" / "controllers.toml")
 
 
 def test_syntax_error_is_reported_with_the_file(tmp_path):

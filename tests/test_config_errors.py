@@ -1,5 +1,6 @@
 """Bad configurations given to the real `vilrt start` (a subprocess, `--fast --no-dashboard`, a copy
-of etc/ in a temp directory as `--config` dir, a namespace of its own): each one exits 2 before
+of etc/ in a temp directory as the config directory: its vilrt.toml says `etc_dir = "."`, a
+namespace of its own): each one exits 2 before
 any process starts, names the file and the dotted key on stderr, prints no traceback, and leaves
 nothing in /dev/shm and no run directory behind."""
 
@@ -47,7 +48,7 @@ def binary(raw: bytes) -> bytes:
 V = "vilrt.toml"
 CASES = [
     # syntax, encoding, duplicates
-    Case("syntax-header", V, sub("[supervisor]", "[supervisor"), "line 12", found="syntax error"),
+    Case("syntax-header", V, sub("[supervisor]", "[supervisor"), "line 13", found="syntax error"),
     Case("syntax-value", V, sub("check_period_s = 0.02", "check_period_s = "), "supervisor.check_period_s", found="syntax error"),
     Case("duplicate-key", V, sub("shutdown_grace_s = 3.0", "shutdown_grace_s = 3.0\nshutdown_grace_s = 4.0"),
          "supervisor.shutdown_grace_s", found="Cannot overwrite"),

@@ -11,9 +11,9 @@ Numbers must be finite, and a field declared with `between(lo, hi)` must lie in 
 bound sits next to the field). A `__post_init__` that checks values against each other raises
 `FieldError(key, why)`, so the message still names the dotted key.
 
-Sub-config files (controllers.toml, vehicles/<vehicle>.toml, ...) are read from the directory of
-the runtime config a run uses (`RuntimeConfig.etc_dir`): `load_etc` resolves names there once a
-process has called `use_etc_dir`, else in the checkout's etc/.
+Sub-config files (controllers.toml, vehicles/<vehicle>.toml, ...) are read from the run's
+`RuntimeConfig.etc_dir` (`instance.etc_dir`, relative to the runtime config file; unset: the
+checkout's etc/): `load_etc` resolves names there once a process has called `use_etc_dir`.
 """
 
 from __future__ import annotations
@@ -283,9 +283,10 @@ class SupervisorConfig:
 
 @dataclass(frozen=True, slots=True)
 class InstanceConfig:
-    """Identity of a running instance: its shared-memory namespace."""
+    """Identity of a running instance (its shared-memory namespace) and where its sub-configs are."""
 
     namespace: str = "vilrt"
+    etc_dir: str = ""  # sub-config directory, relative to the runtime config file; "" = the checkout's etc/
 
     def __post_init__(self) -> None:
         if not self.namespace or not all(c.isalnum() or c in "_-" for c in self.namespace):
@@ -347,8 +348,10 @@ class RuntimeConfig:
 
     @property
     def etc_dir(self) -> Path:
-        """Where this run's sub-config files live: the directory of its runtime config file."""
-        return Path(self.source).parent if self.source else ETC_DIR
+        """Where this run's sub-config files live (`instance.etc_dir` from the runtime config's directory)."""
+        if not self.instance.etc_dir:
+            return ETC_DIR
+        return (Path(self.source).parent / self.instance.etc_dir).resolve()
 
 
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"

@@ -1,8 +1,8 @@
 """Pre-flight: load and validate everything a run will use before any process starts.
 
-`preflight(runtime)` resolves the `entry` of every enabled process (module imported, factory
-found) and loads every sub-config file those processes read, with the same loaders the processes
-use. Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
+`preflight(runtime)` loads every sub-config file the enabled processes read, with the same
+loaders the processes use, then resolves the `entry` of every enabled process (module imported,
+factory found). Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
 is refused with exit status 2 by `vilrt start` instead of surfacing in a child's log.
 
 `CHECKS` is the table of what each process module reads; a module that is not in it (a demo or
@@ -20,13 +20,14 @@ from vilrt.runner import load_factory
 def preflight(runtime: RuntimeConfig) -> None:
     """Raise ConfigError for the first bad entry or sub-config of the enabled processes."""
     use_etc_dir(runtime.etc_dir)  # the processes inherit it: they read the files checked here
+    modules = {p.entry.partition(":")[0] for p in runtime.enabled_processes()}
+    needed = {check for module, checks in CHECKS.items() if module in modules for check in checks}
+    for check in ORDER:  # each file once, the cheapest imports first: a bad file is reported fast
+        if check in needed:
+            check(runtime)
     for index, process in enumerate(runtime.process):
         if process.enabled:
             _resolve_entry(runtime, index, process.entry)
-    modules = {p.entry.partition(":")[0] for p in runtime.enabled_processes()}
-    checks = dict.fromkeys(check for module, needed in CHECKS.items() if module in modules for check in needed)
-    for check in checks:  # each file once, in table order
-        check(runtime)
 
 
 def _resolve_entry(runtime: RuntimeConfig, index: int, entry: str) -> None:
@@ -87,6 +88,7 @@ def _obd(runtime: RuntimeConfig) -> None:
     load_etc(ObdLoggerParams, f"obd/{runtime.experiment.vehicle}.toml")
 
 
+ORDER = (_simlink, _controllers, _obd, _track, _vehicle, _lowlevel)
 CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
     "vilrt.processes.plant": (_vehicle, _track),
     "vilrt.processes.lowlevel": (_lowlevel, _track),
@@ -94,4 +96,5 @@ CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
     "vilrt.processes.simlink": (_simlink,),
     "vilrt.processes.simserver": (_track,),
     "vilrt.processes.obdlogger": (_obd,),
+    "vilrt.processes.recorder": (_track,),
 }
