@@ -1,6 +1,6 @@
 """The `vilrt` command.
 
-    vilrt start   [--config F] [--duration S] [--no-dashboard] [--fast] [--namespace N]
+    vilrt start   [--config F] [--duration S] [--no-dashboard] [--fast] [--namespace N] [--foxglove [PORT]]
     vilrt dash    [--namespace N]         live dashboard of a running instance (e e-stop, r reset, q quit)
     vilrt status  [--namespace N]         process table of a running instance
     vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
@@ -50,6 +50,10 @@ def cmd_start(args: argparse.Namespace) -> int:
             overrides.append(f"experiment.{key}={json.dumps(value)}")
     if args.fast:
         overrides.append('clock.mode="lockstep"')
+    if args.foxglove is not None:
+        overrides.append("process.foxglove.enabled=true")
+        if args.foxglove >= 0:  # a port was given (0: any free port)
+            overrides.append(f"foxglove.port={args.foxglove}")
     runtime = load_runtime(args.config, tuple(overrides))
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
@@ -238,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
+    p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",
+                   help="run the Foxglove WebSocket bridge (port default: [foxglove] port, 8765)")
     p.set_defaults(func=cmd_start)
 
     p = sub.add_parser("status", help="process table of a running instance")

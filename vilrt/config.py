@@ -246,6 +246,38 @@ class ExperimentConfig:
             raise ValueError(f"estop_decel_mps2 must be negative, got {self.estop_decel_mps2}")
 
 
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+@dataclass(frozen=True, slots=True)
+class FoxgloveConfig:
+    """The Foxglove WebSocket bridge (process `foxglove`, off unless its table entry is enabled)."""
+
+    host: str = "127.0.0.1"  # bind address; anything but loopback exposes the stack (a warning is logged)
+    port: int = 8765  # 0: any free port (logged)
+    max_rate_hz: float = 50.0  # per topic, at most this many messages a second (decimated by record time)
+    origin_latitude_deg: float | None = None  # geodetic origin of the track frame (x east, y north):
+    origin_longitude_deg: float | None = None  # set both to publish LocationFix for the map panel
+    origin_altitude_m: float = 0.0
+    backlog_messages: int = 1024  # per client; a slow client loses the oldest messages beyond this
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be 0..65535, got {self.port}")
+        if not self.max_rate_hz > 0:
+            raise ValueError(f"max_rate_hz must be > 0, got {self.max_rate_hz}")
+        if (self.origin_latitude_deg is None) != (self.origin_longitude_deg is None):
+            raise ValueError("origin_latitude_deg and origin_longitude_deg are set together or not at all")
+        if self.origin_latitude_deg is not None and not -90 < self.origin_latitude_deg < 90:
+            raise ValueError(f"origin_latitude_deg must be in (-90, 90), got {self.origin_latitude_deg}")
+        if not self.backlog_messages > 0:
+            raise ValueError(f"backlog_messages must be > 0, got {self.backlog_messages}")
+
+    @property
+    def loopback(self) -> bool:
+        return self.host in LOOPBACK_HOSTS
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RuntimeConfig:
     """The whole of etc/vilrt.toml; the process table ([[process]]) is required."""
@@ -254,6 +286,7 @@ class RuntimeConfig:
     clock: ClockConfig = field(default_factory=ClockConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
     process: tuple[ProcessConfig, ...]
     source: str = ""  # path of the file this was loaded from (set by load_runtime)
     overrides: tuple[str, ...] = ()  # "section.key=value" applied on top of the file (set by load_runtime)
@@ -273,8 +306,20 @@ class RuntimeConfig:
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
 
 
+def _named_entry(entries: list, name: str, file: Path | str, key: str) -> dict:
+    """The table of an array of tables whose `name` is `name` (e.g. `process.foxglove`)."""
+    for entry in entries:
+        if isinstance(entry, dict) and entry.get("name") == name:
+            return entry
+    names = ", ".join(str(e.get("name")) for e in entries if isinstance(e, dict))
+    raise ConfigError(file, key, f"an entry named one of {names}", repr(name))
+
+
 def apply_override(table: dict[str, Any], override: str, file: Path | str) -> None:
-    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings)."""
+    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings).
+
+    An array of named tables is addressed by name: "process.foxglove.enabled=true".
+    """
     key, sep, raw = override.partition("=")
     if not sep or not key.strip():
         raise ConfigError(file, override, "an override like section.key=value", repr(override))
@@ -285,7 +330,7 @@ def apply_override(table: dict[str, Any], override: str, file: Path | str) -> No
     *path, last = key.strip().split(".")
     node = table
     for part in path:
-        node = node.setdefault(part, {})
+        node = _named_entry(node, part, file, key) if isinstance(node, list) else node.setdefault(part, {})
         if not isinstance(node, dict):
             raise ConfigError(file, key, "a table on the way to the key", _describe(node))
     node[last] = value

@@ -1,7 +1,8 @@
 """Recording topics to MCAP with JSON schemas derived from the topic table, and reading them back.
 
-Every topic becomes an MCAP channel with `message_encoding="json"` and a JSON Schema generated
-from its numpy record dtype, so Foxglove and the `mcap` CLI open a recording without vilrt.
+Every topic becomes an MCAP channel with `message_encoding="json"` and the JSON Schema of
+`vilrt.schemas` (generated from its numpy record dtype; the Foxglove bridge sends the same), so
+Foxglove and the `mcap` CLI open a recording without vilrt.
 A message's log time is the record's `t_ns` (the writer's clock). The config of the run is
 embedded as an attachment and as metadata.
 
@@ -26,57 +27,10 @@ from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from vilrt.schemas import RecordEncoder, json_schema
 from vilrt.shm.topics import TopicSpec
 
 PROFILE = "vilrt"
-
-
-def _json_type(dt: np.dtype) -> dict:
-    base = dt.base
-    if base.kind in "SU":
-        item: dict = {"type": "string"}
-    elif base.kind in "iu":
-        item = {"type": "integer"}
-    elif base.kind == "b":
-        item = {"type": "boolean"}
-    else:
-        item = {"type": "number"}
-    for dim in reversed(dt.shape):
-        item = {"type": "array", "items": item, "minItems": dim, "maxItems": dim}
-    return item
-
-
-def json_schema(spec: TopicSpec) -> dict:
-    """A JSON Schema for the records of `spec` (field names, types, array shapes)."""
-    props = {name: _json_type(spec.dtype.fields[name][0]) for name in spec.dtype.names}
-    return {"title": spec.name, "description": spec.doc, "type": "object", "properties": props,
-            "required": list(spec.dtype.names)}
-
-
-class RecordEncoder:
-    """Turns records of one dtype into JSON bytes with per-field converters built once."""
-
-    def __init__(self, dtype: np.dtype):
-        self.names = dtype.names
-        self._convert = []
-        for name in self.names:
-            field = dtype.fields[name][0]
-            if field.shape:
-                self._convert.append(lambda v: v.tolist())
-            elif field.kind == "S":
-                self._convert.append(lambda v: v.decode(errors="replace"))
-            elif field.kind == "f":
-                self._convert.append(lambda v: v if np.isfinite(v) else None)  # JSON has no NaN
-            else:
-                self._convert.append(None)
-
-    def encode(self, records: np.ndarray) -> list[bytes]:
-        out = []
-        dumps, names, convert = json.dumps, self.names, self._convert
-        for values in records.tolist():
-            out.append(dumps({n: (c(v) if c else v) for n, c, v in zip(names, convert, values)},
-                             separators=(",", ":")).encode())
-        return out
 
 
 class RecordingWriter:

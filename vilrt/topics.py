@@ -137,6 +137,13 @@ SIM_SERVER = TopicSpec(
     record_dtype(("port", "<u4"), ("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
                  ("finished", "u1"), ("drops", "<u8"), ("overruns", "<u8")),
     64, "simserver", 10.0, "the embedded simulation server's state (its UDP port, for the simlink)")
+WORLD_MAX_VEHICLES = 96  # the SUMO ring's 74 W99 vehicles and 5 CAVs fit; more are counted, not listed
+WORLD = TopicSpec(
+    "sim.world",
+    record_dtype(("sim_time_s", "<f8"), ("count", "<u4"),  # count > WORLD_MAX_VEHICLES: the rest not listed
+                 ("vehicle_id", "<i4", (WORLD_MAX_VEHICLES,)), ("s_m", "<f8", (WORLD_MAX_VEHICLES,)),
+                 ("v_mps", "<f8", (WORLD_MAX_VEHICLES,))),  # unused slots: id -1, NaN
+    16, "simserver", 10.0, "every virtual vehicle of the embedded simulation world (front bumper s, unwrapped)")
 OBD = TopicSpec(
     "obd.samples",
     record_dtype(("pid", "<i4"), ("name", "S24"), ("value", "<f8")),
@@ -149,7 +156,7 @@ ENERGY = TopicSpec(
     64, "obdlogger", 8.0, "live energy from OBD-II (paper eqs. fuelest, ebattery)")
 
 STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, INS, RTK, PLANT_TRUTH, EGO, PLAN,
-                                        SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, OBD, ENERGY)
+                                        SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, WORLD, OBD, ENERGY)
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:

@@ -4,7 +4,8 @@ The world comes from the experiment's scenario: `us06` / `udds` -> the modified 
 `microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
 ego runs MPC-C). Each cycle it receives the clients' datagrams, steps the world and broadcasts.
 In lock-step runs it is stepped by the simulated clock; the virtual-vehicle record of the run
-is saved to `<run_dir>/traffic.npz` when it stops. It binds a free UDP port and publishes it on
+is saved to `<run_dir>/traffic.npz` when it stops; every step's vehicles are also published on
+`sim.world` (for the Foxglove scene). It binds a free UDP port and publishes it on
 `sim.server`; the simlink of the same instance connects there.
 """
 
@@ -13,11 +14,14 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from vilrt.config import load_etc
 from vilrt.runner import ProcessContext
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
 from vilrt.sim.server_main import build_track, build_world, cav_controller_factory
+from vilrt.topics import WORLD_MAX_VEHICLES
 
 PAPER_MPC_C_CAVS = 5  # paper: a string of 5 simulated CAVs ahead of the ego in the MPC-C microsimulation
 
@@ -47,6 +51,7 @@ class SimServerProcess:
         self.world = build_world(params, track, factory)
         self.server = SimServer(params, self.world, track)
         self.out = ctx.writer("sim.server")
+        self.world_out = ctx.writer("sim.world")
         self.record_path = ctx.run_dir / "traffic.npz"
 
     def __call__(self, now_ns: int) -> None:
@@ -60,6 +65,16 @@ class SimServerProcess:
         r["sim_time_s"], r["steps"], r["clients"] = self.world.time_s, server.steps, len(server.clients)
         r["finished"], r["drops"], r["overruns"] = self.world.finished, sum(server.drop_counts().values()), server.overruns
         self.out.publish()
+        self._publish_world(now_ns)
+
+    def _publish_world(self, now_ns: int) -> None:
+        ids, s_m, v_mps, _ = self.world.snapshot()
+        n = min(len(ids), WORLD_MAX_VEHICLES)
+        w = self.world_out.record
+        w["t_ns"], w["sim_time_s"], w["count"] = now_ns, self.world.time_s, len(ids)
+        w["vehicle_id"][:n], w["s_m"][:n], w["v_mps"][:n] = ids[:n], s_m[:n], v_mps[:n]
+        w["vehicle_id"][n:], w["s_m"][n:], w["v_mps"][n:] = -1, np.nan, np.nan
+        self.world_out.publish()
 
     def close(self) -> None:
         drops = {k: v for k, v in self.server.drop_counts().items() if v}
