@@ -330,9 +330,14 @@ def apply_override(table: dict[str, Any], override: str, file: Path | str) -> No
     *path, last = key.strip().split(".")
     node = table
     for part in path:
-        node = _named_entry(node, part, file, key) if isinstance(node, list) else node.setdefault(part, {})
-        if not isinstance(node, dict):
+        if isinstance(node, list):
+            node = _named_entry(node, part, file, key)
+        elif isinstance(node, dict):
+            node = node.setdefault(part, {})
+        else:
             raise ConfigError(file, key, "a table on the way to the key", _describe(node))
+    if not isinstance(node, dict):
+        raise ConfigError(file, key, "a table on the way to the key", _describe(node))
     node[last] = value
 
 

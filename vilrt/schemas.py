@@ -61,8 +61,9 @@ class RecordEncoder:
         self._convert = []
         for name in self.names:
             field = dtype.fields[name][0]
-            if field.shape:
-                self._convert.append(_float_array if field.base.kind == "f" else None)
+            if field.shape:  # a sub-array comes out of tolist() as an ndarray
+                self._convert.append((lambda v: _float_array(v.tolist())) if field.base.kind == "f"
+                                     else (lambda v: v.tolist()))
             elif field.kind == "S":
                 self._convert.append(lambda v: v.decode(errors="replace"))
             elif field.kind == "f":
