@@ -33,7 +33,7 @@ def test_lockstep_run_records_every_topic_with_schemas_and_config(tmp_path, ns):
         topics = {c.topic for c in summary.channels.values()}
         assert {"estop", "demo.signal", "demo.tracked", "health.demo_tracker", "sup.recorder"} <= topics
         schema = json.loads(next(s for s in summary.schemas.values() if s.name == "demo.tracked").data)
-        assert schema["properties"]["value"] == {"type": "number"}
+        assert schema["properties"]["value"]["type"] == ["number", "null"]  # NaN is recorded as null
     by_topic = {}
     for topic, log_time, rec in read_messages(path):
         by_topic.setdefault(topic, []).append((log_time, rec))

@@ -11,6 +11,7 @@ code. Defaults live on the dataclasses; a file only states what differs.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import tomllib
 import types
 import typing
@@ -246,9 +247,6 @@ class ExperimentConfig:
             raise ValueError(f"estop_decel_mps2 must be negative, got {self.estop_decel_mps2}")
 
 
-LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
-
-
 @dataclass(frozen=True, slots=True)
 class FoxgloveConfig:
     """The Foxglove WebSocket bridge (process `foxglove`, off unless its table entry is enabled)."""
@@ -275,7 +273,13 @@ class FoxgloveConfig:
 
     @property
     def loopback(self) -> bool:
-        return self.host in LOOPBACK_HOSTS
+        """True when `host` is "localhost" or a loopback address (127.0.0.0/8, ::1)."""
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:  # a host name: resolved by the server, not known to be loopback
+            return False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -136,13 +136,20 @@ class SceneRelay:
         self.traffic_channel.log(vehicles_update(vehicles, t_ns, replace_all=True), log_time=max(0, t_ns))
 
 
+def bind_warning(cfg: FoxgloveConfig) -> str | None:
+    """The warning logged when the bridge binds anything but loopback, else None."""
+    if cfg.loopback:
+        return None
+    return (f"the Foxglove bridge binds {cfg.host}, not loopback: anyone who reaches this address sees "
+            f"every topic of the stack")
+
+
 class FoxgloveBridge:
     def __init__(self, ctx: ProcessContext):
         cfg = ctx.runtime.foxglove
         self.log = ctx.log
-        if not cfg.loopback:
-            ctx.log.warning("the Foxglove bridge binds %s, not loopback: anyone who reaches this address sees "
-                            "every topic of the stack", cfg.host)
+        if (warning := bind_warning(cfg)) is not None:
+            ctx.log.warning("%s", warning)
         self.context = foxglove.Context()
         self.relays = [TopicRelay(spec, ctx.reader(spec.name), self.context, cfg.max_rate_hz)
                        for spec in ctx.topics.values()]

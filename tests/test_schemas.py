@@ -1,0 +1,48 @@
+"""The shared record schemas: a missing value (NaN, infinity) is JSON null, and the schema says so."""
+
+import math
+
+import jsonschema
+import numpy as np
+
+from foxglove_client import strict_json
+from vilrt.schemas import RecordEncoder, json_schema
+from vilrt.topics import topic_table
+
+
+def _missing(spec) -> np.ndarray:
+    """One record of `spec` with every float (scalar or array item) a missing value."""
+    rec = np.zeros(1, dtype=spec.dtype)
+    for i, name in enumerate(spec.dtype.names):
+        if spec.dtype.fields[name][0].base.kind == "f":
+            rec[name] = (np.nan, np.inf, -np.inf)[i % 3]
+    return rec
+
+
+def test_every_topic_accepts_a_record_of_missing_values_as_null():
+    table = topic_table([("lowlevel", 100.0), ("foxglove", 50.0)])
+    for spec in table.values():
+        [data] = RecordEncoder(spec.dtype).encode(_missing(spec))
+        msg = strict_json(data)  # no NaN / Infinity tokens: a browser parses it
+        jsonschema.Draft202012Validator(json_schema(spec)).validate(msg)
+        floats = [n for n in spec.dtype.names if spec.dtype.fields[n][0].base.kind == "f"]
+        for name in floats:
+            assert msg[name] is None or set(np.ravel(msg[name]).tolist()) == {None}, (spec.name, name)
+
+
+def test_plan_arrays_keep_finite_samples_and_null_the_missing_ones():
+    spec = topic_table([])["planner.plan"]
+    rec = np.zeros(1, dtype=spec.dtype)
+    rec["plan_v_mps"][0, :3] = (1.5, math.nan, 2.5)
+    rec["solve_us"] = 42.0
+    msg = strict_json(RecordEncoder(spec.dtype).encode(rec)[0])
+    assert msg["plan_v_mps"][:3] == [1.5, None, 2.5] and msg["solve_us"] == 42.0
+
+
+def test_schema_still_rejects_what_is_not_a_number():
+    spec = topic_table([])["ego.state"]
+    msg = strict_json(RecordEncoder(spec.dtype).encode(np.zeros(1, dtype=spec.dtype))[0])
+    validator = jsonschema.Draft202012Validator(json_schema(spec))
+    validator.validate(msg)
+    assert not validator.is_valid(msg | {"v_mps": "fast"})
+    assert not validator.is_valid(msg | {"valid": None})  # integers are never missing
