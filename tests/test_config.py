@@ -23,8 +23,9 @@ def write(tmp_path: Path, text: str) -> Path:
 def test_default_config_loads_into_frozen_typed_objects():
     cfg = load_runtime()
     assert isinstance(cfg, RuntimeConfig)
-    names = [p.name for p in cfg.process]
+    names = [p.name for p in cfg.enabled_processes()]
     assert names == ["plant", "lowlevel", "planner", "simlink", "simserver", "obdlogger", "recorder"]
+    assert cfg.process[-1].name == "foxglove" and not cfg.process[-1].enabled  # the bridge is off by default
     lowlevel = cfg.process[1]
     assert lowlevel.rate_hz == 100.0 and lowlevel.critical and lowlevel.realtime.gc == "disabled"
     assert lowlevel.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000

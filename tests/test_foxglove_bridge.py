@@ -15,6 +15,7 @@ from mcap.reader import make_reader
 from foxglove_client import (Decoder, Session, free_port, open_client, read_until_closed, stalled_socket, strict_json,
                              subscribe_all)
 from instance_helpers import child_env
+from stack_helpers import kill, run_stack
 from vilrt.recording import read_metadata
 
 DURATION_S = 20.0
@@ -126,3 +127,13 @@ def test_a_client_that_stops_reading_blocks_nothing_and_loses_no_record(bench):
     assert "outbox for client" in (run_dir / "foxglove.log").read_text()  # the stalled client did overflow (SDK log)
     assert max(by_topic["health.foxglove"]) >= (DURATION_S - 0.5) * 1e9  # the bridge ran to the end
     assert live.messages["ego.state"][-1][0] >= (DURATION_S - 0.5) * 1e9  # and kept serving the reading client
+
+
+def test_a_killed_bridge_is_restarted_and_the_run_goes_on_without_estop(tmp_path, ns):
+    run = run_stack(tmp_path, ns.name, 20.0, "process.foxglove.enabled=true", f"foxglove.port={free_port()}",
+                    fault=kill("foxglove"), fault_at_s=8.0)
+    assert run.returncode == 0, run.output
+    assert run.estops() == []  # non-critical: no e-stop
+    assert max(r["restarts"] for r in run.topics["sup.foxglove"]) >= 1
+    pids = {r["pid"] for r in run.topics["health.foxglove"]}
+    assert len(pids) >= 2 and run.times("health.foxglove")[-1] >= 19.0  # a new bridge served to the end
