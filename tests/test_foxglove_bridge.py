@@ -3,6 +3,7 @@ against the schema advertised with it, the recording validated against its own s
 client that stops reading costs the stack nothing (counts, not clocks)."""
 
 import asyncio
+import os
 import json
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from vilrt.recording import read_metadata
 
 DURATION_S = 20.0
 PERIOD_50HZ_NS = 20_000_000
+ORIGIN = (48.0, 11.0)  # a geodetic origin for the track frame: gps.ego is published
 
 
 async def _watch(port: int, proc: subprocess.Popen) -> tuple[Session, Session]:
@@ -41,10 +43,11 @@ def bench(tmp_path_factory):
     from vilrt.shm.topics import Namespace
 
     tmp = tmp_path_factory.mktemp("foxglove")
-    ns, port = Namespace("tfox-bridge"), free_port()
+    ns, port = Namespace(f"tfox{os.getpid()}"), free_port()
     proc = subprocess.Popen([sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
                              "--namespace", ns.name, "--duration", str(DURATION_S), "--run-dir", str(tmp / "runs"),
-                             "--foxglove", str(port)],
+                             "--foxglove", str(port), "--set", f"foxglove.origin_latitude_deg={ORIGIN[0]}",
+                             "--set", f"foxglove.origin_longitude_deg={ORIGIN[1]}"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=child_env())
     try:
         live, _ = asyncio.run(asyncio.wait_for(_watch(port, proc), 240))
@@ -67,7 +70,7 @@ def test_live_client_decodes_every_message_against_the_advertised_schema(bench):
             decoders[topic].decode(payload)  # JSON: jsonschema-validated; protobuf: parsed
     got = {t for t, m in live.messages.items() if m}
     assert {"ego.state", "planner.plan", "sim.surroundings", "sim.world", "energy", "estop",
-            "health.lowlevel", "scene.ego", "scene.traffic", "scene.track"} <= got
+            "health.lowlevel", "scene.ego", "scene.traffic", "scene.track", "gps.ego"} <= got
     assert decoders["ego.state"].channel["schemaEncoding"] == "jsonschema"
     assert decoders["scene.traffic"].channel["schemaName"] == "foxglove.SceneUpdate"
 
@@ -96,6 +99,29 @@ def test_scene_draws_the_pv_every_world_vehicle_and_the_track(bench):
     assert len(track["lines"][0]["points"]) > 500  # a 3230 m loop, a point every 5 m
     ego = dec["scene.ego"].decode(live.messages["scene.ego"][-1][1])
     assert [e["id"] for e in ego["entities"]] == ["ego"]
+
+
+def test_the_map_fix_is_the_ego_position_around_the_configured_origin(bench):
+    live, _ = bench
+    from vilrt.foxglove_scene import GeodeticOrigin
+
+    fixes = {t: p for t, p in live.messages["gps.ego"]}
+    egos = {t: strict_json(p) for t, p in live.messages["ego.state"]}
+    decoder = Decoder(next(c for c in live.channels.values() if c["topic"] == "gps.ego"))
+    both = sorted(set(fixes) & set(egos))
+    assert len(both) > 100
+    for t in both[:: max(1, len(both) // 20)]:
+        fix, ego = decoder.decode(fixes[t]), egos[t]
+        assert (fix["latitude"], fix["longitude"]) == pytest.approx(GeodeticOrigin(*ORIGIN).lat_lon(ego["x_m"], ego["y_m"]))
+
+
+def test_live_channels_advertise_exactly_the_recorded_schemas(bench):
+    live, recording = bench
+    with open(recording, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    recorded = {c.topic: json.loads(summary.schemas[c.schema_id].data) for c in summary.channels.values()}
+    advertised = {c["topic"]: json.loads(c["schema"]) for c in live.channels.values() if c["encoding"] == "json"}
+    assert advertised == recorded
 
 
 def test_recorded_run_validates_against_the_mcaps_own_schemas(bench):
