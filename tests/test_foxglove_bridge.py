@@ -3,8 +3,8 @@ against the schema advertised with it, the recording validated against its own s
 client that stops reading costs the stack nothing (counts, not clocks)."""
 
 import asyncio
-import os
 import json
+import os
 import subprocess
 import sys
 

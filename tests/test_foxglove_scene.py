@@ -100,3 +100,64 @@ def test_the_bridge_is_off_by_default_and_one_override_switches_it_on():
         load_runtime(overrides=("process.nosuch.enabled=true",))
     with pytest.raises(ConfigError, match="origin_latitude_deg"):
         load_runtime(overrides=("foxglove.origin_latitude_deg=48.0",))
+
+
+def _scene_relay(ns, tmp_path, *overrides):
+    """A SceneRelay on real topics of `ns`, its channels written by foxglove-sdk's MCAP sink (the
+    sink is returned with its context, which must outlive it)."""
+    import foxglove
+
+    from vilrt.processes.foxglove_bridge import SceneRelay
+    from vilrt.runner import ProcessContext
+    from vilrt.topics import topic_table
+
+    runtime = load_runtime(overrides=("process.foxglove.enabled=true", *overrides))
+    process = next(p for p in runtime.process if p.name == "foxglove")
+    topics = topic_table((p.name, p.rate_hz) for p in runtime.enabled_processes())
+    for spec in topics.values():
+        ns.create(spec)
+    ctx = ProcessContext(runtime, process, ns, None, topics, tmp_path)
+    context = foxglove.Context()
+    sink = foxglove.open_mcap(tmp_path / "scene.mcap", context=context)
+    writers = {t: ns.writer(topics[t]) for t in ("ego.state", "sim.surroundings")}
+    return SceneRelay(ctx, context, runtime.foxglove), (context, sink), writers
+
+
+def _scene_messages(path) -> dict[str, list[dict]]:
+    from mcap.reader import make_reader
+
+    out = {}
+    with open(path, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            pool = descriptor_pool.DescriptorPool()
+            for f in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                pool.Add(f)
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+            out.setdefault(channel.topic, []).append(json_format.MessageToDict(cls.FromString(message.data)))
+    return out
+
+
+def test_without_a_world_the_pv_comes_from_surroundings_and_a_nan_ego_draws_nothing(ns, tmp_path):
+    relay, (_context, sink), writers = _scene_relay(ns, tmp_path, "foxglove.origin_latitude_deg=48.0",
+                                        "foxglove.origin_longitude_deg=11.0")
+    ego, sur = writers["ego.state"], writers["sim.surroundings"]
+    ego.record["t_ns"], ego.record["s_m"], ego.record["v_mps"] = 10_000_000, 100.0, 5.0
+    ego.record["x_m"], ego.record["y_m"], ego.record["heading_rad"] = relay.track.position(100.0)
+    ego.publish()
+    sur.record["t_ns"], sur.record["has_leader"], sur.record["pv_id"], sur.record["gap_m"] = 10_000_000, 1, 42, 20.0
+    sur.publish()
+    relay.pump(10_000_000)
+    ego.record["t_ns"], ego.record["x_m"], ego.record["y_m"] = 40_000_000, np.nan, np.nan  # a NaN estimate
+    ego.publish()
+    relay.pump(40_000_000)
+    sink.close()
+    got = _scene_messages(tmp_path / "scene.mcap")
+    [pv] = got["scene.traffic"][0]["entities"]
+    assert pv["id"] == "vehicle-42"
+    x, y, _ = relay.track.position(100.0 + 20.0 + 4.5)  # the PV's front bumper: gap + one car length ahead
+    assert pv["texts"][0]["pose"]["position"]["x"] == pytest.approx(x - 4.5 / 2, abs=0.5)
+    first, second = got["scene.ego"]
+    assert [e["id"] for e in first["entities"]] == ["ego"] and "entities" not in second
+    assert second["deletions"][0]["id"] == "ego"
+    assert len(got["gps.ego"]) == 1  # no fix for the NaN position
+    assert len(got["scene.track"][0]["entities"][0]["lines"][0]["points"]) > 500

@@ -109,26 +109,31 @@ class SceneRelay:
         if ego is not None and self.ego_limit.accept(int(ego["t_ns"])):
             self._publish_ego(ego)
         self._publish_traffic(ego)
-        if now_ns >= self._next_track_ns:
+        if now_ns >= self._next_track_ns and self.track_channel.has_sinks():
             self.track_channel.log(track_update(self.track, now_ns), log_time=max(0, now_ns))
             self._next_track_ns = now_ns + TRACK_PERIOD_NS
 
     def _publish_ego(self, ego) -> None:
         t_ns, x, y = int(ego["t_ns"]), float(ego["x_m"]), float(ego["y_m"])
-        me = Vehicle("ego", f"ego {float(ego['v_mps']):.1f} m/s", x, y, float(ego["heading_rad"]), EGO_COLOUR)
-        self.ego_channel.log(vehicles_update([me], t_ns, replace_all=False), log_time=max(0, t_ns))
-        if self.origin is not None and (fix := self.origin.fix(x, y, t_ns)) is not None:
+        if self.ego_channel.has_sinks():
+            me = Vehicle("ego", f"ego {float(ego['v_mps']):.1f} m/s", x, y, float(ego["heading_rad"]), EGO_COLOUR)
+            self.ego_channel.log(vehicles_update([me], t_ns, replace_all=False), log_time=max(0, t_ns))
+        if self.origin is not None and self.fix_channel.has_sinks() and (fix := self.origin.fix(x, y, t_ns)):
             self.fix_channel.log(fix, log_time=max(0, t_ns))
 
     def _publish_traffic(self, ego) -> None:
+        """Every vehicle of a new sim.world record; with no world on this computer (a remote
+        simulation server), the PV alone, placed from sim.surroundings' gap ahead of the ego."""
+        if not self.traffic_channel.has_sinks():  # built only for someone watching
+            return
         sur = self.surroundings.latest()
         pv_id = int(sur["pv_id"]) if sur is not None and sur["has_leader"] else -1
         world = self.world.latest()
-        if world is not None and int(world["t_ns"]) != self._last_world_ns:  # the embedded world: every vehicle
+        if world is not None and int(world["t_ns"]) != self._last_world_ns:
             t_ns = self._last_world_ns = int(world["t_ns"])
             vehicles = world_vehicles(self.track, world["vehicle_id"], world["s_m"], pv_id)
         elif world is None and sur is not None and ego is not None and int(sur["t_ns"]) != self._last_surroundings_ns:
-            t_ns = self._last_surroundings_ns = int(sur["t_ns"])  # a remote server: the PV only
+            t_ns = self._last_surroundings_ns = int(sur["t_ns"])
             pv_front_s = float(ego["s_m"]) + float(sur["gap_m"]) + CAR_LENGTH_M
             vehicles = world_vehicles(self.track, [pv_id], [pv_front_s], pv_id)
         else:
