@@ -11,7 +11,7 @@ Runs the Foxglove WebSocket server of `foxglove-sdk` (subprotocol "foxglove.sdk.
   from `sim.surroundings`), `scene.track` (the centre line, once a second), and `gps.ego`
   (LocationFix) when a geodetic origin is configured.
 
-It never slows the stack: it reads rings like any reader but skips ahead (never "loses") when
+It never blocks the stack: it reads rings like any reader but skips ahead (never "loses") when
 it falls behind, and the SDK queues at most `backlog_messages` per client, dropping the oldest
 for a client that does not keep up, so a slow or vanished client costs nothing but its own data.
 """
