@@ -19,6 +19,7 @@ checkout's etc/): `load_etc` resolves names there once a process has called `use
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import math
 import os
 import re
@@ -323,6 +324,33 @@ class ExperimentConfig:
     start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
 
 
+@dataclass(frozen=True, slots=True)
+class FoxgloveConfig:
+    """The Foxglove WebSocket bridge (process `foxglove`, off unless its table entry is enabled)."""
+
+    host: str = "127.0.0.1"  # bind address; anything but loopback exposes the stack (a warning is logged)
+    port: int = between(0, 65535, 8765)  # 0: any free port (logged)
+    max_rate_hz: float = between(0.1, 1000.0, 50.0)  # per topic, at most this many messages a second (decimated by record time)
+    origin_latitude_deg: float | None = between(-89.999, 89.999, None)  # geodetic origin of the track frame (x east,
+    origin_longitude_deg: float | None = between(-180.0, 180.0, None)  # y north): set both to publish LocationFix
+    origin_altitude_m: float = between(-1000.0, 10_000.0, 0.0)
+    backlog_messages: int = between(1, 1_000_000, 1024)  # per client; a slow client loses the oldest messages beyond this
+
+    def __post_init__(self) -> None:
+        if (self.origin_latitude_deg is None) != (self.origin_longitude_deg is None):
+            raise FieldError("origin_longitude_deg", "origin_latitude_deg and origin_longitude_deg are set together or not at all")
+
+    @property
+    def loopback(self) -> bool:
+        """True when `host` is "localhost" or a loopback address (127.0.0.0/8, ::1)."""
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:  # a host name: resolved by the server, not known to be loopback
+            return False
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RuntimeConfig:
     """The whole of etc/vilrt.toml; the process table ([[process]]) is required."""
@@ -331,6 +359,7 @@ class RuntimeConfig:
     clock: ClockConfig = field(default_factory=ClockConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
     process: tuple[ProcessConfig, ...]
     source: str = ""  # path of the file this was loaded from (set by load_runtime)
     overrides: tuple[str, ...] = ()  # "section.key=value" applied on top of the file (set by load_runtime)
@@ -357,8 +386,20 @@ class RuntimeConfig:
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
 
 
+def _named_entry(entries: list, name: str, file: Path | str, key: str) -> dict:
+    """The table of an array of tables whose `name` is `name` (e.g. `process.foxglove`)."""
+    for entry in entries:
+        if isinstance(entry, dict) and entry.get("name") == name:
+            return entry
+    names = ", ".join(str(e.get("name")) for e in entries if isinstance(e, dict))
+    raise ConfigError(file, key, f"an entry named one of {names}", repr(name))
+
+
 def apply_override(table: dict[str, Any], override: str, file: Path | str) -> None:
-    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings)."""
+    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings).
+
+    An array of named tables is addressed by name: "process.foxglove.enabled=true".
+    """
     key, sep, raw = override.partition("=")
     if not sep or not key.strip():
         raise ConfigError(file, override, "an override like section.key=value", repr(override))
@@ -369,9 +410,14 @@ def apply_override(table: dict[str, Any], override: str, file: Path | str) -> No
     *path, last = key.strip().split(".")
     node = table
     for part in path:
-        node = node.setdefault(part, {})
-        if not isinstance(node, dict):
+        if isinstance(node, list):
+            node = _named_entry(node, part, file, key)
+        elif isinstance(node, dict):
+            node = node.setdefault(part, {})
+        else:
             raise ConfigError(file, key, "a table on the way to the key", _describe(node))
+    if not isinstance(node, dict):
+        raise ConfigError(file, key, "a table on the way to the key", _describe(node))
     node[last] = value
 
 
