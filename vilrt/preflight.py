@@ -25,6 +25,8 @@ def preflight(runtime: RuntimeConfig) -> None:
     for check in ORDER:  # each file once, the cheapest imports first: a bad file is reported fast
         if check in needed:
             check(runtime)
+    if {"vilrt.processes.simlink", "vilrt.processes.simserver"} <= modules:
+        _embedded_link(runtime)
     for index, process in enumerate(runtime.process):
         if process.enabled:
             _resolve_entry(runtime, index, process.entry)
@@ -78,6 +80,20 @@ def _simlink(runtime: RuntimeConfig) -> None:
     from vilrt.sim.params import SimLinkParams
 
     load_etc(SimLinkParams, "simlink.toml")
+
+
+def _embedded_link(runtime: RuntimeConfig) -> None:
+    """The simlink and the embedded server must agree: the link's vehicle id is one the server
+    hosts, and both use the same shared key (else every datagram is refused at run time)."""
+    from vilrt.sim.params import SimLinkParams, SimServerParams
+
+    link, server = load_etc(SimLinkParams, "simlink.toml"), load_etc(SimServerParams, "sim_server.toml")
+    if link.vehicle_id not in server.vehicle_ids:
+        raise ConfigError(etc_dir() / "simlink.toml", "vehicle_id", f"one of sim_server.toml's vehicle_ids {list(server.vehicle_ids)}",
+                          str(link.vehicle_id))
+    if link.auth_key != server.auth_key:
+        raise ConfigError(etc_dir() / "simlink.toml", "auth_key", "the same key as sim_server.toml's auth_key",
+                          "a different key" if link.auth_key else "no key")
 
 
 def _obd(runtime: RuntimeConfig) -> None:
