@@ -397,6 +397,14 @@ class Soak:
         return False, f"e-stop would not stay reset ({reason})"
 
     # the run ---------------------------------------------------------------------------------
+    def plan(self, seed: int, processes) -> list[PlannedFault]:
+        """The faults of this run: the seeded random schedule (a fixed campaign overrides this)."""
+        opts = self.opts
+        plan = make_schedule(seed, opts.duration_s, opts.interval_s, processes, kinds=opts.kinds)
+        self.console.print(f"soak: seed {seed}, {len(plan)} faults planned over {opts.duration_s:g} s "
+                           f"({'simulated' if self.stack.lockstep else 'wall'} time), one every >= {opts.interval_s:g} s")
+        return plan
+
     def run(self) -> SoakSummary:
         opts = self.opts
         seed = opts.seed if opts.seed is not None else random.SystemRandom().randrange(2**31)
@@ -411,9 +419,7 @@ class Soak:
         try:
             if not self.wait_until(lambda: all(r.state == "running" for r in st.processes().values())):
                 raise StackError("not every process started")
-            plan = make_schedule(seed, opts.duration_s, opts.interval_s, st.inst.manifest.processes, kinds=opts.kinds)
-            self.console.print(f"soak: seed {seed}, {len(plan)} faults planned over {opts.duration_s:g} s "
-                               f"({'simulated' if st.lockstep else 'wall'} time), one every >= {opts.interval_s:g} s")
+            plan = self.plan(seed, st.inst.manifest.processes)
             for i, fault in enumerate(plan, 1):
                 self.wait_stack_time(fault.at_s)
                 result = self.run_fault(i, fault)
