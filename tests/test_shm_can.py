@@ -67,8 +67,8 @@ def test_frames_cross_processes_in_order_with_both_id_widths_and_filters(ns):
 
 
 def test_own_messages_fd_and_remote_frames_round_trip(ns):
-    a = can.Bus(interface="vilrt_shm", channel="c", namespace=ns.name, receive_own_messages=True)
-    b = can.Bus(interface="vilrt_shm", channel="c", namespace=ns.name)
+    a = can.Bus(interface="vilrt_shm", channel="c", namespace=ns.name, receive_own_messages=True, fd=True)
+    b = can.Bus(interface="vilrt_shm", channel="c", namespace=ns.name, fd=True)
     other_channel = can.Bus(interface="vilrt_shm", channel="d", namespace=ns.name)
     try:
         fd = can.Message(arbitration_id=0x123, is_extended_id=False, is_fd=True, bitrate_switch=True, data=bytes(range(48)))
@@ -77,7 +77,7 @@ def test_own_messages_fd_and_remote_frames_round_trip(ns):
         a.send(remote)
         for bus in (a, b):
             got_fd, got_remote = bus.recv(1), bus.recv(1)
-            assert got_fd.equals(fd, timestamp_delta=None, check_channel=False)
+            assert got_fd.equals(fd, timestamp_delta=None, check_channel=False, check_direction=False)
             assert got_remote.is_remote_frame and got_remote.dlc == 4 and got_remote.arbitration_id == 0x1ABCDE
         assert other_channel.recv(0.05) is None  # channels are separate buses
         assert b.recv(0) is None
@@ -103,9 +103,9 @@ def test_a_receiver_sees_only_frames_sent_after_it_opened(ns):
 def test_bad_channel_and_oversized_frame_are_clear_errors(ns):
     with pytest.raises(can.CanInitializationError, match="channel"):
         can.Bus(interface="vilrt_shm", channel="a/b", namespace=ns.name)
-    bus = can.Bus(interface="vilrt_shm", channel="c", namespace=ns.name)
+    bus = can.Bus(interface="vilrt_shm", channel="c", namespace=ns.name, fd=True)
     try:
-        with pytest.raises(can.CanOperationError, match="too long"):
+        with pytest.raises(can.CanOperationError, match="not a CAN FD length"):
             bus.send(can.Message(arbitration_id=1, data=bytes(65), is_fd=True, check=False))
     finally:
         bus.shutdown()

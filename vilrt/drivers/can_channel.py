@@ -1,0 +1,241 @@
+"""The directory of one `vilrt_shm` CAN channel: which nodes exist, which closed, when, and how much they sent.
+
+One small file in /dev/shm per channel, `/vilrt.<namespace>.can.<channel>.dir`: a header with a
+generation counter and a table of `SLOTS` node entries (state, serial, pid, node number,
+registration time, close time, frames sent). A node registers after it created its transmit ring,
+so a receiver that reads an entry can open the ring it names. Receivers poll the generation (one
+atomic load) and re-read the table only when it changed, so a new node is heard at once.
+
+Writers (register, close, reap) hold an exclusive `flock` on the file, which the kernel releases
+when a process dies, so a SIGKILL never leaves the channel locked. Readers take no lock: every
+field of an entry is written before its state word (release store) and the generation is bumped
+after (release store), so a reader that acquires them sees the whole entry.
+
+Lifetime: a closing node's ring outlives it, so a sender that sends and exits at once still
+reaches everybody. Its entry says CLOSED with the number of frames sent; any node's `reap` unlinks
+the ring `GRACE_NS` after the close and leaves a REAPED tombstone, from which a receiver that never
+opened the ring counts those frames lost. A node whose pid is gone is closed by the next reaper.
+When the last live node of a channel closes, it unlinks every ring and the directory itself; an
+opener that was waiting for the lock on that file sees it unlinked and starts a fresh one.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import mmap
+import os
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from vilrt.shm import _seqlock
+from vilrt.shm.topics import SHM_DIR, Namespace
+
+MAGIC = b"VILRTCHD"
+VERSION = 1
+SLOTS = 256
+GRACE_NS = 5_000_000_000  # a closed node's ring lives this long for receivers that have not opened it
+FREE, OPEN, CLOSED, REAPED = 0, 1, 2, 3
+
+_OFF_VERSION, _OFF_GENERATION, _OFF_SERIAL = 8, 16, 24
+HEADER_SIZE = 64
+_ENTRY = struct.Struct("<QQQqqq")  # serial, pid, node, open_ns, close_ns, frames; the state word precedes it
+ENTRY_SIZE = 64
+SIZE = HEADER_SIZE + SLOTS * ENTRY_SIZE
+
+
+class ChannelError(RuntimeError):
+    """The directory file exists but is not a channel directory of this layout, or is full."""
+
+
+@dataclass(frozen=True, slots=True)
+class Entry:
+    """One node of the channel as its directory entry describes it."""
+
+    slot: int
+    state: int
+    serial: int  # unique per directory, in registration order
+    pid: int
+    node: int  # the node's number within its process
+    open_ns: int  # monotonic ns of registration
+    close_ns: int
+    frames: int  # frames the node sent (set at close)
+
+    @property
+    def ring(self) -> str:
+        """Suffix of the node's transmit ring name (`can.<channel>.<ring>`)."""
+        return f"{self.pid}-{self.node}"
+
+
+def ring_topic(channel: str, ring: str) -> str:
+    return f"can.{channel}.{ring}"
+
+
+def pid_alive(pid: int) -> bool:
+    """True if a process with this pid exists (a pid we may not signal exists too)."""
+    try:
+        os.kill(pid, 0)
+    except PermissionError:
+        return True
+    except (ProcessLookupError, OverflowError, ValueError, OSError):
+        return False
+    return True
+
+
+class ChannelDirectory:
+    """One node's handle on the directory of its channel."""
+
+    def __init__(self, ns: Namespace, channel: str):
+        self._ns = ns
+        self.channel = channel
+        self.path = f"{SHM_DIR}/{ns.prefix}can.{channel}.dir"
+        self._fd, self._map = self._open_locked()
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+
+    # --- lock-free reading -------------------------------------------------------------------
+    @property
+    def generation(self) -> int:
+        """Bumped (release) after every change of the table."""
+        return _seqlock.load_u64(self._map, _OFF_GENERATION)
+
+    def entries(self) -> list[Entry]:
+        """Every used slot, in slot order."""
+        out = []
+        for slot in range(SLOTS):
+            off = HEADER_SIZE + slot * ENTRY_SIZE
+            state = _seqlock.load_u64(self._map, off)
+            if state != FREE:
+                out.append(Entry(slot, state, *_ENTRY.unpack_from(self._map, off + 8)))
+        return out
+
+    # --- writing (under the lock) ------------------------------------------------------------
+    def register(self, node: int) -> tuple[Entry, list[Entry], int]:
+        """Enter node `node` of this process as OPEN (its ring must exist already).
+
+        Returns its entry, the table as it was just before (every node registered later has a
+        later `open_ns`) and the generation just after, read together under the lock.
+        """
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        try:
+            if os.fstat(self._fd).st_nlink == 0:  # the channel's last node removed it since our open
+                self._reopen_locked()
+            before = self.entries()
+            serial = _seqlock.load_u64(self._map, _OFF_SERIAL) + 1
+            _seqlock.store_u64(self._map, _OFF_SERIAL, serial)
+            entry = Entry(self._free_slot(before), OPEN, serial, os.getpid(), node, time.monotonic_ns(), 0, 0)
+            self._write(entry)
+            return entry, before, self.generation
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+
+    def close_node(self, entry: Entry, frames: int) -> None:
+        """Mark `entry` CLOSED after `frames` frames; the last live node removes the whole channel."""
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        try:
+            if os.fstat(self._fd).st_nlink == 0:
+                return  # the channel was removed under us (the supervisor's clean-up): nothing to mark
+            current = {e.slot: e for e in self.entries()}.get(entry.slot)
+            if current is None or current.serial != entry.serial:
+                return
+            self._write(_closed(current, time.monotonic_ns(), frames))
+            others = [e for e in self.entries() if e.state == OPEN and pid_alive(e.pid)]
+            if not others:
+                self._remove_channel()
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            self._unmap()
+
+    def reap(self, now_ns: int, frames_of: Callable[[Entry], int]) -> bool:
+        """Close nodes whose process is gone (`frames_of(entry)` = frames in its ring) and unlink the
+        rings of nodes closed `GRACE_NS` ago. Skips (returns False) if another node holds the lock."""
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return False
+        try:
+            for e in self.entries():
+                if e.state == OPEN and not pid_alive(e.pid):
+                    self._write(_closed(e, now_ns, frames_of(e)))
+                elif e.state == CLOSED and now_ns - e.close_ns >= GRACE_NS:
+                    self._unlink_ring(e)
+                    self._write(Entry(e.slot, REAPED, e.serial, e.pid, e.node, e.open_ns, e.close_ns, e.frames))
+            return True
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+
+    # --- internals ---------------------------------------------------------------------------
+    def _open_locked(self) -> tuple[int, mmap.mmap]:
+        """Open (creating if needed) the directory file and return it locked and mapped."""
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                st = os.fstat(fd)
+                if st.st_nlink == 0:  # unlinked by the channel's last node while we waited: start over
+                    os.close(fd)
+                    continue
+                if st.st_size == 0:
+                    os.ftruncate(fd, SIZE)
+                    buf = mmap.mmap(fd, SIZE)
+                    buf[_OFF_VERSION:_OFF_VERSION + 4] = VERSION.to_bytes(4, "little")
+                    buf[0:8] = MAGIC
+                    return fd, buf
+                if st.st_size != SIZE:
+                    raise ChannelError(f"{self.path}: {st.st_size} bytes, a channel directory has {SIZE}")
+                buf = mmap.mmap(fd, SIZE)
+                version = int.from_bytes(buf[_OFF_VERSION:_OFF_VERSION + 4], "little")
+                if bytes(buf[0:8]) != MAGIC or version != VERSION:
+                    buf.close()
+                    raise ChannelError(f"{self.path}: not a vilrt_shm channel directory of version {VERSION}")
+                return fd, buf
+            except BaseException:
+                os.close(fd)
+                raise
+
+    def _reopen_locked(self) -> None:
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        self._unmap()
+        self._fd, self._map = self._open_locked()
+
+    def _free_slot(self, entries: list[Entry]) -> int:
+        used = {e.slot: e for e in entries}
+        for slot in range(SLOTS):
+            if slot not in used:
+                return slot
+        tombstones = [e for e in entries if e.state == REAPED]
+        if not tombstones:
+            raise ChannelError(f"{self.path}: all {SLOTS} node entries are in use")
+        return min(tombstones, key=lambda e: e.serial).slot
+
+    def _write(self, e: Entry) -> None:
+        off = HEADER_SIZE + e.slot * ENTRY_SIZE
+        _ENTRY.pack_into(self._map, off + 8, e.serial, e.pid, e.node, e.open_ns, e.close_ns, e.frames)
+        _seqlock.store_u64(self._map, off, e.state)
+        _seqlock.fetch_add_u64(self._map, _OFF_GENERATION, 1)
+
+    def _unlink_ring(self, e: Entry) -> None:
+        try:
+            os.unlink(f"{SHM_DIR}{self._ns.segment(ring_topic(self.channel, e.ring))}")
+        except FileNotFoundError:
+            pass
+
+    def _remove_channel(self) -> None:
+        for e in self.entries():
+            if e.state in (OPEN, CLOSED):
+                self._unlink_ring(e)
+        try:
+            os.unlink(self.path)
+        except FileNotFoundError:
+            pass
+
+    def _unmap(self) -> None:
+        try:
+            self._map.close()
+        except BufferError:
+            pass
+        os.close(self._fd)
+
+
+def _closed(e: Entry, close_ns: int, frames: int) -> Entry:
+    return Entry(e.slot, CLOSED, e.serial, e.pid, e.node, e.open_ns, close_ns, frames)
