@@ -83,6 +83,13 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
+def reap_due(e: Entry, now_ns: int) -> bool:
+    """True if `reap` has work on `e`: its process is gone, or it closed `GRACE_NS` ago."""
+    if e.state == OPEN:
+        return not pid_alive(e.pid)
+    return e.state == CLOSED and now_ns - e.close_ns >= GRACE_NS
+
+
 class ChannelDirectory:
     """One node's handle on the directory of its channel."""
 
@@ -146,21 +153,23 @@ class ChannelDirectory:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             self._unmap()
 
-    def reap(self, now_ns: int, frames_of: Callable[[Entry], int]) -> bool:
+    def reap(self, now_ns: int, frames_of: Callable[[Entry], int]) -> None:
         """Close nodes whose process is gone (`frames_of(entry)` = frames in its ring) and unlink the
-        rings of nodes closed `GRACE_NS` ago. Skips (returns False) if another node holds the lock."""
+        rings of nodes closed `GRACE_NS` ago. Does nothing if another node holds the lock (the
+        caller's next round tries again)."""
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            return False
+            return
         try:
             for e in self.entries():
-                if e.state == OPEN and not pid_alive(e.pid):
+                if not reap_due(e, now_ns):
+                    continue
+                if e.state == OPEN:
                     self._write(_closed(e, now_ns, frames_of(e)))
-                elif e.state == CLOSED and now_ns - e.close_ns >= GRACE_NS:
+                else:
                     self._unlink_ring(e)
                     self._write(Entry(e.slot, REAPED, e.serial, e.pid, e.node, e.open_ns, e.close_ns, e.frames))
-            return True
         finally:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
 

@@ -43,9 +43,7 @@ import threading
 import time
 
 import can
-import numpy as np
-
-from vilrt.drivers.can_channel import CLOSED, GRACE_NS, OPEN, REAPED, ChannelDirectory, ChannelError, Entry, pid_alive, ring_topic
+from vilrt.drivers.can_channel import CLOSED, OPEN, REAPED, ChannelDirectory, ChannelError, Entry, reap_due, ring_topic
 from vilrt.faults import Fault, FaultSwitches
 from vilrt.shm.ring import LayoutError, RingReader, RingWriter, unlink_segment
 from vilrt.shm.topics import Namespace, record_dtype
@@ -69,6 +67,10 @@ def frame_problem(msg: can.Message, fd: bool) -> str | None:
     """Why `msg` is not a CAN frame a bus with CAN FD `fd` may send, or None if it is one."""
     try:
         n = len(msg.data)
+        if (n <= 8 and n == msg.dlc and not (msg.is_fd or msg.is_remote_frame or msg.bitrate_switch
+                                             or msg.error_state_indicator)
+                and 0 <= msg.arbitration_id <= (0x1FFFFFFF if msg.is_extended_id else 0x7FF)):
+            return None  # the common case, a classic data frame, in one test
         ident, dlc = int(msg.arbitration_id), int(msg.dlc)
         if msg.is_extended_id and not 0 <= ident <= 0x1FFFFFFF:
             return f"29-bit identifier {ident:#x} is outside 0..0x1FFFFFFF"
@@ -151,6 +153,7 @@ class ShmBus(can.BusABC):
         self._send_lock = threading.Lock()
         self._own = RingReader(self._tx_name, "own", FRAME_DTYPE, RING_DEPTH) if receive_own_messages else None
         self._peers: dict[int, _Peer] = {}  # by directory serial
+        self._closing = 0  # peers whose node closed: dropped once read to their last frame
         self._known: set[int] = {self._entry.serial}  # serials attached, skipped or counted lost
         self._entries: list[Entry] = []
         self._pending: list[can.Message] = []
@@ -208,6 +211,7 @@ class ShmBus(can.BusABC):
             if serial not in present:  # its slot was reused: the node is long gone
                 peer.final = peer.reader.write_count
         self._known &= present | {self._entry.serial}
+        self._closing = sum(1 for p in self._peers.values() if p.final is not None)
 
     def _attach(self, e: Entry, at_open: bool) -> None:
         if e.state == REAPED:
@@ -233,8 +237,7 @@ class ShmBus(can.BusABC):
     def _housekeeping(self, now_ns: int) -> None:
         """Let the directory close dead nodes and remove expired rings, when there are any."""
         self._next_housekeeping = now_ns + HOUSEKEEPING_PERIOD_NS
-        if any((e.state == OPEN and not pid_alive(e.pid)) or (e.state == CLOSED and now_ns - e.close_ns >= GRACE_NS)
-               for e in self._entries):
+        if any(reap_due(e, now_ns) for e in self._entries):
             self._dir.reap(now_ns, self._frames_sent)
 
     def _frames_sent(self, e: Entry) -> int:
@@ -253,23 +256,44 @@ class ShmBus(can.BusABC):
 
     # --- receive -----------------------------------------------------------------------------
     def _read(self, reader: RingReader, is_rx: bool) -> None:
-        opened = self._opened_ns
-        lost_before = reader.lost
-        for rec in reader.next_batch(64):
-            if int(rec["t_ns"]) >= opened:
-                if rec["flags"] & FLAG_FD and not self._fd:
-                    self.frames_fd_ignored += 1
-                else:
-                    self._pending.append(self._to_message(rec, is_rx))
-        self.frames_lost += reader.lost - lost_before
+        lost = reader.lost
+        batch = reader.next_batch(64)
+        if lost != reader.lost:
+            self.frames_lost += reader.lost - lost
+        if not len(batch):
+            return
+        raw = batch["data"].tobytes()
+        for k, (t_ns, ident, flags, dlc) in enumerate(batch[["t_ns", "arbitration_id", "flags", "dlc"]].tolist()):
+            if t_ns < self._opened_ns:
+                continue
+            if flags & FLAG_FD and not self._fd:
+                self.frames_fd_ignored += 1
+                continue
+            self._pending.append(can.Message(
+                timestamp=(t_ns + self._epoch_offset_ns) * 1e-9,
+                arbitration_id=ident,
+                is_extended_id=bool(flags & FLAG_EXTENDED),
+                is_remote_frame=bool(flags & FLAG_REMOTE),
+                is_error_frame=bool(flags & FLAG_ERROR),
+                is_fd=bool(flags & FLAG_FD),
+                bitrate_switch=bool(flags & FLAG_BRS),
+                error_state_indicator=bool(flags & FLAG_ESI),
+                is_rx=is_rx,
+                dlc=dlc,  # python-can's dlc is the payload length in bytes, FD included
+                data=None if flags & FLAG_REMOTE else raw[64 * k:64 * k + dlc],
+                channel=self._channel,
+                check=False,
+            ))
 
     def _collect(self) -> None:
         if self._own is not None:
             self._read(self._own, False)
         for peer in self._peers.values():
             self._read(peer.reader, True)
-        for serial in [s for s, p in self._peers.items() if p.final is not None and p.reader.cursor >= p.final]:
-            self._peers.pop(serial).reader.close()  # a closed node, read to its last frame
+        if self._closing:
+            for serial in [s for s, p in self._peers.items() if p.final is not None and p.reader.cursor >= p.final]:
+                self._peers.pop(serial).reader.close()  # a closed node, read to its last frame
+                self._closing -= 1
         if len(self._pending) > 1:
             self._pending.sort(key=lambda m: m.timestamp)
 
@@ -292,25 +316,6 @@ class ShmBus(can.BusABC):
             if deadline is not None and time.monotonic() >= deadline:
                 return None, False
             time.sleep(POLL_SLEEP_S)
-
-    def _to_message(self, rec: np.void, is_rx: bool) -> can.Message:
-        flags = int(rec["flags"])
-        dlc = int(rec["dlc"])  # python-can's dlc is the payload length in bytes, FD included
-        return can.Message(
-            timestamp=(int(rec["t_ns"]) + self._epoch_offset_ns) * 1e-9,
-            arbitration_id=int(rec["arbitration_id"]),
-            is_extended_id=bool(flags & FLAG_EXTENDED),
-            is_remote_frame=bool(flags & FLAG_REMOTE),
-            is_error_frame=bool(flags & FLAG_ERROR),
-            is_fd=bool(flags & FLAG_FD),
-            bitrate_switch=bool(flags & FLAG_BRS),
-            error_state_indicator=bool(flags & FLAG_ESI),
-            is_rx=is_rx,
-            dlc=dlc,
-            data=None if flags & FLAG_REMOTE else bytes(rec["data"][:dlc]),
-            channel=self._channel,
-            check=False,
-        )
 
     def shutdown(self) -> None:
         """Close the node: its ring stays for receivers that have not read it (see `can_channel`)."""
