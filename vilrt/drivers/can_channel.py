@@ -191,7 +191,8 @@ class ChannelDirectory:
                     buf[0:8] = MAGIC
                     return fd, buf
                 if st.st_size != SIZE:
-                    raise ChannelError(f"{self.path}: {st.st_size} bytes, a channel directory has {SIZE}")
+                    raise ChannelError(f"{self.path}: not a vilrt_shm channel directory ({st.st_size} bytes, "
+                                       f"expected {SIZE})")
                 buf = mmap.mmap(fd, SIZE)
                 version = int.from_bytes(buf[_OFF_VERSION:_OFF_VERSION + 4], "little")
                 if bytes(buf[0:8]) != MAGIC or version != VERSION:
