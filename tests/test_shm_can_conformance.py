@@ -210,6 +210,20 @@ def test_invalid_frames_are_refused_with_a_clear_error_and_the_bus_goes_on(ns, k
         b.shutdown()
 
 
+def test_a_malformed_record_in_a_ring_is_counted_and_skipped(ns):
+    writer, rx = open_bus(ns), open_bus(ns)
+    try:
+        rec = writer._tx.record  # what a damaged or foreign writer of the ring could publish
+        rec["t_ns"], rec["arbitration_id"], rec["flags"], rec["dlc"] = time.monotonic_ns(), 0x10, 0, 200
+        writer._tx.publish()
+        writer.send(can.Message(arbitration_id=0x11, is_extended_id=False, data=b"ok"))
+        assert [(m.arbitration_id, m.data) for m in receive(rx, 2, timeout=0.2)] == [(0x11, b"ok")]
+        assert rx.frames_malformed == 1
+    finally:
+        writer.shutdown()
+        rx.shutdown()
+
+
 # --- nodes in other processes ----------------------------------------------------------------
 def test_a_sender_that_exits_at_once_reaches_every_receiver(ns):
     plain, filtered = open_bus(ns), open_bus(ns, can_filters=[{"can_id": 0x321, "can_mask": 0x7FF}])

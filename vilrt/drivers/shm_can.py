@@ -161,6 +161,7 @@ class ShmBus(can.BusABC):
         self.frames_lost = 0
         self.frames_cut = 0  # dropped while the CAN_CUT fault switch was set
         self.frames_fd_ignored = 0  # CAN FD frames a classic node does not see
+        self.frames_malformed = 0  # records no send() writes (a damaged or foreign ring)
         self.peers_rejected = 0  # rings that could not be opened (foreign or damaged segments)
         self._faults = FaultSwitches(self._ns)
         self._scan(before, at_open=True)
@@ -268,6 +269,9 @@ class ShmBus(can.BusABC):
                 continue
             if flags & FLAG_FD and not self._fd:
                 self.frames_fd_ignored += 1
+                continue
+            if dlc > 64:  # only a foreign writer of the ring can put this there
+                self.frames_malformed += 1
                 continue
             self._pending.append(can.Message(
                 timestamp=(t_ns + self._epoch_offset_ns) * 1e-9,
