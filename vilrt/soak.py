@@ -410,8 +410,7 @@ class Soak:
         seed = opts.seed if opts.seed is not None else random.SystemRandom().randrange(2**31)
         self.stack = st = Stack(opts, self.console)
         self.sampler = Sampler(st, period_s=max(1.0, opts.duration_s / 360))
-        # the soak's own bench-bus node, open for the whole run: receivers discover a new node only
-        # every DISCOVERY_PERIOD_NS, so a node opened just for a burst would go unheard
+        # the soak's own bench-bus node, open for the whole run (one node, not one per burst)
         self.can_bus = can.Bus(interface="vilrt_shm", channel=self.can_channel, namespace=st.ns.name)
         error = ""
         lost_by_readers: dict[str, int] = {}
