@@ -4,9 +4,13 @@
 import numpy as np
 import pytest
 
+from vilrt.control.collision import collision_imminent
 from vilrt.control.following_params import ControllersConfig, W99Params
 from vilrt.control.interface import EgoState, PvInfo, SpeedLimitAhead
 from vilrt.control.w99 import W99Controller, w99_accel
+from vilrt.processes.bench import SpeedZones, track
+from vilrt.sim.drive_cycle import modified_cycle
+from vilrt.sim.params import DriveCycleParams
 
 from control_closed_loop import constant_speed_pv, run
 
@@ -77,3 +81,40 @@ def test_steady_state_gap_follows_cc0_plus_cc1_v():
     assert slope_min == pytest.approx(P.cc1_s, abs=0.05)
     assert icpt_min == pytest.approx(P.cc0_m, abs=1.0)
     assert np.polyfit(speeds, means, 1)[0] == pytest.approx(P.cc1_s, abs=0.1)
+
+
+def _paper_cycle_run(cycle: str):
+    """W99 behind the PV of the paper's modified drive cycle (3 laps, ego starting as on the bench)."""
+    p = DriveCycleParams(cycle=cycle)
+    zones = SpeedZones(track())
+    s_ego0 = 20.0
+    t, s, v, a = modified_cycle(p, track(), s_ego0 + p.start_gap_m + p.vehicle_length_m)
+    length = p.vehicle_length_m
+
+    def pv(tt: float) -> tuple[float, float, float]:
+        return (float(np.interp(tt, t, s)) - length - s_ego0, float(np.interp(tt, t, v)),
+                float(np.interp(tt, t, a)))
+
+    tr = run(W99Controller(ControllersConfig()), t[-1], pv=pv,
+             limits=lambda s_m: SpeedLimitAhead(*zones.ahead(s_m + s_ego0)))
+    return tr, pv
+
+
+@pytest.mark.parametrize("cycle", ["us06", "udds"])
+def test_no_brake_jabs_on_the_paper_cycles_unless_a_collision_is_imminent(cycle):
+    tr, pv = _paper_cycle_run(cycle)
+    a_d = np.array([c.a_d_mps2 for c in tr.cmds])
+    hard = np.flatnonzero(a_d < -P.comfort_decel_mps2 - 1e-9)
+    for k in hard:                                  # only an imminent collision brakes harder
+        _, v_r, a_r = pv(tr.t[k])
+        assert collision_imminent(tr.gap[k], tr.v[k], v_r, a_r, P.comfort_decel_mps2), (
+            f"t={tr.t[k]:.1f} s: a_d {a_d[k]:.2f} m/s^2 with gap {tr.gap[k]:.1f} m")
+    assert tr.arr("gap").min() > 0.0                # and the bound never causes a collision
+
+
+def test_brakes_beyond_the_comfort_bound_only_when_a_collision_is_imminent():
+    a, state = w99_accel(P, 20.0, 0.0, 30.0, 40.0, 0.0)           # standing PV 40 m ahead
+    assert state == "B" and a == pytest.approx(0.5 * 400.0 / (P.cc0_m - 40.0 - 0.1))
+    assert a < -P.comfort_decel_mps2                                # needs 57 m at 3.5 m/s^2
+    a, state = w99_accel(P, 8.06, -1.7, 30.0, 13.91, 6.70, -1.15)  # the drive-cycle jab
+    assert state == "B" and a == pytest.approx(-P.comfort_decel_mps2)

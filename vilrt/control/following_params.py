@@ -100,6 +100,7 @@ class W99Params:
     cc8_mps2: float = 3.50     # maximum acceleration at 0 km/h
     cc9_mps2: float = 1.50     # maximum acceleration at 80 km/h
     driver_x: float = 0.35     # per-driver random variable X (table: 0.35 in the experiments)
+    comfort_decel_mps2: float = 3.5  # (vilrt) braking bound unless a collision is imminent
 
 
 @dataclass(frozen=True, slots=True)

@@ -39,12 +39,21 @@ Choices where the formulations disagree (REFERENCE.md), each deliberate:
 8. a_i, the "current acceleration of the ego", is the model's previous command (the driver's
    intent), not the measured acceleration, so sensor noise does not switch regimes.
 9. The commanded acceleration in 'w'/'f' is capped by (v_desired - v) per second, as in glgh.
+10. Comfortable deceleration (vilrt): every regime's command is bounded below by
+    -``comfort_decel_mps2`` (3.5 m/s^2) unless a collision is imminent (collision.py: braking at
+    that bound would not keep the ego off the PV); then the formula's value stands (down to the
+    hardware limit u_min). Vissim likewise brakes at its desired deceleration in car-following and
+    reserves its maximum deceleration for emergencies. Without it, regime B's
+    0.5 dv^2 / (sdxc - dx - 0.1) jabs at -5.5 m/s^2 for single steps on the drive cycles: when the
+    PV's deceleration crosses -1 m/s^2, v_slower jumps from v_r + dv (X - 0.5) to v, sdxc jumps
+    up to just below dx and the denominator to ~0.
 """
 
 from __future__ import annotations
 
 import math
 
+from vilrt.control.collision import collision_imminent
 from vilrt.control.following_params import ControllersConfig, W99Params
 from vilrt.control.interface import Command, EgoState, PvInfo, SpeedLimitAhead
 from vilrt.control.rule_based import RuleBasedController
@@ -55,7 +64,20 @@ _V_80_KMH = 80.0 / 3.6
 def w99_accel(p: W99Params, v_mps: float, a_prev_mps2: float, v_desired_mps: float,
               gap_m: float = math.inf, v_pv_mps: float | None = None,
               a_pv_mps2: float = 0.0) -> tuple[float, str]:
-    """One W99 decision: (a_{i+1}, following state). gap inf / v_pv None = free road."""
+    """One W99 decision: (a_{i+1}, following state). gap inf / v_pv None = free road.
+
+    The regime's acceleration, bounded by the comfortable deceleration (choice 10)."""
+    a, state = _regime_accel(p, v_mps, a_prev_mps2, v_desired_mps, gap_m, v_pv_mps, a_pv_mps2)
+    if a < -p.comfort_decel_mps2 and not (
+            v_pv_mps is not None
+            and collision_imminent(gap_m, v_mps, v_pv_mps, a_pv_mps2, p.comfort_decel_mps2)):
+        a = -p.comfort_decel_mps2
+    return a, state
+
+
+def _regime_accel(p: W99Params, v_mps: float, a_prev_mps2: float, v_desired_mps: float,
+                  gap_m: float, v_pv_mps: float | None, a_pv_mps2: float) -> tuple[float, str]:
+    """The unbounded W99 regimes of the module docstring: (acceleration, following state)."""
     v = v_mps
     v_r = v if v_pv_mps is None else v_pv_mps
     dx = gap_m
