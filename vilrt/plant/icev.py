@@ -11,9 +11,14 @@ Model (choices documented here because the paper gives none of them):
   (paper Fig. SSLongiCtrl region 3, "below idling").
 - Gearbox: rpm-threshold shifting that rises with pedal, with hysteresis; a slipping converter
   raises rpm towards ``stall_rpm`` at low speed and high pedal.
-- Fuel: Willans line. True air mass = AFR_s * (P_brake + P_friction + P_accessory) / (eta_i LHV),
-  friction incl. a pumping torque that falls linearly with pedal demand (throttling). Calibrated to
-  ~9 L/100 km at a steady 80 km/h and ~1.3 L/h at idle (CX-7 EPA highway 24 mpg = 9.8 L/100 km).
+- Fuel: efficiency map over speed and torque (``engine_map``): true air mass = AFR_s * fuel power /
+  LHV, fuel power = (brake + friction + pumping + accessory torque) * omega / eta_ig(rpm, bmep);
+  friction from Heywood's fmep correlation, a pumping torque that falls linearly with pedal demand
+  (throttling). Motoring (engine braking) uses the same friction and pumping torques. Calibrated
+  on the paper's lap-3 fuel-rate traces (``tools/calibrate_fuel_truth.py``, docs/fidelity.md).
+- Torque converter: below ``converter_slip_speed_mps`` the engine runs above the locked speed at
+  the same torque, so the slip power (T (omega_engine - omega_turbine)) is fuel without drive;
+  gearbox and final drive: ``driveline_efficiency`` on the drive torque.
 - Commanded lambda: 1 (closed loop) until the power fraction exceeds ``enrich_power_fraction``, then
   linearly rich down to ``lambda_min`` (0.70) at rated power (open loop, STFT = 0, trims frozen).
 - ECU MAF estimate = true air / E_A_true(MAF), with E_A_true the paper's Fig. mafcorr curve.
@@ -32,6 +37,7 @@ import random
 from bisect import bisect_right
 from dataclasses import dataclass
 
+from vilrt.plant.engine_map import EngineMap, EngineMapParams
 from vilrt.plant.table import Table1D
 
 RPM_PER_RADPS = 60.0 / math.tau
@@ -41,8 +47,10 @@ LAMBDA_REPORTED_IN_DFCO = 1.99997  # largest value PID 0x44 can carry
 @dataclass(frozen=True, slots=True)
 class IcevParams:
     """Mazda CX-7 2.3 DISI turbo (MZR L3-VDT, 244 hp / 182 kW at 5000 rpm, 350 N m at 2500 rpm,
-    Mazda spec sheets); gear ratios of a typical Aisin 6-speed automatic; efficiencies and trim
-    scatter are engineering estimates. E_A_true defaults to the paper's Fig. mafcorr curve."""
+    Mazda spec sheets); gear ratios of a typical Aisin 6-speed automatic; engine efficiency and
+    friction in ``engine`` (engine_map.py, sources there); pumping, accessory load, driveline
+    efficiency and trim scatter are engineering estimates. E_A_true defaults to the paper's
+    Fig. mafcorr curve."""
 
     rated_power_w: float = 182e3
     torque_curve_rpm: tuple[float, ...] = (750.0, 1500.0, 2500.0, 4500.0, 5000.0, 6500.0)
@@ -61,11 +69,9 @@ class IcevParams:
     rpm_time_constant_s: float = 0.15
     creep_force_n: float = 900.0
     creep_speed_mps: float = 2.0
-    friction_torque_nm: float = 18.0
-    friction_torque_per_rpm: float = 0.006
-    pumping_torque_nm: float = 20.0  # throttling loss at closed throttle, vanishing at full load
+    engine: EngineMapParams = EngineMapParams()
+    pumping_torque_nm: float = 20.0  # throttling loss (pmep ~1.1 bar) at closed throttle, 0 at full load
     accessory_power_w: float = 800.0
-    indicated_efficiency: float = 0.35
     fuel_lhv_jpkg: float = 41.9e6  # E10
     fuel_density_kgpl: float = 0.745  # E10
     afr_stoich: float = 14.1  # paper: E10
@@ -127,6 +133,7 @@ class IcevPowertrain:
     __slots__ = (
         "p",
         "_torque_max",
+        "_engine",
         "_maf_error",
         "_rng",
         "gear",
@@ -150,6 +157,7 @@ class IcevPowertrain:
         self.p = params
         self.wheel_radius_m = wheel_radius_m
         self._torque_max = Table1D(params.torque_curve_rpm, params.torque_curve_nm)
+        self._engine = EngineMap(params.engine)
         self._maf_error = Table1D(params.maf_error_gps, params.maf_error_factor)
         self._rng = random.Random(seed)
         self.gear = 1
@@ -211,9 +219,7 @@ class IcevPowertrain:
 
         torque_target = demand * self._torque_max(self.engine_rpm)
         self.torque_nm += dt_s / (p.torque_time_constant_s + dt_s) * (torque_target - self.torque_nm)
-        friction_nm = (
-            p.friction_torque_nm + p.friction_torque_per_rpm * self.engine_rpm + p.pumping_torque_nm * (1.0 - demand)
-        )
+        friction_nm = self._engine.friction_torque_nm(self.engine_rpm) + p.pumping_torque_nm * (1.0 - demand)
         creep = p.creep_force_n * max(0.0, 1.0 - v_mps / p.creep_speed_mps)
         engine_brake_blend = min(1.0, max(0.0, (v_mps - p.creep_speed_mps) / 2.0))
         force = self.torque_nm * ratio * p.driveline_efficiency / self.wheel_radius_m + creep
@@ -226,11 +232,12 @@ class IcevPowertrain:
     def _fuel(self, dt_s: float, omega: float, friction_nm: float) -> None:
         p = self.p
         brake_power_w = max(0.0, self.torque_nm * omega)
-        load_w = brake_power_w + friction_nm * omega + p.accessory_power_w
         if self.fuel_cut:
             true_air_gps = p.dfco_air_gps  # throttle closed: small motoring airflow
         else:
-            true_air_gps = 1000.0 * p.afr_stoich * load_w / (p.indicated_efficiency * p.fuel_lhv_jpkg)
+            loss_nm = friction_nm + p.accessory_power_w / omega
+            fuel_w = self._engine.fuel_power_w(self.engine_rpm, self.torque_nm, loss_nm)
+            true_air_gps = 1000.0 * p.afr_stoich * fuel_w / p.fuel_lhv_jpkg
         e_a_true = self._maf_error(true_air_gps)
         self.maf_gps = true_air_gps / e_a_true
         power_fraction = brake_power_w / p.rated_power_w

@@ -1,0 +1,96 @@
+"""Calibrate the ICEV plant's fuel truth on the paper's lap-3 traces (issue 10, items 1-2).
+
+    tools/calibrate_fuel_truth.py            # search, print the fit table and the parameters
+    tools/calibrate_fuel_truth.py --check    # only the table of etc/vehicles/icev.toml
+
+Drives the plant along the paper's measured speed trace of each controller
+(``vilrt.plant.paper_traces``) and minimises, over a few efficiency-map and loss parameters,
+
+    J = sum_c ((F_plant - F_meas) / F_meas)^2 + RMSE_W * sum_c (rmse_c / 1 g/s)^2
+
+(F = fuel over the moving part of the lap, rmse = binned fuel-rate RMSE) by a coordinate search
+over the grids below. The paper's result tables are never used: they are the validation.
+Copy the printed values into ``etc/vehicles/icev.toml`` and the IcevParams defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from vilrt.config import load_etc
+from vilrt.plant.paper_traces import fit_all, savings_pct
+from vilrt.plant.vehicle import IcevConfig
+
+RMSE_W = 0.05
+GRID = {   # (sub-table or "", key): candidate values
+    ("engine", "fmep_scale"): (0.6, 0.7, 0.8, 0.9, 1.0, 1.1),
+    ("engine", "eta_ig_max"): (0.34, 0.36, 0.38, 0.40, 0.42),
+    ("engine", "knock_loss_per_bar"): (0.0, 0.012, 0.025, 0.04),
+    ("", "pumping_torque_nm"): (10.0, 15.0, 20.0, 25.0),
+    ("", "accessory_power_w"): (400.0, 600.0, 800.0, 1000.0),
+}
+# Not searched: enrichment (enrich_power_fraction, lambda_min). The traces' U-turn exits ask for
+# more than full load (the digitised speed rises at up to 6.8 m/s^2), so the fit would trade
+# enrichment against that artefact; the paper's richest lambda (0.70 WIE, 0.88 MPC) sets it.
+
+
+def with_value(cfg: IcevConfig, sub: str, key: str, value: float) -> IcevConfig:
+    pt = cfg.powertrain
+    if sub:
+        pt = dataclasses.replace(pt, **{sub: dataclasses.replace(getattr(pt, sub), **{key: value})})
+    else:
+        pt = dataclasses.replace(pt, **{key: value})
+    return dataclasses.replace(cfg, powertrain=pt)
+
+
+def cost(cfg: IcevConfig) -> float:
+    return sum(((f.fuel_plant_g - f.fuel_measured_g) / f.fuel_measured_g) ** 2 + RMSE_W * f.rmse_gps ** 2
+               for f in fit_all(cfg))
+
+
+def search(cfg: IcevConfig, passes: int) -> IcevConfig:
+    best = cost(cfg)
+    for _ in range(passes):
+        improved = False
+        for (sub, key), values in GRID.items():
+            for value in values:
+                trial = with_value(cfg, sub, key, value)
+                c = cost(trial)
+                if c < best - 1e-9:
+                    best, cfg, improved = c, trial, True
+            print(f"  {sub + '.' if sub else ''}{key} -> J = {best:.4f}", flush=True)
+        if not improved:
+            break
+    return cfg
+
+
+def table(cfg: IcevConfig) -> str:
+    fits = fit_all(cfg)
+    save = savings_pct(fits)
+    rows = ["| controller | fuel paper [g] | fuel plant [g] | error | vs WIE paper | vs WIE plant | rate RMSE [g/s] |",
+            "|---|---|---|---|---|---|---|"]
+    for f in fits:
+        m, p = save[f.controller]
+        rows.append(f"| {f.controller} | {f.fuel_measured_g:.1f} | {f.fuel_plant_g:.1f} | "
+                    f"{100 * (f.fuel_plant_g / f.fuel_measured_g - 1):+.1f} % | {m:+.1f} % | {p:+.1f} % | {f.rmse_gps:.2f} |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="only print the fit of etc/vehicles/icev.toml")
+    ap.add_argument("--passes", type=int, default=2)
+    args = ap.parse_args(argv)
+    cfg = load_etc(IcevConfig, "vehicles/icev.toml")
+    if not args.check:
+        cfg = search(cfg, args.passes)
+        for (sub, key) in GRID:
+            owner = getattr(cfg.powertrain, sub) if sub else cfg.powertrain
+            print(f"powertrain.{sub + '.' if sub else ''}{key} = {getattr(owner, key)}")
+    print(table(cfg))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
