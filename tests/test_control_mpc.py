@@ -72,7 +72,10 @@ def test_mpc_u_survives_hard_pv_braking_at_target_gap():
     p = CFG.mpc_u
     pv = braking_pv(p.ref_gap_m + p.headway_s * 20.0, 20.0, -5.5, 3.0)
     tr = run(MpcController(CFG, "u"), 15.0, v0_mps=20.0, pv=pv)
-    assert min(tr.gap) > p.min_gap_m
+    # d_min is soft (eq. slim, "even under unexpectedly harsh PV braking"): stopping behind the
+    # PV that braked at the hardware limit the ego may use a little of it, flagged
+    assert min(tr.gap) > p.min_gap_m - 0.5
+    assert all(c.flags & Flag.COLLISION_SLACK for c, g in zip(tr.cmds, tr.gap) if g < p.min_gap_m - 0.01)
     assert not any(c.flags & Flag.SOLVER_FAILED for c in tr.cmds)
 
 
@@ -181,3 +184,14 @@ def test_connected_string_over_v2v_plans():
     # follower closes in, but not below the minimum gap d_min
     assert min(gaps) >= CFG.mpc_c.min_gap_m - 0.1
     assert car_l.v_mps == car_f.v_mps == 0.0
+
+
+def test_mpc_u_closes_up_to_the_minimum_gap_behind_a_standing_pv():
+    # the PV does not drive backwards: the chance buffer (up to 9.4 m) must not hold the ego
+    # d_min + 9.4 m behind a standing PV (it did: 11.4 m; WIE stops at CC0 = 3 m)
+    cfg = ControllersConfig()
+    tr = run(MpcController(cfg, "u"), 60.0, v0_mps=5.0, pv=constant_speed_pv(30.0, 0.0))
+    assert tr.v[-1] < 0.05
+    assert cfg.mpc_u.min_gap_m - 0.1 < tr.gap[-1] < cfg.mpc_u.min_gap_m + 1.0
+    moving = tr.arr("v") > 0.1
+    assert max(c.collision_slack_m for c, m in zip(tr.cmds, moving) if m) < 0.05

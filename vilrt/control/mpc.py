@@ -4,7 +4,12 @@ One class, two variants, both behind the shared Controller interface:
 
 * ``MpcController(cfg, "u")`` -- MPC-U (Table mpc, MPC-U column): PV predicted with constant
   acceleration and speed saturation (pv_prediction.py); collision bound from the chance
-  constraint s_alpha(i) = s_r(i) - F^-1(alpha(i)) (chance.py, buffer computed once).
+  constraint s_alpha(i) = max(s_r(i) - F^-1(alpha(i)), s_r(0)) (chance.py, buffer computed
+  once). The bound s_r(0) is the paper's speed saturation v_r >= 0 applied to the random PV
+  position as to its nominal one: the PV does not drive backwards, so it lies ahead of where it
+  is now with probability 1. Without it the Gaussian buffer (up to 9.4 m) kept the ego 11.4 m
+  behind a standing PV (WIE: CC0 = 3 m), the main cause of MPC-U's long headways in the
+  U-turn stop-and-go (issue 10, item 3).
 * ``MpcController(cfg, "c")`` -- MPC-C (MPC-C column): s_r = s_alpha = the PV's communicated
   plan X_r* (no margin). When the plan is missing, older than ``cfg.v2v.max_plan_age_s``, from
   the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [-1, 100] m/s -- a
@@ -107,6 +112,7 @@ class MpcController:
         else:
             predict_unconnected(pv.gap_m, pv.v_mps, pv.a_mps2, limits.v_now_mps, dt, self._s_r)
             np.subtract(self._s_r, self._buffer, out=self._s_alpha)
+            np.maximum(self._s_alpha, self._s_r[0], out=self._s_alpha)
 
         sol = self.qp.solve(v, a, self._s_r, self._s_alpha, self._v_bar)
         if not sol.solved:
