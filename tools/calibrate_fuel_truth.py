@@ -10,7 +10,9 @@ Drives the plant along the paper's measured speed trace of each controller
 
 (F = fuel over the moving part of the lap, rmse = binned fuel-rate RMSE) by a coordinate search
 over the grids below. The paper's result tables are never used: they are the validation.
-Copy the printed values into ``etc/vehicles/icev.toml`` and the IcevParams defaults.
+Put the printed values into the EngineMapParams / IcevParams defaults, then run
+``tools/write_default_toml.py`` (etc/vehicles/icev.toml) and ``tools/calibrate_pedals.py --vehicle icev``
+(friction and pumping also brake the car).
 """
 
 from __future__ import annotations

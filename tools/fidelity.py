@@ -154,7 +154,7 @@ def table(scenario: str, vehicle: str, scores: dict[str, Score | None]) -> str:
     unit = "L" if vehicle == "icev" else "kWh"
     rows = [f"### {scenario} {vehicle}", "",
             f"| controller | energy [{unit}] paper / vilrt | save vs WIE % paper / vilrt / diff pp | "
-            "headway [s] paper / vilrt | travel [s] paper / vilrt | mean gap [m] paper / vilrt | max gap [m] | laps |",
+            "headway [s] paper / vilrt | travel [s] paper / vilrt | mean gap [m] paper / vilrt | max gap [m] paper / vilrt | laps |",
             "|---|---|---|---|---|---|---|---|"]
     wie = scores.get("wie")
     verdicts: list[str] = []
