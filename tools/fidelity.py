@@ -6,7 +6,8 @@
     tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout   # e.g. before / after
 
 Each cell is a lock-step run ``vilrt start --fast --no-dashboard --scenario S --controller C
---vehicle V --duration D`` in its own ``--namespace`` and ``--run-dir`` (``--jobs N`` at a time),
+--vehicle V --duration D`` in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
+``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
 scored with ``vilrt.report``: the microsimulation over laps 2-6 (the paper discards lap 1), the
 drive cycles over laps 1-3. Where a run completed fewer laps, energy and travel time are scaled
 to the paper's lap count (headway and gaps are averages over the laps it did complete).
@@ -104,7 +105,7 @@ def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path) -> Pat
     cmd = [str(root / ".venv" / "bin" / "vilrt"), "start", "--fast", "--no-dashboard",
            "--scenario", cell.scenario, "--controller", cell.controller, "--vehicle", cell.vehicle,
            "--duration", str(duration_s or DURATION_S[cell.scenario]),
-           "--namespace", f"fid-{cell.name}", "--run-dir", str(run_dir)]
+           "--namespace", f"fid-{out.name}-{cell.name}", "--run-dir", str(run_dir)]
     with open(run_dir / "fidelity.log", "w") as log:
         rc = subprocess.run(cmd, cwd=root, stdout=log, stderr=subprocess.STDOUT).returncode
     rec = latest_recording(run_dir)
