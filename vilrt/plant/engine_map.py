@@ -28,9 +28,11 @@ BAR_PA = 1e5
 
 @dataclass(frozen=True, slots=True)
 class EngineMapParams:
-    """Mazda MZR 2.3 DISI turbo (L3-VDT): 2261 cm^3 (87.5 x 94 mm), Mazda spec sheets. Efficiency
-    shape constants: see the module docstring; calibrated on the paper's lap-3 fuel-rate traces
-    (``tools/calibrate_fuel_truth.py``)."""
+    """Mazda MZR 2.3 DISI turbo (L3-VDT): 2261 cm^3 (87.5 x 94 mm), Mazda spec sheets. fmep
+    coefficients: Heywood eq. 13.15; ``fmep_scale`` fitted on the paper's lap-3 fuel-rate traces
+    (``tools/calibrate_fuel_truth.py``). The efficiency shape constants (eta_ig_max, light-load
+    and knock terms) are engineering values chosen to give the published shape and peak of the
+    module docstring; they are not digitised from a published map (docs/fidelity.md)."""
 
     displacement_l: float = 2.261
     fmep_bar: tuple[float, float, float] = (0.97, 0.15, 0.05)  # Heywood eq. 13.15, in N/1000
