@@ -115,7 +115,7 @@ CASES = [
          found="different key"),
     Case("obd-pid-without-decoder", "obd/icev.toml", sub("pids = [", "pids = [153, "), "pids", found="no decoder"),
     Case("energy-syntax", "energy.toml", append("\n[fuel\n"), "line", found="syntax error"),
-    Case("pedal-map-wrong-type", "pedal_maps/icev.toml", sub("order_v = 4", "order_v = 'four'"), "coast.order_v",
+    Case("pedal-map-wrong-type", "pedal_maps/icev.toml", sub("[coast]\norder_v = ", "[coast]\norder_v = 'four'  # was "), "coast.order_v",
          found="four"),
     Case("actuators-unknown-key", "actuators.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
 ]
