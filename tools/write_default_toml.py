@@ -24,6 +24,7 @@ from vilrt.drivers.obd_logger import LEAF_OBD_LOGGER, ObdLoggerParams  # noqa: E
 from vilrt.energy.config import EnergyConfig  # noqa: E402
 from vilrt.plant.vehicle import EvConfig, IcevConfig  # noqa: E402
 from vilrt.sim.params import SimLinkParams, SimServerParams  # noqa: E402
+from vilrt.drivers.gnss.config import SensorDriversConfig  # noqa: E402
 from vilrt.toml_dump import to_toml  # noqa: E402
 from vilrt.track import Track, TrackParams  # noqa: E402
 
@@ -63,6 +64,7 @@ DATA_FILES = {
 HAND_WRITTEN = {
     "etc/lowlevel.toml": LowLevelParams(),
     "etc/controllers.toml": ControllersConfig(),
+    "etc/sensors.toml": SensorDriversConfig(),
 }
 
 

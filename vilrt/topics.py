@@ -11,6 +11,7 @@ consumer can reject stale data by age.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 
 from vilrt.shm.topics import TopicSpec, record_dtype
@@ -86,14 +87,26 @@ DEMO_STATS = TopicSpec(
 
 PLAN_LEN = 18  # samples of a planned trajectory (vilrt.control.interface.PLAN_LEN: N + 1 for N = 17)
 
+# receiver fields of both sensor records: fix type (vilrt.drivers.gnss.epoch.FixType), satellites
+# used, the receiver's time of the fix (its own time base) and local clock - that time
+RECEIVER_FIELDS = (("fix_type", "u1"), ("sats", "u1"), ("fix_time_s", "<f8"), ("clock_offset_s", "<f8"))
 INS = TopicSpec(
     "sensors.ins",
-    record_dtype(("speed_mps", "<f8"), ("accel_mps2", "<f8"), ("heading_rad", "<f8")),
+    record_dtype(("speed_mps", "<f8"), ("accel_mps2", "<f8"), ("heading_rad", "<f8"),
+                 ("speed_std_mps", "<f8"), ("heading_std_rad", "<f8"), *RECEIVER_FIELDS),
     512, "plant", 100.0, "INS navigation solution (gravity-compensated acceleration)")
 RTK = TopicSpec(
     "sensors.rtk",
-    record_dtype(("x_m", "<f8"), ("y_m", "<f8")),
-    128, "plant", 10.0, "RTK-GNSS position of the antenna in the track frame")
+    record_dtype(("x_m", "<f8"), ("y_m", "<f8"), ("std_e_m", "<f8"), ("std_n_m", "<f8"), ("corr_age_s", "<f8"),
+                 ("speed_mps", "<f8"), ("fix_lost", "u1"), *RECEIVER_FIELDS),  # fix_lost: no RTK fix too long while moving
+    128, "plant", 10.0, "RTK-GNSS position of the vehicle reference point in the track frame")
+# the drivers that write the sensor topics when they are in the process table (else the plant does)
+SENSOR_DRIVERS = {"sensors.ins": "ins", "sensors.rtk": "gnss"}
+BENCH_RECEIVERS = TopicSpec(
+    "bench.receivers",
+    record_dtype(("gnss_link", "u4"), ("gnss_bytes", "<u8"), ("ins_link", "u4"), ("ins_bytes", "<u8"),
+                 ("dropped_bytes", "<u8"), ("fix_type", "u1"), ("dropout", "u1")),
+    512, "plant", 100.0, "the bench receivers: link generation and bytes written per link, bytes dropped, RTK fix type, dropout")
 PLANT_TRUTH = TopicSpec(
     "plant.truth",
     record_dtype(("s_m", "<f8"), ("x_m", "<f8"), ("y_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"),
@@ -149,7 +162,7 @@ ENERGY = TopicSpec(
     64, "obdlogger", 8.0, "live energy from OBD-II (paper eqs. fuelest, ebattery)")
 
 STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, INS, RTK, PLANT_TRUTH, EGO, PLAN,
-                                        SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, OBD, ENERGY)
+                                        SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, OBD, ENERGY, BENCH_RECEIVERS)
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:
@@ -163,7 +176,12 @@ def supervision_topic(process: str) -> TopicSpec:
 def topic_table(processes: Iterable[tuple[str, float]]) -> dict[str, TopicSpec]:
     """All topics of an instance running `processes` ((name, rate_hz) pairs), by name."""
     table = {t.name: t for t in STATIC_TOPICS}
+    names = set()
     for name, rate_hz in processes:
+        names.add(name)
         for spec in (health_topic(name, rate_hz), supervision_topic(name)):
             table[spec.name] = spec
+    for topic, driver in SENSOR_DRIVERS.items():
+        if driver in names:
+            table[topic] = dataclasses.replace(table[topic], writer=driver)
     return table

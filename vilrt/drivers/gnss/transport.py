@@ -1,0 +1,211 @@
+"""Byte transports of a receiver: serial (pyserial), TCP client and UDP, each re-opened with
+exponential backoff when it fails, and re-opened when it stalls.
+
+`read(now_ns)` never blocks and never raises: it returns the bytes that arrived (b"" when none or
+while closed). A failed open, a lost device (a USB receiver unplugged: pyserial raises), a closed
+or reset TCP connection and a stream silent for `stall_s` close the transport, count the event in
+`drops` and log it; the next open is tried after the backoff (`backoff_initial_s` doubling to
+`backoff_max_s`, reset by the first bytes of a new connection). Times come from the caller's
+clock, so the backoff runs on simulated time in lock-step.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+from pathlib import Path
+
+import serial
+
+from vilrt.drivers.gnss.framing import DropCounter
+
+READ_SIZE = 4096
+
+
+class Transport:
+    """The reopen/backoff/stall logic; subclasses supply `_open`, `_read`, `_close`."""
+
+    def __init__(self, name: str, drops: DropCounter, backoff_initial_s: float, backoff_max_s: float, stall_s: float):
+        self.name, self.drops = name, drops
+        self._backoff0_ns, self._backoff_max_ns = round(backoff_initial_s * 1e9), round(backoff_max_s * 1e9)
+        self._stall_ns = round(stall_s * 1e9)
+        self._backoff_ns = self._backoff0_ns
+        self._next_open_ns: int | None = None  # None: try now
+        self._last_rx_ns = 0
+        self._fresh = False  # no byte yet on the current connection
+        self.is_open = False
+        self.opens = 0
+        self.received = 0  # bytes read since the current open
+        self.log = drops.log
+
+    def read(self, now_ns: int) -> bytes:
+        if not self.is_open and not self._try_open(now_ns):
+            return b""
+        try:
+            data = self._read()
+        except OSError as exc:
+            self._lost(now_ns, "lost", f"{self.name}: {exc}")
+            return b""
+        if data:
+            self.received += len(data)
+            self._last_rx_ns = now_ns
+            if self._fresh:
+                self._fresh, self._backoff_ns = False, self._backoff0_ns
+        elif self._stall_ns and now_ns - self._last_rx_ns > self._stall_ns:
+            self._lost(now_ns, "stall", f"{self.name}: no data for {(now_ns - self._last_rx_ns) * 1e-9:.1f} s")
+        return data
+
+    def fileno(self) -> int | None:
+        """The descriptor to wait on while open (lock-step waits for announced bytes)."""
+        return None
+
+    def close(self) -> None:
+        if self.is_open:
+            self._close()
+            self.is_open = False
+
+    def _try_open(self, now_ns: int) -> bool:
+        if self._next_open_ns is not None and now_ns < self._next_open_ns:
+            return False
+        try:
+            self._open()
+        except OSError as exc:
+            self._schedule(now_ns)
+            self.drops.add("open_failed", f"{self.name}: {exc}; retry in {self._backoff_ns * 1e-9:.1f} s")
+            return False
+        self.is_open, self._fresh, self._last_rx_ns, self.received = True, True, now_ns, 0
+        self.opens += 1
+        self.log.info("%s: opened (open #%d)", self.name, self.opens)
+        return True
+
+    def _lost(self, now_ns: int, kind: str, detail: str) -> None:
+        self.close()
+        self._schedule(now_ns)
+        self.drops.add(kind, f"{detail}; reopening in {self._backoff_ns * 1e-9:.1f} s")
+
+    def _schedule(self, now_ns: int) -> None:
+        self._next_open_ns = now_ns + self._backoff_ns
+        self._backoff_ns = min(2 * self._backoff_ns, self._backoff_max_ns)
+
+    def _open(self) -> None:
+        raise NotImplementedError
+
+    def _read(self) -> bytes:
+        raise NotImplementedError
+
+    def _close(self) -> None:
+        raise NotImplementedError
+
+
+class SerialTransport(Transport):
+    """A serial device (`/dev/ttyACM0`, `/dev/ttyUSB0`, a pty) read without blocking."""
+
+    def __init__(self, device: Path, baud: int, drops: DropCounter, **timing: float):
+        super().__init__(f"serial {device}", drops, **timing)
+        self.device, self.baud = device, baud
+        self._port: serial.Serial | None = None
+
+    def _open(self) -> None:
+        try:
+            self._port = serial.Serial(str(self.device), self.baud, timeout=0, exclusive=True)
+        except (serial.SerialException, ValueError) as exc:
+            raise OSError(str(exc)) from None
+
+    def _read(self) -> bytes:
+        try:
+            return self._port.read(READ_SIZE)
+        except serial.SerialException as exc:  # also raised for a vanished device
+            raise OSError(str(exc)) from None
+
+    def _close(self) -> None:
+        self._port.close()
+
+    def fileno(self) -> int | None:
+        return self._port.fileno() if self.is_open else None
+
+
+class TcpClientTransport(Transport):
+    """A TCP stream from a receiver or an NTRIP/serial-to-Ethernet box (connect without blocking)."""
+
+    def __init__(self, host: str, port: int, drops: DropCounter, **timing: float):
+        super().__init__(f"tcp {host}:{port}", drops, **timing)
+        self.address = (host, port)
+        self._sock: socket.socket | None = None
+        self._connected = False
+
+    def _open(self) -> None:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._sock.setblocking(False)
+        err = self._sock.connect_ex(self.address)
+        if err not in (0, errno.EINPROGRESS):
+            self._sock.close()
+            raise OSError(err, f"connect: {errno.errorcode.get(err, err)}")
+        self._connected = err == 0
+
+    def _read(self) -> bytes:
+        if not self._connected:
+            _, writable, _ = select.select([], [self._sock], [], 0)
+            if not writable:
+                return b""
+            err = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+            if err:
+                raise OSError(err, f"connect: {errno.errorcode.get(err, err)}")
+            self._connected = True
+        try:
+            data = self._sock.recv(READ_SIZE)
+        except BlockingIOError:
+            return b""
+        if not data:
+            raise OSError("connection closed by the peer")
+        return data
+
+    def _close(self) -> None:
+        self._sock.close()
+        self._connected = False
+
+    def fileno(self) -> int | None:
+        return self._sock.fileno() if self.is_open else None
+
+
+class UdpTransport(Transport):
+    """UDP datagrams sent to a local port (receivers that broadcast their output)."""
+
+    def __init__(self, host: str, port: int, drops: DropCounter, **timing: float):
+        super().__init__(f"udp {host}:{port}", drops, **timing)
+        self.address = (host, port)
+        self._sock: socket.socket | None = None
+
+    def _open(self) -> None:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self._sock.bind(self.address)
+        except OSError:
+            self._sock.close()
+            raise
+        self._sock.setblocking(False)
+
+    def _read(self) -> bytes:
+        chunks = []
+        while True:
+            try:
+                chunks.append(self._sock.recv(65536))
+            except BlockingIOError:
+                return b"".join(chunks)
+
+    def _close(self) -> None:
+        self._sock.close()
+
+    def fileno(self) -> int | None:
+        return self._sock.fileno() if self.is_open else None
+
+
+def open_transport(cfg, run_dir: Path, drops: DropCounter) -> Transport:
+    """The transport a `ReceiverConfig` names (not yet open: the first `read` opens it)."""
+    timing = {"backoff_initial_s": cfg.backoff_initial_s, "backoff_max_s": cfg.backoff_max_s, "stall_s": cfg.stall_s}
+    if cfg.transport == "serial":
+        return SerialTransport(cfg.device_path(run_dir), cfg.baud, drops, **timing)
+    if cfg.transport == "tcp":
+        return TcpClientTransport(cfg.host, cfg.port, drops, **timing)
+    return UdpTransport(cfg.host, cfg.port, drops, **timing)

@@ -1,0 +1,323 @@
+"""The bench car's GNSS and INS receivers: its sensor samples as NMEA and UBX byte streams.
+
+`BenchReceivers.step` turns the plant's (already noisy, seeded) INS and RTK samples into what a
+u-blox ZED-F9P (RTK: NMEA GGA, GST, RMC, VTG, HDT at the RTK rate) and a dead-reckoning u-blox
+(INS: UBX NAV-PVT + ESF-INS at the INS rate) would send, and writes them to one link per
+receiver (`PtyLink`: a pseudo-terminal pair whose slave is linked as `<run dir>/gnss.pty` and
+`ins.pty`, opened by the drivers with pyserial like `/dev/ttyACM0`; or `TcpServerLink` on
+127.0.0.1). Switchable realism, all seeded (`[bench]` of etc/sensors.toml): RTK fixed -> float
+episodes (the position then carries an extra offset of `float_std_m`, and the reported std says
+so) and receiver dropouts. The NAN_INS / NAN_RTK fault switches make the receivers report no
+valid solution (GGA quality 0; NAV-PVT fixType 0, ESF-INS acceleration invalid).
+
+Like a real serial line, bytes written while no driver has the port open are discarded (and
+counted); `bench.receivers` announces each link's generation and bytes written, so a driver in
+lock-step can wait for exactly the bytes of a tick (the pty delivers them asynchronously).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import errno
+import math
+import os
+import random
+import select
+import socket
+import struct
+import tty
+from pathlib import Path
+
+import numpy as np
+import pynmea2
+
+from vilrt.config import load_etc
+from vilrt.drivers.gnss.config import BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
+from vilrt.drivers.gnss.epoch import FixType
+from vilrt.drivers.gnss.geodesy import LocalFrame, reference_to_antenna
+from vilrt.drivers.gnss.nmea import KNOT_MPS
+from vilrt.plant.sensors import InsSample, RtkSample
+
+RECEIVER_EPOCH = datetime.datetime(2026, 6, 1, 8, 0, 0)  # receiver time at plant time 0 (a Monday)
+GPS_WEEK_S = 604800.0
+NMEA_QUALITY = {FixType.NO_FIX: 0, FixType.SINGLE: 1, FixType.DGPS: 2, FixType.RTK_FIXED: 4,
+                FixType.RTK_FLOAT: 5, FixType.DEAD_RECKONING: 6}
+
+
+def enu_rad_to_ned_deg(rad: float) -> float:
+    return math.degrees(math.pi / 2 - rad) % 360.0
+
+
+class PtyLink:
+    """A pseudo-terminal pair standing in for a USB receiver; `replug()` makes a new one."""
+
+    def __init__(self, link: Path) -> None:
+        self.link = link
+        self.generation = 0
+        self.written = self.dropped = 0
+        self._master = -1
+        self._open()
+
+    def _open(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)  # a serial port carries bytes, not lines: no echo, no line discipline
+        path = os.ttyname(slave)
+        os.close(slave)
+        os.set_blocking(master, False)
+        tmp = self.link.with_suffix(".tmp")
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(path)
+        tmp.replace(self.link)
+        self._master = master
+        self.generation += 1
+        self.written = 0
+
+    def reader_present(self) -> bool:
+        poll = select.poll()
+        poll.register(self._master, select.POLLHUP)
+        return not poll.poll(0)  # POLLHUP while no process has the slave open
+
+    def write(self, data: bytes) -> None:
+        if not self.reader_present():
+            self.dropped += len(data)
+            return
+        try:
+            n = os.write(self._master, data)
+        except OSError as exc:
+            if exc.errno not in (errno.EAGAIN, errno.EIO):
+                raise
+            n = 0
+        self.written += n
+        self.dropped += len(data) - n
+
+    def replug(self) -> None:
+        """Unplug (the driver's port fails) and plug in again as a new device."""
+        os.close(self._master)
+        self._open()
+
+    def close(self) -> None:
+        os.close(self._master)
+        self.link.unlink(missing_ok=True)
+
+
+class TcpServerLink:
+    """A receiver streaming over TCP (127.0.0.1:port): every connected client gets every byte."""
+
+    def __init__(self, port: int) -> None:
+        self._server = socket.create_server(("127.0.0.1", port))
+        self._server.setblocking(False)
+        self.port = self._server.getsockname()[1]
+        self._clients: list[socket.socket] = []
+        self.generation, self.written, self.dropped = 1, 0, 0
+
+    def write(self, data: bytes) -> None:
+        try:
+            while True:
+                client, _ = self._server.accept()
+                client.setblocking(False)
+                self._clients.append(client)
+        except BlockingIOError:
+            pass
+        if not self._clients:
+            self.dropped += len(data)
+        for client in list(self._clients):
+            try:
+                n = client.send(data)
+            except (BlockingIOError, OSError):
+                n = -1
+            if n != len(data):  # a client that cannot keep up (or is gone) is disconnected
+                self._clients.remove(client)
+                client.close()
+                self.dropped += len(data)
+            else:
+                self.written += n
+
+    def close(self) -> None:
+        for client in self._clients:
+            client.close()
+        self._server.close()
+
+
+class FixSchedule:
+    """Seeded receiver condition over time: RTK float episodes and dropouts (both switchable)."""
+
+    def __init__(self, cfg: BenchEmitterConfig, seed: int) -> None:
+        self.cfg = cfg
+        self._rng = random.Random(seed)
+        self._next_float_s = self._draw_gap(cfg.float_per_min / 60.0, 0.0)
+        self._float_until_s = -math.inf
+        self._dropout_until_s = -math.inf
+        self._next_dropout_s = self._draw_gap(1.0 / cfg.dropout_every_s, 0.0) if cfg.dropout_every_s > 0 else math.inf
+        self.offset = (0.0, 0.0)
+
+    def _draw_gap(self, rate_per_s: float, t_s: float) -> float:
+        return t_s + self._rng.expovariate(rate_per_s) if rate_per_s > 0 else math.inf
+
+    def at(self, t_s: float) -> tuple[FixType, bool]:
+        """(fix type, silent) at plant time `t_s` (call with increasing times)."""
+        cfg = self.cfg
+        if cfg.fix_changes and t_s >= self._next_float_s:
+            self._float_until_s = t_s + self._rng.expovariate(1.0 / cfg.float_s)
+            self._next_float_s = self._draw_gap(cfg.float_per_min / 60.0, self._float_until_s)
+            self.offset = (self._rng.gauss(0.0, cfg.float_std_m), self._rng.gauss(0.0, cfg.float_std_m))
+        if t_s >= self._next_dropout_s:
+            self._dropout_until_s = t_s + cfg.dropout_s
+            self._next_dropout_s = self._draw_gap(1.0 / cfg.dropout_every_s, self._dropout_until_s)
+        fix = FixType.RTK_FLOAT if t_s < self._float_until_s else FixType.RTK_FIXED
+        return fix, t_s < self._dropout_until_s
+
+
+def receiver_time(t_ns: int) -> datetime.datetime:
+    return RECEIVER_EPOCH + datetime.timedelta(microseconds=t_ns // 1000)
+
+
+def time_of_week_ms(t_ns: int) -> int:
+    when = receiver_time(t_ns)
+    return round(((when.weekday() + 1) % 7 * 86400 + when.hour * 3600 + when.minute * 60 + when.second) * 1000
+                 + when.microsecond / 1000)
+
+
+def _ddmm(deg: float, hemispheres: str, width: int) -> tuple[str, str]:
+    a = abs(deg)
+    d = int(a)
+    return f"{d:0{width}d}{(a - d) * 60.0:011.8f}", hemispheres[0] if deg >= 0 else hemispheres[1]
+
+
+def nmea_epoch(t_ns: int, lat: float, lon: float, alt: float, fix: FixType, std_m: float,
+               speed_mps: float, heading_rad: float) -> bytes:
+    """GGA, GST, RMC, VTG and HDT of one RTK epoch (a ZED-F9P configured for them)."""
+    when = receiver_time(t_ns)
+    hms = when.strftime("%H%M%S.") + f"{when.microsecond // 10000:02d}"
+    if fix == FixType.NO_FIX:
+        gga = ("GN", "GGA", (hms, "", "", "", "", "0", "00", "99.99", "", "M", "", "M", "", ""))
+        rmc = ("GN", "RMC", (hms, "V", "", "", "", "", "", "", when.strftime("%d%m%y"), "", "", "N", "V"))
+        return _render(*gga) + _render(*rmc)
+    la, ns = _ddmm(lat, "NS", 2)
+    lo, ew = _ddmm(lon, "EW", 3)
+    course = enu_rad_to_ned_deg(heading_rad)
+    knots = speed_mps / KNOT_MPS
+    sentences = (
+        ("GN", "GGA", (hms, la, ns, lo, ew, str(NMEA_QUALITY[fix]), "14", "0.6", f"{alt:.3f}", "M", "0.000", "M", "1.0", "0001")),
+        ("GN", "GST", (hms, f"{std_m:.3f}", f"{std_m:.3f}", f"{std_m:.3f}", "0.0", f"{std_m:.3f}", f"{std_m:.3f}", f"{2 * std_m:.3f}")),
+        ("GN", "RMC", (hms, "A", la, ns, lo, ew, f"{max(knots, 0.0):.3f}", f"{course:.2f}", when.strftime("%d%m%y"), "", "", "R", "V")),
+        ("GN", "VTG", (f"{course:.2f}", "T", "", "M", f"{max(knots, 0.0):.3f}", "N", f"{max(speed_mps, 0.0) * 3.6:.3f}", "K", "R")),
+        ("GN", "HDT", (f"{course:.2f}", "T")),
+    )
+    return b"".join(_render(*s) for s in sentences)
+
+
+def _render(talker: str, kind: str, fields: tuple[str, ...]) -> bytes:
+    return (str(getattr(pynmea2, kind)(talker, kind, fields)) + "\r\n").encode()
+
+
+NAV_PVT = struct.Struct("<IHBBBBBBIiBBBBiiiiIIiiiiiIIHH4xihH")  # UBX-NAV-PVT payload (92 bytes)
+ESF_INS = struct.Struct("<I4xIiiiiii")  # UBX-ESF-INS payload (36 bytes)
+
+
+def ubx_frame(cls: int, msg_id: int, payload: bytes) -> bytes:
+    """One UBX frame: sync, class, id, length, payload, 8-bit Fletcher checksum over class..payload."""
+    body = struct.pack("<BBH", cls, msg_id, len(payload)) + payload
+    a = b = 0
+    for byte in body:
+        a = (a + byte) & 0xFF
+        b = (b + a) & 0xFF
+    return b"\xb5\x62" + body + bytes((a, b))
+
+
+def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_mps: float, accel_mps2: float,
+              heading_rad: float, std_m: float) -> bytes:
+    """NAV-PVT and ESF-INS of one INS epoch (a dead-reckoning u-blox in fusion mode, RTK fixed).
+    Packed here with struct (the receiver's side, 100 Hz on the plant's budget); the driver
+    decodes them with pyubx2."""
+    itow = time_of_week_ms(t_ns)
+    when = receiver_time(t_ns)
+    heading = round(enu_rad_to_ned_deg(heading_rad) * 1e5) if valid else 0
+    flags = (0x01 | 0x20 | 2 << 6) if valid else 0  # gnssFixOK, headVehValid, carrSoln = fixed
+    mm = round(alt * 1e3)
+    pvt = NAV_PVT.pack(itow, when.year, when.month, when.day, when.hour, when.minute, when.second, 0x07, 20,
+                       0, 4 if valid else 0, flags, 0, 14 if valid else 0, round(lon * 1e7), round(lat * 1e7), mm, mm,
+                       round(std_m * 1e3), round(2 * std_m * 1e3), 0, 0, 0,
+                       round(max(speed_mps, 0.0) * 1e3) if valid else 0, heading, 20, 20000, 120, 0, heading, 0, 0)
+    ins = ESF_INS.pack(1 | (1 << 11 if valid else 0), itow, 0, 0, 0, round(accel_mps2 * 100) if valid else 0, 0, 0)
+    return ubx_frame(0x01, 0x07, pvt) + ubx_frame(0x10, 0x15, ins)
+
+
+class BenchReceivers:
+    """The emulated receivers of the bench car, fed with the plant's samples each tick."""
+
+    def __init__(self, cfg: BenchEmitterConfig, geodesy: GeodesyConfig, run_dir: Path, gnss: bool, ins: bool,
+                 tcp_ports: tuple[int, int] = (0, 0)) -> None:
+        self.cfg, self.geodesy = cfg, geodesy
+        self.frame = LocalFrame(geodesy.origin_lat_deg, geodesy.origin_lon_deg, geodesy.origin_alt_m)
+        self.gnss = self._link(run_dir / "gnss.pty", tcp_ports[0]) if gnss else None
+        self.ins = self._link(run_dir / "ins.pty", tcp_ports[1]) if ins else None
+        self.gnss_schedule = FixSchedule(cfg, cfg.seed)
+        self.ins_schedule = FixSchedule(dataclasses.replace(cfg, fix_changes=False), cfg.seed + 1)  # dropouts only
+        self._motion = (0.0, 0.0)  # speed, heading of the last INS sample (for RMC / VTG / HDT)
+        self._last_xy = (0.0, 0.0)  # the last RTK position (the INS receiver's NAV-PVT position)
+        self.fix = FixType.RTK_FIXED
+        self.silent = False
+
+    def _link(self, path: Path, port: int) -> PtyLink | TcpServerLink:
+        return PtyLink(path) if self.cfg.sink == "pty" else TcpServerLink(port)
+
+    def step(self, t_ns: int, ins: InsSample | None, rtk: RtkSample | None, ins_valid: bool, rtk_valid: bool) -> None:
+        t_s = t_ns * 1e-9
+        if ins is not None:
+            self._motion = (ins.speed_mps, ins.heading_rad)
+            _, silent = self.ins_schedule.at(t_s)
+            if self.ins is not None and not silent:
+                lat, lon, alt = self._geodetic(ins.t_ns, *self._last_xy)
+                self.ins.write(ubx_epoch(ins.t_ns, lat, lon, alt, ins_valid, ins.speed_mps, ins.accel_mps2,
+                                         ins.heading_rad, self.cfg.rtk_std_m))
+        if rtk is not None:
+            self._last_xy = (rtk.x_m, rtk.y_m)
+            fix, self.silent = self.gnss_schedule.at(t_s)
+            self.fix = fix if rtk_valid else FixType.NO_FIX
+            if self.gnss is not None and not self.silent:
+                de, dn = self.gnss_schedule.offset if fix == FixType.RTK_FLOAT else (0.0, 0.0)
+                lat, lon, alt = self._geodetic(rtk.t_ns, rtk.x_m + de, rtk.y_m + dn)
+                std = self.cfg.float_std_m if fix == FixType.RTK_FLOAT else self.cfg.rtk_std_m
+                self.gnss.write(nmea_epoch(rtk.t_ns, lat, lon, alt, self.fix, std, *self._motion))
+
+    def _geodetic(self, t_ns: int, x_m: float, y_m: float) -> tuple[float, float, float]:
+        e, n = reference_to_antenna(x_m, y_m, self._motion[1], self.geodesy.antenna_forward_m, self.geodesy.antenna_left_m)
+        return self.frame.to_geodetic(e, n, 0.0)
+
+    def fill_status(self, r: np.void) -> None:
+        """The `bench.receivers` record (link generations and bytes written, for lock-step)."""
+        for name, link in (("gnss", self.gnss), ("ins", self.ins)):
+            r[f"{name}_link"] = 0 if link is None else link.generation
+            r[f"{name}_bytes"] = 0 if link is None else link.written
+        r["dropped_bytes"] = sum(link.dropped for link in (self.gnss, self.ins) if link is not None)
+        r["fix_type"], r["dropout"] = self.fix, self.silent
+
+    def close(self) -> None:
+        for link in (self.gnss, self.ins):
+            if link is not None:
+                link.close()
+
+
+
+def bench_receivers(ctx) -> BenchReceivers | None:
+    """The plant's emulated receivers for the sensor topics a driver process writes (None: the
+    drivers are not in the process table and the plant publishes `sensors.*` itself)."""
+    gnss, ins = (ctx.topics[t].writer != "plant" for t in ("sensors.rtk", "sensors.ins"))
+    if not (gnss or ins):
+        return None
+    cfg = load_etc(SensorDriversConfig, "sensors.toml")
+    return BenchReceivers(cfg.bench, cfg.geodesy, ctx.run_dir, gnss, ins, (cfg.gnss.port, cfg.ins.port))
+
+
+def direct_defaults(ins: np.void | None, rtk: np.void | None) -> None:
+    """Receiver fields of the plant's own `sensors.*` records (drivers off): an RTK-fixed
+    receiver reporting no standard deviations (the estimator then uses its configured ones)."""
+    for r in (ins, rtk):
+        if r is not None:
+            r["fix_type"], r["sats"] = FixType.RTK_FIXED, 14
+            r["fix_time_s"] = r["clock_offset_s"] = 0.0
+    if ins is not None:
+        ins["speed_std_mps"] = ins["heading_std_rad"] = math.nan
+    if rtk is not None:
+        rtk["std_e_m"] = rtk["std_n_m"] = rtk["corr_age_s"] = rtk["speed_mps"] = math.nan
