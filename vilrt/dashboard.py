@@ -15,6 +15,9 @@ Panels (all from the topic table, `vilrt.topics`):
 - energy and link (`energy`, `sim.surroundings`, `sim.server`): fuel [L] for the ICEV or
   battery energy [kWh] for the EV, surroundings freshness and age, clock offset, one-way delay,
   drops, simulation time;
+- sensors (`sensors.rtk`, `sensors.ins`): RTK fix type (and "LOST" while the fix-loss e-stop
+  flag is set), satellites used, age of the corrections, position std East/North, the age of
+  the newest RTK and INS records, the INS's speed and heading std;
 - a key help line: `e` latches the e-stop, `r` requests a reset, `q` quits (in `vilrt start`:
   stops the instance).
 
@@ -23,7 +26,7 @@ Degradation (deliberate choices):
   shown as '-';
 - the frame always fits the terminal: every line is cropped with an ellipsis instead of wrapping;
   when the height is short, panels fall back to a one-line form and then are dropped, lowest
-  priority first (link/energy, controller, vehicle); the e-stop line, the process table and the
+  priority first (sensors, link/energy, controller, vehicle); the e-stop line, the process table and the
   key line are kept longest;
 - colour follows rich's detection (`NO_COLOR`, `TERM=dumb`, not a terminal); without colour the
   latched e-stop is still unmistakable (capitals, reverse video where supported);
@@ -58,13 +61,14 @@ from vilrt.control.interface import Flag
 from vilrt.estop import send_command
 from vilrt.shm.instance import NoInstance, read_manifest
 from vilrt.terminal import KeyReader
-from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS
+from vilrt.topics import EGO, ENERGY, ESTOP, INS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
 
 REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
 HEADWAY_MIN_SPEED_MPS = 0.1
 DASH = "-"
-PANEL_WIDTH = 34  # least width of one vehicle-side panel; as many side by side as the terminal allows
+PANEL_WIDTH = 34  # least width of one vehicle-side panel; as many side by side as the terminal allows,
+PANELS_PER_ROW = 3  # ... up to this many
 
 
 # --- reading ----------------------------------------------------------------------------------
@@ -86,12 +90,14 @@ class Snapshot:
     uptime_s: float | None = None
     notice: str = ""  # outcome of the operator's last key, shown on the key line
     quit_label: str = "quit"
+    rtk: np.void | None = None
+    ins: np.void | None = None
 
 
 def read_snapshot(inst: Instance) -> Snapshot:
     """One frame's data; topics absent from the instance count as never written."""
     records = {}
-    for spec in (ESTOP, EGO, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER):
+    for spec in (ESTOP, EGO, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
         try:
             rec = inst.reader(spec.name).latest()
         except (KeyError, FileNotFoundError):
@@ -102,7 +108,8 @@ def read_snapshot(inst: Instance) -> Snapshot:
     now_ns = int(estop["t_ns"]) if lockstep and estop is not None else time.monotonic_ns()
     return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
                     records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
-                    now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9)
+                    now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9,
+                    rtk=records[RTK.name], ins=records[INS.name])
 
 
 def instance_alive(inst: Instance) -> bool:
@@ -279,6 +286,25 @@ def _energy_values(snap: Snapshot) -> list[tuple[str, str]]:
     return energy + link + sim
 
 
+FIX_NAMES = {0: "NO FIX", 1: "DR", 2: "single", 3: "DGPS", 4: "RTK float", 5: "RTK fixed"}  # drivers.gnss.epoch.FixType
+
+
+def _sensor_values(snap: Snapshot) -> list[tuple[str, str]]:
+    rtk, ins = snap.rtk, snap.ins
+    if rtk is None:
+        gnss = [("fix", DASH)]
+    else:
+        fix = FIX_NAMES.get(int(rtk["fix_type"]), str(int(rtk["fix_type"]))) + (" LOST" if rtk["fix_lost"] else "")
+        gnss = [("fix", f"{fix}, {int(rtk['sats'])} sats"),
+                ("corrections", fmt(rtk["corr_age_s"], ".1f", "s old")),
+                ("std E/N", f"{fmt(rtk['std_e_m'] * 1e2, '.1f')} / {fmt(rtk['std_n_m'] * 1e2, '.1f')} cm"),
+                ("RTK age", fmt((snap.now_ns - int(rtk["t_ns"])) * 1e-9, ".2f", "s"))]
+    if ins is None:
+        return gnss + [("INS", DASH)]
+    return gnss + [("INS age", fmt((snap.now_ns - int(ins["t_ns"])) * 1e-9, ".2f", "s")),
+                   ("INS std v/hdg", f"{fmt(ins['speed_std_mps'], '.2f')} m/s / {fmt(math.degrees(ins['heading_std_rad']), '.2f')}°")]
+
+
 def _values_line(title: str, values: list[tuple[str, str]]) -> Text:
     return _line((f"{title}: ", "bold"), "  ".join(f"{k} {v}" for k, v in values))
 
@@ -297,7 +323,7 @@ class SidePanel:
 
 
 SIDE_PANELS = (SidePanel("vehicle", _vehicle_values), SidePanel("controller", _controller_values),
-               SidePanel("energy & link", _energy_values))  # in priority order
+               SidePanel("energy & link", _energy_values), SidePanel("sensors", _sensor_values))  # in priority order
 
 
 def header_line(snap: Snapshot) -> Text:
@@ -358,7 +384,7 @@ def _side_by_side(panels: list[RenderableType], width: int, console: Console, op
 def render(snap: Snapshot, console: Console, width: int, height: int) -> RenderableType:
     """The frame for a `width` x `height` terminal: never taller or wider than that."""
     options = console.options.update(width=width, height=None)
-    per_row = max(1, min(len(SIDE_PANELS), (width + 1) // (PANEL_WIDTH + 1)))
+    per_row = max(1, min(PANELS_PER_ROW, (width + 1) // (PANEL_WIDTH + 1)))
     panel_width = max(PANEL_WIDTH, (width + 1) // per_row - 1)  # share the row's width
     slots = [
         _Slot(0, [lambda: estop_full(snap), lambda: estop_line(snap)]),

@@ -31,6 +31,8 @@ RULES: tuple[EstopRule, ...] = (
     EstopRule("planner.plan", "stale plan (planner silent)", max_age_s=0.6),
     EstopRule("sensors.ins", "stale INS", max_age_s=0.5),
     EstopRule("sensors.rtk", "stale RTK", max_age_s=1.0),
+    # set by the gnss driver: no RTK-fixed position for rtk.fix_loss_max_age_s (etc/sensors.toml) while moving
+    EstopRule("sensors.rtk", "RTK fix lost while moving", field="fix_lost", trips=lambda r, e: bool(r["fix_lost"])),
     EstopRule("ego.state", "no valid state estimate (sensors stale)", field="valid", trips=lambda r, e: not r["valid"]),
     EstopRule("ego.state", "lost actuator feedback", field="actuator_feedback_age_s",
               trips=lambda r, e: not r["actuator_ok"] and r["actuator_feedback_age_s"] > e.actuator_feedback_max_age_s),

@@ -20,6 +20,12 @@ sensor's ``H`` row and ``R``). Choices where the paper is silent:
   normalised innovation squared exceeds ``gate_nis`` (a gross outlier). The gate is skipped for a
   sensor's first sample after it was stale (or never seen), so a filter that drifted during an
   outage cannot lock a returning sensor out.
+- Reported standard deviations (GST / NAV-PVT / NAV-COV, the INS's speed accuracy) set the
+  measurement noise of their sample, never below the configured ``std`` (a receiver's estimate
+  is optimistic more often than not); NaN means "not reported" and uses the configured one.
+- Positions are gated by fix type (``vilrt.drivers.gnss.epoch.FixType``): below
+  ``position_min_fix`` they are rejected (reason "fix"); RTK float positions are accepted with
+  their std times ``float_std_factor`` (counted in ``downweighted``).
 - A sensor is *stale* when its last accepted sample is older than its ``max_age_s``; stale sensors
   only raise flags here - the pedal controller decides what to do (``EstimateOut.valid`` is False
   when both speed sources, INS speed and RTK position, are stale, or nothing was ever accepted).
@@ -38,9 +44,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from vilrt.drivers.gnss.epoch import FixType
+
 ACCEL, SPEED, POSITION = 0, 1, 2
 SENSOR_NAMES = ("ins_accel", "ins_speed", "rtk_position")
-REJECT_REASONS = ("nan", "range", "late", "gate")
+REJECT_REASONS = ("nan", "range", "late", "gate", "fix")
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +69,8 @@ class EstimatorParams:
     initial_std: tuple[float, float, float] = (5.0, 3.0, 2.0)
     gate_nis: float = 50.0
     wrap_length_m: float = 0.0
+    position_min_fix: int = int(FixType.RTK_FLOAT)  # worse fixes are rejected (FixType: 5 RTK fixed ... 0 none)
+    float_std_factor: float = 3.0  # an RTK float position's std is multiplied by this
     ins_accel: SensorParams = field(default_factory=lambda: SensorParams(0.15, -12.0, 12.0, 0.05))
     ins_speed: SensorParams = field(default_factory=lambda: SensorParams(0.05, -1.0, 70.0, 0.05))
     rtk_position: SensorParams = field(default_factory=lambda: SensorParams(0.03, -1e7, 1e7, 0.5))
@@ -94,11 +104,13 @@ class SpeedEstimator:
         for k in range(3):
             self._H[k][0, (2, 1, 0)[k]] = 1.0  # accel -> a, speed -> v, position -> s
         self._R = [np.array([[sp.std**2]]) for sp in self._sensors]
+        self._R_sample = np.zeros((1, 1))
         self._F = np.eye(3)
         self._Q = np.zeros((3, 3))
         self._z = np.zeros((1, 1))
         self.rejected = {name: dict.fromkeys(REJECT_REASONS, 0) for name in SENSOR_NAMES}
         self.accepted = dict.fromkeys(SENSOR_NAMES, 0)
+        self.downweighted = 0  # RTK float positions fused with an inflated std (accepted ones)
         self.reset()
 
     def reset(self) -> None:
@@ -135,7 +147,7 @@ class SpeedEstimator:
             self._t_s = t_s
 
     # -- updates ---------------------------------------------------------------------------
-    def _update(self, sensor: int, t_s: float, value: float) -> bool:
+    def _update(self, sensor: int, t_s: float, value: float, std: float = math.nan) -> bool:
         name = SENSOR_NAMES[sensor]
         sp = self._sensors[sensor]
         if not (math.isfinite(value) and math.isfinite(t_s)):
@@ -150,6 +162,9 @@ class SpeedEstimator:
         self._predict_to(t_s)
         kf = self._kf
         H, R = self._H[sensor], self._R[sensor]
+        if std > sp.std:  # a reported std above the configured floor (NaN compares False)
+            R = self._R_sample
+            R[0, 0] = std * std
         state_index = (2, 1, 0)[sensor]
         predicted = float(kf.x[state_index, 0])
         innovation = value - predicted
@@ -177,13 +192,22 @@ class SpeedEstimator:
         """Fuse one INS longitudinal acceleration sample; returns whether it was accepted."""
         return self._update(ACCEL, t_s, a_mps2)
 
-    def update_speed(self, t_s: float, v_mps: float) -> bool:
-        """Fuse one INS speed sample; returns whether it was accepted."""
-        return self._update(SPEED, t_s, v_mps)
+    def update_speed(self, t_s: float, v_mps: float, std: float = math.nan) -> bool:
+        """Fuse one INS speed sample (with its reported std, NaN if none); whether it was accepted."""
+        return self._update(SPEED, t_s, v_mps, std)
 
-    def update_position(self, t_s: float, s_m: float) -> bool:
-        """Fuse one RTK fix given as path coordinate (m); returns whether it was accepted."""
-        return self._update(POSITION, t_s, s_m)
+    def update_position(self, t_s: float, s_m: float, std: float = math.nan, fix: int = FixType.RTK_FIXED) -> bool:
+        """Fuse one RTK fix given as path coordinate (m), with its reported std (NaN if none) and
+        fix type; returns whether it was accepted."""
+        if fix < self.params.position_min_fix:
+            self.rejected["rtk_position"]["fix"] += 1
+            return False
+        if fix == FixType.RTK_FLOAT:
+            std = max(std if math.isfinite(std) else 0.0, self.params.rtk_position.std) * self.params.float_std_factor
+            accepted = self._update(POSITION, t_s, s_m, std)
+            self.downweighted += accepted
+            return accepted
+        return self._update(POSITION, t_s, s_m, std)
 
     # -- output ----------------------------------------------------------------------------
     def stale(self, t_s: float) -> tuple[bool, bool, bool]:

@@ -1,7 +1,8 @@
 """The 100 Hz low-level layer of paper Fig. LLArchitecture as one library object: Kalman filter,
 pedal controller and steering controller wired together (no processes, no shm).
 
-Per sensor sample, call ``on_ins(t_s, v, a, heading)`` / ``on_rtk(t_s, x, y)``; per control tick
+Per sensor sample, call ``on_ins(t_s, v, a, heading[, speed_std])`` /
+``on_rtk(t_s, x, y[, std, fix])`` (reported std and fix type: see the estimator); per control tick
 call ``step(t_s, a_d)`` (``a_d = nan`` when the plan is missing or stale: the pedal controller then
 brakes with its fallback deceleration). The RTK fix is projected onto the track map for the
 filter's path position (searching around the previous fix; the whole map after an RTK outage or
@@ -28,6 +29,7 @@ from vilrt.control.estimator import EstimateOut, EstimatorParams, SpeedEstimator
 from vilrt.control.pedal_controller import PedalCommand, PedalController, PedalControllerParams
 from vilrt.control.pedal_map import PedalMap, PedalMapParams
 from vilrt.control.pure_pursuit import PurePursuit, PurePursuitParams, SteeringCommand
+from vilrt.drivers.gnss.epoch import FixType
 from vilrt.track import Track
 
 
@@ -67,15 +69,16 @@ class LowLevelController:
         self._last_step_s: float | None = None
         self._pose = (math.nan, math.nan, math.nan)
 
-    def on_ins(self, t_s: float, v_mps: float, a_mps2: float, heading_rad: float) -> None:
-        self.estimator.update_speed(t_s, v_mps)
+    def on_ins(self, t_s: float, v_mps: float, a_mps2: float, heading_rad: float, speed_std: float = math.nan) -> None:
+        self.estimator.update_speed(t_s, v_mps, speed_std)
         self.estimator.update_acceleration(t_s, a_mps2)
         if math.isfinite(heading_rad):
             self._heading_rad = heading_rad
 
-    def on_rtk(self, t_s: float, x_m: float, y_m: float) -> None:
+    def on_rtk(self, t_s: float, x_m: float, y_m: float, std_m: float = math.nan, fix: int = FixType.RTK_FIXED) -> None:
+        """One RTK fix with its reported std (the larger of East and North; NaN if none) and fix type."""
         if not (math.isfinite(t_s) and math.isfinite(x_m) and math.isfinite(y_m)):
-            self.estimator.update_position(t_s, math.nan)  # counted as a NaN rejection
+            self.estimator.update_position(t_s, math.nan, std_m, fix)  # counted as a fix or NaN rejection
             return
         hint = None if self.estimator.stale(t_s)[2] else self._track_index
         s_m, lateral_m, index = self.track.project(
@@ -83,7 +86,7 @@ class LowLevelController:
         if hint is not None and abs(lateral_m) > self.params.steering.relocalize_distance_m:
             s_m, lateral_m, index = self.track.project(x_m, y_m)  # lost the window: full search
         self._track_index = index
-        if self.estimator.update_position(t_s, s_m):
+        if self.estimator.update_position(t_s, s_m, std_m, fix):
             self._fix = (t_s, x_m, y_m)
 
     def step(self, t_s: float, a_d: float) -> LowLevelOutput:

@@ -16,6 +16,8 @@ from __future__ import annotations
 import enum
 import math
 
+import numpy as np
+
 from vilrt.config import ETC_DIR, load_etc
 from vilrt.control.calibration import load_pedal_map
 from vilrt.control.lowlevel import LowLevelController, LowLevelParams
@@ -47,10 +49,10 @@ class LowLevelProcess:
         llc = self.llc
         while len(batch := self.ins.next_batch(64)):
             for r in batch:
-                llc.on_ins(r["t_ns"] * 1e-9, r["speed_mps"], r["accel_mps2"], r["heading_rad"])
+                llc.on_ins(r["t_ns"] * 1e-9, r["speed_mps"], r["accel_mps2"], r["heading_rad"], r["speed_std_mps"])
         while len(batch := self.rtk.next_batch(16)):
             for r in batch:
-                llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"])
+                llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"], float(np.fmax(r["std_e_m"], r["std_n_m"])), r["fix_type"])
         a_d, mode, plan_age_s = self._command(now_ns)
         out = llc.step(now_ns * 1e-9, a_d)
         feedback = self.actuator.poll(now_ns)
