@@ -71,8 +71,7 @@ class Transport:
         try:
             self._open()
         except OSError as exc:
-            self._schedule(now_ns)
-            self.drops.add("open_failed", f"{self.name}: {exc}; retry in {self._backoff_ns * 1e-9:.1f} s")
+            self.drops.add("open_failed", f"{self.name}: {exc}; retry in {self._schedule(now_ns):.1f} s")
             return False
         self.is_open, self._fresh, self._last_rx_ns, self.received = True, True, now_ns, 0
         self.opens += 1
@@ -81,12 +80,14 @@ class Transport:
 
     def _lost(self, now_ns: int, kind: str, detail: str) -> None:
         self.close()
-        self._schedule(now_ns)
-        self.drops.add(kind, f"{detail}; reopening in {self._backoff_ns * 1e-9:.1f} s")
+        self.drops.add(kind, f"{detail}; reopening in {self._schedule(now_ns):.1f} s")
 
-    def _schedule(self, now_ns: int) -> None:
-        self._next_open_ns = now_ns + self._backoff_ns
-        self._backoff_ns = min(2 * self._backoff_ns, self._backoff_max_ns)
+    def _schedule(self, now_ns: int) -> float:
+        """Set the next open attempt one backoff from now, double the backoff; the delay in s."""
+        delay_ns = self._backoff_ns
+        self._next_open_ns = now_ns + delay_ns
+        self._backoff_ns = min(2 * delay_ns, self._backoff_max_ns)
+        return delay_ns * 1e-9
 
     def _open(self) -> None:
         raise NotImplementedError

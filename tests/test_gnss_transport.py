@@ -1,0 +1,138 @@
+"""Receiver transports on real ptys and loopback sockets: unplug/replug with backoff, a stalled
+TCP stream, a closed connection, UDP datagrams; every event counted and logged, never raised."""
+
+import logging
+import socket
+import time
+
+import pytest
+
+from gnss_helpers import S, Rig, nmea
+from vilrt.drivers.gnss.framing import DropCounter
+from vilrt.drivers.gnss.transport import SerialTransport, TcpClientTransport, UdpTransport
+from vilrt.plant.receivers import TcpServerLink
+
+TIMING = {"backoff_initial_s": 0.5, "backoff_max_s": 2.0, "stall_s": 1.0}
+LINE = nmea("GNHDT,90.00,T")
+
+
+def drops():
+    return DropCounter(logging.getLogger("test.transport"), "test")
+
+
+def read_until(transport, now_ns, n, timeout_s=5.0):
+    """Read (non-blocking) until `n` bytes arrived; real sockets/ptys deliver asynchronously."""
+    data, deadline = b"", time.monotonic() + timeout_s
+    while len(data) < n and time.monotonic() < deadline:
+        data += transport.read(now_ns)
+        time.sleep(0.001)
+    return data
+
+
+def test_a_replugged_serial_receiver_is_reopened_after_the_backoff(tmp_path, caplog):
+    rig = Rig(tmp_path, **TIMING)
+    t = rig.driver.transport
+    try:
+        rig.link.replug()  # unplugged: the old pty is gone; plugged in again as a new device
+        assert t.read(2 * S) == b""
+        assert not t.is_open and rig.drops["lost"] == 1
+        assert "reopening in 0.5 s" in caplog.text
+        assert t.read(2 * S + 400_000_000) == b"" and t.opens == 1  # inside the backoff: not yet
+        assert t.read(2 * S + 600_000_000) == b"" and t.is_open and t.opens == 2
+        rig.link.write(LINE)
+        assert read_until(t, 2 * S + 700_000_000, len(LINE)) == LINE
+    finally:
+        rig.close()
+
+
+def test_a_missing_device_backs_off_exponentially_up_to_the_maximum(tmp_path):
+    d = drops()
+    t = SerialTransport(tmp_path / "ttyACM9", 115200, d, **TIMING)
+    now = S
+    opens_tried = []
+    for _ in range(40):  # 4 s in 0.1 s steps
+        before = d.counts["open_failed"]
+        t.read(now)
+        if d.counts["open_failed"] > before:
+            opens_tried.append(round((now - S) * 1e-9, 1))
+        now += 100_000_000
+    assert opens_tried == [0.0, 0.5, 1.5, 3.5]  # backoff 0.5, 1, 2 (max), ...
+
+
+@pytest.fixture
+def server():
+    srv = socket.create_server(("127.0.0.1", 0))
+    yield srv
+    srv.close()
+
+
+def test_a_stalled_tcp_stream_is_closed_and_reconnected(server):
+    d = drops()
+    t = TcpClientTransport("127.0.0.1", server.getsockname()[1], d, **TIMING)
+    t.read(S)
+    conn, _ = server.accept()
+    conn.sendall(LINE)
+    assert read_until(t, S + 100_000_000, len(LINE)) == LINE
+    assert t.read(S + 1_050_000_000) == b"" and t.is_open  # silent 0.95 s: still within stall_s
+    assert t.read(S + 1_200_000_000) == b"" and not t.is_open  # silent 1.1 s: stalled
+    assert d.counts["stall"] == 1
+    t.read(S + 1_800_000_000)  # after the 0.5 s backoff: connects again
+    conn2, _ = server.accept()
+    conn2.sendall(LINE)
+    assert read_until(t, S + 1_900_000_000, len(LINE)) == LINE and t.opens == 2
+    for c in (conn, conn2):
+        c.close()
+    t.close()
+
+
+def test_a_tcp_connection_closed_by_the_receiver_is_counted_and_retried(server):
+    d = drops()
+    t = TcpClientTransport("127.0.0.1", server.getsockname()[1], d, **TIMING)
+    t.read(S)
+    conn, _ = server.accept()
+    conn.close()
+    deadline = time.monotonic() + 5
+    while t.is_open and time.monotonic() < deadline:
+        t.read(S)
+    assert d.counts["lost"] == 1 and not t.is_open
+    server.close()  # nobody listens any more: the reconnect fails, counted
+    deadline = time.monotonic() + 5
+    now = S + S
+    while d.counts["lost"] + d.counts["open_failed"] < 2 and time.monotonic() < deadline:
+        t.read(now)
+    assert d.counts["lost"] + d.counts["open_failed"] == 2
+    t.close()
+
+
+def test_udp_datagrams_are_read_in_order():
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    d = drops()
+    t = UdpTransport("127.0.0.1", port, d, **TIMING)
+    t.read(S)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for i in range(3):
+        tx.sendto(nmea(f"GNHDT,{i}.00,T"), ("127.0.0.1", port))
+    tx.close()
+    want = b"".join(nmea(f"GNHDT,{i}.00,T") for i in range(3))
+    assert read_until(t, S, len(want)) == want
+    t.close()
+
+
+def test_the_bench_tcp_receiver_serves_a_driver_and_drops_bytes_while_nobody_listens():
+    link = TcpServerLink(0)
+    try:
+        link.write(LINE)
+        assert link.dropped == len(LINE) and link.written == 0
+        t = TcpClientTransport("127.0.0.1", link.port, drops(), **TIMING)
+        t.read(S)
+        deadline = time.monotonic() + 5
+        while link.written == 0 and time.monotonic() < deadline:
+            t.read(S)
+            link.write(LINE)
+        assert read_until(t, S, len(LINE)) == LINE
+        t.close()
+    finally:
+        link.close()
