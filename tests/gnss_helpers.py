@@ -31,8 +31,10 @@ def ubx(cls: int, msg_id: int, fmt: str, *values) -> bytes:
 class Rig:
     """A driver on a real pty: `send(bytes)` writes the master; `poll()` reads until all arrived."""
 
-    def __init__(self, tmp_path, kind="gnss", protocols=("nmea", "ubx"), geodesy=GeodesyConfig(), gate=RtkGateConfig(), **cfg):
-        self.link = PtyLink(tmp_path / f"{kind}.pty")
+    def __init__(self, tmp_path, kind="gnss", protocols=("nmea", "ubx"), geodesy=GeodesyConfig(), gate=RtkGateConfig(),
+                 link=None, **cfg):
+        self.link = link or PtyLink(tmp_path / f"{kind}.pty")  # given: the emulator's link (it closes it)
+        self._own_link = link is None
         rcfg = ReceiverConfig(device=f"{kind}.pty", protocols=protocols, **cfg)
         make = (lambda d: RtkSolution(geodesy, gate, d)) if kind == "gnss" else InsSolution
         self.driver = ReceiverDriver(rcfg, tmp_path, logging.getLogger("test.gnss"), f"test {kind}", make)
@@ -68,4 +70,5 @@ class Rig:
 
     def close(self) -> None:
         self.driver.close()
-        self.link.close()
+        if self._own_link:
+            self.link.close()

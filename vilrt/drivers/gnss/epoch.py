@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
@@ -78,10 +79,10 @@ class EpochAssembler:
             setattr(self._epoch, name, value)
         return done
 
-    def flush_complete(self, names: frozenset[str]) -> Epoch | None:
-        """The pending epoch if it has every field in `names` (it is then handed out once)."""
+    def flush_complete(self, complete: Callable[[Epoch], bool]) -> Epoch | None:
+        """The pending epoch if `complete(epoch)` says it is (it is then handed out once)."""
         epoch = self._epoch
-        if epoch is None or not all(epoch.has(n) for n in names):
+        if epoch is None or not complete(epoch):
             return None
         self._epoch = None
         return epoch

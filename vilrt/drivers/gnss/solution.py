@@ -8,7 +8,8 @@ An epoch without a position (no fix) is still published, with NaN position, so i
 the flag reach the estimator and the supervisor.
 
 `InsSolution`: speed, gravity-free acceleration and heading (vehicle heading, else the course
-over ground) with their standard deviations.
+over ground) with their standard deviations; NaN speed and heading when the receiver reports
+no solution (the estimator counts them as NaN rejections).
 
 Both fill `clock_offset_s` = local clock at reception - receiver time of the epoch (the latency
 plus the clock offset; it jumps at the receiver's day or week rollover).
@@ -37,7 +38,10 @@ def _receiver_fields(r: np.void, epoch: Epoch, now_ns: int) -> None:
 class RtkSolution:
     """Position epochs -> `sensors.rtk` records (see module docstring)."""
 
-    complete = frozenset({"fix", "std_n_m"})  # GGA and GST (or NAV-PVT) of one epoch
+    @staticmethod
+    def complete(epoch: Epoch) -> bool:
+        """GGA and GST (or NAV-PVT) of one epoch arrived; without a fix there is no GST to wait for."""
+        return epoch.fix is not None and (epoch.fix == FixType.NO_FIX or epoch.has("std_n_m"))
 
     def __init__(self, geodesy: GeodesyConfig, gate: RtkGateConfig, drops: DropCounter) -> None:
         self.frame = LocalFrame(geodesy.origin_lat_deg, geodesy.origin_lon_deg, geodesy.origin_alt_m)
@@ -103,7 +107,10 @@ class RtkSolution:
 class InsSolution:
     """Dead-reckoning receiver epochs -> `sensors.ins` records."""
 
-    complete = frozenset({"speed_mps", "accel_mps2"})  # NAV-PVT and ESF-INS of one epoch
+    @staticmethod
+    def complete(epoch: Epoch) -> bool:
+        """NAV-PVT and a valid ESF-INS of one epoch arrived (or NAV-PVT says there is no solution)."""
+        return epoch.has("speed_mps") and (epoch.has("accel_mps2") or epoch.fix == FixType.NO_FIX)
 
     def __init__(self, drops: DropCounter) -> None:
         self.drops = drops
@@ -113,7 +120,9 @@ class InsSolution:
             self.drops.add("incomplete", f"epoch {epoch.time_s:.3f} s without a speed")
             return False
         _receiver_fields(r, epoch, now_ns)
-        r["speed_mps"], r["accel_mps2"] = epoch.speed_mps, epoch.accel_mps2
-        r["heading_rad"] = epoch.heading_rad if epoch.has("heading_rad") else epoch.course_rad
+        heading = epoch.heading_rad if epoch.has("heading_rad") else epoch.course_rad
+        valid = epoch.fix != FixType.NO_FIX  # no solution: its speed and heading are meaningless
+        r["speed_mps"], r["heading_rad"] = (epoch.speed_mps, heading) if valid else (math.nan, math.nan)
+        r["accel_mps2"] = epoch.accel_mps2
         r["speed_std_mps"], r["heading_std_rad"] = epoch.speed_std_mps, epoch.heading_std_rad
         return True
