@@ -39,11 +39,15 @@ class Run:
         return out
 
 
-def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, fault=None, fault_at_s: float = 0.0) -> Run:
-    """Run the default bench stack in lock-step for `seconds` simulated seconds; `fault(inst)` is
-    called once the simulated clock passed `fault_at_s`. Returns the run with all recordings read."""
+def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, fault=None, fault_at_s: float = 0.0,
+              config: Path | None = None, runs: str = "runs") -> Run:
+    """Run the default bench stack (or `config`) in lock-step for `seconds` simulated seconds;
+    `fault(inst)` is called once the simulated clock passed `fault_at_s`. Returns the run with
+    all recordings (of `tmp_path / runs`) read."""
     args = [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--namespace", namespace,
-            "--duration", str(seconds), "--run-dir", str(tmp_path / "runs")]
+            "--duration", str(seconds), "--run-dir", str(tmp_path / runs)]
+    if config is not None:
+        args += ["--config", str(config)]
     for o in overrides:
         args += ["--set", o]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=child_env())
@@ -67,7 +71,7 @@ def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, f
             proc.send_signal(signal.SIGTERM)
             proc.communicate(timeout=30)
     run = Run(proc.returncode, out)
-    run.recordings = sorted((tmp_path / "runs").glob("*/recording*.mcap"))
+    run.recordings = sorted((tmp_path / runs).glob("*/recording*.mcap"))
     for path in run.recordings:
         for topic, _, rec in read_messages(path):
             run.topics.setdefault(topic, []).append(rec)
