@@ -42,7 +42,10 @@ def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, contr
     whole = report.run
     assert 40.0 < whole.travel_time_s <= 60.0 and whole.distance_m > 200.0
     assert 0.5 < whole.avg_headway_s < 10.0 and 2.0 < whole.mean_gap_m < whole.max_gap_m < 150.0
-    assert whole.net_fuel_l == pytest.approx(fuel_obd, rel=0.05)
+    # net fuel is counted over the driving window (first to last move), as the OBD estimate there
+    t_energy, fuel = run.times("energy"), run.series("energy", "fuel_l")
+    fuel_window = np.interp(whole.end_s, t_energy, fuel) - np.interp(whole.start_s, t_energy, fuel)
+    assert whole.net_fuel_l == pytest.approx(fuel_window, rel=0.05)
 
 
 def assert_controlled_stop_after(run, t_fault_s, world_restarted=False):
