@@ -66,11 +66,17 @@ def server():
     srv.close()
 
 
-def test_a_stalled_tcp_stream_is_closed_and_reconnected(server):
+def connect(server):
+    """A TCP client transport connected to `server`: (drops, transport, server-side socket)."""
     d = drops()
     t = TcpClientTransport("127.0.0.1", server.getsockname()[1], d, **TIMING)
     t.read(S)
     conn, _ = server.accept()
+    return d, t, conn
+
+
+def test_a_stalled_tcp_stream_is_closed_and_reconnected(server):
+    d, t, conn = connect(server)
     conn.sendall(LINE)
     assert read_until(t, S + 100_000_000, len(LINE)) == LINE
     assert t.read(S + 1_050_000_000) == b"" and t.is_open  # silent 0.95 s: still within stall_s
@@ -86,10 +92,7 @@ def test_a_stalled_tcp_stream_is_closed_and_reconnected(server):
 
 
 def test_a_tcp_connection_closed_by_the_receiver_is_counted_and_retried(server):
-    d = drops()
-    t = TcpClientTransport("127.0.0.1", server.getsockname()[1], d, **TIMING)
-    t.read(S)
-    conn, _ = server.accept()
+    d, t, conn = connect(server)
     conn.close()
     deadline = time.monotonic() + 5
     while t.is_open and time.monotonic() < deadline:

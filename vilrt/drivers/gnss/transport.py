@@ -126,13 +126,26 @@ class SerialTransport(Transport):
         return self._port.fileno() if self.is_open else None
 
 
-class TcpClientTransport(Transport):
+class SocketTransport(Transport):
+    """What the socket transports share: an address and one socket while open."""
+
+    def __init__(self, kind: str, host: str, port: int, drops: DropCounter, **timing: float):
+        super().__init__(f"{kind} {host}:{port}", drops, **timing)
+        self.address = (host, port)
+        self._sock: socket.socket | None = None
+
+    def _close(self) -> None:
+        self._sock.close()
+
+    def fileno(self) -> int | None:
+        return self._sock.fileno() if self.is_open else None
+
+
+class TcpClientTransport(SocketTransport):
     """A TCP stream from a receiver or an NTRIP/serial-to-Ethernet box (connect without blocking)."""
 
     def __init__(self, host: str, port: int, drops: DropCounter, **timing: float):
-        super().__init__(f"tcp {host}:{port}", drops, **timing)
-        self.address = (host, port)
-        self._sock: socket.socket | None = None
+        super().__init__("tcp", host, port, drops, **timing)
         self._connected = False
 
     def _open(self) -> None:
@@ -162,20 +175,15 @@ class TcpClientTransport(Transport):
         return data
 
     def _close(self) -> None:
-        self._sock.close()
+        super()._close()
         self._connected = False
 
-    def fileno(self) -> int | None:
-        return self._sock.fileno() if self.is_open else None
 
-
-class UdpTransport(Transport):
+class UdpTransport(SocketTransport):
     """UDP datagrams sent to a local port (receivers that broadcast their output)."""
 
     def __init__(self, host: str, port: int, drops: DropCounter, **timing: float):
-        super().__init__(f"udp {host}:{port}", drops, **timing)
-        self.address = (host, port)
-        self._sock: socket.socket | None = None
+        super().__init__("udp", host, port, drops, **timing)
 
     def _open(self) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -194,12 +202,6 @@ class UdpTransport(Transport):
                 chunks.append(self._sock.recv(65536))
             except BlockingIOError:
                 return b"".join(chunks)
-
-    def _close(self) -> None:
-        self._sock.close()
-
-    def fileno(self) -> int | None:
-        return self._sock.fileno() if self.is_open else None
 
 
 def open_transport(cfg, run_dir: Path, drops: DropCounter) -> Transport:
