@@ -17,9 +17,9 @@ from vilrt.soak_faults import (BURST_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, 
                                PlannedFault, expectation, make_schedule, parse_duration, parse_kinds, verdict)
 from vilrt.soak_inject import ACTUATOR_IDS, bad_can_frames, bad_datagrams, udp_ports_of
 
-PROCESSES = [("plant", 100.0), ("lowlevel", 100.0), ("planner", 10.0), ("simlink", 10.0), ("simserver", 10.0),
-             ("obdlogger", 50.0), ("recorder", 10.0)]
-CRITICAL = frozenset({"plant", "lowlevel", "planner", "simlink"})
+PROCESSES = [("plant", 100.0), ("gnss", 20.0), ("ins", 100.0), ("lowlevel", 100.0), ("planner", 10.0),
+             ("simlink", 10.0), ("simserver", 10.0), ("obdlogger", 50.0), ("recorder", 10.0)]
+CRITICAL = frozenset({"plant", "gnss", "ins", "lowlevel", "planner", "simlink"})
 
 
 # --- schedule -------------------------------------------------------------------------------------

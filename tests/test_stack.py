@@ -63,6 +63,8 @@ def assert_controlled_stop_after(run, t_fault_s, world_restarted=False):
 
 EXPECTED_KILL = {  # process -> (e-stop expected, reason fragment)
     "plant": (True, "plant"),
+    "gnss": (True, "gnss"),
+    "ins": (True, "ins"),
     "lowlevel": (True, "lowlevel"),
     "planner": (True, "planner"),
     "simlink": (True, "simlink"),

@@ -42,6 +42,8 @@ WARMUP_S = 10.0  # first fault after start-up and the e-stop rules' grace time
 
 LOSS_REASONS: dict[str, tuple[str, ...]] = {  # process -> e-stop reason fragments its loss may latch
     "plant": ("plant", "INS", "RTK"),
+    "gnss": ("gnss", "RTK"),
+    "ins": ("ins", "INS"),
     "lowlevel": ("lowlevel",),
     "planner": ("planner",),
     "simlink": ("simlink", "surroundings"),
