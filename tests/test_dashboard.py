@@ -262,3 +262,14 @@ def test_start_shows_the_dashboard_and_q_stops_the_instance_cleanly(tmp_path, ns
         if "[exit status" not in tmux.capture(run):
             tmux.keys(run, "C-c")
             tmux.wait_screen(run, "[exit status", timeout_s=30)
+
+
+def test_the_sensors_panel_shows_fix_type_corrections_age_and_std_devs(synthetic):
+    synthetic.publish("sensors.rtk", fix_type=4, sats=17, corr_age_s=2.5, std_e_m=0.034, std_n_m=0.012, fix_lost=1)
+    synthetic.publish("sensors.ins", speed_std_mps=0.05, heading_std_rad=math.radians(0.25))
+    text = screen(Instance(synthetic.ns.name), height=80)
+    assert field_value(text, "fix") == "RTK float LOST, 17 sats"
+    assert field_value(text, "corrections") == "2.5 s old"
+    assert field_value(text, "std E/N") == "3.4 / 1.2 cm"
+    assert field_value(text, "INS std v/hdg") == "0.05 m/s / 0.25°"
+    assert re.match(r"0\.\d\d s", field_value(text, "RTK age"))
