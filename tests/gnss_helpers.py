@@ -41,6 +41,7 @@ class Rig:
         self.record = np.zeros((), (RTK if kind == "gnss" else INS).dtype)[()]
         self.records: list[np.void] = []
         self.now_ns = S
+        self._pending = 0  # bytes written to the link and not read yet
         self.driver.transport.read(self.now_ns)  # open the port (the pty only passes bytes once it is open)
         assert self.driver.transport.is_open
 
@@ -52,13 +53,17 @@ class Rig:
         before = self.link.written
         self.link.write(data)
         assert self.link.written - before == len(data)
-        self._pending = getattr(self, "_pending", 0) + len(data)
+        self.expect(len(data))
+
+    def expect(self, n: int) -> None:
+        """`n` more bytes were written to the link (by the test or the bench emulator)."""
+        self._pending += n
 
     def poll(self, advance_s: float = 0.1) -> list[np.void]:
         """Advance the clock, read every byte sent so far and decode it; the new records."""
         self.now_ns += round(advance_s * 1e9)
         t = self.driver.transport
-        want, data = t.received + getattr(self, "_pending", 0), bytearray()
+        want, data = t.received + self._pending, bytearray()
         self._pending = 0
         while t.is_open and t.received < want:
             select.select([t.fileno()], [], [], 2.0)

@@ -30,8 +30,8 @@ def drive(tmp_path, cfg=BenchEmitterConfig(), seconds=3.0, rtk_valid=lambda t: T
                 truth.append((x, 5.0))
             before = (bench.gnss.written, bench.ins.written)
             bench.step(t_ns, InsSample(t_ns, 10.0, 0.25, 0.0), rtk, True, rtk_valid(t_ns * 1e-9))
-            gnss._pending = bench.gnss.written - before[0]
-            ins._pending = bench.ins.written - before[1]
+            gnss.expect(bench.gnss.written - before[0])
+            ins.expect(bench.ins.written - before[1])
             gnss.poll(0.01)
             ins.poll(0.01)
         return gnss.records, ins.records, truth, bench

@@ -28,6 +28,7 @@ import socket
 import struct
 import tty
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pynmea2
@@ -38,6 +39,9 @@ from vilrt.drivers.gnss.epoch import FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame, reference_to_antenna
 from vilrt.drivers.gnss.nmea import KNOT_MPS
 from vilrt.plant.sensors import InsSample, RtkSample
+
+if TYPE_CHECKING:
+    from vilrt.runner import ProcessContext
 
 RECEIVER_EPOCH = datetime.datetime(2026, 6, 1, 8, 0, 0)  # receiver time at plant time 0 (a Monday)
 GPS_WEEK_S = 604800.0
@@ -196,12 +200,12 @@ def nmea_epoch(t_ns: int, lat: float, lon: float, alt: float, fix: FixType, std_
     la, ns = _ddmm(lat, "NS", 2)
     lo, ew = _ddmm(lon, "EW", 3)
     course = enu_rad_to_ned_deg(heading_rad)
-    knots = speed_mps / KNOT_MPS
+    knots = max(speed_mps, 0.0) / KNOT_MPS  # speed over ground is never negative
     sentences = (
         ("GN", "GGA", (hms, la, ns, lo, ew, str(NMEA_QUALITY[fix]), "14", "0.6", f"{alt:.3f}", "M", "0.000", "M", "1.0", "0001")),
         ("GN", "GST", (hms, f"{std_m:.3f}", f"{std_m:.3f}", f"{std_m:.3f}", "0.0", f"{std_m:.3f}", f"{std_m:.3f}", f"{2 * std_m:.3f}")),
-        ("GN", "RMC", (hms, "A", la, ns, lo, ew, f"{max(knots, 0.0):.3f}", f"{course:.2f}", when.strftime("%d%m%y"), "", "", "R", "V")),
-        ("GN", "VTG", (f"{course:.2f}", "T", "", "M", f"{max(knots, 0.0):.3f}", "N", f"{max(speed_mps, 0.0) * 3.6:.3f}", "K", "R")),
+        ("GN", "RMC", (hms, "A", la, ns, lo, ew, f"{knots:.3f}", f"{course:.2f}", when.strftime("%d%m%y"), "", "", "R", "V")),
+        ("GN", "VTG", (f"{course:.2f}", "T", "", "M", f"{knots:.3f}", "N", f"{max(speed_mps, 0.0) * 3.6:.3f}", "K", "R")),
         ("GN", "HDT", (f"{course:.2f}", "T")),
     )
     return b"".join(_render(*s) for s in sentences)
@@ -300,7 +304,7 @@ class BenchReceivers:
 
 
 
-def bench_receivers(ctx) -> BenchReceivers | None:
+def bench_receivers(ctx: ProcessContext) -> BenchReceivers | None:
     """The plant's emulated receivers for the sensor topics a driver process writes (None: the
     drivers are not in the process table and the plant publishes `sensors.*` itself)."""
     gnss, ins = (ctx.topics[t].writer != "plant" for t in ("sensors.rtk", "sensors.ins"))

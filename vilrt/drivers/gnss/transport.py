@@ -18,6 +18,7 @@ from pathlib import Path
 
 import serial
 
+from vilrt.drivers.gnss.config import ReceiverConfig
 from vilrt.drivers.gnss.framing import DropCounter
 
 READ_SIZE = 4096
@@ -204,7 +205,7 @@ class UdpTransport(SocketTransport):
                 return b"".join(chunks)
 
 
-def open_transport(cfg, run_dir: Path, drops: DropCounter) -> Transport:
+def open_transport(cfg: ReceiverConfig, run_dir: Path, drops: DropCounter) -> Transport:
     """The transport a `ReceiverConfig` names (not yet open: the first `read` opens it)."""
     timing = {"backoff_initial_s": cfg.backoff_initial_s, "backoff_max_s": cfg.backoff_max_s, "stall_s": cfg.stall_s}
     if cfg.transport == "serial":
