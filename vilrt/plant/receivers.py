@@ -259,7 +259,7 @@ class BenchReceivers:
         self.gnss_schedule = FixSchedule(cfg, cfg.seed)
         self.ins_schedule = FixSchedule(dataclasses.replace(cfg, fix_changes=False), cfg.seed + 1)  # dropouts only
         self._motion = (0.0, 0.0)  # speed, heading of the last INS sample (for RMC / VTG / HDT)
-        self._last_xy = (0.0, 0.0)  # the last RTK position (the INS receiver's NAV-PVT position)
+        self._last_fix = self.frame.to_geodetic(0.0, 0.0, 0.0)  # the last RTK position (the INS's NAV-PVT position)
         self.fix = FixType.RTK_FIXED
         self.silent = False
 
@@ -272,20 +272,20 @@ class BenchReceivers:
             self._motion = (ins.speed_mps, ins.heading_rad)
             _, silent = self.ins_schedule.at(t_s)
             if self.ins is not None and not silent:
-                lat, lon, alt = self._geodetic(ins.t_ns, *self._last_xy)
-                self.ins.write(ubx_epoch(ins.t_ns, lat, lon, alt, ins_valid, ins.speed_mps, ins.accel_mps2,
+                self.ins.write(ubx_epoch(ins.t_ns, *self._last_fix, ins_valid, ins.speed_mps, ins.accel_mps2,
                                          ins.heading_rad, self.cfg.rtk_std_m))
         if rtk is not None:
-            self._last_xy = (rtk.x_m, rtk.y_m)
+            self._last_fix = self._geodetic(rtk.x_m, rtk.y_m)
             fix, self.silent = self.gnss_schedule.at(t_s)
             self.fix = fix if rtk_valid else FixType.NO_FIX
             if self.gnss is not None and not self.silent:
                 de, dn = self.gnss_schedule.offset if fix == FixType.RTK_FLOAT else (0.0, 0.0)
-                lat, lon, alt = self._geodetic(rtk.t_ns, rtk.x_m + de, rtk.y_m + dn)
+                lat, lon, alt = self._geodetic(rtk.x_m + de, rtk.y_m + dn) if de or dn else self._last_fix
                 std = self.cfg.float_std_m if fix == FixType.RTK_FLOAT else self.cfg.rtk_std_m
                 self.gnss.write(nmea_epoch(rtk.t_ns, lat, lon, alt, self.fix, std, *self._motion))
 
-    def _geodetic(self, t_ns: int, x_m: float, y_m: float) -> tuple[float, float, float]:
+    def _geodetic(self, x_m: float, y_m: float) -> tuple[float, float, float]:
+        """WGS-84 of the antenna of a car whose reference point is at (x, y) (pymap3d: ~0.2 ms)."""
         e, n = reference_to_antenna(x_m, y_m, self._motion[1], self.geodesy.antenna_forward_m, self.geodesy.antenna_left_m)
         return self.frame.to_geodetic(e, n, 0.0)
 
