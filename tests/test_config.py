@@ -24,8 +24,8 @@ def test_default_config_loads_into_frozen_typed_objects():
     cfg = load_runtime()
     assert isinstance(cfg, RuntimeConfig)
     names = [p.name for p in cfg.process]
-    assert names == ["plant", "lowlevel", "planner", "simlink", "simserver", "obdlogger", "recorder"]
-    lowlevel = cfg.process[1]
+    assert names == ["plant", "gnss", "ins", "lowlevel", "planner", "simlink", "simserver", "obdlogger", "recorder"]
+    lowlevel = cfg.process[3]
     assert lowlevel.rate_hz == 100.0 and lowlevel.critical and lowlevel.realtime.gc == "disabled"
     assert lowlevel.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000
     assert cfg.experiment.controller == "mpc_u" and cfg.experiment.estop_decel_mps2 == -3.0
