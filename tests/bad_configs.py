@@ -8,6 +8,7 @@ traceback."""
 import re
 import shutil
 import subprocess
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,13 @@ def binary(raw: bytes) -> bytes:
 
 
 V = "vilrt.toml"
+PROCESSES = [p["name"] for p in tomllib.loads((ETC_DIR / V).read_text())["process"]]
+
+
+def proc(name: str) -> str:
+    """`process[i]` of the named entry of the shipped table (the index the error message names)."""
+    return f"process[{PROCESSES.index(name)}]"
+
 CASES = [
     # syntax, encoding, duplicates
     Case("syntax-header", V, sub("[supervisor]", "[supervisor"), "line 13", found="syntax error"),
@@ -59,9 +67,9 @@ CASES = [
     Case("unknown-section", V, append("\n[bogus]\nx = 1\n"), "bogus", found="unknown key"),
     Case("unknown-key", V, sub("check_period_s = 0.02", "check_period = 0.02"), "supervisor.check_period", found="unknown key"),
     Case("wrong-type-number", V, sub("stale_grace_s = 5.0", 'stale_grace_s = "5"'), "experiment.stale_grace_s", found="str '5'"),
-    Case("wrong-type-bool", V, sub("critical = true", 'critical = "yes"'), "process[0].critical", found="str 'yes'"),
-    Case("bad-literal", V, sub('gc = "disabled"', 'gc = "sometimes"'), "process[1].realtime.gc", found="sometimes"),
-    Case("missing-name", V, sub('name = "recorder"', ""), "process[6].name", found="missing"),
+    Case("wrong-type-bool", V, sub("critical = true", 'critical = "yes"'), f"{proc('plant')}.critical", found="str 'yes'"),
+    Case("bad-literal", V, sub('gc = "disabled"', 'gc = "sometimes"'), f"{proc('lowlevel')}.realtime.gc", found="sometimes"),
+    Case("missing-name", V, sub('name = "recorder"', ""), f"{proc('recorder')}.name", found="missing"),
     Case("bad-namespace", V, sub('namespace = "vilrt"', 'namespace = "a/b"'), "instance.namespace", found="letters"),
     Case("nothing-enabled", V, lambda raw: re.sub(rb"\nenabled = false[^\n]*", b"", raw).replace(
         b"\ncritical =", b"\nenabled = false\ncritical ="), "process",
@@ -69,26 +77,26 @@ CASES = [
     # NaN, inf and out-of-range numbers
     Case("nan", V, sub("stale_grace_s = 5.0", "stale_grace_s = nan"), "experiment.stale_grace_s", found="nan"),
     Case("inf", V, sub("plan_max_age_s = 0.5", "plan_max_age_s = inf"), "experiment.plan_max_age_s", found="inf"),
-    Case("rate-huge", V, sub("rate_hz = 100.0", "rate_hz = 1e12"), "process[0].rate_hz", found="in [0.1, 1000]"),
-    Case("rate-zero", V, sub("rate_hz = 10.0", "rate_hz = 0"), "process[2].rate_hz", found="in [0.1, 1000]"),
+    Case("rate-huge", V, sub("rate_hz = 100.0", "rate_hz = 1e12"), f"{proc('plant')}.rate_hz", found="in [0.1, 1000]"),
+    Case("rate-zero", V, sub("rate_hz = 10.0", "rate_hz = 0"), f"{proc('planner')}.rate_hz", found="in [0.1, 1000]"),
     Case("heartbeat-negative", V, sub('entry = "vilrt.processes.lowlevel:lowlevel"',
                                       'entry = "vilrt.processes.lowlevel:lowlevel"\nheartbeat_timeout_s = -1.0'),
-         "process[1].heartbeat_timeout_s", found="-1.0"),
+         f"{proc('lowlevel')}.heartbeat_timeout_s", found="-1.0"),
     Case("check-period-negative", V, sub("check_period_s = 0.02", "check_period_s = -0.02"), "supervisor.check_period_s",
          found="-0.02"),
     Case("estop-decel-positive", V, sub("estop_decel_mps2 = -3.0", "estop_decel_mps2 = 3.0"), "experiment.estop_decel_mps2",
          found="3.0"),
     Case("fifo-priority", V, sub("sched_fifo_priority = 0", "sched_fifo_priority = 150"),
-         "process[1].realtime.sched_fifo_priority", found="150"),
+         f"{proc('lowlevel')}.realtime.sched_fifo_priority", found="150"),
     Case("backoff-inconsistent", V, sub("restart_backoff_max_s = 10.0", "restart_backoff_max_s = 0.1"),
          "supervisor.restart_backoff_max_s", found="restart_backoff_initial_s"),
     # entries, resolved before any process is forked
     Case("entry-no-module", V, sub("vilrt.processes.obdlogger:obdlogger", "vilrt.processes.nothing:obdlogger"),
-         "process[5].entry", found="ModuleNotFoundError"),
+         f"{proc('obdlogger')}.entry", found="ModuleNotFoundError"),
     Case("entry-no-factory", V, sub("vilrt.processes.obdlogger:obdlogger", "vilrt.processes.obdlogger:nothing"),
-         "process[5].entry", found="AttributeError"),
+         f"{proc('obdlogger')}.entry", found="AttributeError"),
     Case("entry-no-colon", V, sub("vilrt.processes.obdlogger:obdlogger", "vilrt.processes.obdlogger"),
-         "process[5].entry", found="module:factory"),
+         f"{proc('obdlogger')}.entry", found="module:factory"),
     # bad overrides
     Case("override-nan", V, args=("--set", "experiment.stale_grace_s=nan"), key="experiment.stale_grace_s", found="finite"),
     Case("override-unknown", V, args=("--set", "experiment.nope=1"), key="experiment.nope", found="unknown key"),
@@ -117,6 +125,7 @@ CASES = [
     Case("energy-syntax", "energy.toml", append("\n[fuel\n"), "line", found="syntax error"),
     Case("pedal-map-wrong-type", "pedal_maps/icev.toml", sub("[coast]\norder_v = ", "[coast]\norder_v = 'four'  # was "), "coast.order_v",
          found="four"),
+    Case("sensors-unknown-key", "sensors.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
     Case("actuators-unknown-key", "actuators.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
 ]
 

@@ -22,9 +22,9 @@ from vilrt.soak_inject import (ACTUATOR_IDS, FORGED_JUMP, bad_can_frames, bad_da
                                forged_subscriptions, forged_v2sim, journal_entry, send_as, udp_ports_of,
                                udp_sockets_of)
 
-PROCESSES = [("plant", 100.0), ("lowlevel", 100.0), ("planner", 10.0), ("simlink", 10.0), ("simserver", 10.0),
-             ("obdlogger", 50.0), ("recorder", 10.0)]
-CRITICAL = frozenset({"plant", "lowlevel", "planner", "simlink"})
+PROCESSES = [("plant", 100.0), ("gnss", 20.0), ("ins", 100.0), ("lowlevel", 100.0), ("planner", 10.0),
+             ("simlink", 10.0), ("simserver", 10.0), ("obdlogger", 50.0), ("recorder", 10.0)]
+CRITICAL = frozenset({"plant", "gnss", "ins", "lowlevel", "planner", "simlink"})
 
 
 # --- schedule -------------------------------------------------------------------------------------

@@ -82,6 +82,12 @@ def _simlink(runtime: RuntimeConfig) -> None:
     load_etc(SimLinkParams, "simlink.toml")
 
 
+def _sensors(runtime: RuntimeConfig) -> None:
+    from vilrt.drivers.gnss.config import SensorDriversConfig
+
+    load_etc(SensorDriversConfig, "sensors.toml")
+
+
 def _embedded_link(runtime: RuntimeConfig) -> None:
     """The simlink and the embedded server must agree: the link's vehicle id is one the server
     hosts, and both use the same shared key (else every datagram is refused at run time)."""
@@ -104,9 +110,10 @@ def _obd(runtime: RuntimeConfig) -> None:
     load_etc(ObdLoggerParams, f"obd/{runtime.experiment.vehicle}.toml")
 
 
-ORDER = (_simlink, _controllers, _obd, _track, _vehicle, _lowlevel)
+ORDER = (_simlink, _sensors, _controllers, _obd, _track, _vehicle, _lowlevel)
 CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
-    "vilrt.processes.plant": (_vehicle, _track),
+    "vilrt.processes.plant": (_vehicle, _track, _sensors),
+    "vilrt.processes.receivers": (_sensors,),
     "vilrt.processes.lowlevel": (_lowlevel, _track),
     "vilrt.processes.planner": (_controllers, _track),
     "vilrt.processes.simlink": (_simlink,),
