@@ -39,11 +39,13 @@ class Run:
         return out
 
 
-def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, fault=None, fault_at_s: float = 0.0) -> Run:
-    """Run the default bench stack in lock-step for `seconds` simulated seconds; `fault(inst)` is
-    called once the simulated clock passed `fault_at_s`. Returns the run with all recordings read."""
-    args = [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--namespace", namespace,
-            "--duration", str(seconds), "--run-dir", str(tmp_path / "runs")]
+def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, fault=None, fault_at_s: float = 0.0,
+              when=None, fast: bool = True) -> Run:
+    """Run the default bench stack for `seconds` (lock-step: simulated seconds; `fast=False`: real
+    time); `fault(inst)` is called once `when(inst)` holds (default: the simulated clock passed
+    `fault_at_s`). Returns the run with all recordings read."""
+    args = [sys.executable, "-m", "vilrt.cli", "start", *(["--fast"] if fast else []), "--no-dashboard",
+            "--namespace", namespace, "--duration", str(seconds), "--run-dir", str(tmp_path / "runs")]
     for o in overrides:
         args += ["--set", o]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=child_env())
@@ -52,13 +54,16 @@ def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, f
             inst = attach(namespace, proc, timeout_s=60)
             ego = inst.reader("ego.state")
 
-            def sim_time_reached():
-                if proc.poll() is not None:
-                    raise AssertionError(f"stack exited before the fault:\n{proc.stdout.read()}")
+            def sim_time_reached(_inst):
                 rec = ego.latest()
                 return rec is not None and rec["t_ns"] * 1e-9 >= fault_at_s
 
-            wait_for(sim_time_reached, 120, f"simulated time {fault_at_s} s")
+            def ready():
+                if proc.poll() is not None:
+                    raise AssertionError(f"stack exited before the fault:\n{proc.stdout.read()}")
+                return (when or sim_time_reached)(inst)
+
+            wait_for(ready, 120, "the fault's moment")
             fault(inst)
             inst.close()
         out, _ = proc.communicate(timeout=300)

@@ -15,7 +15,7 @@ TICK_NS = 10_000_000
 @pytest.mark.parametrize("config", [IcevConfig(), EvConfig()], ids=["icev", "ev"])
 def test_command_loss_brakes_the_car_within_timeout(bus_pair, config):
     vc_bus, plant_bus = bus_pair
-    assert config.motor_driver.command_timeout_s == 0.1
+    assert config.motor_driver.command_timeout_s == 0.025  # 2.5 periods of the 100 Hz low level
     bench = BenchPlant(config, plant_bus, plant_bus, v0_mps=15.0)
     vc = ActuatorDriver(vc_bus)
     now = 0
@@ -27,14 +27,17 @@ def test_command_loss_brakes_the_car_within_timeout(bus_pair, config):
     assert bench.plant.state.accel_pedal > 0.2 and bench.plant.state.brake_pedal == 0.0
     assert vc.feedback.pedal_pos == pytest.approx(bench.plant.state.pedal_pos, abs=1e-4)
     v_at_loss = bench.plant.state.v_mps
-    brake_seen_ns = None
+    brake_seen_ns = failsafe_tick = None
     for k in range(100):  # commands stop for 1 s
         bench.tick(now, 0.01)
+        if failsafe_tick is None and bench.motor_driver.safety.failsafe:
+            failsafe_tick = k
         if brake_seen_ns is None and bench.plant.state.brake_pedal > 0.0:
             brake_seen_ns = k * TICK_NS
         now += TICK_NS
-    # timeout (100 ms) + detection tick + pedal motor travel through the release band (< 100 ms)
-    assert brake_seen_ns is not None and brake_seen_ns <= 200_000_000
+    assert failsafe_tick == 2, "one late frame is tolerated, the third tick without a command brakes"
+    # timeout + detection tick + pedal motor travel through the release band (< 100 ms)
+    assert brake_seen_ns is not None and brake_seen_ns <= 130_000_000
     assert bench.plant.state.v_mps < v_at_loss - 0.8 and bench.plant.state.accel_pedal == 0.0
     assert vc.poll(now).state == MotorDriverState.TIMEOUT
 

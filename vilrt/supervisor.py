@@ -24,6 +24,7 @@ from __future__ import annotations
 import enum
 import logging
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -168,6 +169,12 @@ class Supervisor:
     def run(self) -> bool:
         """Supervise until stopped or the duration elapsed; returns True on a clean shutdown."""
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous[signal.SIGCHLD] = signal.signal(signal.SIGCHLD, lambda *_: None)  # only to wake the wait
+        wake_r, wake_w = os.pipe()
+        for fd in (wake_r, wake_w):
+            os.set_blocking(fd, False)
+        previous_wake = signal.set_wakeup_fd(wake_w, warn_on_full_buffer=False)
+        self._wake_fd = wake_r
         try:
             self._systemd.notify("READY=1")
             if self._scheduler:
@@ -178,6 +185,9 @@ class Supervisor:
             clean = self._shutdown()
             for s, handler in previous.items():
                 signal.signal(s, handler)
+            signal.set_wakeup_fd(previous_wake)
+            os.close(wake_r)
+            os.close(wake_w)
         return clean
 
     def _on_signal(self, signum: int, _frame) -> None:
@@ -200,9 +210,19 @@ class Supervisor:
             next_check += period
             delay = next_check - time.monotonic_ns()
             if delay > 0:
-                time.sleep(delay * 1e-9)
+                self._wait_signal(delay * 1e-9)
             else:
                 next_check = time.monotonic_ns()
+
+    def _wait_signal(self, timeout_s: float) -> None:
+        """Sleep up to `timeout_s`, less when a signal arrives: a child's exit (SIGCHLD) is handled
+        at once instead of at the next check period, so its e-stop latch is not delayed."""
+        if select.select([self._wake_fd], [], [], timeout_s)[0]:
+            try:
+                while os.read(self._wake_fd, 512):
+                    pass
+            except BlockingIOError:
+                pass
 
     def _run_lockstep(self) -> None:
         sched = self._scheduler
@@ -215,6 +235,8 @@ class Supervisor:
             if wall >= next_housekeeping:
                 self.housekeeping()
                 next_housekeeping = wall + housekeeping_period
+            for child in self.children:  # a death latches before the next turn, not a housekeeping later
+                self._check_exit(child)
             if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
                    for c in self.children):
                 # a restart takes no simulated time: the world waits for the process to be back

@@ -9,7 +9,9 @@ Rules (chosen here; the paper only says the actuators have an emergency stop):
   A bad checksum or counter is counted (``rejected``), puts the driver in ``BAD_CHECKSUM`` /
   ``BAD_COUNTER`` and triggers the failsafe at once.
 - If no valid pedal *or* steering command arrived for longer than ``command_timeout_s`` (default
-  100 ms) the driver enters ``TIMEOUT`` (counted in ``timeouts``) and triggers the failsafe.
+  25 ms: 2.5 periods of the 100 Hz low level, so one late frame is tolerated and the third tick
+  without a command brakes -- a dead low level is braked for within ~3 of its cycles) the driver
+  enters ``TIMEOUT`` (counted in ``timeouts``) and triggers the failsafe.
 - Failsafe = release the accelerator and press the brake to ``failsafe_brake`` (the single pedal
   motor cannot do one without the other); steering holds its last valid position.
 - Leaving a fault needs ``recover_frames`` consecutive valid pedal commands (also at start-up,
@@ -42,7 +44,7 @@ from vilrt.drivers.canbus import drain
 class MotorDriverParams:
     """Actuator-side safety settings."""
 
-    command_timeout_s: float = 0.1
+    command_timeout_s: float = 0.025
     failsafe_brake: float = 0.35  # brake pedal fraction pressed by the failsafe
     recover_frames: int = 3
 

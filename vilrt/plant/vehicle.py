@@ -119,12 +119,14 @@ class VehiclePlant:
         x0_m: float = 0.0,
         y0_m: float = 0.0,
         heading0_rad: float = 0.0,
+        pedal0: float = 0.0,
+        steer0_rad: float = 0.0,
     ) -> None:
         self.params = params
         self.powertrain = powertrain
         self._is_ev = isinstance(powertrain, EvPowertrain)
-        self._pedal = ServoAxis(params.actuators.pedal)
-        self._steer = ServoAxis(params.actuators.steer)
+        self._pedal = ServoAxis(params.actuators.pedal, pedal0)
+        self._steer = ServoAxis(params.actuators.steer, steer0_rad)
         self._long = Longitudinal(params.body, v0_mps)
         self._lat = BicycleKinematics(params.lateral, x0_m, y0_m, heading0_rad)
         self._road = Road(params.body)

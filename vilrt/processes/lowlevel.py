@@ -8,6 +8,9 @@ The braking fallback is owned here, independent of the planner (issue "Emergency
   held at standstill by the pedal controller;
 - plan missing or older than `experiment.plan_max_age_s` -> `Mode.NO_PLAN`: a_d = NaN, which the
   pedal controller turns into its bounded fallback braking;
+- entering either fallback releases the accelerator at once (the pedal controller is reset), so
+  the brake is commanded in the same cycle instead of after the accelerator's rate-limited
+  release (up to ~0.3 s of unwanted drive);
 - if this process dies, the motor driver's command timeout brakes on the actuator side.
 """
 
@@ -42,6 +45,7 @@ class LowLevelProcess:
         self.plan, self.estop = ctx.reader("planner.plan"), ctx.reader("estop")
         self.out = ctx.writer("ego.state")
         self.plan_max_age_ns = round(exp.plan_max_age_s * 1e9)
+        self.mode = Mode.NORMAL
 
     def __call__(self, now_ns: int) -> None:
         llc = self.llc
@@ -52,6 +56,9 @@ class LowLevelProcess:
             for r in batch:
                 llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"])
         a_d, mode, plan_age_s = self._command(now_ns)
+        if mode is not Mode.NORMAL and self.mode is Mode.NORMAL:
+            llc.pedal.reset()  # a braking fallback does not wait for the accelerator's rate limit
+        self.mode = mode
         out = llc.step(now_ns * 1e-9, a_d)
         feedback = self.actuator.poll(now_ns)
         self.actuator.send(out.pedal.pedal, out.steering.steering_wheel_rad, enable=True)

@@ -4,7 +4,13 @@ It plays the part of the real car and its sensors: the motor driver, OBD-II ECU 
 EV-CAN frames on the bench CAN bus (`vilrt_shm`), INS and RTK samples on `sensors.ins` /
 `sensors.rtk` (the topics the real sensor drivers publish on the car), and its truth on
 `plant.truth` for scoring. The NAN_INS / NAN_RTK fault switches (`vilrt.faults`) make the
-sensors report NaN, for fault tests. The car starts at rest at `experiment.start_s_m` on the first straight.
+sensors report NaN, for fault tests.
+
+The car starts at rest at `experiment.start_s_m` on the first straight. A restarted plant (after
+a crash) resumes from its last published truth instead: position on the track and in (x, y),
+heading, speed, pedal and steering motor positions, fuel used (ICEV) or net battery energy (EV),
+so the car does not teleport. A truth record with a non-finite value is not resumed from (logged;
+start at rest as on the first start).
 """
 
 from __future__ import annotations
@@ -17,18 +23,48 @@ from vilrt.processes.bench import bench_bus, track, vehicle_config
 from vilrt.runner import ProcessContext
 
 
+RESUMED_FIELDS = ("s_m", "x_m", "y_m", "heading_rad", "v_mps", "pedal_pos", "steer_pos_rad", "fuel_l", "battery_kwh")
+
+
+def resumable(truth) -> bool:
+    """True if a `plant.truth` record can be resumed from (every resumed field finite)."""
+    return truth is not None and all(math.isfinite(truth[name]) for name in RESUMED_FIELDS)
+
+
 class PlantProcess:
     def __init__(self, ctx: ProcessContext):
         exp = ctx.runtime.experiment
         self.track = track()
-        x0, y0, heading0 = self.track.position(exp.start_s_m)
         self.bus = bench_bus(exp)
-        self.bench = BenchPlant(vehicle_config(exp), self.bus, self.bus, seed=0, x0_m=x0, y0_m=y0, heading0_rad=heading0)
-        self.dt_s = 1.0 / ctx.process.rate_hz
-        self.start_s_m = exp.start_s_m
-        self.ins, self.rtk, self.truth = ctx.writer("sensors.ins"), ctx.writer("sensors.rtk"), ctx.writer("plant.truth")
+        last = ctx.reader("plant.truth").latest()  # written by this process's previous instance, if any
+        resume = resumable(last)
+        if resume:
+            self.start_s_m = float(last["s_m"])  # plant.truth.s_m = start_s_m + distance travelled
+            initial = dict(x0_m=float(last["x_m"]), y0_m=float(last["y_m"]), heading0_rad=float(last["heading_rad"]),
+                           v0_mps=float(last["v_mps"]), pedal0=float(last["pedal_pos"]),
+                           steer0_rad=float(last["steer_pos_rad"]))
+            ctx.log.warning("resuming the car from its last truth: s %.1f m, v %.2f m/s", last["s_m"], last["v_mps"])
+        else:
+            if last is not None:
+                ctx.log.error("last plant.truth is not finite, starting at rest at %.1f m", exp.start_s_m)
+            self.start_s_m = exp.start_s_m
+            x0, y0, heading0 = self.track.position(exp.start_s_m)
+            initial = dict(x0_m=x0, y0_m=y0, heading0_rad=heading0)
+        self.bench = BenchPlant(vehicle_config(exp), self.bus, self.bus, seed=0, **initial)
         self._ev = self.bench.leaf is not None
+        if resume:
+            self._resume_totals(float(last["fuel_l"]), float(last["battery_kwh"]))
+        self.dt_s = 1.0 / ctx.process.rate_hz
+        self.ins, self.rtk, self.truth = ctx.writer("sensors.ins"), ctx.writer("sensors.rtk"), ctx.writer("plant.truth")
         self.faults = FaultSwitches(ctx.ns)
+
+    def _resume_totals(self, fuel_l: float, battery_kwh: float) -> None:
+        """Fuel used (ICEV) or net battery energy drawn (EV) so far, as the last truth published them."""
+        pt = self.bench.plant.powertrain
+        if self._ev:
+            pt.energy_discharge_j, pt.energy_regen_j = battery_kwh * 3.6e6, 0.0
+        else:
+            pt.fuel_mass_g = fuel_l * 1000.0 * pt.p.fuel_density_kgpl
 
     def __call__(self, now_ns: int) -> None:
         ins, rtk = self.bench.tick(now_ns, self.dt_s)
