@@ -64,3 +64,23 @@ def test_recording_survives_a_killed_recorder_up_to_the_last_second(tmp_path, ns
         rc, out = stop(proc)
         inst.close()
     assert rc == 0, out
+
+
+def test_a_killed_recorder_loses_no_record_of_any_topic(tmp_path, ns):
+    """Real time (in lock-step a restart takes no simulated time): the whole bench stack, the
+    recorder SIGKILLed once it has flushed; its restart takes seconds, during which every ring
+    must keep what the new recorder has not yet read. The run's files together hold every record
+    of every topic, as many as each topic's write count at the final drain."""
+    from stack_helpers import kill, run_stack
+
+    def flushed(_inst):
+        return any(t == "health.lowlevel" for path in recordings(tmp_path) for t, _, _ in read_messages(path))
+
+    run = run_stack(tmp_path, ns.name, 14.0, fault=kill("recorder"), when=flushed, fast=False)
+    assert len(run.recordings) == 2, "the recorder was restarted into a new file"
+    [summary] = [meta["vilrt.summary"] for path in run.recordings if "vilrt.summary" in (meta := read_metadata(path))]
+    counts = {key.removeprefix("records."): int(v) for key, v in summary.items() if key.startswith("records.")}
+    assert counts["health.lowlevel"] > 1000 and counts["energy"] > 500 and counts["estop"] > 100
+    missing = {topic: n - len(run.topics.get(topic, [])) for topic, n in counts.items()
+               if n != len(run.topics.get(topic, []))}
+    assert missing == {}, f"records missing from the recordings: {missing}"

@@ -7,15 +7,56 @@ generated from the process table of the running config, so adding a process adds
 Record fields carry units in their names where ambiguous. Every record starts with `t_ns`, the
 writer's clock time at publication (monotonic ns in real time, simulated ns in lock-step), so a
 consumer can reject stale data by age.
+
+Ring depths are derived, never chosen per topic: every ring holds `RECORDER_GAP_S` x
+`RING_MARGIN` seconds of its nominal rate, so the recorder (which drains every ring in order)
+loses nothing across its own restart. A topic published once per cycle of its writer
+(`cycle_topic`) takes its rate, and so its depth, from the writer's `rate_hz` in the running
+process table; the others declare the rate their writer produces (sensor rates, several records
+per cycle).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Iterable
+
+import numpy as np
 
 from vilrt.shm.topics import TopicSpec, record_dtype
 
 SUPERVISOR = "supervisor"
+
+# The longest the recorder can be away in real time: the supervisor's longest restart backoff
+# (`supervisor.restart_backoff_max_s`, default 10 s, reached after repeated kills) plus its
+# start-up (up to ~2 s measured on a loaded 2-core machine). In lock-step a restart takes no
+# simulated time, so nothing is at risk there.
+RECORDER_GAP_S = 12.0
+RING_MARGIN = 1.5
+MIN_DEPTH = 16
+_CYCLE_TOPICS: set[str] = set()  # names declared with cycle_topic
+
+
+def ring_depth(rate_hz: float) -> int:
+    """Slots for `rate_hz` records per second to outlast the recorder's worst absence."""
+    return max(MIN_DEPTH, math.ceil(rate_hz * RECORDER_GAP_S * RING_MARGIN))
+
+
+def topic(name: str, dtype: np.dtype, writer: str, rate_hz: float, doc: str) -> TopicSpec:
+    """A topic published at `rate_hz` whatever its writer's loop rate."""
+    return TopicSpec(name, dtype, ring_depth(rate_hz), writer, rate_hz, doc)
+
+
+def cycle_topic(name: str, dtype: np.dtype, writer: str, doc: str) -> TopicSpec:
+    """A topic published once per cycle of `writer`: `topic_table` sets its rate from the process
+    table (rate 0 and the minimum depth here, and in a table without that writer)."""
+    _CYCLE_TOPICS.add(name)
+    return TopicSpec(name, dtype, MIN_DEPTH, writer, 0.0, doc)
+
+
+def _at_rate(spec: TopicSpec, rate_hz: float) -> TopicSpec:
+    return dataclasses.replace(spec, rate_hz=rate_hz, depth=ring_depth(rate_hz))
 
 # --- system topics ------------------------------------------------------------------------------
 
@@ -53,32 +94,26 @@ SUPERVISION_DTYPE = record_dtype(
     ("heartbeat_age_ms", "<f4"),
 )
 
-ESTOP = TopicSpec("estop", ESTOP_DTYPE, 16, SUPERVISOR, 10.0, "e-stop latch state, reason and source")
+ESTOP = topic("estop", ESTOP_DTYPE, SUPERVISOR, 10.0, "e-stop latch state, reason and source")  # + one per latch/reset
 
 # --- demonstration processes (vilrt.processes.demo) --------------------------------------------
 
-DEMO_SIGNAL = TopicSpec(
+DEMO_SIGNAL = cycle_topic(
     "demo.signal",
     record_dtype(("value", "<f8"), ("rate", "<f8"), ("index", "<u8")),
-    64,
     "demo_signal",
-    10.0,
     "a deterministic chirp, the input of the demo tracker",
 )
-DEMO_TRACKED = TopicSpec(
+DEMO_TRACKED = cycle_topic(
     "demo.tracked",
     record_dtype(("value", "<f8"), ("error", "<f8"), ("input_age_s", "<f8"), ("stale", "u1")),
-    256,
     "demo_tracker",
-    100.0,
     "first-order tracking of demo.signal",
 )
-DEMO_STATS = TopicSpec(
+DEMO_STATS = cycle_topic(
     "demo.stats",
     record_dtype(("received", "<u8"), ("lost", "<u8"), ("mean_error", "<f8")),
-    16,
     "demo_monitor",
-    1.0,
     "every demo.tracked record counted in order",
 )
 
@@ -86,21 +121,21 @@ DEMO_STATS = TopicSpec(
 
 PLAN_LEN = 18  # samples of a planned trajectory (vilrt.control.interface.PLAN_LEN: N + 1 for N = 17)
 
-INS = TopicSpec(
+INS = topic(
     "sensors.ins",
     record_dtype(("speed_mps", "<f8"), ("accel_mps2", "<f8"), ("heading_rad", "<f8")),
-    512, "plant", 100.0, "INS navigation solution (gravity-compensated acceleration)")
-RTK = TopicSpec(
+    "plant", 100.0, "INS navigation solution (gravity-compensated acceleration)")
+RTK = topic(
     "sensors.rtk",
     record_dtype(("x_m", "<f8"), ("y_m", "<f8")),
-    128, "plant", 10.0, "RTK-GNSS position of the antenna in the track frame")
-PLANT_TRUTH = TopicSpec(
+    "plant", 10.0, "RTK-GNSS position of the antenna in the track frame")
+PLANT_TRUTH = cycle_topic(
     "plant.truth",
     record_dtype(("s_m", "<f8"), ("x_m", "<f8"), ("y_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"),
                  ("heading_rad", "<f8"), ("pedal_pos", "<f8"), ("steer_pos_rad", "<f8"),
                  ("fuel_l", "<f8"), ("battery_kwh", "<f8"), ("failsafe", "u1")),
-    512, "plant", 100.0, "the simulated car's truth (bench only), to score estimates")
-EGO = TopicSpec(
+    "plant", "the simulated car's truth (bench only), to score estimates")
+EGO = cycle_topic(
     "ego.state",
     record_dtype(("s_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"), ("v_var", "<f8"), ("a_var", "<f8"),
                  ("x_m", "<f8"), ("y_m", "<f8"), ("heading_rad", "<f8"), ("valid", "u1"),
@@ -110,8 +145,8 @@ EGO = TopicSpec(
                  ("mode", "u1"),  # see processes.lowlevel.Mode
                  ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_feedback_age_s", "<f8"),
                  ("actuator_failsafe", "u1")),
-    512, "lowlevel", 100.0, "estimated ego state and the low-level commands")
-PLAN = TopicSpec(
+    "lowlevel", "estimated ego state and the low-level commands")
+PLAN = cycle_topic(
     "planner.plan",
     record_dtype(("a_d_mps2", "<f8"), ("v_d_mps", "<f8"), ("plan_dt_s", "<f8"),
                  ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
@@ -119,51 +154,53 @@ PLAN = TopicSpec(
                  ("solver_status", "S24"), ("iterations", "<u4"), ("solve_us", "<f8"),
                  ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("speed_limit_mps", "<f8"),
                  ("collision_slack_m", "<f8"), ("inputs_ok", "u1")),  # 0: stale ego state -> bounded braking was planned
-    64, "planner", 10.0, "the high-level command a_d, v_d and the planned trajectory X*")
-SURROUNDINGS = TopicSpec(
+    "planner", "the high-level command a_d, v_d and the planned trajectory X*")
+SURROUNDINGS = cycle_topic(
     "sim.surroundings",
     record_dtype(("fresh", "u1"), ("subscribed", "u1"), ("has_leader", "u1"), ("pv_id", "<i8"),
                  ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("pv_a_mps2", "<f8"), ("age_s", "<f8"),
                  ("plan_valid", "u1"), ("plan_t0_ns", "<i8"), ("plan_step_s", "<f8"), ("plan_len", "u1"),
                  ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
                  ("sim_time_s", "<f8"), ("clock_offset_s", "<f8"), ("delay_s", "<f8"), ("drops", "<u8")),
-    64, "simlink", 10.0, "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
-SIM_MESSAGES = TopicSpec(
+    "simlink", "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
+SIM_MESSAGES = topic(
     "sim.messages",
     record_dtype(("sent", "u1"), ("type", "S12"), ("truncated", "u1"), ("json", "S1400")),
-    512, "simlink", 40.0, "every protobuf message the simlink sent or accepted, as protobuf JSON (for the recorder)")
-SIM_SERVER = TopicSpec(
+    "simlink", 40.0, "every protobuf message the simlink sent or accepted, as protobuf JSON (for the recorder)")
+SIM_SERVER = cycle_topic(
     "sim.server",
     record_dtype(("port", "<u4"), ("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
                  ("finished", "u1"), ("drops", "<u8"), ("overruns", "<u8")),
-    64, "simserver", 10.0, "the embedded simulation server's state (its UDP port, for the simlink)")
-OBD = TopicSpec(
+    "simserver", "the embedded simulation server's state (its UDP port, for the simlink)")
+OBD = topic(
     "obd.samples",
     record_dtype(("pid", "<i4"), ("name", "S24"), ("value", "<f8")),
-    1024, "obdlogger", 50.0, "every decoded OBD-II / EV-CAN sample (pid -1: Leaf current, -2 voltage, -3 SOC)")
-ENERGY = TopicSpec(
+    "obdlogger", 50.0, "every decoded OBD-II / EV-CAN sample (pid -1: Leaf current, -2 voltage, -3 SOC)")
+ENERGY = cycle_topic(
     "energy",
     record_dtype(("fuel_l", "<f8"), ("fuel_rate_lph", "<f8"), ("battery_kwh", "<f8"),
                  ("battery_out_kwh", "<f8"), ("regen_kwh", "<f8"), ("power_kw", "<f8"),
                  ("obd_timeouts", "<u8"), ("obd_malformed", "<u8"), ("samples", "<u8")),
-    64, "obdlogger", 8.0, "live energy from OBD-II (paper eqs. fuelest, ebattery)")
+    "obdlogger", "live energy from OBD-II (paper eqs. fuelest, ebattery)")
 
 STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, INS, RTK, PLANT_TRUTH, EGO, PLAN,
                                         SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, OBD, ENERGY)
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:
-    return TopicSpec(f"health.{process}", HEALTH_DTYPE, 64, process, rate_hz, f"heartbeat and loop statistics of {process}")
+    return topic(f"health.{process}", HEALTH_DTYPE, process, rate_hz, f"heartbeat and loop statistics of {process}")
 
 
 def supervision_topic(process: str) -> TopicSpec:
-    return TopicSpec(f"sup.{process}", SUPERVISION_DTYPE, 16, SUPERVISOR, 10.0, f"supervisor's view of {process}")
+    return topic(f"sup.{process}", SUPERVISION_DTYPE, SUPERVISOR, 10.0, f"supervisor's view of {process}")
 
 
 def topic_table(processes: Iterable[tuple[str, float]]) -> dict[str, TopicSpec]:
     """All topics of an instance running `processes` ((name, rate_hz) pairs), by name."""
-    table = {t.name: t for t in STATIC_TOPICS}
-    for name, rate_hz in processes:
+    rates = dict(processes)
+    table = {t.name: _at_rate(t, rates[t.writer]) if t.name in _CYCLE_TOPICS and t.writer in rates else t
+             for t in STATIC_TOPICS}
+    for name, rate_hz in rates.items():
         for spec in (health_topic(name, rate_hz), supervision_topic(name)):
             table[spec.name] = spec
     return table

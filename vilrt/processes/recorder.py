@@ -1,9 +1,12 @@
 """recorder: every topic of the table into one MCAP file per run (`<run_dir>/recording.mcap`).
 
-Each cycle drains every topic in order (`next_batch`), so nothing is lost unless a topic's ring
-is shorter than the recorder's period (counted, and written to the file's metadata at the end).
-The file is flushed and fsynced at least every `FLUSH_PERIOD_NS` of real time, so a crash or
-power cut loses at most that much.
+Each cycle drains every topic in order (`next_batch`); a reader lapped by its writer counts what
+it lost. A (re)started recorder begins at the oldest record each ring still holds, and the rings
+are sized to outlast its worst restart (`vilrt.topics.ring_depth`), so a killed recorder loses
+nothing: the new file repeats what the old one had drained but not yet flushed. The file is
+flushed and fsynced at least every `FLUSH_PERIOD_NS` of real time. The summary at the end holds,
+per topic, the records lost (`lost.<topic>`) and the topic's write count at the last drain
+(`records.<topic>`: the records a complete set of this run's files holds).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ class Recorder:
     def close(self) -> None:
         self(0)
         self.writer.close({f"lost.{name}": str(r.lost) for name, r in self.readers.items()}
+                          | {f"records.{name}": str(r.cursor) for name, r in self.readers.items()}
                           | {"messages": str(self.writer.messages)})
 
 
