@@ -80,10 +80,12 @@ class TimedKill:
 
 
 def _dead(pid: int) -> bool:
-    """True once `pid` is a zombie (or gone): the kernel finished tearing it down."""
+    """True once `pid` is a zombie its parent can reap (or gone): the kernel tore down all its
+    threads (a zombie thread-group leader is not reported to waitpid while others still exit)."""
     try:
         with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+            zombie = fh.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+        return zombie and len(os.listdir(f"/proc/{pid}/task")) <= 1
     except FileNotFoundError:
         return True
 
@@ -101,14 +103,14 @@ def timing(run: Run, process: str, t_kill_ns: int, window_s: float = 3.0) -> Kil
     lowlevel = _first_after(t_ego, run.series("ego.state", "mode") == Mode.ESTOP_STOP, t0)
     brake = np.fmin(_first_after(t_ego, run.series("ego.state", "pedal") < 0, t0),
                     _first_after(t_truth, run.series("plant.truth", "failsafe") > 0, t0))
-    before, after = t_truth <= t0, (t_truth > t0) & (t_truth <= t0 + window_s)
+    before, after = t_truth < t0, (t_truth > t0) & (t_truth <= t0 + window_s)
     v_kill = float(v[before][-1])
     return KillTiming(process, t_kill_ns, v_kill, _first_after(t_est, latched, t0), lowlevel, float(brake),
                       float(v[after].max() - v_kill))
 
 
 def kill_while_accelerating(tmp_path: Path, namespace: str, process: str, *, fast: bool = True,
-                            speed_mps: float = 8.0, seconds: float = 28.0) -> tuple[Run, KillTiming]:
+                            speed_mps: float = 8.0, seconds: float = 21.0) -> tuple[Run, KillTiming]:
     """One bench run (lock-step unless `fast=False`) with `process` killed at `speed_mps`."""
     kill = TimedKill(process)
     run = run_stack(tmp_path, namespace, seconds, fault=kill, when=accelerating_at(speed_mps), fast=fast)
