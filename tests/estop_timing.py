@@ -14,6 +14,7 @@ the motor driver's failsafe brake in `plant.truth`), and the speed the car gaine
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import time
@@ -22,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from instance_helpers import wait_for
 from stack_helpers import Run, pid_of, run_stack
 from vilrt.processes.lowlevel import Mode
 
@@ -38,6 +38,7 @@ class KillTiming:
     lowlevel_s: float  # kill -> first ego.state in ESTOP_STOP mode
     brake_s: float  # kill -> first braking command (pedal < 0 or motor-driver failsafe)
     speed_gain_mps: float  # highest plant.truth speed after the kill minus the speed at the kill
+    teardown_s: float = float("nan")  # wall time from the kill until the kernel could report the death
 
 
 def newest_t_ns(inst) -> int:
@@ -63,6 +64,7 @@ class TimedKill:
     def __init__(self, process: str):
         self.process = process
         self.t_kill_ns = 0
+        self.teardown_s = float("nan")
 
     def __call__(self, inst) -> None:
         supervisor = inst.manifest.supervisor_pid
@@ -71,9 +73,11 @@ class TimedKill:
         try:
             self.t_kill_ns = newest_t_ns(inst)
             pid = pid_of(inst, self.process)
+            killed_ns = time.monotonic_ns()
             os.kill(pid, signal.SIGKILL)
-            if inst.lockstep:
-                wait_for(lambda: _dead(pid), 10, f"{self.process} (pid {pid}) to die")
+            while not _dead(pid) and time.monotonic_ns() - killed_ns < 10e9:
+                time.sleep(0.0002)
+            self.teardown_s = (time.monotonic_ns() - killed_ns) * 1e-9
         finally:
             if inst.lockstep:
                 os.kill(supervisor, signal.SIGCONT)
@@ -110,8 +114,10 @@ def timing(run: Run, process: str, t_kill_ns: int, window_s: float = 3.0) -> Kil
 
 
 def kill_while_accelerating(tmp_path: Path, namespace: str, process: str, *, fast: bool = True,
-                            speed_mps: float = 8.0, seconds: float = 21.0) -> tuple[Run, KillTiming]:
-    """One bench run (lock-step unless `fast=False`) with `process` killed at `speed_mps`."""
+                            speed_mps: float = 8.0) -> tuple[Run, KillTiming]:
+    """One bench run (lock-step unless `fast=False`) with `process` killed at `speed_mps`: us06
+    reaches 8 m/s after ~18 s of its clock; real time also spends the processes' start-up."""
+    seconds = 21.0 if fast else 32.0
     kill = TimedKill(process)
     run = run_stack(tmp_path, namespace, seconds, fault=kill, when=accelerating_at(speed_mps), fast=fast)
-    return run, timing(run, process, kill.t_kill_ns)
+    return run, dataclasses.replace(timing(run, process, kill.t_kill_ns), teardown_s=kill.teardown_s)

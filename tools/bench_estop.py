@@ -7,7 +7,8 @@ accelerator pressed the process is SIGKILLed (lock-step: with the supervisor sto
 kill, so simulated time stands still), and the recording gives the times from the kill to the
 latched `estop` record, to the low level's first cycle in ESTOP_STOP, and to the first braking
 command (the low level's pedal < 0 or the motor driver's failsafe), plus the speed the car gained
-after the kill. The reference column is the bound of two low-level cycles.
+after the kill, and the wall time the kernel took to tear the process down (until its death can
+be reported to the supervisor). The reference column is the bound of two low-level cycles.
 
     .venv/bin/python tools/bench_estop.py [--modes lockstep,realtime] [--processes plant,lowlevel,...]
 """
@@ -38,8 +39,8 @@ def main() -> int:
     parser.add_argument("--processes", default=",".join(CRITICAL))
     args = parser.parse_args()
     print(f"{'process':10s} {'clock':9s} {'v kill':>7s} {'latch':>6s} {'lowlevel':>8s} {'brake':>6s} "
-          f"{'bound':>6s} {'gain':>7s}")
-    print(f"{'':10s} {'':9s} {'m/s':>7s} {'ms':>6s} {'ms':>8s} {'ms':>6s} {'ms':>6s} {'m/s':>7s}")
+          f"{'bound':>6s} {'gain':>7s} {'teardown':>8s}")
+    print(f"{'':10s} {'':9s} {'m/s':>7s} {'ms':>6s} {'ms':>8s} {'ms':>6s} {'ms':>6s} {'m/s':>7s} {'wall ms':>8s}")
     for mode in args.modes.split(","):
         for process in args.processes.split(","):
             ns = Namespace(f"bench-estop-{os.getpid()}-{process}")
@@ -49,7 +50,7 @@ def main() -> int:
             finally:
                 ns.remove_all()
             print(f"{process:10s} {mode:9s} {t.v_kill_mps:7.2f} {ms(t.latch_s):>6s} {ms(t.lowlevel_s):>8s} "
-                  f"{ms(t.brake_s):>6s} {BOUND_MS:6.0f} {t.speed_gain_mps:7.3f}", flush=True)
+                  f"{ms(t.brake_s):>6s} {BOUND_MS:6.0f} {t.speed_gain_mps:7.3f} {ms(t.teardown_s):>8s}", flush=True)
     return 0
 
 
