@@ -63,3 +63,16 @@ def test_a_restarted_bench_plant_resumes_from_its_last_truth(killed):
     assert last["fuel_l"] <= first["fuel_l"] < last["fuel_l"] + 1e-4
     restarts = [r["restarts"] for r in run.topics["sup.plant"]]
     assert max(restarts) == 1
+
+
+@pytest.mark.parametrize("bad", ["v_mps", "x_m", "fuel_l"])
+def test_a_non_finite_last_truth_is_not_resumed_from(bad):
+    """A corrupt last truth (NaN) must not become the restarted car's state: start at rest instead."""
+    from vilrt.processes.plant import resumable
+    from vilrt.topics import PLANT_TRUTH
+
+    truth = np.zeros(1, dtype=PLANT_TRUTH.dtype)[0]
+    truth["s_m"], truth["v_mps"] = 55.0, 8.0
+    assert resumable(truth) and not resumable(None)
+    truth[bad] = np.nan
+    assert not resumable(truth)

@@ -210,19 +210,22 @@ class Supervisor:
             next_check += period
             delay = next_check - time.monotonic_ns()
             if delay > 0:
-                self._wait_signal(delay * 1e-9)
+                if self._wait_signal(delay * 1e-9):
+                    next_check -= period  # an extra check now; the regular one stays on its grid
             else:
                 next_check = time.monotonic_ns()
 
-    def _wait_signal(self, timeout_s: float) -> None:
-        """Sleep up to `timeout_s`, less when a signal arrives: a child's exit (SIGCHLD) is handled
-        at once instead of at the next check period, so its e-stop latch is not delayed."""
-        if select.select([self._wake_fd], [], [], timeout_s)[0]:
-            try:
-                while os.read(self._wake_fd, 512):
-                    pass
-            except BlockingIOError:
+    def _wait_signal(self, timeout_s: float) -> bool:
+        """Sleep up to `timeout_s`, less when a signal arrives (True): a child's exit (SIGCHLD) is
+        handled at once instead of at the next check period, so its e-stop latch is not delayed."""
+        if not select.select([self._wake_fd], [], [], timeout_s)[0]:
+            return False
+        try:
+            while os.read(self._wake_fd, 512):
                 pass
+        except BlockingIOError:
+            pass
+        return True
 
     def _run_lockstep(self) -> None:
         sched = self._scheduler
