@@ -1,0 +1,28 @@
+"""Ring depths and nominal rates come from the table: a per-cycle topic follows its writer's rate,
+and every ring outlasts the recorder's worst absence at its topic's rate."""
+
+import dataclasses
+
+from vilrt.config import load_runtime
+from vilrt.topics import RECORDER_GAP_S, topic_table
+
+
+def table(**rates):
+    processes = [(p.name, rates.get(p.name, p.rate_hz)) for p in load_runtime("etc/vilrt.toml").enabled_processes()]
+    return topic_table(processes), dict(processes)
+
+
+def test_per_cycle_topics_follow_their_writers_rate():
+    topics, rates = table()
+    assert topics["energy"].rate_hz == rates["obdlogger"] == 50.0  # was declared 8 Hz
+    for name in ("plant.truth", "ego.state", "planner.plan", "sim.surroundings", "sim.server"):
+        assert topics[name].rate_hz == rates[topics[name].writer], name
+    slower, _ = table(obdlogger=25.0)
+    assert slower["energy"].rate_hz == 25.0 and slower["energy"].depth < topics["energy"].depth
+
+
+def test_every_ring_outlasts_the_recorders_worst_restart():
+    topics, _ = table()
+    for spec in topics.values():
+        assert spec.depth - 1 >= spec.rate_hz * RECORDER_GAP_S, dataclasses.asdict(spec) | {"dtype": None}
+    assert topics["health.lowlevel"].depth > 100 * RECORDER_GAP_S  # 64 slots (0.64 s) before
