@@ -12,7 +12,7 @@ import numpy as np
 
 from instance_helpers import attach, child_env, wait_for
 from vilrt.faults import Fault, FaultSwitches
-from vilrt.recording import read_messages
+from vilrt.recording import read_messages, recordings_in
 
 
 @dataclass
@@ -74,7 +74,7 @@ def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, f
             proc.send_signal(signal.SIGTERM)
             proc.communicate(timeout=30)
     run = Run(proc.returncode, out)
-    run.recordings = sorted((tmp_path / runs).glob("*/recording*.mcap"))
+    run.recordings = [r for d in sorted((tmp_path / runs).iterdir()) if d.is_dir() for r in recordings_in(d)]
     for path in run.recordings:
         for topic, _, rec in read_messages(path):
             run.topics.setdefault(topic, []).append(rec)

@@ -7,7 +7,7 @@ import signal
 from mcap.reader import make_reader
 
 from instance_helpers import DEMO_CONFIG, attach, start, stop, vilrt, wait_for, wait_running, write_config
-from vilrt.recording import read_messages, read_metadata
+from vilrt.recording import read_messages, read_metadata, recordings_in
 
 RECORDER = """
 [[process]]
@@ -18,7 +18,7 @@ rate_hz = 10.0
 
 
 def recordings(tmp_path):
-    return sorted((tmp_path / "runs").glob("*/recording*.mcap"))
+    return [r for d in sorted((tmp_path / "runs").iterdir()) if d.is_dir() for r in recordings_in(d)]
 
 
 def test_lockstep_run_records_every_topic_with_schemas_and_config(tmp_path, ns):
@@ -84,3 +84,11 @@ def test_a_killed_recorder_loses_no_record_of_any_topic(tmp_path, ns):
     missing = {topic: n - len(run.topics.get(topic, [])) for topic, n in counts.items()
                if n != len(run.topics.get(topic, []))}
     assert missing == {}, f"records missing from the recordings: {missing}"
+
+
+def test_recordings_of_a_run_come_in_the_order_they_were_written(tmp_path):
+    for name in ("recording-10.mcap", "recording.mcap", "recording-2.mcap", "recording-1.mcap", "recordingx.mcap",
+                 "other.mcap"):
+        (tmp_path / name).touch()
+    assert [p.name for p in recordings_in(tmp_path)] == ["recording.mcap", "recording-1.mcap", "recording-2.mcap",
+                                                         "recording-10.mcap"]

@@ -192,3 +192,19 @@ rate_hz = 10.0
     assert "broken failed to start 3 times in a row" in result.stderr
     assert "stopped (broken cannot start)" in result.stderr
     assert ns.leftovers() == []
+
+
+def test_a_latch_and_the_periodic_record_at_one_instant_are_one_record(ns):
+    """A rule that latches inside the periodic publish used to give two identical `estop` records."""
+    from vilrt.estop import EstopLatch
+    from vilrt.topics import ESTOP
+
+    ns.create(ESTOP)
+    latch, reader = EstopLatch(ns.writer(ESTOP)), ns.reader(ESTOP)
+    latch.publish(100)
+    latch.latch("stale plan", "rules", 200)
+    latch.publish(200)  # the periodic record of the same instant
+    latch.reset(200, "cli")  # a different state at that instant is a record of its own
+    latch.publish(300)
+    records = reader.next_batch(16)
+    assert [(int(r["t_ns"]), int(r["latched"])) for r in records] == [(100, 0), (200, 1), (200, 0), (300, 0)]

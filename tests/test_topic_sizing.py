@@ -2,9 +2,10 @@
 and every ring outlasts the recorder's worst absence at its topic's rate."""
 
 import dataclasses
+import math
 
 from vilrt.config import load_runtime
-from vilrt.topics import RECORDER_GAP_S, topic_table
+from vilrt.topics import RECORDER_GAP_S, replay_start, topic_table
 
 
 def table(**rates):
@@ -26,3 +27,25 @@ def test_every_ring_outlasts_the_recorders_worst_restart():
     for spec in topics.values():
         assert spec.depth - 1 >= spec.rate_hz * RECORDER_GAP_S, dataclasses.asdict(spec) | {"dtype": None}
     assert topics["health.lowlevel"].depth > 100 * RECORDER_GAP_S  # 64 slots (0.64 s) before
+
+
+def test_a_restarted_reader_at_the_replay_start_of_a_full_ring_loses_nothing(ns):
+    spec = table()[0]["sensors.rtk"]
+    ns.create(spec)
+    writer, rate = ns.writer(spec), spec.rate_hz
+    for i in range(3 * spec.depth):  # the ring has wrapped: its oldest slot is overwritten next
+        writer.record["t_ns"] = i
+        writer.publish()
+    reader = ns.reader(spec)
+    reader.cursor = replay_start(spec, reader.write_count)
+    assert reader.write_count - reader.cursor == math.ceil(rate * RECORDER_GAP_S)  # the worst absence back
+    for i in range(3 * spec.depth, 3 * spec.depth + 5):  # writers go on before the new reader's first drain
+        writer.record["t_ns"] = i
+        writer.publish()
+    batch = reader.next_batch(spec.depth)
+    assert reader.lost == 0 and int(batch["t_ns"][-1]) == 3 * spec.depth + 4
+    oldest = ns.reader(spec)
+    oldest.cursor = oldest.write_count - spec.depth + 1  # the oldest slot, as before: a spurious loss
+    writer.publish()
+    oldest.next_batch(spec.depth)
+    assert oldest.lost == 1

@@ -36,6 +36,7 @@ class EstopLatch:
         self.source = ""
         self.latch_count = 0
         self.latched_t_ns = 0
+        self._published: tuple | None = None  # (t_ns, state) of the newest record
 
     def latch(self, reason: str, source: str, now_ns: int) -> bool:
         """Latch with a reason; True if this call latched it (False: already latched)."""
@@ -56,6 +57,12 @@ class EstopLatch:
         self.publish(now_ns)
 
     def publish(self, now_ns: int) -> None:
+        """One record of the latch state at `now_ns`; a repeat of the newest record (a latch and the
+        periodic record at the same instant) is not published twice."""
+        state = (now_ns, self.latched, self.latch_count, self.latched_t_ns, self.reason, self.source)
+        if state == self._published:
+            return
+        self._published = state
         r = self._writer.record
         r["t_ns"] = now_ns
         r["latched"] = self.latched

@@ -91,6 +91,13 @@ def new_recording_path(run_dir: Path, stem: str = "recording") -> Path:
     return path
 
 
+def recordings_in(run_dir: Path, stem: str = "recording") -> list[Path]:
+    """A run's recordings in the order they were written: `recording.mcap`, `recording-1.mcap`, ..."""
+    numbered = {0 if p.stem == stem else int(p.stem[len(stem) + 1:]): p for p in run_dir.glob(f"{stem}*.mcap")
+                if p.stem == stem or (p.stem[len(stem):len(stem) + 1] == "-" and p.stem[len(stem) + 1:].isdigit())}
+    return [numbered[i] for i in sorted(numbered)]
+
+
 def _records(path: Path | str) -> Iterator[object]:
     """Every record of a recording in file order (chunks decompressed), stopping cleanly at the
     end of a file that was cut short by a crash."""

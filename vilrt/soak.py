@@ -47,7 +47,7 @@ from vilrt.attach import Instance
 from vilrt.config import load_runtime
 from vilrt.estop import send_command
 from vilrt.faults import Fault, FaultSwitches
-from vilrt.recording import read_metadata
+from vilrt.recording import read_metadata, recordings_in
 from vilrt.shm.instance import NoInstance
 from vilrt.soak_faults import (FORGED_KINDS, Expectation, FaultKind, Observation, PlannedFault, expectation,
                                make_schedule, verdict)
@@ -466,7 +466,7 @@ def recorder_losses(run_dir: Path) -> tuple[dict[str, int], list[dict]]:
     """The recorder's `lost.*` metadata summed over every recording of the run, and one row per file."""
     lost: dict[str, int] = {}
     files = []
-    for path in sorted(run_dir.glob("recording*.mcap")):
+    for path in recordings_in(run_dir):
         summary = read_metadata(path).get("vilrt.summary")
         files.append({"file": path.name, "closed": summary is not None,
                       "messages": int(summary["messages"]) if summary else None})

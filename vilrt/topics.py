@@ -43,6 +43,14 @@ def ring_depth(rate_hz: float) -> int:
     return max(MIN_DEPTH, math.ceil(rate_hz * RECORDER_GAP_S * RING_MARGIN))
 
 
+def replay_start(spec: TopicSpec, write_count: int) -> int:
+    """Where a (re)started recorder begins reading `spec`: `RECORDER_GAP_S` of records back (the
+    worst absence), not the oldest slot of a full ring, which its writer overwrites next, so a
+    new reader starting there would count the oldest records (already recorded) as lost."""
+    back = spec.depth - 1 if spec.rate_hz <= 0 else min(spec.depth - 1, math.ceil(spec.rate_hz * RECORDER_GAP_S))
+    return max(0, write_count - back)
+
+
 def topic(name: str, dtype: np.dtype, writer: str, rate_hz: float, doc: str) -> TopicSpec:
     """A topic published at `rate_hz` whatever its writer's loop rate."""
     return TopicSpec(name, dtype, ring_depth(rate_hz), writer, rate_hz, doc)

@@ -1,9 +1,10 @@
 """recorder: every topic of the table into one MCAP file per run (`<run_dir>/recording.mcap`).
 
 Each cycle drains every topic in order (`next_batch`); a reader lapped by its writer counts what
-it lost. A (re)started recorder begins at the oldest record each ring still holds, and the rings
-are sized to outlast its worst restart (`vilrt.topics.ring_depth`), so a killed recorder loses
-nothing: the new file repeats what the old one had drained but not yet flushed. The file is
+it lost. A (re)started recorder begins `RECORDER_GAP_S` of records back in each ring
+(`vilrt.topics.replay_start`), and the rings hold `RING_MARGIN` times that (`ring_depth`), so a
+killed recorder loses nothing and no writer overwrites a record before the new one reads it: the
+new file repeats what the old one had drained but not yet flushed. The file is
 flushed and fsynced at least every `FLUSH_PERIOD_NS` of real time. The summary at the end holds,
 per topic, the records lost (`lost.<topic>`) and the topic's write count at the last drain
 (`records.<topic>`: the records a complete set of this run's files holds).
@@ -18,6 +19,7 @@ import time
 from vilrt.processes.bench import track
 from vilrt.recording import RecordingWriter, new_recording_path
 from vilrt.runner import ProcessContext
+from vilrt.topics import replay_start
 
 FLUSH_PERIOD_NS = 1_000_000_000
 
@@ -26,8 +28,9 @@ class Recorder:
     def __init__(self, ctx: ProcessContext):
         specs = list(ctx.topics.values())
         self.readers = {spec.name: ctx.reader(spec.name) for spec in specs}
-        for reader in self.readers.values():  # record from the start of the run, not from now
-            reader.cursor = max(0, reader.write_count - reader.depth + 1)
+        for spec in specs:  # from the start of the run (or the worst gap back), not from now
+            reader = self.readers[spec.name]
+            reader.cursor = replay_start(spec, reader.write_count)
         self.path = new_recording_path(ctx.run_dir)
         self.writer = RecordingWriter(self.path, specs, ctx.runtime.source, {
             "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name,
