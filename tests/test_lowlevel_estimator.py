@@ -143,3 +143,22 @@ def test_garbage_samples_never_break_the_filter(samples):
     out = est.estimate(t + 101.0)
     assert all(math.isfinite(x) for x in (out.v_mps, out.a_mps2, out.var_v, out.var_a))
     assert out.var_v >= 0.0 and out.var_a >= 0.0
+
+
+def test_a_slightly_late_rtk_fix_is_carried_forward_an_older_one_rejected():
+    """The GNSS and INS drivers publish from separate processes: a fix may arrive after INS samples
+    that are newer than it. Up to `position_max_lag_s` it is fused at the filter's time, moved along
+    the estimated motion (as a twin filter given the moved fix at that time); the old code rejected
+    every such fix as late."""
+    late, twin = SpeedEstimator(EstimatorParams()), SpeedEstimator(EstimatorParams())
+    errs = run(late, 5.0, random.Random(3))
+    run(twin, 5.0, random.Random(3))
+    t_filter = errs[-1][0] + 0.001  # the newest sample: the last INS speed
+    lag, fix = 0.04, truth(errs[-1][0] + 0.001 - 0.04)[0] + 0.2  # 40 ms late, 0.2 m off the truth then
+    state = twin.estimate(t_filter)
+    assert late.update_position(t_filter - lag, fix)
+    assert late.carried_forward == 1 and late.rejected["rtk_position"]["late"] == 0
+    assert twin.update_position(t_filter, fix + state.v_mps * lag + 0.5 * state.a_mps2 * lag * lag)
+    assert late.estimate(t_filter).s_m == pytest.approx(twin.estimate(t_filter).s_m, abs=1e-4)  # not moved: 0.025 m off
+    assert not late.update_position(t_filter - 0.5, fix)  # beyond the lag bound: late
+    assert late.rejected["rtk_position"]["late"] == 1

@@ -16,7 +16,8 @@ sensor's ``H`` row and ``R``). Choices where the paper is silent:
   the innovation is taken modulo the lap length while the state keeps counting distance.
 - INS acceleration is the gravity-compensated longitudinal acceleration.
 - A sample is rejected (counted per sensor and reason, the filter carries on) when it is NaN/inf,
-  outside ``[min, max]`` for its kind, older than the filter time (out of order), or its
+  outside ``[min, max]`` for its kind, older than the filter time (out of order; an RTK fix at most
+  ``position_max_lag_s`` older is instead carried forward along the estimated motion), or its
   normalised innovation squared exceeds ``gate_nis`` (a gross outlier). The gate is skipped for a
   sensor's first sample after it was stale (or never seen), so a filter that drifted during an
   outage cannot lock a returning sensor out.
@@ -71,6 +72,9 @@ class EstimatorParams:
     wrap_length_m: float = 0.0
     position_min_fix: int = int(FixType.RTK_FLOAT)  # worse fixes are rejected (FixType: 5 RTK fixed ... 0 none)
     float_std_factor: float = 3.0  # an RTK float position's std is multiplied by this
+    # an RTK fix older than the filter's state by up to this much (the GNSS and INS drivers publish
+    # from separate processes) is carried forward along the estimated motion and fused; older: "late"
+    position_max_lag_s: float = 0.1
     ins_accel: SensorParams = field(default_factory=lambda: SensorParams(0.15, -12.0, 12.0, 0.05))
     ins_speed: SensorParams = field(default_factory=lambda: SensorParams(0.05, -1.0, 70.0, 0.05))
     rtk_position: SensorParams = field(default_factory=lambda: SensorParams(0.03, -1e7, 1e7, 0.5))
@@ -111,6 +115,7 @@ class SpeedEstimator:
         self.rejected = {name: dict.fromkeys(REJECT_REASONS, 0) for name in SENSOR_NAMES}
         self.accepted = dict.fromkeys(SENSOR_NAMES, 0)
         self.downweighted = 0  # RTK float positions fused with an inflated std (accepted ones)
+        self.carried_forward = 0  # RTK fixes fused after being carried forward to the filter's time
         self.reset()
 
     def reset(self) -> None:
@@ -157,8 +162,14 @@ class SpeedEstimator:
             self.rejected[name]["range"] += 1
             return False
         if self._t_s is not None and t_s < self._t_s:
-            self.rejected[name]["late"] += 1
-            return False
+            lag = self._t_s - t_s
+            if sensor != POSITION or lag > self.params.position_max_lag_s:
+                self.rejected[name]["late"] += 1
+                return False
+            x = self._kf.x  # s(t) = s(t_s) + v lag + a lag^2 / 2 along the estimated motion
+            value += float(x[1, 0]) * lag + 0.5 * float(x[2, 0]) * lag * lag
+            t_s = self._t_s
+            self.carried_forward += 1
         self._predict_to(t_s)
         kf = self._kf
         H, R = self._H[sensor], self._R[sensor]

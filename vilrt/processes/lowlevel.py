@@ -49,14 +49,36 @@ class LowLevelProcess:
         self.plan_max_age_ns = round(exp.plan_max_age_s * 1e9)
         self.mode = Mode.NORMAL
 
-    def __call__(self, now_ns: int) -> None:
-        llc = self.llc
+    def _fuse_sensors(self, llc) -> None:
+        """Every new INS and RTK sample, merged in time order: the drivers publish from separate
+        processes, so an RTK fix can be older than INS samples read in the same cycle, and the
+        estimator rejects a sample older than its state as late."""
+        rtk = self._drain(self.rtk)
+        j = 0
         while len(batch := self.ins.next_batch(64)):
             for r in batch:
+                while j < len(rtk) and rtk[j]["t_ns"] <= r["t_ns"]:
+                    self._on_rtk(llc, rtk[j])
+                    j += 1
                 llc.on_ins(r["t_ns"] * 1e-9, r["speed_mps"], r["accel_mps2"], r["heading_rad"], r["speed_std_mps"])
-        while len(batch := self.rtk.next_batch(16)):
-            for r in batch:
-                llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"], float(np.fmax(r["std_e_m"], r["std_n_m"])), r["fix_type"])
+        for r in rtk[j:]:
+            self._on_rtk(llc, r)
+
+    @staticmethod
+    def _on_rtk(llc, r) -> None:
+        llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"], float(np.fmax(r["std_e_m"], r["std_n_m"])), r["fix_type"])
+
+    @staticmethod
+    def _drain(reader) -> list:
+        """Every RTK record not yet read, as copies (a batch view is reused by the next call)."""
+        out = []
+        while len(batch := reader.next_batch(16)):
+            out.extend(batch.copy())
+        return out
+
+    def __call__(self, now_ns: int) -> None:
+        llc = self.llc
+        self._fuse_sensors(llc)
         a_d, mode, plan_age_s = self._command(now_ns)
         if mode is not Mode.NORMAL and self.mode is Mode.NORMAL:
             llc.pedal.reset()  # a braking fallback does not wait for the accelerator's rate limit
