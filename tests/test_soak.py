@@ -3,6 +3,7 @@ soak of the real bench stack in which every fault must get its expected reaction
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -257,3 +258,33 @@ def test_soak_bad_usage_exits_2_before_starting_anything(tmp_path, ns, flag, val
                            "--run-dir", str(tmp_path / "runs")], capture_output=True, text=True, env=child_env(), timeout=60)
     assert proc.returncode == 2 and value.split(",")[-1] in proc.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_sigterm_ends_a_soak_like_ctrl_c_stack_stopped_and_summary_written(tmp_path, ns):
+    """A CI timeout or a dropped SSH session sends SIGTERM: the soak used to die at once and leave
+    its bench stack running, orphaned, with its shared memory."""
+    args = [sys.executable, "-m", "vilrt.cli", "soak", "--fast", "--duration", "1h", "--seed", "0",
+            "--namespace", ns.name, "--run-dir", str(tmp_path / "runs")]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=child_env())
+    lines = []
+    for line in proc.stdout:  # the plan is printed once every process of the stack runs
+        lines.append(line)
+        if "faults planned" in line:
+            break
+    assert proc.poll() is None, "".join(lines)
+    proc.send_signal(signal.SIGTERM)
+    out = "".join(lines) + proc.stdout.read()
+    assert proc.wait(timeout=120) == 1, out
+    summary = json.loads(next((tmp_path / "runs").glob(f"*-{ns.name}/soak_summary.json")).read_text())
+    assert summary["error"] == "interrupted by SIGTERM"
+    assert summary["recordings"] and summary["recordings"][-1]["closed"]
+    assert not [p for p in os.listdir("/proc") if p.isdigit() and ns.name in _cmdline(p)]
+    assert not [n for n in os.listdir("/dev/shm") if ns.name in n]
+
+
+def _cmdline(pid: str) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().decode(errors="replace")
+    except OSError:
+        return ""

@@ -429,8 +429,8 @@ class Soak:
             lost_by_readers = {r.name: r.lost for r in st.inst.topic_rows() if r.lost}
         except StackError as exc:
             error = str(exc)
-        except KeyboardInterrupt:  # Ctrl-C ends a long soak early, with the summary of what ran
-            error = "interrupted by the operator"
+        except KeyboardInterrupt as exc:  # Ctrl-C (or SIGTERM/SIGHUP) ends a soak early, with the summary of what ran
+            error = f"interrupted by {exc.args[0]}" if exc.args else "interrupted by the operator"
         finally:
             self.can_bus.shutdown()
             try:
@@ -493,12 +493,22 @@ def process_stats(sampler: Sampler, processes, final_restarts: dict[str, int]) -
     return out
 
 
+def _interrupt(signum, _frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def run_soak(opts: SoakOptions, console: Console | None = None) -> int:
+    """Run the soak; SIGTERM and SIGHUP (a CI timeout, a dropped SSH session) end it as Ctrl-C does:
+    the stack stopped, its shared memory removed, the summary of what ran written."""
     console = console or Console()
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         summary = Soak(opts, console).run()
     except StackError as exc:
         console.print(f"[bold red]soak: the stack did not start:[/] {exc}")
         return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print_summary(summary, console)
     return 0 if summary.passed else 1
