@@ -28,12 +28,14 @@ def running(tmp_path, ns):
     inst.close()
 
 
-def test_sigterm_gives_clean_exit_and_leaves_nothing_in_dev_shm(running, ns):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])  # SIGHUP: the SSH session of `vilrt start` ended
+def test_sigterm_gives_clean_exit_and_leaves_nothing_in_dev_shm(running, ns, sig):
     inst, proc = running
     assert ns.leftovers(), "the running instance has segments"
+    proc.send_signal(sig)
     rc, out = stop(proc)
     assert rc == 0, out
-    assert "shutdown clean" in out
+    assert f"stopped (signal {sig.name}), shutdown clean" in out
     assert ns.leftovers() == []
     with pytest.raises(posix_ipc.ExistentialError):
         posix_ipc.MessageQueue(f"/{ns.prefix}cmd")

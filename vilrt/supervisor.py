@@ -10,7 +10,7 @@ Responsibilities, in order of a run:
 3. react: a non-critical process is restarted with exponential backoff (restart counter kept);
    a critical one also latches the e-stop with reason, source and time; a silent one is killed
    and handled like an exit;
-4. stop on SIGINT/SIGTERM or after `duration`: latch e-stop "shutdown", give processes
+4. stop on SIGINT/SIGTERM/SIGHUP (an SSH session ending) or after `duration`: latch e-stop "shutdown", give processes
    `shutdown_grace_s` to stop, kill the rest, remove every shared-memory object. `run()`
    returns True when the run was clean: every process stopped by itself with status 0, none was
    given up, no critical process was restarted and the e-stop latched for no fault (an operator's
@@ -177,7 +177,7 @@ class Supervisor:
     # --- main loop ---------------------------------------------------------------------------
     def run(self) -> bool:
         """Supervise until stopped or the duration elapsed; returns True on a clean shutdown."""
-        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
         previous[signal.SIGCHLD] = signal.signal(signal.SIGCHLD, lambda *_: None)  # only to wake the wait
         wake_r, wake_w = os.pipe()
         for fd in (wake_r, wake_w):
