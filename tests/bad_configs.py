@@ -8,12 +8,12 @@ traceback."""
 import re
 import shutil
 import subprocess
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from vilrt.config import ETC_DIR
+from vilrt.stack import STACK
 
 
 @dataclass(frozen=True)
@@ -46,64 +46,67 @@ def binary(raw: bytes) -> bytes:
 
 
 V = "vilrt.toml"
-PROCESSES = [p["name"] for p in tomllib.loads((ETC_DIR / V).read_text())["process"]]
 
 
-def proc(name: str) -> str:
-    """`process[i]` of the named entry of the shipped table (the index the error message names)."""
-    return f"process[{PROCESSES.index(name)}]"
+def process_table(name: str, text: str) -> Callable[[bytes], bytes]:
+    """Append `[process.NAME]` settings (over the stack table entry) to the file."""
+    return append(f"\n[process.{name}]\n{text}\n")
+
+
+def disable_all(raw: bytes) -> bytes:
+    """Every process of the bench profile disabled."""
+    names = [p.name for p in STACK.profile("bench") if p.name != "foxglove"]  # the file already disables foxglove
+    return raw + "".join(f"\n[process.{n}]\nenabled = false\n" for n in names).encode()
+
 
 CASES = [
     # syntax, encoding, duplicates
-    Case("syntax-header", V, sub("[supervisor]", "[supervisor"), "line 13", found="syntax error"),
+    Case("syntax-header", V, sub("[supervisor]", "[supervisor"), "line 15", found="syntax error"),
     Case("syntax-value", V, sub("check_period_s = 0.02", "check_period_s = "), "supervisor.check_period_s", found="syntax error"),
     Case("duplicate-key", V, sub("shutdown_grace_s = 3.0", "shutdown_grace_s = 3.0\nshutdown_grace_s = 4.0"),
          "supervisor.shutdown_grace_s", found="Cannot overwrite"),
     Case("duplicate-table", V, append("\n[clock]\nmode = 'lockstep'\n"), "clock", found="twice"),
-    Case("duplicate-process-name", V, sub('name = "recorder"', 'name = "plant"'), "process", found="repeated: plant"),
+    Case("unknown-process", V, process_table("plantt", "enabled = false"), "process.plantt.enabled", found="unknown process"),
     Case("binary-file", V, binary, "line 1", found="0xff"),
     Case("binary-controllers", "controllers.toml", binary, "line", found="UTF-8"),
     # unknown keys, wrong types, missing keys
     Case("unknown-section", V, append("\n[bogus]\nx = 1\n"), "bogus", found="unknown key"),
     Case("unknown-key", V, sub("check_period_s = 0.02", "check_period = 0.02"), "supervisor.check_period", found="unknown key"),
     Case("wrong-type-number", V, sub("stale_grace_s = 5.0", 'stale_grace_s = "5"'), "experiment.stale_grace_s", found="str '5'"),
-    Case("wrong-type-bool", V, sub("critical = true", 'critical = "yes"'), f"{proc('plant')}.critical", found="str 'yes'"),
-    Case("bad-literal", V, sub('gc = "disabled"', 'gc = "sometimes"'), f"{proc('lowlevel')}.realtime.gc", found="sometimes"),
-    Case("missing-name", V, sub('name = "recorder"', ""), f"{proc('recorder')}.name", found="missing"),
+    Case("wrong-type-bool", V, process_table("plant", 'critical = "yes"'), "process.plant.critical", found="str 'yes'"),
+    Case("bad-literal", V, sub("sched_fifo_priority = 0", 'gc = "sometimes"'), "process.lowlevel.realtime.gc", found="sometimes"),
+    Case("entry-in-file", V, process_table("recorder", 'entry = "x:y"'), "process.recorder.entry", found="unknown key"),
+    Case("bad-profile", V, sub('profile = "bench"', 'profile = "lab"'), "profile", found="lab"),
     Case("bad-namespace", V, sub('namespace = "vilrt"', 'namespace = "a/b"'), "instance.namespace", found="letters"),
-    Case("nothing-enabled", V, lambda raw: re.sub(rb"\nenabled = false[^\n]*", b"", raw).replace(
-        b"\ncritical =", b"\nenabled = false\ncritical ="), "process",
-         found="enables no process"),
+    Case("nothing-enabled", V, disable_all, "process", found="enables no process"),
     # NaN, inf and out-of-range numbers
     Case("nan", V, sub("stale_grace_s = 5.0", "stale_grace_s = nan"), "experiment.stale_grace_s", found="nan"),
     Case("inf", V, sub("plan_max_age_s = 0.5", "plan_max_age_s = inf"), "experiment.plan_max_age_s", found="inf"),
-    Case("rate-huge", V, sub("rate_hz = 100.0", "rate_hz = 1e12"), f"{proc('plant')}.rate_hz", found="in [0.1, 1000]"),
-    Case("rate-zero", V, sub("rate_hz = 10.0", "rate_hz = 0"), f"{proc('planner')}.rate_hz", found="in [0.1, 1000]"),
-    Case("heartbeat-negative", V, sub('entry = "vilrt.processes.lowlevel:lowlevel"',
-                                      'entry = "vilrt.processes.lowlevel:lowlevel"\nheartbeat_timeout_s = -1.0'),
-         f"{proc('lowlevel')}.heartbeat_timeout_s", found="-1.0"),
+    Case("rate-huge", V, process_table("plant", "rate_hz = 1e12"), "process.plant.rate_hz", found="in [0.1, 1000]"),
+    Case("rate-zero", V, process_table("planner", "rate_hz = 0"), "process.planner.rate_hz", found="in [0.1, 1000]"),
+    Case("heartbeat-negative", V, process_table("recorder", "heartbeat_timeout_s = -1.0"),
+         "process.recorder.heartbeat_timeout_s", found="-1.0"),
+    Case("heartbeat-short", V, process_table("planner", "heartbeat_timeout_s = 0.15"),
+         "process.planner.heartbeat_timeout_s", found="two periods"),
     Case("check-period-negative", V, sub("check_period_s = 0.02", "check_period_s = -0.02"), "supervisor.check_period_s",
          found="-0.02"),
     Case("estop-decel-positive", V, sub("estop_decel_mps2 = -3.0", "estop_decel_mps2 = 3.0"), "experiment.estop_decel_mps2",
          found="3.0"),
     Case("fifo-priority", V, sub("sched_fifo_priority = 0", "sched_fifo_priority = 150"),
-         f"{proc('lowlevel')}.realtime.sched_fifo_priority", found="150"),
+         "process.lowlevel.realtime.sched_fifo_priority", found="150"),
     Case("backoff-inconsistent", V, sub("restart_backoff_max_s = 10.0", "restart_backoff_max_s = 0.1"),
          "supervisor.restart_backoff_max_s", found="restart_backoff_initial_s"),
-    # entries, resolved before any process is forked
-    Case("entry-no-module", V, sub("vilrt.processes.obdlogger:obdlogger", "vilrt.processes.nothing:obdlogger"),
-         f"{proc('obdlogger')}.entry", found="ModuleNotFoundError"),
-    Case("entry-no-factory", V, sub("vilrt.processes.obdlogger:obdlogger", "vilrt.processes.obdlogger:nothing"),
-         f"{proc('obdlogger')}.entry", found="AttributeError"),
-    Case("entry-no-colon", V, sub("vilrt.processes.obdlogger:obdlogger", "vilrt.processes.obdlogger"),
-         f"{proc('obdlogger')}.entry", found="module:factory"),
+    # the stack table, resolved before any process is forked
+    Case("stack-no-module", V, sub('profile = "bench"', 'stack = "vilrt.nothing:STACK"'), "stack", found="ModuleNotFoundError"),
+    Case("stack-no-table", V, sub('profile = "bench"', 'stack = "vilrt.stack:NOTHING"'), "stack", found="AttributeError"),
+    Case("stack-not-a-table", V, sub('profile = "bench"', 'stack = "vilrt.stack:BENCH"'), "stack", found="a tuple"),
     # bad overrides
     Case("override-nan", V, args=("--set", "experiment.stale_grace_s=nan"), key="experiment.stale_grace_s", found="finite"),
     Case("override-unknown", V, args=("--set", "experiment.nope=1"), key="experiment.nope", found="unknown key"),
     Case("override-form", V, args=("--set", "nonsense"), key="nonsense", found="section.key=value"),
     Case("override-range", V, args=("--set", "supervisor.check_period_s=-1"), key="supervisor.check_period_s", found="-1"),
     Case("override-section", V, args=("--set", "clock=3"), key="clock", found="int 3"),
-    Case("override-into-array", V, args=("--set", "process.rate_hz=1"), key="process.rate_hz", found="list"),
+    Case("override-unknown-process", V, args=("--set", "process.rate_hz=1"), key="process.rate_hz", found="unknown process"),
     # unreadable runtime config
     Case("config-missing", V, delete, found="FileNotFoundError"),
     # every sub-config the stack reads, validated before start

@@ -5,6 +5,8 @@ import time
 
 import numpy as np
 
+from demo_stack import DEMO_TOPICS
+
 
 def staller(ctx):
     """Heartbeats normally until the file named by VILRT_TEST_STALL_FILE exists, then hangs."""
@@ -25,7 +27,7 @@ def broken_setup(ctx):
 class TopicDump:
     """Reads every record of the demo topics in order; on close saves them for comparison."""
 
-    TOPICS = ("demo.signal", "demo.tracked", "demo.stats")
+    TOPICS = DEMO_TOPICS
 
     def __init__(self, ctx):
         self.path = os.environ["VILRT_TEST_DUMP"]

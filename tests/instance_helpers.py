@@ -13,6 +13,8 @@ from vilrt.shm.instance import NoInstance
 TESTS_DIR = Path(__file__).resolve().parent
 
 DEMO_CONFIG = """
+stack = "demo_stack:DEMO"
+
 [supervisor]
 check_period_s = 0.01
 shutdown_grace_s = 5.0
@@ -21,23 +23,6 @@ restart_backoff_max_s = 0.4
 
 [clock]
 mode = "{clock}"
-
-[[process]]
-name = "demo_signal"
-entry = "vilrt.processes.demo:demo_signal"
-rate_hz = 10.0
-
-[[process]]
-name = "demo_tracker"
-entry = "vilrt.processes.demo:demo_tracker"
-rate_hz = 100.0
-critical = true
-heartbeat_timeout_s = 1.0
-
-[[process]]
-name = "demo_monitor"
-entry = "vilrt.processes.demo:demo_monitor"
-rate_hz = 5.0
 """
 
 

@@ -1,17 +1,20 @@
 """Config loading: the default file, and bad files that must name file, key, expected, found."""
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 
+from demo_stack import DEMO
+from vilrt.runner import ProcessContext
+from vilrt.stack import Stack, runtime_topics
 from vilrt.config import ETC_DIR, ETC_DIR_ENV, ConfigError, RuntimeConfig, etc_dir, load_etc, load_runtime, use_etc_dir
 
-GOOD_PROCESS = """
-[[process]]
-name = "p"
-entry = "m:f"
+GOOD_PROCESS = """stack = "demo_stack:DEMO"
+[process.demo_signal]
 rate_hz = 10.0
 """
+P = "process.demo_signal"
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -25,8 +28,8 @@ def test_default_config_loads_into_frozen_typed_objects():
     assert isinstance(cfg, RuntimeConfig)
     names = [p.name for p in cfg.enabled_processes()]
     assert names == ["plant", "gnss", "ins", "lowlevel", "planner", "simlink", "simserver", "obdlogger", "recorder"]
-    assert cfg.process[-1].name == "foxglove" and not cfg.process[-1].enabled  # the bridge is off by default
-    lowlevel = cfg.process[3]
+    assert cfg.processes[-1].name == "foxglove" and not cfg.processes[-1].enabled  # the bridge is off by default
+    lowlevel = cfg.processes[3]
     assert lowlevel.rate_hz == 100.0 and lowlevel.critical and lowlevel.realtime.gc == "disabled"
     assert lowlevel.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000
     assert cfg.experiment.controller == "mpc_u" and cfg.experiment.estop_decel_mps2 == -3.0
@@ -46,34 +49,35 @@ def test_overrides_apply_on_top_of_the_file_and_are_validated(tmp_path):
 
 def test_integer_is_accepted_where_a_number_is_expected(tmp_path):
     cfg = load_runtime(write(tmp_path, GOOD_PROCESS.replace("10.0", "10")))
-    assert cfg.process[0].rate_hz == 10.0 and isinstance(cfg.process[0].rate_hz, float)
+    assert cfg.processes[0].rate_hz == 10.0 and isinstance(cfg.processes[0].rate_hz, float)
 
 
 @pytest.mark.parametrize(
     "text, key, expected, found",
     [
-        (GOOD_PROCESS.replace("rate_hz = 10.0", 'rate_hz = "fast"'), "process[0].rate_hz", "a number", "str 'fast'"),
+        (GOOD_PROCESS.replace("rate_hz = 10.0", 'rate_hz = "fast"'), f"{P}.rate_hz", "a number", "str 'fast'"),
         (GOOD_PROCESS + "\n[supervisor]\nshutdown_grace = 3\n", "supervisor.shutdown_grace", "one of the keys", "an unknown key"),
-        ("[supervisor]\ncheck_period_s = 0.02\n", "process", "an array of a table [ProcessConfig]", "it missing"),
-        (GOOD_PROCESS.replace('entry = "m:f"\n', ""), "process[0].entry", "a str", "it missing"),
+        (GOOD_PROCESS + "\n[process.nosuch]\nenabled = true\n", "process.nosuch.enabled", "a process of the profile", "an unknown process"),
+        (GOOD_PROCESS + 'entry = "m:f"\n', f"{P}.entry", "one of the keys", "an unknown key"),  # the table's, not the file's
         (GOOD_PROCESS + "\n[clock]\nmode = 'warp'\n", "clock.mode", "one of 'realtime', 'lockstep'", "str 'warp'"),
-        (GOOD_PROCESS + "critical = 1\n", "process[0].critical", "true or false", "int 1"),
-        (GOOD_PROCESS + "[process.realtime]\nsched_fifo_priority = 150\n", "process[0].realtime.sched_fifo_priority",
+        (GOOD_PROCESS + "critical = 1\n", f"{P}.critical", "true or false", "int 1"),
+        (GOOD_PROCESS + f"[{P}.realtime]\nsched_fifo_priority = 150\n", f"{P}.realtime.sched_fifo_priority",
          "an integer in [0, 99]", "int 150"),
-        (GOOD_PROCESS + "[process.realtime]\ncpu_affinity = [0, -1]\n", "process[0].realtime.cpu_affinity[1]",
+        (GOOD_PROCESS + f"[{P}.realtime]\ncpu_affinity = [0, -1]\n", f"{P}.realtime.cpu_affinity[1]",
          "an integer in [0, 1023]", "int -1"),
-        (GOOD_PROCESS.replace("10.0", "1e12"), "process[0].rate_hz", "a number in [0.1, 1000]", "float 1000000000000.0"),
-        (GOOD_PROCESS.replace("10.0", "nan"), "process[0].rate_hz", "a finite number", "float nan"),
-        (GOOD_PROCESS + "heartbeat_timeout_s = -1.0\n", "process[0].heartbeat_timeout_s", "a number in [0.01, 600]", "-1.0"),
-        (GOOD_PROCESS + "heartbeat_timeout_s = 0.1\n", "process[0].heartbeat_timeout_s", "consistent values", "two periods"),
-        (GOOD_PROCESS.replace('"m:f"', '"m:"'), "process[0].entry", "consistent values", "module:factory"),
+        (GOOD_PROCESS.replace("10.0", "1e12"), f"{P}.rate_hz", "a number in [0.1, 1000]", "float 1000000000000.0"),
+        (GOOD_PROCESS.replace("10.0", "nan"), f"{P}.rate_hz", "a finite number", "float nan"),
+        (GOOD_PROCESS + "heartbeat_timeout_s = -1.0\n", f"{P}.heartbeat_timeout_s", "a number in [0.01, 600]", "-1.0"),
+        (GOOD_PROCESS + "heartbeat_timeout_s = 0.1\n", f"{P}.heartbeat_timeout_s", "consistent values", "two periods"),
+        ('profile = "lab"\n' + GOOD_PROCESS, "profile", "one of 'bench', 'car'", "str 'lab'"),
+        (GOOD_PROCESS.replace("demo_stack:DEMO", "no_such_module:DEMO"), "stack", "an importable", "ModuleNotFoundError"),
         (GOOD_PROCESS + "\n[supervisor]\ncheck_period_s = -0.02\n", "supervisor.check_period_s", "a number in", "-0.02"),
         (GOOD_PROCESS + "\n[supervisor]\nrestart_backoff_max_s = 0.1\n", "supervisor.restart_backoff_max_s",
          "consistent values", ">= restart_backoff_initial_s"),
         (GOOD_PROCESS + "\n[experiment]\nstale_grace_s = inf\n", "experiment.stale_grace_s", "a finite number", "inf"),
         (GOOD_PROCESS + "\n[experiment]\nestop_decel_mps2 = 3.0\n", "experiment.estop_decel_mps2", "a number in [-10, -0.1]", "3.0"),
         (GOOD_PROCESS + "\n[instance]\nnamespace = 'a/b'\n", "instance.namespace", "consistent values", "letters"),
-        (GOOD_PROCESS + "[process.realtime]\ncpu_affinity = 'all'\n", "process[0].realtime.cpu_affinity", "an array of a int", "str 'all'"),
+        (GOOD_PROCESS + f"[{P}.realtime]\ncpu_affinity = 'all'\n", f"{P}.realtime.cpu_affinity", "an array of a int", "str 'all'"),
     ],
 )
 def test_bad_file_names_file_key_expected_and_found(tmp_path, text, key, expected, found):
@@ -131,6 +135,41 @@ def test_unreadable_file(tmp_path):
         load_runtime(tmp_path)
 
 
-def test_duplicate_process_names_are_rejected(tmp_path):
-    with pytest.raises(ConfigError, match="repeated: p"):
-        load_runtime(write(tmp_path, GOOD_PROCESS + GOOD_PROCESS))
+def test_a_stack_table_refuses_repeated_names_and_unknown_topics():
+    signal = DEMO.processes[0]
+    with pytest.raises(ValueError, match="repeated: demo_signal"):
+        Stack(processes=(signal, signal), topics=DEMO.topics)
+    with pytest.raises(ValueError, match="unknown topics demo.nothing"):
+        Stack(processes=(dataclasses.replace(signal, reads=("demo.nothing",)),), topics=DEMO.topics)
+
+
+def test_the_car_profile_drops_the_plant_and_the_simulation_server_and_their_topics():
+    bench, car = load_runtime(), load_runtime(overrides=("profile=car",))
+    assert {p.name for p in bench.processes} - {p.name for p in car.processes} == {"plant", "simserver"}
+    bench_topics, car_topics = runtime_topics(bench), runtime_topics(car)
+    gone = {"plant.truth", "bench.receivers", "sim.server", "sim.world", "health.plant", "sup.plant",
+            "health.simserver", "sup.simserver"}
+    assert set(bench_topics) - set(car_topics) == gone
+    assert car_topics["sensors.ins"].writer == "ins" and car_topics["sensors.rtk"].writer == "gnss"
+
+
+def test_writers_and_cycle_rates_are_derived_from_the_stack_table():
+    topics = runtime_topics(load_runtime(overrides=("process.planner.rate_hz=20", "process.ins.enabled=false")))
+    assert topics["planner.plan"].writer == "planner" and topics["planner.plan"].rate_hz == 20.0
+    assert topics["sensors.ins"].writer == "plant"  # its driver is off: the plant's fallback
+    assert topics["sensors.ins"].rate_hz == 100.0  # a sensor topic keeps its declared rate
+    assert topics["sensors.rtk"].writer == "gnss"
+
+
+def test_a_process_opens_only_the_topics_its_table_entry_names(ns, tmp_path):
+    runtime = load_runtime()
+    topics = runtime_topics(runtime)
+    planner = next(p for p in runtime.processes if p.name == "planner")
+    ns.create(topics["ego.state"])
+    ns.create(topics["sensors.ins"])
+    ctx = ProcessContext(runtime, planner, ns, None, topics, tmp_path)
+    ctx.reader("ego.state").close()
+    with pytest.raises(PermissionError, match="may not read topic 'sensors.ins'"):
+        ctx.reader("sensors.ins")
+    with pytest.raises(PermissionError, match="may not write topic 'ego.state'"):
+        ctx.writer("ego.state")

@@ -5,7 +5,7 @@ import json
 import re
 
 from vilrt.config import ETC_DIR, load_runtime
-from vilrt.topics import topic_table
+from vilrt.stack import runtime_topics
 
 LAYOUT = ETC_DIR / "foxglove" / "vilrt_layout.json"
 PATH = re.compile(r'^(?:"(?P<quoted>[^"]+)"|(?P<plain>[a-zA-Z0-9_/-]+))\.(?P<field>\w+)$')  # Foxglove message path
@@ -26,7 +26,7 @@ def _paths(config: dict):
 
 def test_every_path_is_a_field_of_a_published_topic():
     layout = json.loads(LAYOUT.read_text())
-    table = topic_table((p.name, p.rate_hz) for p in load_runtime().process)
+    table = runtime_topics(load_runtime(overrides=("process.foxglove.enabled=true",)))
     [script] = layout["userNodes"].values()
     script_output = re.search(r'export const output = "([^"]+)"', script["sourceCode"]).group(1)
     script_inputs = json.loads(re.search(r"export const inputs = (\[.*?\]);", script["sourceCode"]).group(1))

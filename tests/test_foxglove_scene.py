@@ -109,11 +109,11 @@ def _scene_relay(ns, tmp_path, *overrides):
 
     from vilrt.processes.foxglove_bridge import SceneRelay
     from vilrt.runner import ProcessContext
-    from vilrt.topics import topic_table
+    from vilrt.stack import runtime_topics
 
     runtime = load_runtime(overrides=("process.foxglove.enabled=true", *overrides))
-    process = next(p for p in runtime.process if p.name == "foxglove")
-    topics = topic_table((p.name, p.rate_hz) for p in runtime.enabled_processes())
+    process = next(p for p in runtime.processes if p.name == "foxglove")
+    topics = runtime_topics(runtime)
     for spec in topics.values():
         ns.create(spec)
     ctx = ProcessContext(runtime, process, ns, None, topics, tmp_path)

@@ -2,14 +2,10 @@
 
 import numpy as np
 
+from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
 
-DUMP = """
-[[process]]
-name = "dump"
-entry = "fixture_procs:TopicDump"
-rate_hz = 20.0
-"""
+DUMP = enable("dump")
 
 
 def run_lockstep(tmp_path, ns, tag, seconds=4.0):

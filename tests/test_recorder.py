@@ -6,15 +6,11 @@ import signal
 
 from mcap.reader import make_reader
 
+from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, attach, start, stop, vilrt, wait_for, wait_running, write_config
 from vilrt.recording import read_messages, read_metadata, recordings_in
 
-RECORDER = """
-[[process]]
-name = "recorder"
-entry = "vilrt.processes.recorder:recorder"
-rate_hz = 10.0
-"""
+RECORDER = enable("recorder")
 
 
 def recordings(tmp_path):
@@ -42,7 +38,7 @@ def test_lockstep_run_records_every_topic_with_schemas_and_config(tmp_path, ns):
     assert [t for t, _ in tracked] == [k * 10_000_000 for k in range(301)]
     assert all(rec["t_ns"] == t for t, rec in tracked)
     meta = read_metadata(path)
-    assert "demo_tracker" in meta["vilrt"]["config"] and meta["vilrt"]["clock"] == "lockstep"
+    assert "demo_stack:DEMO" in meta["vilrt"]["config"] and meta["vilrt"]["clock"] == "lockstep"
     assert meta["vilrt.summary"]["lost.demo.tracked"] == "0"
 
 

@@ -7,7 +7,9 @@ import numpy as np
 
 from foxglove_client import strict_json
 from vilrt.schemas import RecordEncoder, json_schema
-from vilrt.topics import topic_table
+from vilrt.config import load_runtime
+from vilrt.stack import runtime_topics
+from vilrt.topics import EGO, PLAN
 
 
 def _missing(spec) -> np.ndarray:
@@ -20,7 +22,7 @@ def _missing(spec) -> np.ndarray:
 
 
 def test_every_topic_accepts_a_record_of_missing_values_as_null():
-    table = topic_table([("lowlevel", 100.0), ("foxglove", 50.0)])
+    table = runtime_topics(load_runtime(overrides=("process.foxglove.enabled=true",)))
     for spec in table.values():
         [data] = RecordEncoder(spec.dtype).encode(_missing(spec))
         msg = strict_json(data)  # no NaN / Infinity tokens: a browser parses it
@@ -31,7 +33,7 @@ def test_every_topic_accepts_a_record_of_missing_values_as_null():
 
 
 def test_plan_arrays_keep_finite_samples_and_null_the_missing_ones():
-    spec = topic_table([])["planner.plan"]
+    spec = PLAN
     rec = np.zeros(1, dtype=spec.dtype)
     rec["plan_v_mps"][0, :3] = (1.5, math.nan, 2.5)
     rec["solve_us"] = 42.0
@@ -40,7 +42,7 @@ def test_plan_arrays_keep_finite_samples_and_null_the_missing_ones():
 
 
 def test_schema_still_rejects_what_is_not_a_number():
-    spec = topic_table([])["ego.state"]
+    spec = EGO
     msg = strict_json(RecordEncoder(spec.dtype).encode(np.zeros(1, dtype=spec.dtype))[0])
     validator = jsonschema.Draft202012Validator(json_schema(spec))
     validator.validate(msg)

@@ -7,6 +7,7 @@ import signal
 import posix_ipc
 import pytest
 
+from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, attach, child_env, start, stop, vilrt, wait_for, wait_running, write_config
 
 from vilrt.shm.instance import InstanceLock, InstanceRunning
@@ -114,14 +115,7 @@ def test_an_operator_estop_and_a_noncritical_restart_keep_the_run_clean(tmp_path
 
 def test_silent_critical_process_is_detected_killed_and_estopped(tmp_path, ns):
     flag = tmp_path / "stall"
-    config = DEMO_CONFIG + """
-[[process]]
-name = "staller"
-entry = "fixture_procs:staller"
-rate_hz = 50.0
-critical = true
-heartbeat_timeout_s = 0.5
-"""
+    config = DEMO_CONFIG + enable("staller")
     proc = start(write_config(tmp_path, config), ns.name, tmp_path, env=child_env(VILRT_TEST_STALL_FILE=str(flag)))
     inst = attach(ns.name, proc)
     try:
@@ -173,19 +167,14 @@ def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):
     assert result.returncode == 0, result.stderr
     assert "duration elapsed" in result.stderr
     bad = tmp_path / "bad.toml"
-    bad.write_text("[[process]]\nname = 'x'\n")
+    bad.write_text('stack = "demo_stack:DEMO"\n[process.demo_signal]\nrate_hz = 0\n')
     result = vilrt("start", "--config", str(bad), "--namespace", ns.name)
     assert result.returncode == 2
-    assert "process[0].entry" in result.stderr and str(bad) in result.stderr
+    assert "process.demo_signal.rate_hz" in result.stderr and str(bad) in result.stderr
 
 
 def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_path, ns):
-    broken = DEMO_CONFIG + """
-[[process]]
-name = "broken"
-entry = "fixture_procs:broken_setup"
-rate_hz = 10.0
-"""
+    broken = DEMO_CONFIG + enable("broken")
     result = vilrt("start", "--config", str(write_config(tmp_path, broken, clock="lockstep")), "--namespace", ns.name,
                    "--no-dashboard", "--duration", "30", "--run-dir", str(tmp_path / "runs"))
     assert result.returncode == 1

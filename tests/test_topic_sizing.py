@@ -5,12 +5,13 @@ import dataclasses
 import math
 
 from vilrt.config import load_runtime
-from vilrt.topics import RECORDER_GAP_S, replay_start, topic_table
+from vilrt.stack import runtime_topics
+from vilrt.topics import RECORDER_GAP_S, replay_start
 
 
 def table(**rates):
-    processes = [(p.name, rates.get(p.name, p.rate_hz)) for p in load_runtime("etc/vilrt.toml").enabled_processes()]
-    return topic_table(processes), dict(processes)
+    runtime = load_runtime("etc/vilrt.toml", tuple(f"process.{name}.rate_hz={rate}" for name, rate in rates.items()))
+    return runtime_topics(runtime), {p.name: p.rate_hz for p in runtime.enabled_processes()}
 
 
 def test_per_cycle_topics_follow_their_writers_rate():

@@ -17,7 +17,8 @@ from vilrt.shm.instance import Manifest, read_manifest
 from vilrt.shm.ring import RingReader
 from vilrt.shm.topics import Namespace, TopicSpec
 from vilrt.supervisor import ProcState
-from vilrt.topics import ESTOP, topic_table
+from vilrt.stack import instance_topics
+from vilrt.topics import ESTOP
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ class Instance:
     def __init__(self, namespace: str):
         self.ns = Namespace(namespace)
         self.manifest: Manifest = read_manifest(self.ns)
-        self.topics: dict[str, TopicSpec] = topic_table(self.manifest.processes)
+        self.topics: dict[str, TopicSpec] = instance_topics(self.manifest.stack, self.manifest.processes)
         self._readers: dict[str, RingReader] = {}
 
     @property

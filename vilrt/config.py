@@ -235,7 +235,8 @@ class RealtimeConfig:
 
 @dataclass(frozen=True, slots=True)
 class ProcessConfig:
-    """One supervised process: what to run, how fast, and what happens when it fails."""
+    """One supervised process of a stack table (`vilrt.stack`): what to run, how fast, which topics
+    it writes and reads, the profiles it belongs to, and what happens when it fails."""
 
     name: str
     entry: str  # "package.module:factory"; factory(ctx) returns the loop body step(now_ns)
@@ -246,6 +247,10 @@ class ProcessConfig:
     startup_timeout_s: float = between(0.1, 600.0, 15.0)  # time allowed from spawn to the first heartbeat
     enabled: bool = True
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    writes: tuple[str, ...] = ()  # topics only this process writes
+    fallback_writes: tuple[str, ...] = ()  # topics it writes when no other process of the run does (the plant's sensors)
+    reads: tuple[str, ...] = ()  # topics it may read; "*" = every topic (recorder, bridge)
+    profiles: tuple[str, ...] = ("bench", "car")  # the stack profiles that run it
 
     def __post_init__(self) -> None:
         module, sep, factory = self.entry.partition(":")
@@ -260,10 +265,40 @@ class ProcessConfig:
         return round(1e9 / self.rate_hz)
 
     @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
     def heartbeat_timeout_ns(self) -> int:
         if self.heartbeat_timeout_s is not None:
             return round(self.heartbeat_timeout_s * 1e9)
         return 5 * self.period_ns + 300_000_000
+
+    def may_read(self, topic: str) -> bool:
+        return "*" in self.reads or topic in self.reads
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ProcessSettings:
+    """What `etc/vilrt.toml` may override of a stack table entry (`[process.NAME]`, or
+    `--set process.NAME.KEY=VALUE`): the rest of the entry (entry, topics, profiles) is the table's."""
+
+    enabled: bool
+    rate_hz: float = between(0.1, 1000.0)
+    critical: bool
+    restart: Literal["always", "never"]
+    heartbeat_timeout_s: float | None = between(0.01, 600.0, None)
+    startup_timeout_s: float = between(0.1, 600.0)
+    realtime: RealtimeConfig
+
+    @staticmethod
+    def table_of(process: ProcessConfig) -> dict[str, Any]:
+        """`process`'s settings as the TOML table they would be written as (the base an override edits)."""
+        table: dict[str, Any] = {f.name: getattr(process, f.name) for f in dataclasses.fields(ProcessSettings)
+                                 if getattr(process, f.name) is not None}
+        rt = process.realtime
+        table["realtime"] = {"sched_fifo_priority": rt.sched_fifo_priority, "cpu_affinity": list(rt.cpu_affinity), "gc": rt.gc}
+        return table
 
 
 @dataclass(frozen=True, slots=True)
@@ -351,29 +386,27 @@ class FoxgloveConfig:
             return False
 
 
+Profile = Literal["bench", "car"]
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RuntimeConfig:
-    """The whole of etc/vilrt.toml; the process table ([[process]]) is required."""
+    """The whole of etc/vilrt.toml: the stack table and profile to run, per-process overrides
+    (`[process.NAME]`, resolved into `processes` by `load_runtime`) and the sections above."""
 
+    stack: str = "vilrt.stack:STACK"  # "module:ATTR" of the stack table (vilrt.stack.Stack)
+    profile: Profile = "bench"  # bench: simulated car and simulation server; car: the vehicle computer
     instance: InstanceConfig = field(default_factory=InstanceConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
     foxglove: FoxgloveConfig = field(default_factory=FoxgloveConfig)
-    process: tuple[ProcessConfig, ...]
+    processes: tuple[ProcessConfig, ...] = ()  # the profile's table entries, overrides applied (set by load_runtime)
     source: str = ""  # path of the file this was loaded from (set by load_runtime)
     overrides: tuple[str, ...] = ()  # "section.key=value" applied on top of the file (set by load_runtime)
 
-    def __post_init__(self) -> None:
-        names = [p.name for p in self.process]
-        duplicated = sorted({n for n in names if names.count(n) > 1})
-        if duplicated:
-            raise FieldError("process", f"process names must be unique, repeated: {', '.join(duplicated)}")
-        if not any(p.enabled for p in self.process):
-            raise FieldError("process", "the process table enables no process")
-
     def enabled_processes(self) -> tuple[ProcessConfig, ...]:
-        return tuple(p for p in self.process if p.enabled)
+        return tuple(p for p in self.processes if p.enabled)
 
     @property
     def etc_dir(self) -> Path:
@@ -384,6 +417,7 @@ class RuntimeConfig:
 
 
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
+LOADER_KEYS = ("processes", "source", "overrides")  # set by load_runtime, never by a file
 
 
 def _named_entry(entries: list, name: str, file: Path | str, key: str) -> dict:
@@ -421,17 +455,56 @@ def apply_override(table: dict[str, Any], override: str, file: Path | str) -> No
     node[last] = value
 
 
+def resolve_processes(table: Any, entries: tuple[ProcessConfig, ...], file: Path | str) -> tuple[ProcessConfig, ...]:
+    """The stack table `entries` with the `[process.NAME]` settings of `table` applied, validated
+    like any other key (`process.NAME.KEY`)."""
+    table = {} if table is None else table
+    if not isinstance(table, dict):
+        raise ConfigError(file, "process", "a table of [process.NAME] tables", _describe(table))
+    by_name = {p.name: p for p in entries}
+    for name, settings in table.items():
+        if name not in by_name:
+            first = next(iter(settings), "") if isinstance(settings, dict) else ""
+            raise ConfigError(file, f"process.{name}.{first}".rstrip("."),
+                              "a process of the profile: " + ", ".join(by_name), "an unknown process")
+    resolved = []
+    for p in entries:
+        override = table.get(p.name, {})
+        if not isinstance(override, dict):
+            raise ConfigError(file, f"process.{p.name}", "a table [ProcessSettings]", _describe(override))
+        merged = ProcessSettings.table_of(p)
+        merged.update({k: v for k, v in override.items() if k != "realtime"})
+        if "realtime" in override:
+            merged["realtime"] = ({**merged["realtime"], **override["realtime"]}
+                                  if isinstance(override["realtime"], dict) else override["realtime"])
+        settings = build(ProcessSettings, merged, file=file, prefix=f"process.{p.name}")
+        try:
+            resolved.append(dataclasses.replace(p, **{f.name: getattr(settings, f.name)
+                                                       for f in dataclasses.fields(ProcessSettings)}))
+        except FieldError as exc:
+            raise ConfigError(file, f"process.{p.name}.{exc.key}", "consistent values", str(exc)) from None
+    if not any(p.enabled for p in resolved):
+        raise ConfigError(file, "process", "at least one enabled process", "the profile enables no process")
+    return tuple(resolved)
+
+
 def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()) -> RuntimeConfig:
-    """Load the runtime config (default: etc/vilrt.toml of this checkout), then apply overrides."""
+    """Load the runtime config (default: etc/vilrt.toml of this checkout), then apply overrides,
+    and resolve its profile of the stack table (`vilrt.stack.load_stack`)."""
+    from vilrt.stack import load_stack  # the stack table imports this module
+
     path = Path(path) if path is not None else DEFAULT_CONFIG
     table = read_toml(path)
-    for key in ("source", "overrides"):
+    for key in LOADER_KEYS:
         if key in table:
             raise ConfigError(path, key, "no such key (it is set by the loader)", "a value")
     for override in overrides:
         apply_override(table, override, path)
+    process_table = table.pop("process", None)
     cfg = build(RuntimeConfig, table, file=path)
-    return dataclasses.replace(cfg, source=str(path.resolve()), overrides=tuple(overrides))
+    stack = load_stack(cfg.stack, path)
+    processes = resolve_processes(process_table, stack.profile(cfg.profile), path)
+    return dataclasses.replace(cfg, processes=processes, source=str(path.resolve()), overrides=tuple(overrides))
 
 
 def use_etc_dir(path: Path) -> None:

@@ -27,19 +27,18 @@ def preflight(runtime: RuntimeConfig) -> None:
             check(runtime)
     if {"vilrt.processes.simlink", "vilrt.processes.simserver"} <= modules:
         _embedded_link(runtime)
-    for index, process in enumerate(runtime.process):
-        if process.enabled:
-            _resolve_entry(runtime, index, process.entry)
+    for process in runtime.enabled_processes():
+        _resolve_entry(runtime, process.name, process.entry)
 
 
-def _resolve_entry(runtime: RuntimeConfig, index: int, entry: str) -> None:
-    key = f"process[{index}].entry"
+def _resolve_entry(runtime: RuntimeConfig, name: str, entry: str) -> None:
+    key = f"process.{name}.entry"
     try:
         factory = load_factory(entry)
     except Exception as exc:  # noqa: BLE001 - any import failure is this entry's fault, reported as such
-        raise ConfigError(runtime.source, key, "an importable 'module:factory'", f"{entry!r} ({type(exc).__name__}: {exc})") from None
+        raise ConfigError(runtime.stack, key, "an importable 'module:factory'", f"{entry!r} ({type(exc).__name__}: {exc})") from None
     if not callable(factory):
-        raise ConfigError(runtime.source, key, "a callable factory", f"{entry!r} (a {type(factory).__name__})")
+        raise ConfigError(runtime.stack, key, "a callable factory", f"{entry!r} (a {type(factory).__name__})")
 
 
 # --- what each process module reads (the loaders it uses) -----------------------------------------

@@ -25,13 +25,14 @@ from vilrt.config import ProcessConfig, RuntimeConfig, load_runtime
 from vilrt.loop import LoopRunner, LoopState, apply_realtime, settle_gc
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace, TopicSpec
-from vilrt.topics import topic_table
+from vilrt.stack import runtime_topics
 
 PR_SET_PDEATHSIG = 1
 
 
 class ProcessContext:
-    """What a loop body factory gets: its config, the clock, and topic access by name."""
+    """What a loop body factory gets: its config, the clock, and access by name to the topics its
+    stack-table entry writes and reads."""
 
     def __init__(self, runtime: RuntimeConfig, process: ProcessConfig, ns: Namespace, clock: Clock,
                  topics: dict[str, TopicSpec], run_dir: Path):
@@ -51,7 +52,10 @@ class ProcessContext:
         return self.ns.writer(spec)
 
     def reader(self, topic: str) -> RingReader:
-        reader = self.ns.reader(self._spec(topic))
+        spec = self._spec(topic)
+        if not self.process.may_read(topic):
+            raise PermissionError(f"process '{self.process.name}' may not read topic '{topic}' (not in its reads in the stack table)")
+        reader = self.ns.reader(spec)
         self._readers.append(reader)
         return reader
 
@@ -108,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             clock = LockstepClock(ns, process.name, index, stop)
         else:
             clock = RealClock(stop)
-        topics = topic_table((p.name, p.rate_hz) for p in processes)
+        topics = runtime_topics(runtime)
         ctx = ProcessContext(runtime, process, ns, clock, topics, Path(args.run_dir))
         health = ctx.writer(f"health.{process.name}")
         step = load_factory(process.entry)(ctx)

@@ -231,7 +231,7 @@ class Soak:
         self.opts = opts
         self.console = console
         runtime = load_runtime(opts.config)
-        self.critical = frozenset(p.name for p in runtime.process if p.critical)
+        self.critical = frozenset(p.name for p in runtime.processes if p.critical)
         self.can_channel = runtime.experiment.can_channel
         self.warnings: list[str] = []
         self.stack: Stack

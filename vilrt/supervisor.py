@@ -48,7 +48,8 @@ from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace
 from vilrt.systemd import SystemdNotifier
-from vilrt.topics import ESTOP, SUPERVISOR, topic_table
+from vilrt.stack import runtime_topics
+from vilrt.topics import ESTOP, SUPERVISOR
 
 log = logging.getLogger("vilrt.supervisor")
 
@@ -133,7 +134,7 @@ class Supervisor:
             raise
 
     def _create(self) -> None:
-        table = topic_table((p.name, p.rate_hz) for p in self.processes)
+        table = runtime_topics(self.runtime)
         for spec in table.values():
             self.ns.create(spec)
         faults.create(self.ns)
@@ -151,7 +152,7 @@ class Supervisor:
             self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
                                        self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
         write_manifest(self.ns, Manifest(self.ns.name, os.getpid(), self.runtime.source, self.runtime.clock.mode,
-                                         time.time_ns(), tuple((p.name, p.rate_hz) for p in self.processes),
+                                         time.time_ns(), self.runtime.stack, tuple((p.name, p.rate_hz) for p in self.processes),
                                          tuple(table)))
         self.estop.publish(self.now_ns())
         for child in self.children:

@@ -1,8 +1,11 @@
 """The topic table: the single source of truth for every shared-memory topic of vilrt.
 
 Shared-memory layout, writer permissions, health checks (`vilrt topics`), `vilrt echo` and the
-recorder all read this table. Per-process topics (`health.<process>`, `sup.<process>`) are
-generated from the process table of the running config, so adding a process adds its topics.
+recorder all read this table. A topic declares its record and rate, not its writer: the writer
+is the process of the stack table (`vilrt.stack`) that lists the topic in its `writes` (or
+`fallback_writes`), and `topic_table` leaves out the topics no process of the run writes.
+Per-process topics (`health.<process>`, `sup.<process>`) are generated from the running
+processes, so adding a process adds its topics.
 
 Record fields carry units in their names where ambiguous. Every record starts with `t_ns`, the
 writer's clock time at publication (monotonic ns in real time, simulated ns in lock-step), so a
@@ -12,7 +15,7 @@ Ring depths are derived, never chosen per topic: every ring holds `RECORDER_GAP_
 `RING_MARGIN` seconds of its nominal rate, so the recorder (which drains every ring in order)
 loses nothing across its own restart. A topic published once per cycle of its writer
 (`cycle_topic`) takes its rate, and so its depth, from the writer's `rate_hz` in the running
-process table; the others declare the rate their writer produces (sensor rates, several records
+stack; the others declare the rate their writer produces (sensor rates, several records
 per cycle).
 """
 
@@ -24,6 +27,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from vilrt.config import ProcessConfig
 from vilrt.shm.topics import TopicSpec, record_dtype
 
 SUPERVISOR = "supervisor"
@@ -51,20 +55,18 @@ def replay_start(spec: TopicSpec, write_count: int) -> int:
     return max(0, write_count - back)
 
 
-def topic(name: str, dtype: np.dtype, writer: str, rate_hz: float, doc: str) -> TopicSpec:
-    """A topic published at `rate_hz` whatever its writer's loop rate."""
+def topic(name: str, dtype: np.dtype, rate_hz: float, doc: str, writer: str = "") -> TopicSpec:
+    """A topic published at `rate_hz` whatever its writer's loop rate (writer: from the stack)."""
     return TopicSpec(name, dtype, ring_depth(rate_hz), writer, rate_hz, doc)
 
 
-def cycle_topic(name: str, dtype: np.dtype, writer: str, doc: str) -> TopicSpec:
-    """A topic published once per cycle of `writer`: `topic_table` sets its rate from the process
-    table (rate 0 and the minimum depth here, and in a table without that writer)."""
+def cycle_topic(name: str, dtype: np.dtype, doc: str) -> TopicSpec:
+    """A topic published once per cycle of its writer: `topic_table` sets its writer and rate
+    from the running stack (rate 0 and the minimum depth here)."""
     _CYCLE_TOPICS.add(name)
-    return TopicSpec(name, dtype, MIN_DEPTH, writer, 0.0, doc)
+    return TopicSpec(name, dtype, MIN_DEPTH, "", 0.0, doc)
 
 
-def _at_rate(spec: TopicSpec, rate_hz: float) -> TopicSpec:
-    return dataclasses.replace(spec, rate_hz=rate_hz, depth=ring_depth(rate_hz))
 
 # --- system topics ------------------------------------------------------------------------------
 
@@ -102,28 +104,7 @@ SUPERVISION_DTYPE = record_dtype(
     ("heartbeat_age_ms", "<f4"),
 )
 
-ESTOP = topic("estop", ESTOP_DTYPE, SUPERVISOR, 10.0, "e-stop latch state, reason and source")  # + one per latch/reset
-
-# --- demonstration processes (vilrt.processes.demo) --------------------------------------------
-
-DEMO_SIGNAL = cycle_topic(
-    "demo.signal",
-    record_dtype(("value", "<f8"), ("rate", "<f8"), ("index", "<u8")),
-    "demo_signal",
-    "a deterministic chirp, the input of the demo tracker",
-)
-DEMO_TRACKED = cycle_topic(
-    "demo.tracked",
-    record_dtype(("value", "<f8"), ("error", "<f8"), ("input_age_s", "<f8"), ("stale", "u1")),
-    "demo_tracker",
-    "first-order tracking of demo.signal",
-)
-DEMO_STATS = cycle_topic(
-    "demo.stats",
-    record_dtype(("received", "<u8"), ("lost", "<u8"), ("mean_error", "<f8")),
-    "demo_monitor",
-    "every demo.tracked record counted in order",
-)
+ESTOP = topic("estop", ESTOP_DTYPE, 10.0, "e-stop latch state, reason and source", writer=SUPERVISOR)  # + one per latch/reset
 
 # --- the vehicle stack (vilrt.processes.*) ------------------------------------------------------
 
@@ -136,25 +117,23 @@ INS = topic(
     "sensors.ins",
     record_dtype(("speed_mps", "<f8"), ("accel_mps2", "<f8"), ("heading_rad", "<f8"),
                  ("speed_std_mps", "<f8"), ("heading_std_rad", "<f8"), *RECEIVER_FIELDS),
-    "plant", 100.0, "INS navigation solution (gravity-compensated acceleration)")
+    100.0, "INS navigation solution (gravity-compensated acceleration)")
 RTK = topic(
     "sensors.rtk",
     record_dtype(("x_m", "<f8"), ("y_m", "<f8"), ("std_e_m", "<f8"), ("std_n_m", "<f8"), ("corr_age_s", "<f8"),
                  ("speed_mps", "<f8"), ("fix_lost", "u1"), *RECEIVER_FIELDS),  # fix_lost: no RTK fix too long while moving
-    "plant", 10.0, "RTK-GNSS position of the vehicle reference point in the track frame")
-# the drivers that write the sensor topics when they are in the process table (else the plant does)
-SENSOR_DRIVERS = {"sensors.ins": "ins", "sensors.rtk": "gnss"}
+    10.0, "RTK-GNSS position of the vehicle reference point in the track frame")
 BENCH_RECEIVERS = cycle_topic(
     "bench.receivers",
     record_dtype(("gnss_link", "u4"), ("gnss_bytes", "<u8"), ("ins_link", "u4"), ("ins_bytes", "<u8"),
                  ("dropped_bytes", "<u8"), ("fix_type", "u1"), ("dropout", "u1")),
-    "plant", "the bench receivers: link generation and bytes written per link, bytes dropped, RTK fix type, dropout")
+    "the bench receivers: link generation and bytes written per link, bytes dropped, RTK fix type, dropout")
 PLANT_TRUTH = cycle_topic(
     "plant.truth",
     record_dtype(("s_m", "<f8"), ("x_m", "<f8"), ("y_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"),
                  ("heading_rad", "<f8"), ("pedal_pos", "<f8"), ("steer_pos_rad", "<f8"),
                  ("fuel_l", "<f8"), ("battery_kwh", "<f8"), ("failsafe", "u1")),
-    "plant", "the simulated car's truth (bench only), to score estimates")
+    "the simulated car's truth (bench only), to score estimates")
 EGO = cycle_topic(
     "ego.state",
     record_dtype(("s_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"), ("v_var", "<f8"), ("a_var", "<f8"),
@@ -165,7 +144,7 @@ EGO = cycle_topic(
                  ("mode", "u1"),  # see processes.lowlevel.Mode
                  ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_feedback_age_s", "<f8"),
                  ("actuator_failsafe", "u1")),
-    "lowlevel", "estimated ego state and the low-level commands")
+    "estimated ego state and the low-level commands")
 PLAN = cycle_topic(
     "planner.plan",
     record_dtype(("a_d_mps2", "<f8"), ("v_d_mps", "<f8"), ("plan_dt_s", "<f8"),
@@ -174,7 +153,7 @@ PLAN = cycle_topic(
                  ("solver_status", "S24"), ("iterations", "<u4"), ("solve_us", "<f8"),
                  ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("speed_limit_mps", "<f8"),
                  ("collision_slack_m", "<f8"), ("inputs_ok", "u1")),  # 0: stale ego state -> bounded braking was planned
-    "planner", "the high-level command a_d, v_d and the planned trajectory X*")
+    "the high-level command a_d, v_d and the planned trajectory X*")
 SURROUNDINGS = cycle_topic(
     "sim.surroundings",
     record_dtype(("fresh", "u1"), ("subscribed", "u1"), ("has_leader", "u1"), ("pv_id", "<i8"),
@@ -182,55 +161,70 @@ SURROUNDINGS = cycle_topic(
                  ("plan_valid", "u1"), ("plan_t0_ns", "<i8"), ("plan_step_s", "<f8"), ("plan_len", "u1"),
                  ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
                  ("sim_time_s", "<f8"), ("clock_offset_s", "<f8"), ("delay_s", "<f8"), ("drops", "<u8")),
-    "simlink", "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
+    "the virtual traffic around the ego (Sim2V and the PV's V2V plan)")
 SIM_MESSAGES = topic(
     "sim.messages",
     record_dtype(("sent", "u1"), ("type", "S12"), ("truncated", "u1"), ("json", "S1400")),
-    "simlink", 40.0, "every protobuf message the simlink sent or accepted, as protobuf JSON (for the recorder)")
+    40.0, "every protobuf message the simlink sent or accepted, as protobuf JSON (for the recorder)")
 SIM_SERVER = cycle_topic(
     "sim.server",
     record_dtype(("port", "<u4"), ("sim_time_s", "<f8"), ("steps", "<u8"), ("clients", "<u4"),
                  ("finished", "u1"), ("drops", "<u8"), ("overruns", "<u8")),
-    "simserver", "the embedded simulation server's state (its UDP port, for the simlink)")
+    "the embedded simulation server's state (its UDP port, for the simlink)")
 WORLD_MAX_VEHICLES = 96  # the SUMO ring's 74 W99 vehicles and 5 CAVs fit; more are counted, not listed
 WORLD = cycle_topic(
     "sim.world",
     record_dtype(("sim_time_s", "<f8"), ("count", "<u4"),  # count > WORLD_MAX_VEHICLES: the rest not listed
                  ("vehicle_id", "<i4", (WORLD_MAX_VEHICLES,)), ("s_m", "<f8", (WORLD_MAX_VEHICLES,)),
                  ("v_mps", "<f8", (WORLD_MAX_VEHICLES,))),  # unused slots: id -1, NaN
-    "simserver", "every virtual vehicle of the embedded simulation world (front bumper s, unwrapped)")
+    "every virtual vehicle of the embedded simulation world (front bumper s, unwrapped)")
 OBD = topic(
     "obd.samples",
     record_dtype(("pid", "<i4"), ("name", "S24"), ("value", "<f8")),
-    "obdlogger", 50.0, "every decoded OBD-II / EV-CAN sample (pid -1: Leaf current, -2 voltage, -3 SOC)")
+    50.0, "every decoded OBD-II / EV-CAN sample (pid -1: Leaf current, -2 voltage, -3 SOC)")
 ENERGY = cycle_topic(
     "energy",
     record_dtype(("fuel_l", "<f8"), ("fuel_rate_lph", "<f8"), ("battery_kwh", "<f8"),
                  ("battery_out_kwh", "<f8"), ("regen_kwh", "<f8"), ("power_kw", "<f8"),
                  ("obd_timeouts", "<u8"), ("obd_malformed", "<u8"), ("samples", "<u8")),
-    "obdlogger", "live energy from OBD-II (paper eqs. fuelest, ebattery)")
+    "live energy from OBD-II (paper eqs. fuelest, ebattery)")
 
-STATIC_TOPICS: tuple[TopicSpec, ...] = (ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, INS, RTK, PLANT_TRUTH, EGO, PLAN,
-                                        SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, WORLD, OBD, ENERGY, BENCH_RECEIVERS)
+TOPICS: tuple[TopicSpec, ...] = (ESTOP, INS, RTK, PLANT_TRUTH, EGO, PLAN, SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, WORLD,
+                                 OBD, ENERGY, BENCH_RECEIVERS)
 
 
 def health_topic(process: str, rate_hz: float) -> TopicSpec:
-    return topic(f"health.{process}", HEALTH_DTYPE, process, rate_hz, f"heartbeat and loop statistics of {process}")
+    return topic(f"health.{process}", HEALTH_DTYPE, rate_hz, f"heartbeat and loop statistics of {process}", writer=process)
 
 
 def supervision_topic(process: str) -> TopicSpec:
-    return topic(f"sup.{process}", SUPERVISION_DTYPE, SUPERVISOR, 10.0, f"supervisor's view of {process}")
+    return topic(f"sup.{process}", SUPERVISION_DTYPE, 10.0, f"supervisor's view of {process}", writer=SUPERVISOR)
 
 
-def topic_table(processes: Iterable[tuple[str, float]]) -> dict[str, TopicSpec]:
-    """All topics of an instance running `processes` ((name, rate_hz) pairs), by name."""
-    rates = dict(processes)
-    table = {t.name: _at_rate(t, rates[t.writer]) if t.name in _CYCLE_TOPICS and t.writer in rates else t
-             for t in STATIC_TOPICS}
-    for name, rate_hz in rates.items():
-        for spec in (health_topic(name, rate_hz), supervision_topic(name)):
+def topic_table(topics: Iterable[TopicSpec], processes: Iterable[ProcessConfig]) -> dict[str, TopicSpec]:
+    """The topics of an instance running `processes` (a stack's entries), by name: each of
+    `topics` with its writer (the process that `writes` it, else one that has it in
+    `fallback_writes`) and, for a per-cycle topic, its writer's rate; the supervisor's topics as
+    declared; a topic that no process of the run writes is left out."""
+    processes = tuple(processes)
+    writers: dict[str, ProcessConfig] = {}
+    for p in processes:
+        for name in p.writes:
+            if name in writers:
+                raise ValueError(f"topic '{name}' has two writers: {writers[name].name} and {p.name}")
+            writers[name] = p
+    for p in processes:
+        for name in p.fallback_writes:
+            writers.setdefault(name, p)
+    table = {}
+    for t in topics:
+        if t.writer == SUPERVISOR:
+            table[t.name] = t
+        elif t.name in writers:
+            writer = writers[t.name]
+            rate_hz = writer.rate_hz if t.name in _CYCLE_TOPICS else t.rate_hz
+            table[t.name] = dataclasses.replace(t, writer=writer.name, rate_hz=rate_hz, depth=ring_depth(rate_hz))
+    for p in processes:
+        for spec in (health_topic(p.name, p.rate_hz), supervision_topic(p.name)):
             table[spec.name] = spec
-    for name, driver in SENSOR_DRIVERS.items():
-        if driver in rates:
-            table[name] = dataclasses.replace(table[name], writer=driver)
     return table

@@ -35,6 +35,7 @@ class Manifest:
     config_path: str
     clock_mode: str
     started_unix_ns: int
+    stack: str  # the stack table ("module:ATTR", vilrt.stack) whose topics the instance created
     processes: tuple[tuple[str, float], ...]  # (name, rate_hz) in table order
     topics: tuple[str, ...]
 

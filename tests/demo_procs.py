@@ -1,4 +1,4 @@
-"""Demonstration processes that exercise the runtime until the vehicle processes replace them.
+"""Demonstration processes (test fixtures of the demo stack, `demo_stack.DEMO`) that exercise the runtime.
 
 - `demo_signal` (10 Hz) publishes a deterministic chirp on `demo.signal`;
 - `demo_tracker` (100 Hz) follows the newest signal record with a first-order filter (the

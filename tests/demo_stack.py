@@ -1,0 +1,35 @@
+"""The demo stack: a stack table of test fixtures (`demo_procs`, `fixture_procs`) that exercises
+the runtime without the vehicle processes. A test config selects it with
+`stack = "demo_stack:DEMO"` and enables the extra processes it needs (`[process.staller]`)."""
+
+from vilrt.config import ProcessConfig
+from vilrt.shm.topics import record_dtype
+from vilrt.stack import Stack
+from vilrt.topics import ESTOP, cycle_topic
+
+DEMO_SIGNAL = cycle_topic("demo.signal", record_dtype(("value", "<f8"), ("rate", "<f8"), ("index", "<u8")),
+                          "a deterministic chirp, the input of the demo tracker")
+DEMO_TRACKED = cycle_topic("demo.tracked", record_dtype(("value", "<f8"), ("error", "<f8"), ("input_age_s", "<f8"),
+                                                        ("stale", "u1")), "first-order tracking of demo.signal")
+DEMO_STATS = cycle_topic("demo.stats", record_dtype(("received", "<u8"), ("lost", "<u8"), ("mean_error", "<f8")),
+                         "every demo.tracked record counted in order")
+DEMO_TOPICS = ("demo.signal", "demo.tracked", "demo.stats")
+
+DEMO = Stack(processes=(
+    ProcessConfig(name="demo_signal", entry="demo_procs:demo_signal", rate_hz=10.0, writes=("demo.signal",)),
+    ProcessConfig(name="demo_tracker", entry="demo_procs:demo_tracker", rate_hz=100.0, critical=True,
+                  heartbeat_timeout_s=1.0, writes=("demo.tracked",), reads=("demo.signal",)),
+    ProcessConfig(name="demo_monitor", entry="demo_procs:demo_monitor", rate_hz=5.0, writes=("demo.stats",),
+                  reads=("demo.tracked",)),
+    # off unless a test enables them
+    ProcessConfig(name="staller", entry="fixture_procs:staller", rate_hz=50.0, critical=True, heartbeat_timeout_s=0.5,
+                  enabled=False),
+    ProcessConfig(name="broken", entry="fixture_procs:broken_setup", rate_hz=10.0, enabled=False),
+    ProcessConfig(name="dump", entry="fixture_procs:TopicDump", rate_hz=20.0, enabled=False, reads=DEMO_TOPICS),
+    ProcessConfig(name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, enabled=False, reads=("*",)),
+), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS))
+
+
+def enable(*names: str) -> str:
+    """Config text that enables the demo stack's optional processes `names`."""
+    return "".join(f"\n[process.{name}]\nenabled = true\n" for name in names)
