@@ -8,7 +8,7 @@ newest record's time of the instance.
 In real time it is the monotonic clock at the kill (the stack's clock too).
 
 From the recording: the time from the kill to the latched `estop` record, to the first
-`ego.state` in `Mode.ESTOP_STOP`, and to the first braking command (the low level's pedal < 0, or
+`ego.state` in `LowLevelMode.ESTOP_STOP`, and to the first braking command (the low level's pedal < 0, or
 the motor driver's failsafe brake in `plant.truth`), and the speed the car gained after the kill.
 """
 
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from stack_helpers import Run, pid_of, run_stack
-from vilrt.processes.lowlevel import Mode
+from vilrt.messages import LowLevelMode
 
 CRITICAL = ("plant", "lowlevel", "planner", "simlink")
 
@@ -54,7 +54,7 @@ def accelerating_at(speed_mps: float):
     def when(inst) -> bool:
         truth, ego = inst.reader("plant.truth").latest(), inst.reader("ego.state").latest()
         return (truth is not None and ego is not None and truth["v_mps"] >= speed_mps and ego["pedal"] > 0.05
-                and ego["mode"] == Mode.NORMAL and not inst.estop()["latched"])
+                and ego["mode"] == LowLevelMode.NORMAL and not inst.estop()["latched"])
     return when
 
 
@@ -104,7 +104,7 @@ def timing(run: Run, process: str, t_kill_ns: int, window_s: float = 3.0) -> Kil
     t_truth, v = run.times("plant.truth"), run.series("plant.truth", "v_mps")
     t_ego = run.times("ego.state")
     t_est, latched = run.times("estop"), run.series("estop", "latched") > 0
-    lowlevel = _first_after(t_ego, run.series("ego.state", "mode") == Mode.ESTOP_STOP, t0)
+    lowlevel = _first_after(t_ego, run.series("ego.state", "mode") == LowLevelMode.ESTOP_STOP, t0)
     brake = np.fmin(_first_after(t_ego, run.series("ego.state", "pedal") < 0, t0),
                     _first_after(t_truth, run.series("plant.truth", "failsafe") > 0, t0))
     before, after = t_truth < t0, (t_truth > t0) & (t_truth <= t0 + window_s)

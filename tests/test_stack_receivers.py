@@ -13,8 +13,7 @@ SENSOR_FIELDS = {"sensors.rtk": ("t_ns", "x_m", "y_m", "fix_time_s", "std_e_m"),
 
 def without_drivers(tmp_path):
     text = DEFAULT_CONFIG.read_text().replace('etc_dir = "."', f'etc_dir = "{DEFAULT_CONFIG.parent}"')
-    for entry in ("vilrt.processes.receivers:gnss", "vilrt.processes.receivers:ins"):
-        text = text.replace(f'entry = "{entry}"', f'entry = "{entry}"\nenabled = false')
+    text += "".join(f"\n[process.{driver}]\nenabled = false\n" for driver in ("gnss", "ins"))
     path = tmp_path / "no_drivers.toml"
     path.write_text(text)
     return path

@@ -57,8 +57,8 @@ from rich.text import Text
 
 from vilrt.attach import Instance, ProcessRow
 from vilrt.clock import StopFlag
-from vilrt.control.interface import Flag
 from vilrt.estop import send_command
+from vilrt.messages import LowLevelMode, PlanFlag
 from vilrt.shm.instance import NoInstance, read_manifest
 from vilrt.terminal import KeyReader
 from vilrt.topics import EGO, ENERGY, ESTOP, INS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
@@ -139,20 +139,20 @@ def text_field(rec: np.void | None, name: str) -> str:
 
 
 def flag_names(bits: int) -> str:
-    """Decoded `vilrt.control.interface.Flag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
-    known = functools.reduce(lambda a, b: a | b, Flag)
-    names = [f.name for f in Flag if f.value and bits & f.value]
+    """Decoded `vilrt.messages.PlanFlag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
+    known = functools.reduce(lambda a, b: a | b, PlanFlag)
+    names = [f.name for f in PlanFlag if f.value and bits & f.value]
     if unknown := bits & ~known.value:
         names.append(f"0x{unknown:x}")
     return "|".join(names) or "ok"
 
 
-@functools.cache
-def lowlevel_mode_names() -> dict[int, str]:
-    """Names of `ego.state.mode` (imported once, on the first ego record: the module is large)."""
-    from vilrt.processes.lowlevel import Mode
-
-    return {m.value: m.name for m in Mode}
+def _enum_name(enum_type, value: int) -> str:
+    """The member name of `value`, or the number when the record holds an unknown value."""
+    try:
+        return enum_type(value).name
+    except ValueError:
+        return str(value)
 
 
 def headway_s(gap_m: float | None, v_mps: float | None) -> float | None:
@@ -243,7 +243,7 @@ def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
     gap = float(sur["gap_m"]) if sur is not None and sur["has_leader"] else None
     mode = DASH
     if ego is not None:
-        mode = lowlevel_mode_names().get(int(ego["mode"]), str(int(ego["mode"])))
+        mode = _enum_name(LowLevelMode, int(ego["mode"]))
         if not ego["valid"]:
             mode += " (estimate invalid)"
     return [("speed", fmt(v, ".2f", "m/s")),
@@ -431,8 +431,6 @@ class Dashboard:
         self.on_quit = on_quit
         self.quit_label = quit_label
         self.notice = ""
-        if any(name == EGO.writer for name, _ in self.inst.manifest.processes):
-            lowlevel_mode_names()  # pay the import before the first frame, not during the display
 
     def run(self) -> int:
         """Show the dashboard until `q`, the stop flag, Ctrl-C or the instance stopping; exit status."""

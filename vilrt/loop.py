@@ -17,7 +17,6 @@ once per statistics period (not per cycle) and published with every heartbeat to
 
 from __future__ import annotations
 
-import enum
 import gc
 import logging
 import os
@@ -29,19 +28,12 @@ import numpy as np
 
 from vilrt.clock import Clock
 from vilrt.config import RealtimeConfig
+from vilrt.messages import LoopState
 from vilrt.shm.ring import RingWriter
 
 log = logging.getLogger(__name__)
 
 MAX_CONSECUTIVE_ERRORS = 20  # a loop body that keeps raising is a programming error: exit
-
-
-class LoopState(enum.IntEnum):
-    STARTING = 0
-    RUNNING = 1
-    STOPPING = 2
-    STOPPED = 3
-    FAILED = 4
 
 
 class LoopStats:

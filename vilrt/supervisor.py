@@ -26,7 +26,6 @@ is being restarted, so a run does not depend on how long a restart takes on the 
 
 from __future__ import annotations
 
-import enum
 import logging
 import os
 import select
@@ -42,27 +41,19 @@ from vilrt.clock import LockstepScheduler, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.estop import CommandQueue, EstopLatch
 from vilrt.estop_rules import RULES, violation
-from vilrt.loop import LoopState
+from vilrt.messages import LoopState, ProcState
 from vilrt.preflight import preflight
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace
-from vilrt.systemd import SystemdNotifier
 from vilrt.stack import runtime_topics
+from vilrt.systemd import SystemdNotifier
 from vilrt.topics import ESTOP, SUPERVISOR
 
 log = logging.getLogger("vilrt.supervisor")
 
 PUBLISH_PERIOD_NS = 100_000_000  # sup.* and estop topics at 10 Hz
 MAX_START_FAILURES = 3  # consecutive exits before the first heartbeat: the process cannot start
-
-
-class ProcState(enum.IntEnum):
-    STOPPED = 0
-    STARTING = 1
-    RUNNING = 2
-    BACKOFF = 3  # waiting to be restarted
-    FAILED = 4  # exited and will not be restarted
 
 
 @dataclass

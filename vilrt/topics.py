@@ -28,6 +28,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from vilrt.config import ProcessConfig
+from vilrt.messages import PLAN_LEN
 from vilrt.shm.topics import TopicSpec, record_dtype
 
 SUPERVISOR = "supervisor"
@@ -81,7 +82,7 @@ ESTOP_DTYPE = record_dtype(
 HEALTH_DTYPE = record_dtype(
     ("mono_ns", "<i8"),  # real monotonic time of this heartbeat (also in lock-step)
     ("pid", "<i4"),
-    ("state", "u1"),  # see loop.LoopState
+    ("state", "u1"),  # vilrt.messages.LoopState
     ("cycles", "<u8"),
     ("overruns", "<u8"),  # cycles that ended after the next deadline
     ("missed", "<u8"),  # deadlines skipped by re-anchoring after overruns
@@ -98,7 +99,7 @@ HEALTH_DTYPE = record_dtype(
 
 SUPERVISION_DTYPE = record_dtype(
     ("pid", "<i4"),
-    ("state", "u1"),  # see supervisor.ProcState
+    ("state", "u1"),  # vilrt.messages.ProcState
     ("restarts", "<u4"),
     ("last_exit", "<i4"),  # exit status of the last exit (negative: killed by signal)
     ("heartbeat_age_ms", "<f4"),
@@ -108,9 +109,7 @@ ESTOP = topic("estop", ESTOP_DTYPE, 10.0, "e-stop latch state, reason and source
 
 # --- the vehicle stack (vilrt.processes.*) ------------------------------------------------------
 
-PLAN_LEN = 18  # samples of a planned trajectory (vilrt.control.interface.PLAN_LEN: N + 1 for N = 17)
-
-# receiver fields of both sensor records: fix type (vilrt.drivers.gnss.epoch.FixType), satellites
+# receiver fields of both sensor records: fix type (vilrt.messages.FixType), satellites
 # used, the receiver's time of the fix (its own time base) and local clock - that time
 RECEIVER_FIELDS = (("fix_type", "u1"), ("sats", "u1"), ("fix_time_s", "<f8"), ("clock_offset_s", "<f8"))
 INS = topic(
@@ -126,7 +125,7 @@ RTK = topic(
 BENCH_RECEIVERS = cycle_topic(
     "bench.receivers",
     record_dtype(("gnss_link", "u4"), ("gnss_bytes", "<u8"), ("ins_link", "u4"), ("ins_bytes", "<u8"),
-                 ("dropped_bytes", "<u8"), ("fix_type", "u1"), ("dropout", "u1")),
+                 ("dropped_bytes", "<u8"), ("fix_type", "u1"), ("dropout", "u1")),  # fix_type: vilrt.messages.FixType
     "the bench receivers: link generation and bytes written per link, bytes dropped, RTK fix type, dropout")
 PLANT_TRUTH = cycle_topic(
     "plant.truth",
@@ -138,10 +137,10 @@ EGO = cycle_topic(
     "ego.state",
     record_dtype(("s_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"), ("v_var", "<f8"), ("a_var", "<f8"),
                  ("x_m", "<f8"), ("y_m", "<f8"), ("heading_rad", "<f8"), ("valid", "u1"),
-                 ("stale_sensors", "u1"),  # bit 0 INS acceleration, 1 INS speed, 2 RTK
+                 ("stale_sensors", "u1"),  # vilrt.messages.StaleSensor bits
                  ("a_d_mps2", "<f8"),  # the acceleration actually commanded this cycle
-                 ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),
-                 ("mode", "u1"),  # see processes.lowlevel.Mode
+                 ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),  # vilrt.messages.PedalFlag bits
+                 ("mode", "u1"),  # vilrt.messages.LowLevelMode
                  ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_feedback_age_s", "<f8"),
                  ("actuator_failsafe", "u1")),
     "estimated ego state and the low-level commands")
@@ -149,7 +148,9 @@ PLAN = cycle_topic(
     "planner.plan",
     record_dtype(("a_d_mps2", "<f8"), ("v_d_mps", "<f8"), ("plan_dt_s", "<f8"),
                  ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
-                 ("plan_a_mps2", "<f8", (PLAN_LEN,)), ("flags", "<u4"), ("mode", "S8"), ("controller", "S8"),
+                 ("plan_a_mps2", "<f8", (PLAN_LEN,)),
+                 ("flags", "<u4"),  # vilrt.messages.PlanFlag bits
+                 ("mode", "S8"), ("controller", "S8"),
                  ("solver_status", "S24"), ("iterations", "<u4"), ("solve_us", "<f8"),
                  ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("speed_limit_mps", "<f8"),
                  ("collision_slack_m", "<f8"), ("inputs_ok", "u1")),  # 0: stale ego state -> bounded braking was planned

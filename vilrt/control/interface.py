@@ -25,35 +25,17 @@ on the caller's clock (monotonic or simulated; only differences are used).
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-#: Samples in every planned trajectory: N + 1 for the longest horizon of the paper (MPC-C, N = 17).
-PLAN_LEN = 18
+from vilrt.messages import PLAN_LEN
+from vilrt.messages import PlanFlag as Flag  # the controllers' name for planner.plan.flags
+
 #: Spacing of the planned trajectory samples [s] (paper Table mpc, Delta t_h).
 PLAN_DT_S = 1.0
-
-
-class Flag(enum.IntFlag):
-    """Status bits of a :class:`Command` (0 = nominal)."""
-
-    NONE = 0
-    NO_PV = enum.auto()            # no preceding vehicle: free-road driving (normal, informative)
-    BAD_EGO = enum.auto()          # ego state NaN/inf or negative speed (sanitised or fallback)
-    BAD_PV = enum.auto()           # PV data NaN/inf/negative: fallback command
-    BAD_LIMITS = enum.auto()       # speed limit NaN/<= 0: fallback command
-    PLAN_STALE = enum.auto()       # MPC-C: V2V plan missing/too old/bad -> MPC-U used this step
-    SOLVER_FAILED = enum.auto()    # QP not solved to tolerance (any PIQP status but SOLVED)
-    FALLBACK_SHIFTED = enum.auto() # command taken from the previous plan, shifted in time
-    FALLBACK_BRAKE = enum.auto()   # bounded braking (no usable plan)
-    COLLISION_SLACK = enum.auto()  # epsilon_1 > 0: the collision constraint had to be relaxed
-    SPEED_SLACK = enum.auto()      # epsilon_2/epsilon_3 > 0: speed bounds relaxed
-    ACCEL_SLACK = enum.auto()      # epsilon_4 > 0: acceleration-state bound relaxed
-    SPEED_LIMIT_BRAKE = enum.auto()  # IDM/W99: the speed-limit switch u+ = min(u, .) is active
 
 
 #: Flags that mean "the command is a fallback, not the controller's nominal output".

@@ -40,15 +40,10 @@ from dataclasses import dataclass, field
 
 from vilrt.control.pedal_map import ACCELERATOR, PedalMap
 from vilrt.control.pid import PID, PIDParams
+from vilrt.messages import PedalFlag
 
-# PedalCommand.flags bits
-SATURATED = 1
-RATE_LIMITED = 2
-BAD_COMMAND = 4
-BAD_ESTIMATE = 8
-BAD_ACCEL = 16
-BAD_DT = 32
-STANDSTILL_HOLD = 64
+# PedalCommand.flags bits (recorded as ego.state.pedal_flags)
+SATURATED, RATE_LIMITED, BAD_COMMAND, BAD_ESTIMATE, BAD_ACCEL, BAD_DT, STANDSTILL_HOLD = PedalFlag
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,9 +4,9 @@ Inputs: every INS and RTK sample (in order), the newest plan, the e-stop latch. 
 `ego.state` (estimate + commands) and PEDAL_CMD / STEER_CMD frames to the motor driver.
 
 The braking fallback is owned here, independent of the planner (issue "Emergency stop"):
-- e-stop latched -> `Mode.ESTOP_STOP`: a controlled stop at `experiment.estop_decel_mps2`, then
+- e-stop latched -> `LowLevelMode.ESTOP_STOP`: a controlled stop at `experiment.estop_decel_mps2`, then
   held at standstill by the pedal controller;
-- plan missing or older than `experiment.plan_max_age_s` -> `Mode.NO_PLAN`: a_d = NaN, which the
+- plan missing or older than `experiment.plan_max_age_s` -> `LowLevelMode.NO_PLAN`: a_d = NaN, which the
   pedal controller turns into its bounded fallback braking;
 - entering either fallback releases the accelerator at once (the pedal controller is reset), so
   the brake is commanded in the same cycle instead of after the accelerator's rate-limited
@@ -16,7 +16,6 @@ The braking fallback is owned here, independent of the planner (issue "Emergency
 
 from __future__ import annotations
 
-import enum
 import math
 
 import numpy as np
@@ -25,14 +24,9 @@ from vilrt.config import etc_dir, load_etc
 from vilrt.control.calibration import load_pedal_map
 from vilrt.control.lowlevel import LowLevelController, LowLevelParams
 from vilrt.drivers.actuators import ActuatorDriver, ActuatorDriverParams
+from vilrt.messages import LowLevelMode, StaleSensor
 from vilrt.processes.bench import bench_bus, track
 from vilrt.runner import ProcessContext
-
-
-class Mode(enum.IntEnum):
-    NORMAL = 0
-    NO_PLAN = 1  # plan missing or stale: bounded fallback braking
-    ESTOP_STOP = 2  # e-stop latched: controlled stop
 
 
 class LowLevelProcess:
@@ -47,7 +41,7 @@ class LowLevelProcess:
         self.plan, self.estop = ctx.reader("planner.plan"), ctx.reader("estop")
         self.out = ctx.writer("ego.state")
         self.plan_max_age_ns = round(exp.plan_max_age_s * 1e9)
-        self.mode = Mode.NORMAL
+        self.mode = LowLevelMode.NORMAL
 
     def _fuse_sensors(self, llc) -> None:
         """Every new INS and RTK sample, merged in time order: the drivers publish from separate
@@ -80,7 +74,7 @@ class LowLevelProcess:
         llc = self.llc
         self._fuse_sensors(llc)
         a_d, mode, plan_age_s = self._command(now_ns)
-        if mode is not Mode.NORMAL and self.mode is Mode.NORMAL:
+        if mode is not LowLevelMode.NORMAL and self.mode is LowLevelMode.NORMAL:
             llc.pedal.reset()  # a braking fallback does not wait for the accelerator's rate limit
         self.mode = mode
         out = llc.step(now_ns * 1e-9, a_d)
@@ -93,7 +87,7 @@ class LowLevelProcess:
         x, y, heading = llc.pose()
         r["x_m"], r["y_m"], r["heading_rad"] = x, y, heading
         r["valid"] = est.valid
-        r["stale_sensors"] = est.stale[0] | est.stale[1] << 1 | est.stale[2] << 2
+        r["stale_sensors"] = sum(bit for bit, stale in zip(StaleSensor, est.stale) if stale)
         r["a_d_mps2"], r["pedal"], r["steer_rad"] = a_d, out.pedal.pedal, out.steering.steering_wheel_rad
         r["pedal_flags"] = int(out.pedal.flags)
         r["mode"], r["plan_age_s"] = mode, plan_age_s
@@ -101,16 +95,16 @@ class LowLevelProcess:
         r["actuator_feedback_age_s"] = math.inf if feedback.last_rx_ns is None else (now_ns - feedback.last_rx_ns) * 1e-9
         self.out.publish()
 
-    def _command(self, now_ns: int) -> tuple[float, Mode, float]:
+    def _command(self, now_ns: int) -> tuple[float, LowLevelMode, float]:
         """(a_d, mode, plan age): the planner's a_d unless the e-stop or a stale plan overrides it."""
         plan = self.plan.latest()
         age_s = math.inf if plan is None else (now_ns - int(plan["t_ns"])) * 1e-9
         estop = self.estop.latest()
         if estop is not None and estop["latched"]:
-            return self.exp.estop_decel_mps2, Mode.ESTOP_STOP, age_s
+            return self.exp.estop_decel_mps2, LowLevelMode.ESTOP_STOP, age_s
         if plan is None or now_ns - int(plan["t_ns"]) > self.plan_max_age_ns or not math.isfinite(plan["a_d_mps2"]):
-            return math.nan, Mode.NO_PLAN, age_s
-        return float(plan["a_d_mps2"]), Mode.NORMAL, age_s
+            return math.nan, LowLevelMode.NO_PLAN, age_s
+        return float(plan["a_d_mps2"]), LowLevelMode.NORMAL, age_s
 
     def close(self) -> None:
         self.bus.shutdown()

@@ -10,22 +10,12 @@ Angles are ENU (radians counter-clockwise from East); `FixType` is ordered by qu
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
-
-class FixType(enum.IntEnum):
-    """Position fix quality, worst to best (NMEA GGA quality and UBX fixType/carrSoln map here)."""
-
-    NO_FIX = 0
-    DEAD_RECKONING = 1
-    SINGLE = 2  # autonomous GNSS
-    DGPS = 3  # code-differential (SBAS, DGPS, PPS)
-    RTK_FLOAT = 4
-    RTK_FIXED = 5
+from vilrt.messages import FixType
 
 
 @dataclass(slots=True)
