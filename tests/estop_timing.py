@@ -8,7 +8,7 @@ newest record's time of the instance.
 In real time it is the monotonic clock at the kill (the stack's clock too).
 
 From the recording: the time from the kill to the latched `estop` record, to the first
-`ego.state` in `LowLevelMode.ESTOP_STOP`, and to the first braking command (the low level's pedal < 0, or
+`lowlevel.status` in `LowLevelMode.ESTOP_STOP`, and to the first braking command (the low level's pedal < 0, or
 the motor driver's failsafe brake in `plant.truth`), and the speed the car gained after the kill.
 """
 
@@ -52,9 +52,9 @@ def newest_t_ns(inst) -> int:
 def accelerating_at(speed_mps: float):
     """`run_stack(when=...)`: the car is at `speed_mps` or faster with the accelerator pressed."""
     def when(inst) -> bool:
-        truth, ego = inst.reader("plant.truth").latest(), inst.reader("ego.state").latest()
-        return (truth is not None and ego is not None and truth["v_mps"] >= speed_mps and ego["pedal"] > 0.05
-                and ego["mode"] == LowLevelMode.NORMAL and not inst.estop()["latched"])
+        truth, status = inst.reader("plant.truth").latest(), inst.reader("lowlevel.status").latest()
+        return (truth is not None and status is not None and truth["v_mps"] >= speed_mps and status["pedal"] > 0.05
+                and status["mode"] == LowLevelMode.NORMAL and not inst.estop()["latched"])
     return when
 
 
@@ -102,10 +102,10 @@ def _first_after(t: np.ndarray, mask: np.ndarray, t0_s: float) -> float:
 def timing(run: Run, process: str, t_kill_ns: int, window_s: float = 3.0) -> KillTiming:
     t0 = t_kill_ns * 1e-9
     t_truth, v = run.times("plant.truth"), run.series("plant.truth", "v_mps")
-    t_ego = run.times("ego.state")
+    t_status = run.times("lowlevel.status")
     t_est, latched = run.times("estop"), run.series("estop", "latched") > 0
-    lowlevel = _first_after(t_ego, run.series("ego.state", "mode") == LowLevelMode.ESTOP_STOP, t0)
-    brake = np.fmin(_first_after(t_ego, run.series("ego.state", "pedal") < 0, t0),
+    lowlevel = _first_after(t_status, run.series("lowlevel.status", "mode") == LowLevelMode.ESTOP_STOP, t0)
+    brake = np.fmin(_first_after(t_status, run.series("lowlevel.status", "pedal") < 0, t0),
                     _first_after(t_truth, run.series("plant.truth", "failsafe") > 0, t0))
     before, after = t_truth < t0, (t_truth > t0) & (t_truth <= t0 + window_s)
     v_kill = float(v[before][-1])

@@ -19,7 +19,7 @@ from instance_helpers import (TESTS_DIR, attach, child_env, start, stop, vilrt, 
 from vilrt.attach import Instance
 from vilrt.control.interface import Flag
 from vilrt.dashboard import flag_names, headway_s, read_snapshot, render
-from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS
+from vilrt.topics import EGO, ENERGY, ESTOP, LOWLEVEL_STATUS, PLAN, SIM_SERVER, SURROUNDINGS
 
 REPO = TESTS_DIR.parent
 
@@ -45,7 +45,8 @@ def field_value(text: str, key: str) -> str:
 
 
 def test_panels_show_the_published_vehicle_values(synthetic):
-    synthetic.publish(EGO.name, v_mps=12.5, a_mps2=-0.75, valid=1, mode=0)
+    synthetic.publish(EGO.name, v_mps=12.5, a_mps2=-0.75, valid=1)
+    synthetic.publish(LOWLEVEL_STATUS.name, mode=0)
     synthetic.publish(SURROUNDINGS.name, fresh=1, has_leader=1, gap_m=25.0, pv_v_mps=11.25, age_s=0.04,
                       clock_offset_s=0.0021, delay_s=0.0035, drops=7)
     synthetic.publish(PLAN.name, controller=b"mpc_c", mode=b"mpc_u", flags=int(Flag.PLAN_STALE | Flag.SOLVER_FAILED),

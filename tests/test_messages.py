@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 from vilrt.messages import PLAN_LEN, LowLevelMode, PlanFlag
-from vilrt.topics import EGO, PLAN, SURROUNDINGS
+from vilrt.topics import EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS
 
 HEAVY = ("can", "vilrt.processes", "vilrt.control", "vilrt.drivers", "vilrt.plant", "vilrt.sim")
 
@@ -31,4 +31,4 @@ def test_the_dashboard_names_a_mode_and_flags_from_the_record_values():
     assert _enum_name(LowLevelMode, int(LowLevelMode.ESTOP_STOP)) == "ESTOP_STOP"
     assert _enum_name(LowLevelMode, 9) == "9"  # an unknown value is shown, not raised
     assert flag_names(int(PlanFlag.NO_PV | PlanFlag.SOLVER_FAILED)) == "NO_PV|SOLVER_FAILED"
-    assert EGO.dtype["mode"] == "u1"
+    assert LOWLEVEL_STATUS.dtype["mode"] == "u1" and "mode" not in EGO.dtype.names  # the estimate holds no command

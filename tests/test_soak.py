@@ -144,7 +144,7 @@ def test_forged_datagrams_expect_exactly_one_drop_each_and_nothing_else():
 
 def test_switch_faults_and_pause_and_recovery():
     bus = expectation(fault(FaultKind.BUS_OUTAGE), CRITICAL)
-    assert verdict(bus, Observation("lost actuator feedback: ego.state.actuator_ok = 0")) == []
+    assert verdict(bus, Observation("lost actuator feedback: lowlevel.status.actuator_ok = 0")) == []
     nan = expectation(fault(FaultKind.NAN_SENSORS), CRITICAL)
     assert verdict(nan, Observation("no valid state estimate (sensors stale)")) == []
     pause = expectation(fault(FaultKind.PAUSE, "planner"), CRITICAL)

@@ -61,7 +61,7 @@ from vilrt.estop import send_command
 from vilrt.messages import LowLevelMode, PlanFlag
 from vilrt.shm.instance import NoInstance, read_manifest
 from vilrt.terminal import KeyReader
-from vilrt.topics import EGO, ENERGY, ESTOP, INS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
+from vilrt.topics import EGO, ENERGY, ESTOP, INS, LOWLEVEL_STATUS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
 
 REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
@@ -92,12 +92,13 @@ class Snapshot:
     quit_label: str = "quit"
     rtk: np.void | None = None
     ins: np.void | None = None
+    status: np.void | None = None  # lowlevel.status
 
 
 def read_snapshot(inst: Instance) -> Snapshot:
     """One frame's data; topics absent from the instance count as never written."""
     records = {}
-    for spec in (ESTOP, EGO, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
+    for spec in (ESTOP, EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
         try:
             rec = inst.reader(spec.name).latest()
         except (KeyError, FileNotFoundError):
@@ -109,7 +110,7 @@ def read_snapshot(inst: Instance) -> Snapshot:
     return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
                     records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
                     now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9,
-                    rtk=records[RTK.name], ins=records[INS.name])
+                    rtk=records[RTK.name], ins=records[INS.name], status=records[LOWLEVEL_STATUS.name])
 
 
 def instance_alive(inst: Instance) -> bool:
@@ -241,11 +242,9 @@ def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
     ego, sur = snap.ego, snap.surroundings
     v = float(ego["v_mps"]) if ego is not None else None
     gap = float(sur["gap_m"]) if sur is not None and sur["has_leader"] else None
-    mode = DASH
-    if ego is not None:
-        mode = _enum_name(LowLevelMode, int(ego["mode"]))
-        if not ego["valid"]:
-            mode += " (estimate invalid)"
+    mode = DASH if snap.status is None else _enum_name(LowLevelMode, int(snap.status["mode"]))
+    if ego is not None and not ego["valid"]:
+        mode += " (estimate invalid)"
     return [("speed", fmt(v, ".2f", "m/s")),
             ("accel", fmt(ego["a_mps2"] if ego is not None else None, "+.2f", "m/s²")),
             ("PV gap", fmt(gap, ".1f", "m")),

@@ -34,7 +34,7 @@ RULES: tuple[EstopRule, ...] = (
     # set by the gnss driver: no RTK-fixed position for rtk.fix_loss_max_age_s (etc/sensors.toml) while moving
     EstopRule("sensors.rtk", "RTK fix lost while moving", field="fix_lost", trips=lambda r, e: bool(r["fix_lost"])),
     EstopRule("ego.state", "no valid state estimate (sensors stale)", field="valid", trips=lambda r, e: not r["valid"]),
-    EstopRule("ego.state", "lost actuator feedback", field="actuator_feedback_age_s",
+    EstopRule("lowlevel.status", "lost actuator feedback", field="actuator_feedback_age_s",
               trips=lambda r, e: not r["actuator_ok"] and r["actuator_feedback_age_s"] > e.actuator_feedback_max_age_s),
     EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", max_age_s=0.6),
     EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", field="fresh",

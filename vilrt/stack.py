@@ -78,13 +78,13 @@ STACK = Stack(processes=(
         writes=("sensors.ins",), reads=("bench.receivers",)),
     ProcessConfig(
         name="lowlevel", entry="vilrt.processes.lowlevel:lowlevel", rate_hz=100.0, critical=True, realtime=GC_OFF,
-        writes=("ego.state",), reads=("sensors.ins", "sensors.rtk", "planner.plan", "estop")),
+        writes=("ego.state", "lowlevel.status"), reads=("sensors.ins", "sensors.rtk", "planner.plan", "estop")),
     ProcessConfig(
         name="planner", entry="vilrt.processes.planner:planner", rate_hz=10.0, critical=True, realtime=GC_OFF,
         writes=("planner.plan",), reads=("ego.state", "sim.surroundings")),
     ProcessConfig(
         name="simlink", entry="vilrt.processes.simlink:simlink", rate_hz=10.0, critical=True,
-        writes=("sim.surroundings", "sim.messages"), reads=("sim.server", "ego.state", "planner.plan")),
+        writes=("sim.surroundings", "sim.messages"), reads=("sim.server", "ego.state", "lowlevel.status", "planner.plan")),
     ProcessConfig(  # the embedded simulation server (SUMO needs the long start-up)
         name="simserver", entry="vilrt.processes.simserver:simserver", rate_hz=10.0, startup_timeout_s=30.0,
         profiles=BENCH, writes=("sim.server", "sim.world")),

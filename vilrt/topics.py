@@ -137,13 +137,16 @@ EGO = cycle_topic(
     "ego.state",
     record_dtype(("s_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"), ("v_var", "<f8"), ("a_var", "<f8"),
                  ("x_m", "<f8"), ("y_m", "<f8"), ("heading_rad", "<f8"), ("valid", "u1"),
-                 ("stale_sensors", "u1"),  # vilrt.messages.StaleSensor bits
-                 ("a_d_mps2", "<f8"),  # the acceleration actually commanded this cycle
+                 ("stale_sensors", "u1")),  # vilrt.messages.StaleSensor bits
+    "the estimated ego state (the low level's estimator)")
+LOWLEVEL_STATUS = cycle_topic(
+    "lowlevel.status",
+    record_dtype(("a_d_mps2", "<f8"),  # the acceleration actually commanded this cycle
                  ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),  # vilrt.messages.PedalFlag bits
                  ("mode", "u1"),  # vilrt.messages.LowLevelMode
                  ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_feedback_age_s", "<f8"),
                  ("actuator_failsafe", "u1")),
-    "estimated ego state and the low-level commands")
+    "the low level's commands, mode and actuator feedback (t_ns: the same cycle as ego.state)")
 PLAN = cycle_topic(
     "planner.plan",
     record_dtype(("a_d_mps2", "<f8"), ("v_d_mps", "<f8"), ("plan_dt_s", "<f8"),
@@ -190,7 +193,7 @@ ENERGY = cycle_topic(
                  ("obd_timeouts", "<u8"), ("obd_malformed", "<u8"), ("samples", "<u8")),
     "live energy from OBD-II (paper eqs. fuelest, ebattery)")
 
-TOPICS: tuple[TopicSpec, ...] = (ESTOP, INS, RTK, PLANT_TRUTH, EGO, PLAN, SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, WORLD,
+TOPICS: tuple[TopicSpec, ...] = (ESTOP, INS, RTK, PLANT_TRUTH, EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS, SIM_MESSAGES, SIM_SERVER, WORLD,
                                  OBD, ENERGY, BENCH_RECEIVERS)
 
 

@@ -1,7 +1,8 @@
 """lowlevel (100 Hz, critical): estimator, pedal and steering control, actuator frames on CAN.
 
-Inputs: every INS and RTK sample (in order), the newest plan, the e-stop latch. Output:
-`ego.state` (estimate + commands) and PEDAL_CMD / STEER_CMD frames to the motor driver.
+Inputs: every INS and RTK sample (in order), the newest plan, the e-stop latch. Outputs:
+`ego.state` (the estimate), `lowlevel.status` (commands, mode, actuator feedback; same `t_ns`)
+and PEDAL_CMD / STEER_CMD frames to the motor driver.
 
 The braking fallback is owned here, independent of the planner (issue "Emergency stop"):
 - e-stop latched -> `LowLevelMode.ESTOP_STOP`: a controlled stop at `experiment.estop_decel_mps2`, then
@@ -39,7 +40,7 @@ class LowLevelProcess:
         self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))
         self.ins, self.rtk = ctx.reader("sensors.ins"), ctx.reader("sensors.rtk")
         self.plan, self.estop = ctx.reader("planner.plan"), ctx.reader("estop")
-        self.out = ctx.writer("ego.state")
+        self.out, self.status = ctx.writer("ego.state"), ctx.writer("lowlevel.status")
         self.plan_max_age_ns = round(exp.plan_max_age_s * 1e9)
         self.mode = LowLevelMode.NORMAL
 
@@ -88,12 +89,15 @@ class LowLevelProcess:
         r["x_m"], r["y_m"], r["heading_rad"] = x, y, heading
         r["valid"] = est.valid
         r["stale_sensors"] = sum(bit for bit, stale in zip(StaleSensor, est.stale) if stale)
-        r["a_d_mps2"], r["pedal"], r["steer_rad"] = a_d, out.pedal.pedal, out.steering.steering_wheel_rad
-        r["pedal_flags"] = int(out.pedal.flags)
-        r["mode"], r["plan_age_s"] = mode, plan_age_s
-        r["actuator_ok"], r["actuator_failsafe"] = not feedback.stale, feedback.failsafe
-        r["actuator_feedback_age_s"] = math.inf if feedback.last_rx_ns is None else (now_ns - feedback.last_rx_ns) * 1e-9
         self.out.publish()
+        s = self.status.record
+        s["t_ns"] = now_ns
+        s["a_d_mps2"], s["pedal"], s["steer_rad"] = a_d, out.pedal.pedal, out.steering.steering_wheel_rad
+        s["pedal_flags"] = int(out.pedal.flags)
+        s["mode"], s["plan_age_s"] = mode, plan_age_s
+        s["actuator_ok"], s["actuator_failsafe"] = not feedback.stale, feedback.failsafe
+        s["actuator_feedback_age_s"] = math.inf if feedback.last_rx_ns is None else (now_ns - feedback.last_rx_ns) * 1e-9
+        self.status.publish()
 
     def _command(self, now_ns: int) -> tuple[float, LowLevelMode, float]:
         """(a_d, mode, plan age): the planner's a_d unless the e-stop or a stale plan overrides it."""

@@ -1,6 +1,7 @@
 """planner (10 Hz, critical): the configured car-following controller (MPC-U, MPC-C, IDM, W99).
 
-Reads the newest `ego.state` and `sim.surroundings`, computes the speed limits ahead from the
+Reads the newest `ego.state` (the estimate, whose `t_ns` stamps the controller's `EgoState`) and
+`sim.surroundings`, computes the speed limits ahead from the
 track, runs `vilrt.control` and publishes a_d, v_d and the plan X* on `planner.plan` (the simlink
 sends that plan to followers over V2V). An ego state older than `experiment.ego_max_age_s` or
 flagged invalid is not planned on: the controller gets no usable ego state, which makes it
@@ -45,13 +46,12 @@ class PlannerProcess:
 
     def __call__(self, now_ns: int) -> None:
         ego = self.ego.latest()
-        t_s = now_ns * 1e-9
         inputs_ok = ego is not None and bool(ego["valid"]) and now_ns - int(ego["t_ns"]) <= self.ego_max_age_ns
         if inputs_ok:
-            state = EgoState(t_s, float(ego["v_mps"]), float(ego["a_mps2"]))
+            state = EgoState(int(ego["t_ns"]) * 1e-9, float(ego["v_mps"]), float(ego["a_mps2"]))  # the estimate's time
             v_now, v_next, distance = self.zones.ahead(float(ego["s_m"]))
         else:
-            state = EgoState(t_s, math.nan, math.nan)
+            state = EgoState(now_ns * 1e-9, math.nan, math.nan)
             v_now, v_next, distance = self.zones.ahead(0.0)
         pv = pv_from_record(self.surroundings.latest())
         cmd = self.controller.step(state, pv, SpeedLimitAhead(v_now, v_next, distance))

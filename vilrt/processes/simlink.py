@@ -39,7 +39,7 @@ class SimlinkProcess:
         if self.client is not None:
             self.client.journal = []
         self.messages = ctx.writer("sim.messages")
-        self.ego, self.plan = ctx.reader("ego.state"), ctx.reader("planner.plan")
+        self.ego, self.status, self.plan = ctx.reader("ego.state"), ctx.reader("lowlevel.status"), ctx.reader("planner.plan")
         self.out = ctx.writer("sim.surroundings")
         self._last_plan = -1
 
@@ -64,12 +64,13 @@ class SimlinkProcess:
             self.out.publish()
             return
         wall_offset = time.time_ns() - now_ns if self.wall_clock else 0  # client clock - runtime clock
-        ego = self.ego.latest()
+        ego, status = self.ego.latest(), self.status.latest()
         if ego is None:
             state = EgoState(math.nan, math.nan, math.nan, math.nan, timestamp_ns=now_ns + wall_offset)
         else:
             state = EgoState(float(ego["x_m"]), float(ego["y_m"]), float(ego["v_mps"]), float(ego["heading_rad"]),
-                             brake_on=bool(ego["pedal"] < 0), timestamp_ns=int(ego["t_ns"]) + wall_offset)
+                             brake_on=status is not None and bool(status["pedal"] < 0),
+                             timestamp_ns=int(ego["t_ns"]) + wall_offset)
         plan = self.plan.latest()
         if plan is not None and self.plan.last_index != self._last_plan:
             self._last_plan = self.plan.last_index
