@@ -22,6 +22,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import sys
 import threading
 import time
@@ -57,7 +58,11 @@ def cmd_start(args: argparse.Namespace) -> int:
         overrides.append("process.foxglove.enabled=true")
         if args.foxglove >= 0:  # a port was given (0: any free port)
             overrides.append(f"foxglove.port={args.foxglove}")
-    runtime = load_runtime(args.config, tuple(overrides))
+    config = args.config
+    if args.from_recording is not None:
+        config, recorded = _restore(args)
+        overrides = [*recorded, *overrides]
+    runtime = load_runtime(config, tuple(overrides))
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
@@ -81,6 +86,21 @@ def cmd_start(args: argparse.Namespace) -> int:
     console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown "
                   + ("clean" if clean else "NOT clean: " + "; ".join(sup.problems)), highlight=False, soft_wrap=True)
     return EXIT_OK if clean else EXIT_FAIL
+
+
+def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
+    """The config file and overrides of the recording `--from` names, its files restored into a
+    directory of their own under the run directory's parent."""
+    from vilrt.provenance import restore
+
+    if args.config is not None:
+        raise ConfigError(args.from_recording, "", "either --from or --config", "both (the recording holds its config)")
+    into = Path(args.run_dir or os.environ.get("VILRT_RUN_DIR", "runs")) / f"from-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+    into.mkdir(parents=True, exist_ok=True)
+    try:
+        return restore(Path(args.from_recording), into)
+    except (OSError, ValueError, KeyError) as exc:
+        raise ConfigError(args.from_recording, "", "a recording with vilrt.provenance metadata", str(exc)) from None
 
 
 def _log_to(path: Path, also_stderr: bool) -> None:
@@ -273,6 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
     p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",
                    help="run the Foxglove WebSocket bridge (port default: [foxglove] port, 8765)")
+    p.add_argument("--from", dest="from_recording", type=Path, default=None, metavar="RUN.mcap",
+                   help="re-run a recording's exact configuration (its files and overrides; further options apply on top)")
     p.set_defaults(func=cmd_start)
 
     p = sub.add_parser("status", help="process table of a running instance")

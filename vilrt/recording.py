@@ -4,7 +4,8 @@ Every topic becomes an MCAP channel with `message_encoding="json"` and the JSON 
 `vilrt.schemas` (generated from its numpy record dtype; the Foxglove bridge sends the same), so
 Foxglove and the `mcap` CLI open a recording without vilrt.
 A message's log time is the record's `t_ns` (the writer's clock). The config of the run is
-embedded as an attachment and as metadata.
+embedded as an attachment and as metadata (and, from the recorder, everything the run loaded:
+`vilrt.provenance`).
 
 `RecordingWriter.flush()` closes the current chunk and fsyncs, so after a crash or power cut a
 recording is readable up to its last flush; `read_messages()` reads such a truncated file
@@ -36,7 +37,8 @@ PROFILE = "vilrt"
 class RecordingWriter:
     """An MCAP file being written: one channel per topic."""
 
-    def __init__(self, path: Path, topics: list[TopicSpec], config_path: str | None, metadata: dict[str, str]):
+    def __init__(self, path: Path, topics: list[TopicSpec], config_path: str | None, metadata: dict[str, str],
+                 more_metadata: dict[str, dict[str, str]] | None = None):
         self.path = path
         self._file: IO[bytes] = open(path, "xb")
         self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
@@ -53,6 +55,8 @@ class RecordingWriter:
             self._writer.add_attachment(now, now, os.path.basename(config_path), "application/toml", text)
             metadata = {**metadata, "config": text.decode(errors="replace")}
         self._writer.add_metadata("vilrt", metadata)
+        for name, values in (more_metadata or {}).items():
+            self._writer.add_metadata(name, values)
         self._sequence = 0
         self.messages = 0
 

@@ -153,7 +153,9 @@ class Supervisor:
         if self._scheduler:
             self._scheduler.reset_process(child.name)
             child.registered = False
-        cmd = [sys.executable, "-m", "vilrt.runner", "--namespace", self.ns.name,
+        # -P: the working directory is not put on sys.path, so a child runs this installation's
+        # vilrt even when started from a directory that holds another checkout's vilrt/
+        cmd = [sys.executable, "-P", "-m", "vilrt.runner", "--namespace", self.ns.name,
                "--config", self.runtime.source, "--process", child.name,
                "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         for override in self.runtime.overrides:

@@ -15,7 +15,7 @@ The track is the shared waypoint map of :mod:`vilrt.track`, normally
 
 ``LowLevelParams`` is the ``etc/lowlevel.toml`` root: tables ``estimator`` (with
 ``ins_accel / ins_speed / rtk_position``), ``pedal`` (with ``pid``), ``steering`` and
-``calibration``; ``pedal_map_file`` names the vehicle's calibrated map.
+``calibration``; the vehicle's calibrated map is ``pedal_maps/<vehicle>.toml`` of the run's etc/.
 """
 
 from __future__ import annotations
@@ -37,7 +37,6 @@ from vilrt.track import Track
 class LowLevelParams:
     """Root of ``etc/lowlevel.toml``."""
 
-    pedal_map_file: str = "etc/pedal_maps/icev.toml"
     antenna_to_rear_axle_m: float = 0.0  # RTK antenna ahead of the rear axle, along heading
     rtk_projection_window: int = 40      # waypoints searched around the previous fix
     estimator: EstimatorParams = field(default_factory=EstimatorParams)

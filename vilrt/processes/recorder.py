@@ -4,7 +4,8 @@ Each cycle drains every topic in order (`next_batch`); a reader lapped by its wr
 it lost. A (re)started recorder begins `RECORDER_GAP_S` of records back in each ring
 (`vilrt.topics.replay_start`), and the rings hold `RING_MARGIN` times that (`ring_depth`), so a
 killed recorder loses nothing and no writer overwrites a record before the new one reads it: the
-new file repeats what the old one had drained but not yet flushed. The file is
+new file repeats what the old one had drained but not yet flushed. Every file the run loaded,
+its overrides, the package version and git revision are embedded (`vilrt.provenance`). The file is
 flushed and fsynced at least every `FLUSH_PERIOD_NS` of real time. The summary at the end holds,
 per topic, the records lost (`lost.<topic>`) and the topic's write count at the last drain
 (`records.<topic>`: the records a complete set of this run's files holds).
@@ -16,6 +17,7 @@ import dataclasses
 import json
 import time
 
+from vilrt import provenance
 from vilrt.processes.bench import track
 from vilrt.recording import RecordingWriter, new_recording_path
 from vilrt.runner import ProcessContext
@@ -36,7 +38,7 @@ class Recorder:
             "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name,
             "overrides": json.dumps(list(ctx.runtime.overrides)),
             "experiment": json.dumps(dataclasses.asdict(ctx.runtime.experiment)),  # in effect, overrides applied
-            "lap_length_m": f"{track().lap_length_m:.3f}"})
+            "lap_length_m": f"{track().lap_length_m:.3f}"}, {provenance.METADATA: provenance.snapshot(ctx.runtime)})
         self._next_flush = time.monotonic_ns() + FLUSH_PERIOD_NS
         ctx.log.info("recording to %s", self.path)
 

@@ -1,0 +1,66 @@
+"""What a run was made of, embedded in its recording, and a run's configuration restored from it.
+
+`snapshot(runtime)` is the recorder's metadata "vilrt.provenance": the runtime config's text, every
+file of the run's sub-config directory (`etc/`: sub-configs, pedal maps, DBCs, the track and its
+waypoint map, the Foxglove layout), the overrides, the package version and the git revision of the
+code that ran. `restore(recording, into)` writes those files back as a config directory and
+returns the config file and overrides that re-run the recording (`vilrt start --from RUN.mcap`): in
+lock-step the new recording's topic contents equal the old one's.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import logging
+import subprocess
+from pathlib import Path
+
+from vilrt.config import RuntimeConfig
+from vilrt.recording import read_metadata
+
+log = logging.getLogger(__name__)
+
+METADATA = "vilrt.provenance"
+CONFIG_NAME = "vilrt.toml"
+ETC_NAME = "etc"
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def git_revision() -> str:
+    """The checkout's commit ("+dirty" with local changes), or "unknown" outside a git checkout."""
+    try:
+        head = subprocess.run(["git", "-C", str(PACKAGE_DIR), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(PACKAGE_DIR), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError) as exc:
+        log.warning("git revision unknown (%s)", exc)
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+def snapshot(runtime: RuntimeConfig) -> dict[str, str]:
+    """The provenance of a run of `runtime`, as MCAP metadata (string values)."""
+    etc = runtime.etc_dir
+    files = {str(p.relative_to(etc)): p.read_text(errors="replace") for p in sorted(etc.rglob("*")) if p.is_file()}
+    return {"config": Path(runtime.source).read_text(errors="replace"), "etc": json.dumps(files),
+            "overrides": json.dumps(list(runtime.overrides)), "version": importlib.metadata.version("vilrt"),
+            "git_revision": git_revision()}
+
+
+def restore(recording: Path, into: Path) -> tuple[Path, tuple[str, ...]]:
+    """Write the configuration a recording embeds under `into` (`vilrt.toml` and `etc/`); returns
+    that config file and the overrides of the recorded run (its sub-config directory pointed at
+    the restored `etc/`). ValueError when the recording holds no provenance."""
+    meta = read_metadata(recording).get(METADATA)
+    if meta is None:
+        raise ValueError(f"{recording}: no {METADATA} metadata (recorded by an older vilrt?)")
+    etc = into / ETC_NAME
+    for rel, text in json.loads(meta["etc"]).items():
+        path = etc / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    config = into / CONFIG_NAME
+    config.write_text(meta["config"])
+    return config, (*json.loads(meta["overrides"]), f'instance.etc_dir="{ETC_NAME}"')
