@@ -14,12 +14,17 @@ def icev_runs():
     return icev_run(seed=3, duration_s=600.0), icev_run(seed=11, duration_s=400.0)
 
 
+def calibrated_params(cal_rows, cal_truth_l) -> FuelModelParams:
+    """E_A_bar bins fitted from the logged trims, then e_F from the known-volume test (paper test 3)."""
+    centres, trims = fit_trim_bins(cal_rows, bin_width_gps=10.0)
+    params = replace(FuelModelParams(), trim_factor_maf_gps=centres, trim_factor=trims)
+    return replace(params, e_f=calibrate_e_f(cal_rows, cal_truth_l, params))
+
+
 def test_calibrated_fuel_estimate_within_2_percent(icev_runs):
     (cal_rows, cal_truth_l), (val_rows, val_truth_l) = icev_runs
-    centres, trims = fit_trim_bins(cal_rows, bin_width_gps=10.0)  # E_A_bar bins from logged trims
-    params = replace(FuelModelParams(), trim_factor_maf_gps=centres, trim_factor=trims)
-    e_f = calibrate_e_f(cal_rows, cal_truth_l, params)  # known-volume test (paper test 3)
-    calibrated = replace(params, e_f=e_f)
+    calibrated = calibrated_params(cal_rows, cal_truth_l)
+    e_f = calibrated.e_f
     assert estimate_fuel_volume_l(cal_rows, calibrated) == pytest.approx(cal_truth_l, rel=1e-9)
     estimate = estimate_fuel_volume_l(val_rows, calibrated)
     print(f"\nfuel: truth {val_truth_l:.3f} L, estimate {estimate:.3f} L, e_F {e_f:.4f}")
@@ -29,10 +34,14 @@ def test_calibrated_fuel_estimate_within_2_percent(icev_runs):
     assert abs(estimate_fuel_volume_l(val_rows, uncorrected) / val_truth_l - 1.0) > 0.02  # correction matters
 
 
+@pytest.mark.xfail(strict=True, reason="the plant's MAF error is the estimator's curve itself (issue 11: the fidelity "
+                   "branch gives the plant a truth of its own); strict: remove this mark once calibration improves")
 def test_paper_curve_alone_is_close_but_calibration_improves(icev_runs):
-    _, (val_rows, val_truth_l) = icev_runs
+    (cal_rows, cal_truth_l), (val_rows, val_truth_l) = icev_runs
     paper_only = estimate_fuel_volume_l(val_rows, FuelModelParams())
+    calibrated = estimate_fuel_volume_l(val_rows, calibrated_params(cal_rows, cal_truth_l))
     assert paper_only == pytest.approx(val_truth_l, rel=0.05)
+    assert abs(calibrated - val_truth_l) < abs(paper_only - val_truth_l)  # on a run it was not calibrated on
 
 
 def test_ev_battery_estimate_within_2_percent():

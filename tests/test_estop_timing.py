@@ -38,7 +38,7 @@ def killed(tmp_path_factory):
 @pytest.mark.parametrize("process", CRITICAL)
 def test_a_killed_critical_process_brakes_within_two_lowlevel_cycles(killed, process):
     run, timing = killed(process)
-    assert run.returncode in (0, 1), run.output
+    assert run.returncode == 1 and "critical process" in run.output, run.output  # restarted and e-stopped: unclean
     assert timing.v_kill_mps > 7.9  # the trigger saw >= 8 m/s in the record at the kill
     assert timing.latch_s <= LOWLEVEL_PERIOD_S + 1e-9, "the supervisor latches before the next turn"
     assert timing.brake_s <= 2 * LOWLEVEL_PERIOD_S + 1e-9, timing

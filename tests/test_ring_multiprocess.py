@@ -1,8 +1,9 @@
 """One writer and three readers in separate OS processes, at full speed, on real POSIX shm.
 
 Every record a reader returns must be intact (its checksum matches) and in order, and the
-records it did not return must be exactly the ones it reported lost. One reader is slowed
-down on purpose so that it is lapped many times; one reads in batches (`next_batch`).
+records it did not return must be exactly the ones it reported lost. One reader starts only when
+the writer is half-way (so it is lapped whatever the scheduling) and is slowed down after that;
+one reads in batches (`next_batch`).
 """
 
 import multiprocessing as mp
@@ -28,11 +29,13 @@ def _checksum(payload: np.ndarray, i: int) -> int:
     return zlib.crc32(payload.tobytes()) ^ (i * 0x9E3779B97F4A7C15 & 0xFFFFFFFFFFFFFFFF)
 
 
-def writer_main(namespace: str, start) -> None:
+def writer_main(namespace: str, start, half) -> None:
     writer = Namespace(namespace).writer(SPEC)
     start.wait()
     rec = writer.record
     for i in range(N_RECORDS):
+        if i == N_RECORDS // 2:
+            half.set()
         payload = _payload(i)
         rec["index"] = i
         rec["payload"] = payload
@@ -55,9 +58,11 @@ def _records(reader, batch: bool):
                 yield rec, lost_before
 
 
-def reader_main(namespace: str, slow: bool, batch: bool, start, results) -> None:
+def reader_main(namespace: str, slow: bool, batch: bool, start, half, results) -> None:
     reader = Namespace(namespace).reader(SPEC)
     start.wait()
+    if slow:
+        half.wait()  # N_RECORDS / 2 written into DEPTH slots: this reader has been lapped
     expected, returned, torn, out_of_order, unexplained_gaps = 0, 0, 0, 0, 0
     for rec, lost_before in _records(reader, batch):
         i = int(rec["index"])
@@ -80,10 +85,10 @@ def reader_main(namespace: str, slow: bool, batch: bool, start, results) -> None
 def test_one_writer_three_readers_intact_in_order_and_losses_exact(ns):
     ns.create(SPEC)
     ctx = mp.get_context("spawn")
-    start, results = ctx.Barrier(4), ctx.Queue()
+    start, half, results = ctx.Barrier(4), ctx.Event(), ctx.Queue()
     modes = ((False, False), (False, True), (True, False))  # (slow, batch): plain, batched, lapped
-    readers = [ctx.Process(target=reader_main, args=(ns.name, slow, batch, start, results)) for slow, batch in modes]
-    writer = ctx.Process(target=writer_main, args=(ns.name, start))
+    readers = [ctx.Process(target=reader_main, args=(ns.name, slow, batch, start, half, results)) for slow, batch in modes]
+    writer = ctx.Process(target=writer_main, args=(ns.name, start, half))
     for p in readers + [writer]:
         p.start()
     outcomes = [results.get(timeout=120) for _ in readers]
@@ -96,6 +101,6 @@ def test_one_writer_three_readers_intact_in_order_and_losses_exact(ns):
         assert o["unexplained_gaps"] == 0, o
         assert o["returned"] + o["lost"] == N_RECORDS, o
     slow = next(o for o in outcomes if o["slow"])
-    assert slow["lost"] > 0, "the slowed reader must have been lapped for this test to mean anything"
+    assert slow["lost"] >= N_RECORDS // 2 - DEPTH  # lapped before its first read, whatever the scheduling
     total_lost = sum(o["lost"] for o in outcomes)
     assert ns.reader(SPEC).lost_by_readers == total_lost
