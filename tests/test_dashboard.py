@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import pytest
 from rich.console import Console
@@ -246,6 +247,19 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
         inst.close()
 
 
+def dashboard_clients(parent_pid: int) -> int:
+    """Child processes of `parent_pid` that run `vilrt dash`."""
+    count = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (stat.parent / "cmdline").read_bytes().split(b"\0")
+        except (OSError, IndexError, ValueError):
+            continue  # a process that ended meanwhile
+        count += ppid == parent_pid and b"dash" in cmdline
+    return count
+
+
 @needs_tmux
 def test_start_shows_the_dashboard_and_q_stops_the_instance_cleanly(tmp_path, ns, tmux):
     config = write_config(tmp_path)
@@ -255,6 +269,7 @@ def test_start_shows_the_dashboard_and_q_stops_the_instance_cleanly(tmp_path, ns
         tmux.wait_screen(run, "demo_tracker", "q stop instance", timeout_s=30)
         inst = Instance(ns.name)
         wait_running(inst)
+        assert dashboard_clients(inst.manifest.supervisor_pid) == 1  # rendering is not in the supervisor
         inst.close()
         tmux.keys(run, "q")
         text = tmux.wait_screen(run, "[exit status 0] [tty icanon]", timeout_s=30)

@@ -23,8 +23,9 @@ import json
 import logging
 import math
 import os
+import signal
+import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -75,14 +76,12 @@ def cmd_start(args: argparse.Namespace) -> int:
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
                   f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
-    view = _DashboardThread(sup) if live else None
-    if view:
-        view.start()
+    view = _dashboard_client(sup.ns.name) if live else None
     clean = sup.run()
     if view:
-        view.join()
-        if view.error:
-            console.print(f"vilrt: the dashboard failed ({view.error}); the instance ran on without it")
+        status = _end_client(view)
+        if status not in (0, -signal.SIGINT):
+            console.print(f"vilrt: the dashboard failed (exit {status}, see its output); the instance ran on without it")
     console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown "
                   + ("clean" if clean else "NOT clean: " + "; ".join(sup.problems)), highlight=False, soft_wrap=True)
     return EXIT_OK if clean else EXIT_FAIL
@@ -112,24 +111,20 @@ def _log_to(path: Path, also_stderr: bool) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", handlers=handlers)
 
 
-class _DashboardThread(threading.Thread):
-    """The dashboard while `vilrt start` runs: it ends with the supervisor's stop flag, and its
-    `q` key requests the supervisor's clean stop. A failing dashboard never stops the instance."""
+def _dashboard_client(namespace: str) -> subprocess.Popen:
+    """The dashboard of `vilrt start`: `vilrt dash --stop-on-quit` in a process of its own on this
+    terminal (rendering never shares the supervisor's GIL; `q` sends the supervisor a stop). A
+    failing dashboard never stops the instance. `-P`: this installation's vilrt, not the cwd's."""
+    return subprocess.Popen([sys.executable, "-P", "-m", "vilrt.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
 
-    def __init__(self, sup):
-        super().__init__(name="dashboard", daemon=True)
-        self.sup = sup
-        self.error = ""
 
-    def run(self) -> None:
-        from vilrt.dashboard import Dashboard
-
-        try:
-            Dashboard(self.sup.ns.name, stop=self.sup.stop, quit_label="stop instance",
-                      on_quit=lambda: self.sup.request_stop("operator quit (dashboard)")).run()
-        except Exception as exc:  # noqa: BLE001 - reported after the run, logged with its traceback
-            logging.getLogger("vilrt.dashboard").exception("dashboard failed")
-            self.error = f"{type(exc).__name__}: {exc}"
+def _end_client(view: subprocess.Popen, grace_s: float = 5.0) -> int:
+    """Exit status of the dashboard client, which leaves by itself once the instance is gone."""
+    try:
+        return view.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        view.terminate()
+        return view.wait()
 
 
 def _console() -> Console:
@@ -185,7 +180,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
 def cmd_dash(args: argparse.Namespace) -> int:
     from vilrt.dashboard import run_dash
 
-    return run_dash(_namespace(args))
+    return run_dash(_namespace(args), stop_on_quit=args.stop_on_quit)
 
 
 def cmd_estop(args: argparse.Namespace) -> int:
@@ -313,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("dash", help="live dashboard of a running instance (e: e-stop, r: reset, q: quit)")
     common(p)
+    p.add_argument("--stop-on-quit", action="store_true", help="q also stops the instance (as in `vilrt start`)")
     p.set_defaults(func=cmd_dash)
 
     p = sub.add_parser("estop", help="latch (or --reset) the e-stop of a running instance")

@@ -418,8 +418,8 @@ def _fit(slots: list[_Slot], height: int, console: Console, options: ConsoleOpti
 class Dashboard:
     """The live dashboard of one attached instance.
 
-    `stop` ends it from outside (the supervisor's stop flag in `vilrt start`); `on_quit` is what
-    `q` does (default: leave the dashboard; `vilrt start` passes the supervisor's `request_stop`).
+    `stop` ends it from outside (SIGTERM, SIGHUP); `on_quit` is what `q` does besides leaving (in
+    `vilrt start`, which runs it as a client process of its own: send the supervisor a stop).
     """
 
     def __init__(self, namespace: str, console: Console | None = None, *, stop: StopFlag | None = None,
@@ -476,14 +476,15 @@ class Dashboard:
             self.stop.set()
             return True
         if key == "e":
-            self._send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
+            self.send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
                        "e-stop requested")
         elif key == "r":
-            self._send({"cmd": "reset", "source": "dashboard"},
+            self.send({"cmd": "reset", "source": "dashboard"},
                        "reset requested (refused while a critical process is down)")
         return False
 
-    def _send(self, cmd: dict, notice: str) -> None:
+    def send(self, cmd: dict, notice: str) -> None:
+        """Send the supervisor `cmd`; the key line shows `notice` (or why it could not be sent)."""
         try:
             send_command(self.inst.ns, cmd)
             self.notice = f"{notice} at {time.strftime('%H:%M:%S')}"
@@ -491,9 +492,14 @@ class Dashboard:
             self.notice = f"could not send: {exc}"
 
 
-def run_dash(namespace: str) -> int:
-    """`vilrt dash`: SIGTERM and SIGHUP (an SSH session ending) leave cleanly, like `q`."""
+def run_dash(namespace: str, stop_on_quit: bool = False) -> int:
+    """`vilrt dash`: SIGTERM and SIGHUP (an SSH session ending) leave cleanly, like `q`. With
+    `stop_on_quit` (how `vilrt start` runs it, in a process of its own) `q` also stops the instance."""
     dash = Dashboard(namespace)
+    if stop_on_quit:
+        dash.quit_label = "stop instance"
+        dash.on_quit = lambda: dash.send({"cmd": "stop", "reason": "operator quit (dashboard)", "source": "dashboard"},
+                                         "stop requested")
     previous = {s: signal.signal(s, lambda *_: dash.stop.set()) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
         return dash.run()

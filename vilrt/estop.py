@@ -2,7 +2,9 @@
 
 Only the supervisor writes the `estop` topic. Anyone else (the dashboard, `vilrt estop`) sends a
 JSON command on the POSIX message queue `/vilrt.<namespace>.cmd`:
-`{"cmd": "estop", "reason": ..., "source": ...}` or `{"cmd": "reset", "source": ...}`.
+`{"cmd": "estop", "reason": ..., "source": ...}`, `{"cmd": "reset", "source": ...}` or
+`{"cmd": "stop", "reason": ..., "source": ...}` (a clean stop of the instance: the dashboard's `q`
+in `vilrt start`).
 A latch keeps its first reason until an explicit reset; a reset is refused while its cause
 (a critical process not running) persists.
 """
@@ -73,6 +75,9 @@ class EstopLatch:
         self._writer.publish()
 
 
+COMMANDS = ("estop", "reset", "stop")
+
+
 class CommandQueue:
     """The supervisor's end of the command queue (created and removed by it)."""
 
@@ -96,7 +101,7 @@ class CommandQueue:
                 return commands
             try:
                 cmd = json.loads(raw)
-                if not isinstance(cmd, dict) or cmd.get("cmd") not in ("estop", "reset"):
+                if not isinstance(cmd, dict) or cmd.get("cmd") not in COMMANDS:
                     raise ValueError(f"unknown command {cmd!r}")
                 commands.append(cmd)
             except ValueError as exc:

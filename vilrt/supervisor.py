@@ -41,6 +41,7 @@ from vilrt.clock import LockstepScheduler, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.estop import CommandQueue, EstopLatch
 from vilrt.estop_rules import RULES, violation
+from vilrt.loop import LoopStats
 from vilrt.messages import LoopState, ProcState
 from vilrt.preflight import preflight
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
@@ -107,6 +108,7 @@ class Supervisor:
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
+        self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
 
     # --- clock used for the supervisor's own records -----------------------------------------
     def now_ns(self) -> int:
@@ -205,16 +207,22 @@ class Supervisor:
         period = round(self.runtime.supervisor.check_period_s * 1e9)
         t_end = None if self.duration_ns is None else time.monotonic_ns() + self.duration_ns
         next_check = time.monotonic_ns()
+        on_grid = True  # this check is the regular one of `next_check` (not an extra one for a signal)
         while not self.stop.is_set:
+            t0 = time.monotonic_ns()
             self.housekeeping()
+            if on_grid:
+                self.housekeeping_stats.add(t0 - next_check, time.monotonic_ns() - t0)
             if t_end is not None and time.monotonic_ns() >= t_end:
                 self.request_stop("duration elapsed")
                 break
             next_check += period
             delay = next_check - time.monotonic_ns()
+            on_grid = True
             if delay > 0:
                 if self._wait_signal(delay * 1e-9):
                     next_check -= period  # an extra check now; the regular one stays on its grid
+                    on_grid = False
             else:
                 next_check = time.monotonic_ns()
 
@@ -424,6 +432,9 @@ class Supervisor:
         if cmd["cmd"] == "estop":
             self.estop.latch(str(cmd.get("reason", "operator e-stop"))[:160], source, self.now_ns())
             return
+        if cmd["cmd"] == "stop":
+            self.request_stop(str(cmd.get("reason", f"stop requested by {source}"))[:160])
+            return
         blocking = [c.name for c in self.children if c.cfg.critical and c.state is not ProcState.RUNNING]
         if blocking:
             log.warning("e-stop reset by %s refused: critical processes not running: %s", source, ", ".join(blocking))
@@ -459,6 +470,11 @@ class Supervisor:
         self._release()
         for problem in self.problems:
             log.error("run not clean: %s", problem)
+        if self.housekeeping_stats.cycles:
+            s = self.housekeeping_stats.summary()
+            log.info("housekeeping wake latency p50 %.0f us, p99 %.0f us, max %.0f us (last %d of %d checks)",
+                     s["wake_p50_us"], s["wake_p99_us"], s["wake_max_us"],
+                     min(self.housekeeping_stats.cycles, self.housekeeping_stats.window), self.housekeeping_stats.cycles)
         log.info("stopped (%s), shutdown %s", reason, "NOT clean" if self.problems else "clean")
         return not self.problems
 
