@@ -53,12 +53,14 @@ class FaultSwitches:
         return Fault(_seqlock.load_u64(self._map, 0)) if self._map is not None else Fault(0)
 
     def set(self, fault: Fault) -> None:
-        self._store(self.active() | fault)
+        """Set the bits of `fault` (one atomic fetch-or: bits set or cleared meanwhile by others stay)."""
+        _seqlock.fetch_or_u64(self._word(), 0, int(fault))
 
     def clear(self, fault: Fault) -> None:
-        self._store(self.active() & ~fault)
+        """Clear the bits of `fault` (one atomic fetch-and)."""
+        _seqlock.fetch_and_u64(self._word(), 0, ~int(fault) & 0xFFFF_FFFF_FFFF_FFFF)
 
-    def _store(self, value: Fault) -> None:
+    def _word(self) -> mmap.mmap:
         if self._map is None:
             raise FileNotFoundError("this instance has no fault switches")
-        _seqlock.store_u64(self._map, 0, int(value))
+        return self._map

@@ -50,8 +50,9 @@ Missing topics never fail a report: a metric that cannot be computed is ``None``
 
 from __future__ import annotations
 
-import math
 import json
+import logging
+import math
 import tomllib
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -64,6 +65,8 @@ from rich.text import Text
 
 from vilrt.energy.fuel import FuelModelParams
 from vilrt.recording import read_messages, read_metadata
+
+log = logging.getLogger(__name__)
 
 MOVING_MPS = 0.1  # paper: "data with a velocity below 0.1 m/s is discarded"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -169,15 +172,16 @@ def _effective_config(meta: dict[str, str]) -> dict:
     experiment after command-line overrides, and the track's lap length."""
     try:
         config = tomllib.loads(meta["config"]) if meta.get("config") else {}
-    except tomllib.TOMLDecodeError:
+    except tomllib.TOMLDecodeError as exc:
+        log.warning("the recording's embedded config is not valid TOML (%s): metrics without it", exc)
         config = {}
     try:
         if "experiment" in meta:
             config["experiment"] = json.loads(meta["experiment"])
         if "lap_length_m" in meta:
             config["track"] = {"lap_length_m": float(meta["lap_length_m"])}
-    except ValueError:
-        pass
+    except ValueError as exc:
+        log.warning("the recording's experiment or lap length metadata is unreadable (%s): ignored", exc)
     return config
 
 

@@ -78,9 +78,12 @@ def _die_with_parent() -> None:
     """SIGTERM when the supervisor dies; exit now if it already died before we got here."""
     parent = os.getppid()
     try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM) != 0:
+            raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+    except (OSError, AttributeError) as exc:  # not Linux: the process outlives a killed supervisor
+        logging.getLogger("vilrt.runner").warning("PR_SET_PDEATHSIG unavailable (%s): this process will not "
+                                                  "stop by itself if the supervisor is killed", exc)
     if parent == 1 or os.getppid() != parent:
         sys.exit(2)
 
@@ -94,11 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", required=True, help="this run's directory (logs, recordings)")
     parser.add_argument("--set", action="append", default=[], help="config override section.key=value")
     args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
     _die_with_parent()
     stop = StopFlag()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
     log = logging.getLogger("vilrt.runner")
     try:
         runtime = load_runtime(args.config, tuple(args.set))

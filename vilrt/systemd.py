@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import time
+
+log = logging.getLogger(__name__)
 
 
 class SystemdNotifier:
@@ -19,6 +22,7 @@ class SystemdNotifier:
         usec = int(os.environ.get("WATCHDOG_USEC", "0") or 0)
         self.watchdog_interval_ns = usec * 1000 // 2 if usec else 0  # ping at half the timeout
         self._last_ping_ns = 0
+        self._send_failed = False  # the first failure is logged, not every ping after it
 
     @property
     def enabled(self) -> bool:
@@ -29,8 +33,10 @@ class SystemdNotifier:
             return
         try:
             self._sock.sendto(message.encode(), self._address)
-        except OSError:
-            pass
+        except OSError as exc:
+            if not self._send_failed:
+                log.warning("sd_notify to %s failed (%s); further failures are not logged", self._address, exc)
+            self._send_failed = True
 
     def ping_watchdog(self) -> None:
         """Send WATCHDOG=1 when half the watchdog interval has passed since the last ping."""

@@ -18,7 +18,8 @@
  *   - a reader that gets success has a byte-exact copy of one complete record;
  *   - a record is visible to a reader only after all its bytes are (release/acquire);
  *   - store_u64/load_u64 give release/acquire ordering for header counters;
- *   - fetch_add_u64 is an atomic read-modify-write (several readers add to one counter).
+ *   - fetch_add_u64 is an atomic read-modify-write (several readers add to one counter);
+ *     fetch_or_u64 / fetch_and_u64 set and clear bits of a shared word (the fault switches).
  * Slots and counters must be 8-byte aligned (the ring layout guarantees it).
  */
 #define PY_SSIZE_T_CLEAN
@@ -110,13 +111,15 @@ static PyObject *store_u64(PyObject *self, PyObject *const *args, Py_ssize_t nar
     Py_RETURN_NONE;
 }
 
-/* fetch_add_u64(buffer, offset, delta) -> previous value, acq_rel ordering */
-static PyObject *fetch_add_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* fetch_<op>_u64(buffer, offset, operand) -> previous value, acq_rel ordering */
+enum fetch_op { FETCH_ADD, FETCH_OR, FETCH_AND };
+
+static PyObject *fetch_u64(PyObject *const *args, Py_ssize_t nargs, enum fetch_op op, const char *usage)
 {
     Py_buffer view;
     unsigned char *p;
     if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "fetch_add_u64(buffer, offset, delta)");
+        PyErr_SetString(PyExc_TypeError, usage);
         return NULL;
     }
     Py_ssize_t off = PyLong_AsSsize_t(args[1]);
@@ -127,9 +130,34 @@ static PyObject *fetch_add_u64(PyObject *self, PyObject *const *args, Py_ssize_t
         return NULL;
     if (get_region(args[0], off, 8, 1, &view, &p) < 0)
         return NULL;
-    uint64_t prev = __atomic_fetch_add((uint64_t *)p, (uint64_t)d, __ATOMIC_ACQ_REL);
+    uint64_t prev;
+    switch (op) {
+    case FETCH_OR:
+        prev = __atomic_fetch_or((uint64_t *)p, (uint64_t)d, __ATOMIC_ACQ_REL);
+        break;
+    case FETCH_AND:
+        prev = __atomic_fetch_and((uint64_t *)p, (uint64_t)d, __ATOMIC_ACQ_REL);
+        break;
+    default:
+        prev = __atomic_fetch_add((uint64_t *)p, (uint64_t)d, __ATOMIC_ACQ_REL);
+    }
     PyBuffer_Release(&view);
     return PyLong_FromUnsignedLongLong(prev);
+}
+
+static PyObject *fetch_add_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    return fetch_u64(args, nargs, FETCH_ADD, "fetch_add_u64(buffer, offset, delta)");
+}
+
+static PyObject *fetch_or_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    return fetch_u64(args, nargs, FETCH_OR, "fetch_or_u64(buffer, offset, bits)");
+}
+
+static PyObject *fetch_and_u64(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    return fetch_u64(args, nargs, FETCH_AND, "fetch_and_u64(buffer, offset, mask)");
 }
 
 /* write_slot(buffer, slot_offset, seq_complete, data): publish one record.
@@ -349,6 +377,10 @@ static PyMethodDef methods[] = {
      "Copy consecutive intact records; returns (copied, observed sequence where it stopped)."},
     {"fetch_add_u64", (PyCFunction)(void (*)(void))fetch_add_u64, METH_FASTCALL,
      "Atomically add to a u64; returns the previous value."},
+    {"fetch_or_u64", (PyCFunction)(void (*)(void))fetch_or_u64, METH_FASTCALL,
+     "Atomically OR bits into a u64; returns the previous value."},
+    {"fetch_and_u64", (PyCFunction)(void (*)(void))fetch_and_u64, METH_FASTCALL,
+     "Atomically AND a mask into a u64; returns the previous value."},
     {"write_slot", (PyCFunction)(void (*)(void))write_slot, METH_FASTCALL,
      "Publish one record into a seqlock slot."},
     {"read_slot", (PyCFunction)(void (*)(void))read_slot, METH_FASTCALL,
