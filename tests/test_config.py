@@ -27,7 +27,7 @@ def test_default_config_loads_into_frozen_typed_objects():
     assert cfg.processes[-1].name == "foxglove" and not cfg.processes[-1].enabled  # the bridge is off by default
     lowlevel = cfg.processes[3]
     assert lowlevel.rate_hz == 100.0 and lowlevel.critical and lowlevel.realtime.gc == "disabled"
-    assert lowlevel.heartbeat_timeout_ns == 5 * 10_000_000 + 300_000_000
+    assert lowlevel.heartbeat_timeout_ns(cfg.supervisor) == 5 * 10_000_000 + 300_000_000
     assert cfg.experiment.controller == "mpc_u" and cfg.experiment.estop_decel_mps2 == -3.0
     with pytest.raises(AttributeError):
         lowlevel.rate_hz = 5.0  # frozen

@@ -243,7 +243,7 @@ class ProcessConfig:
     rate_hz: float = between(0.1, 1000.0)
     critical: bool = False  # death or silence latches the e-stop
     restart: Literal["always", "never"] = "always"
-    heartbeat_timeout_s: float | None = between(0.01, 600.0, None)  # None: 5 periods + 0.3 s margin for a noisy VM
+    heartbeat_timeout_s: float | None = between(0.01, 600.0, None)  # None: from [supervisor] heartbeat_periods, _margin_s
     startup_timeout_s: float = between(0.1, 600.0, 15.0)  # time allowed from spawn to the first heartbeat
     enabled: bool = True
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
@@ -268,11 +268,11 @@ class ProcessConfig:
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
-    @property
-    def heartbeat_timeout_ns(self) -> int:
+    def heartbeat_timeout_ns(self, supervisor: SupervisorConfig) -> int:
+        """Its own `heartbeat_timeout_s`, else `supervisor.heartbeat_periods` of its period plus the margin."""
         if self.heartbeat_timeout_s is not None:
             return round(self.heartbeat_timeout_s * 1e9)
-        return 5 * self.period_ns + 300_000_000
+        return supervisor.heartbeat_periods * self.period_ns + round(supervisor.heartbeat_margin_s * 1e9)
 
     def may_read(self, topic: str) -> bool:
         return "*" in self.reads or topic in self.reads
@@ -310,6 +310,10 @@ class SupervisorConfig:
     restart_backoff_initial_s: float = between(0.01, 600.0, 0.5)
     restart_backoff_max_s: float = between(0.01, 3600.0, 10.0)
     restart_backoff_reset_s: float = between(0.0, 86400.0, 30.0)  # a process that ran this long gets its backoff reset
+    # a process is silent after this many of its periods without a heartbeat, plus the margin: a
+    # loaded VM pauses every process at once for up to ~230 ms (cyclictest), which must not count
+    heartbeat_periods: int = between(2, 10_000, 5)
+    heartbeat_margin_s: float = between(0.0, 60.0, 0.3)
 
     def __post_init__(self) -> None:
         if self.restart_backoff_max_s < self.restart_backoff_initial_s:
@@ -356,6 +360,15 @@ class ExperimentConfig:
     actuator_feedback_max_age_s: float = between(0.01, 10.0, 0.5)  # e-stop when the motor driver has been silent this long
     collision_slack_estop_m: float = between(0.0, 100.0, 2.0)  # e-stop when the MPC needs more collision slack than this
     stale_grace_s: float = between(0.0, 600.0, 5.0)  # after start, topic-staleness e-stop rules wait this long
+    # e-stop when the newest record of a topic is older than this: its period plus a VM pause
+    # (cyclictest sees single pauses of up to ~230 ms that stop every process at once), so one
+    # late cycle never latches; RTK allows for the receivers' dropouts on top of its 10 Hz
+    plan_stale_estop_s: float = between(0.05, 60.0, 0.6)  # planner.plan, 10 Hz
+    ins_stale_estop_s: float = between(0.01, 60.0, 0.5)  # sensors.ins, 100 Hz
+    rtk_stale_estop_s: float = between(0.05, 60.0, 1.0)  # sensors.rtk, 10 Hz
+    surroundings_stale_estop_s: float = between(0.05, 60.0, 0.6)  # sim.surroundings, 10 Hz
+    moving_v_d_mps: float = between(0.0, 50.0, 1.0)  # the collision-slack rule applies above this v_d (at
+    # standstill behind a close PV, the start of a drive cycle, the MPC-U buffer is violated by design)
     start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
 
 

@@ -289,7 +289,7 @@ class Supervisor:
             self._check_exit(child)
             if child.popen is None or child.state not in (ProcState.STARTING, ProcState.RUNNING):
                 return
-            if time.monotonic_ns() - child.turn_started_ns > child.cfg.heartbeat_timeout_ns:
+            if time.monotonic_ns() - child.turn_started_ns > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
                 self._on_silent(child, "did not finish its lock-step turn")
                 return
             if self.stop.is_set:
@@ -367,7 +367,7 @@ class Supervisor:
                 self._on_silent(child, f"sent no heartbeat within {child.cfg.startup_timeout_s:g} s of start")
         elif child.state is ProcState.RUNNING and not self._scheduler:
             age = now - child.heartbeat_ns
-            if age > child.cfg.heartbeat_timeout_ns:
+            if age > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
                 self._on_silent(child, f"heartbeat silent for {age / 1e6:.0f} ms")
 
     def _in_turn(self, child: Child) -> bool:
