@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import pytest
 from rich.console import Console
@@ -19,7 +20,7 @@ from instance_helpers import (TESTS_DIR, attach, child_env, start, stop, vilrt, 
 from vilrt.attach import Instance
 from vilrt.control.interface import Flag
 from vilrt.dashboard import flag_names, headway_s, read_snapshot, render
-from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS
+from vilrt.topics import EGO, ENERGY, ESTOP, LOWLEVEL_STATUS, PLAN, SIM_SERVER, SURROUNDINGS
 
 REPO = TESTS_DIR.parent
 
@@ -45,7 +46,8 @@ def field_value(text: str, key: str) -> str:
 
 
 def test_panels_show_the_published_vehicle_values(synthetic):
-    synthetic.publish(EGO.name, v_mps=12.5, a_mps2=-0.75, valid=1, mode=0)
+    synthetic.publish(EGO.name, v_mps=12.5, a_mps2=-0.75, valid=1)
+    synthetic.publish(LOWLEVEL_STATUS.name, mode=0)
     synthetic.publish(SURROUNDINGS.name, fresh=1, has_leader=1, gap_m=25.0, pv_v_mps=11.25, age_s=0.04,
                       clock_offset_s=0.0021, delay_s=0.0035, drops=7)
     synthetic.publish(PLAN.name, controller=b"mpc_c", mode=b"mpc_u", flags=int(Flag.PLAN_STALE | Flag.SOLVER_FAILED),
@@ -245,6 +247,19 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
         inst.close()
 
 
+def dashboard_clients(parent_pid: int) -> int:
+    """Child processes of `parent_pid` that run `vilrt dash`."""
+    count = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (stat.parent / "cmdline").read_bytes().split(b"\0")
+        except (OSError, IndexError, ValueError):
+            continue  # a process that ended meanwhile
+        count += ppid == parent_pid and b"dash" in cmdline
+    return count
+
+
 @needs_tmux
 def test_start_shows_the_dashboard_and_q_stops_the_instance_cleanly(tmp_path, ns, tmux):
     config = write_config(tmp_path)
@@ -254,6 +269,7 @@ def test_start_shows_the_dashboard_and_q_stops_the_instance_cleanly(tmp_path, ns
         tmux.wait_screen(run, "demo_tracker", "q stop instance", timeout_s=30)
         inst = Instance(ns.name)
         wait_running(inst)
+        assert dashboard_clients(inst.manifest.supervisor_pid) == 1  # rendering is not in the supervisor
         inst.close()
         tmux.keys(run, "q")
         text = tmux.wait_screen(run, "[exit status 0] [tty icanon]", timeout_s=30)

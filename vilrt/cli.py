@@ -22,8 +22,10 @@ import argparse
 import json
 import logging
 import math
+import os
+import signal
+import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -57,7 +59,11 @@ def cmd_start(args: argparse.Namespace) -> int:
         overrides.append("process.foxglove.enabled=true")
         if args.foxglove >= 0:  # a port was given (0: any free port)
             overrides.append(f"foxglove.port={args.foxglove}")
-    runtime = load_runtime(args.config, tuple(overrides))
+    config = args.config
+    if args.from_recording is not None:
+        config, recorded = _restore(args)
+        overrides = [*recorded, *overrides]
+    runtime = load_runtime(config, tuple(overrides))
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
@@ -70,17 +76,30 @@ def cmd_start(args: argparse.Namespace) -> int:
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
                   f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
-    view = _DashboardThread(sup) if live else None
-    if view:
-        view.start()
+    view = _dashboard_client(sup.ns.name) if live else None
     clean = sup.run()
     if view:
-        view.join()
-        if view.error:
-            console.print(f"vilrt: the dashboard failed ({view.error}); the instance ran on without it")
+        status = _end_client(view)
+        if status not in (0, -signal.SIGINT):
+            console.print(f"vilrt: the dashboard failed (exit {status}, see its output); the instance ran on without it")
     console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown "
                   + ("clean" if clean else "NOT clean: " + "; ".join(sup.problems)), highlight=False, soft_wrap=True)
     return EXIT_OK if clean else EXIT_FAIL
+
+
+def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
+    """The config file and overrides of the recording `--from` names, its files restored into a
+    directory of their own under the run directory's parent."""
+    from vilrt.provenance import restore
+
+    if args.config is not None:
+        raise ConfigError(args.from_recording, "", "either --from or --config", "both (the recording holds its config)")
+    into = Path(args.run_dir or os.environ.get("VILRT_RUN_DIR", "runs")) / f"from-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+    into.mkdir(parents=True, exist_ok=True)
+    try:
+        return restore(Path(args.from_recording), into)
+    except (OSError, ValueError, KeyError) as exc:
+        raise ConfigError(args.from_recording, "", "a recording with vilrt.provenance metadata", str(exc)) from None
 
 
 def _log_to(path: Path, also_stderr: bool) -> None:
@@ -92,24 +111,20 @@ def _log_to(path: Path, also_stderr: bool) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", handlers=handlers)
 
 
-class _DashboardThread(threading.Thread):
-    """The dashboard while `vilrt start` runs: it ends with the supervisor's stop flag, and its
-    `q` key requests the supervisor's clean stop. A failing dashboard never stops the instance."""
+def _dashboard_client(namespace: str) -> subprocess.Popen:
+    """The dashboard of `vilrt start`: `vilrt dash --stop-on-quit` in a process of its own on this
+    terminal (rendering never shares the supervisor's GIL; `q` sends the supervisor a stop). A
+    failing dashboard never stops the instance. `-P`: this installation's vilrt, not the cwd's."""
+    return subprocess.Popen([sys.executable, "-P", "-m", "vilrt.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
 
-    def __init__(self, sup):
-        super().__init__(name="dashboard", daemon=True)
-        self.sup = sup
-        self.error = ""
 
-    def run(self) -> None:
-        from vilrt.dashboard import Dashboard
-
-        try:
-            Dashboard(self.sup.ns.name, stop=self.sup.stop, quit_label="stop instance",
-                      on_quit=lambda: self.sup.request_stop("operator quit (dashboard)")).run()
-        except Exception as exc:  # noqa: BLE001 - reported after the run, logged with its traceback
-            logging.getLogger("vilrt.dashboard").exception("dashboard failed")
-            self.error = f"{type(exc).__name__}: {exc}"
+def _end_client(view: subprocess.Popen, grace_s: float = 5.0) -> int:
+    """Exit status of the dashboard client, which leaves by itself once the instance is gone."""
+    try:
+        return view.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        view.terminate()
+        return view.wait()
 
 
 def _console() -> Console:
@@ -165,7 +180,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
 def cmd_dash(args: argparse.Namespace) -> int:
     from vilrt.dashboard import run_dash
 
-    return run_dash(_namespace(args))
+    return run_dash(_namespace(args), stop_on_quit=args.stop_on_quit)
 
 
 def cmd_estop(args: argparse.Namespace) -> int:
@@ -273,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
     p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",
                    help="run the Foxglove WebSocket bridge (port default: [foxglove] port, 8765)")
+    p.add_argument("--from", dest="from_recording", type=Path, default=None, metavar="RUN.mcap",
+                   help="re-run a recording's exact configuration (its files and overrides; further options apply on top)")
     p.set_defaults(func=cmd_start)
 
     p = sub.add_parser("status", help="process table of a running instance")
@@ -291,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("dash", help="live dashboard of a running instance (e: e-stop, r: reset, q: quit)")
     common(p)
+    p.add_argument("--stop-on-quit", action="store_true", help="q also stops the instance (as in `vilrt start`)")
     p.set_defaults(func=cmd_dash)
 
     p = sub.add_parser("estop", help="latch (or --reset) the e-stop of a running instance")

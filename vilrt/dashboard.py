@@ -57,11 +57,11 @@ from rich.text import Text
 
 from vilrt.attach import Instance, ProcessRow
 from vilrt.clock import StopFlag
-from vilrt.control.interface import Flag
 from vilrt.estop import send_command
+from vilrt.messages import LowLevelMode, PlanFlag
 from vilrt.shm.instance import NoInstance, read_manifest
 from vilrt.terminal import KeyReader
-from vilrt.topics import EGO, ENERGY, ESTOP, INS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
+from vilrt.topics import EGO, ENERGY, ESTOP, INS, LOWLEVEL_STATUS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
 
 REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
@@ -92,12 +92,13 @@ class Snapshot:
     quit_label: str = "quit"
     rtk: np.void | None = None
     ins: np.void | None = None
+    status: np.void | None = None  # lowlevel.status
 
 
 def read_snapshot(inst: Instance) -> Snapshot:
     """One frame's data; topics absent from the instance count as never written."""
     records = {}
-    for spec in (ESTOP, EGO, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
+    for spec in (ESTOP, EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
         try:
             rec = inst.reader(spec.name).latest()
         except (KeyError, FileNotFoundError):
@@ -109,7 +110,7 @@ def read_snapshot(inst: Instance) -> Snapshot:
     return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
                     records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
                     now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9,
-                    rtk=records[RTK.name], ins=records[INS.name])
+                    rtk=records[RTK.name], ins=records[INS.name], status=records[LOWLEVEL_STATUS.name])
 
 
 def instance_alive(inst: Instance) -> bool:
@@ -139,20 +140,20 @@ def text_field(rec: np.void | None, name: str) -> str:
 
 
 def flag_names(bits: int) -> str:
-    """Decoded `vilrt.control.interface.Flag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
-    known = functools.reduce(lambda a, b: a | b, Flag)
-    names = [f.name for f in Flag if f.value and bits & f.value]
+    """Decoded `vilrt.messages.PlanFlag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
+    known = functools.reduce(lambda a, b: a | b, PlanFlag)
+    names = [f.name for f in PlanFlag if f.value and bits & f.value]
     if unknown := bits & ~known.value:
         names.append(f"0x{unknown:x}")
     return "|".join(names) or "ok"
 
 
-@functools.cache
-def lowlevel_mode_names() -> dict[int, str]:
-    """Names of `ego.state.mode` (imported once, on the first ego record: the module is large)."""
-    from vilrt.processes.lowlevel import Mode
-
-    return {m.value: m.name for m in Mode}
+def _enum_name(enum_type, value: int) -> str:
+    """The member name of `value`, or the number when the record holds an unknown value."""
+    try:
+        return enum_type(value).name
+    except ValueError:
+        return str(value)
 
 
 def headway_s(gap_m: float | None, v_mps: float | None) -> float | None:
@@ -241,11 +242,9 @@ def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
     ego, sur = snap.ego, snap.surroundings
     v = float(ego["v_mps"]) if ego is not None else None
     gap = float(sur["gap_m"]) if sur is not None and sur["has_leader"] else None
-    mode = DASH
-    if ego is not None:
-        mode = lowlevel_mode_names().get(int(ego["mode"]), str(int(ego["mode"])))
-        if not ego["valid"]:
-            mode += " (estimate invalid)"
+    mode = DASH if snap.status is None else _enum_name(LowLevelMode, int(snap.status["mode"]))
+    if ego is not None and not ego["valid"]:
+        mode += " (estimate invalid)"
     return [("speed", fmt(v, ".2f", "m/s")),
             ("accel", fmt(ego["a_mps2"] if ego is not None else None, "+.2f", "m/s²")),
             ("PV gap", fmt(gap, ".1f", "m")),
@@ -419,8 +418,8 @@ def _fit(slots: list[_Slot], height: int, console: Console, options: ConsoleOpti
 class Dashboard:
     """The live dashboard of one attached instance.
 
-    `stop` ends it from outside (the supervisor's stop flag in `vilrt start`); `on_quit` is what
-    `q` does (default: leave the dashboard; `vilrt start` passes the supervisor's `request_stop`).
+    `stop` ends it from outside (SIGTERM, SIGHUP); `on_quit` is what `q` does besides leaving (in
+    `vilrt start`, which runs it as a client process of its own: send the supervisor a stop).
     """
 
     def __init__(self, namespace: str, console: Console | None = None, *, stop: StopFlag | None = None,
@@ -431,8 +430,6 @@ class Dashboard:
         self.on_quit = on_quit
         self.quit_label = quit_label
         self.notice = ""
-        if any(name == EGO.writer for name, _ in self.inst.manifest.processes):
-            lowlevel_mode_names()  # pay the import before the first frame, not during the display
 
     def run(self) -> int:
         """Show the dashboard until `q`, the stop flag, Ctrl-C or the instance stopping; exit status."""
@@ -479,14 +476,15 @@ class Dashboard:
             self.stop.set()
             return True
         if key == "e":
-            self._send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
+            self.send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
                        "e-stop requested")
         elif key == "r":
-            self._send({"cmd": "reset", "source": "dashboard"},
+            self.send({"cmd": "reset", "source": "dashboard"},
                        "reset requested (refused while a critical process is down)")
         return False
 
-    def _send(self, cmd: dict, notice: str) -> None:
+    def send(self, cmd: dict, notice: str) -> None:
+        """Send the supervisor `cmd`; the key line shows `notice` (or why it could not be sent)."""
         try:
             send_command(self.inst.ns, cmd)
             self.notice = f"{notice} at {time.strftime('%H:%M:%S')}"
@@ -494,9 +492,14 @@ class Dashboard:
             self.notice = f"could not send: {exc}"
 
 
-def run_dash(namespace: str) -> int:
-    """`vilrt dash`: SIGTERM and SIGHUP (an SSH session ending) leave cleanly, like `q`."""
+def run_dash(namespace: str, stop_on_quit: bool = False) -> int:
+    """`vilrt dash`: SIGTERM and SIGHUP (an SSH session ending) leave cleanly, like `q`. With
+    `stop_on_quit` (how `vilrt start` runs it, in a process of its own) `q` also stops the instance."""
     dash = Dashboard(namespace)
+    if stop_on_quit:
+        dash.quit_label = "stop instance"
+        dash.on_quit = lambda: dash.send({"cmd": "stop", "reason": "operator quit (dashboard)", "source": "dashboard"},
+                                         "stop requested")
     previous = {s: signal.signal(s, lambda *_: dash.stop.set()) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
         return dash.run()

@@ -25,13 +25,14 @@ from vilrt.config import ProcessConfig, RuntimeConfig, load_runtime
 from vilrt.loop import LoopRunner, LoopState, apply_realtime, settle_gc
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace, TopicSpec
-from vilrt.topics import topic_table
+from vilrt.stack import runtime_topics
 
 PR_SET_PDEATHSIG = 1
 
 
 class ProcessContext:
-    """What a loop body factory gets: its config, the clock, and topic access by name."""
+    """What a loop body factory gets: its config, the clock, and access by name to the topics its
+    stack-table entry writes and reads."""
 
     def __init__(self, runtime: RuntimeConfig, process: ProcessConfig, ns: Namespace, clock: Clock,
                  topics: dict[str, TopicSpec], run_dir: Path):
@@ -51,7 +52,10 @@ class ProcessContext:
         return self.ns.writer(spec)
 
     def reader(self, topic: str) -> RingReader:
-        reader = self.ns.reader(self._spec(topic))
+        spec = self._spec(topic)
+        if not self.process.may_read(topic):
+            raise PermissionError(f"process '{self.process.name}' may not read topic '{topic}' (not in its reads in the stack table)")
+        reader = self.ns.reader(spec)
         self._readers.append(reader)
         return reader
 
@@ -74,9 +78,12 @@ def _die_with_parent() -> None:
     """SIGTERM when the supervisor dies; exit now if it already died before we got here."""
     parent = os.getppid()
     try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM) != 0:
+            raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+    except (OSError, AttributeError) as exc:  # not Linux: the process outlives a killed supervisor
+        logging.getLogger("vilrt.runner").warning("PR_SET_PDEATHSIG unavailable (%s): this process will not "
+                                                  "stop by itself if the supervisor is killed", exc)
     if parent == 1 or os.getppid() != parent:
         sys.exit(2)
 
@@ -90,11 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", required=True, help="this run's directory (logs, recordings)")
     parser.add_argument("--set", action="append", default=[], help="config override section.key=value")
     args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
     _die_with_parent()
     stop = StopFlag()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
     log = logging.getLogger("vilrt.runner")
     try:
         runtime = load_runtime(args.config, tuple(args.set))
@@ -108,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             clock = LockstepClock(ns, process.name, index, stop)
         else:
             clock = RealClock(stop)
-        topics = topic_table((p.name, p.rate_hz) for p in processes)
+        topics = runtime_topics(runtime)
         ctx = ProcessContext(runtime, process, ns, clock, topics, Path(args.run_dir))
         health = ctx.writer(f"health.{process.name}")
         step = load_factory(process.entry)(ctx)

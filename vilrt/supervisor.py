@@ -26,7 +26,6 @@ is being restarted, so a run does not depend on how long a restart takes on the 
 
 from __future__ import annotations
 
-import enum
 import logging
 import os
 import select
@@ -42,26 +41,20 @@ from vilrt.clock import LockstepScheduler, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.estop import CommandQueue, EstopLatch
 from vilrt.estop_rules import RULES, violation
-from vilrt.loop import LoopState
+from vilrt.loop import LoopStats
+from vilrt.messages import LoopState, ProcState
 from vilrt.preflight import preflight
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace
+from vilrt.stack import runtime_topics
 from vilrt.systemd import SystemdNotifier
-from vilrt.topics import ESTOP, SUPERVISOR, topic_table
+from vilrt.topics import ESTOP, SUPERVISOR
 
 log = logging.getLogger("vilrt.supervisor")
 
 PUBLISH_PERIOD_NS = 100_000_000  # sup.* and estop topics at 10 Hz
 MAX_START_FAILURES = 3  # consecutive exits before the first heartbeat: the process cannot start
-
-
-class ProcState(enum.IntEnum):
-    STOPPED = 0
-    STARTING = 1
-    RUNNING = 2
-    BACKOFF = 3  # waiting to be restarted
-    FAILED = 4  # exited and will not be restarted
 
 
 @dataclass
@@ -115,6 +108,7 @@ class Supervisor:
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
+        self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
 
     # --- clock used for the supervisor's own records -----------------------------------------
     def now_ns(self) -> int:
@@ -133,7 +127,7 @@ class Supervisor:
             raise
 
     def _create(self) -> None:
-        table = topic_table((p.name, p.rate_hz) for p in self.processes)
+        table = runtime_topics(self.runtime)
         for spec in table.values():
             self.ns.create(spec)
         faults.create(self.ns)
@@ -151,7 +145,7 @@ class Supervisor:
             self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
                                        self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
         write_manifest(self.ns, Manifest(self.ns.name, os.getpid(), self.runtime.source, self.runtime.clock.mode,
-                                         time.time_ns(), tuple((p.name, p.rate_hz) for p in self.processes),
+                                         time.time_ns(), self.runtime.stack, tuple((p.name, p.rate_hz) for p in self.processes),
                                          tuple(table)))
         self.estop.publish(self.now_ns())
         for child in self.children:
@@ -161,7 +155,9 @@ class Supervisor:
         if self._scheduler:
             self._scheduler.reset_process(child.name)
             child.registered = False
-        cmd = [sys.executable, "-m", "vilrt.runner", "--namespace", self.ns.name,
+        # -P: the working directory is not put on sys.path, so a child runs this installation's
+        # vilrt even when started from a directory that holds another checkout's vilrt/
+        cmd = [sys.executable, "-P", "-m", "vilrt.runner", "--namespace", self.ns.name,
                "--config", self.runtime.source, "--process", child.name,
                "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         for override in self.runtime.overrides:
@@ -211,16 +207,22 @@ class Supervisor:
         period = round(self.runtime.supervisor.check_period_s * 1e9)
         t_end = None if self.duration_ns is None else time.monotonic_ns() + self.duration_ns
         next_check = time.monotonic_ns()
+        on_grid = True  # this check is the regular one of `next_check` (not an extra one for a signal)
         while not self.stop.is_set:
+            t0 = time.monotonic_ns()
             self.housekeeping()
+            if on_grid:
+                self.housekeeping_stats.add(t0 - next_check, time.monotonic_ns() - t0)
             if t_end is not None and time.monotonic_ns() >= t_end:
                 self.request_stop("duration elapsed")
                 break
             next_check += period
             delay = next_check - time.monotonic_ns()
+            on_grid = True
             if delay > 0:
                 if self._wait_signal(delay * 1e-9):
                     next_check -= period  # an extra check now; the regular one stays on its grid
+                    on_grid = False
             else:
                 next_check = time.monotonic_ns()
 
@@ -287,7 +289,7 @@ class Supervisor:
             self._check_exit(child)
             if child.popen is None or child.state not in (ProcState.STARTING, ProcState.RUNNING):
                 return
-            if time.monotonic_ns() - child.turn_started_ns > child.cfg.heartbeat_timeout_ns:
+            if time.monotonic_ns() - child.turn_started_ns > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
                 self._on_silent(child, "did not finish its lock-step turn")
                 return
             if self.stop.is_set:
@@ -365,7 +367,7 @@ class Supervisor:
                 self._on_silent(child, f"sent no heartbeat within {child.cfg.startup_timeout_s:g} s of start")
         elif child.state is ProcState.RUNNING and not self._scheduler:
             age = now - child.heartbeat_ns
-            if age > child.cfg.heartbeat_timeout_ns:
+            if age > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
                 self._on_silent(child, f"heartbeat silent for {age / 1e6:.0f} ms")
 
     def _in_turn(self, child: Child) -> bool:
@@ -430,6 +432,9 @@ class Supervisor:
         if cmd["cmd"] == "estop":
             self.estop.latch(str(cmd.get("reason", "operator e-stop"))[:160], source, self.now_ns())
             return
+        if cmd["cmd"] == "stop":
+            self.request_stop(str(cmd.get("reason", f"stop requested by {source}"))[:160])
+            return
         blocking = [c.name for c in self.children if c.cfg.critical and c.state is not ProcState.RUNNING]
         if blocking:
             log.warning("e-stop reset by %s refused: critical processes not running: %s", source, ", ".join(blocking))
@@ -465,6 +470,11 @@ class Supervisor:
         self._release()
         for problem in self.problems:
             log.error("run not clean: %s", problem)
+        if self.housekeeping_stats.cycles:
+            s = self.housekeeping_stats.summary()
+            log.info("housekeeping wake latency p50 %.0f us, p99 %.0f us, max %.0f us (last %d of %d checks)",
+                     s["wake_p50_us"], s["wake_p99_us"], s["wake_max_us"],
+                     min(self.housekeeping_stats.cycles, self.housekeeping_stats.window), self.housekeeping_stats.cycles)
         log.info("stopped (%s), shutdown %s", reason, "NOT clean" if self.problems else "clean")
         return not self.problems
 
