@@ -18,6 +18,7 @@ import can
 
 from vilrt.drivers.crc import crc8_j1850
 from vilrt.drivers.dbc import load_dbc
+from vilrt.drivers.frame_layout import frame_layout
 
 PEDAL_CMD_ID = 0x100
 STEER_CMD_ID = 0x101
@@ -57,29 +58,27 @@ class SecuredMessage:
 
     ``encode`` stamps the next counter value and the checksum; ``decode`` returns the physical
     signal values (checksum/counter are checked separately with :func:`checksum_ok` and
-    :class:`CounterCheck`, so the receiver can count each failure kind).
+    :class:`CounterCheck`, so the receiver can count each failure kind). Both run on the
+    message's precompiled layout (:mod:`vilrt.drivers.frame_layout`), built from the DBC once.
     """
 
-    __slots__ = ("_message", "frame_id", "_counter")
+    __slots__ = ("_layout", "frame_id", "_counter")
 
     def __init__(self, name: str, dbc: str = "actuators") -> None:
-        self._message = load_dbc(dbc).get_message_by_name(name)
-        self.frame_id = self._message.frame_id
+        self._layout = frame_layout(load_dbc(dbc), name)
+        self.frame_id = self._layout.frame_id
         self._counter = 0
 
     def encode(self, signals: dict[str, float]) -> can.Message:
         """A ready-to-send frame; increments the rolling counter."""
-        values = dict(signals)
-        values["Counter"] = self._counter
-        values["Checksum"] = 0
-        data = bytearray(self._message.encode(values, scaling=True, strict=False))
+        data = self._layout.encode({**signals, "Counter": self._counter, "Checksum": 0})
         data[7] = frame_checksum(self.frame_id, data)
         self._counter = (self._counter + 1) % COUNTER_MODULO
         return can.Message(arbitration_id=self.frame_id, data=data, is_extended_id=False)
 
     def decode(self, data: bytes | bytearray) -> dict[str, float]:
         """Physical values of all signals (raises on a wrong length: check first)."""
-        return self._message.decode(bytes(data), decode_choices=False, scaling=True)
+        return self._layout.decode(data)
 
 
 class CounterCheck:

@@ -17,6 +17,7 @@ import can
 
 from vilrt.drivers.crc import crc8_leaf
 from vilrt.drivers.dbc import load_dbc
+from vilrt.drivers.frame_layout import FrameLayout
 
 LEAF_BATTERY_ID = 0x1DB
 LEAF_SOC_ID = 0x55B
@@ -30,39 +31,30 @@ class LeafBattery(NamedTuple):
 
 
 class LeafCodec:
-    """Encode/decode 0x1DB and 0x55B with cantools; CRC checked on decode."""
+    """Encode/decode 0x1DB and 0x55B on their precompiled DBC layouts; CRC checked on decode."""
 
     __slots__ = ("_battery", "_soc")
 
     def __init__(self) -> None:
         db = load_dbc("leaf_evcan")
-        self._battery = db.get_message_by_frame_id(LEAF_BATTERY_ID)
-        self._soc = db.get_message_by_frame_id(LEAF_SOC_ID)
+        self._battery = FrameLayout(db.get_message_by_frame_id(LEAF_BATTERY_ID))
+        self._soc = FrameLayout(db.get_message_by_frame_id(LEAF_SOC_ID))
 
     @staticmethod
-    def _seal(frame_id: int, data: bytes) -> can.Message:
-        buf = bytearray(data)
+    def _seal(frame_id: int, buf: bytearray) -> can.Message:
         buf[7] = crc8_leaf(buf[:7])
         return can.Message(arbitration_id=frame_id, data=buf, is_extended_id=False)
 
     def encode_battery(self, current_a: float, voltage_v: float, counter: int) -> can.Message:
         """``voltage_v`` NaN -> the invalid marker 0x3FF. Values are clamped to the signal ranges."""
         current = max(-512.0, min(511.5, current_a if math.isfinite(current_a) else 0.0))
-        data = self._battery.encode(
-            {"LB_Current": current, "LB_Voltage": 0.0, "LB_Counter": counter % 4, "LB_CRC": 0},
-            scaling=True,
-            strict=False,
-        )
-        buf = bytearray(data)
         raw_v = VOLTAGE_INVALID_RAW if not math.isfinite(voltage_v) else min(0x3FE, max(0, round(voltage_v / 0.5)))
-        buf[2] = raw_v >> 2
-        buf[3] = (buf[3] & 0x3F) | ((raw_v & 0x3) << 6)
-        return self._seal(LEAF_BATTERY_ID, bytes(buf))
+        data = self._battery.encode({"LB_Current": current, "LB_Voltage": raw_v * 0.5, "LB_Counter": counter % 4, "LB_CRC": 0})
+        return self._seal(LEAF_BATTERY_ID, data)
 
     def encode_soc(self, soc_pct: float, counter: int) -> can.Message:
         soc = max(0.0, min(100.0, soc_pct if math.isfinite(soc_pct) else 0.0))
-        data = self._soc.encode({"LB_SOC": soc, "LB_Counter": counter % 4, "LB_CRC": 0}, scaling=True, strict=False)
-        return self._seal(LEAF_SOC_ID, data)
+        return self._seal(LEAF_SOC_ID, self._soc.encode({"LB_SOC": soc, "LB_Counter": counter % 4, "LB_CRC": 0}))
 
     @staticmethod
     def crc_ok(data: bytes | bytearray) -> bool:
@@ -72,7 +64,7 @@ class LeafCodec:
         """None if the frame is malformed (length or CRC)."""
         if not self.crc_ok(data):
             return None
-        sig = self._battery.decode(bytes(data), decode_choices=False, scaling=True)
+        sig = self._battery.decode(data)
         raw_v = (data[2] << 2) | (data[3] >> 6)
         voltage = math.nan if raw_v == VOLTAGE_INVALID_RAW else sig["LB_Voltage"]
         return LeafBattery(sig["LB_Current"], voltage, int(sig["LB_Counter"]))
@@ -81,4 +73,4 @@ class LeafCodec:
         """SOC [%], None if malformed."""
         if not self.crc_ok(data):
             return None
-        return self._soc.decode(bytes(data), decode_choices=False, scaling=True)["LB_SOC"]
+        return self._soc.decode(data)["LB_SOC"]
