@@ -156,6 +156,7 @@ class LockstepScheduler:
         self._state = _LockstepState(ns, create=True)
         self._words = self._state.words
         self.names = list(processes)
+        self._slot = {name: _OFF_WAKE + i for i, name in enumerate(processes)}
         self._go: dict[str, posix_ipc.Semaphore] = {}
         self._done: dict[str, posix_ipc.Semaphore] = {}
         for name in processes:
@@ -176,7 +177,7 @@ class LockstepScheduler:
             table[name] = posix_ipc.Semaphore(sem_name, posix_ipc.O_CREX, mode=0o600, initial_value=0)
 
     def next_wake_ns(self, name: str) -> int:
-        return int(self._words[_OFF_WAKE + self.names.index(name)])
+        return int(self._words[self._slot[name]])
 
     def wait_done(self, name: str, timeout_s: float) -> bool:
         """Wait for a process to finish its turn (or to register); False on timeout."""
@@ -188,7 +189,7 @@ class LockstepScheduler:
 
     def give_turn(self, name: str) -> None:
         """Advance simulated time to the process's wake time and let it run one cycle."""
-        wake = self._words[_OFF_WAKE + self.names.index(name)]
+        wake = self._words[self._slot[name]]
         if wake > self._words[_OFF_TIME]:
             self._words[_OFF_TIME] = wake
         self._go[name].release()

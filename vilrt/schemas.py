@@ -13,7 +13,6 @@ float field, and every float item of an array, is `{"type": ["number", "null"]}`
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 
@@ -44,38 +43,57 @@ def json_schema(spec: TopicSpec) -> dict:
             "required": list(spec.dtype.names)}
 
 
-def _finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None
+def _floats(col: np.ndarray) -> list[str]:
+    """JSON text of floats (the `float.__repr__` that `json` writes), `null` for a non-finite one."""
+    text = list(map(float.__repr__, col.tolist()))
+    for k in np.flatnonzero(~np.isfinite(col)).tolist():
+        text[k] = "null"
+    return text
 
 
-def _float_array(values: list) -> list:
-    """Nested lists of floats with every non-finite value replaced by None."""
-    return [_float_array(v) if isinstance(v, list) else _finite_or_none(v) for v in values]
+def _scalar_text(kind: str):
+    """Column -> JSON text of each value, for one scalar dtype kind."""
+    if kind == "f":
+        return _floats
+    if kind == "b":
+        return lambda col: ["true" if v else "false" for v in col.tolist()]
+    if kind in "iu":
+        return lambda col: list(map(str, col.tolist()))
+    if kind == "S":
+        return lambda col: [json.dumps(v.decode(errors="replace")) for v in col.tolist()]
+    return lambda col: [json.dumps(v) for v in col.tolist()]
+
+
+def _array_text(base_kind: str, shape: tuple[int, ...]):
+    """Column of sub-arrays -> JSON text of each (nested lists, row-major), e.g. `[1.5,null,2.5]`."""
+    item = _scalar_text(base_kind)
+
+    def text(col: np.ndarray) -> list[str]:
+        flat = item(col.reshape(-1))
+        for dim in reversed(shape):  # group the innermost dimension first
+            flat = ["[" + ",".join(flat[k:k + dim]) + "]" for k in range(0, len(flat), dim)]
+        return flat
+    return text
 
 
 class RecordEncoder:
-    """Turns records of one dtype into JSON bytes with per-field converters built once."""
+    """Turns records of one dtype into compact JSON bytes, a column at a time.
+
+    Built once per dtype: a `%`-template of the object with the field names in place, and per
+    field a converter from a column of the batch to the JSON text of its values (one `tolist()`
+    per column, no dict per record). The output is byte for byte what
+    `json.dumps(record, separators=(",", ":"), allow_nan=False)` gives for the record with every
+    non-finite float replaced by None (tests/test_schemas.py keeps that as the oracle).
+    """
 
     def __init__(self, dtype: np.dtype):
         self.names = dtype.names
-        self._convert = []
-        for name in self.names:
-            field = dtype.fields[name][0]
-            if field.shape:  # a sub-array comes out of tolist() as an ndarray
-                self._convert.append((lambda v: _float_array(v.tolist())) if field.base.kind == "f"
-                                     else (lambda v: v.tolist()))
-            elif field.kind == "S":
-                self._convert.append(lambda v: v.decode(errors="replace"))
-            elif field.kind == "f":
-                self._convert.append(_finite_or_none)
-            else:
-                self._convert.append(None)
+        fields = [dtype.fields[name][0] for name in self.names]
+        self._text = [_array_text(f.base.kind, f.shape) if f.shape else _scalar_text(f.kind) for f in fields]
+        self._template = "{" + ",".join(json.dumps(n).replace("%", "%%") + ":%s" for n in self.names) + "}"
 
     def encode(self, records: np.ndarray) -> list[bytes]:
         """One compact JSON object per record, valid against `json_schema` of the topic."""
-        out = []
-        dumps, names, convert = json.dumps, self.names, self._convert
-        for values in records.tolist():
-            out.append(dumps({n: (c(v) if c else v) for n, c, v in zip(names, convert, values)},
-                             separators=(",", ":"), allow_nan=False).encode())
-        return out
+        template = self._template
+        columns = [text(records[name]) for name, text in zip(self.names, self._text)]
+        return [(template % row).encode() for row in zip(*columns)]

@@ -115,6 +115,7 @@ class Supervisor:
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
+        self._child_signalled = True  # SIGCHLD seen since the children were last polled
 
     # --- clock used for the supervisor's own records -----------------------------------------
     def now_ns(self) -> int:
@@ -175,10 +176,15 @@ class Supervisor:
         log.info("started %s (pid %d)", child.name, child.pid)
 
     # --- main loop ---------------------------------------------------------------------------
+    def _on_sigchld(self, *_) -> None:
+        """A child stopped, continued or exited: the lock-step loop polls the children before its
+        next turn (it wakes the real-time wait through the wakeup fd in any case)."""
+        self._child_signalled = True
+
     def run(self) -> bool:
         """Supervise until stopped or the duration elapsed; returns True on a clean shutdown."""
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-        previous[signal.SIGCHLD] = signal.signal(signal.SIGCHLD, lambda *_: None)  # only to wake the wait
+        previous[signal.SIGCHLD] = signal.signal(signal.SIGCHLD, self._on_sigchld)
         wake_r, wake_w = os.pipe()
         for fd in (wake_r, wake_w):
             os.set_blocking(fd, False)
@@ -247,8 +253,10 @@ class Supervisor:
             if wall >= next_housekeeping:
                 self.housekeeping()
                 next_housekeeping = wall + housekeeping_period
-            for child in self.children:  # a death latches before the next turn, not a housekeeping later
-                self._check_exit(child)
+            if self._child_signalled:  # a death latches before the next turn, not a housekeeping later
+                self._child_signalled = False
+                for child in self.children:
+                    self._check_exit(child)
             if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
                    for c in self.children):
                 # a restart takes no simulated time: the world waits for the process to be back
