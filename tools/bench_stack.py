@@ -5,9 +5,12 @@
    with cyclictest (Debian rt-tests, if installed) measuring the same machine at 100 Hz in the
    same run. Every 5 s it samples each process's CPU time (/proc/<pid>/stat), RSS (VmRSS) and
    its `health.<process>` record (windowed wake-latency percentiles, overruns).
-2. Lock-step: `vilrt start --fast --duration D` and the wall time it took -> speed-up factor.
+2. Lock-step: `vilrt start --fast --duration D` per scenario (US06 ICEV MPC-U, SUMO microsim):
+   simulated seconds per wall second, and per process the CPU time it took (sampled from /proc)
+   against the wall time; what no process spent on a CPU is hand-over (a woken process waiting
+   to be scheduled). `--baseline CHECKOUT` runs another checkout (its own .venv) in the same run.
 
-    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120]
+    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main]
 """
 
 from __future__ import annotations
@@ -115,26 +118,72 @@ def realtime(seconds: float, run_dir: str) -> None:
     print(f"e-stop at the end: {'LATCHED: ' + estop['reason'].decode() if latched else 'clear'}")
 
 
-def fast(seconds: float, run_dir: str) -> None:
+SCENARIOS = {"us06": ("--scenario", "us06", "--controller", "mpc-u", "--vehicle", "icev"),
+             "microsim": ("--scenario", "microsim", "--controller", "mpc-u", "--vehicle", "icev")}
+
+
+def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str) -> tuple[float, dict[str, float], str]:
+    """One `vilrt start --fast` of `checkout` (its own venv): (wall s, CPU s per process incl. the
+    supervisor, status), both from the moment every process is running to the end, so start-up
+    (imports, set-up) is not counted. CPU times are sampled from /proc every 0.1 s."""
+    ns = f"benchfast{os.getpid()}"
+    cmd = [str(checkout / ".venv" / "bin" / "python"), "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
+           "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario]]
+    proc = subprocess.Popen(cmd, cwd=checkout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    inst = attach(ns, proc)
     t0 = time.monotonic()
-    result = subprocess.run([sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
-                             "--namespace", f"benchfast{os.getpid()}", "--duration", str(seconds),
-                             "--run-dir", run_dir], capture_output=True, text=True)
+    pids = {"supervisor": proc.pid} | {r.name: r.pid for r in inst.processes()}
+    inst.close()
+    cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+    cpu = dict(cpu0)
+    while proc.poll() is None:
+        for name, pid in pids.items():
+            try:
+                cpu[name] = cpu_seconds(pid)
+            except (FileNotFoundError, ProcessLookupError, IndexError):
+                pass  # exited: keep its last sample
+        time.sleep(0.1)
     wall = time.monotonic() - t0
-    status = "clean" if result.returncode == 0 else f"exit {result.returncode}"
-    print(f"\n--fast: {seconds:g} simulated s in {wall:.1f} s wall (incl. ~2 s start-up) = {seconds / wall:.1f}x "
-          f"real time ({status})")
+    proc.communicate()
+    return wall, {n: cpu[n] - cpu0[n] for n in pids}, "clean" if proc.returncode == 0 else f"exit {proc.returncode}"
+
+
+def fast(seconds: float, run_dir: str, checkouts: dict[str, Path]) -> None:
+    """Lock-step speed per scenario and checkout, and where the wall time goes per process."""
+    results = {(label, sc): fast_run(path, sc, seconds, run_dir) for sc in SCENARIOS for label, path in checkouts.items()}
+    print(f"\n--fast, {seconds:g} simulated s per run (wall and CPU from all processes running to the end); load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n")
+    print(f"{'scenario':<10}{'checkout':<10}{'wall s':>8}{'sim s / wall s':>16}{'CPU s':>8}{'hand-over s':>13}  status")
+    for (label, sc), (wall, cpu, status) in results.items():
+        total = sum(cpu.values())
+        print(f"{sc:<10}{label:<10}{wall:>8.1f}{seconds / wall:>16.1f}{total:>8.1f}{max(0.0, wall - total):>13.1f}  {status}")
+    names = sorted({n for _, cpu, _ in results.values() for n in cpu}, key=lambda n: (n != "supervisor", n))
+    print("\nCPU ms per simulated second, per process (compute + its side of the hand-over); "
+          "hand-over = wall - all CPU (waiting for a woken process to be scheduled)")
+    cols = list(results)
+    print(f"{'process':<12}" + "".join(f"{sc + '/' + label:>18}" for label, sc in cols))
+    for n in names:
+        print(f"{n:<12}" + "".join(f"{1e3 * results[c][1].get(n, float('nan')) / seconds:>18.1f}" for c in cols))
+    print(f"{'hand-over':<12}" + "".join(f"{1e3 * max(0.0, results[c][0] - sum(results[c][1].values())) / seconds:>18.1f}"
+                                       for c in cols))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--fast-seconds", type=float, default=120.0)
+    ap.add_argument("--fast", action="store_true", help="only the lock-step runs (no real-time run)")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="another checkout with its own .venv (e.g. the main branch) run beside this one in --fast")
     ap.add_argument("--run-dir", default=None, help="keep the runs (logs, recordings) here (default: a new temp dir)")
     args = ap.parse_args()
     run_dir = args.run_dir or tempfile.mkdtemp(prefix="vilrt-bench-")
-    realtime(args.seconds, run_dir)
-    fast(args.fast_seconds, run_dir)
+    if not args.fast:
+        realtime(args.seconds, run_dir)
+    checkouts = {"this": Path(__file__).resolve().parents[1]}
+    if args.baseline is not None:
+        checkouts = {"baseline": args.baseline.resolve(), **checkouts}
+    fast(args.fast_seconds, run_dir, checkouts)
     print(f"runs kept in {run_dir} (vilrt report <run>/recording.mcap)")
 
 

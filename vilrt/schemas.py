@@ -13,6 +13,7 @@ float field, and every float item of an array, is `{"type": ["number", "null"]}`
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
@@ -43,45 +44,38 @@ def json_schema(spec: TopicSpec) -> dict:
             "required": list(spec.dtype.names)}
 
 
-def _floats(col: np.ndarray) -> list[str]:
-    """JSON text of floats (the `float.__repr__` that `json` writes), `null` for a non-finite one."""
-    text = list(map(float.__repr__, col.tolist()))
-    for k in np.flatnonzero(~np.isfinite(col)).tolist():
-        text[k] = "null"
-    return text
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
-def _scalar_text(kind: str):
-    """Column -> JSON text of each value, for one scalar dtype kind."""
-    if kind == "f":
-        return _floats
-    if kind == "b":
-        return lambda col: ["true" if v else "false" for v in col.tolist()]
-    if kind in "iu":
-        return lambda col: list(map(str, col.tolist()))
-    if kind == "S":
-        return lambda col: [json.dumps(v.decode(errors="replace")) for v in col.tolist()]
-    return lambda col: [json.dumps(v) for v in col.tolist()]
+def _float_array(values: list) -> list:
+    """Nested lists of floats with every non-finite value replaced by None."""
+    return [_float_array(v) if isinstance(v, list) else _finite_or_none(v) for v in values]
 
 
-def _array_text(base_kind: str, shape: tuple[int, ...]):
-    """Column of sub-arrays -> JSON text of each (nested lists, row-major), e.g. `[1.5,null,2.5]`."""
-    item = _scalar_text(base_kind)
-
-    def text(col: np.ndarray) -> list[str]:
-        flat = item(col.reshape(-1))
-        for dim in reversed(shape):  # group the innermost dimension first
-            flat = ["[" + ",".join(flat[k:k + dim]) + "]" for k in range(0, len(flat), dim)]
-        return flat
-    return text
+def _text_converter(field: np.dtype):
+    """value of `tolist()` -> its JSON text, for a field `%s` of the value would not render right
+    (None for ints and floats: a float's `str` is the `repr` that `json` writes)."""
+    if field.shape:  # a sub-array comes out of tolist() as an ndarray
+        if field.base.kind == "f":
+            return lambda v: json.dumps(_float_array(v.tolist()), separators=(",", ":"))
+        return lambda v: json.dumps(v.tolist(), separators=(",", ":"))
+    if field.kind == "S":
+        return lambda v: json.dumps(v.decode(errors="replace"))
+    if field.kind == "b":
+        return lambda v: "true" if v else "false"
+    if field.kind in "iuf":
+        return None
+    return json.dumps
 
 
 class RecordEncoder:
-    """Turns records of one dtype into compact JSON bytes, a column at a time.
+    """Turns records of one dtype into compact JSON bytes with a template built once per dtype.
 
-    Built once per dtype: a `%`-template of the object with the field names in place, and per
-    field a converter from a column of the batch to the JSON text of its values (one `tolist()`
-    per column, no dict per record). The output is byte for byte what
+    The template is the JSON object with the field names in place and `%s` for each value; ints
+    and finite floats go in as they are (`str(float)` is the shortest round-trip repr `json`
+    writes), other fields through a converter, a non-finite float as `null` (one `sum` over the
+    record's floats tells whether it has any). The output is byte for byte what
     `json.dumps(record, separators=(",", ":"), allow_nan=False)` gives for the record with every
     non-finite float replaced by None (tests/test_schemas.py keeps that as the oracle).
     """
@@ -89,11 +83,25 @@ class RecordEncoder:
     def __init__(self, dtype: np.dtype):
         self.names = dtype.names
         fields = [dtype.fields[name][0] for name in self.names]
-        self._text = [_array_text(f.base.kind, f.shape) if f.shape else _scalar_text(f.kind) for f in fields]
         self._template = "{" + ",".join(json.dumps(n).replace("%", "%%") + ":%s" for n in self.names) + "}"
+        self._floats = tuple(i for i, f in enumerate(fields) if f.kind == "f")
+        self._convert = tuple((i, c) for i, f in enumerate(fields) if (c := _text_converter(f)) is not None)
+
+    def _text_values(self, values: tuple) -> tuple:
+        values = list(values)
+        for i in self._floats:
+            if not math.isfinite(values[i]):
+                values[i] = "null"
+        for i, convert in self._convert:
+            values[i] = convert(values[i])
+        return tuple(values)
 
     def encode(self, records: np.ndarray) -> list[bytes]:
         """One compact JSON object per record, valid against `json_schema` of the topic."""
-        template = self._template
-        columns = [text(records[name]) for name, text in zip(self.names, self._text)]
-        return [(template % row).encode() for row in zip(*columns)]
+        template, floats, isfinite = self._template, self._floats, math.isfinite
+        out = []
+        for values in records.tolist():
+            if self._convert or not isfinite(sum([values[i] for i in floats])):  # inf + -inf: nan
+                values = self._text_values(values)
+            out.append((template % values).encode())
+        return out

@@ -1,0 +1,169 @@
+#!/usr/bin/env python3
+"""The per-cycle encoders, old path against new path in one run (read ratios: this machine is shared).
+
+1. CAN: every message of the actuator and Leaf EV-CAN DBCs encoded and decoded with cantools
+   (`encode(scaling=True, strict=False)`, `decode(decode_choices=False)`: the old path) and with
+   its precompiled `FrameLayout` (the new one).
+2. Recorder: one simulated second of every topic of the bench stack's table at its nominal rate
+   (random values, 5 % of the floats NaN) in the recorder's batches (one drain per 10 Hz cycle),
+   JSON-encoded with the old per-record `json.dumps` of a dict and with the new template
+   encoder, then written to an in-memory MCAP (zstd chunks, as `RecordingWriter`): records per
+   CPU second for encoding alone and for encoding + MCAP, and the file size per simulated hour.
+
+Times are CPU time (time.process_time), median of `--repeats` batches.
+
+    .venv/bin/python tools/bench_codecs.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import os
+import random
+import statistics
+import time
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from vilrt.config import load_runtime
+from vilrt.drivers.dbc import load_dbc
+from vilrt.drivers.frame_layout import FrameLayout
+from vilrt.schemas import RecordEncoder
+from vilrt.topics import topic_table
+
+RECORDER_HZ = 10
+
+
+def cpu_us(fn, n: int, repeats: int) -> float:
+    """Median CPU microseconds per call of `fn` over `repeats` batches of `n` calls."""
+    samples = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        for _ in range(n):
+            fn()
+        samples.append((time.process_time() - t0) / n * 1e6)
+    return statistics.median(samples)
+
+
+class DictJsonEncoder:
+    """The recorder's encoder before the template one: a dict per record through `json.dumps`."""
+
+    def __init__(self, dtype: np.dtype):
+        self.names = dtype.names
+        self._convert = []
+        for name in self.names:
+            field = dtype.fields[name][0]
+            if field.shape:
+                self._convert.append(self._floats if field.base.kind == "f" else (lambda v: v.tolist()))
+            elif field.kind == "S":
+                self._convert.append(lambda v: v.decode(errors="replace"))
+            elif field.kind == "f":
+                self._convert.append(lambda v: v if math.isfinite(v) else None)
+            else:
+                self._convert.append(None)
+
+    @staticmethod
+    def _floats(v: np.ndarray) -> list:
+        return np.where(np.isfinite(v), v, None).tolist()
+
+    def encode(self, records: np.ndarray) -> list[bytes]:
+        return [json.dumps({n: (c(v) if c else v) for n, c, v in zip(self.names, self._convert, values)},
+                           separators=(",", ":"), allow_nan=False).encode() for values in records.tolist()]
+
+
+def can_rows(repeats: int) -> None:
+    print(f"\n{'CAN message':<18}{'cantools enc us':>16}{'layout enc us':>15}{'x':>6}"
+          f"{'cantools dec us':>17}{'layout dec us':>15}{'x':>6}")
+    rng = random.Random(0)
+    for dbc in ("actuators", "leaf_evcan"):
+        for msg in load_dbc(dbc).messages:
+            layout = FrameLayout(msg)
+            values = {s.name: rng.randrange(1 << (s.length - 1)) * s.scale + s.offset for s in msg.signals}
+            data = bytes(layout.encode(values))
+            old_e = cpu_us(lambda: msg.encode(values, scaling=True, strict=False), 5000, repeats)
+            new_e = cpu_us(lambda: layout.encode(values), 5000, repeats)
+            old_d = cpu_us(lambda: msg.decode(data, decode_choices=False, scaling=True), 5000, repeats)
+            new_d = cpu_us(lambda: layout.decode(data), 5000, repeats)
+            print(f"{msg.name:<18}{old_e:>16.2f}{new_e:>15.2f}{old_e / new_e:>6.1f}{old_d:>17.2f}{new_d:>15.2f}"
+                  f"{old_d / new_d:>6.1f}")
+
+
+def one_second_of_topics(rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
+    """(topic, batch) per recorder cycle of one simulated second, in the recorder's drain order."""
+    specs = topic_table((p.name, p.rate_hz) for p in load_runtime().enabled_processes())
+    batches = []
+    for cycle in range(RECORDER_HZ):
+        for name, spec in specs.items():
+            n = int(spec.rate_hz * (cycle + 1) / RECORDER_HZ) - int(spec.rate_hz * cycle / RECORDER_HZ)
+            if n == 0:
+                continue
+            recs = np.zeros(n, spec.dtype)
+            for field in spec.dtype.names:
+                base = spec.dtype.fields[field][0].base
+                shape = recs[field].shape
+                if base.kind == "f":
+                    v = rng.normal(size=shape) * 100.0
+                    v[rng.random(size=shape) < 0.05] = np.nan
+                    recs[field] = v
+                elif base.kind in "iu":
+                    recs[field] = rng.integers(0, 1000, size=shape)
+                elif base.kind == "S":
+                    recs[field] = b"rtk fixed"
+            recs["t_ns"] = (cycle * 100 + np.arange(n)) * 1_000_000
+            batches.append((name, recs))
+    return batches
+
+
+def write_mcap(batches, encoders) -> int:
+    """Encode and write the batches to an in-memory MCAP like `RecordingWriter`; its size."""
+    buf = io.BytesIO()
+    writer = Writer(buf, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
+    writer.start(profile="vilrt", library="bench")
+    channels = {name: writer.register_channel(name, "json", writer.register_schema(name, "jsonschema", b"{}"))
+                for name in encoders}
+    seq = 0
+    for name, recs in batches:
+        for t_ns, data in zip(recs["t_ns"].tolist(), encoders[name].encode(recs)):
+            seq += 1
+            writer.add_message(channels[name], log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+    writer.finish()
+    return buf.tell()
+
+
+def recorder_rows(repeats: int) -> None:
+    batches = one_second_of_topics(np.random.default_rng(0))
+    records = sum(len(b) for _, b in batches)
+    dtypes = {name: recs.dtype for name, recs in batches}
+    paths = {"old (dict + json.dumps)": {n: DictJsonEncoder(d) for n, d in dtypes.items()},
+             "new (template)": {n: RecordEncoder(d) for n, d in dtypes.items()}}
+    old_bytes = [e.encode(r) for e, r in ((paths["old (dict + json.dumps)"][n], r) for n, r in batches)]
+    new_bytes = [e.encode(r) for e, r in ((paths["new (template)"][n], r) for n, r in batches)]
+    assert old_bytes == new_bytes, "the encoders disagree"
+    print(f"\nrecorder: one simulated second of the bench stack's topics = {records} records in "
+          f"{len(batches)} batches (10 Hz drains)")
+    print(f"{'encoder':<26}{'encode rec/s':>14}{'us/rec':>8}{'+ MCAP rec/s':>14}{'us/rec':>8}{'MB / sim h':>12}")
+    base = None
+    for label, encoders in paths.items():
+        enc = cpu_us(lambda: [encoders[n].encode(r) for n, r in batches], 1, repeats) / records
+        full = cpu_us(lambda: write_mcap(batches, encoders), 1, repeats) / records
+        size_mb_h = write_mcap(batches, encoders) * 3600 / 1e6
+        base = base or (enc, full)
+        print(f"{label:<26}{1e6 / enc:>14.0f}{enc:>8.2f}{1e6 / full:>14.0f}{full:>8.2f}{size_mb_h:>12.0f}"
+              f"   (x{base[0] / enc:.1f} encode, x{base[1] / full:.1f} with MCAP)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (CPU time, median of {args.repeats})")
+    can_rows(args.repeats)
+    recorder_rows(args.repeats)
+
+
+if __name__ == "__main__":
+    main()
