@@ -233,7 +233,7 @@ def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_
               heading_rad: float, std_m: float) -> bytes:
     """NAV-PVT and ESF-INS of one INS epoch (a dead-reckoning u-blox in fusion mode, RTK fixed).
     Packed here with struct (the receiver's side, 100 Hz on the plant's budget); the driver
-    decodes them with pyubx2."""
+    decodes them on layouts precompiled from pyubx2's definitions (`vilrt.drivers.gnss.ubx_layout`)."""
     itow = time_of_week_ms(t_ns)
     when = receiver_time(t_ns)
     heading = round(enu_rad_to_ned_deg(heading_rad) * 1e5) if valid else 0

@@ -6,6 +6,8 @@ driver: NAV-PVT speed and vehicle heading, NAV-ATT attitude, ESF-INS gravity-fre
 at up to 30 Hz on the F9R, higher on the M8U/F9K-class units). A frame is sync 0xB5 0x62, class,
 id, little-endian payload length, payload, 8-bit Fletcher checksum. Checksum failures resync
 after the marker; unknown ids, wrong payload lengths and non-finite values are counted drops.
+The two messages of every INS epoch are decoded on layouts precompiled from pyubx2's own
+definitions (`vilrt.drivers.gnss.ubx_layout`), the rest by pyubx2.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pyubx2.exceptions import UBXMessageError, UBXParseError, UBXTypeError
 from vilrt.drivers.gnss.epoch import FixType, Observation
 from vilrt.drivers.gnss.framing import DropCounter
 from vilrt.drivers.gnss.nmea import ned_deg_to_enu_rad
+from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok
 
 MAX_PAYLOAD = 4096
 
@@ -73,9 +76,15 @@ def _esf_ins(msg) -> dict:
 HANDLERS = {"NAV-PVT": _pvt, "NAV-COV": _cov, "NAV-RELPOSNED": _relposned, "NAV-ATT": _att, "ESF-INS": _esf_ins}
 
 
+PRECOMPILED = ("NAV-PVT", "ESF-INS")  # every epoch of the INS (100 Hz on the bench): decoded without pyubx2
+
+
 class UbxCodec:
     name = "UBX"
     sync = b"\xb5\x62"
+
+    def __init__(self) -> None:
+        self._layouts = {(lay.msg_class, lay.msg_id, 8 + lay.length): lay for lay in map(UbxLayout, PRECOMPILED)}
 
     def frame_length(self, buf: bytearray, start: int) -> int:
         if len(buf) - start < 6:
@@ -86,9 +95,11 @@ class UbxCodec:
         n = 8 + length
         return n if len(buf) - start >= n else 0
 
-    def decode(self, frame: bytes, drops: DropCounter) -> list[Observation] | None:
+    @staticmethod
+    def _parse(frame: bytes, drops: DropCounter):
+        """pyubx2's message, or None (bad checksum) / [] (malformed), each counted."""
         try:
-            msg = UBXReader.parse(frame, validate=VALCKSUM, msgmode=GET)
+            return UBXReader.parse(frame, validate=VALCKSUM, msgmode=GET)
         except UBXParseError as exc:
             if "checksum" in str(exc).lower():
                 drops.add("checksum", f"UBX class 0x{frame[2]:02x} id 0x{frame[3]:02x}")
@@ -98,6 +109,15 @@ class UbxCodec:
         except (UBXMessageError, UBXTypeError, ValueError, KeyError) as exc:
             drops.add("malformed", str(exc))
             return []
+
+    def decode(self, frame: bytes, drops: DropCounter) -> list[Observation] | None:
+        layout = self._layouts.get((frame[2], frame[3], len(frame)))
+        if layout is not None and fletcher_ok(frame):
+            msg = layout.parse(frame[6:-2])
+        else:  # every other message, and a precompiled one with a bad checksum (counted there)
+            msg = self._parse(frame, drops)
+            if msg is None or isinstance(msg, list):
+                return msg
         handler = HANDLERS.get(msg.identity)
         if handler is None:
             drops.add("unknown", f"UBX {msg.identity}")

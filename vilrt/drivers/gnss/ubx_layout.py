@@ -1,0 +1,84 @@
+"""Precompiled payload layouts of flat UBX messages: the 100 Hz decode path of the INS driver.
+
+`pyubx2.UBXReader.parse` interprets its payload definition attribute by attribute on every
+frame. `UbxLayout` compiles the same definition (`pyubx2.ubxtypes_get.UBX_PAYLOADS_GET`, so
+pyubx2 stays the single source of the layout) once at start-up into one `struct` format, the
+scale of each scaled attribute and the shift / mask of each bit of a bitfield, and `parse`
+returns an object with pyubx2's attribute names and values: integers as integers, scaled
+attributes as `round(raw * scale, SCALROUND)`, bits as integers (tests/test_ubx_layout.py
+keeps pyubx2 as the oracle). Only flat definitions compile (no repeating groups, strings or
+high-precision parts); the codec sends everything else, and every frame of the wrong length or
+with a bad checksum, to pyubx2 as before.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import struct
+from types import SimpleNamespace
+
+from pyubx2.ubxtypes_core import SCALROUND, UBX_MSGIDS
+from pyubx2.ubxtypes_get import UBX_PAYLOADS_GET
+
+_TYPE = re.compile(r"[A-Z]\d{3}")  # e.g. U004; not CH (a string) nor a repeating group's count name
+_INT_FORMATS = {("U", 1): "B", ("U", 2): "H", ("U", 4): "I", ("U", 8): "Q",
+                ("I", 1): "b", ("I", 2): "h", ("I", 4): "i", ("I", 8): "q", ("R", 4): "f", ("R", 8): "d"}
+
+
+def fletcher_ok(frame: bytes | bytearray) -> bool:
+    """The UBX 8-bit Fletcher checksum (over class, id, length and payload) of a whole frame."""
+    body = frame[2:-2]
+    ck_a = sum(body) & 0xFF
+    ck_b = sum(itertools.accumulate(body)) & 0xFF
+    return frame[-2] == ck_a and frame[-1] == ck_b
+
+
+class UbxLayout:
+    """One flat pyubx2 payload definition as a struct format plus per-attribute post-processing."""
+
+    __slots__ = ("identity", "msg_class", "msg_id", "length", "_struct", "_plain", "_scaled", "_bits")
+
+    def __init__(self, identity: str) -> None:
+        self.identity = identity
+        self.msg_class, self.msg_id = next(k for k, v in UBX_MSGIDS.items() if v == identity)
+        fmt = "<"
+        self._plain: list[tuple[int, str]] = []  # (struct item, attribute)
+        self._scaled: list[tuple[int, str, float]] = []
+        self._bits: list[tuple[int, str, int, int]] = []  # (struct item, attribute, shift, mask)
+        for item, (name, spec) in enumerate(UBX_PAYLOADS_GET[identity].items()):
+            kind, scale = (spec, 1) if isinstance(spec, str) else spec
+            if not isinstance(kind, str) or not _TYPE.fullmatch(kind) or name.startswith("_HP"):
+                raise ValueError(f"UBX {identity}: attribute {name} has no precompiled layout")
+            size = int(kind[1:4])
+            if kind[0] == "X" and isinstance(scale, dict):
+                fmt += _INT_FORMATS["U", size]
+                shift = 0
+                for bit, bit_kind in scale.items():
+                    width = int(bit_kind[1:4])
+                    if not bit.startswith("reserved"):  # pyubx2 does not set reserved bits either
+                        self._bits.append((item, bit, shift, (1 << width) - 1))
+                    shift += width
+            elif kind[0] == "X":
+                fmt += f"{size}s"
+                self._plain.append((item, name))
+            elif (code := _INT_FORMATS.get(("U" if kind[0] in "EL" else kind[0], size))) is not None:
+                fmt += code  # E (enumeration) and L (logical) are unsigned integers too
+                if scale == 1:
+                    self._plain.append((item, name))
+                else:
+                    self._scaled.append((item, name, scale))
+            else:
+                raise ValueError(f"UBX {identity}: attribute {name} of type {kind} has no precompiled layout")
+        self._struct = struct.Struct(fmt)
+        self.length = self._struct.size
+
+    def parse(self, payload: bytes | bytearray) -> SimpleNamespace:
+        """pyubx2's attributes of one payload of exactly `length` bytes."""
+        raw = self._struct.unpack(payload)
+        out = {name: raw[item] for item, name in self._plain}
+        for item, name, scale in self._scaled:
+            out[name] = round(raw[item] * scale, SCALROUND)
+        for item, name, shift, mask in self._bits:
+            out[name] = (raw[item] >> shift) & mask
+        return SimpleNamespace(identity=self.identity, **out)
