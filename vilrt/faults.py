@@ -52,6 +52,10 @@ class FaultSwitches:
     def active(self) -> Fault:
         return Fault(_seqlock.load_u64(self._map, 0)) if self._map is not None else Fault(0)
 
+    def is_set(self, fault: Fault) -> bool:
+        """True while `fault` is switched on (integer test: for per-frame checks)."""
+        return self._map is not None and bool(_seqlock.load_u64(self._map, 0) & fault.value)
+
     def set(self, fault: Fault) -> None:
         self._store(self.active() | fault)
 

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import struct
 import threading
 import time
 
@@ -55,6 +56,8 @@ FRAME_DTYPE = record_dtype(
     ("data", "u1", (64,)),
 )
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD, FLAG_BRS, FLAG_ESI = 1, 2, 4, 8, 16, 32
+FRAME_STRUCT = struct.Struct("<qIBB64s")  # FRAME_DTYPE packed in one call (send); data zero-padded
+assert FRAME_STRUCT.size == FRAME_DTYPE.itemsize
 RING_DEPTH = 4096
 HOUSEKEEPING_PERIOD_NS = 100_000_000  # how often a receiving node looks for dead or expired nodes
 POLL_SLEEP_S = 0.0002
@@ -173,24 +176,16 @@ class ShmBus(can.BusABC):
         problem = frame_problem(msg, self._fd)
         if problem is not None:
             raise can.CanOperationError(f"vilrt_shm: not a valid CAN frame: {problem}")
-        if self._faults.active() & Fault.CAN_CUT:
+        if self._faults.is_set(Fault.CAN_CUT):
             self.frames_cut += 1  # a cut bus: the frame never reaches anyone
             return
+        flags = ((FLAG_EXTENDED if msg.is_extended_id else 0) | (FLAG_REMOTE if msg.is_remote_frame else 0)
+                 | (FLAG_ERROR if msg.is_error_frame else 0) | (FLAG_FD if msg.is_fd else 0)
+                 | (FLAG_BRS if msg.bitrate_switch else 0) | (FLAG_ESI if msg.error_state_indicator else 0))
         with self._send_lock:
             if self._is_shutdown:
                 raise can.CanOperationError("vilrt_shm: send() on a bus that is shut down")
-            r = self._tx.record
-            r["t_ns"] = time.monotonic_ns()
-            r["arbitration_id"] = msg.arbitration_id
-            r["flags"] = ((FLAG_EXTENDED if msg.is_extended_id else 0) | (FLAG_REMOTE if msg.is_remote_frame else 0)
-                          | (FLAG_ERROR if msg.is_error_frame else 0) | (FLAG_FD if msg.is_fd else 0)
-                          | (FLAG_BRS if msg.bitrate_switch else 0) | (FLAG_ESI if msg.error_state_indicator else 0))
-            r["dlc"] = msg.dlc
-            data = r["data"]
-            n = len(msg.data)
-            data[:n] = msg.data
-            data[n:] = 0
-            self._tx.publish()
+            self._tx.publish(FRAME_STRUCT.pack(time.monotonic_ns(), msg.arbitration_id, flags, msg.dlc, bytes(msg.data)))
 
     # --- discovery -----------------------------------------------------------------------------
     def _scan(self, entries: list[Entry], at_open: bool) -> None:
