@@ -29,21 +29,23 @@ def random_physical(message, rng: random.Random) -> dict[str, float]:
     return values
 
 
-@pytest.mark.parametrize("dbc,name", MESSAGES)
-def test_encode_matches_cantools_byte_for_byte(dbc, name):
+@pytest.fixture(params=MESSAGES, ids=[name for _, name in MESSAGES])
+def compiled(request):
+    """(cantools message, its FrameLayout, a random source seeded by the message name)."""
+    dbc, name = request.param
     message = load_dbc(dbc).get_message_by_name(name)
-    layout = FrameLayout(message)
-    rng = random.Random(name)
+    return message, FrameLayout(message), random.Random(name)
+
+
+def test_encode_matches_cantools_byte_for_byte(compiled):
+    message, layout, rng = compiled
     for _ in range(500):
         values = random_physical(message, rng)
         assert bytes(layout.encode(values)) == message.encode(values, scaling=True, strict=False), values
 
 
-@pytest.mark.parametrize("dbc,name", MESSAGES)
-def test_decode_matches_cantools_on_random_bytes(dbc, name):
-    message = load_dbc(dbc).get_message_by_name(name)
-    layout = FrameLayout(message)
-    rng = random.Random(name)
+def test_decode_matches_cantools_on_random_bytes(compiled):
+    message, layout, rng = compiled
     for _ in range(500):
         data = rng.randbytes(message.length)
         assert layout.decode(data) == message.decode(data, decode_choices=False, scaling=True), data.hex()

@@ -23,30 +23,22 @@ import json
 import math
 import os
 import random
-import statistics
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from vilrt.config import load_runtime
-from vilrt.drivers.dbc import load_dbc
-from vilrt.drivers.frame_layout import FrameLayout
-from vilrt.schemas import RecordEncoder
-from vilrt.topics import topic_table
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_vehicle_side import per_call_us  # noqa: E402  (median CPU us per call, as the vehicle-side bench)
+
+from vilrt.config import load_runtime  # noqa: E402
+from vilrt.drivers.dbc import load_dbc  # noqa: E402
+from vilrt.drivers.frame_layout import FrameLayout  # noqa: E402
+from vilrt.schemas import RecordEncoder  # noqa: E402
+from vilrt.topics import topic_table  # noqa: E402
 
 RECORDER_HZ = 10
-
-
-def cpu_us(fn, n: int, repeats: int) -> float:
-    """Median CPU microseconds per call of `fn` over `repeats` batches of `n` calls."""
-    samples = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        for _ in range(n):
-            fn()
-        samples.append((time.process_time() - t0) / n * 1e6)
-    return statistics.median(samples)
 
 
 class DictJsonEncoder:
@@ -84,10 +76,10 @@ def can_rows(repeats: int) -> None:
             layout = FrameLayout(msg)
             values = {s.name: rng.randrange(1 << (s.length - 1)) * s.scale + s.offset for s in msg.signals}
             data = bytes(layout.encode(values))
-            old_e = cpu_us(lambda: msg.encode(values, scaling=True, strict=False), 5000, repeats)
-            new_e = cpu_us(lambda: layout.encode(values), 5000, repeats)
-            old_d = cpu_us(lambda: msg.decode(data, decode_choices=False, scaling=True), 5000, repeats)
-            new_d = cpu_us(lambda: layout.decode(data), 5000, repeats)
+            old_e = per_call_us(lambda: msg.encode(values, scaling=True, strict=False), 5000, repeats)
+            new_e = per_call_us(lambda: layout.encode(values), 5000, repeats)
+            old_d = per_call_us(lambda: msg.decode(data, decode_choices=False, scaling=True), 5000, repeats)
+            new_d = per_call_us(lambda: layout.decode(data), 5000, repeats)
             print(f"{msg.name:<18}{old_e:>16.2f}{new_e:>15.2f}{old_e / new_e:>6.1f}{old_d:>17.2f}{new_d:>15.2f}"
                   f"{old_d / new_d:>6.1f}")
 
@@ -148,8 +140,8 @@ def recorder_rows(repeats: int) -> None:
     print(f"{'encoder':<26}{'encode rec/s':>14}{'us/rec':>8}{'+ MCAP rec/s':>14}{'us/rec':>8}{'MB / sim h':>12}")
     base = None
     for label, encoders in paths.items():
-        enc = cpu_us(lambda: [encoders[n].encode(r) for n, r in batches], 1, repeats) / records
-        full = cpu_us(lambda: write_mcap(batches, encoders), 1, repeats) / records
+        enc = per_call_us(lambda: [encoders[n].encode(r) for n, r in batches], 1, repeats) / records
+        full = per_call_us(lambda: write_mcap(batches, encoders), 1, repeats) / records
         size_mb_h = write_mcap(batches, encoders) * 3600 / 1e6
         base = base or (enc, full)
         print(f"{label:<26}{1e6 / enc:>14.0f}{enc:>8.2f}{1e6 / full:>14.0f}{full:>8.2f}{size_mb_h:>12.0f}"
