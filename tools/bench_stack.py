@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_loop import parse_cyclictest  # noqa: E402  (same cyclictest parsing as the loop benchmark)
 
 from vilrt.attach import Instance  # noqa: E402
+from vilrt.recording import read_messages  # noqa: E402
 from vilrt.shm.instance import NoInstance  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -148,9 +149,21 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str) -> tup
     return wall, {n: cpu[n] - cpu0[n] for n in pids}, "clean" if proc.returncode == 0 else f"exit {proc.returncode}"
 
 
+def compute_p50_us(run_dir: str) -> dict[str, float]:
+    """Per process, the compute p50 of its last health record (last 1024 cycles) in the newest
+    recording under `run_dir`."""
+    newest = max(Path(run_dir).glob("*/recording.mcap"), key=lambda p: p.stat().st_mtime)
+    return {topic[len("health."):]: rec["compute_p50_us"] for topic, _, rec in read_messages(newest)
+            if topic.startswith("health.")}
+
+
 def fast(seconds: float, run_dir: str, checkouts: dict[str, Path]) -> None:
     """Lock-step speed per scenario and checkout, and where the wall time goes per process."""
-    results = {(label, sc): fast_run(path, sc, seconds, run_dir) for sc in SCENARIOS for label, path in checkouts.items()}
+    results, p50 = {}, {}
+    for sc in SCENARIOS:
+        for label, path in checkouts.items():
+            results[label, sc] = fast_run(path, sc, seconds, run_dir)
+            p50[label, sc] = compute_p50_us(run_dir)
     print(f"\n--fast, {seconds:g} simulated s per run (wall and CPU from all processes running to the end); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n")
     print(f"{'scenario':<10}{'checkout':<10}{'wall s':>8}{'sim s / wall s':>16}{'CPU s':>8}{'hand-over s':>13}  status")
@@ -166,6 +179,10 @@ def fast(seconds: float, run_dir: str, checkouts: dict[str, Path]) -> None:
         print(f"{n:<12}" + "".join(f"{1e3 * results[c][1].get(n, float('nan')) / seconds:>18.1f}" for c in cols))
     print(f"{'hand-over':<12}" + "".join(f"{1e3 * max(0.0, results[c][0] - sum(results[c][1].values())) / seconds:>18.1f}"
                                        for c in cols))
+    print("\ncompute p50 us per cycle (the loop's own measurement, last 1024 cycles of each run)")
+    print(f"{'process':<12}" + "".join(f"{sc + '/' + label:>18}" for label, sc in cols))
+    for n in names[1:]:
+        print(f"{n:<12}" + "".join(f"{p50[c].get(n, float('nan')):>18.0f}" for c in cols))
 
 
 def main() -> None:
