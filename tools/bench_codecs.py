@@ -3,7 +3,8 @@
 
 1. CAN: every message of the actuator and Leaf EV-CAN DBCs encoded and decoded with cantools
    (`encode(scaling=True, strict=False)`, `decode(decode_choices=False)`: the old path) and with
-   its precompiled `FrameLayout` (the new one).
+   its precompiled `FrameLayout` (the new one); the UBX messages of every INS epoch parsed by
+   pyubx2 and on their precompiled `UbxLayout`.
 2. Recorder: one simulated second of every topic of the bench stack's table at its nominal rate
    (random values, 5 % of the floats NaN) in the recorder's batches (one drain per 10 Hz cycle),
    JSON-encoded with the old per-record `json.dumps` of a dict and with the new template
@@ -28,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
+from pyubx2 import GET, VALCKSUM, UBXReader
+from pyubx2.ubxhelpers import calc_checksum
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_vehicle_side import per_call_us  # noqa: E402  (median CPU us per call, as the vehicle-side bench)
@@ -35,6 +38,8 @@ from bench_vehicle_side import per_call_us  # noqa: E402  (median CPU us per cal
 from vilrt.config import load_runtime  # noqa: E402
 from vilrt.drivers.dbc import load_dbc  # noqa: E402
 from vilrt.drivers.frame_layout import FrameLayout  # noqa: E402
+from vilrt.drivers.gnss.ubx import PRECOMPILED  # noqa: E402
+from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok  # noqa: E402
 from vilrt.schemas import RecordEncoder  # noqa: E402
 from vilrt.topics import topic_table  # noqa: E402
 
@@ -82,6 +87,18 @@ def can_rows(repeats: int) -> None:
             new_d = per_call_us(lambda: layout.decode(data), 5000, repeats)
             print(f"{msg.name:<18}{old_e:>16.2f}{new_e:>15.2f}{old_e / new_e:>6.1f}{old_d:>17.2f}{new_d:>15.2f}"
                   f"{old_d / new_d:>6.1f}")
+
+
+def ubx_rows(repeats: int) -> None:
+    print(f"\n{'UBX message':<18}{'pyubx2 us':>12}{'layout us':>12}{'x':>6}   (checksum + parse of a whole frame)")
+    rng = random.Random(0)
+    for identity in PRECOMPILED:
+        layout = UbxLayout(identity)
+        body = bytes((layout.msg_class, layout.msg_id)) + layout.length.to_bytes(2, "little") + rng.randbytes(layout.length)
+        frame = b"\xb5\x62" + body + calc_checksum(body)
+        old = per_call_us(lambda: UBXReader.parse(frame, validate=VALCKSUM, msgmode=GET), 1000, repeats)
+        new = per_call_us(lambda: fletcher_ok(frame) and layout.parse(frame[6:-2]), 1000, repeats)
+        print(f"{identity:<18}{old:>12.1f}{new:>12.1f}{old / new:>6.1f}")
 
 
 def one_second_of_topics(rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
@@ -154,6 +171,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (CPU time, median of {args.repeats})")
     can_rows(args.repeats)
+    ubx_rows(args.repeats)
     recorder_rows(args.repeats)
 
 
