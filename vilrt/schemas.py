@@ -53,29 +53,55 @@ def _float_array(values: list) -> list:
     return [_float_array(v) if isinstance(v, list) else _finite_or_none(v) for v in values]
 
 
+def _text_converter(field: np.dtype):
+    """value of `tolist()` -> its JSON text, for a field `%s` of the value would not render right
+    (None for ints and floats: a float's `str` is the `repr` that `json` writes)."""
+    if field.shape:  # a sub-array comes out of tolist() as an ndarray
+        if field.base.kind == "f":
+            return lambda v: json.dumps(_float_array(v.tolist()), separators=(",", ":"))
+        return lambda v: json.dumps(v.tolist(), separators=(",", ":"))
+    if field.kind == "S":
+        return lambda v: json.dumps(v.decode(errors="replace"))
+    if field.kind == "b":
+        return lambda v: "true" if v else "false"
+    if field.kind in "iuf":
+        return None
+    return json.dumps
+
+
 class RecordEncoder:
-    """Turns records of one dtype into JSON bytes with per-field converters built once."""
+    """Turns records of one dtype into compact JSON bytes with a template built once per dtype.
+
+    The template is the JSON object with the field names in place and `%s` for each value; ints
+    and finite floats go in as they are (`str(float)` is the shortest round-trip repr `json`
+    writes), other fields through a converter, a non-finite float as `null` (one `sum` over the
+    record's floats tells whether it has any). The output is byte for byte what
+    `json.dumps(record, separators=(",", ":"), allow_nan=False)` gives for the record with every
+    non-finite float replaced by None (tests/test_schemas.py keeps that as the oracle).
+    """
 
     def __init__(self, dtype: np.dtype):
         self.names = dtype.names
-        self._convert = []
-        for name in self.names:
-            field = dtype.fields[name][0]
-            if field.shape:  # a sub-array comes out of tolist() as an ndarray
-                self._convert.append((lambda v: _float_array(v.tolist())) if field.base.kind == "f"
-                                     else (lambda v: v.tolist()))
-            elif field.kind == "S":
-                self._convert.append(lambda v: v.decode(errors="replace"))
-            elif field.kind == "f":
-                self._convert.append(_finite_or_none)
-            else:
-                self._convert.append(None)
+        fields = [dtype.fields[name][0] for name in self.names]
+        self._template = "{" + ",".join(json.dumps(n).replace("%", "%%") + ":%s" for n in self.names) + "}"
+        self._floats = tuple(i for i, f in enumerate(fields) if f.kind == "f")
+        self._convert = tuple((i, c) for i, f in enumerate(fields) if (c := _text_converter(f)) is not None)
+
+    def _text_values(self, values: tuple) -> tuple:
+        values = list(values)
+        for i in self._floats:
+            if not math.isfinite(values[i]):
+                values[i] = "null"
+        for i, convert in self._convert:
+            values[i] = convert(values[i])
+        return tuple(values)
 
     def encode(self, records: np.ndarray) -> list[bytes]:
         """One compact JSON object per record, valid against `json_schema` of the topic."""
+        template, floats, isfinite = self._template, self._floats, math.isfinite
         out = []
-        dumps, names, convert = json.dumps, self.names, self._convert
         for values in records.tolist():
-            out.append(dumps({n: (c(v) if c else v) for n, c, v in zip(names, convert, values)},
-                             separators=(",", ":"), allow_nan=False).encode())
+            if self._convert or not isfinite(sum([values[i] for i in floats])):  # inf + -inf: nan
+                values = self._text_values(values)
+            out.append((template % values).encode())
         return out
