@@ -5,6 +5,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,3 +42,36 @@ def test_table_meets_every_target_on_the_paper_numbers_and_names_each_miss(tool)
     assert "mpc-c saving off by +20.4 pp" in text          # -32.0 % -> -11.6 %
     assert "mpc-c headway +40 %" in text
     assert "ranking MPC-C < MPC-U < WIE broken" in text
+
+
+def test_a_drive_cycle_is_scored_over_the_papers_pass_of_the_modified_cycle(tool, tmp_path):
+    """Issue 10 item 7: the paper's US06 tables score one pass of the modified cycle (6.75 km,
+    Fig. VILDriveCycles, 560 s), not 3 track laps (9.69 km, ~855 s: the old scoring)."""
+    from sim_helpers import shared_dir
+    from test_report import records, write
+    from vilrt.sim.drive_cycle import PAPER_PV_START_BEFORE_UTURN_M, modified_cycle
+    from vilrt.sim.params import DriveCycleParams
+    from vilrt.track import Track, TrackParams
+
+    track = Track.from_params(TrackParams())
+    p = DriveCycleParams(cycle="us06")
+    _, s, v_pv, _ = modified_cycle(p, track, track.uturns[0][0] - PAPER_PV_START_BEFORE_UTURN_M)
+    assert p.dt_s == 0.1                                      # 10 Hz, as the bench records
+    lag = 15                                                  # the ego drives the PV's speed 1.5 s late
+    v_ego = np.concatenate((np.zeros(lag), v_pv[:-lag]))
+    d_ego = np.concatenate(([0.0], np.cumsum(0.05 * (v_ego[1:] + v_ego[:-1]))))
+    n = len(v_pv)
+    gap = (s - s[0]) - d_ego + p.start_gap_m
+    rec = write(tmp_path / "us06.mcap", {
+        "ego.state": records("ego.state", n, v_mps=v_ego, valid=1),
+        "sim.surroundings": records("sim.surroundings", n, gap_m=gap, has_leader=1, fresh=1, pv_v_mps=v_pv),
+        "energy": records("energy", n, fuel_l=d_ego * 1e-4)})  # 10 L/100 km
+    paper_fig = np.loadtxt(shared_dir() / "data" / "paper" / "EPA_US06_modified__Modified_EPA_US06.csv",
+                           delimiter=",", skiprows=1)
+    paper_pass_m = float(np.sum(np.diff(paper_fig[:, 0]) * 0.5 * (paper_fig[1:, 1] + paper_fig[:-1, 1])))
+    sc = tool.score(tool.Cell("us06", "icev", "wie"), rec)
+    assert sc.laps_scored == sc.laps_wanted == 1
+    assert sc.travel_s == pytest.approx(tool.PAPER[("us06", "icev")]["wie"][0], rel=0.03)   # 560 s
+    assert sc.energy * 1e4 == pytest.approx(paper_pass_m, rel=0.03)                        # 6.75 km
+    ev = tool.score(tool.Cell("us06", "ev", "wie"), rec)                                  # footnote: 520 s
+    assert ev.travel_s == pytest.approx(tool.PAPER[("us06", "ev")]["wie"][0], rel=0.03)

@@ -8,9 +8,10 @@
 Each cell is a lock-step run ``vilrt start --fast --no-dashboard --scenario S --controller C
 --vehicle V --duration D`` in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
 ``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
-scored with ``vilrt.report``: the microsimulation over laps 2-6 (the paper discards lap 1), the
-drive cycles over laps 1-3. Where a run completed fewer laps, energy and travel time are scaled
-to the paper's lap count (headway and gaps are averages over the laps it did complete).
+scored with ``vilrt.report``: the microsimulation over laps 2-6 (the paper discards lap 1), a
+drive cycle over the one pass of its modified cycle that the paper's tables score (see
+:func:`cycle_pass_m`). Where a microsimulation run completed fewer laps, energy and travel time are
+scaled to the paper's lap count (headway and gaps are averages over the laps it did complete).
 Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets:
 ranking MPC-C < MPC-U < WIE, savings against WIE within 5 pp, WIE energy within 15 %, headway of
 WIE / MPC-U / MPC-C within 25 %, travel time within 3 %, microsimulation mean gap within 30 %.
@@ -28,13 +29,26 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vilrt.report import load_run, metrics  # noqa: E402
+import numpy as np  # noqa: E402
+
+from vilrt.report import MOVING_MPS, RunData, distance, load_run, metrics, pv_speed  # noqa: E402
+from vilrt.sim.drive_cycle import cycle_scale, load_cycle  # noqa: E402
+from vilrt.sim.params import DriveCycleParams  # noqa: E402
 
 SCENARIOS = ("microsim", "us06", "udds")
 VEHICLES = ("icev", "ev")
 CONTROLLERS = ("wie", "idm", "mpc-u", "mpc-c")
-DURATION_S = {"microsim": 1800.0, "us06": 950.0, "udds": 1500.0}   # simulated seconds
-SCORED_LAPS = {"microsim": (2, 6), "us06": (1, 3), "udds": (1, 3)}  # first, last (1-based)
+DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds
+SCORED_LAPS = {"microsim": (2, 6), "us06": (1, 1), "udds": (1, 1)}  # first, last (1-based)
+
+# The paper's drive-cycle tables score one pass of the modified cycle, not 3 track laps (its
+# US06 pass is 6.75 km, 2.1 laps of the 3.23 km track: 3 laps would take ~855 s, the tables say
+# 560 s). Cycle time [s] at which the scored pass ends: US06 at 572 s (Fig. VILDriveCycles ends
+# at 600 s on a time axis 28 s ahead of the cycle's), on the EV at 7 + 520 s (footnote: "results
+# were shortened to the first 520 s"; the PV moves at 7 s); UDDS the whole cycle (1369 s; its
+# figure is cut at 1172 s, the tables' 1353 s travel time is the whole cycle's driving).
+PAPER_CYCLE_END_S = {("us06", "icev"): 572.0, ("us06", "ev"): 527.0,
+                     ("udds", "icev"): 1369.0, ("udds", "ev"): 1369.0}
 
 # Paper tables VILcomparisonmazda ... uddscomparison_nissan, per controller:
 # (travel time [s], avg headway [s], mean gap [m], max gap [m], net fuel [L] / energy [kWh])
@@ -118,8 +132,29 @@ def latest_recording(run_dir: Path) -> Path | None:
     return found[-1] if found else None
 
 
+def cycle_pass_m(run: RunData, cycle: str, end_s: float) -> float | None:
+    """Distance [m] the recorded PV drove from the cycle's start to cycle time ``end_s``.
+
+    The PV's clock is placed by its first move (speed >= 0.1 m/s), which on the cycle (scaled by
+    the default ``DriveCycleParams``) happens at a known cycle time. None without a PV speed."""
+    pv = pv_speed(run)
+    if pv is None or not (pv.y >= MOVING_MPS).any():
+        return None
+    t_c, v_c = load_cycle(cycle)
+    grid = np.arange(0.0, end_s, 0.1)
+    first_move_s = grid[np.argmax(cycle_scale(DriveCycleParams(cycle=cycle)) * np.interp(grid, t_c, v_c) >= MOVING_MPS)]
+    t0 = float(pv.t_s[np.argmax(pv.y >= MOVING_MPS)])
+    d = distance(pv)
+    return float(d.at(t0 + end_s - first_move_s) - d.at(t0))
+
+
 def score(cell: Cell, recording: Path) -> Score | None:
-    m = metrics(load_run(recording))
+    run = load_run(recording)
+    end_s = PAPER_CYCLE_END_S.get((cell.scenario, cell.vehicle))
+    lap_m = cycle_pass_m(run, cell.scenario, end_s) if end_s is not None else None
+    if end_s is not None and lap_m is None:
+        return None
+    m = metrics(run, lap_length_m=lap_m)
     first, last = SCORED_LAPS[cell.scenario]
     laps = [lap for lap in m.laps[first - 1:last] if lap.complete]
     wanted = last - first + 1
