@@ -23,16 +23,24 @@ def test_calibrated_fuel_estimate_within_2_percent(icev_runs):
     assert estimate_fuel_volume_l(cal_rows, calibrated) == pytest.approx(cal_truth_l, rel=1e-9)
     estimate = estimate_fuel_volume_l(val_rows, calibrated)
     print(f"\nfuel: truth {val_truth_l:.3f} L, estimate {estimate:.3f} L, e_F {e_f:.4f}")
-    assert estimate == pytest.approx(val_truth_l, rel=0.02)
+    assert estimate == pytest.approx(val_truth_l, rel=0.01)   # measured -0.3 %
     assert 0.0 < e_f < 0.05  # plant injector error is 0.02
     uncorrected = replace(FuelModelParams(), trim_factor_maf_gps=(0.0, 1.0), trim_factor=(1.0, 1.0))
     assert abs(estimate_fuel_volume_l(val_rows, uncorrected) / val_truth_l - 1.0) > 0.02  # correction matters
 
 
-def test_paper_curve_alone_is_close_but_calibration_improves(icev_runs):
-    _, (val_rows, val_truth_l) = icev_runs
-    paper_only = estimate_fuel_volume_l(val_rows, FuelModelParams())
-    assert paper_only == pytest.approx(val_truth_l, rel=0.05)
+def test_paper_curve_alone_is_off_by_the_units_scatter_and_calibration_improves(icev_runs):
+    """The plant's MAF error is its own unit's curve (the paper's with per-unit scatter on another
+    grid), so the shipped fleet curve misses it by about 1 % and the unit's calibration does better."""
+    (cal_rows, cal_truth_l), (val_rows, val_truth_l) = icev_runs
+    paper_error = estimate_fuel_volume_l(val_rows, FuelModelParams()) / val_truth_l - 1.0
+    centres, trims = fit_trim_bins(cal_rows, bin_width_gps=10.0)
+    params = replace(FuelModelParams(), trim_factor_maf_gps=centres, trim_factor=trims)
+    calibrated = replace(params, e_f=calibrate_e_f(cal_rows, cal_truth_l, params))
+    calibrated_error = estimate_fuel_volume_l(val_rows, calibrated) / val_truth_l - 1.0
+    print(f"\nfuel: paper curve {100 * paper_error:+.2f} %, calibrated {100 * calibrated_error:+.2f} %")
+    assert 0.005 < abs(paper_error) < 0.02                   # measured -1.1 % (seeds 3 / 11)
+    assert abs(calibrated_error) < 0.5 * abs(paper_error)    # measured -0.3 %
 
 
 def test_ev_battery_estimate_within_2_percent():

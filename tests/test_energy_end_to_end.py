@@ -46,7 +46,9 @@ def test_icev_fuel_over_obd(bus_trio):
     bench, logger = _drive(bus_trio, IcevConfig(), ObdLoggerParams(), 60.0, on_sample)
     truth = bench.plant.powertrain.fuel_volume_l
     assert logger.timeouts == 0 and logger.malformed == 0 and logger.replies == 6 * 8 * 60
-    assert integ.volume_l == pytest.approx(truth, rel=0.03)
+    # uncalibrated (the fleet curve, e_F = 0) against this unit's MAF scatter and its 2 % injector
+    # error: measured -2.6 % (-1.1 % when the plant's truth was the estimator's own curve)
+    assert integ.volume_l == pytest.approx(truth, rel=0.04)
 
 
 def test_ev_battery_over_evcan(bus_trio):

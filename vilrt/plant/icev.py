@@ -21,7 +21,9 @@ Model (choices documented here because the paper gives none of them):
   gearbox and final drive: ``driveline_efficiency`` on the drive torque.
 - Commanded lambda: 1 (closed loop) until the power fraction exceeds ``enrich_power_fraction``, then
   linearly rich down to ``lambda_min`` (0.70) at rated power (open loop, STFT = 0, trims frozen).
-- ECU MAF estimate = true air / E_A_true(MAF), with E_A_true the paper's Fig. mafcorr curve.
+- ECU MAF estimate = true air / E_A_true(MAF), E_A_true this unit's curve: the paper's Fig. mafcorr
+  curve with per-unit scatter on another grid (``IcevParams.maf_error_factor``), so the estimator's
+  curve is close to the truth, not equal to it.
 - Injector (fuel-system) error e_F_true: delivered fuel = commanded / (1 + e_F_true).
 - Closed-loop trims deliver lambda 1 on average (trims add, as in eq. mafcorrdef): STFT = needed
   trim - LTFT + AR(1) scatter + a transient term proportional to d ln(MAF)/dt (gas-exchange/delay
@@ -49,8 +51,8 @@ class IcevParams:
     """Mazda CX-7 2.3 DISI turbo (MZR L3-VDT, 244 hp / 182 kW at 5000 rpm, 350 N m at 2500 rpm,
     Mazda spec sheets); gear ratios of a typical Aisin 6-speed automatic; engine efficiency and
     friction in ``engine`` (engine_map.py, sources there); pumping, accessory load, driveline
-    efficiency and trim scatter are engineering estimates. E_A_true defaults to the paper's
-    Fig. mafcorr curve."""
+    efficiency and trim scatter are engineering estimates. E_A_true: the paper's Fig. mafcorr
+    curve with this unit's scatter on its own grid (below)."""
 
     rated_power_w: float = 182e3
     torque_curve_rpm: tuple[float, ...] = (750.0, 1500.0, 2500.0, 4500.0, 5000.0, 6500.0)
@@ -80,44 +82,14 @@ class IcevParams:
     dfco_min_rpm: float = 1200.0
     dfco_min_speed_mps: float = 4.0
     dfco_air_gps: float = 1.5
-    maf_error_gps: tuple[float, ...] = (
-        0.0,
-        10.0,
-        20.0,
-        30.0,
-        40.0,
-        50.0,
-        60.0,
-        70.0,
-        80.0,
-        90.0,
-        100.0,
-        110.0,
-        120.0,
-        130.0,
-        140.0,
-        150.0,
-        160.0,
-    )
-    maf_error_factor: tuple[float, ...] = (
-        1.0365,
-        1.0276,
-        1.0260,
-        1.0278,
-        1.0365,
-        1.0444,
-        1.0336,
-        1.0219,
-        1.0074,
-        1.0004,
-        1.0152,
-        1.0196,
-        1.0126,
-        1.0131,
-        1.0177,
-        1.0202,
-        1.0163,
-    )
+    # E_A_true of this unit: not the estimator's curve. The paper's Fig. mafcorr curve (the fleet
+    # calibration the estimator ships, vilrt.energy.fuel.PAPER_EA_BAR, 10 g/s grid) resampled on
+    # this unit's own grid and times a per-unit deviation (normal, sigma 1.5 %, drawn once with
+    # numpy default_rng(11): +0.05 +2.04 +1.84 -0.77 -0.45 -0.79 +0.85 -0.08 +1.12 -2.77 %). The
+    # sigma is an estimate of part-to-part MAF scatter of the size of the curve's own variation
+    # (sigma 1.1 % over its bins); no published tolerance of the CX-7's sensor was found.
+    maf_error_gps: tuple[float, ...] = (0.0, 6.0, 15.0, 27.0, 42.0, 60.0, 82.0, 108.0, 138.0, 172.0)
+    maf_error_factor: tuple[float, ...] = (1.0370, 1.0522, 1.0457, 1.0194, 1.0334, 1.0254, 1.0146, 1.0178, 1.0282, 0.9881)
     injector_error: float = 0.02  # e_F_true
     ltft_cell_edges_gps: tuple[float, ...] = (12.0, 35.0, 80.0)
     ltft_time_constant_s: float = 40.0
