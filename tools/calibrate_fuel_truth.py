@@ -1,7 +1,9 @@
-"""Calibrate the ICEV plant's fuel truth on the paper's lap-3 traces (issue 10, items 1-2).
+"""Calibrate the ICEV plant's fuel truth on the paper's lap-3 traces (issue 10, items 1-2), and
+check the EV plant's battery power against the paper's lap-1 traces (item 4).
 
     tools/calibrate_fuel_truth.py            # search, print the fit table and the parameters
     tools/calibrate_fuel_truth.py --check    # only the table of etc/vehicles/icev.toml
+    tools/calibrate_fuel_truth.py --ev       # EV battery power of etc/vehicles/ev.toml vs the traces
 
 Drives the plant along the paper's measured speed trace of each controller
 (``vilrt.plant.paper_traces``) and minimises, over a few efficiency-map and loss parameters,
@@ -20,9 +22,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+import numpy as np
+
 from vilrt.config import load_etc
-from vilrt.plant.paper_traces import fit_all, savings_pct
-from vilrt.plant.vehicle import IcevConfig
+from vilrt.plant.paper_traces import DT_S, EV_CYCLES, EvPowerFit, ev_power_fit, fit_all, savings_pct, WINDOW_M
+from vilrt.plant.vehicle import EvConfig, IcevConfig
+from vilrt.sim.drive_cycle import PAPER_PV_START_BEFORE_UTURN_M, modified_cycle
+from vilrt.sim.params import DriveCycleParams
+from vilrt.track import Track, TrackParams
 
 RMSE_W = 0.05
 GRID = {   # (sub-table or "", key): candidate values
@@ -79,11 +86,40 @@ def table(cfg: IcevConfig) -> str:
     return "\n".join(rows)
 
 
+def pv_speed_trace(cycle: str) -> tuple[np.ndarray, np.ndarray]:
+    """(t, v) of the PV's modified ``cycle`` from the paper's start, on a DT_S grid, until it has
+    driven past the traces' window (the ego lap 1 the EV traces cover)."""
+    track = Track.from_params(TrackParams())
+    t, s, v, _ = modified_cycle(DriveCycleParams(cycle=cycle.lower()), track,
+                                track.uturns[0][0] - PAPER_PV_START_BEFORE_UTURN_M)
+    t_end = float(t[np.searchsorted(s - s[0], WINDOW_M[1] + 100.0)])
+    grid = np.arange(0.0, t_end, DT_S)
+    return grid, np.interp(grid, t, v)
+
+
+def ev_fits(cfg: EvConfig) -> list[EvPowerFit]:
+    return [ev_power_fit(cfg, c, *pv_speed_trace(c)) for c in EV_CYCLES]
+
+
+def ev_table(cfg: EvConfig) -> str:
+    rows = ["| cycle | out paper / plant [kW] | in paper / plant [kW] | net error | RMSE 50 m [kW] |",
+            "|---|---|---|---|---|"]
+    for f in ev_fits(cfg):
+        net_p, net_s = f.out_paper_kw + f.in_paper_kw, f.out_plant_kw + f.in_plant_kw
+        rows.append(f"| {f.cycle} | {f.out_paper_kw:.2f} / {f.out_plant_kw:.2f} | {f.in_paper_kw:.2f} / {f.in_plant_kw:.2f} | "
+                    f"{100 * (net_s / net_p - 1):+.1f} % | {f.rmse_kw:.2f} |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="only print the fit of etc/vehicles/icev.toml")
+    ap.add_argument("--ev", action="store_true", help="only print the EV battery power of etc/vehicles/ev.toml")
     ap.add_argument("--passes", type=int, default=2)
     args = ap.parse_args(argv)
+    if args.ev:
+        print(ev_table(load_etc(EvConfig, "vehicles/ev.toml")))
+        return 0
     cfg = load_etc(IcevConfig, "vehicles/icev.toml")
     if not args.check:
         cfg = search(cfg, args.passes)
