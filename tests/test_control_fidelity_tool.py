@@ -75,3 +75,12 @@ def test_a_drive_cycle_is_scored_over_the_papers_pass_of_the_modified_cycle(tool
     assert sc.energy * 1e4 == pytest.approx(paper_pass_m, rel=0.03)                        # 6.75 km
     ev = tool.score(tool.Cell("us06", "ev", "wie"), rec)                                  # footnote: 520 s
     assert ev.travel_s == pytest.approx(tool.PAPER[("us06", "ev")]["wie"][0], rel=0.03)
+    # a recording without a PV, or whose PV stops recording before the pass ends, is not scored
+    cut = 5000                                                # 500 s < the 572 s pass
+    short = write(tmp_path / "short.mcap", {
+        "ego.state": records("ego.state", cut, v_mps=v_ego[:cut], valid=1),
+        "sim.surroundings": records("sim.surroundings", cut, gap_m=gap[:cut], has_leader=1, fresh=1,
+                                    pv_v_mps=v_pv[:cut])})
+    no_pv = write(tmp_path / "no_pv.mcap", {"ego.state": records("ego.state", n, v_mps=v_ego, valid=1)})
+    assert tool.score(tool.Cell("us06", "icev", "wie"), short) is None
+    assert tool.score(tool.Cell("us06", "icev", "wie"), no_pv) is None

@@ -136,7 +136,8 @@ def cycle_pass_m(run: RunData, cycle: str, end_s: float) -> float | None:
     """Distance [m] the recorded PV drove from the cycle's start to cycle time ``end_s``.
 
     The PV's clock is placed by its first move (speed >= 0.1 m/s), which on the cycle (scaled by
-    the default ``DriveCycleParams``) happens at a known cycle time. None without a PV speed."""
+    the default ``DriveCycleParams``) happens at a known cycle time. None without a PV speed or
+    when the PV's record ends before ``end_s`` (a pass cut short is not scored)."""
     pv = pv_speed(run)
     if pv is None or not (pv.y >= MOVING_MPS).any():
         return None
@@ -144,8 +145,11 @@ def cycle_pass_m(run: RunData, cycle: str, end_s: float) -> float | None:
     grid = np.arange(0.0, end_s, 0.1)
     first_move_s = grid[np.argmax(cycle_scale(DriveCycleParams(cycle=cycle)) * np.interp(grid, t_c, v_c) >= MOVING_MPS)]
     t0 = float(pv.t_s[np.argmax(pv.y >= MOVING_MPS)])
+    t_end = t0 + end_s - first_move_s
+    if t_end > pv.t_s[-1]:
+        return None
     d = distance(pv)
-    return float(d.at(t0 + end_s - first_move_s) - d.at(t0))
+    return float(d.at(t_end) - d.at(t0))
 
 
 def score(cell: Cell, recording: Path) -> Score | None:
