@@ -78,8 +78,10 @@ class Track:
         self.speed_limit_mps = self.waypoints[:, 4]
         self.lap_length_m = float(lap_length_m)
         self.uturns = uturns
-        self._v_low = float(self.speed_limit_mps.min())
         self._v_high = float(self.speed_limit_mps.max())
+        # each low-speed zone's own limit: the lowest waypoint limit inside it
+        self._zone_limits = tuple(float(self.speed_limit_mps[(self.s_m >= a) & (self.s_m < b)].min(initial=self._v_high))
+                                  for a, b in uturns)
         # Segment i runs from waypoint i to i + 1 (the last one closes the loop).
         self._seg_dx = np.roll(self.x_m, -1) - self.x_m
         self._seg_dy = np.roll(self.y_m, -1) - self.y_m
@@ -111,10 +113,12 @@ class Track:
     @classmethod
     def from_csv(cls, path: str | Path) -> "Track":
         """Load a waypoint map; the loop closes from the last waypoint back to the first, and the
-        low-speed zones are the runs of waypoints below the highest speed limit."""
+        low-speed zones are the runs of waypoints below the highest speed limit. A sixth column
+        (``curvature_1pm``, written by ``vilrt track survey``) is accepted and not used here."""
         wp = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        if wp.shape[1] != 5 or wp.shape[0] < 8 or np.any(np.diff(wp[:, 0]) <= 0):
-            raise ValueError(f"{path}: expected >= 8 rows of '{_CSV_HEADER}' with increasing s_m")
+        if wp.shape[1] not in (5, 6) or wp.shape[0] < 8 or np.any(np.diff(wp[:, 0]) <= 0):
+            raise ValueError(f"{path}: expected >= 8 rows of '{_CSV_HEADER}[,curvature_1pm]' with increasing s_m")
+        wp = wp[:, :5]
         closing = float(np.hypot(*(wp[0, 1:3] - wp[-1, 1:3])))
         lap = wp[-1, 0] + closing
         slow = wp[:, 4] < wp[:, 4].max()
@@ -152,8 +156,10 @@ class Track:
         return any(entry <= s < exit_ for entry, exit_ in self.uturns)
 
     def speed_limit(self, s_m: float) -> float:
-        """Posted speed limit (m/s) at ``s_m`` (paper Fig. TestTrack)."""
-        return self._v_low if self.in_uturn(s_m) else self._v_high
+        """Posted speed limit (m/s) at ``s_m`` (paper Fig. TestTrack): the zone's own limit inside a
+        low-speed zone (a surveyed track's curves may differ), the highest limit elsewhere."""
+        s = self.wrap(s_m)
+        return next((v for (entry, exit_), v in zip(self.uturns, self._zone_limits) if entry <= s < exit_), self._v_high)
 
     def position(self, s_m: float) -> tuple[float, float, float]:
         """s -> (x, y, heading) on the centre line, interpolated between waypoints (wraps)."""
