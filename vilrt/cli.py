@@ -49,6 +49,8 @@ def cmd_start(args: argparse.Namespace) -> int:
     from vilrt.supervisor import Supervisor
 
     overrides = list(args.set)
+    if args.track is not None:
+        overrides.append(f"experiment.track={json.dumps(args.track)}")
     for key, value in (("scenario", args.scenario), ("controller", args.controller), ("vehicle", args.vehicle)):
         if value is not None:
             value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
@@ -271,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
                    help="car-following controller of the planner")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
+    p.add_argument("--track", help="a surveyed track: etc/tracks/NAME (vilrt track survey) or a directory path (default: the paper's stadium)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
     p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",

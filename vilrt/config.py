@@ -322,6 +322,7 @@ class ExperimentConfig:
     collision_slack_estop_m: float = between(0.0, 100.0, 2.0)  # e-stop when the MPC needs more collision slack than this
     stale_grace_s: float = between(0.0, 600.0, 5.0)  # after start, topic-staleness e-stop rules wait this long
     start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
+    track: str = ""  # "" = the paper's stadium; a track directory: etc/tracks/<name> (vilrt track survey) or a path with "/"
 
 
 @dataclass(frozen=True, slots=True)

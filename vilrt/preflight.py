@@ -52,12 +52,17 @@ def _vehicle(runtime: RuntimeConfig) -> None:
 def _track(runtime: RuntimeConfig) -> None:
     from vilrt.sim.params import SimServerParams
     from vilrt.sim.server_main import build_track
+    from vilrt.survey.track_dir import load_track
 
-    params = load_etc(SimServerParams, "sim_server.toml")
+    name = runtime.experiment.track
     try:
-        build_track(params)
+        if name:
+            load_track(name, etc_dir())
+        else:
+            build_track(load_etc(SimServerParams, "sim_server.toml"))
     except (OSError, ValueError) as exc:
-        raise ConfigError(etc_dir() / "sim_server.toml", "waypoints_csv", "a readable waypoint map", str(exc)) from None
+        file, key = (runtime.source, "experiment.track") if name else (etc_dir() / "sim_server.toml", "waypoints_csv")
+        raise ConfigError(file, key, "a readable waypoint map", str(exc)) from None
 
 
 def _lowlevel(runtime: RuntimeConfig) -> None:

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import can
 
-from vilrt.config import ExperimentConfig, load_etc
+from vilrt.config import ExperimentConfig, etc_dir, load_etc
 from vilrt.drivers.canbus import CanBusParams, open_bus
 from vilrt.plant.vehicle import EvConfig, IcevConfig
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server_main import build_track
+from vilrt.survey.track_dir import load_track
 from vilrt.track import Track
 
 
@@ -21,8 +22,12 @@ def vehicle_config(exp: ExperimentConfig) -> IcevConfig | EvConfig:
     return load_etc(cls, f"vehicles/{exp.vehicle}.toml")
 
 
-def track() -> Track:
-    """The test track: the waypoint map the simulation server uses too (RTK (x, y) <-> s)."""
+def track(name: str = "") -> Track:
+    """The experiment's track (``experiment.track``), the one waypoint map every process and the
+    simulation server take (RTK (x, y) <-> s): "" = the paper's stadium (``sim_server.toml``
+    ``waypoints_csv``), else a track directory (``etc/tracks/NAME`` or a path, `vilrt.survey.track_dir`)."""
+    if name:
+        return load_track(name, etc_dir())
     return build_track(load_etc(SimServerParams, "sim_server.toml"))
 
 

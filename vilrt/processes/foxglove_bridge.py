@@ -90,7 +90,7 @@ class SceneRelay:
     """The 3D scene (and the map fix) from ego.state, sim.world and sim.surroundings."""
 
     def __init__(self, ctx: ProcessContext, context: foxglove.Context, cfg: FoxgloveConfig):
-        self.track = track()
+        self.track = track(ctx.runtime.experiment.track)
         self.ego, self.world, self.surroundings = (ctx.reader(s.name) for s in (EGO, WORLD, SURROUNDINGS))
         self.ego_channel = SceneUpdateChannel("scene.ego", context=context)
         self.traffic_channel = SceneUpdateChannel("scene.traffic", context=context)

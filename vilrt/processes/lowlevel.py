@@ -40,7 +40,7 @@ class LowLevelProcess:
         self.exp = exp = ctx.runtime.experiment
         params = load_etc(LowLevelParams, "lowlevel.toml")
         pedal_map = load_pedal_map(etc_dir() / "pedal_maps" / f"{exp.vehicle}.toml")
-        self.llc = LowLevelController(params, pedal_map, track())
+        self.llc = LowLevelController(params, pedal_map, track(exp.track))
         self.bus = bench_bus(exp)
         self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))
         self.ins, self.rtk = ctx.reader("sensors.ins"), ctx.reader("sensors.rtk")

@@ -38,7 +38,7 @@ class PlannerProcess:
         exp = ctx.runtime.experiment
         self.kind = exp.controller
         self.controller = build_controller(load_etc(ControllersConfig, "controllers.toml"), exp.controller)
-        self.zones = SpeedZones(track())
+        self.zones = SpeedZones(track(exp.track))
         self.ego, self.surroundings = ctx.reader("ego.state"), ctx.reader("sim.surroundings")
         self.out = ctx.writer("planner.plan")
         self.ego_max_age_ns = round(exp.ego_max_age_s * 1e9)

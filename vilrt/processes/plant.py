@@ -37,7 +37,7 @@ def resumable(truth) -> bool:
 class PlantProcess:
     def __init__(self, ctx: ProcessContext):
         exp = ctx.runtime.experiment
-        self.track = track()
+        self.track = track(exp.track)
         self.bus = bench_bus(exp)
         last = ctx.reader("plant.truth").latest()  # written by this process's previous instance, if any
         resume = resumable(last)

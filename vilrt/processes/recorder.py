@@ -36,7 +36,7 @@ class Recorder:
             "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name,
             "overrides": json.dumps(list(ctx.runtime.overrides)),
             "experiment": json.dumps(dataclasses.asdict(ctx.runtime.experiment)),  # in effect, overrides applied
-            "lap_length_m": f"{track().lap_length_m:.3f}"})
+            "lap_length_m": f"{track(ctx.runtime.experiment.track).lap_length_m:.3f}"})
         self._next_flush = time.monotonic_ns() + FLUSH_PERIOD_NS
         ctx.log.info("recording to %s", self.path)
 

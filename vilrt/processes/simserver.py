@@ -20,7 +20,8 @@ from vilrt.config import load_etc
 from vilrt.runner import ProcessContext
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
-from vilrt.sim.server_main import build_track, build_world, cav_controller_factory
+from vilrt.processes.bench import track as experiment_track
+from vilrt.sim.server_main import build_world, cav_controller_factory
 from vilrt.topics import WORLD_MAX_VEHICLES
 
 PAPER_MPC_C_CAVS = 5  # paper: a string of 5 simulated CAVs ahead of the ego in the MPC-C microsimulation
@@ -46,7 +47,7 @@ class SimServerProcess:
     def __init__(self, ctx: ProcessContext):
         self.log = ctx.log
         self.params = params = server_params(ctx)
-        track = build_track(params)
+        track = experiment_track(ctx.runtime.experiment.track)
         factory = cav_controller_factory("mpc_c") if params.world == "sumo" and params.sumo.num_cavs else None
         self.world = build_world(params, track, factory)
         self.server = SimServer(params, self.world, track)
@@ -80,6 +81,8 @@ class SimServerProcess:
         drops = {k: v for k, v in self.server.drop_counts().items() if v}
         self.log.info("%d steps, %d clients timed out, datagrams dropped: %s", self.server.steps,
                       self.server.timed_out_clients, drops or "none")
+        if hasattr(self.world, "teleports"):  # the SUMO world
+            self.log.info("SUMO world: %d collisions, %d teleports", self.world.collisions, self.world.teleports)
         self.server.recorder.save(self.record_path)
         self.server.close()
         close_world = getattr(self.world, "close", None)

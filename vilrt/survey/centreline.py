@@ -3,16 +3,17 @@ section "Simulation-reality synchronization": the desired geometry is driven, it
 are recorded and mapped one-to-one onto the simulation road).
 
     fixes ──(fix type, std, speed gate)──> points ──(returns to the start)──> laps
-    lap 1 = first reference ──> project every point of every lap onto it (s, lateral)
-          ──> mean lateral offset per 1 m bin (lap averaging) ──> shifted reference
-          ──> periodic Gaussian smoothing along s (closes the loop) ──> residual outliers out ──> repeat
+    lap 1, smoothed = first reference ──> project every point of every lap onto it (s, lateral)
+          ──> mean lateral offset per 1 m bin (lap averaging), smoothed along s (periodic
+              Gaussian: the loop closes) ──> reference shifted by it ──> residual outliers out ──> repeat
     ──> resampled at ``spacing_m`` (the lap length over an integer number of segments):
         x, y, heading, curvature
 
 Choices: laps are cut where the drive comes back within ``close_m`` of its first usable point after
 having been more than ``3 close_m`` away (any closed shape, either direction); a drive is used only
-from that first point to its last complete lap. Smoothing with a Gaussian of ``smooth_m`` along the
-loop shrinks a curve of radius R by about smooth_m**2 / (2 R) (2 m on a 40 m corner: 5 cm). A
+from that first point to its last complete lap. The offsets are smoothed (Gaussian of ``smooth_m``
+along the loop), not the line itself, which would shrink a curve of radius R by about
+smooth_m**2 / (2 R) (2 m on a 40 m corner: 5 cm); so the fit converges onto the fixes' mean. A
 fix more than ``outlier_m`` from the running median of its 9 neighbours in time is a ``jump``
 (multipath) and dropped before anything else; after each fit a point whose residual exceeds
 ``outlier_m`` or 5 robust standard deviations is an ``outlier``, and the fit is repeated
@@ -180,8 +181,9 @@ def _project(line: Track, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return s, lat
 
 
-def _shift(line: Track, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-    """The line moved sideways by the mean lateral offset of the points in each bin along s."""
+def _shift(line: Track, s: np.ndarray, lat: np.ndarray, sigma_samples: float) -> np.ndarray:
+    """The line moved sideways by the mean lateral offset of the points in each bin along s,
+    smoothed along the loop (the offset is smoothed, not the line: curves do not shrink)."""
     n = line.n_waypoints
     ds = line.lap_length_m / n
     k = np.minimum((s / ds).astype(int), n - 1)
@@ -189,7 +191,7 @@ def _shift(line: Track, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
     total = np.bincount(k, weights=lat, minlength=n)
     have = count > 0
     idx = np.arange(n)
-    offset = np.interp(idx, idx[have], total[have] / count[have], period=n)
+    offset = smooth_closed(np.interp(idx, idx[have], total[have] / count[have], period=n), sigma_samples)
     normal = np.column_stack([-np.sin(line.heading_rad), np.cos(line.heading_rad)])
     return line.xy_m + offset[:, None] * normal
 
@@ -213,7 +215,7 @@ def fit_centre_line(drives: list[Fixes], p: SurveyParams = SurveyParams()) -> Ce
     for _ in range(max(p.iterations, 1)):
         line = _as_track(xy)
         s, lat = _project(line, points)
-        xy = resample_closed(smooth_closed(_shift(line, s[keep], lat[keep]), sigma), p.spacing_m)
+        xy = resample_closed(_shift(line, s[keep], lat[keep], sigma), p.spacing_m)
         s, lat = _project(_as_track(xy), points)
         robust = 1.4826 * float(np.median(np.abs(lat[keep] - np.median(lat[keep]))))
         keep = np.abs(lat) <= max(p.outlier_m, 5.0 * robust)

@@ -62,15 +62,16 @@ def cmd_track(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     """The `vilrt track` command and its `survey` action."""
+    sp, zp = SurveyParams(), ZoneParams()
     p = sub.add_parser("track", help="build a track directory from the RTK fixes of recorded drives")
     actions = p.add_subparsers(dest="action", required=True)
     s = actions.add_parser("survey", help="centre line, 1 m waypoints, speed zones, SUMO network, plot")
     s.add_argument("recordings", type=Path, nargs="+", help="MCAP recordings of drives around the track (runs/<run>/recording.mcap)")
     s.add_argument("--out", type=Path, required=True, help="the track directory to write (etc/tracks/NAME/)")
-    s.add_argument("--lat-accel", type=float, default=ZoneParams.lat_accel_mps2,
+    s.add_argument("--lat-accel", type=float, default=zp.lat_accel_mps2,
                    help="lateral-acceleration limit of the curve zones [m/s^2] (default %(default)s: the paper's 7.0 m/s U-turns)")
-    s.add_argument("--top-speed", type=float, default=ZoneParams.top_speed_mps, help="limit outside curve zones [m/s]")
-    s.add_argument("--smooth-m", type=float, default=SurveyParams.smooth_m, help="smoothing along the loop [m]")
-    s.add_argument("--min-fix", type=int, default=SurveyParams.min_fix,
+    s.add_argument("--top-speed", type=float, default=zp.top_speed_mps, help="limit outside curve zones [m/s]")
+    s.add_argument("--smooth-m", type=float, default=sp.smooth_m, help="smoothing along the loop [m]")
+    s.add_argument("--min-fix", type=int, default=sp.min_fix,
                    help="lowest fix type surveyed (5 RTK fixed, 4 RTK float, 3 DGPS)")
     s.set_defaults(func=cmd_track)
