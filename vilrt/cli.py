@@ -9,6 +9,7 @@
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
     vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
+    vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator or its duration), 1 a
@@ -34,6 +35,7 @@ from vilrt.config import ConfigError, load_runtime
 from vilrt.estop import send_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.topics import Namespace
+from vilrt.calibrate import command as calibrate_command
 from vilrt.survey import command as track_command
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
@@ -326,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_soak)
 
     track_command.add_parser(sub)
+    calibrate_command.add_parser(sub)
 
     sub.add_parser("sim-server", add_help=False,
                    help="the simulation server (drive-cycle or SUMO world); see `vilrt sim-server --help`")

@@ -12,7 +12,9 @@ Sweeps (:func:`run_sweeps`, on any object with ``reset()`` to standstill and
 (the paper: "accelerated from standing to maximum speed through a range of accelerator
 positions ... decelerating the vehicle from maximum speed to standing through a range of brake
 positions ... brought to idle speed and then stopped through a range of brake positions").
-A recorded log (CSV ``t_s,v_mps,a_mps2,pedal``) goes through the same classification and fit.
+A recorded log (CSV ``t_s,v_mps,a_mps2,pedal``) goes through the same classification and fit, and
+so does a recorded closed-loop drive (``vilrt calibrate pedals``), where the pedal counts as held
+while it stays within ``pedal_tolerance`` of where it was.
 
 Classification (:func:`classify`): samples within ``settle_s`` of a pedal change or below
 ``v_stop_mps`` are dropped (transients and standstill carry no steady-state information); the
@@ -170,10 +172,25 @@ def write_log_csv(log: CalibrationLog, path: str | Path) -> None:
 
 
 # -- classification --------------------------------------------------------------------------
-def _steady_mask(log: CalibrationLog, p: CalibrationParams) -> np.ndarray:
+def _pedal_changes(log: CalibrationLog, tolerance: float) -> np.ndarray:
+    """Where the pedal changes (or a sweep starts): any change with ``tolerance`` 0 (held pedals of
+    a dyno sweep), else a move of more than ``tolerance`` from the pedal of the last change (the
+    continuously adjusted pedal of a recorded closed-loop drive)."""
+    change = np.r_[True, (np.diff(log.pedal) != 0) | (np.diff(log.segment) != 0)]
+    if tolerance <= 0.0:
+        return change
+    anchor = log.pedal[0] if log.pedal.size else 0.0
+    for i in range(1, log.pedal.size):
+        change[i] = bool(change[i] and (abs(log.pedal[i] - anchor) > tolerance or log.segment[i] != log.segment[i - 1]))
+        if change[i]:
+            anchor = log.pedal[i]
+    return change
+
+
+def _steady_mask(log: CalibrationLog, p: CalibrationParams, pedal_tolerance: float = 0.0) -> np.ndarray:
     """Samples at least ``settle_s`` after a pedal change / sweep start, moving, decimated."""
     n = log.t_s.size
-    change = np.r_[True, (np.diff(log.pedal) != 0) | (np.diff(log.segment) != 0)]
+    change = _pedal_changes(log, pedal_tolerance)
     last_change_t = np.maximum.accumulate(np.where(change, log.t_s, -np.inf))
     steady = (log.t_s - last_change_t >= p.settle_s) & (log.v_mps > p.v_stop_mps)
     bucket = np.floor(log.t_s / p.sample_period_s).astype(np.int64)
@@ -188,10 +205,11 @@ def estimate_idle_speed(log: CalibrationLog, p: CalibrationParams) -> float:
     return float(np.median(log.v_mps[m])) if np.any(m) else 0.0
 
 
-def classify(log: CalibrationLog, v_idle_mps: float, p: CalibrationParams) -> dict[str, np.ndarray]:
+def classify(log: CalibrationLog, v_idle_mps: float, p: CalibrationParams,
+             pedal_tolerance: float = 0.0) -> dict[str, np.ndarray]:
     """Boolean sample masks per map (and the coast line) - see module docstring."""
-    steady = _steady_mask(log, p)
-    released = log.pedal == 0
+    steady = _steady_mask(log, p, pedal_tolerance)
+    released = np.abs(log.pedal) <= pedal_tolerance if pedal_tolerance > 0.0 else log.pedal == 0
     above_idle = log.v_mps >= v_idle_mps
     return {
         "coast": steady & released,
@@ -277,23 +295,30 @@ def fit_surface(name: str, v: np.ndarray, a: np.ndarray, target: np.ndarray, gro
     return params, FitReport(name, order_v, order_a, int(v.size), rmse, cv)
 
 
-def fit_maps(log: CalibrationLog, p: CalibrationParams, vehicle: str,
-             v_idle_mps: float | None = None) -> tuple[PedalMapParams, list[FitReport]]:
-    """Classify the log and fit the coast line and the three maps."""
+def fit_maps(log: CalibrationLog, p: CalibrationParams, vehicle: str, v_idle_mps: float | None = None,
+             pedal_tolerance: float = 0.0,
+             fallback: PedalMapParams | None = None) -> tuple[PedalMapParams, list[FitReport]]:
+    """Classify the log and fit the coast line and the three maps (``pedal_tolerance``: see
+    :func:`_pedal_changes`). A surface with too few samples raises ValueError, or with a
+    ``fallback`` map keeps that map's surface (its report is named "<name> (kept)")."""
     v_idle = estimate_idle_speed(log, p) if v_idle_mps is None else v_idle_mps
-    masks = classify(log, v_idle, p)
-    m = masks["coast"]
-    coast, coast_rep = fit_surface("coast", log.v_mps[m], np.zeros(int(m.sum())), log.a_mps2[m],
-                                   log.segment[m], p.max_order, p.folds, orders_a=(0,))
-    surfaces, reports = {}, [coast_rep]
-    for name in ("accelerator", "brake", "low_speed"):
+    masks = classify(log, v_idle, p, pedal_tolerance)
+    surfaces, reports = {}, []
+    for name in ("coast", "accelerator", "brake", "low_speed"):
         m = masks[name]
-        travel = np.abs(log.pedal[m])
-        surfaces[name], rep = fit_surface(name, log.v_mps[m], log.a_mps2[m], travel,
-                                          log.segment[m], p.max_order, p.folds)
+        v, a = log.v_mps[m], log.a_mps2[m]
+        # the coast line is a(v) (zero acceleration input); the maps are pedal travel(v, a)
+        x_a, target, orders = (np.zeros(v.size), a, (0,)) if name == "coast" else (a, np.abs(log.pedal[m]), None)
+        try:
+            surfaces[name], rep = fit_surface(name, v, x_a, target, log.segment[m], p.max_order, p.folds, orders_a=orders)
+        except ValueError:
+            if fallback is None:
+                raise
+            surfaces[name] = getattr(fallback, name)  # too little of the drive in this region
+            rep = FitReport(f"{name} (kept)", surfaces[name].order_v, surfaces[name].order_a, int(v.size), math.nan, math.nan)
         reports.append(rep)
     params = PedalMapParams(vehicle=vehicle, v_idle_mps=v_idle, hysteresis_v_mps=p.hysteresis_v_mps,
-                            hysteresis_a_mps2=p.hysteresis_a_mps2, coast=coast, **surfaces)
+                            hysteresis_a_mps2=p.hysteresis_a_mps2, **surfaces)
     return params, reports
 
 

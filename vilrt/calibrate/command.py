@@ -1,0 +1,123 @@
+"""``vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE``: calibrate from recorded drives
+(`drive_data`), report the fit, write the TOML the stack loads and a PNG next to it (``FILE.png``).
+
+- ``pedals --vehicle icev|ev``: the three pedal maps and the coast line
+  (`vilrt.control.calibration.fit_maps`, settings from ``lowlevel.toml`` ``[calibration]``); the
+  pedal counts as held while within ``--pedal-tolerance``. A map the drives did not reach keeps the
+  shipped surface (``pedal_maps/<vehicle>.toml``). Report: fit table, coverage of the
+  speed-acceleration plane and each map's RMSE next to the shipped map's on the same samples.
+- ``fuel``: E_A_bar per MAF bin and e_F (`energy.calibrate_fuel`) against ``--known-volume-l`` or,
+  on the bench, the fuel the car burnt (``plant.truth``).
+- ``battery``: R_s (`energy.calibrate_battery`).
+The energy models keep every other parameter of ``energy.toml``.
+
+Exit 0 written; 2 when a recording is unreadable or lacks the data (the message says what).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from vilrt.calibrate.coverage import format_fits, map_fits, plot_pedal_calibration
+from vilrt.calibrate.drive_data import DriveDataError, battery_series, fuel_rows, pedal_log
+from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel
+from vilrt.config import etc_dir, load_etc
+from vilrt.control.calibration import classify, fit_maps, format_report, load_pedal_map
+from vilrt.energy.config import EnergyConfig
+from vilrt.toml_dump import to_toml
+
+DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
+
+
+def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
+    from vilrt.control.lowlevel import LowLevelParams  # here: its Kalman filter library takes seconds to import
+
+    params = load_etc(LowLevelParams, "lowlevel.toml").calibration
+    shipped = load_pedal_map(etc_dir() / "pedal_maps" / f"{args.vehicle}.toml")
+    log = pedal_log(args.recordings)
+    maps, reports = fit_maps(log, params, args.vehicle, pedal_tolerance=args.pedal_tolerance, fallback=shipped)
+    masks = classify(log, maps.v_idle_mps, params, args.pedal_tolerance)
+    report = format_report(reports, maps.v_idle_mps) + "\n" + format_fits(map_fits(log, masks, maps, shipped))
+    plot_pedal_calibration(log, masks, f"pedal calibration samples, {args.vehicle}", args.out.with_suffix(".png"))
+    header = [f"Pedal maps for {args.vehicle}, calibrated by vilrt calibrate pedals from "
+              + ", ".join(p.name for p in args.recordings), *report.splitlines()]
+    return to_toml(maps, header), report.splitlines()
+
+
+def _energy_plot(path: Path, title: str, x: np.ndarray, series: list[tuple[np.ndarray, str]], x_label: str,
+                 y_label: str) -> None:
+    from matplotlib.figure import Figure  # Agg canvas via savefig: no pyplot, no display
+
+    fig = Figure(figsize=(8, 4), dpi=100, layout="constrained")
+    ax = fig.add_subplot()
+    for y, label in series:
+        ax.plot(x, y, ".-" if len(x) < 50 else ".", markersize=3, label=label)
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.savefig(path)
+
+
+def _fuel(args: argparse.Namespace) -> tuple[str, list[str]]:
+    base = load_etc(EnergyConfig, "energy.toml")
+    rows, burnt_l = fuel_rows(args.recordings)
+    known = args.known_volume_l if args.known_volume_l is not None else burnt_l
+    if not (math.isfinite(known) and known > 0):
+        raise DriveDataError("no known fuel volume: give --known-volume-l (the recordings have no plant.truth)")
+    config, lines = calibrate_fuel(rows, known, base, args.bin_width_gps)
+    f = config.fuel
+    centres = np.array(f.trim_factor_maf_gps)
+    _energy_plot(args.out.with_suffix(".png"), "E_A_bar per MAF bin", centres,
+                 [(np.array(f.trim_factor) - f.e_f, "calibrated"),
+                  (np.interp(centres, base.fuel.trim_factor_maf_gps, base.fuel.trim_factor) - base.fuel.e_f, "before")],
+                 "MAF [g/s]", "E_A_bar")
+    return to_toml(config, ["Calibrated by vilrt calibrate fuel", "vilrt.energy.config.EnergyConfig"]), lines
+
+
+def _battery(args: argparse.Namespace) -> tuple[str, list[str]]:
+    t, v, i, soc = battery_series(args.recordings)
+    config, lines = calibrate_battery(t, v, i, soc, load_etc(EnergyConfig, "energy.toml"))
+    _energy_plot(args.out.with_suffix(".png"), "terminal voltage vs current", i, [(v, "measured")],
+                 "current [A] (> 0 discharge)", "voltage [V]")
+    return to_toml(config, ["Calibrated by vilrt calibrate battery", "vilrt.energy.config.EnergyConfig"]), lines
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    fit = {"pedals": _pedals, "fuel": _fuel, "battery": _battery}[args.model]
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        text, lines = fit(args)
+    except (DriveDataError, ValueError) as exc:
+        print(f"vilrt: calibrate {args.model}: {exc}", file=sys.stderr)
+        return 2
+    args.out.write_text(text)
+    print("\n".join(lines))
+    print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    """The `vilrt calibrate` command."""
+    p = sub.add_parser("calibrate", help="pedal maps / fuel model / battery model from recorded drives")
+    models = p.add_subparsers(dest="model", required=True)
+    for name, what in (("pedals", "the pedal maps"), ("fuel", "E_A_bar bins and e_F"), ("battery", "R_s")):
+        m = models.add_parser(name, help=f"{what} from recordings")
+        m.add_argument("recordings", type=Path, nargs="+", help="MCAP recordings (runs/<run>/recording.mcap)")
+        m.add_argument("--out", type=Path, required=True,
+                       help="TOML to write (" + ("etc/pedal_maps/<vehicle>.toml" if name == "pedals" else "etc/energy.toml") + ")")
+        m.set_defaults(func=cmd_calibrate)
+        if name == "pedals":
+            m.add_argument("--vehicle", choices=("icev", "ev"), default="icev")
+            m.add_argument("--pedal-tolerance", type=float, default=DRIVE_PEDAL_TOLERANCE,
+                           help="pedal travel within which the pedal counts as held (default %(default)s)")
+        elif name == "fuel":
+            m.add_argument("--known-volume-l", type=float, default=None,
+                           help="fuel used over the drives [L] (default on the bench: from plant.truth)")
+            m.add_argument("--bin-width-gps", type=float, default=10.0)

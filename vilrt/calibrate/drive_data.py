@@ -1,0 +1,91 @@
+"""What a recording holds for each calibration, as the fits take it.
+
+- pedals: ``ego.state`` (estimated speed and acceleration, the pedal commanded that cycle), one
+  segment per recording; samples with a non-finite value are dropped.
+- fuel: ``obd.samples`` MAF, commanded lambda, short / long term trims turned into
+  :class:`vilrt.energy.fuel.FuelRow` (sample and hold, as the OBD logger does), and the fuel
+  burnt according to ``plant.truth`` when the recording has it (the bench's known volume).
+- battery: the Leaf EV-CAN pseudo-PIDs on ``obd.samples`` (voltage, current, SOC), sample and hold
+  on each current sample.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from vilrt.control.calibration import CalibrationLog
+from vilrt.energy.fuel import FuelRow, FuelRowAssembler
+from vilrt.recording import read_messages
+
+
+class DriveDataError(ValueError):
+    """A recording is unreadable or lacks the topics a calibration needs."""
+
+
+def _messages(path: Path, topics: set[str]):
+    try:
+        yield from ((topic, t, r) for topic, t, r in read_messages(path) if topic in topics)
+    except OSError as exc:
+        raise DriveDataError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
+def _number(value) -> float:
+    return math.nan if value is None else float(value)
+
+
+def pedal_log(paths: list[Path]) -> CalibrationLog:
+    """``ego.state`` of the recordings as one log (a segment per recording)."""
+    rows = []
+    for k, path in enumerate(paths):
+        for _, t_ns, r in _messages(path, {"ego.state"}):
+            rows.append((t_ns * 1e-9, _number(r["v_mps"]), _number(r["a_mps2"]), _number(r["pedal"]), k))
+    arr = np.array(rows, dtype=float).reshape(-1, 5)
+    arr = arr[np.all(np.isfinite(arr), axis=1)]
+    if len(arr) == 0:
+        raise DriveDataError(f"{', '.join(map(str, paths))}: no ego.state records with a speed, acceleration and pedal")
+    return CalibrationLog(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4].astype(int))
+
+
+def fuel_rows(paths: list[Path]) -> tuple[list[FuelRow], float]:
+    """OBD fuel rows of the recordings and the fuel burnt by the bench car (NaN without plant.truth)."""
+    rows: list[FuelRow] = []
+    burnt = 0.0
+    have_truth = False
+    for path in paths:
+        assembler = FuelRowAssembler()
+        fuel = []
+        for topic, t_ns, r in _messages(path, {"obd.samples", "plant.truth"}):
+            if topic == "plant.truth":
+                fuel.append(_number(r["fuel_l"]))
+                continue
+            row = assembler.add(t_ns * 1e-9, str(r["name"]), _number(r["value"]))
+            if row is not None:
+                rows.append(row)
+        fuel = np.array(fuel)[np.isfinite(fuel)] if fuel else np.zeros(0)
+        if fuel.size:
+            have_truth = True
+            burnt += float(fuel[-1] - fuel[0])
+    if not rows:
+        raise DriveDataError(f"{', '.join(map(str, paths))}: no OBD MAF samples (an ICEV drive with the obdlogger running?)")
+    return rows, burnt if have_truth else math.nan
+
+
+def battery_series(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, voltage, current, SOC) of the Leaf EV-CAN samples, one row per current sample."""
+    rows = []
+    for path in paths:
+        latest = {"voltage_v": math.nan, "soc_pct": math.nan}
+        for _, t_ns, r in _messages(path, {"obd.samples"}):
+            name, value = str(r["name"]), _number(r["value"])
+            if name in latest:
+                latest[name] = value
+            elif name == "current_a":
+                rows.append((t_ns * 1e-9, latest["voltage_v"], value, latest["soc_pct"]))
+    arr = np.array(rows, dtype=float).reshape(-1, 4)
+    arr = arr[np.all(np.isfinite(arr), axis=1)]
+    if len(arr) < 3:
+        raise DriveDataError(f"{', '.join(map(str, paths))}: no EV-CAN voltage / current / SOC (an EV drive?)")
+    return arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3]
