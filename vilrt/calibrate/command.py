@@ -4,7 +4,8 @@
 - ``pedals --vehicle icev|ev``: the three pedal maps and the coast line
   (`vilrt.control.calibration.fit_maps`, settings from ``lowlevel.toml`` ``[calibration]``); the
   pedal counts as held while within ``--pedal-tolerance``. A map the drives did not reach keeps the
-  shipped surface (``pedal_maps/<vehicle>.toml``). Report: fit table, coverage of the
+  shipped surface (``pedal_maps/<vehicle>.toml``), and so does the idle speed when the drives
+  never crept with the pedals released. Report: fit table, coverage of the
   speed-acceleration plane and each map's RMSE next to the shipped map's on the same samples.
 - ``fuel``: E_A_bar per MAF bin and e_F (`energy.calibrate_fuel`) against ``--known-volume-l`` or,
   on the bench, the fuel the car burnt (``plant.truth``).
@@ -27,7 +28,7 @@ from vilrt.calibrate.coverage import format_fits, map_fits, plot_pedal_calibrati
 from vilrt.calibrate.drive_data import DriveDataError, battery_series, fuel_rows, pedal_log
 from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel
 from vilrt.config import etc_dir, load_etc
-from vilrt.control.calibration import classify, fit_maps, format_report, load_pedal_map
+from vilrt.control.calibration import classify, estimate_idle_speed, fit_maps, format_report, load_pedal_map
 from vilrt.energy.config import EnergyConfig
 from vilrt.toml_dump import to_toml
 
@@ -40,7 +41,8 @@ def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
     params = load_etc(LowLevelParams, "lowlevel.toml").calibration
     shipped = load_pedal_map(etc_dir() / "pedal_maps" / f"{args.vehicle}.toml")
     log = pedal_log(args.recordings)
-    maps, reports = fit_maps(log, params, args.vehicle, pedal_tolerance=args.pedal_tolerance, fallback=shipped)
+    v_idle = estimate_idle_speed(log, params) or shipped.v_idle_mps  # drives rarely creep with the pedals released
+    maps, reports = fit_maps(log, params, args.vehicle, v_idle, args.pedal_tolerance, fallback=shipped)
     masks = classify(log, maps.v_idle_mps, params, args.pedal_tolerance)
     report = format_report(reports, maps.v_idle_mps) + "\n" + format_fits(map_fits(log, masks, maps, shipped))
     plot_pedal_calibration(log, masks, f"pedal calibration samples, {args.vehicle}", args.out.with_suffix(".png"))

@@ -1,0 +1,96 @@
+"""`vilrt calibrate pedals|fuel|battery` on bench drives (issue 14): recordings of the whole stack
+in lock-step, calibrated with the command, checked against what the shipped files achieve -- the
+pedal maps on the simulated car's dyno sweeps (the data the shipped maps were fitted to), the fuel
+model on another drive's burnt fuel, R_s against the paper's 0.1 Ohm."""
+
+import importlib.util
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stack_helpers import run_stack
+from vilrt.calibrate.coverage import A_EDGES, V_EDGES, covered_cells, travel_rmse
+from vilrt.calibrate.command import DRIVE_PEDAL_TOLERANCE
+from vilrt.calibrate.drive_data import fuel_rows, pedal_log
+from vilrt.cli import main as vilrt_main
+from vilrt.config import DEFAULT_CONFIG, load
+from vilrt.control.calibration import CalibrationParams, classify, estimate_idle_speed, load_pedal_map, run_sweeps
+from vilrt.energy.config import EnergyConfig
+from vilrt.energy.fuel import estimate_fuel_volume_l
+
+ETC = DEFAULT_CONFIG.parent
+ROOT = ETC.parent
+
+
+@pytest.fixture(scope="module")
+def drives(tmp_path_factory):
+    """Two ICEV drives (US06 150 s: the pedal maps need its range of speeds; UDDS) and an EV drive."""
+    tmp = tmp_path_factory.mktemp("drives")
+    out = {}
+    for name, seconds, overrides in (("us06", 150.0, ()), ("udds", 40.0, ('experiment.scenario="udds"',)),
+                                     ("ev", 40.0, ('experiment.vehicle="ev"',))):
+        ns = f"trkcal-{name}-{tmp.name[-6:]}"
+        run = run_stack(tmp, ns, seconds, *overrides, runs=name)
+        assert run.returncode == 0 and run.estops() == [], run.output[-3000:]
+        out[name] = run.recordings
+    return out
+
+
+def _sweep_tool():
+    spec = importlib.util.spec_from_file_location("calibrate_pedals", ROOT / "tools" / "calibrate_pedals.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(drives, tmp_path, capsys):
+    out = tmp_path / "icev.toml"
+    assert vilrt_main(["calibrate", "pedals", *map(str, drives["us06"]), "--vehicle", "icev", "--out", str(out)]) == 0
+    report = capsys.readouterr().out
+    assert "cells" in report and "shipped" in report and out.with_suffix(".png").stat().st_size > 10_000
+    new, shipped = load_pedal_map(out), load_pedal_map(ETC / "pedal_maps" / "icev.toml")
+    assert new.v_idle_mps == shipped.v_idle_mps  # the drive never crept with the pedals released: kept
+    p = CalibrationParams()
+    sweeps = run_sweeps(_sweep_tool().SimVehicleSweep("icev"), p)
+    truth = classify(sweeps, estimate_idle_speed(sweeps, p), p)
+    drive = pedal_log(drives["us06"])
+    seen = classify(drive, shipped.v_idle_mps, p, DRIVE_PEDAL_TOLERANCE)
+    lines = []
+    for name in ("accelerator", "brake"):
+        assert getattr(new, name) != getattr(shipped, name)  # refitted from the drive
+        cells = covered_cells(drive.v_mps[seen[name]], drive.a_mps2[seen[name]])
+        m = truth[name]
+        v, a, travel = sweeps.v_mps[m], sweeps.a_mps2[m], np.abs(sweeps.pedal[m])
+        iv = np.clip(np.digitize(v, V_EDGES) - 1, 0, V_EDGES.size - 2)
+        ia = np.clip(np.digitize(a, A_EDGES) - 1, 0, A_EDGES.size - 2)
+        inside = cells[iv, ia]  # dyno samples where the drive had samples too
+        ours, theirs = (travel_rmse(mp, name, v[inside], a[inside], travel[inside]) for mp in (new, shipped))
+        lines.append(f"{name}: {cells.sum()} cells, dyno RMSE calibrated {ours:.4f} vs shipped {theirs:.4f}")
+        assert cells.sum() >= 5 and ours < theirs + 0.05, lines[-1]  # within 5 % pedal travel of the shipped map
+    with capsys.disabled():
+        print("\n" + "\n".join(lines))
+
+
+def test_the_fuel_model_from_one_drive_predicts_another_as_well_as_the_shipped_one(drives, tmp_path):
+    out = tmp_path / "energy.toml"
+    assert vilrt_main(["calibrate", "fuel", *map(str, drives["us06"]), "--out", str(out)]) == 0
+    new, shipped = load(EnergyConfig, out), load(EnergyConfig, ETC / "energy.toml")
+    assert new.battery == shipped.battery and new.fuel.e_f != shipped.fuel.e_f
+    rows, burnt_l = fuel_rows(drives["udds"])
+    error = {k: estimate_fuel_volume_l(rows, c.fuel) / burnt_l - 1.0 for k, c in (("new", new), ("shipped", shipped))}
+    assert abs(error["new"]) < abs(error["shipped"]) + 0.01, error
+
+
+def test_r_s_from_an_ev_drive_and_recordings_without_the_data_are_refused(drives, tmp_path, capsys):
+    out = tmp_path / "energy.toml"
+    assert vilrt_main(["calibrate", "battery", *map(str, drives["ev"]), "--out", str(out)]) == 0
+    assert tomllib.loads(out.read_text())["battery"]["series_resistance_ohm"] == pytest.approx(0.1, rel=0.1)
+    capsys.readouterr()
+    assert vilrt_main(["calibrate", "battery", *map(str, drives["udds"]), "--out", str(tmp_path / "b.toml")]) == 2
+    assert vilrt_main(["calibrate", "fuel", *map(str, drives["ev"]), "--out", str(tmp_path / "f.toml")]) == 2
+    assert vilrt_main(["calibrate", "pedals", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "EV-CAN" in err and "MAF" in err and "cannot read" in err
+    assert not any((tmp_path / n).exists() for n in ("b.toml", "f.toml", "p.toml"))
