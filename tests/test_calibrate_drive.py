@@ -3,9 +3,8 @@ in lock-step, calibrated with the command, checked against what the shipped file
 pedal maps on the simulated car's dyno sweeps (the data the shipped maps were fitted to), the fuel
 model on another drive's burnt fuel, R_s against the paper's 0.1 Ohm."""
 
-import importlib.util
+import sys
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,8 @@ from vilrt.energy.config import EnergyConfig
 from vilrt.energy.fuel import estimate_fuel_volume_l
 
 ETC = DEFAULT_CONFIG.parent
-ROOT = ETC.parent
+sys.path.insert(0, str(ETC.parent / "tools"))
+from calibrate_pedals import SimVehicleSweep  # noqa: E402  (the simulated dyno the shipped maps come from)
 
 
 @pytest.fixture(scope="module")
@@ -38,13 +38,6 @@ def drives(tmp_path_factory):
     return out
 
 
-def _sweep_tool():
-    spec = importlib.util.spec_from_file_location("calibrate_pedals", ROOT / "tools" / "calibrate_pedals.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(drives, tmp_path, capsys):
     out = tmp_path / "icev.toml"
     assert vilrt_main(["calibrate", "pedals", *map(str, drives["us06"]), "--vehicle", "icev", "--out", str(out)]) == 0
@@ -53,7 +46,7 @@ def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(drives, tmp_
     new, shipped = load_pedal_map(out), load_pedal_map(ETC / "pedal_maps" / "icev.toml")
     assert new.v_idle_mps == shipped.v_idle_mps  # the drive never crept with the pedals released: kept
     p = CalibrationParams()
-    sweeps = run_sweeps(_sweep_tool().SimVehicleSweep("icev"), p)
+    sweeps = run_sweeps(SimVehicleSweep("icev"), p)
     truth = classify(sweeps, estimate_idle_speed(sweeps, p), p)
     drive = pedal_log(drives["us06"])
     seen = classify(drive, shipped.v_idle_mps, p, DRIVE_PEDAL_TOLERANCE)

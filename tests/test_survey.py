@@ -110,3 +110,10 @@ def test_bad_recordings_are_a_clear_error_and_write_nothing(tmp_path):
     assert not out.exists()
     result = vilrt("track", "survey", "--out", str(out))
     assert result.returncode == 2 and not out.exists()
+
+
+def test_start_on_a_track_that_is_not_there_is_a_config_error(tmp_path, ns):
+    result = vilrt("start", "--fast", "--no-dashboard", "--namespace", ns.name, "--duration", "1",
+                   "--run-dir", str(tmp_path / "runs"), "--track", "no-such-track")
+    assert result.returncode == 2 and "experiment.track" in result.stderr and "no-such-track" in result.stderr
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
