@@ -2,7 +2,6 @@
 on synthetic drives with the faults of a real one (noise, standing start, multipath jumps, RTK-float
 episodes, NaN fixes), and the CLI on bad recordings."""
 
-import math
 import tomllib
 
 import numpy as np

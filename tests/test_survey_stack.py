@@ -6,7 +6,6 @@ within 0.5 %, the survey's lateral error against the true centre line reported. 
 import re
 
 import numpy as np
-import pytest
 
 from stack_helpers import run_stack
 from track_shapes import etc_copy, rounded_rectangle
