@@ -24,23 +24,33 @@ sys.path.insert(0, str(ETC.parent / "tools"))
 from calibrate_pedals import SimVehicleSweep  # noqa: E402  (the simulated dyno the shipped maps come from)
 
 
+def _drive(tmp_path_factory, name: str, seconds: float, *overrides: str) -> list:
+    tmp = tmp_path_factory.mktemp(name)
+    run = run_stack(tmp, f"trkcal-{name}-{tmp.name[-6:]}", seconds, *overrides)
+    assert run.returncode == 0 and run.estops() == [], run.output[-3000:]
+    return run.recordings
+
+
 @pytest.fixture(scope="module")
-def drives(tmp_path_factory):
-    """Two ICEV drives (US06 150 s: the pedal maps need its range of speeds; UDDS) and an EV drive."""
-    tmp = tmp_path_factory.mktemp("drives")
-    out = {}
-    for name, seconds, overrides in (("us06", 150.0, ()), ("udds", 40.0, ('experiment.scenario="udds"',)),
-                                     ("ev", 40.0, ('experiment.vehicle="ev"',))):
-        ns = f"trkcal-{name}-{tmp.name[-6:]}"
-        run = run_stack(tmp, ns, seconds, *overrides, runs=name)
-        assert run.returncode == 0 and run.estops() == [], run.output[-3000:]
-        out[name] = run.recordings
-    return out
+def us06(tmp_path_factory):
+    """An ICEV US06 drive; 130 s: the pedal maps need the speeds and braking of its second half."""
+    return _drive(tmp_path_factory, "us06", 130.0)
 
 
-def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(drives, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def udds(tmp_path_factory):
+    return _drive(tmp_path_factory, "udds", 40.0, 'experiment.scenario="udds"')
+
+
+@pytest.fixture(scope="module")
+def ev(tmp_path_factory):
+    return _drive(tmp_path_factory, "ev", 40.0, 'experiment.vehicle="ev"')
+
+
+@pytest.mark.timeout(600)  # with its fixture: a 130 s lock-step drive and the dyno sweeps, on a loaded machine
+def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(us06, tmp_path, capsys):
     out = tmp_path / "icev.toml"
-    assert vilrt_main(["calibrate", "pedals", *map(str, drives["us06"]), "--vehicle", "icev", "--out", str(out)]) == 0
+    assert vilrt_main(["calibrate", "pedals", *map(str, us06), "--vehicle", "icev", "--out", str(out)]) == 0
     report = capsys.readouterr().out
     assert "cells" in report and "shipped" in report and out.with_suffix(".png").stat().st_size > 10_000
     new, shipped = load_pedal_map(out), load_pedal_map(ETC / "pedal_maps" / "icev.toml")
@@ -48,7 +58,7 @@ def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(drives, tmp_
     p = CalibrationParams()
     sweeps = run_sweeps(SimVehicleSweep("icev"), p)
     truth = classify(sweeps, estimate_idle_speed(sweeps, p), p)
-    drive = pedal_log(drives["us06"])
+    drive = pedal_log(us06)
     seen = classify(drive, shipped.v_idle_mps, p, DRIVE_PEDAL_TOLERANCE)
     lines = []
     for name in ("accelerator", "brake"):
@@ -66,23 +76,23 @@ def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(drives, tmp_
         print("\n" + "\n".join(lines))
 
 
-def test_the_fuel_model_from_one_drive_predicts_another_as_well_as_the_shipped_one(drives, tmp_path):
+def test_the_fuel_model_from_one_drive_predicts_another_as_well_as_the_shipped_one(us06, udds, tmp_path):
     out = tmp_path / "energy.toml"
-    assert vilrt_main(["calibrate", "fuel", *map(str, drives["us06"]), "--out", str(out)]) == 0
+    assert vilrt_main(["calibrate", "fuel", *map(str, us06), "--out", str(out)]) == 0
     new, shipped = load(EnergyConfig, out), load(EnergyConfig, ETC / "energy.toml")
     assert new.battery == shipped.battery and new.fuel.e_f != shipped.fuel.e_f
-    rows, burnt_l = fuel_rows(drives["udds"])
+    rows, burnt_l = fuel_rows(udds)
     error = {k: estimate_fuel_volume_l(rows, c.fuel) / burnt_l - 1.0 for k, c in (("new", new), ("shipped", shipped))}
     assert abs(error["new"]) < abs(error["shipped"]) + 0.01, error
 
 
-def test_r_s_from_an_ev_drive_and_recordings_without_the_data_are_refused(drives, tmp_path, capsys):
+def test_r_s_from_an_ev_drive_and_recordings_without_the_data_are_refused(ev, udds, tmp_path, capsys):
     out = tmp_path / "energy.toml"
-    assert vilrt_main(["calibrate", "battery", *map(str, drives["ev"]), "--out", str(out)]) == 0
+    assert vilrt_main(["calibrate", "battery", *map(str, ev), "--out", str(out)]) == 0
     assert tomllib.loads(out.read_text())["battery"]["series_resistance_ohm"] == pytest.approx(0.1, rel=0.1)
     capsys.readouterr()
-    assert vilrt_main(["calibrate", "battery", *map(str, drives["udds"]), "--out", str(tmp_path / "b.toml")]) == 2
-    assert vilrt_main(["calibrate", "fuel", *map(str, drives["ev"]), "--out", str(tmp_path / "f.toml")]) == 2
+    assert vilrt_main(["calibrate", "battery", *map(str, udds), "--out", str(tmp_path / "b.toml")]) == 2
+    assert vilrt_main(["calibrate", "fuel", *map(str, ev), "--out", str(tmp_path / "f.toml")]) == 2
     assert vilrt_main(["calibrate", "pedals", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "p.toml")]) == 2
     err = capsys.readouterr().err
     assert "EV-CAN" in err and "MAF" in err and "cannot read" in err

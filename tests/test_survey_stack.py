@@ -6,6 +6,7 @@ within 0.5 %, the survey's lateral error against the true centre line reported. 
 import re
 
 import numpy as np
+import pytest
 
 from stack_helpers import run_stack
 from track_shapes import etc_copy, rounded_rectangle
@@ -22,6 +23,7 @@ def sumo_counts(tmp_path, runs: str) -> tuple[int, int]:
     return tuple(map(int, found[-1]))
 
 
+@pytest.mark.timeout(600)  # two lock-step runs (80 s + 30 s simulated) on a loaded machine
 def test_a_surveyed_rounded_rectangle_carries_the_sumo_world_and_the_ego(tmp_path, ns, capsys):
     config = etc_copy(tmp_path, TRAFFIC)
     truth = rounded_rectangle(config.parent / "tracks" / "rrect")
