@@ -8,6 +8,8 @@
     vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
+    vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
+    vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator or its duration), 1 a
@@ -35,6 +37,8 @@ from vilrt.config import ConfigError, load_runtime
 from vilrt.estop import send_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.topics import Namespace
+from vilrt.calibrate import command as calibrate_command
+from vilrt.survey import command as track_command
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
 
@@ -49,6 +53,8 @@ def cmd_start(args: argparse.Namespace) -> int:
     from vilrt.supervisor import Supervisor
 
     overrides = list(args.set)
+    if args.track is not None:
+        overrides.append(f"experiment.track={json.dumps(args.track)}")
     for key, value in (("scenario", args.scenario), ("controller", args.controller), ("vehicle", args.vehicle)):
         if value is not None:
             value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
@@ -284,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
                    help="car-following controller of the planner")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
+    p.add_argument("--track", help="a surveyed track: etc/tracks/NAME (vilrt track survey) or a directory path (default: the paper's stadium)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
     p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",
@@ -337,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated fault kinds to draw from (default: the whole catalogue)")
     p.add_argument("--run-dir", default=None, help="where the run goes (default: ./runs or $VILRT_RUN_DIR)")
     p.set_defaults(func=cmd_soak)
+
+    track_command.add_parser(sub)
+    calibrate_command.add_parser(sub)
 
     sub.add_parser("sim-server", add_help=False,
                    help="the simulation server (drive-cycle or SUMO world); see `vilrt sim-server --help`")
