@@ -41,3 +41,20 @@ class TopicDump:
         self(0)
         np.savez(self.path, **{t.replace(".", "_"): np.array(r) for t, r in self.records.items()},
                  lost=np.array([r.lost for r in self.readers.values()]))
+
+
+
+class FinishingSimServer:
+    """Stands in for `simserver` on `sim.server`: reports its scenario finished
+    VILRT_TEST_FINISH_S seconds (process clock) after its first cycle."""
+
+    def __init__(self, ctx):
+        self.out = ctx.writer("sim.server")
+        self.finish_after_ns = round(float(os.environ["VILRT_TEST_FINISH_S"]) * 1e9)
+        self.first_ns = None
+
+    def __call__(self, now_ns):
+        self.first_ns = now_ns if self.first_ns is None else self.first_ns
+        self.out.record["t_ns"] = now_ns
+        self.out.record["finished"] = now_ns - self.first_ns >= self.finish_after_ns
+        self.out.publish()

@@ -134,3 +134,36 @@ def test_unreadable_file(tmp_path):
 def test_duplicate_process_names_are_rejected(tmp_path):
     with pytest.raises(ConfigError, match="repeated: p"):
         load_runtime(write(tmp_path, GOOD_PROCESS + GOOD_PROCESS))
+
+
+def test_overrides_reach_every_config_file_in_one_dotted_namespace(tmp_path, monkeypatch):
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.control.following_params import ControllersConfig
+    from vilrt.plant.vehicle import IcevConfig
+    from vilrt.sim.params import SimServerParams
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    runtime = load_runtime(None, ("controllers.mpc_u.q_a=3000", "sim_server.sumo.num_cavs=5",
+                                  "vehicles.icev.vehicle.body.mass_kg=1900", "experiment.vehicle=ev"))
+    assert runtime.experiment.vehicle == "ev"  # vilrt.toml's own keys as before
+    use_runtime(runtime)
+    assert load_etc(ControllersConfig, "controllers.toml").mpc_u.q_a == 3000
+    assert load_etc(SimServerParams, "sim_server.toml").sumo.num_cavs == 5
+    assert load_etc(IcevConfig, "vehicles/icev.toml").vehicle.body.mass_kg == 1900
+    assert load_etc(SimServerParams, "sim_server.toml").drive_cycle.laps == 3  # untouched keys keep the file's
+
+
+def test_an_override_of_no_file_or_no_key_names_it(monkeypatch):
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.control.following_params import ControllersConfig
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    with pytest.raises(ConfigError, match="no such file") as err:
+        load_runtime(None, ("controlers.mpc_u.q_a=1",))
+    assert err.value.key == "controlers.mpc_u.q_a"
+    use_runtime(load_runtime(None, ("controllers.mpc_u.nope=1",)))
+    with pytest.raises(ConfigError) as err:
+        load_etc(ControllersConfig, "controllers.toml")
+    assert err.value.key == "mpc_u.nope" and err.value.file.endswith("controllers.toml")

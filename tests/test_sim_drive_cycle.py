@@ -9,6 +9,7 @@ from sim_helpers import shared_dir
 from vilrt.sim.drive_cycle import (PAPER_FIGURE_TIME_OFFSET_S, PAPER_PV_START_BEFORE_UTURN_M, DriveCycleWorld,
                                    cycle_scale, load_cycle, modified_cycle)
 from vilrt.sim.params import DriveCycleParams
+from vilrt.sim.world import FINISH_MARGIN_M
 from vilrt.track import Track, TrackParams
 
 TRACK = Track.from_params(TrackParams())
@@ -49,11 +50,24 @@ def test_uturn_limits_are_respected_and_three_laps_complete(cycle):
     world = DriveCycleWorld(p, TRACK)
     world.add_ego(1, PAPER_START_S - 6.5, 0.0)
     steps = 0
-    while not world.finished and steps < 30000:
+    while not world.finished and steps < 30000:  # the ego follows 6.5 m behind the PV
         world.step()
+        world.set_ego_state(1, world.pv_state()[0] - 6.5, 0.0)
         steps += 1
     assert world.finished and world.laps_completed == 3
-    assert abs(world.pv_distance_m - 3 * TRACK.lap_length_m) < 3.0  # finished within one step's travel
+    driven = world.ego_laps.driven_m - 3 * TRACK.lap_length_m
+    assert FINISH_MARGIN_M <= driven < FINISH_MARGIN_M + 3.0  # finished within one step's travel of the ego's 3rd lap
+
+
+def test_the_scenario_ends_after_the_first_egos_laps_not_the_pvs():
+    world = DriveCycleWorld(DriveCycleParams(cycle="us06", laps=1), TRACK)
+    world.add_ego(1, 100.0, 0.0)
+    world.add_ego(2, 50.0, 0.0)
+    world.set_ego_state(2, 50.0 + 2 * TRACK.lap_length_m, 0.0)  # a second ego counts for nothing
+    world.set_ego_state(1, 100.0 + TRACK.lap_length_m - 1.0, 0.0)
+    assert not world.finished
+    world.set_ego_state(1, 100.0 + TRACK.lap_length_m + FINISH_MARGIN_M, 0.0)
+    assert world.finished and world.laps_completed == 0  # the PV itself has not moved yet
 
 
 def test_pv_starts_d_min_ahead_and_its_plan_is_its_future():

@@ -162,3 +162,17 @@ def test_ego_inserted_onto_a_virtual_vehicle_displaces_it_and_keeps_74():
         assert world.collisions == 0 and world.leader_gap(1) is not None
     finally:
         world.close()
+
+
+def test_the_ring_scenario_ends_after_the_egos_laps():
+    world = SumoWorld(SumoWorldParams(laps=1), TRACK)
+    try:
+        world.add_ego(1, 100.0, 0.0)
+        for s_m in (100.0, 100.0 + LAP / 2, 100.0 + LAP - 1.0):  # reported positions are unwrapped
+            world.set_ego_state(1, s_m, 0.0)
+            world.step()
+            assert not world.finished
+        world.set_ego_state(1, 100.0 + LAP + 20.0, 0.0)
+        assert world.finished
+    finally:
+        world.close()

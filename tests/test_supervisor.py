@@ -179,6 +179,22 @@ def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):
     assert "process[0].entry" in result.stderr and str(bad) in result.stderr
 
 
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_run_ends_cleanly_when_the_simulation_server_reports_its_scenario_finished(tmp_path, ns, clock):
+    finishing = DEMO_CONFIG + """
+[[process]]
+name = "simserver"
+entry = "fixture_procs:FinishingSimServer"
+rate_hz = 10.0
+"""
+    result = vilrt("start", "--config", str(write_config(tmp_path, finishing, clock=clock)), "--namespace", ns.name,
+                   "--no-dashboard", "--duration", "60", "--run-dir", str(tmp_path / "runs"),
+                   env=child_env(VILRT_TEST_FINISH_S="1.0"))
+    assert result.returncode == 0, result.stderr
+    assert "stopped (scenario finished); shutdown clean" in result.stderr
+    assert ns.leftovers() == []
+
+
 def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_path, ns):
     broken = DEMO_CONFIG + """
 [[process]]

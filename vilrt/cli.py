@@ -1,6 +1,6 @@
 """The `vilrt` command.
 
-    vilrt start   [--config F] [--duration S] [--no-dashboard] [--fast] [--namespace N] [--foxglove [PORT]]
+    vilrt start   [--config F] [--duration S] [--laps N] [--no-dashboard] [--fast] [--namespace N] [--foxglove [PORT]]
     vilrt dash    [--namespace N]         live dashboard of a running instance (e e-stop, r reset, q quit)
     vilrt status  [--namespace N]         process table of a running instance
     vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
@@ -10,7 +10,7 @@
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
-Exit status: 0 success (for `start`: a clean run, stopped by the operator or its duration), 1 a
+Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
 failure at run time or an unclean run (a process given up or failing at shutdown, a critical
 process restarted, the e-stop latched for a fault), 2 bad usage or a bad config file (file and
 dotted key on stderr), 3 no running instance to attach to.
@@ -51,6 +51,8 @@ def cmd_start(args: argparse.Namespace) -> int:
         if value is not None:
             value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
             overrides.append(f"experiment.{key}={json.dumps(value)}")
+    if args.laps is not None:  # the scenario (drive cycle or ring) ends after this many ego laps
+        overrides += [f"sim_server.drive_cycle.laps={args.laps}", f"sim_server.sumo.laps={args.laps}"]
     if args.fast:
         overrides.append('clock.mode="lockstep"')
     if args.foxglove is not None:
@@ -250,6 +252,13 @@ def _duration_arg(text: str) -> float:
     return value
 
 
+def _laps_arg(text: str) -> int:
+    """--laps: a whole number of laps >= 1."""
+    if not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of laps >= 1, got {text!r}")
+    return int(text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -262,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
     p.add_argument("--duration", type=_duration_arg, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--laps", type=_laps_arg, default=None,
+                   help="the scenario ends after N laps of the ego (default: sim_server.toml, paper: 3 / microsim 6)")
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")

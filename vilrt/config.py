@@ -14,12 +14,22 @@ bound sits next to the field). A `__post_init__` that checks values against each
 Sub-config files (controllers.toml, vehicles/<vehicle>.toml, ...) are read from the run's
 `RuntimeConfig.etc_dir` (`instance.etc_dir`, relative to the runtime config file; unset: the
 checkout's etc/): `load_etc` resolves names there once a process has called `use_etc_dir`.
+
+Overrides (`--set`, campaign axes) live in one dotted namespace over every file: a key whose
+first part is a section of vilrt.toml (`experiment.vehicle`, `process.foxglove.enabled`) changes
+vilrt.toml; any other names a sub-config file by its path under etc/ and then a key inside it
+(`controllers.mpc_u.q_a` -> controllers.toml `mpc_u.q_a`, `vehicles.icev.vehicle.body.mass_kg` ->
+vehicles/icev.toml `vehicle.body.mass_kg`, `sim_server.sumo.num_cavs`). `load_runtime` checks
+that each names a file; `use_runtime` hands the sub-file ones to `load_etc` (of this process and
+of every process it starts), which applies them to the file they name: the one place every
+process resolves them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import json
 import math
 import os
 import re
@@ -34,6 +44,7 @@ T = TypeVar("T")
 
 ETC_DIR = Path(__file__).resolve().parent.parent / "etc"  # the checkout's etc/ (installs are editable)
 ETC_DIR_ENV = "VILRT_ETC_DIR"  # the sub-config directory of this process's run (set by use_etc_dir)
+OVERRIDES_ENV = "VILRT_OVERRIDES"  # JSON list of this run's sub-config overrides (set by use_runtime)
 
 
 class ConfigError(ValueError):
@@ -395,19 +406,25 @@ def _named_entry(entries: list, name: str, file: Path | str, key: str) -> dict:
     raise ConfigError(file, key, f"an entry named one of {names}", repr(name))
 
 
+def split_override(override: str, file: Path | str) -> tuple[str, str]:
+    """("section.key", "value text") of a "section.key=value" override."""
+    key, sep, raw = override.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(file, override, "an override like section.key=value", repr(override))
+    return key.strip(), raw
+
+
 def apply_override(table: dict[str, Any], override: str, file: Path | str) -> None:
     """Apply one "section.key=value" override (value in TOML syntax, bare words as strings).
 
     An array of named tables is addressed by name: "process.foxglove.enabled=true".
     """
-    key, sep, raw = override.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(file, override, "an override like section.key=value", repr(override))
+    key, raw = split_override(override, file)
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()
-    *path, last = key.strip().split(".")
+    *path, last = key.split(".")
     node = table
     for part in path:
         if isinstance(node, list):
@@ -428,10 +445,45 @@ def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()
     for key in ("source", "overrides"):
         if key in table:
             raise ConfigError(path, key, "no such key (it is set by the loader)", "a value")
+    sub = sub_config_overrides(overrides)
     for override in overrides:
-        apply_override(table, override, path)
-    cfg = build(RuntimeConfig, table, file=path)
-    return dataclasses.replace(cfg, source=str(path.resolve()), overrides=tuple(overrides))
+        if override not in sub:
+            apply_override(table, override, path)
+    cfg = dataclasses.replace(build(RuntimeConfig, table, file=path), source=str(path.resolve()),
+                              overrides=tuple(overrides))
+    for override in sub:
+        key = split_override(override, path)[0]
+        if sub_config_key(cfg.etc_dir, key) is None:
+            raise ConfigError(path, key, "a section of this file or a file under "
+                              f"{cfg.etc_dir} and a key in it (e.g. controllers.mpc_u.q_a)", "no such file")
+    return cfg
+
+
+RUNTIME_SECTIONS = frozenset(f.name for f in dataclasses.fields(RuntimeConfig) if f.name not in ("source", "overrides"))
+
+
+def sub_config_overrides(overrides: tuple[str, ...] | list[str]) -> list[str]:
+    """The overrides that are not of vilrt.toml's own sections (they name a sub-config file)."""
+    return [o for o in overrides if o.partition("=")[0].strip().split(".")[0] not in RUNTIME_SECTIONS]
+
+
+def sub_config_key(etc: Path, key: str) -> tuple[str, str] | None:
+    """(file name under `etc`, key inside it) that a dotted override key names, or None:
+    "controllers.mpc_u.q_a" -> ("controllers.toml", "mpc_u.q_a"),
+    "vehicles.icev.vehicle.body.mass_kg" -> ("vehicles/icev.toml", "vehicle.body.mass_kg")."""
+    parts = key.split(".")
+    for i in range(1, len(parts)):
+        name = "/".join(parts[:i]) + ".toml"
+        if (etc / name).is_file():
+            return name, ".".join(parts[i:])
+    return None
+
+
+def use_runtime(runtime: RuntimeConfig) -> None:
+    """Make `load_etc` of this process (and of the processes it starts) read this run's
+    sub-config directory and apply its sub-config overrides."""
+    use_etc_dir(runtime.etc_dir)
+    os.environ[OVERRIDES_ENV] = json.dumps(sub_config_overrides(runtime.overrides))
 
 
 def use_etc_dir(path: Path) -> None:
@@ -445,5 +497,14 @@ def etc_dir() -> Path:
 
 
 def load_etc(cls: type[T], name: str) -> T:
-    """Load a sub-config file of this run (e.g. "controllers.toml") into its dataclass."""
-    return load(cls, etc_dir() / name)
+    """Load a sub-config file of this run (e.g. "controllers.toml") into its dataclass, with the
+    run's overrides of that file applied (see `use_runtime`)."""
+    etc = etc_dir()
+    path = etc / name
+    table = read_toml(path)
+    for override in json.loads(os.environ.get(OVERRIDES_ENV) or "[]"):
+        key, raw = split_override(override, path)
+        named = sub_config_key(etc, key)
+        if named is not None and named[0] == name:
+            apply_override(table, f"{named[1]}={raw}", path)
+    return build(cls, table, file=path)

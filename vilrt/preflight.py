@@ -13,13 +13,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from vilrt.config import ConfigError, RuntimeConfig, etc_dir, load, load_etc, use_etc_dir
+from vilrt.config import ConfigError, RuntimeConfig, etc_dir, load, load_etc, use_runtime
 from vilrt.runner import load_factory
 
 
 def preflight(runtime: RuntimeConfig) -> None:
     """Raise ConfigError for the first bad entry or sub-config of the enabled processes."""
-    use_etc_dir(runtime.etc_dir)  # the processes inherit it: they read the files checked here
+    use_runtime(runtime)  # the processes inherit it: they read the files checked here, with the same overrides
     modules = {p.entry.partition(":")[0] for p in runtime.enabled_processes()}
     needed = {check for module, checks in CHECKS.items() if module in modules for check in checks}
     for check in ORDER:  # each file once, the cheapest imports first: a bad file is reported fast

@@ -10,7 +10,8 @@ Responsibilities, in order of a run:
 3. react: a non-critical process is restarted with exponential backoff (restart counter kept);
    a critical one also latches the e-stop with reason, source and time; a silent one is killed
    and handled like an exit;
-4. stop on SIGINT/SIGTERM or after `duration`: latch e-stop "shutdown", give processes
+4. stop on SIGINT/SIGTERM, after `duration`, or when the simulation server reports its scenario
+   finished (`finished` on `sim.server`: the ego drove its laps): latch e-stop "shutdown", give processes
    `shutdown_grace_s` to stop, kill the rest, remove every shared-memory object. `run()`
    returns True when the run was clean: every process stopped by itself with status 0, none was
    given up, no critical process was restarted and the e-stop latched for no fault (an operator's
@@ -48,7 +49,7 @@ from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
 from vilrt.shm.ring import RingReader, RingWriter
 from vilrt.shm.topics import Namespace
 from vilrt.systemd import SystemdNotifier
-from vilrt.topics import ESTOP, SUPERVISOR, topic_table
+from vilrt.topics import ESTOP, SIM_SERVER, SUPERVISOR, topic_table
 
 log = logging.getLogger("vilrt.supervisor")
 
@@ -112,6 +113,7 @@ class Supervisor:
         self._next_publish_ns = 0
         self._rules_armed_ns: int | None = None  # clock time from which the e-stop rules apply
         self._rule_readers: list = []
+        self._sim_server: RingReader | None = None  # `finished` ends the run (when simserver runs)
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
@@ -147,6 +149,8 @@ class Supervisor:
         writers = {p.name for p in self.processes}
         self._rule_readers = [(rule, self.ns.reader(table[rule.topic])) for rule in RULES
                               if rule.topic in table and table[rule.topic].writer in writers]
+        if SIM_SERVER.name in table and table[SIM_SERVER.name].writer in writers:
+            self._sim_server = self.ns.reader(table[SIM_SERVER.name])
         for p in self.processes:
             self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
                                        self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
@@ -213,6 +217,8 @@ class Supervisor:
         next_check = time.monotonic_ns()
         while not self.stop.is_set:
             self.housekeeping()
+            if self._scenario_finished():
+                break
             if t_end is not None and time.monotonic_ns() >= t_end:
                 self.request_stop("duration elapsed")
                 break
@@ -258,6 +264,8 @@ class Supervisor:
             if not runnable:
                 time.sleep(self.runtime.supervisor.check_period_s)
                 continue
+            if self._scenario_finished():  # checked every turn: the run ends at the same simulated time
+                break
             child = min(runnable, key=lambda c: sched.next_wake_ns(c.name))  # stable: table order on ties
             wake = sched.next_wake_ns(child.name)
             if self.duration_ns is not None and wake > self.duration_ns:
@@ -266,6 +274,14 @@ class Supervisor:
             self._publish_until(wake)
             sched.give_turn(child.name)
             self._await_turn(child)
+
+    def _scenario_finished(self) -> bool:
+        """Request the stop when the simulation server reports the scenario finished."""
+        rec = self._sim_server.latest() if self._sim_server is not None else None
+        if rec is None or not rec["finished"]:
+            return False
+        self.request_stop("scenario finished")
+        return True
 
     def _await_registrations(self) -> None:
         """Lock-step: wait until every spawned process announced its first wake time."""
@@ -488,6 +504,8 @@ class Supervisor:
             child.sup.close()
         for _, reader in self._rule_readers:
             reader.close()
+        if self._sim_server is not None:
+            self._sim_server.close()
         if self._scheduler:
             self._scheduler.close()
         commands = getattr(self, "_commands", None)

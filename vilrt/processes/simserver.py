@@ -2,7 +2,8 @@
 
 The world comes from the experiment's scenario: `us06` / `udds` -> the modified drive-cycle PV,
 `microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
-ego runs MPC-C). Each cycle it receives the clients' datagrams, steps the world and broadcasts.
+ego runs MPC-C: `sumo.num_cavs` of them, the paper's 5 when it is 0). `finished` on `sim.server`
+says the scenario is over (the ego drove its `laps`); the supervisor then stops the instance. Each cycle it receives the clients' datagrams, steps the world and broadcasts.
 In lock-step runs it is stepped by the simulated clock; the virtual-vehicle record of the run
 is saved to `<run_dir>/traffic.npz` when it stops; every step's vehicles are also published on
 `sim.world` (for the Foxglove scene). It binds a free UDP port and publishes it on
@@ -30,7 +31,7 @@ def server_params(ctx: ProcessContext) -> SimServerParams:
     params = load_etc(SimServerParams, "sim_server.toml")
     exp = ctx.runtime.experiment
     if exp.scenario == "microsim":
-        cavs = PAPER_MPC_C_CAVS if exp.controller == "mpc_c" else 0
+        cavs = (params.sumo.num_cavs or PAPER_MPC_C_CAVS) if exp.controller == "mpc_c" else 0
         params = dataclasses.replace(params, world="sumo", sumo=dataclasses.replace(params.sumo, num_cavs=cavs))
     else:
         params = dataclasses.replace(params, world="drive_cycle",

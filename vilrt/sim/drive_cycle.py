@@ -32,7 +32,7 @@ import numpy as np
 
 from vilrt.sim.params import DriveCycleParams
 from vilrt.track import Track
-from vilrt.sim.world import Neighbour, Plan, VehicleType
+from vilrt.sim.world import EgoLaps, Neighbour, Plan, VehicleType
 
 CYCLE_DIR = Path(__file__).resolve().parent.parent / "data" / "cycles"
 PAPER_PV_START_BEFORE_UTURN_M = 1302.5
@@ -110,6 +110,7 @@ class DriveCycleWorld:
         self._traj: tuple[np.ndarray, ...] | None = None
         self._t_start_s = 0.0
         self._pv_start_s = 0.0
+        self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
 
     # --- PV ---------------------------------------------------------------------------------
     def start_pv(self, pv_start_s_m: float) -> None:
@@ -139,11 +140,13 @@ class DriveCycleWorld:
 
     @property
     def finished(self) -> bool:
-        return self._traj is not None and self.laps_completed >= self.params.laps
+        """The ego drove its ``laps`` laps (the PV, ahead of it, has then too)."""
+        return self.ego_laps.finished
 
     # --- World protocol ---------------------------------------------------------------------
     def add_ego(self, ego_id: int, s_m: float, v_mps: float) -> None:
         self._egos[ego_id] = (s_m, v_mps)
+        self.ego_laps.update(ego_id, s_m)
         if self._traj is None:  # paper: PV starts d_min ahead of the ego
             self.start_pv(s_m + self.params.start_gap_m + self.params.vehicle_length_m)
 
@@ -153,6 +156,7 @@ class DriveCycleWorld:
     def set_ego_state(self, ego_id: int, s_m: float, v_mps: float) -> None:
         if ego_id in self._egos:
             self._egos[ego_id] = (s_m, v_mps)
+            self.ego_laps.update(ego_id, s_m)
 
     def set_ego_plan(self, ego_id: int, plan: Plan) -> None:
         """The drive-cycle PV does not react to the ego: plans are accepted and ignored."""

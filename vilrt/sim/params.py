@@ -40,7 +40,7 @@ class DriveCycleParams:
     uturn_decel_mps2: float = 2.0  # paper a_c = -2.0 m/s^2 (section "Speed limit control logic")
     uturn_exit_accel_mps2: float = 1.5  # fitted to the figure data (the paper does not say)
     start_gap_m: float = 2.0  # paper: PV starts d_min ahead of the ego (Table mpc, d_min = 2.0 m)
-    laps: int = 3  # paper: cycles looped until 3 laps were completed
+    laps: int = 3  # paper: cycles looped until 3 laps were completed; the scenario ends after the ego's 3rd
     dt_s: float = 0.1
     plan_horizon_steps: int = 17  # paper Table mpc: N = 17 for MPC-C
     plan_step_s: float = 1.0  # paper Table mpc: Delta t_h = 1.0 s
@@ -69,7 +69,8 @@ class SumoWorldParams:
     """SUMO ring world (paper section "Microsimulator experiment")."""
 
     num_vehicles: int = 74  # paper: single-lane circuit of 74 vehicles
-    num_cavs: int = 0  # paper MPC-C: 5 simulated CAVs in front of the ego
+    num_cavs: int = 0  # simulated CAVs in front of the ego; 0 in `vilrt start`: the paper's 5 when the ego runs MPC-C
+    laps: int = 6  # paper: the microsimulation ends after 6 laps of the ego
     dt_s: float = 0.1
     seed: int = 42
     vehicle_length_m: float = 4.5

@@ -38,7 +38,7 @@ from vilrt.sim.params import SumoWorldParams
 from vilrt.sim.sumo_net import lane_position, write_loop_net
 from vilrt.track import Track
 from vilrt.sim.vehicle_controller import CavObservation, ControllerFactory
-from vilrt.sim.world import Neighbour, Plan, VehicleType
+from vilrt.sim.world import EgoLaps, Neighbour, Plan, VehicleType
 
 _VIRTUAL_ID_BASE = 10_000  # wire ids of virtual vehicles: 10000 + index
 _ROUTE_REPEATS = 1000  # laps a route lasts (> 2,000 km: no run ends by running out of route)
@@ -65,6 +65,7 @@ class SumoWorld:
         self.teleports = 0
         self.ego_move_errors = 0
         self._controller_factory = controller_factory
+        self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
         self._tmp = tempfile.TemporaryDirectory(prefix="vilrt-sumo-") if workdir is None else None
         self._dir = Path(workdir if workdir is not None else self._tmp.name)
         self.edges = write_loop_net(track, self._dir / "loop.net.xml")
@@ -148,7 +149,8 @@ class SumoWorld:
 
     @property
     def finished(self) -> bool:
-        return False  # runs until the server is stopped (paper: 6 laps, chosen by the operator)
+        """The first ego drove ``laps`` laps (paper: 6); without an ego the ring runs until stopped."""
+        return self.ego_laps.finished
 
     # --- World protocol -----------------------------------------------------------------------
     def add_ego(self, ego_id: int, s_m: float, v_mps: float) -> None:
@@ -159,6 +161,7 @@ class SumoWorld:
         self._insert(name, s_m, "ego", v_mps)
         libsumo.vehicle.setSpeedMode(name, 0)
         self._egos[ego_id] = name
+        self.ego_laps.update(ego_id, s_m)
         self._wire_id[name] = ego_id
         self._type_of[name] = VehicleType.EGO
         if self.params.num_cavs and not self._cavs:
@@ -213,6 +216,7 @@ class SumoWorld:
             return
         # keep the unwrapped position of the ego equal to what it reported
         self._start_s[name] = s_m - self._state[name][_C.VAR_DISTANCE]
+        self.ego_laps.update(ego_id, s_m)
 
     def set_ego_plan(self, ego_id: int, plan: Plan) -> None:
         name = self._egos.get(ego_id)

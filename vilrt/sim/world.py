@@ -54,13 +54,42 @@ class Plan:
         return float(self.velocity_mps[-1])
 
 
+FINISH_MARGIN_M = 10.0  # driven past the last lap line: a recording's odometry (integrated speed) counts it complete
+
+
+class EgoLaps:
+    """Laps the first ego has driven since it joined a world (its unwrapped along-track positions);
+    the scenario is finished after ``laps`` of them (plus ``FINISH_MARGIN_M``)."""
+
+    def __init__(self, lap_length_m: float, laps: int) -> None:
+        self.lap_length_m = lap_length_m
+        self.target_m = laps * lap_length_m + FINISH_MARGIN_M
+        self.ego_id: int | None = None
+        self._start_m = self._now_m = 0.0
+
+    def update(self, ego_id: int, s_m: float) -> None:
+        """The position of ``ego_id`` (the first one seen is the one counted)."""
+        if self.ego_id is None:
+            self.ego_id, self._start_m = ego_id, s_m
+        if ego_id == self.ego_id:
+            self._now_m = s_m
+
+    @property
+    def driven_m(self) -> float:
+        return self._now_m - self._start_m
+
+    @property
+    def finished(self) -> bool:
+        return self.ego_id is not None and self.driven_m >= self.target_m
+
+
 class World(Protocol):
     dt_s: float
     time_s: float
 
     @property
     def finished(self) -> bool:
-        """True when the scenario is complete (e.g. the drive cycle's laps are done)."""
+        """True when the scenario is complete: the first ego drove its ``laps`` laps (`EgoLaps`)."""
 
     def add_ego(self, ego_id: int, s_m: float, v_mps: float) -> None: ...
 
