@@ -1,0 +1,137 @@
+"""The paper's result tables: its published values, how a run is scored against them, and the
+paper | vilrt | difference table per (scenario, vehicle) with the issue-10 target verdicts.
+
+Scoring (`score`): the microsimulation over laps 2-6 (the paper discards lap 1), the drive
+cycles over laps 1-3. Where a run completed fewer laps, energy and travel time are scaled to the
+paper's lap count (headway and gaps are averages over the laps it did complete). Used by
+`vilrt campaign` (tables.md) and `tools/fidelity.py`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from vilrt.report import Metrics
+
+SCENARIOS = ("microsim", "us06", "udds")
+VEHICLES = ("icev", "ev")
+CONTROLLERS = ("wie", "idm", "mpc-u", "mpc-c")  # the paper's names (config: w99, idm, mpc_u, mpc_c)
+SCORED_LAPS = {"microsim": (2, 6), "us06": (1, 3), "udds": (1, 3)}  # first, last (1-based)
+
+# Paper tables VILcomparisonmazda ... uddscomparison_nissan, per controller:
+# (travel time [s], avg headway [s], mean gap [m], max gap [m], net fuel [L] / energy [kWh])
+PAPER = {
+    ("microsim", "icev"): {"wie": (1441, 3.47, 28, 83, 2.556), "idm": (1425, 5.73, 59, 144, 2.174),
+                           "mpc-u": (1440, 3.32, 37, 112, 2.241), "mpc-c": (1414, 2.75, 28, 74, 1.978)},
+    ("microsim", "ev"): {"wie": (1429, 3.96, 27, 76, 4.090), "idm": (1429, 5.81, 62, 151, 3.730),
+                         "mpc-u": (1420, 2.93, 31, 96, 3.766), "mpc-c": (1416, 2.82, 32, 82, 3.247)},
+    ("us06", "icev"): {"wie": (560, 2.45, 23, 40, 1.006), "idm": (573, 6.23, 35, 93, 0.840),
+                       "mpc-u": (560, 2.64, 26, 77, 0.746), "mpc-c": (566, 2.66, 23, 88, 0.684)},
+    ("us06", "ev"): {"wie": (519, 2.14, 24, 42, 1.286), "idm": (519, 5.80, 38, 92, 1.230),
+                     "mpc-u": (518, 2.76, 28, 78, 1.064), "mpc-c": (519, 2.58, 25, 82, 0.963)},
+    ("udds", "icev"): {"wie": (1353, 3.39, 16, 46, 1.370), "idm": (1356, 5.94, 22, 99, 1.329),
+                       "mpc-u": (1355, 2.85, 16, 83, 1.175), "mpc-c": (1356, 3.53, 20, 70, 1.048)},
+    ("udds", "ev"): {"wie": (1353, 4.22, 16, 43, 1.855), "idm": (1355, 4.39, 22, 111, 1.639),
+                     "mpc-u": (1354, 2.51, 15, 85, 1.389), "mpc-c": (1354, 3.15, 19, 79, 1.221)},
+}
+
+
+def paper_controller(controller: str) -> str:
+    """The paper's name of a config controller ("w99" -> "wie", "mpc_u" -> "mpc-u")."""
+    return {"w99": "wie"}.get(controller, controller).replace("_", "-")
+
+
+@dataclass(frozen=True)
+class Score:
+    """A run over the paper's scored laps (energy and travel time scaled to their count)."""
+
+    travel_s: float
+    headway_s: float | None
+    mean_gap_m: float | None
+    max_gap_m: float | None
+    energy: float | None
+    laps_scored: int
+    laps_wanted: int
+
+
+def score(scenario: str, vehicle: str, m: Metrics) -> Score | None:
+    """The run's metrics over the paper's scored laps of `scenario`; None without a complete one."""
+    first, last = SCORED_LAPS[scenario]
+    laps = [lap for lap in m.laps[first - 1:last] if lap.complete]
+    wanted = last - first + 1
+    if not laps:
+        return None
+    scale = wanted / len(laps)
+    energy_of = (lambda w: w.net_fuel_l) if vehicle == "icev" else (lambda w: w.net_energy_kwh)
+    energies = [energy_of(w) for w in laps]
+    n_head = sum(w.headway_samples for w in laps)
+    headway = (sum(w.avg_headway_s * w.headway_samples for w in laps if w.avg_headway_s is not None) / n_head
+               if n_head else None)
+    gaps = [w for w in laps if w.mean_gap_m is not None]
+    return Score(
+        travel_s=scale * sum(w.travel_time_s for w in laps),
+        headway_s=headway,
+        mean_gap_m=sum(w.mean_gap_m for w in gaps) / len(gaps) if gaps else None,
+        max_gap_m=max(w.max_gap_m for w in gaps) if gaps else None,
+        energy=scale * sum(energies) if all(e is not None for e in energies) else None,
+        laps_scored=len(laps), laps_wanted=wanted)
+
+
+def pct(a: float | None, b: float | None) -> float | None:
+    """100 (a / b - 1), or None when either is missing or b is 0."""
+    return None if a is None or b is None or b == 0 else 100.0 * (a / b - 1.0)
+
+
+def _f(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _cell(paper: float | None, vilrt: float | None, spec: str) -> str:
+    """"paper / vilrt (vilrt - paper)" of one table cell."""
+    diff = None if paper is None or vilrt is None else vilrt - paper
+    return f"{_f(paper, spec)} / {_f(vilrt, spec)} ({_f(diff, spec if spec.startswith('+') else '+' + spec)})"
+
+
+def table(scenario: str, vehicle: str, scores: dict[str, Score | None]) -> str:
+    """The paper's table of one (scenario, vehicle) in its layout, every cell paper / vilrt
+    (difference), then the issue-10 target verdicts: ranking MPC-C < MPC-U < WIE, savings against
+    WIE within 5 pp, WIE energy within 15 %, headway of WIE / MPC-U / MPC-C within 25 %, travel time
+    within 3 %, microsimulation mean gap within 30 %."""
+    paper = PAPER[(scenario, vehicle)]
+    energy = "net fuel [L]" if vehicle == "icev" else "net energy [kWh]"
+    rows = [f"### {scenario} {vehicle}", "", "each cell: paper / vilrt (difference)", "",
+            f"| controller | travel time [s] | avg headway [s] | mean gap [m] | max gap [m] | {energy} | % vs WIE | laps |",
+            "|---|---|---|---|---|---|---|---|"]
+    wie = scores.get("wie")
+    verdicts: list[str] = []
+    for ctl in CONTROLLERS:
+        if ctl not in scores:
+            continue
+        p, s = paper[ctl], scores[ctl]
+        save_p = None if ctl == "wie" else pct(p[4], paper["wie"][4])
+        save_v = pct(s.energy, wie.energy) if s and wie and ctl != "wie" else None
+        diff = None if save_v is None or save_p is None else save_v - save_p
+        first, last = SCORED_LAPS[scenario]
+        rows.append(
+            f"| {ctl} | {_cell(p[0], s and s.travel_s, '.0f')} | {_cell(p[1], s and s.headway_s, '.2f')} | "
+            f"{_cell(p[2], s and s.mean_gap_m, '.0f')} | {_cell(p[3], s and s.max_gap_m, '.0f')} | "
+            f"{_cell(p[4], s and s.energy, '.3f')} | {_cell(save_p, save_v, '+.1f')} | "
+            f"{s.laps_scored if s else 0}/{last - first + 1} |")
+        if s is None:
+            verdicts.append(f"{ctl}: no scored lap")
+            continue
+        if diff is not None and abs(diff) > 5.0:
+            verdicts.append(f"{ctl} saving off by {diff:+.1f} pp")
+        if ctl in ("wie", "mpc-u", "mpc-c") and s.headway_s is not None and abs(pct(s.headway_s, p[1])) > 25.0:
+            verdicts.append(f"{ctl} headway {pct(s.headway_s, p[1]):+.0f} %")
+        if abs(pct(s.travel_s, p[0])) > 3.0:
+            verdicts.append(f"{ctl} travel time {pct(s.travel_s, p[0]):+.1f} %")
+        if scenario == "microsim" and s.mean_gap_m is not None and abs(pct(s.mean_gap_m, p[2])) > 30.0:
+            verdicts.append(f"{ctl} mean gap {pct(s.mean_gap_m, p[2]):+.0f} %")
+    if wie and wie.energy is not None and abs(pct(wie.energy, paper["wie"][4])) > 15.0:
+        verdicts.append(f"WIE energy {pct(wie.energy, paper['wie'][4]):+.1f} %")
+    e = {c: scores[c].energy for c in ("wie", "mpc-u", "mpc-c") if scores.get(c) and scores[c].energy is not None}
+    if len(e) == 3 and not e["mpc-c"] < e["mpc-u"] < e["wie"]:
+        verdicts.append("ranking MPC-C < MPC-U < WIE broken")
+    rows += ["", "targets: " + ("all met" if not verdicts else "; ".join(verdicts)), ""]
+    return "\n".join(rows)
