@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     groups: dict[tuple[str, str], dict[str, Score | None]] = {}
     for cell, rec in recs.items():
         groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = (
-            score(cell.scenario, cell.vehicle, metrics(load_run(rec))) if rec is not None else None)
+            score(cell.scenario, cell.vehicle, metrics(load_run(rec)).laps) if rec is not None else None)
     for (scenario, vehicle), scores in groups.items():
         print(table(scenario, vehicle, scores))
     return 0

@@ -8,6 +8,7 @@
     vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
+    vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
@@ -216,6 +217,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """`vilrt campaign`: a campaign file's runs (local pool or Ray), resumable, to tables and figures."""
+    from vilrt.campaign.run import rebuild_report, run_campaign
+
+    if args.report is not None:
+        try:
+            return rebuild_report(args.report, _console())
+        except FileNotFoundError as exc:
+            print(f"vilrt: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    if args.file is None:
+        print("vilrt: campaign: give a campaign FILE (etc/campaigns/*.toml) or --report DIR", file=sys.stderr)
+        return EXIT_USAGE
+    out = args.out or Path("runs") / "campaigns" / args.file.stem
+    return run_campaign(args.file, out, args.jobs, args.backend, args.address, _console())
+
+
 def cmd_soak(args: argparse.Namespace) -> int:
     """`vilrt soak`: the bench stack under randomized fault injection; 1 on any unexpected reaction."""
     from vilrt.soak import SoakOptions, run_soak
@@ -250,6 +268,13 @@ def _duration_arg(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
     return value
+
+
+def _jobs_arg(text: str) -> int:
+    """--jobs: a whole number >= 1."""
+    if not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}")
+    return int(text)
 
 
 def _laps_arg(text: str) -> int:
@@ -330,6 +355,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated fault kinds to draw from (default: the whole catalogue)")
     p.add_argument("--run-dir", default=None, help="where the run goes (default: ./runs or $VILRT_RUN_DIR)")
     p.set_defaults(func=cmd_soak)
+
+    p = sub.add_parser("campaign", help="run a campaign file's experiment matrix (local pool or Ray), resumable")
+    p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
+    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time (default: the number of cores)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
+    p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
+    p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
+                   help="rebuild tables.md and the figures of a finished campaign directory, run nothing")
+    p.set_defaults(func=cmd_campaign)
 
     sub.add_parser("sim-server", add_help=False,
                    help="the simulation server (drive-cycle or SUMO world); see `vilrt sim-server --help`")

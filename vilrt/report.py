@@ -653,13 +653,14 @@ def plot(run: RunData, out_dir: Path | str, x_axis: str = "time", lap_length_m: 
             if moving.any():
                 panels.append(("headway [s]", [(Series(g.t_s[moving], g.y[moving] / v[moving], g.source), "T = gap / v (v ≥ 0.1 m/s)")]))
         save("gap", panels)
-    rate = _energy_rate(run)
+    rate = energy_rate(run)
     if rate is not None:
         save("energy_rate", [rate])
     return paths
 
 
-def _energy_rate(run: RunData) -> tuple[str, list[tuple[Series, str]]] | None:
+def energy_rate(run: RunData) -> tuple[str, list[tuple[Series, str]]] | None:
+    """(axis label, [(series, label)]) of the energy rate: fuel [g/s] (ICEV) or battery power [kW] (EV)."""
     kind = vehicle_kind(run)
     if kind is None or not run.has("energy"):
         return None

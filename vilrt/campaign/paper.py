@@ -9,9 +9,10 @@ paper's lap count (headway and gaps are averages over the laps it did complete).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-from vilrt.report import Metrics
+from vilrt.report import WindowMetrics
 
 SCENARIOS = ("microsim", "us06", "udds")
 VEHICLES = ("icev", "ev")
@@ -54,10 +55,11 @@ class Score:
     laps_wanted: int
 
 
-def score(scenario: str, vehicle: str, m: Metrics) -> Score | None:
-    """The run's metrics over the paper's scored laps of `scenario`; None without a complete one."""
+def score(scenario: str, vehicle: str, run_laps: Sequence[WindowMetrics]) -> Score | None:
+    """A run's laps (`vilrt.report` metrics) over the paper's scored laps of `scenario`; None
+    without a complete one."""
     first, last = SCORED_LAPS[scenario]
-    laps = [lap for lap in m.laps[first - 1:last] if lap.complete]
+    laps = [lap for lap in run_laps[first - 1:last] if lap.complete]
     wanted = last - first + 1
     if not laps:
         return None
@@ -75,6 +77,16 @@ def score(scenario: str, vehicle: str, m: Metrics) -> Score | None:
         max_gap_m=max(w.max_gap_m for w in gaps) if gaps else None,
         energy=scale * sum(energies) if all(e is not None for e in energies) else None,
         laps_scored=len(laps), laps_wanted=wanted)
+
+
+def mean_score(scores: Sequence[Score]) -> Score:
+    """The mean of each metric over repetitions (seeds) of one cell; missing values are skipped."""
+    def mean(name: str) -> float | None:
+        values = [getattr(s, name) for s in scores if getattr(s, name) is not None]
+        return sum(values) / len(values) if values else None
+
+    return Score(mean("travel_s"), mean("headway_s"), mean("mean_gap_m"), mean("max_gap_m"), mean("energy"),
+                 min(s.laps_scored for s in scores), scores[0].laps_wanted)
 
 
 def pct(a: float | None, b: float | None) -> float | None:

@@ -17,7 +17,8 @@ VISSIM, vilrt uses SUMO).
   0, then every step moved to its reported position (``moveTo`` on its lane) with its reported
   speed.  Its leader is found every step with ``getLeader``.
 - MPC-C: with ``num_cavs = k`` the k virtual vehicles directly ahead of the first ego become CAVs
-  driven by the controllers that ``controller_factory`` returns
+  (``cav_placement = "spread"``: k vehicles evenly spaced over the ring, from the start, with or
+  without an ego: the penetration sweep), driven by the controllers that ``controller_factory`` returns
   (``vilrt.sim.vehicle_controller``); they exchange plans with a V2V delay of ``v2v_delay_s``.
   SUMO's own safe-speed check stays on for them as a last safety net.
 
@@ -57,6 +58,10 @@ class SumoWorld:
                  workdir: str | Path | None = None) -> None:
         if params.num_cavs > 0 and controller_factory is None:
             raise ValueError("num_cavs > 0 needs a controller_factory for the simulated CAVs")
+        if params.cav_placement not in ("ahead_of_ego", "spread"):
+            raise ValueError(f"cav_placement must be 'ahead_of_ego' or 'spread', not {params.cav_placement!r}")
+        if not 0 <= params.num_cavs <= params.num_vehicles:
+            raise ValueError(f"num_cavs must be 0..num_vehicles ({params.num_vehicles}), not {params.num_cavs}")
         self.params = params
         self.track = track
         self.dt_s = params.dt_s
@@ -90,6 +95,8 @@ class SumoWorld:
         libsumo.simulationStep()  # insert the traffic (at rest) so that it can be queried and moved
         self.time_s = self.dt_s
         self._refresh_state()
+        if params.num_cavs and params.cav_placement == "spread":
+            self._make_cavs([f"v{round(k * n / params.num_cavs)}" for k in range(params.num_cavs)])
 
     # --- set-up -------------------------------------------------------------------------------
     def _write_routes(self, path: Path) -> None:
@@ -165,7 +172,9 @@ class SumoWorld:
         self._wire_id[name] = ego_id
         self._type_of[name] = VehicleType.EGO
         if self.params.num_cavs and not self._cavs:
-            self._make_cavs_ahead_of(s_m)
+            lap = self.track.lap_length_m
+            virtual = [v for v in self._wire_id if self._type_of[v] == VehicleType.HUMAN]
+            self._make_cavs(sorted(virtual, key=lambda v: (self._s(v) - s_m) % lap)[: self.params.num_cavs])
 
     def _clear_slot(self, s_m: float) -> None:
         """Move virtual vehicles whose body overlaps the ego's slot to the largest free gap."""
@@ -184,11 +193,9 @@ class SumoWorld:
                 del self._wire_id[vid], self._type_of[vid]
                 self._add_virtual(new_id, positions[k] + gaps[k] / 2.0, wire)
 
-    def _make_cavs_ahead_of(self, s_m: float) -> None:
-        lap = self.track.lap_length_m
-        virtual = [v for v in self._wire_id if self._type_of[v] == VehicleType.HUMAN]
-        ahead = sorted(virtual, key=lambda v: (self._s(v) - s_m) % lap)[: self.params.num_cavs]
-        for vid in ahead:
+    def _make_cavs(self, sumo_ids: list[str]) -> None:
+        """Turn these virtual vehicles into CAVs driven by the controller factory."""
+        for vid in sumo_ids:
             libsumo.vehicle.setType(vid, "cav")
             self._type_of[vid] = VehicleType.CAV
             self._cavs[vid] = self._controller_factory(self._wire_id[vid])
@@ -328,6 +335,11 @@ class SumoWorld:
         name = self._egos.get(ego_id)
         leader = self._leader(name) if name is not None and self._in_network(name) else None
         return None if leader is None else leader[1]
+
+    @property
+    def cav_wire_ids(self) -> list[int]:
+        """Wire ids of the simulated CAVs."""
+        return sorted(self._wire_id[v] for v in self._cavs)
 
     def snapshot(self):
         ids = [v for v in self._wire_id if self._type_of[v] != VehicleType.EGO and v in self._state]

@@ -1,0 +1,167 @@
+"""One run of a campaign, in whatever worker executes it (a local pool thread or a Ray task).
+
+A run is its own OS process tree in its own namespace and run directory: `vilrt start --fast
+--no-dashboard` for a stack run, `python -m vilrt.campaign.ring` for a ring run. It fails on a
+non-zero exit (an e-stop for a fault, a process given up, killed) or when it leaves no result;
+it is then retried once, and recorded as failed with its log. Whatever interrupts the worker
+(Ctrl-C, a cancelled Ray task) stops the run's process tree with SIGTERM, so its supervisor
+shuts down cleanly and removes its shared memory; a tree that was killed outright has its
+namespace cleaned here.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from vilrt.campaign.plan import RunSpec
+from vilrt.shm.topics import Namespace
+
+ATTEMPTS = 2  # a failed run is retried once
+LOG_TAIL_LINES = 20
+STOP_GRACE_S = 30.0  # a stopping supervisor's own grace is 3 s per process
+
+
+PR_SET_PDEATHSIG = 1
+
+
+class Interrupted(Exception):
+    """The campaign is stopping: the run was stopped, not failed (it is not recorded)."""
+
+
+class Running:
+    """The run processes this worker process started, so that an interruption stops them all."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._procs: set[subprocess.Popen] = set()
+        self.stopping = threading.Event()
+
+    def add(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.add(proc)
+
+    def discard(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.discard(proc)
+
+    def stop_all(self) -> None:
+        """SIGTERM every run (its supervisor stops cleanly), then wait for each; no new attempt starts."""
+        self.stopping.set()
+        with self._lock:
+            procs = list(self._procs)
+        for proc in procs:
+            _terminate(proc)
+
+
+RUNNING = Running()
+
+
+def namespace_of(key: str) -> str:
+    return f"cmp-{key[:12]}"
+
+
+def command(run: RunSpec, key: str, run_dir: Path) -> list[str]:
+    """The run's command line (stack: `vilrt start` in its own namespace; ring: `vilrt.campaign.ring`)."""
+    if run.kind == "stack":
+        cmd = [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--namespace", namespace_of(key)]
+        cmd += ["--laps", str(run.laps)] if run.laps is not None else []
+    else:
+        cmd = [sys.executable, "-m", "vilrt.campaign.ring"]
+    cmd += ["--run-dir", str(run_dir), "--duration", f"{run.duration_s:g}"]
+    if run.config is not None:
+        cmd += ["--config", run.config]
+    for override in run.overrides:
+        cmd += ["--set", override]
+    return cmd
+
+
+def _terminate(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _die_with_worker() -> None:
+    """In the run's process: SIGTERM when the worker that started it dies (a lost Ray worker)."""
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _attempt(cmd: list[str], log_path: Path, ns: str) -> int:
+    if RUNNING.stopping.is_set():
+        raise Interrupted()
+    with open(log_path, "w") as log:
+        # its own session: the terminal's Ctrl-C reaches the campaign, which stops the run cleanly
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True, preexec_fn=_die_with_worker)
+    RUNNING.add(proc)
+    try:
+        rc = proc.wait()
+    except BaseException:  # interrupted (KeyboardInterrupt, a cancelled Ray task): stop the run cleanly
+        _terminate(proc)
+        raise
+    finally:
+        RUNNING.discard(proc)
+    if rc < 0:  # killed outright: its supervisor could not remove the namespace's shared memory
+        Namespace(ns).remove_all()
+    if RUNNING.stopping.is_set():
+        raise Interrupted()
+    return rc
+
+
+def result_of(run: RunSpec, run_dir: Path) -> tuple[Path | None, dict | None]:
+    """(result file, metrics) of a finished attempt: the recording's `vilrt.report` metrics
+    (stack) or the ring metrics (ring); (None, None) when it left none."""
+    if run.kind == "ring":
+        path = run_dir / "ring_metrics.json"  # written by the ring run into its run directory
+        return (path, json.loads(path.read_text())) if path.is_file() else (None, None)
+    from vilrt.report import RecordingError, load_run, metrics
+
+    found = sorted(run_dir.glob("*/recording.mcap"))
+    if not found:
+        return None, None
+    recording = found[-1]
+    try:
+        return recording, metrics(load_run(recording)).to_dict()
+    except RecordingError:
+        return recording, None
+
+
+def execute(run: RunSpec, key: str, out: Path) -> dict:
+    """Run `run` (retried once) under `out`/runs/; its campaign.json entry."""
+    run_dir = out / "runs" / run.name
+    t0 = time.monotonic()
+    attempts: list[dict] = []
+    for attempt in range(1, ATTEMPTS + 1):
+        attempt_dir = run_dir / f"attempt-{attempt}"
+        shutil.rmtree(attempt_dir, ignore_errors=True)  # nothing of an earlier campaign's run is taken for this one's
+        attempt_dir.mkdir(parents=True)
+        log_path = attempt_dir / "campaign.log"
+        rc = _attempt(command(run, key, attempt_dir), log_path, namespace_of(key))
+        result, metrics = result_of(run, attempt_dir)
+        attempts.append({"exit": rc, "log": str(log_path)})
+        if rc == 0 and metrics is not None:
+            return entry(run, key, "done", attempts, time.monotonic() - t0, result, metrics)
+    tail = log_path.read_text(errors="replace").splitlines()[-LOG_TAIL_LINES:]
+    return entry(run, key, "failed", attempts, time.monotonic() - t0, result, metrics, "\n".join(tail))
+
+
+def entry(run: RunSpec, key: str, status: str, attempts: list[dict], wall_s: float,
+          result: Path | None = None, metrics: dict | None = None, log_tail: str = "") -> dict:
+    """A run's record in campaign.json."""
+    sim_s = (metrics or {}).get("duration_s")
+    return {"name": run.name, "key": key, "status": status, "kind": run.kind, "settings": run.settings,
+            "seed": run.seed, "duration_cap_s": run.duration_s, "laps": run.laps, "config": run.config,
+            "attempts": attempts, "wall_s": wall_s, "sim_s": sim_s, "result": str(result) if result else None,
+            "metrics": metrics, "log_tail": log_tail}

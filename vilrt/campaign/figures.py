@@ -1,0 +1,137 @@
+"""PNG figures of a campaign in the style of the paper's, from the recorded runs:
+
+- per (scenario, vehicle): velocity and fuel rate (ICEV) or battery power (EV) against position
+  within one lap, one line per controller (`LAP`, 1-based; the last complete lap when a run has
+  fewer), and for the EV battery power out and in (regeneration) per controller;
+- per microsimulation run: the time-space diagram of the ring (virtual vehicles grey, CAVs
+  blue, the ego red) from its `traffic.npz`;
+- ring (penetration) runs: see `vilrt.campaign.penetration`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vilrt.campaign.paper import paper_controller
+from vilrt.campaign.plan import experiment_of
+from vilrt.report import Series, distance, driving_window, ego_speed, energy_rate, lap_bounds, lap_length_from_config, load_run
+
+LAP = 2  # the lap the per-controller figures show (paper: a lap in the middle of the run)
+
+
+def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float] | None:
+    lap_m = lap_length_from_config(run.config)
+    if not lap_m:
+        return None
+    laps = [(a, b) for a, b, done in lap_bounds(dist, *driving_window(speed), lap_m) if done]
+    return laps[min(LAP, len(laps)) - 1] if laps else None
+
+
+def _lap_lines(entry: dict):
+    """(controller, position [m] in the lap, speed, (rate label, rate series)) of one run's lap."""
+    run = load_run(entry["result"])
+    speed = ego_speed(run)
+    if speed is None:
+        return None
+    dist = distance(speed)
+    window = _lap_window(run, speed, dist)
+    rate = energy_rate(run)
+    if window is None or rate is None:
+        return None
+    a, b = window
+    keep = (speed.t_s >= a) & (speed.t_s <= b)
+    x0 = float(dist.at(a))
+    label, [(series, _)] = rate
+    rkeep = (series.t_s >= a) & (series.t_s <= b)
+    return (dist.at(speed.t_s[keep]) - x0, speed.y[keep], label,
+            dist.at(series.t_s[rkeep]) - x0, series.y[rkeep], run)
+
+
+def _figure(rows: int):
+    from matplotlib.figure import Figure  # Agg canvas via savefig: no pyplot, no display
+
+    fig = Figure(figsize=(10, 3.0 * rows), dpi=100, layout="constrained")
+    return fig, fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+
+
+def controller_figures(entries: list[dict], out: Path) -> list[Path]:
+    groups: dict[tuple[str, str], list[tuple[str, tuple]]] = {}
+    for e in entries:
+        if e["status"] != "done" or e["kind"] != "stack":
+            continue
+        scenario, vehicle, controller = experiment_of(e["settings"], e["config"])
+        lines = _lap_lines(e)
+        if lines is not None:
+            groups.setdefault((scenario, vehicle), []).append((f"{paper_controller(controller)} ({e['name']})", lines))
+    paths = []
+    for (scenario, vehicle), runs in sorted(groups.items()):
+        ev = vehicle == "ev"
+        fig, axes = _figure(3 if ev else 2)
+        for name, (x, v, label, xr, r, _) in runs:
+            axes[0].plot(x, v, label=name, linewidth=1.0)
+            axes[1].plot(xr, r, label=name, linewidth=1.0)
+            if ev:
+                axes[2].plot(xr, np.maximum(r, 0.0), label=f"{name} out", linewidth=1.0)
+                axes[2].plot(xr, np.minimum(r, 0.0), label=f"{name} in (regen)", linewidth=1.0, linestyle="--")
+        axes[0].set_ylabel("velocity [m/s]")
+        axes[1].set_ylabel(runs[0][1][2])
+        if ev:
+            axes[2].set_ylabel("battery power out / in [kW]")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize="small")
+        axes[-1].set_xlabel(f"position in lap {LAP} [m]")
+        axes[0].set_title(f"{scenario} {vehicle}: velocity and {'battery power' if ev else 'fuel rate'} per controller")
+        path = out / f"{scenario}-{vehicle}-controllers.png"
+        fig.savefig(path)
+        paths.append(path)
+    return paths
+
+
+def time_space_figures(entries: list[dict], out: Path) -> list[Path]:
+    """Time-space diagrams of the microsimulation runs (position on the ring against time)."""
+    from vilrt.report import RecordingError
+
+    paths = []
+    for e in entries:
+        if e["status"] != "done" or e["kind"] != "stack" or experiment_of(e["settings"], e["config"])[0] != "microsim":
+            continue
+        traffic = Path(e["result"]).parent / "traffic.npz"
+        if not traffic.is_file():
+            continue
+        try:
+            run = load_run(e["result"])
+        except RecordingError:
+            continue
+        lap_m = lap_length_from_config(run.config) or 1.0
+        path = out / f"{e['name']}-time-space.png"
+        fig, (ax,) = _figure(1)
+        plot_time_space(ax, np.load(traffic), lap_m)
+        speed = ego_speed(run)
+        if speed is not None:
+            start_m = float(run.config.get("experiment", {}).get("start_s_m", 0.0))
+            ax.plot(speed.t_s, (distance(speed).y + start_m) % lap_m, ",", color="red", label="ego")
+        ax.set_title(f"{e['name']}: time-space diagram of the ring")
+        ax.legend(loc="upper right")
+        fig.savefig(path)
+        paths.append(path)
+    return paths
+
+
+def plot_time_space(ax, traffic, lap_m: float, cav_ids: set[int] = frozenset()) -> None:
+    """Every virtual vehicle's position on the ring against time (CAVs in blue)."""
+    ids = traffic["vehicle_id"]
+    for vid in np.unique(ids):
+        mine = ids == vid
+        ax.plot(traffic["t_s"][mine], traffic["s_m"][mine] % lap_m, ",", color="tab:blue" if int(vid) in cav_ids else "grey")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position on the ring [m]")
+
+
+def write_figures(entries: list[dict], out: Path) -> list[Path]:
+    from vilrt.campaign.penetration import penetration_figures
+
+    out.mkdir(parents=True, exist_ok=True)
+    return controller_figures(entries, out) + time_space_figures(entries, out) + penetration_figures(entries, out)

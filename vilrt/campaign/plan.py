@@ -1,0 +1,174 @@
+"""Campaign files (`etc/campaigns/*.toml`) -> the run list.
+
+    [campaign]                      # how every run goes (CampaignSettings)
+    kind = "stack"                  # "stack": `vilrt start --fast` runs; "ring": the simulation server alone
+    seeds = [1, 2]                  # repetitions: each combination of the axes once per seed
+    seed_keys = ["sim_server.sumo.seed"]   # the keys that take the repetition's seed
+    duration_s = 950.0              # cap on a run's simulated seconds
+    laps = 3                        # the scenario ends after this many ego laps (default: sim_server.toml)
+
+    [base]                          # the base experiment: any key of the one dotted namespace
+    scenario = "us06"               # shorthands: scenario, vehicle, controller (-> experiment.*)
+    controllers.mpc_u.q_a = 3000
+
+    [axes]                          # a list of values per key; the product of the axes is the run list
+    controller = ["wie", "mpc-u"]   # the paper's controller names are accepted
+    vehicle = ["icev", "ev"]
+
+Every run is checked before any starts, as `vilrt start` checks its config (runtime config,
+every sub-config file with the run's overrides); an error names the campaign file and the key
+(`axes.controllers.mpc_u.nope`), and `vilrt campaign` exits 2.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from vilrt.config import ConfigError, between, build, load_runtime, read_toml, sub_config_key
+
+SHORTHANDS = {"scenario": "experiment.scenario", "vehicle": "experiment.vehicle", "controller": "experiment.controller"}
+SECTIONS = ("campaign", "base", "axes")
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignSettings:
+    """The `[campaign]` table."""
+
+    kind: Literal["stack", "ring"] = "stack"
+    seeds: tuple[int, ...] = (0,)
+    seed_keys: tuple[str, ...] = ()
+    duration_s: float = between(1.0, 1e6, 3600.0)  # cap on each run's simulated seconds
+    laps: int | None = between(1, 1000, None)  # None: each scenario's own (sim_server.toml)
+    config: str = ""  # the runtime config, relative to the campaign file ("": the checkout's etc/vilrt.toml)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a campaign: its settings (dotted key -> value) and how long it may go."""
+
+    name: str
+    settings: dict[str, Any]
+    seed: int
+    kind: str
+    duration_s: float
+    laps: int | None
+    config: str | None  # runtime config path (None: the default)
+    sources: dict[str, str] = field(default_factory=dict)  # dotted key -> where the campaign file sets it
+
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        return overrides_of(self.settings)
+
+
+def overrides_of(settings: dict[str, Any]) -> tuple[str, ...]:
+    """A run's `--set` overrides ("key=value", values in TOML syntax) from its settings."""
+    return tuple(f"{k}={json.dumps(v)}" for k, v in settings.items())
+
+
+def experiment_of(settings: dict[str, Any], config: str | None) -> tuple[str, str, str]:
+    """(scenario, vehicle, controller) of a run, from its effective runtime config."""
+    exp = load_runtime(config, overrides_of(settings)).experiment
+    return exp.scenario, exp.vehicle, exp.controller
+
+
+@dataclass(frozen=True)
+class Plan:
+    path: Path
+    settings: CampaignSettings
+    runs: tuple[RunSpec, ...]
+
+
+def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested TOML tables -> dotted keys (a leaf is any value that is not a table)."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        dotted = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict):
+            out.update(_flatten(value, dotted))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _normalise(key: str, value: Any) -> tuple[str, Any]:
+    """Shorthand keys to their dotted names; the paper's controller names to the config's."""
+    key = SHORTHANDS.get(key, key)
+    if key == "experiment.controller" and isinstance(value, str):
+        value = {"wie": "w99"}.get(value, value).replace("-", "_")
+    return key, value
+
+
+def load_plan(path: Path | str) -> Plan:
+    """The campaign file's run list, every run checked (ConfigError naming the file and key)."""
+    path = Path(path)
+    table = read_toml(path)
+    for key in table:
+        if key not in SECTIONS:
+            raise ConfigError(path, key, "one of the tables " + ", ".join(SECTIONS), "an unknown key")
+    settings = build(CampaignSettings, table.get("campaign", {}), file=path, prefix="campaign")
+    config = str((path.parent / settings.config).resolve()) if settings.config else None
+    base, sources = {}, {}
+    for key, value in _flatten(table.get("base", {})).items():
+        k, v = _normalise(key, value)
+        base[k], sources[k] = v, f"base.{key}"
+    axes: dict[str, list] = {}
+    for key, values in _flatten(table.get("axes", {})).items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(path, f"axes.{key}", "a non-empty array of values", repr(values))
+        k = _normalise(key, values[0])[0]
+        axes[k], sources[k] = [_normalise(key, v)[1] for v in values], f"axes.{key}"
+    for i, key in enumerate(settings.seed_keys):
+        sources[key] = f"campaign.seed_keys[{i}]"
+    runs = []
+    for combo in itertools.product(*axes.values()):
+        for seed in settings.seeds:
+            values = dict(base) | dict(zip(axes, combo)) | {k: seed for k in settings.seed_keys}
+            label = "-".join(str(v) for v in combo) or "base"
+            name = f"{label}-s{seed}" if len(settings.seeds) > 1 or settings.seed_keys else label
+            runs.append(RunSpec(name, values, seed, settings.kind, settings.duration_s, settings.laps, config, sources))
+    names = [r.name for r in runs]
+    if len(set(names)) != len(names):
+        raise ConfigError(path, "seeds", "distinct seeds and axis values", "runs with the same name")
+    for run in runs:
+        check_run(path, run)
+    return Plan(path, settings, tuple(runs))
+
+
+def check_run(path: Path, run: RunSpec) -> None:
+    """Validate one run as its processes will load it; errors name the campaign key that set it."""
+    saved = dict(os.environ)
+    try:
+        runtime = load_runtime(run.config, run.overrides)
+        if run.kind == "stack":
+            from vilrt.preflight import preflight
+
+            preflight(runtime)
+        else:
+            from vilrt.campaign.ring import ring_setup
+
+            ring_setup(runtime)
+    except ConfigError as exc:
+        raise _blame(path, run, exc) from None
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+def _blame(path: Path, run: RunSpec, exc: ConfigError) -> ConfigError:
+    """The error of a run's config, named by the campaign key that caused it (when one did)."""
+    from vilrt.config import DEFAULT_CONFIG
+
+    etc = load_runtime(run.config).etc_dir
+    runtime_file = str(Path(run.config or DEFAULT_CONFIG).resolve())
+    for key, source in run.sources.items():
+        named = sub_config_key(etc, key)
+        file, inner = (str(etc / named[0]), named[1]) if named else (runtime_file, key)
+        if exc.file in (file, str(Path(file).resolve())) and (exc.key == inner or exc.key.startswith(inner + ".")
+                                                              or inner.startswith(exc.key + ".") or exc.key == key):
+            return ConfigError(path, source, exc.expected, f"{exc.found} (run {run.name}, {exc.file})")
+    return ConfigError(path, f"run {run.name}", "a valid configuration", str(exc))

@@ -1,0 +1,73 @@
+"""The Ray backend: each run is a Ray task (one CPU) on a Ray cluster, `--address` of an existing
+one or, without it, a local Ray started for the campaign (no dashboard) and shut down after it.
+On a cluster, `--out` must be a directory every node sees (a shared file system).
+
+A task that raises (its run's own failures are retried inside it, see `vilrt.campaign.execute`)
+or whose worker is lost is submitted once more, then recorded as failed. Ctrl-C cancels every
+task: the cancelled worker stops its run cleanly (SIGTERM to the run's supervisor).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from vilrt.campaign.execute import ATTEMPTS, entry, execute
+from vilrt.campaign.plan import RunSpec
+
+
+def _init(address: str | None, jobs: int):
+    try:
+        import ray
+    except ImportError:
+        raise SystemExit("vilrt: the Ray backend needs Ray: pip install 'vilrt[ray]'") from None
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False,
+                     object_store_memory=80 * 1024 * 1024, configure_logging=False)
+    return ray
+
+
+def run_ray(todo: list[tuple[RunSpec, str]], out: Path, jobs: int, address: str | None,
+            started: Callable[[str], None]) -> Iterator[dict]:
+    """Execute `todo` as Ray tasks; yields each run's entry as it ends."""
+    ray = _init(address, jobs)
+    owned = not address
+    task = ray.remote(num_cpus=1, max_retries=0)(execute)
+    env = {"PYTHONPATH": os.environ.get("PYTHONPATH", "")}
+    pending: dict = {}
+
+    def submit(run: RunSpec, key: str, tries: int) -> None:
+        ref = task.options(runtime_env={"env_vars": env}).remote(run, key, out)
+        pending[ref] = (run, key, tries)
+        started(run.name)
+
+    try:
+        for run, key in todo:
+            submit(run, key, 1)
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            run, key, tries = pending.pop(done[0])
+            try:
+                yield ray.get(done[0])
+            except (ray.exceptions.RayError, OSError) as exc:  # the task failed or its worker was lost
+                if tries < ATTEMPTS:
+                    submit(run, key, tries + 1)
+                    continue
+                yield entry(run, key, "failed", [{"exit": None, "log": ""}] * tries, 0.0,
+                            log_tail=f"{type(exc).__name__}: {exc}")
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref)
+        for ref in pending:
+            try:
+                ray.get(ref)
+            except BaseException:  # noqa: BLE001 - cancelled: only waiting for the run to stop
+                pass
+        raise
+    finally:
+        if owned:
+            ray.shutdown()

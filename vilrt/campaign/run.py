@@ -1,0 +1,76 @@
+"""`vilrt campaign`: a campaign file run to its results, or the results of a finished campaign
+rebuilt (`--report`).
+
+Every run of the plan is keyed (`keys.run_key`); those already finished under `--out` with the
+same key are skipped, the others run on the chosen backend with the live progress display, and
+each finished run is recorded in campaign.json at once. Then tables.md and the figures are built
+from the recorded runs. Exit 0 when every run finished, 1 when one failed or the campaign was
+interrupted (Ctrl-C: every running run is stopped cleanly first).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from rich.console import Console
+
+from vilrt.campaign.execute import RUNNING
+from vilrt.campaign.keys import run_key
+from vilrt.campaign.plan import load_plan
+from vilrt.campaign.progress import Progress
+from vilrt.campaign.results import Results, load_results
+
+
+def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address: str | None,
+                 console: Console) -> int:
+    plan = load_plan(path)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = jobs or os.cpu_count() or 1
+    results = Results(out, plan.path)
+    keyed = [(run, run_key(run)) for run in plan.runs]
+    todo = [(run, key) for run, key in keyed if not results.finished(run.name, key)]
+    console.print(f"vilrt campaign: {plan.path.name}: {len(keyed)} runs, {len(keyed) - len(todo)} already finished, "
+                  f"{len(todo)} to run on {backend} ({jobs} at a time), results in {out}", highlight=False, soft_wrap=True)
+    with Progress(len(keyed), len(keyed) - len(todo), console) as progress:
+        if backend == "ray":
+            from vilrt.campaign.ray_backend import run_ray
+
+            ended = run_ray(todo, out, jobs, address, progress.started)
+        else:
+            from vilrt.campaign.local import run_local
+
+            ended = run_local(todo, out, jobs, progress.started)
+        try:
+            for entry in ended:
+                results.record(entry)
+                progress.finished(entry)
+        except KeyboardInterrupt:
+            RUNNING.stop_all()
+            console.print("vilrt campaign: interrupted; running runs stopped, finished ones kept (re-run to resume)")
+            return 1
+    names = {run.name for run, _ in keyed}
+    entries = [e for name, e in results.runs.items() if name in names]
+    report(entries, out, console)
+    failed = [e["name"] for e in entries if e["status"] != "done"]
+    if failed:
+        console.print(f"vilrt campaign: {len(failed)} run(s) failed: {', '.join(failed)} (logs in campaign.json)",
+                      highlight=False, soft_wrap=True)
+    return 1 if failed else 0
+
+
+def report(entries: list[dict], out: Path, console: Console) -> None:
+    """tables.md and the figures of these runs, into `out`."""
+    from vilrt.campaign.figures import write_figures
+    from vilrt.campaign.tables import write_tables
+
+    write_tables(entries, out / "tables.md")
+    figures = write_figures(entries, out / "figures")
+    console.print(f"vilrt campaign: {out / 'tables.md'}, {len(figures)} figures in {out / 'figures'}",
+                  highlight=False, soft_wrap=True)
+
+
+def rebuild_report(out: Path, console: Console) -> int:
+    """`vilrt campaign --report DIR`: tables and figures from the finished runs, nothing run."""
+    report(list(load_results(out).values()), out, console)
+    return 0
