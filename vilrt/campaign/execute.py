@@ -12,6 +12,7 @@ namespace cleaned here.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import json
 import shutil
 import signal
@@ -64,14 +65,15 @@ class Running:
 RUNNING = Running()
 
 
-def namespace_of(key: str) -> str:
-    return f"cmp-{key[:12]}"
+def namespace_of(key: str, out: Path) -> str:
+    """The run's namespace: its key within this results directory (two `--out` trees never share one)."""
+    return "cmp-" + hashlib.sha256(f"{Path(out).resolve()}\0{key}".encode()).hexdigest()[:12]
 
 
-def command(run: RunSpec, key: str, run_dir: Path) -> list[str]:
+def command(run: RunSpec, ns: str, run_dir: Path) -> list[str]:
     """The run's command line (stack: `vilrt start` in its own namespace; ring: `vilrt.campaign.ring`)."""
     if run.kind == "stack":
-        cmd = [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--namespace", namespace_of(key)]
+        cmd = [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--namespace", ns]
         cmd += ["--laps", str(run.laps)] if run.laps is not None else []
     else:
         cmd = [sys.executable, "-m", "vilrt.campaign.ring"]
@@ -148,7 +150,8 @@ def execute(run: RunSpec, key: str, out: Path) -> dict:
         shutil.rmtree(attempt_dir, ignore_errors=True)  # nothing of an earlier campaign's run is taken for this one's
         attempt_dir.mkdir(parents=True)
         log_path = attempt_dir / "campaign.log"
-        rc = _attempt(command(run, key, attempt_dir), log_path, namespace_of(key))
+        ns = namespace_of(key, out)
+        rc = _attempt(command(run, ns, attempt_dir), log_path, ns)
         result, metrics = result_of(run, attempt_dir)
         attempts.append({"exit": rc, "log": str(log_path)})
         if rc == 0 and metrics is not None:

@@ -1,0 +1,185 @@
+"""`vilrt campaign` for real: lock-step `vilrt start` runs in a local pool and as Ray tasks, resume,
+the retry of a killed run, Ctrl-C, bad campaign files, tables from the recorded metrics, and a
+ring (penetration) run of the simulation server alone."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from instance_helpers import child_env, wait_for
+from vilrt.campaign.execute import namespace_of
+from vilrt.campaign.keys import run_key
+from vilrt.campaign.plan import load_plan
+from vilrt.config import ETC_DIR
+from vilrt.report import load_run, metrics
+from vilrt.shm.instance import NoInstance, read_manifest
+from vilrt.shm.topics import Namespace
+
+SMOKE = ETC_DIR / "campaigns" / "smoke.toml"
+ONE_RUN = """
+[campaign]
+duration_s = 12.0
+
+[base]
+scenario = "us06"
+controller = "wie"
+vehicle = "icev"
+"""
+
+
+def campaign(*args: str, timeout: float = 400) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vilrt.cli", "campaign", *args], capture_output=True, text=True,
+                          env=child_env(), timeout=timeout)
+
+
+def start_campaign(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "vilrt.cli", "campaign", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=child_env())
+
+
+def runs_of(out: Path) -> dict:
+    return json.loads((out / "campaign.json").read_text())["runs"]
+
+
+def write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def supervisor_pid(ns: str, proc: subprocess.Popen) -> int:
+    """The pid of the run's `vilrt start` once its instance is up."""
+    def up():
+        assert proc.poll() is None, proc.stdout.read()
+        try:
+            return read_manifest(Namespace(ns)).supervisor_pid
+        except NoInstance:
+            return None
+
+    return wait_for(up, 120, f"instance {ns}")
+
+
+def test_smoke_campaign_locally_then_resumed_tables_from_the_recorded_metrics(tmp_path):
+    out = tmp_path / "out"
+    result = campaign(str(SMOKE), "--jobs", "2", "--out", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    runs = runs_of(out)
+    assert sorted(runs) == ["mpc_u-ev", "mpc_u-icev", "w99-ev", "w99-icev"]
+    assert all(e["status"] == "done" and len(e["attempts"]) == 1 for e in runs.values())
+    # one cell by hand: the run's net fuel, recomputed from its recording, is the table's
+    run = runs["w99-icev"]
+    fuel = metrics(load_run(run["result"])).run.net_fuel_l
+    assert fuel > 0 and run["metrics"]["run"]["net_fuel_l"] == pytest.approx(fuel)
+    row = next(line for line in (out / "tables.md").read_text().splitlines() if line.startswith("| w99-icev |"))
+    assert row.split("|")[7].strip() == f"{fuel:.3f}"
+    assert "### us06 icev" in (out / "tables.md").read_text()  # the paper's table, paper / vilrt cells
+    assert not any(Namespace(namespace_of(e["key"], out)).leftovers() for e in runs.values())
+
+    again = campaign(str(SMOKE), "--jobs", "2", "--out", str(out))  # resumed: nothing to run
+    assert again.returncode == 0 and "4 already finished, 0 to run" in again.stdout, again.stdout
+    assert runs_of(out) == runs
+    failed = dict(runs, **{"mpc_u-ev": dict(runs["mpc_u-ev"], status="failed")})
+    (out / "campaign.json").write_text(json.dumps({"campaign": str(SMOKE), "runs": failed}))
+    again = campaign(str(SMOKE), "--jobs", "2", "--out", str(out))  # only the failed run is run again
+    assert again.returncode == 0 and "3 already finished, 1 to run" in again.stdout, again.stdout
+    assert runs_of(out)["mpc_u-ev"]["status"] == "done"
+    (out / "tables.md").unlink()
+    assert campaign("--report", str(out)).returncode == 0 and (out / "tables.md").read_text().count("| done |") == 4
+
+
+def test_smoke_campaign_on_a_local_ray(tmp_path):
+    out = tmp_path / "out"
+    result = campaign(str(SMOKE), "--backend", "ray", "--jobs", "2", "--out", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    runs = runs_of(out)
+    assert len(runs) == 4 and all(e["status"] == "done" for e in runs.values())
+    assert all(Path(e["result"]).is_file() for e in runs.values())
+    assert not any(Namespace(namespace_of(e["key"], out)).leftovers() for e in runs.values())
+
+
+def test_a_killed_run_is_retried_once_and_its_shared_memory_removed(tmp_path):
+    path, out = write(tmp_path, ONE_RUN), tmp_path / "out"
+    (run,) = load_plan(path).runs
+    ns = namespace_of(run_key(run), out)
+    proc = start_campaign(str(path), "--out", str(out))
+    os.kill(supervisor_pid(ns, proc), signal.SIGKILL)  # the worker's run dies: no clean shutdown
+    output, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, output
+    (entry,) = runs_of(out).values()
+    assert entry["status"] == "done" and [a["exit"] for a in entry["attempts"]] == [-9, 0]
+    assert Namespace(ns).leftovers() == []
+
+
+def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
+    path, out = write(tmp_path, ONE_RUN.replace("12.0", "600.0")), tmp_path / "out"
+    (run,) = load_plan(path).runs
+    ns = namespace_of(run_key(run), out)
+    proc = start_campaign(str(path), "--out", str(out))
+    pid = supervisor_pid(ns, proc)
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "interrupted" in output, output
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)  # the run's supervisor is gone (and with it its processes)
+    assert Namespace(ns).leftovers() == []
+    assert not (out / "campaign.json").exists()  # an interrupted run is not recorded as failed
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[campaign]\nkind = 'stack'\n[bogus]\n", "bogus"),
+    ("[campaign]\nduration_s = -1.0\n", "campaign.duration_s"),
+    ("[axes]\ncontroller = 'wie'\n", "axes.controller"),
+    ("[axes]\ncontroller = ['wie', 'pid']\n", "axes.controller"),
+    ("[axes]\ncontrollers.mpc_u.nope = [1, 2]\n", "axes.controllers.mpc_u.nope"),
+    ("[base]\ncontrolers.mpc_u.q_a = 1\n", "base.controlers.mpc_u.q_a"),
+    ("[base]\nsim_server.sumo.seed = 'x'\n", "base.sim_server.sumo.seed"),
+])
+def test_a_bad_campaign_file_exits_2_naming_the_file_and_the_key(tmp_path, text, key):
+    path = write(tmp_path, text, "bad.toml")
+    result = campaign(str(path), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert f"{path}: key '{key}'" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_run_keys_follow_the_effective_config(tmp_path):
+    base = load_plan(SMOKE).runs
+    changed = load_plan(write(tmp_path, SMOKE.read_text().replace('[base]', '[base]\ncontrollers.mpc_u.q_a = 3000'))).runs
+    assert [run_key(r) for r in base] == [run_key(r) for r in load_plan(SMOKE).runs]  # stable
+    assert all(run_key(a) != run_key(b) for a, b in zip(base, changed))  # controllers.toml changed for all
+    assert len({run_key(r) for r in base}) == 4
+
+
+RING = """
+[campaign]
+kind = "ring"
+duration_s = 30.0
+seeds = [7]
+seed_keys = ["sim_server.sumo.seed"]
+
+[base]
+controller = "mpc-u"
+
+[axes]
+sim_server.sumo.num_cavs = [0, 4]
+"""
+
+
+def test_a_ring_campaign_sweeps_the_cav_share_with_the_simulation_server_alone(tmp_path):
+    out = tmp_path / "out"
+    result = campaign(str(write(tmp_path, RING)), "--jobs", "2", "--out", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    runs = {e["metrics"]["num_cavs"]: e["metrics"] for e in runs_of(out).values()}
+    assert sorted(runs) == [0, 4]
+    for m in runs.values():
+        assert m["vehicles"] == 74 and m["collisions"] == 0 and m["seed"] == 7
+        assert m["throughput_veh_per_h"] > 0 and m["mean_speed_mps"] > 0 and m["energy_per_vehicle"] > 0
+    assert set(runs[4]["speed_std_by_string_position"]) >= {"0", "1"}  # k = 0 are the 4 CAVs
+    text = (out / "tables.md").read_text()
+    assert "CAV penetration in the ring" in text and "| mpc_u | 4 | 5.4 | 7 |" in text
+    assert (out / "figures" / "penetration.png").is_file()
