@@ -79,6 +79,7 @@ def test_smoke_campaign_locally_then_resumed_tables_from_the_recorded_metrics(tm
     row = next(line for line in (out / "tables.md").read_text().splitlines() if line.startswith("| w99-icev |"))
     assert row.split("|")[7].strip() == f"{fuel:.3f}"
     assert "### us06 icev" in (out / "tables.md").read_text()  # the paper's table, paper / vilrt cells
+    assert {p.name for p in (out / "figures").glob("*.png")} == {"us06-icev-controllers.png", "us06-ev-controllers.png"}
     assert not any(Namespace(namespace_of(e["key"], out)).leftovers() for e in runs.values())
 
     again = campaign(str(SMOKE), "--jobs", "2", "--out", str(out))  # resumed: nothing to run

@@ -117,7 +117,7 @@ CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
     "vilrt.processes.lowlevel": (_lowlevel, _track),
     "vilrt.processes.planner": (_controllers, _track),
     "vilrt.processes.simlink": (_simlink,),
-    "vilrt.processes.simserver": (_track,),
+    "vilrt.processes.simserver": (_track, _controllers),  # the microsimulation's CAVs
     "vilrt.processes.obdlogger": (_obd,),
     "vilrt.processes.recorder": (_track,),
 }

@@ -2,7 +2,8 @@
 
 - per (scenario, vehicle): velocity and fuel rate (ICEV) or battery power (EV) against position
   within one lap, one line per controller (`LAP`, 1-based; the last complete lap when a run has
-  fewer), and for the EV battery power out and in (regeneration) per controller;
+  fewer, the whole drive when it has none), and for the EV battery power out and in
+  (regeneration) per controller;
 - per microsimulation run: the time-space diagram of the ring (virtual vehicles grey, CAVs
   blue, the ego red) from its `traffic.npz`;
 - ring (penetration) runs: see `vilrt.campaign.penetration`.
@@ -21,32 +22,31 @@ from vilrt.report import Series, distance, driving_window, ego_speed, energy_rat
 LAP = 2  # the lap the per-controller figures show (paper: a lap in the middle of the run)
 
 
-def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float] | None:
+def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float]:
+    """(start, end) of lap `LAP` of the run (see the module docstring for shorter runs)."""
     lap_m = lap_length_from_config(run.config)
-    if not lap_m:
-        return None
-    laps = [(a, b) for a, b, done in lap_bounds(dist, *driving_window(speed), lap_m) if done]
-    return laps[min(LAP, len(laps)) - 1] if laps else None
+    drive = driving_window(speed)
+    laps = [(a, b) for a, b, done in lap_bounds(dist, *drive, lap_m) if done] if lap_m else []
+    return laps[min(LAP, len(laps)) - 1] if laps else drive
 
 
 def _lap_lines(entry: dict):
-    """(controller, position [m] in the lap, speed, (rate label, rate series)) of one run's lap."""
+    """(position [m], speed, rate label, rate position [m], rate) of one run's lap; None without data."""
     run = load_run(entry["result"])
     speed = ego_speed(run)
     if speed is None:
         return None
     dist = distance(speed)
-    window = _lap_window(run, speed, dist)
     rate = energy_rate(run)
-    if window is None or rate is None:
+    if rate is None:
         return None
-    a, b = window
+    a, b = _lap_window(run, speed, dist)
     keep = (speed.t_s >= a) & (speed.t_s <= b)
     x0 = float(dist.at(a))
     label, [(series, _)] = rate
     rkeep = (series.t_s >= a) & (series.t_s <= b)
     return (dist.at(speed.t_s[keep]) - x0, speed.y[keep], label,
-            dist.at(series.t_s[rkeep]) - x0, series.y[rkeep], run)
+            dist.at(series.t_s[rkeep]) - x0, series.y[rkeep])
 
 
 def _figure(rows: int):
@@ -69,7 +69,7 @@ def controller_figures(entries: list[dict], out: Path) -> list[Path]:
     for (scenario, vehicle), runs in sorted(groups.items()):
         ev = vehicle == "ev"
         fig, axes = _figure(3 if ev else 2)
-        for name, (x, v, label, xr, r, _) in runs:
+        for name, (x, v, _, xr, r) in runs:
             axes[0].plot(x, v, label=name, linewidth=1.0)
             axes[1].plot(xr, r, label=name, linewidth=1.0)
             if ev:

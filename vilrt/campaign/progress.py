@@ -1,4 +1,4 @@
-"""The live display of a campaign: runs done / running / failed / skipped of the total, simulated
+"""The live display of a campaign: runs done / running / queued / failed / skipped of the total, simulated
 seconds per wall second of the finished runs, and the ETA at that rate. On a terminal it is a
 rich live panel; piped, one line per finished run."""
 
@@ -15,8 +15,8 @@ from rich.text import Text
 class Progress:
     """Counts and the rate; `started` / `finished` may be called from any thread."""
 
-    def __init__(self, total: int, skipped: int, console: Console):
-        self.total, self.skipped = total, skipped
+    def __init__(self, total: int, skipped: int, slots: int, console: Console):
+        self.total, self.skipped, self.slots = total, skipped, slots  # slots: runs that execute at once
         self.console = console
         self.done = self.failed = 0
         self.running: set[str] = set()
@@ -37,6 +37,7 @@ class Progress:
             self._live.stop()
 
     def started(self, name: str) -> None:
+        """`name` was handed to the backend (it runs as soon as a slot is free)."""
         with self._lock:
             self.running.add(name)
         self._refresh()
@@ -64,7 +65,9 @@ class Progress:
         rate = self.rate()
         left = self.total - self.skipped - ended
         eta = (left * self.sim_s / ended / rate) if rate and ended else None
-        return (f"{self.done} done, {len(self.running)} running, {self.failed} failed, {self.skipped} skipped "
+        running = min(len(self.running), self.slots)
+        queued = f" ({len(self.running) - running} queued)" if len(self.running) > running else ""
+        return (f"{self.done} done, {running} running{queued}, {self.failed} failed, {self.skipped} skipped "
                 f"of {self.total} | {'-' if rate is None else f'{rate:.2f}'} sim-s/wall-s | ETA "
                 + ("-" if eta is None else time.strftime("%H:%M:%S", time.gmtime(eta))))
 

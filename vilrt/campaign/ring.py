@@ -45,13 +45,12 @@ def ring_setup(runtime: RuntimeConfig):
 def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> bool:
     """Step the ring for `duration_s` simulated seconds (False when stopped early)."""
     from vilrt.campaign.penetration import ring_metrics
-    from vilrt.sim.control_adapter import control_library_factory
     from vilrt.sim.server import SimServer
-    from vilrt.sim.server_main import build_track, build_world
+    from vilrt.sim.server_main import build_track, build_world, cav_controller_factory
 
     params, controllers, vehicle_cfg = ring_setup(runtime)
     track = build_track(params)
-    factory = control_library_factory(runtime.experiment.controller, controllers) if params.sumo.num_cavs else None
+    factory = cav_controller_factory(runtime.experiment.controller, controllers) if params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)
     try:

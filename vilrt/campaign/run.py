@@ -17,14 +17,18 @@ from rich.console import Console
 
 from vilrt.campaign.execute import RUNNING
 from vilrt.campaign.keys import run_key
-from vilrt.campaign.plan import load_plan
+from vilrt.campaign.plan import Plan, load_plan
 from vilrt.campaign.progress import Progress
 from vilrt.campaign.results import Results, load_results
 
 
 def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address: str | None,
                  console: Console) -> int:
-    plan = load_plan(path)
+    return run_plan(load_plan(path), out, jobs, backend, address, console)
+
+
+def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str | None, console: Console) -> int:
+    """Run what of `plan` is not finished under `out`, then build the report; the exit status."""
     out.mkdir(parents=True, exist_ok=True)
     jobs = jobs or os.cpu_count() or 1
     results = Results(out, plan.path)
@@ -32,7 +36,7 @@ def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address:
     todo = [(run, key) for run, key in keyed if not results.finished(run.name, key)]
     console.print(f"vilrt campaign: {plan.path.name}: {len(keyed)} runs, {len(keyed) - len(todo)} already finished, "
                   f"{len(todo)} to run on {backend} ({jobs} at a time), results in {out}", highlight=False, soft_wrap=True)
-    with Progress(len(keyed), len(keyed) - len(todo), console) as progress:
+    with Progress(len(keyed), len(keyed) - len(todo), jobs, console) as progress:
         if backend == "ray":
             from vilrt.campaign.ray_backend import run_ray
 

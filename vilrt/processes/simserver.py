@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from vilrt.config import load_etc
+from vilrt.control.following_params import ControllersConfig
 from vilrt.runner import ProcessContext
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
@@ -48,7 +49,8 @@ class SimServerProcess:
         self.log = ctx.log
         self.params = params = server_params(ctx)
         track = build_track(params)
-        factory = cav_controller_factory("mpc_c") if params.world == "sumo" and params.sumo.num_cavs else None
+        factory = (cav_controller_factory("mpc_c", load_etc(ControllersConfig, "controllers.toml"))
+                   if params.world == "sumo" and params.sumo.num_cavs else None)
         self.world = build_world(params, track, factory)
         self.server = SimServer(params, self.world, track)
         self.out = ctx.writer("sim.server")

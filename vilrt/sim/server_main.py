@@ -44,11 +44,12 @@ def build_world(params: SimServerParams, track: Track, controller_factory: Contr
     raise ValueError(f"world must be 'drive_cycle' or 'sumo', not {params.world!r}")
 
 
-def cav_controller_factory(kind: str) -> ControllerFactory:
-    """Controllers for the simulated CAVs from vilrt's own control library (``vilrt.control``)."""
+def cav_controller_factory(kind: str, cfg=None) -> ControllerFactory:
+    """Controllers for the simulated CAVs from vilrt's own control library (``vilrt.control``),
+    with ``cfg`` (a ``ControllersConfig``: the run's controllers.toml; None: the defaults)."""
     from vilrt.sim.control_adapter import control_library_factory
 
-    return control_library_factory(kind)
+    return control_library_factory(kind, cfg)
 
 
 def _parser() -> argparse.ArgumentParser:
