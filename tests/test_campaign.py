@@ -184,3 +184,26 @@ def test_a_ring_campaign_sweeps_the_cav_share_with_the_simulation_server_alone(t
     text = (out / "tables.md").read_text()
     assert "CAV penetration in the ring" in text and "| mpc_u | 4 | 5.4 | 7 |" in text
     assert (out / "figures" / "penetration.png").is_file()
+
+
+def test_string_positions_and_oscillation_growth_along_the_string():
+    from vilrt.campaign.penetration import oscillation_growth, string_positions
+
+    lap = 100.0
+    start = {i: 100.0 - 10.0 * i for i in range(10)}  # vehicle 0 furthest downstream, 9 at the back
+    positions = string_positions(start, anchors={0, 5}, lap_m=lap)
+    assert [positions[i] for i in range(10)] == [0, 1, 2, 3, 4, 0, 1, 2, 3, 4]
+    growing = {i: 0.5 * 1.1 ** positions[i] for i in range(10)}  # each follower 10 % more
+    assert oscillation_growth(growing, positions) == pytest.approx(10.0)
+    assert oscillation_growth({i: 0.5 for i in range(10)}, positions) == pytest.approx(0.0, abs=1e-9)
+    assert oscillation_growth({0: 0.5, 5: 0.5}, positions) is None  # nothing behind a CAV
+
+
+def test_an_unreadable_campaign_json_is_a_clear_error_not_a_traceback(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "campaign.json").write_text('{"runs": ')  # cut short
+    for args in ((str(SMOKE), "--out", str(out)), ("--report", str(out))):
+        result = campaign(*args)
+        assert result.returncode == 2 and f"{out / 'campaign.json'}: key 'runs'" in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr

@@ -127,7 +127,10 @@ def result_of(run: RunSpec, run_dir: Path) -> tuple[Path | None, dict | None]:
     (stack) or the ring metrics (ring); (None, None) when it left none."""
     if run.kind == "ring":
         path = run_dir / "ring_metrics.json"  # written by the ring run into its run directory
-        return (path, json.loads(path.read_text())) if path.is_file() else (None, None)
+        try:
+            return path, json.loads(path.read_text())
+        except (OSError, ValueError):  # none, or cut short
+            return None, None
     from vilrt.report import RecordingError, load_run, metrics
 
     found = sorted(run_dir.glob("*/recording.mcap"))

@@ -9,7 +9,6 @@ task: the cancelled worker stops its run cleanly (SIGTERM to the run's superviso
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -37,11 +36,10 @@ def run_ray(todo: list[tuple[RunSpec, str]], out: Path, jobs: int, address: str 
     ray = _init(address, jobs)
     owned = not address
     task = ray.remote(num_cpus=1, max_retries=0)(execute)
-    env = {"PYTHONPATH": os.environ.get("PYTHONPATH", "")}
     pending: dict = {}
 
     def submit(run: RunSpec, key: str, tries: int) -> None:
-        ref = task.options(runtime_env={"env_vars": env}).remote(run, key, out)
+        ref = task.remote(run, key, out)
         pending[ref] = (run, key, tries)
         started(run.name)
 

@@ -11,6 +11,8 @@ import os
 import threading
 from pathlib import Path
 
+from vilrt.config import ConfigError
+
 FILE = "campaign.json"
 
 
@@ -21,9 +23,7 @@ class Results:
         self.path = out / FILE
         self._lock = threading.Lock()
         self.campaign = str(campaign)
-        self.runs: dict[str, dict] = {}
-        if self.path.is_file():
-            self.runs = json.loads(self.path.read_text()).get("runs", {})
+        self.runs: dict[str, dict] = load_results(out) if self.path.is_file() else {}
 
     def finished(self, name: str, key: str) -> bool:
         """True when run `name` already finished with this effective config and its result exists."""
@@ -34,7 +34,7 @@ class Results:
         with self._lock:
             self.runs[entry["name"]] = entry
             tmp = self.path.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps({"campaign": self.campaign, "runs": self.runs}, indent=1, allow_nan=False))
+            tmp.write_text(json.dumps({"campaign": self.campaign, "runs": self.runs}, indent=1))
             os.replace(tmp, self.path)
 
 
@@ -43,4 +43,10 @@ def load_results(out: Path) -> dict[str, dict]:
     path = out / FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no campaign results here")
-    return json.loads(path.read_text())["runs"]
+    try:
+        runs = json.loads(path.read_text())["runs"]
+        if not isinstance(runs, dict):
+            raise TypeError("runs is not a table")
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(path, "runs", "a campaign.json written by vilrt campaign", f"{type(exc).__name__}: {exc}") from None
+    return runs

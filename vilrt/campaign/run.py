@@ -50,6 +50,7 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
                 results.record(entry)
                 progress.finished(entry)
         except KeyboardInterrupt:
+            ended.close()  # the backend stops what it runs (local: SIGTERM; Ray: tasks cancelled)
             RUNNING.stop_all()
             console.print("vilrt campaign: interrupted; running runs stopped, finished ones kept (re-run to resume)")
             return 1
