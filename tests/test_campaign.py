@@ -182,7 +182,7 @@ def test_a_ring_campaign_sweeps_the_cav_share_with_the_simulation_server_alone(t
         assert m["throughput_veh_per_h"] > 0 and m["mean_speed_mps"] > 0 and m["energy_per_vehicle"] > 0
     assert set(runs[4]["speed_std_by_string_position"]) >= {"0", "1"}  # k = 0 are the 4 CAVs
     text = (out / "tables.md").read_text()
-    assert "CAV penetration in the ring" in text and "| mpc_u | 4 | 5.4 | 7 |" in text
+    assert "CAV penetration in the ring" in text and "| mpc_u | spread | 4 | 5.4 | 7 |" in text
     assert (out / "figures" / "penetration.png").is_file()
 
 

@@ -305,8 +305,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
                    help="car-following controller of the planner")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key of any config file (repeatable), e.g. --set experiment.plan_max_age_s=0.3, "
+                        "--set controllers.mpc_u.q_a=3000, --set sim_server.sumo.num_cavs=5")
     p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",
                    help="run the Foxglove WebSocket bridge (port default: [foxglove] port, 8765)")
     p.set_defaults(func=cmd_start)

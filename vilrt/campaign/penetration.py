@@ -108,7 +108,7 @@ def _share(m: dict) -> float:
 
 def _done(entries: list[dict]) -> list[dict]:
     return sorted((e["metrics"] for e in entries if e["status"] == "done" and e["metrics"]),
-                  key=lambda m: (m["controller"], m["num_cavs"], m["seed"]))
+                  key=lambda m: (m["controller"], m["placement"], m["num_cavs"], m["seed"]))
 
 
 def _f(x, spec: str) -> str:
@@ -116,26 +116,26 @@ def _f(x, spec: str) -> str:
 
 
 def penetration_table(entries: list[dict]) -> str:
-    """Markdown: one row per ring run, then the means over seeds per controller and CAV count."""
+    """Markdown: one row per ring run, then the means over seeds per controller, placement and CAV count."""
     runs = _done(entries)
-    head = "| controller | CAVs | penetration [%] | seed | " + " | ".join(c[1] for c in COLUMNS) + " | collisions |"
-    rows = [head, "|" + "---|" * (len(COLUMNS) + 5)]
+    head = "| controller | placement | CAVs | penetration [%] | seed | " + " | ".join(c[1] for c in COLUMNS) + " | collisions |"
+    rows = [head, "|" + "---|" * (len(COLUMNS) + 6)]
     for m in runs:
-        rows.append(f"| {m['controller']} | {m['num_cavs']} | {_share(m):.1f} | {m['seed']} | "
+        rows.append(f"| {m['controller']} | {m['placement']} | {m['num_cavs']} | {_share(m):.1f} | {m['seed']} | "
                     + " | ".join(_f(m[k], spec) for k, _, spec in COLUMNS) + f" | {m['collisions']} |")
-    rows += ["", "Means over the seeds:", "", "| controller | CAVs | penetration [%] | runs | "
-             + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * (len(COLUMNS) + 4)]
-    for (ctl, n), group in _groups(runs).items():
-        rows.append(f"| {ctl} | {n} | {_share(group[0]):.1f} | {len(group)} | "
+    rows += ["", "Means over the seeds:", "", "| controller | placement | CAVs | penetration [%] | runs | "
+             + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * (len(COLUMNS) + 5)]
+    for (ctl, placement, n), group in _groups(runs).items():
+        rows.append(f"| {ctl} | {placement} | {n} | {_share(group[0]):.1f} | {len(group)} | "
                     + " | ".join(_f(_mean(group, k), spec) for k, _, spec in COLUMNS) + " |")
     unit = runs[0]["energy_unit"] if runs else "L"
     return "\n".join(rows) + f"\n\nenergy in {unit} (vilrt's simulated {runs[0]['vehicle'] if runs else 'icev'} on every trace)"
 
 
-def _groups(runs: list[dict]) -> dict[tuple[str, int], list[dict]]:
-    groups: dict[tuple[str, int], list[dict]] = {}
+def _groups(runs: list[dict]) -> dict[tuple[str, str, int], list[dict]]:
+    groups: dict[tuple[str, str, int], list[dict]] = {}
     for m in runs:
-        groups.setdefault((m["controller"], m["num_cavs"]), []).append(m)
+        groups.setdefault((m["controller"], m["placement"], m["num_cavs"]), []).append(m)
     return groups
 
 
@@ -145,7 +145,7 @@ def _mean(group: list[dict], key: str) -> float | None:
 
 
 def penetration_figures(entries: list[dict], out: Path) -> list[Path]:
-    """One PNG: each metric against penetration, one line per controller (seeds as points)."""
+    """One PNG: each metric against penetration, one line per controller and placement (seeds as points)."""
     runs = _done([e for e in entries if e["kind"] == "ring"])
     if not runs:
         return []
@@ -154,14 +154,14 @@ def penetration_figures(entries: list[dict], out: Path) -> list[Path]:
     fig = Figure(figsize=(10, 2.6 * len(COLUMNS)), dpi=100, layout="constrained")
     axes = fig.subplots(len(COLUMNS), 1, sharex=True)
     groups = _groups(runs)
-    for ctl in sorted({c for c, _ in groups}):
-        keys = sorted(n for c, n in groups if c == ctl)
+    for ctl, placement in sorted({(c, p) for c, p, _ in groups}):
+        keys = sorted(n for c, p, n in groups if (c, p) == (ctl, placement))
         for ax, (key, label, _) in zip(axes, COLUMNS):
-            x = [_share(groups[(ctl, n)][0]) for n in keys]
-            means = [_mean(groups[(ctl, n)], key) for n in keys]
-            line, = ax.plot(x, [np.nan if m is None else m for m in means], marker="o", label=ctl)
+            x = [_share(groups[(ctl, placement, n)][0]) for n in keys]
+            means = [_mean(groups[(ctl, placement, n)], key) for n in keys]
+            line, = ax.plot(x, [np.nan if m is None else m for m in means], marker="o", label=f"{ctl}, {placement}")
             for n in keys:
-                for m in groups[(ctl, n)]:
+                for m in groups[(ctl, placement, n)]:
                     ax.plot(_share(m), np.nan if m[key] is None else m[key], ".", color=line.get_color(), alpha=0.5)
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)

@@ -1,6 +1,7 @@
 """A ring run: the simulation server alone, its SUMO ring of 74 vehicles with `sim_server.sumo.num_cavs`
 of them driven by vilrt's controllers (`experiment.controller`, e.g. MPC-U or MPC-C, with
-controllers.toml), spread evenly over the ring; no ego stack, stepped as fast as the CPU allows.
+controllers.toml), spread evenly over the ring or as one string (`sumo.cav_placement`; "spread"
+when it is the embedded default "ahead_of_ego"); no ego stack, stepped as fast as the CPU allows.
 
     python -m vilrt.campaign.ring --run-dir D --duration S [--config F] [--set KEY=VALUE ...]
 
@@ -32,8 +33,14 @@ def ring_setup(runtime: RuntimeConfig):
 
     use_runtime(runtime)
     params = load_etc(SimServerParams, "sim_server.toml")
+    placement = "spread" if params.sumo.cav_placement == "ahead_of_ego" else params.sumo.cav_placement  # no ego here
     params = dataclasses.replace(params, world="sumo", kernel_timestamps=False, port=0,
-                                 sumo=dataclasses.replace(params.sumo, cav_placement="spread"))
+                                 sumo=dataclasses.replace(params.sumo, cav_placement=placement))
+    from vilrt.sim.sumo_world import CAV_PLACEMENTS
+
+    if placement not in CAV_PLACEMENTS:
+        raise ConfigError(etc_dir() / "sim_server.toml", "sumo.cav_placement", f"one of {', '.join(CAV_PLACEMENTS)}",
+                          repr(placement))
     if not 0 <= params.sumo.num_cavs <= params.sumo.num_vehicles:
         raise ConfigError(etc_dir() / "sim_server.toml", "sumo.num_cavs", f"an integer in [0, {params.sumo.num_vehicles}]",
                           str(params.sumo.num_cavs))
@@ -68,6 +75,7 @@ def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> 
     server.recorder.save(run_dir / "traffic.npz")
     result = ring_metrics(server.recorder.rows, track.lap_length_m, cavs, vehicle_cfg)
     result |= {"num_cavs": params.sumo.num_cavs, "controller": runtime.experiment.controller,
+               "placement": params.sumo.cav_placement,
                "vehicle": runtime.experiment.vehicle, "seed": params.sumo.seed, "collisions": collisions,
                "duration_s": duration_s, "traffic": str(run_dir / "traffic.npz")}
     (run_dir / "ring_metrics.json").write_text(json.dumps(result, indent=1, allow_nan=False))

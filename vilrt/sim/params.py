@@ -71,8 +71,9 @@ class SumoWorldParams:
     num_vehicles: int = 74  # paper: single-lane circuit of 74 vehicles
     num_cavs: int = 0  # simulated CAVs in front of the ego; 0 in `vilrt start`: the paper's 5 when the ego runs MPC-C
     laps: int = 6  # paper: the microsimulation ends after 6 laps of the ego
-    # where the CAVs are: "ahead_of_ego" (paper MPC-C: the string directly ahead of the first ego)
-    # or "spread" (evenly over the ring from the start, no ego needed: the penetration sweep)
+    # where the CAVs are: "ahead_of_ego" (paper MPC-C: the string directly ahead of the first ego),
+    # "spread" (evenly over the ring) or "string" (consecutive, one platoon), both from the start
+    # and without an ego (the penetration sweep)
     cav_placement: str = "ahead_of_ego"
     dt_s: float = 0.1
     seed: int = 42

@@ -17,8 +17,8 @@ VISSIM, vilrt uses SUMO).
   0, then every step moved to its reported position (``moveTo`` on its lane) with its reported
   speed.  Its leader is found every step with ``getLeader``.
 - MPC-C: with ``num_cavs = k`` the k virtual vehicles directly ahead of the first ego become CAVs
-  (``cav_placement = "spread"``: k vehicles evenly spaced over the ring, from the start, with or
-  without an ego: the penetration sweep), driven by the controllers that ``controller_factory`` returns
+  (``cav_placement = "spread"``: k vehicles evenly spaced over the ring; ``"string"``: k consecutive
+  vehicles, one platoon; both from the start, with or without an ego: the penetration sweep), driven by the controllers that ``controller_factory`` returns
   (``vilrt.sim.vehicle_controller``); they exchange plans with a V2V delay of ``v2v_delay_s``.
   SUMO's own safe-speed check stays on for them as a last safety net.
 
@@ -44,6 +44,7 @@ from vilrt.sim.world import EgoLaps, Neighbour, Plan, VehicleType
 _VIRTUAL_ID_BASE = 10_000  # wire ids of virtual vehicles: 10000 + index
 _ROUTE_REPEATS = 1000  # laps a route lasts (> 2,000 km: no run ends by running out of route)
 _C = libsumo.constants
+CAV_PLACEMENTS = ("ahead_of_ego", "spread", "string")
 _SUBSCRIBED = (_C.VAR_SPEED, _C.VAR_ACCELERATION, _C.VAR_DISTANCE)
 
 
@@ -58,8 +59,8 @@ class SumoWorld:
                  workdir: str | Path | None = None) -> None:
         if params.num_cavs > 0 and controller_factory is None:
             raise ValueError("num_cavs > 0 needs a controller_factory for the simulated CAVs")
-        if params.cav_placement not in ("ahead_of_ego", "spread"):
-            raise ValueError(f"cav_placement must be 'ahead_of_ego' or 'spread', not {params.cav_placement!r}")
+        if params.cav_placement not in CAV_PLACEMENTS:
+            raise ValueError(f"cav_placement must be one of {', '.join(CAV_PLACEMENTS)}, not {params.cav_placement!r}")
         if not 0 <= params.num_cavs <= params.num_vehicles:
             raise ValueError(f"num_cavs must be 0..num_vehicles ({params.num_vehicles}), not {params.num_cavs}")
         self.params = params
@@ -97,6 +98,8 @@ class SumoWorld:
         self._refresh_state()
         if params.num_cavs and params.cav_placement == "spread":
             self._make_cavs([f"v{round(k * n / params.num_cavs)}" for k in range(params.num_cavs)])
+        elif params.num_cavs and params.cav_placement == "string":  # v(k+1) drives right ahead of v(k)
+            self._make_cavs([f"v{k}" for k in range(params.num_cavs)])
 
     # --- set-up -------------------------------------------------------------------------------
     def _write_routes(self, path: Path) -> None:
