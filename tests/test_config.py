@@ -1,5 +1,6 @@
 """Config loading: the default file, and bad files that must name file, key, expected, found."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -167,3 +168,13 @@ def test_an_override_of_no_file_or_no_key_names_it(monkeypatch):
     with pytest.raises(ConfigError) as err:
         load_etc(ControllersConfig, "controllers.toml")
     assert err.value.key == "mpc_u.nope" and err.value.file.endswith("controllers.toml")
+
+
+def test_vilrt_start_checks_sub_config_overrides_before_anything_starts(tmp_path):
+    from instance_helpers import vilrt
+
+    result = vilrt("start", "--no-dashboard", "--fast", "--laps", "2", "--set", "sim_server.sumo.nope=1",
+                   "--namespace", f"cfgt{os.getpid()}", "--run-dir", str(tmp_path))
+    assert result.returncode == 2
+    assert "sim_server.toml: key 'sumo.nope'" in result.stderr and "Traceback" not in result.stderr
+    assert vilrt("start", "--laps", "0").returncode == 2  # a whole number of laps >= 1
