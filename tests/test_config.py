@@ -1,5 +1,6 @@
 """Config loading: the default file, and bad files that must name file, key, expected, found."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -129,3 +130,46 @@ def test_unreadable_file(tmp_path):
     assert "FileNotFoundError" in err.value.found
     with pytest.raises(ConfigError, match="IsADirectoryError"):
         load_runtime(tmp_path)
+
+
+def test_overrides_reach_every_config_file_in_one_dotted_namespace(tmp_path, monkeypatch):
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.control.following_params import ControllersConfig
+    from vilrt.plant.vehicle import IcevConfig
+    from vilrt.sim.params import SimServerParams
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    runtime = load_runtime(None, ("controllers.mpc_u.q_a=3000", "sim_server.sumo.num_cavs=5",
+                                  "vehicles.icev.vehicle.body.mass_kg=1900", "experiment.vehicle=ev"))
+    assert runtime.experiment.vehicle == "ev"  # vilrt.toml's own keys as before
+    use_runtime(runtime)
+    assert load_etc(ControllersConfig, "controllers.toml").mpc_u.q_a == 3000
+    assert load_etc(SimServerParams, "sim_server.toml").sumo.num_cavs == 5
+    assert load_etc(IcevConfig, "vehicles/icev.toml").vehicle.body.mass_kg == 1900
+    assert load_etc(SimServerParams, "sim_server.toml").drive_cycle.laps == 3  # untouched keys keep the file's
+
+
+def test_an_override_of_no_file_or_no_key_names_it(monkeypatch):
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.control.following_params import ControllersConfig
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    with pytest.raises(ConfigError, match="no such file") as err:
+        load_runtime(None, ("controlers.mpc_u.q_a=1",))
+    assert err.value.key == "controlers.mpc_u.q_a"
+    use_runtime(load_runtime(None, ("controllers.mpc_u.nope=1",)))
+    with pytest.raises(ConfigError) as err:
+        load_etc(ControllersConfig, "controllers.toml")
+    assert err.value.key == "mpc_u.nope" and err.value.file.endswith("controllers.toml")
+
+
+def test_vilrt_start_checks_sub_config_overrides_before_anything_starts(tmp_path):
+    from instance_helpers import vilrt
+
+    result = vilrt("start", "--no-dashboard", "--fast", "--laps", "2", "--set", "sim_server.sumo.nope=1",
+                   "--namespace", f"cfgt{os.getpid()}", "--run-dir", str(tmp_path))
+    assert result.returncode == 2
+    assert "sim_server.toml: key 'sumo.nope'" in result.stderr and "Traceback" not in result.stderr
+    assert vilrt("start", "--laps", "0").returncode == 2  # a whole number of laps >= 1

@@ -1,6 +1,6 @@
 """The `vilrt` command.
 
-    vilrt start   [--config F] [--duration S] [--no-dashboard] [--fast] [--namespace N] [--foxglove [PORT]]
+    vilrt start   [--config F] [--duration S] [--laps N] [--no-dashboard] [--fast] [--namespace N] [--foxglove [PORT]]
     vilrt dash    [--namespace N]         live dashboard of a running instance (e e-stop, r reset, q quit)
     vilrt status  [--namespace N]         process table of a running instance
     vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
@@ -10,9 +10,10 @@
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
     vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
     vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
+    vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
-Exit status: 0 success (for `start`: a clean run, stopped by the operator or its duration), 1 a
+Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
 failure at run time or an unclean run (a process given up or failing at shutdown, a critical
 process restarted, the e-stop latched for a fault), 2 bad usage or a bad config file (file and
 dotted key on stderr), 3 no running instance to attach to.
@@ -59,6 +60,8 @@ def cmd_start(args: argparse.Namespace) -> int:
         if value is not None:
             value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
             overrides.append(f"experiment.{key}={json.dumps(value)}")
+    if args.laps is not None:  # the scenario (drive cycle or ring) ends after this many ego laps
+        overrides += [f"sim_server.drive_cycle.laps={args.laps}", f"sim_server.sumo.laps={args.laps}"]
     if args.fast:
         overrides.append('clock.mode="lockstep"')
     if args.foxglove is not None:
@@ -235,6 +238,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """`vilrt campaign`: a campaign file's runs (local pool or Ray), resumable, to tables and figures."""
+    from vilrt.campaign.run import rebuild_report, run_campaign
+
+    if args.report is not None:
+        try:
+            return rebuild_report(args.report, _console())
+        except FileNotFoundError as exc:
+            print(f"vilrt: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    if args.file is None:
+        print("vilrt: campaign: give a campaign FILE (etc/campaigns/*.toml) or --report DIR", file=sys.stderr)
+        return EXIT_USAGE
+    out = args.out or Path("runs") / "campaigns" / args.file.stem
+    return run_campaign(args.file, out, args.jobs, args.backend, args.address, _console())
+
+
 def cmd_soak(args: argparse.Namespace) -> int:
     """`vilrt soak`: the bench stack under randomized fault injection; 1 on any unexpected reaction."""
     from vilrt.soak import SoakOptions, run_soak
@@ -271,6 +291,20 @@ def _duration_arg(text: str) -> float:
     return value
 
 
+def _jobs_arg(text: str) -> int:
+    """--jobs: a whole number >= 1."""
+    if not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}")
+    return int(text)
+
+
+def _laps_arg(text: str) -> int:
+    """--laps: a whole number of laps >= 1."""
+    if not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of laps >= 1, got {text!r}")
+    return int(text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -283,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
     p.add_argument("--duration", type=_duration_arg, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--laps", type=_laps_arg, default=None,
+                   help="the scenario ends after N laps of the ego (default: sim_server.toml, paper: 3 / microsim 6)")
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
@@ -291,8 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="car-following controller of the planner")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
     p.add_argument("--track", help="a surveyed track: etc/tracks/NAME (vilrt track survey) or a directory path (default: the paper's stadium)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one config key (repeatable), e.g. --set experiment.plan_max_age_s=0.3")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key of any config file (repeatable), e.g. --set experiment.plan_max_age_s=0.3, "
+                        "--set controllers.mpc_u.q_a=3000, --set sim_server.sumo.num_cavs=5")
     p.add_argument("--foxglove", nargs="?", type=int, const=-1, default=None, metavar="PORT",
                    help="run the Foxglove WebSocket bridge (port default: [foxglove] port, 8765)")
     p.add_argument("--from", dest="from_recording", type=Path, default=None, metavar="RUN.mcap",
@@ -344,6 +381,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated fault kinds to draw from (default: the whole catalogue)")
     p.add_argument("--run-dir", default=None, help="where the run goes (default: ./runs or $VILRT_RUN_DIR)")
     p.set_defaults(func=cmd_soak)
+
+    p = sub.add_parser("campaign", help="run a campaign file's experiment matrix (local pool or Ray), resumable")
+    p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
+    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time (default: the number of cores)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
+    p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
+    p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
+                   help="rebuild tables.md and the figures of a finished campaign directory, run nothing")
+    p.set_defaults(func=cmd_campaign)
 
     track_command.add_parser(sub)
     calibrate_command.add_parser(sub)

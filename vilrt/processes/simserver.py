@@ -2,7 +2,8 @@
 
 The world comes from the experiment's scenario: `us06` / `udds` -> the modified drive-cycle PV,
 `microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
-ego runs MPC-C). Each cycle it receives the clients' datagrams, steps the world and broadcasts.
+ego runs MPC-C: `sumo.num_cavs` of them, the paper's 5 when it is 0). `finished` on `sim.server`
+says the scenario is over (the ego drove its `laps`); the supervisor then stops the instance. Each cycle it receives the clients' datagrams, steps the world and broadcasts.
 In lock-step runs it is stepped by the simulated clock; the virtual-vehicle record of the run
 is saved to `<run_dir>/traffic.npz` when it stops; every step's vehicles are also published on
 `sim.world` (for the Foxglove scene). It binds a free UDP port and publishes it on
@@ -17,6 +18,7 @@ import time
 import numpy as np
 
 from vilrt.config import load_etc
+from vilrt.control.following_params import ControllersConfig
 from vilrt.runner import ProcessContext
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
@@ -31,7 +33,7 @@ def server_params(ctx: ProcessContext) -> SimServerParams:
     params = load_etc(SimServerParams, "sim_server.toml")
     exp = ctx.runtime.experiment
     if exp.scenario == "microsim":
-        cavs = PAPER_MPC_C_CAVS if exp.controller == "mpc_c" else 0
+        cavs = (params.sumo.num_cavs or PAPER_MPC_C_CAVS) if exp.controller == "mpc_c" else 0
         params = dataclasses.replace(params, world="sumo", sumo=dataclasses.replace(params.sumo, num_cavs=cavs))
     else:
         params = dataclasses.replace(params, world="drive_cycle",
@@ -48,7 +50,8 @@ class SimServerProcess:
         self.log = ctx.log
         self.params = params = server_params(ctx)
         track = experiment_track(ctx.runtime.experiment.track)
-        factory = cav_controller_factory("mpc_c") if params.world == "sumo" and params.sumo.num_cavs else None
+        factory = (cav_controller_factory("mpc_c", load_etc(ControllersConfig, "controllers.toml"))
+                   if params.world == "sumo" and params.sumo.num_cavs else None)
         self.world = build_world(params, track, factory)
         self.server = SimServer(params, self.world, track)
         self.out = ctx.writer("sim.server")
