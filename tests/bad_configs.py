@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vilrt.config import ETC_DIR
-from vilrt.stack import STACK
+from vilrt.core.stack import STACK
 
 
 @dataclass(frozen=True)
@@ -98,8 +98,8 @@ CASES = [
          "supervisor.restart_backoff_max_s", found="restart_backoff_initial_s"),
     # the stack table, resolved before any process is forked
     Case("stack-no-module", V, sub('profile = "bench"', 'stack = "vilrt.nothing:STACK"'), "stack", found="ModuleNotFoundError"),
-    Case("stack-no-table", V, sub('profile = "bench"', 'stack = "vilrt.stack:NOTHING"'), "stack", found="AttributeError"),
-    Case("stack-not-a-table", V, sub('profile = "bench"', 'stack = "vilrt.stack:BENCH"'), "stack", found="a tuple"),
+    Case("stack-no-table", V, sub('profile = "bench"', 'stack = "vilrt.core.stack:NOTHING"'), "stack", found="AttributeError"),
+    Case("stack-not-a-table", V, sub('profile = "bench"', 'stack = "vilrt.core.stack:BENCH"'), "stack", found="a tuple"),
     # bad overrides
     Case("override-nan", V, args=("--set", "experiment.stale_grace_s=nan"), key="experiment.stale_grace_s", found="finite"),
     Case("override-unknown", V, args=("--set", "experiment.nope=1"), key="experiment.nope", found="unknown key"),

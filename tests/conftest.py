@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 _counter = itertools.count()
 

@@ -9,8 +9,8 @@ import os
 import time
 
 from vilrt.config import load_runtime
+from vilrt.core.stack import runtime_topics
 from vilrt.shm.instance import Manifest, write_manifest
-from vilrt.stack import runtime_topics
 
 PROCESSES = (("lowlevel", 100.0), ("planner", 10.0), ("obdlogger", 50.0))
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from vilrt.runner import ProcessContext
+from vilrt.core.runner import ProcessContext
 
 STALE_AFTER_NS = 500_000_000
 TRACKER_TIME_CONSTANT_S = 0.2

@@ -3,9 +3,9 @@ the runtime without the vehicle processes. A test config selects it with
 `stack = "demo_stack:DEMO"` and enables the extra processes it needs (`[process.staller]`)."""
 
 from vilrt.config import ProcessConfig
-from vilrt.shm.topics import record_dtype
-from vilrt.stack import Stack
-from vilrt.topics import ESTOP, cycle_topic
+from vilrt.core.stack import Stack
+from vilrt.msgs.topics import ESTOP, cycle_topic
+from vilrt.shm.namespace import record_dtype
 
 DEMO_SIGNAL = cycle_topic("demo.signal", record_dtype(("value", "<f8"), ("rate", "<f8"), ("index", "<u8")),
                           "a deterministic chirp, the input of the demo tracker")

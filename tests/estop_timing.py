@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from stack_helpers import Run, pid_of, run_stack
-from vilrt.messages import LowLevelMode
+from vilrt.msgs.enums import LowLevelMode
 
 CRITICAL = ("plant", "lowlevel", "planner", "simlink")
 

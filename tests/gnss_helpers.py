@@ -10,8 +10,8 @@ import numpy as np
 from vilrt.drivers.gnss.config import GeodesyConfig, ReceiverConfig, RtkGateConfig
 from vilrt.drivers.gnss.driver import ReceiverDriver
 from vilrt.drivers.gnss.solution import InsSolution, RtkSolution
+from vilrt.msgs.topics import INS, RTK
 from vilrt.plant.receivers import PtyLink, ubx_frame
-from vilrt.topics import INS, RTK
 
 S = 1_000_000_000
 

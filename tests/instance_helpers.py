@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from vilrt.attach import Instance
+from vilrt.ops.attach import Instance
 from vilrt.shm.instance import NoInstance
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -40,13 +40,13 @@ def child_env(**extra: str) -> dict:
 
 
 def vilrt(*args: str, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vilrt.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "vilrt.ops.cli", *args], capture_output=True, text=True,
                           env=env or child_env(), timeout=timeout)
 
 
 def start(config: Path, namespace: str, tmp_path: Path, *extra: str, env: dict | None = None) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "vilrt.cli", "start", "--config", str(config), "--namespace", namespace,
+        [sys.executable, "-m", "vilrt.ops.cli", "start", "--config", str(config), "--namespace", namespace,
          "--no-dashboard", "--run-dir", str(tmp_path / "runs"), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env or child_env())
 

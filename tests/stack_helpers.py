@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from instance_helpers import attach, child_env, wait_for
-from vilrt.faults import Fault, FaultSwitches
-from vilrt.recording import read_messages, recordings_in
+from vilrt.analysis.recording import read_messages, recordings_in
+from vilrt.core.faults import Fault, FaultSwitches
 
 
 @dataclass
@@ -44,7 +44,7 @@ def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, f
     """Run the default bench stack (or `config`) for `seconds` (lock-step: simulated seconds;
     `fast=False`: real time); `fault(inst)` is called once `when(inst)` holds (default: the simulated
     clock passed `fault_at_s`). Returns the run with all recordings (of `tmp_path / runs`) read."""
-    args = [sys.executable, "-m", "vilrt.cli", "start", *(["--fast"] if fast else []), "--no-dashboard",
+    args = [sys.executable, "-m", "vilrt.ops.cli", "start", *(["--fast"] if fast else []), "--no-dashboard",
             "--namespace", namespace, "--duration", str(seconds), "--run-dir", str(tmp_path / runs)]
     if config is not None:
         args += ["--config", str(config)]

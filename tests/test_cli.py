@@ -7,7 +7,7 @@ import posix_ipc
 import pytest
 
 from instance_helpers import attach, child_env, start, stop, vilrt, wait_running, write_config
-from vilrt.estop import queue_name
+from vilrt.core.estop import queue_name
 from vilrt.shm.instance import InstanceLock
 
 

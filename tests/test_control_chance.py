@@ -7,8 +7,8 @@ import pytest
 
 from vilrt.control.chance import alpha_schedule, buffer_profile_m, pv_position_variance
 from vilrt.control.following_params import ChanceParams
-from vilrt.control.pv_prediction import predict_unconnected, resample_plan
 from vilrt.control.interface import PvPlan
+from vilrt.control.pv_prediction import predict_unconnected, resample_plan
 
 
 def test_buffer_matches_closed_form_and_paper_peak():

@@ -8,7 +8,7 @@ from vilrt.control.collision import collision_imminent
 from vilrt.control.following_params import ControllersConfig, W99Params
 from vilrt.control.interface import EgoState, PvInfo, SpeedLimitAhead
 from vilrt.control.w99 import W99Controller, w99_accel
-from vilrt.processes.bench import SpeedZones, track
+from vilrt.processes.bench_parts import SpeedZones, track
 from vilrt.sim.drive_cycle import modified_cycle
 from vilrt.sim.params import DriveCycleParams
 

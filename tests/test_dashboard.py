@@ -17,10 +17,10 @@ from rich.console import Console
 from dash_fixtures import PROCESSES, SyntheticInstance
 from instance_helpers import (TESTS_DIR, attach, child_env, start, stop, vilrt, wait_for, wait_running,
                               write_config)
-from vilrt.attach import Instance
 from vilrt.control.interface import Flag
-from vilrt.dashboard import flag_names, headway_s, read_snapshot, render
-from vilrt.topics import EGO, ENERGY, ESTOP, LOWLEVEL_STATUS, PLAN, SIM_SERVER, SURROUNDINGS
+from vilrt.msgs.topics import EGO, ENERGY, ESTOP, LOWLEVEL_STATUS, PLAN, SIM_SERVER, SURROUNDINGS
+from vilrt.ops.attach import Instance
+from vilrt.ops.dashboard import flag_names, headway_s, read_snapshot, render
 
 REPO = TESTS_DIR.parent
 
@@ -212,10 +212,10 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
     inst = attach(ns.name, proc)
     try:
         wait_running(inst)
-        dash = tmux.session("dash", sys.executable, "-m", "vilrt.cli", "dash", "--namespace", ns.name)
+        dash = tmux.session("dash", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name)
         text = tmux.wait_screen(dash, "demo_tracker", "demo_monitor", "e-stop clear", "q quit")
         assert re.search(r"demo_tracker\s+running", text), text
-        again = tmux.session("again", sys.executable, "-m", "vilrt.cli", "dash", "--namespace", ns.name,
+        again = tmux.session("again", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name,
                              width=60, height=15)  # a second dashboard, attached at the same time
         tmux.wait_screen(again, "demo_tracker", "e-stop clear")
 
@@ -234,7 +234,7 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
         tmux.wait_screen(dash, "[exit status 0] [tty icanon]")
         assert proc.poll() is None  # `vilrt dash` quitting leaves the instance running
 
-        interrupted = tmux.session("interrupted", sys.executable, "-m", "vilrt.cli", "dash", "--namespace", ns.name)
+        interrupted = tmux.session("interrupted", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name)
         tmux.wait_screen(interrupted, "demo_tracker")
         tmux.keys(interrupted, "C-c")  # Ctrl-C also leaves cleanly and restores the terminal
         tmux.wait_screen(interrupted, "[exit status 0] [tty icanon]")
@@ -263,7 +263,7 @@ def dashboard_clients(parent_pid: int) -> int:
 @needs_tmux
 def test_start_shows_the_dashboard_and_q_stops_the_instance_cleanly(tmp_path, ns, tmux):
     config = write_config(tmp_path)
-    run = tmux.session("start", sys.executable, "-m", "vilrt.cli", "start", "--config", str(config), "--namespace",
+    run = tmux.session("start", sys.executable, "-m", "vilrt.ops.cli", "start", "--config", str(config), "--namespace",
                        ns.name, "--run-dir", str(tmp_path / "runs"))
     try:
         tmux.wait_screen(run, "demo_tracker", "q stop instance", timeout_s=30)

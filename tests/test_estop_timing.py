@@ -10,7 +10,7 @@ import pytest
 
 from estop_timing import CRITICAL, kill_while_accelerating
 from vilrt.config import load_runtime
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 LOWLEVEL_PERIOD_S = 1.0 / next(p.rate_hz for p in load_runtime("etc/vilrt.toml").enabled_processes()
                                if p.name == "lowlevel")
@@ -69,7 +69,7 @@ def test_a_restarted_bench_plant_resumes_from_its_last_truth(killed):
 def test_a_non_finite_last_truth_is_not_resumed_from(bad):
     """A corrupt last truth (NaN) must not become the restarted car's state: start at rest instead."""
     from vilrt.processes.plant import resumable
-    from vilrt.topics import PLANT_TRUTH
+    from vilrt.msgs.topics import PLANT_TRUTH
 
     truth = np.zeros(1, dtype=PLANT_TRUTH.dtype)[0]
     truth["s_m"], truth["v_mps"] = 55.0, 8.0

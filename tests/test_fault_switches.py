@@ -3,9 +3,9 @@ undo each other's bits."""
 
 import multiprocessing as mp
 
-from vilrt import faults
-from vilrt.faults import Fault, FaultSwitches
-from vilrt.shm.topics import Namespace
+from vilrt.core import faults
+from vilrt.core.faults import Fault, FaultSwitches
+from vilrt.shm.namespace import Namespace
 
 ROUNDS = 20_000
 

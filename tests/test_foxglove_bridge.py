@@ -17,7 +17,7 @@ from foxglove_client import (Decoder, Session, free_port, open_client, read_unti
                              subscribe_all)
 from instance_helpers import child_env
 from stack_helpers import kill, run_stack
-from vilrt.recording import read_metadata
+from vilrt.analysis.recording import read_metadata
 
 DURATION_S = 20.0
 PERIOD_50HZ_NS = 20_000_000
@@ -40,11 +40,11 @@ async def _watch(port: int, proc: subprocess.Popen) -> tuple[Session, Session]:
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
     """One lock-step bench run with the bridge, a reading client and a stalled client."""
-    from vilrt.shm.topics import Namespace
+    from vilrt.shm.namespace import Namespace
 
     tmp = tmp_path_factory.mktemp("foxglove")
     ns, port = Namespace(f"tfox{os.getpid()}"), free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
+    proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard",
                              "--namespace", ns.name, "--duration", str(DURATION_S), "--run-dir", str(tmp / "runs"),
                              "--foxglove", str(port), "--set", f"foxglove.origin_latitude_deg={ORIGIN[0]}",
                              "--set", f"foxglove.origin_longitude_deg={ORIGIN[1]}"],
@@ -103,7 +103,7 @@ def test_scene_draws_the_pv_every_world_vehicle_and_the_track(bench):
 
 def test_the_map_fix_is_the_ego_position_around_the_configured_origin(bench):
     live, _ = bench
-    from vilrt.foxglove_scene import GeodeticOrigin
+    from vilrt.ops.foxglove_scene import GeodeticOrigin
 
     fixes = {t: p for t, p in live.messages["gps.ego"]}
     egos = {t: strict_json(p) for t, p in live.messages["ego.state"]}

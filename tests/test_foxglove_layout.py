@@ -5,7 +5,7 @@ import json
 import re
 
 from vilrt.config import ETC_DIR, load_runtime
-from vilrt.stack import runtime_topics
+from vilrt.core.stack import runtime_topics
 
 LAYOUT = ETC_DIR / "foxglove" / "vilrt_layout.json"
 PATH = re.compile(r'^(?:"(?P<quoted>[^"]+)"|(?P<plain>[a-zA-Z0-9_/-]+))\.(?P<field>\w+)$')  # Foxglove message path

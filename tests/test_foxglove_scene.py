@@ -9,10 +9,10 @@ from google.protobuf import descriptor_pb2, descriptor_pool, json_format, messag
 from foxglove.messages import SceneUpdate
 
 from vilrt.config import ConfigError, FoxgloveConfig, load_runtime
-from vilrt.foxglove_scene import EGO_COLOUR, GeodeticOrigin, Vehicle, vehicles_update, world_vehicles
-from vilrt.processes.bench import track
+from vilrt.ops.foxglove_scene import EGO_COLOUR, GeodeticOrigin, Vehicle, vehicles_update, world_vehicles
+from vilrt.processes.bench_parts import track
 from vilrt.processes.foxglove_bridge import RateLimit, bind_warning, catch_up
-from vilrt.shm.topics import TopicSpec, record_dtype
+from vilrt.shm.namespace import TopicSpec, record_dtype
 
 
 def _decode(update) -> dict:
@@ -108,8 +108,8 @@ def _scene_relay(ns, tmp_path, *overrides):
     import foxglove
 
     from vilrt.processes.foxglove_bridge import SceneRelay
-    from vilrt.runner import ProcessContext
-    from vilrt.stack import runtime_topics
+    from vilrt.core.runner import ProcessContext
+    from vilrt.core.stack import runtime_topics
 
     runtime = load_runtime(overrides=("process.foxglove.enabled=true", *overrides))
     process = next(p for p in runtime.processes if p.name == "foxglove")

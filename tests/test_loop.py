@@ -3,9 +3,9 @@
 import logging
 
 from vilrt.config import RealtimeConfig
-from vilrt.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, apply_realtime
-from vilrt.shm.topics import TopicSpec
-from vilrt.topics import HEALTH_DTYPE
+from vilrt.core.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, apply_realtime
+from vilrt.msgs.topics import HEALTH_DTYPE
+from vilrt.shm.namespace import TopicSpec
 
 PERIOD = 10_000_000  # 100 Hz
 

@@ -8,7 +8,7 @@ from lowlevel_loop import calibrated_map
 from lowlevel_plant import ICEV, MiniPlant
 from test_lowlevel_pure_pursuit import lap_speed_mps
 
-from vilrt.control.lowlevel import LowLevelController, LowLevelParams
+from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
 from vilrt.control.pedal_controller import BAD_COMMAND
 from vilrt.track import Track, TrackParams
 

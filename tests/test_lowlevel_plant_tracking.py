@@ -15,7 +15,7 @@ from test_lowlevel_pure_pursuit import lap_speed_mps
 from test_lowlevel_speed_tracking import pedal_swaps
 
 from vilrt.control.calibration import load_pedal_map
-from vilrt.control.lowlevel import LowLevelController, LowLevelParams
+from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
 from vilrt.control.pedal_controller import PedalControllerParams
 from vilrt.control.pedal_map import ACCELERATOR, BRAKE
 from vilrt.plant.sensors import SensorSuite

@@ -4,8 +4,8 @@ process code (the dashboard decodes the low level's mode and the planner's flags
 import subprocess
 import sys
 
-from vilrt.messages import PLAN_LEN, LowLevelMode, PlanFlag
-from vilrt.topics import EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS
+from vilrt.msgs.enums import PLAN_LEN, LowLevelMode, PlanFlag
+from vilrt.msgs.topics import EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS
 
 HEAVY = ("can", "vilrt.processes", "vilrt.control", "vilrt.drivers", "vilrt.plant", "vilrt.sim")
 
@@ -17,8 +17,8 @@ def _imported_by(module: str) -> list[str]:
 
 
 def test_the_dashboard_and_the_message_module_import_no_can_control_or_process_code():
-    assert _imported_by("vilrt.messages") == []
-    assert _imported_by("vilrt.dashboard") == []
+    assert _imported_by("vilrt.msgs.enums") == []
+    assert _imported_by("vilrt.ops.dashboard") == []
 
 
 def test_the_records_hold_plans_of_plan_len_samples():
@@ -26,7 +26,7 @@ def test_the_records_hold_plans_of_plan_len_samples():
 
 
 def test_the_dashboard_names_a_mode_and_flags_from_the_record_values():
-    from vilrt.dashboard import _enum_name, flag_names
+    from vilrt.ops.dashboard import _enum_name, flag_names
 
     assert _enum_name(LowLevelMode, int(LowLevelMode.ESTOP_STOP)) == "ESTOP_STOP"
     assert _enum_name(LowLevelMode, 9) == "9"  # an unknown value is shown, not raised

@@ -8,7 +8,7 @@ from mcap.reader import make_reader
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, attach, start, stop, vilrt, wait_for, wait_running, write_config
-from vilrt.recording import read_messages, read_metadata, recordings_in
+from vilrt.analysis.recording import read_messages, read_metadata, recordings_in
 
 RECORDER = enable("recorder")
 

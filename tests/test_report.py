@@ -8,10 +8,10 @@ import pytest
 from matplotlib.image import imread
 
 from instance_helpers import vilrt
-from vilrt import topics as T
-from vilrt.cli import main
-from vilrt.recording import RecordingWriter
-from vilrt.report import RecordingError, load_run, metrics, plot, render_table
+from vilrt.analysis.recording import RecordingWriter
+from vilrt.analysis.report import RecordingError, load_run, metrics, plot, render_table
+from vilrt.msgs import topics as T
+from vilrt.ops.cli import main
 
 DT_NS = 100_000_000  # 10 Hz synthetic samples
 SPECS = {s.name: s for s in (T.EGO, T.SURROUNDINGS, T.PLAN, T.ENERGY, T.ESTOP, T.PLANT_TRUTH)}

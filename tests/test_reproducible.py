@@ -10,9 +10,9 @@ from pathlib import Path
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
+from vilrt.analysis.provenance import METADATA
+from vilrt.analysis.recording import read_metadata, recordings_in
 from vilrt.config import ETC_DIR
-from vilrt.provenance import METADATA
-from vilrt.recording import read_metadata, recordings_in
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("compare_recordings", ROOT / "tools" / "compare_recordings.py")

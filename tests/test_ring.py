@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from vilrt.shm.namespace import Namespace, TopicSpec, record_dtype
 from vilrt.shm.ring import LayoutError
-from vilrt.shm.topics import Namespace, TopicSpec, record_dtype
 
 DTYPE = record_dtype(("index", "<u8"), ("value", "<f8"), ("tag", "S5"))
 

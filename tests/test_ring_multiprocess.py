@@ -12,7 +12,7 @@ import zlib
 
 import numpy as np
 
-from vilrt.shm.topics import Namespace, TopicSpec, record_dtype
+from vilrt.shm.namespace import Namespace, TopicSpec, record_dtype
 
 DTYPE = record_dtype(("index", "<u8"), ("payload", "u1", (64,)), ("checksum", "<u8"))
 N_RECORDS = 60_000

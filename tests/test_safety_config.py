@@ -6,8 +6,8 @@ import dataclasses
 import numpy as np
 
 from vilrt.config import load_runtime
-from vilrt.estop_rules import RULES, violation
-from vilrt.topics import PLAN
+from vilrt.core.estop_rules import RULES, violation
+from vilrt.msgs.topics import PLAN
 
 
 def plan_record(t_ns: int, v_d_mps: float = 5.0, slack_m: float = 0.0):

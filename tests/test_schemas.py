@@ -6,10 +6,10 @@ import jsonschema
 import numpy as np
 
 from foxglove_client import strict_json
-from vilrt.schemas import RecordEncoder, json_schema
 from vilrt.config import load_runtime
-from vilrt.stack import runtime_topics
-from vilrt.topics import EGO, PLAN
+from vilrt.core.stack import runtime_topics
+from vilrt.msgs.schemas import RecordEncoder, json_schema
+from vilrt.msgs.topics import EGO, PLAN
 
 
 def _missing(spec) -> np.ndarray:

@@ -14,13 +14,13 @@ from instance_helpers import child_env
 from vilrt.drivers.actuator_protocol import checksum_ok
 from vilrt.sim import vil_pb2
 from vilrt.sim.framing import DropKind, FrameDecoder
-from vilrt.soak import missing
-from vilrt.soak_faults import (BURST_RANGE, FORGED_KINDS, FORGED_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind,
-                               Observation, PlannedFault, expectation, make_schedule, parse_duration, parse_kinds,
-                               verdict)
-from vilrt.soak_inject import (ACTUATOR_IDS, FORGED_JUMP, bad_can_frames, bad_datagrams, forged_jumps, forged_sim2v,
+from vilrt.soak.inject import (ACTUATOR_IDS, FORGED_JUMP, bad_can_frames, bad_datagrams, forged_jumps, forged_sim2v,
                                forged_subscriptions, forged_v2sim, journal_entry, send_as, udp_ports_of,
                                udp_sockets_of)
+from vilrt.soak.run import missing
+from vilrt.soak.schedule import (BURST_RANGE, FORGED_KINDS, FORGED_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind,
+                               Observation, PlannedFault, expectation, make_schedule, parse_duration, parse_kinds,
+                               verdict)
 
 PROCESSES = [("plant", 100.0), ("gnss", 20.0), ("ins", 100.0), ("lowlevel", 100.0), ("planner", 10.0),
              ("simlink", 10.0), ("simserver", 10.0), ("obdlogger", 50.0), ("recorder", 10.0)]
@@ -222,7 +222,7 @@ def test_udp_ports_of_finds_a_bound_socket_of_a_process():
 
 # --- a short lock-step soak of the real stack -----------------------------------------------------
 def test_short_lockstep_soak_gets_the_expected_reaction_to_every_fault(tmp_path, ns):
-    args = [sys.executable, "-m", "vilrt.cli", "soak", "--fast", "--duration", "90s", "--seed", "0",
+    args = [sys.executable, "-m", "vilrt.ops.cli", "soak", "--fast", "--duration", "90s", "--seed", "0",
             "--fault-interval", "8", "--namespace", ns.name, "--run-dir", str(tmp_path / "runs")]
     proc = subprocess.run(args, capture_output=True, text=True, env=child_env(), timeout=300)
     summaries = list((tmp_path / "runs").glob(f"*-{ns.name}/soak_summary.json"))
@@ -253,7 +253,7 @@ def test_short_lockstep_soak_gets_the_expected_reaction_to_every_fault(tmp_path,
 
 @pytest.mark.parametrize("flag, value", [("--duration", "ten"), ("--faults", "kill,explode")])
 def test_soak_bad_usage_exits_2_before_starting_anything(tmp_path, ns, flag, value):
-    proc = subprocess.run([sys.executable, "-m", "vilrt.cli", "soak", flag, value, "--namespace", ns.name,
+    proc = subprocess.run([sys.executable, "-m", "vilrt.ops.cli", "soak", flag, value, "--namespace", ns.name,
                            "--run-dir", str(tmp_path / "runs")], capture_output=True, text=True, env=child_env(), timeout=60)
     assert proc.returncode == 2 and value.split(",")[-1] in proc.stderr
     assert not (tmp_path / "runs").exists()

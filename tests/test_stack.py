@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from stack_helpers import kill, run_stack, stall, switch
-from vilrt.faults import Fault
-from vilrt.report import load_run, metrics
+from vilrt.analysis.report import load_run, metrics
+from vilrt.core.faults import Fault
 
 TRUTH_MIN_GAP_M = 0.0
 

@@ -1,4 +1,4 @@
-"""The stack table (vilrt/stack.py): profiles, topic writers and rates derived from it, the topics
+"""The stack table (vilrt/core/stack.py): profiles, topic writers and rates derived from it, the topics
 a process may open, and what the split of ego.state from lowlevel.status means for the planner."""
 
 import dataclasses
@@ -7,8 +7,8 @@ import pytest
 
 from demo_stack import DEMO
 from vilrt.config import load_runtime
-from vilrt.runner import ProcessContext
-from vilrt.stack import Stack, runtime_topics
+from vilrt.core.runner import ProcessContext
+from vilrt.core.stack import Stack, runtime_topics
 
 
 def test_a_stack_table_refuses_repeated_names_and_unknown_topics():

@@ -185,8 +185,8 @@ def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_pat
 
 def test_a_latch_and_the_periodic_record_at_one_instant_are_one_record(ns):
     """A rule that latches inside the periodic publish used to give two identical `estop` records."""
-    from vilrt.estop import EstopLatch
-    from vilrt.topics import ESTOP
+    from vilrt.core.estop import EstopLatch
+    from vilrt.msgs.topics import ESTOP
 
     ns.create(ESTOP)
     latch, reader = EstopLatch(ns.writer(ESTOP)), ns.reader(ESTOP)

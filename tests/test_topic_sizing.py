@@ -5,8 +5,8 @@ import dataclasses
 import math
 
 from vilrt.config import load_runtime
-from vilrt.stack import runtime_topics
-from vilrt.topics import RECORDER_GAP_S, replay_start
+from vilrt.core.stack import runtime_topics
+from vilrt.msgs.topics import RECORDER_GAP_S, replay_start
 
 
 def table(**rates):

@@ -24,10 +24,10 @@ from rich.console import Console
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from dash_fixtures import SyntheticInstance  # noqa: E402
 
-from vilrt.attach import Instance, estop_line, process_table  # noqa: E402
-from vilrt.dashboard import REFRESH_HZ, read_snapshot, render  # noqa: E402
-from vilrt.shm.topics import Namespace  # noqa: E402
-from vilrt.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS  # noqa: E402
+from vilrt.msgs.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS  # noqa: E402
+from vilrt.ops.attach import Instance, estop_line, process_table  # noqa: E402
+from vilrt.ops.dashboard import REFRESH_HZ, read_snapshot, render  # noqa: E402
+from vilrt.shm.namespace import Namespace  # noqa: E402
 
 BENCH_PROCESSES = (("plant", 100.0), ("lowlevel", 100.0), ("planner", 10.0), ("simlink", 10.0),
                    ("simserver", 10.0), ("obdlogger", 50.0), ("recorder", 10.0))

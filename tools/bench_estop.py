@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from estop_timing import CRITICAL, kill_while_accelerating  # noqa: E402
 
-from vilrt.shm.topics import Namespace  # noqa: E402
+from vilrt.shm.namespace import Namespace  # noqa: E402
 
 BOUND_MS = 20.0  # two cycles of the 100 Hz low level
 

@@ -55,7 +55,7 @@ class Client(threading.Thread):
 def run(seconds: float, run_dir: str, bridge: bool) -> dict:
     ns = f"benchfox{'b' if bridge else 'a'}{os.getpid()}"
     port = free_port()
-    cmd = [sys.executable, "-m", "vilrt.cli", "start", "--no-dashboard", "--namespace", ns,
+    cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", ns,
            "--duration", str(seconds + 30), "--run-dir", run_dir] + (["--foxglove", str(port)] if bridge else [])
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     client = Client(port, proc) if bridge else None

@@ -22,11 +22,11 @@ import time
 
 import numpy as np
 
-from vilrt.clock import RealClock
 from vilrt.config import RealtimeConfig
-from vilrt.loop import LoopRunner, apply_realtime
-from vilrt.shm.topics import Namespace
-from vilrt.topics import health_topic
+from vilrt.core.clock import RealClock
+from vilrt.core.loop import LoopRunner, apply_realtime
+from vilrt.msgs.topics import health_topic
+from vilrt.shm.namespace import Namespace
 
 PERIOD_NS = 10_000_000
 

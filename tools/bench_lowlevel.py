@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from vilrt.control.calibration import CalibrationParams, _design, _normalise, fit_surface
-from vilrt.control.lowlevel import LowLevelController, LowLevelParams
+from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
 from vilrt.control.pedal_map import PedalMapParams, PolySurface, PolySurfaceParams
 from vilrt.control.pure_pursuit import PurePursuit, PurePursuitParams
 from vilrt.track import Track, TrackParams

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_loop import parse_cyclictest  # noqa: E402  (same cyclictest parsing as the loop benchmark)
 
-from vilrt.attach import Instance  # noqa: E402
+from vilrt.ops.attach import Instance  # noqa: E402
 from vilrt.shm.instance import NoInstance  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -63,7 +63,7 @@ def attach(namespace: str, proc: subprocess.Popen) -> Instance:
 
 def realtime(seconds: float, run_dir: str) -> None:
     ns = f"benchstack{os.getpid()}"
-    proc = subprocess.Popen([sys.executable, "-m", "vilrt.cli", "start", "--no-dashboard", "--namespace", ns,
+    proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", ns,
                              "--duration", str(seconds + 30), "--run-dir", run_dir],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     inst = attach(ns, proc)
@@ -117,7 +117,7 @@ def realtime(seconds: float, run_dir: str) -> None:
 
 def fast(seconds: float, run_dir: str) -> None:
     t0 = time.monotonic()
-    result = subprocess.run([sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
+    result = subprocess.run([sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard",
                              "--namespace", f"benchfast{os.getpid()}", "--duration", str(seconds),
                              "--run-dir", run_dir], capture_output=True, text=True)
     wall = time.monotonic() - t0

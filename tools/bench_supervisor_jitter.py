@@ -7,7 +7,7 @@ of its own (what `vilrt start` does) or as a thread inside the supervisor (what 
 Each run is the default bench config in real time on a pseudo-terminal (so the dashboard renders);
 the supervisor logs its housekeeping wake latency (how late each check woke after its due time)
 at shutdown, and this prints it. `thread` builds the old arrangement from the same code: the
-supervisor and `vilrt.dashboard.Dashboard` in one process, the dashboard on a thread.
+supervisor and `vilrt.ops.dashboard.Dashboard` in one process, the dashboard on a thread.
 """
 
 from __future__ import annotations
@@ -55,10 +55,10 @@ def run_on_pty(cmd: list[str]) -> int:
 
 def supervisor_in_one_process_with_a_dashboard_thread(seconds: float, namespace: str, run_dir: Path) -> None:
     """The arrangement before the dashboard left the supervisor."""
-    from vilrt.cli import _log_to
+    from vilrt.ops.cli import _log_to
     from vilrt.config import load_runtime
-    from vilrt.dashboard import Dashboard
-    from vilrt.supervisor import Supervisor
+    from vilrt.ops.dashboard import Dashboard
+    from vilrt.core.supervisor import Supervisor
 
     sup = Supervisor(load_runtime(), namespace=namespace, duration_s=seconds, run_dir=run_dir)
     _log_to(sup.run_dir / "supervisor.log", also_stderr=False)
@@ -73,7 +73,7 @@ def measure(mode: str, seconds: float) -> str:
     with tempfile.TemporaryDirectory(prefix="vilrt-jitter-") as tmp:
         namespace = f"jitter-{os.getpid()}-{mode}"
         if mode == "process":
-            cmd = [sys.executable, "-m", "vilrt.cli", "start", "--duration", f"{seconds:g}", "--namespace", namespace,
+            cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--duration", f"{seconds:g}", "--namespace", namespace,
                    "--run-dir", tmp]
         else:
             cmd = [sys.executable, __file__, "--inner-thread", "--seconds", f"{seconds:g}", "--namespace", namespace,

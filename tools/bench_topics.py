@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from vilrt.shm.topics import Namespace, TopicSpec, record_dtype
+from vilrt.shm.namespace import Namespace, TopicSpec, record_dtype
 
 DTYPE = record_dtype(("index", "<u8"), ("payload", "<f8", (11,)))  # 104 bytes
 SPEC = TopicSpec("bench", DTYPE, 4096, "writer", 0.0)

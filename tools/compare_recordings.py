@@ -22,8 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vilrt.recording import read_messages  # noqa: E402
-from vilrt.report import load_run, metrics  # noqa: E402
+from vilrt.analysis.recording import read_messages  # noqa: E402
+from vilrt.analysis.report import load_run, metrics  # noqa: E402
 
 TRAJECTORY = {"ego.state": ("t_ns", "s_m", "v_mps", "a_mps2", "x_m", "y_m", "heading_rad", "valid"),
               "plant.truth": ("t_ns", "s_m", "x_m", "y_m", "v_mps", "a_mps2")}

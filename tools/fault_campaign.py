@@ -6,10 +6,10 @@ bench instance, with one table of what each campaign injected and how the stack 
                             [--forged-per-kind 3] [--burst 100] [--no-configs] [--fast]
                             [--seed N] [--namespace N] [--run-dir D] [--json FILE]
 
-It is `vilrt soak` with a fixed plan instead of a random one (`vilrt.soak.Soak`): the default
+It is `vilrt soak` with a fixed plan instead of a random one (`vilrt.soak.run.Soak`): the default
 bench stack is started as a child `vilrt start --no-dashboard`, every fault is injected once the
 previous one has recovered, and each reaction is judged against its kind's expectation
-(`vilrt.soak_faults`): a kill restarts the process and, for the processes the stack cannot drive
+(`vilrt.soak.schedule`): a kill restarts the process and, for the processes the stack cannot drive
 without, latches the e-stop with the right reason; every malformed or forged datagram is exactly
 one counted drop; a burst of hostile CAN frames puts the motor driver in its failsafe without an
 e-stop or a restart. At the end no record may be lost. The config campaign then feeds every case
@@ -39,10 +39,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from bad_configs import CASES, prepare, problems  # noqa: E402  (the tests' table, shared)
 
-from vilrt.shm.topics import Namespace  # noqa: E402
-from vilrt.soak import Soak, SoakOptions  # noqa: E402
-from vilrt.soak_faults import FORGED_KINDS, WARMUP_S, FaultKind, PlannedFault  # noqa: E402
-from vilrt.soak_report import print_summary  # noqa: E402
+from vilrt.shm.namespace import Namespace  # noqa: E402
+from vilrt.soak.run import Soak, SoakOptions  # noqa: E402
+from vilrt.soak.schedule import FORGED_KINDS, WARMUP_S, FaultKind, PlannedFault  # noqa: E402
+from vilrt.soak.summary import print_summary  # noqa: E402
 
 
 class Campaign(Soak):
@@ -96,7 +96,7 @@ def run_config_campaign(console: Console) -> dict:
             config, target = prepare(case, work)
             ns = Namespace(f"cfgcamp{os.getpid()}-{i}")
             result = subprocess.run(
-                [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--duration", "1",
+                [sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard", "--duration", "1",
                  "--config", str(config), "--namespace", ns.name, "--run-dir", str(work / "runs"), *case.args],
                 capture_output=True, text=True, timeout=120)
             found = problems(case, result, target)

@@ -8,7 +8,7 @@
 Each cell is a lock-step run ``vilrt start --fast --no-dashboard --scenario S --controller C
 --vehicle V --duration D`` in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
 ``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
-scored with ``vilrt.report``: the microsimulation over laps 2-6 (the paper discards lap 1), the
+scored with ``vilrt.analysis.report``: the microsimulation over laps 2-6 (the paper discards lap 1), the
 drive cycles over laps 1-3. Where a run completed fewer laps, energy and travel time are scaled
 to the paper's lap count (headway and gaps are averages over the laps it did complete).
 Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets:
@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vilrt.report import load_run, metrics  # noqa: E402
+from vilrt.analysis.report import load_run, metrics  # noqa: E402
 
 SCENARIOS = ("microsim", "us06", "udds")
 VEHICLES = ("icev", "ev")

@@ -17,14 +17,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vilrt.control.following_params import ControllersConfig  # noqa: E402
-from vilrt.control.lowlevel import LowLevelParams  # noqa: E402
+from vilrt.control.lowlevel_controller import LowLevelParams  # noqa: E402
 from vilrt.drivers.actuators import ActuatorDriverParams  # noqa: E402
 from vilrt.drivers.canbus import CanBusParams  # noqa: E402
+from vilrt.drivers.gnss.config import SensorDriversConfig  # noqa: E402
 from vilrt.drivers.obd_logger import LEAF_OBD_LOGGER, ObdLoggerParams  # noqa: E402
 from vilrt.energy.config import EnergyConfig  # noqa: E402
 from vilrt.plant.vehicle import EvConfig, IcevConfig  # noqa: E402
 from vilrt.sim.params import SimLinkParams, SimServerParams  # noqa: E402
-from vilrt.drivers.gnss.config import SensorDriversConfig  # noqa: E402
 from vilrt.toml_dump import to_toml  # noqa: E402
 from vilrt.track import Track, TrackParams  # noqa: E402
 

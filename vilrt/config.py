@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
+from vilrt.shm.names import check_name
+
 T = TypeVar("T")
 
 ETC_DIR = Path(__file__).resolve().parent.parent / "etc"  # the checkout's etc/ (installs are editable)
@@ -235,7 +237,7 @@ class RealtimeConfig:
 
 @dataclass(frozen=True, slots=True)
 class ProcessConfig:
-    """One supervised process of a stack table (`vilrt.stack`): what to run, how fast, which topics
+    """One supervised process of a stack table (`vilrt.core.stack`): what to run, how fast, which topics
     it writes and reads, the profiles it belongs to, and what happens when it fails."""
 
     name: str
@@ -329,8 +331,10 @@ class InstanceConfig:
     etc_dir: str = ""  # sub-config directory, relative to the runtime config file; "" = the checkout's etc/
 
     def __post_init__(self) -> None:
-        if not self.namespace or not all(c.isalnum() or c in "_-" for c in self.namespace):
-            raise FieldError("namespace", f"namespace must be letters, digits, '_' or '-', got {self.namespace!r}")
+        try:
+            check_name("namespace", self.namespace)
+        except ValueError as exc:
+            raise FieldError("namespace", str(exc)) from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -407,7 +411,7 @@ class RuntimeConfig:
     """The whole of etc/vilrt.toml: the stack table and profile to run, per-process overrides
     (`[process.NAME]`, resolved into `processes` by `load_runtime`) and the sections above."""
 
-    stack: str = "vilrt.stack:STACK"  # "module:ATTR" of the stack table (vilrt.stack.Stack)
+    stack: str = "vilrt.core.stack:STACK"  # "module:ATTR" of the stack table (vilrt.core.stack.Stack)
     profile: Profile = "bench"  # bench: simulated car and simulation server; car: the vehicle computer
     instance: InstanceConfig = field(default_factory=InstanceConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
@@ -503,8 +507,8 @@ def resolve_processes(table: Any, entries: tuple[ProcessConfig, ...], file: Path
 
 def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()) -> RuntimeConfig:
     """Load the runtime config (default: etc/vilrt.toml of this checkout), then apply overrides,
-    and resolve its profile of the stack table (`vilrt.stack.load_stack`)."""
-    from vilrt.stack import load_stack  # the stack table imports this module
+    and resolve its profile of the stack table (`vilrt.core.stack.load_stack`)."""
+    from vilrt.core.stack import load_stack  # the stack table imports this module
 
     path = Path(path) if path is not None else DEFAULT_CONFIG
     table = read_toml(path)

@@ -31,8 +31,8 @@ from typing import Protocol
 
 import numpy as np
 
-from vilrt.messages import PLAN_LEN
-from vilrt.messages import PlanFlag as Flag  # the controllers' name for planner.plan.flags
+from vilrt.msgs.enums import PLAN_LEN
+from vilrt.msgs.enums import PlanFlag as Flag  # the controllers' name for planner.plan.flags
 
 #: Spacing of the planned trajectory samples [s] (paper Table mpc, Delta t_h).
 PLAN_DT_S = 1.0

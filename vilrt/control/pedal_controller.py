@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 from vilrt.control.pedal_map import ACCELERATOR, PedalMap
 from vilrt.control.pid import PID, PIDParams
-from vilrt.messages import PedalFlag
+from vilrt.msgs.enums import PedalFlag
 
 # PedalCommand.flags bits (recorded as ego.state.pedal_flags)
 SATURATED, RATE_LIMITED, BAD_COMMAND, BAD_ESTIMATE, BAD_ACCEL, BAD_DT, STANDSTILL_HOLD = PedalFlag

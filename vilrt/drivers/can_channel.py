@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from vilrt.shm import _seqlock
-from vilrt.shm.topics import SHM_DIR, Namespace
+from vilrt.shm.namespace import SHM_DIR, Namespace
 
 MAGIC = b"VILRTCHD"
 VERSION = 1

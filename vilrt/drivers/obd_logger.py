@@ -21,11 +21,11 @@ from typing import NamedTuple
 
 import can
 
+from vilrt.config import FieldError
 from vilrt.drivers.canbus import drain
 from vilrt.drivers.evcan import LEAF_BATTERY_ID, LEAF_SOC_ID, LeafCodec
 from vilrt.drivers.isotp_link import IsoTpLink
 from vilrt.drivers.obd_addressing import is_extended, tester_address
-from vilrt.config import FieldError
 from vilrt.drivers.obd_pids import PIDS, decode_pid
 
 

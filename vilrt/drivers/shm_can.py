@@ -31,7 +31,7 @@ is no arbitration and no bus load. `send()` is thread-safe (`send_periodic` may 
 
 The namespace defaults to `$VILRT_NAMESPACE`, else "vilrt"; the supervisor removes every ring of
 its namespace at start and exit, and the last node of a channel to close removes the channel.
-While the instance's CAN_CUT fault switch (`vilrt.faults`) is set, frames are dropped at the
+While the instance's CAN_CUT fault switch (`vilrt.core.faults`) is set, frames are dropped at the
 sender, as on a cut bus (counted in `frames_cut`).
 """
 
@@ -43,10 +43,12 @@ import threading
 import time
 
 import can
+
+from vilrt.core.faults import Fault, FaultSwitches
 from vilrt.drivers.can_channel import CLOSED, OPEN, REAPED, ChannelDirectory, ChannelError, Entry, reap_due, ring_topic
-from vilrt.faults import Fault, FaultSwitches
+from vilrt.shm.names import check_name
+from vilrt.shm.namespace import Namespace, record_dtype
 from vilrt.shm.ring import LayoutError, RingReader, RingWriter, unlink_segment
-from vilrt.shm.topics import Namespace, record_dtype
 
 FRAME_DTYPE = record_dtype(
     ("arbitration_id", "<u4"),
@@ -114,8 +116,10 @@ class ShmBus(can.BusABC):
 
     def __init__(self, channel: str = "can0", namespace: str | None = None, receive_own_messages: bool = False,
                  can_filters=None, fd: bool = False, **kwargs):
-        if not channel or not all(c.isalnum() or c in "_-" for c in str(channel)):
-            raise can.CanInitializationError(f"vilrt_shm: channel must be letters, digits, '_' or '-', got {channel!r}")
+        try:
+            check_name("vilrt_shm: channel", channel)
+        except ValueError as exc:
+            raise can.CanInitializationError(str(exc)) from None
         ns_name = namespace or os.environ.get("VILRT_NAMESPACE", "vilrt")
         try:
             self._ns = Namespace(ns_name)

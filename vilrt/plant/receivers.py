@@ -41,7 +41,7 @@ from vilrt.drivers.gnss.nmea import KNOT_MPS
 from vilrt.plant.sensors import InsSample, RtkSample
 
 if TYPE_CHECKING:
-    from vilrt.runner import ProcessContext
+    from vilrt.core.runner import ProcessContext
 
 RECEIVER_EPOCH = datetime.datetime(2026, 6, 1, 8, 0, 0)  # receiver time at plant time 0 (a Monday)
 GPS_WEEK_S = 604800.0

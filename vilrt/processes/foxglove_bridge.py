@@ -4,9 +4,9 @@ Runs the Foxglove WebSocket server of `foxglove-sdk` (subprotocol "foxglove.sdk.
 `[foxglove] host:port` (127.0.0.1 by default; any other address is a warning in the log).
 
 - Every topic of the table is a JSON channel with the schema and the encoding of
-  `vilrt.schemas`, exactly what the recorder writes, at most `max_rate_hz` messages a second
+  `vilrt.msgs.schemas`, exactly what the recorder writes, at most `max_rate_hz` messages a second
   each (decimated on the records' own time; log time = the record's `t_ns`).
-- The scene, in the track frame (`vilrt.foxglove_scene`): `scene.ego` (the ego estimate),
+- The scene, in the track frame (`vilrt.ops.foxglove_scene`): `scene.ego` (the ego estimate),
   `scene.traffic` (every vehicle of `sim.world`, the PV highlighted; without a world, the PV
   from `sim.surroundings`), `scene.track` (the centre line, once a second), and `gps.ego`
   (LocationFix) when a geodetic origin is configured.
@@ -25,14 +25,14 @@ from foxglove import Channel, Schema
 from foxglove.channels import LocationFixChannel, SceneUpdateChannel
 
 from vilrt.config import FoxgloveConfig
-from vilrt.foxglove_scene import (CAR_LENGTH_M, EGO_COLOUR, GeodeticOrigin, Vehicle, track_update, vehicles_update,
+from vilrt.core.runner import ProcessContext
+from vilrt.msgs.schemas import RecordEncoder, json_schema
+from vilrt.msgs.topics import EGO, SURROUNDINGS, WORLD
+from vilrt.ops.foxglove_scene import (CAR_LENGTH_M, EGO_COLOUR, GeodeticOrigin, Vehicle, track_update, vehicles_update,
                                   world_vehicles)
-from vilrt.processes.bench import track
-from vilrt.runner import ProcessContext
-from vilrt.schemas import RecordEncoder, json_schema
+from vilrt.processes.bench_parts import track
+from vilrt.shm.namespace import TopicSpec
 from vilrt.shm.ring import RingReader
-from vilrt.shm.topics import TopicSpec
-from vilrt.topics import EGO, SURROUNDINGS, WORLD
 
 TRACK_PERIOD_NS = 1_000_000_000  # the centre line is re-sent this often (for clients that join late)
 

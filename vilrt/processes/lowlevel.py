@@ -23,11 +23,11 @@ import numpy as np
 
 from vilrt.config import etc_dir, load_etc
 from vilrt.control.calibration import load_pedal_map
-from vilrt.control.lowlevel import LowLevelController, LowLevelParams
+from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
+from vilrt.core.runner import ProcessContext
 from vilrt.drivers.actuators import ActuatorDriver, ActuatorDriverParams
-from vilrt.messages import LowLevelMode, StaleSensor
-from vilrt.processes.bench import bench_bus, track
-from vilrt.runner import ProcessContext
+from vilrt.msgs.enums import LowLevelMode, StaleSensor
+from vilrt.processes.bench_parts import bench_bus, track
 
 
 class LowLevelProcess:

@@ -11,12 +11,12 @@ from __future__ import annotations
 import math
 
 from vilrt.config import load_etc
+from vilrt.core.runner import ProcessContext
 from vilrt.drivers.obd_logger import LeafSample, ObdLogger, ObdLoggerParams
 from vilrt.energy.battery import BatteryEnergyIntegrator
 from vilrt.energy.config import EnergyConfig
 from vilrt.energy.fuel import FuelIntegrator, FuelModel, FuelRowAssembler
-from vilrt.processes.bench import bench_bus
-from vilrt.runner import ProcessContext
+from vilrt.processes.bench_parts import bench_bus
 
 LEAF_PIDS = {"current_a": -1, "voltage_v": -2, "soc_pct": -3}  # pseudo-PIDs of EV-CAN values on obd.samples
 

@@ -18,8 +18,8 @@ from vilrt.config import load_etc
 from vilrt.control.controllers import build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead
-from vilrt.processes.bench import SpeedZones, track
-from vilrt.runner import ProcessContext
+from vilrt.core.runner import ProcessContext
+from vilrt.processes.bench_parts import SpeedZones, track
 
 
 def pv_from_record(sur) -> PvInfo | None:

@@ -6,7 +6,7 @@ EV-CAN frames on the bench CAN bus (`vilrt_shm`), INS and RTK samples on `sensor
 `plant.truth` for scoring. When the gnss / ins driver processes are in the table, those samples
 go out instead as NMEA / UBX byte streams of emulated receivers (`vilrt.plant.receivers`) and
 the drivers publish the topics; its link state goes on `bench.receivers`. The NAN_INS / NAN_RTK
-fault switches (`vilrt.faults`) make the sensors report NaN (the receivers: no valid solution).
+fault switches (`vilrt.core.faults`) make the sensors report NaN (the receivers: no valid solution).
 
 The car starts at rest at `experiment.start_s_m` on the first straight. A restarted plant (after
 a crash) resumes from its last published truth instead: position on the track and in (x, y),
@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import math
 
-from vilrt.faults import Fault, FaultSwitches
+from vilrt.core.faults import Fault, FaultSwitches
+from vilrt.core.runner import ProcessContext
 from vilrt.plant.bench import BenchPlant
 from vilrt.plant.receivers import bench_receivers, direct_defaults
-from vilrt.processes.bench import bench_bus, track, vehicle_config
-from vilrt.runner import ProcessContext
+from vilrt.processes.bench_parts import bench_bus, track, vehicle_config
 
 
 RESUMED_FIELDS = ("s_m", "x_m", "y_m", "heading_rad", "v_mps", "pedal_pos", "steer_pos_rad", "fuel_l", "battery_kwh")

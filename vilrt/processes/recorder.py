@@ -2,10 +2,10 @@
 
 Each cycle drains every topic in order (`next_batch`); a reader lapped by its writer counts what
 it lost. A (re)started recorder begins `RECORDER_GAP_S` of records back in each ring
-(`vilrt.topics.replay_start`), and the rings hold `RING_MARGIN` times that (`ring_depth`), so a
+(`vilrt.msgs.topics.replay_start`), and the rings hold `RING_MARGIN` times that (`ring_depth`), so a
 killed recorder loses nothing and no writer overwrites a record before the new one reads it: the
 new file repeats what the old one had drained but not yet flushed. Every file the run loaded,
-its overrides, the package version and git revision are embedded (`vilrt.provenance`). The file is
+its overrides, the package version and git revision are embedded (metadata `vilrt.inputs`, `vilrt.analysis.provenance`). The file is
 flushed and fsynced at least every `FLUSH_PERIOD_NS` of real time. The summary at the end holds,
 per topic, the records lost (`lost.<topic>`) and the topic's write count at the last drain
 (`records.<topic>`: the records a complete set of this run's files holds).
@@ -17,11 +17,11 @@ import dataclasses
 import json
 import time
 
-from vilrt import provenance
-from vilrt.processes.bench import track
-from vilrt.recording import RecordingWriter, new_recording_path
-from vilrt.runner import ProcessContext
-from vilrt.topics import replay_start
+from vilrt.analysis import provenance
+from vilrt.analysis.recording import RecordingWriter, new_recording_path
+from vilrt.core.runner import ProcessContext
+from vilrt.msgs.topics import replay_start
+from vilrt.processes.bench_parts import track
 
 FLUSH_PERIOD_NS = 1_000_000_000
 

@@ -18,10 +18,10 @@ import time
 from google.protobuf.json_format import MessageToJson
 
 from vilrt.config import load_etc
+from vilrt.core.runner import ProcessContext
+from vilrt.msgs.topics import PLAN_LEN
 from vilrt.sim.client import EgoState, SimLinkClient
 from vilrt.sim.params import SimLinkParams
-from vilrt.runner import ProcessContext
-from vilrt.topics import PLAN_LEN
 
 
 class SimlinkProcess:

@@ -17,11 +17,11 @@ import time
 import numpy as np
 
 from vilrt.config import load_etc
-from vilrt.runner import ProcessContext
+from vilrt.core.runner import ProcessContext
+from vilrt.msgs.topics import WORLD_MAX_VEHICLES
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
 from vilrt.sim.server_main import build_track, build_world, cav_controller_factory
-from vilrt.topics import WORLD_MAX_VEHICLES
 
 PAPER_MPC_C_CAVS = 5  # paper: a string of 5 simulated CAVs ahead of the ego in the MPC-C microsimulation
 

@@ -17,7 +17,7 @@ import os
 import time
 from dataclasses import dataclass
 
-from vilrt.shm.topics import SHM_DIR, Namespace
+from vilrt.shm.namespace import SHM_DIR, Namespace
 
 
 class InstanceRunning(RuntimeError):
@@ -35,7 +35,7 @@ class Manifest:
     config_path: str
     clock_mode: str
     started_unix_ns: int
-    stack: str  # the stack table ("module:ATTR", vilrt.stack) whose topics the instance created
+    stack: str  # the stack table ("module:ATTR", vilrt.core.stack) whose topics the instance created
     processes: tuple[tuple[str, float], ...]  # (name, rate_hz) in table order
     topics: tuple[str, ...]
 

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from vilrt.sim.params import DriveCycleParams
-from vilrt.track import Track
 from vilrt.sim.world import Neighbour, Plan, VehicleType
+from vilrt.track import Track
 
 CYCLE_DIR = Path(__file__).resolve().parent.parent / "data" / "cycles"
 PAPER_PV_START_BEFORE_UTURN_M = 1302.5

@@ -47,10 +47,10 @@ from vilrt.sim import vil_pb2
 from vilrt.sim.clocksync import extrapolate_position
 from vilrt.sim.framing import DropKind, FrameDecoder, HeaderStamper, encode
 from vilrt.sim.params import SimServerParams
-from vilrt.sim.recorder import TrafficRecorder
-from vilrt.track import Track
+from vilrt.sim.traffic_record import TrafficRecorder
 from vilrt.sim.udp import UdpEndpoint
 from vilrt.sim.world import Plan, World
+from vilrt.track import Track
 
 NS = 1_000_000_000
 

@@ -22,8 +22,8 @@ from vilrt.config import ETC_DIR
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
-from vilrt.track import Track
 from vilrt.sim.vehicle_controller import ControllerFactory
+from vilrt.track import Track
 
 
 def build_track(params: SimServerParams) -> Track:

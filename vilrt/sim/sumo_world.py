@@ -36,9 +36,9 @@ import numpy as np
 
 from vilrt.sim.params import SumoWorldParams
 from vilrt.sim.sumo_net import lane_position, write_loop_net
-from vilrt.track import Track
 from vilrt.sim.vehicle_controller import CavObservation, ControllerFactory
 from vilrt.sim.world import Neighbour, Plan, VehicleType
+from vilrt.track import Track
 
 _VIRTUAL_ID_BASE = 10_000  # wire ids of virtual vehicles: 10000 + index
 _ROUTE_REPEATS = 1000  # laps a route lasts (> 2,000 km: no run ends by running out of route)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
-from vilrt.messages import FixType
+from vilrt.msgs.enums import FixType
 
 
 @dataclass(slots=True)

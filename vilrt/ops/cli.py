@@ -32,9 +32,9 @@ from pathlib import Path
 from rich.console import Console
 
 from vilrt.config import ConfigError, load_runtime
-from vilrt.estop import send_command
+from vilrt.core.estop import send_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
 
@@ -46,7 +46,7 @@ def _namespace(args: argparse.Namespace) -> str:
 
 
 def cmd_start(args: argparse.Namespace) -> int:
-    from vilrt.supervisor import Supervisor
+    from vilrt.core.supervisor import Supervisor
 
     overrides = list(args.set)
     for key, value in (("scenario", args.scenario), ("controller", args.controller), ("vehicle", args.vehicle)):
@@ -90,7 +90,7 @@ def cmd_start(args: argparse.Namespace) -> int:
 def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
     """The config file and overrides of the recording `--from` names, its files restored into a
     directory of their own under the run directory's parent."""
-    from vilrt.provenance import restore
+    from vilrt.analysis.provenance import restore
 
     if args.config is not None:
         raise ConfigError(args.from_recording, "", "either --from or --config", "both (the recording holds its config)")
@@ -99,7 +99,7 @@ def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
     try:
         return restore(Path(args.from_recording), into)
     except (OSError, ValueError, KeyError) as exc:
-        raise ConfigError(args.from_recording, "", "a recording with vilrt.provenance metadata", str(exc)) from None
+        raise ConfigError(args.from_recording, "", "a recording with vilrt.inputs metadata", str(exc)) from None
 
 
 def _log_to(path: Path, also_stderr: bool) -> None:
@@ -115,7 +115,7 @@ def _dashboard_client(namespace: str) -> subprocess.Popen:
     """The dashboard of `vilrt start`: `vilrt dash --stop-on-quit` in a process of its own on this
     terminal (rendering never shares the supervisor's GIL; `q` sends the supervisor a stop). A
     failing dashboard never stops the instance. `-P`: this installation's vilrt, not the cwd's."""
-    return subprocess.Popen([sys.executable, "-P", "-m", "vilrt.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
+    return subprocess.Popen([sys.executable, "-P", "-m", "vilrt.ops.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
 
 
 def _end_client(view: subprocess.Popen, grace_s: float = 5.0) -> int:
@@ -134,13 +134,13 @@ def _console() -> Console:
 
 
 def _attach(args: argparse.Namespace):
-    from vilrt.attach import Instance
+    from vilrt.ops.attach import Instance
 
     return Instance(_namespace(args))
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from vilrt.attach import estop_line, process_table
+    from vilrt.ops.attach import estop_line, process_table
 
     inst = _attach(args)
     console = _console()
@@ -150,14 +150,14 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_topics(args: argparse.Namespace) -> int:
-    from vilrt.attach import topics_table
+    from vilrt.ops.attach import topics_table
 
     _console().print(topics_table(_attach(args)))
     return EXIT_OK
 
 
 def cmd_echo(args: argparse.Namespace) -> int:
-    from vilrt.attach import record_to_dict
+    from vilrt.ops.attach import record_to_dict
 
     inst = _attach(args)
     reader = inst.reader(args.topic)
@@ -178,7 +178,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 
 def cmd_dash(args: argparse.Namespace) -> int:
-    from vilrt.dashboard import run_dash
+    from vilrt.ops.dashboard import run_dash
 
     return run_dash(_namespace(args), stop_on_quit=args.stop_on_quit)
 
@@ -206,7 +206,7 @@ def cmd_sim_server(argv: list[str]) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """`vilrt report`: the paper's metrics of a recording (table or JSON on stdout) and PNG plots."""
-    from vilrt.report import RecordingError, load_run, metrics, plot, render_table
+    from vilrt.analysis.report import RecordingError, load_run, metrics, plot, render_table
 
     try:
         run = load_run(args.recording)
@@ -231,8 +231,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_soak(args: argparse.Namespace) -> int:
     """`vilrt soak`: the bench stack under randomized fault injection; 1 on any unexpected reaction."""
-    from vilrt.soak import SoakOptions, run_soak
-    from vilrt.soak_faults import parse_duration, parse_kinds
+    from vilrt.soak.run import SoakOptions, run_soak
+    from vilrt.soak.schedule import parse_duration, parse_kinds
 
     try:
         duration_s = parse_duration(args.duration)

@@ -1,6 +1,6 @@
 """What a run was made of, embedded in its recording, and a run's configuration restored from it.
 
-`snapshot(runtime)` is the recorder's metadata "vilrt.provenance": the runtime config's text, every
+`snapshot(runtime)` is the recorder's metadata "vilrt.inputs": the runtime config's text, every
 file of the run's sub-config directory (`etc/`: sub-configs, pedal maps, DBCs, the track and its
 waypoint map, the Foxglove layout), the overrides, the package version and the git revision of the
 code that ran. `restore(recording, into)` writes those files back as a config directory and
@@ -16,12 +16,12 @@ import logging
 import subprocess
 from pathlib import Path
 
+from vilrt.analysis.recording import read_metadata
 from vilrt.config import RuntimeConfig
-from vilrt.recording import read_metadata
 
 log = logging.getLogger(__name__)
 
-METADATA = "vilrt.provenance"
+METADATA = "vilrt.inputs"  # not a module name: the relayout script rewrites those
 CONFIG_NAME = "vilrt.toml"
 ETC_NAME = "etc"
 PACKAGE_DIR = Path(__file__).resolve().parent

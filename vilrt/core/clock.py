@@ -28,7 +28,7 @@ from typing import Protocol
 import numpy as np
 import posix_ipc
 
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1

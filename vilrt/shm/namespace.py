@@ -1,7 +1,7 @@
 """Topics: named rings of typed records, and the namespace that keeps instances apart.
 
 A `TopicSpec` declares one topic (name, record dtype, ring depth, writer process, nominal rate).
-The project's declarative table of all topics is `vilrt.topics`; the supervisor creates every
+The project's declarative table of all topics is `vilrt.msgs.topics`; the supervisor creates every
 segment from it before any process starts, processes open writers and readers by name, and the
 CLI, health checks and (later) recorder and dashboard read the same table.
 
@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vilrt.shm.names import check_name
 from vilrt.shm.ring import RingReader, RingWriter, unlink_segment
 
 SHM_DIR = "/dev/shm"
@@ -50,8 +51,7 @@ class Namespace:
     """The shared-memory names of one running instance."""
 
     def __init__(self, name: str):
-        if not name or not all(c.isalnum() or c in "_-" for c in name):
-            raise ValueError(f"namespace must be letters, digits, '_' or '-', got {name!r}")
+        check_name("namespace", name)
         self.name = name
         self.prefix = f"vilrt.{name}."
 

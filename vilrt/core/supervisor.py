@@ -3,7 +3,7 @@
 Responsibilities, in order of a run:
 1. claim the namespace (removing what a crashed instance left), create every topic of the
    table, write the manifest, spawn each enabled process as a real OS process
-   (`python -m vilrt.runner`, its output in `<run_dir>/<process>.log`);
+   (`python -m vilrt.core.runner`, its output in `<run_dir>/<process>.log`);
 2. watch: exit by waitpid, silence by heartbeat age (`health.<process>.mono_ns`), publish its
    view on `sup.<process>` and the e-stop latch on `estop`, serve e-stop/reset commands, ping
    the systemd watchdog;
@@ -16,7 +16,7 @@ Responsibilities, in order of a run:
    given up, no critical process was restarted and the e-stop latched for no fault (an operator's
    e-stop is not a fault). Otherwise `problems` says what happened.
 
-Before anything exists, the constructor runs the pre-flight (`vilrt.preflight`): every entry is
+Before anything exists, the constructor runs the pre-flight (`vilrt.core.preflight`): every entry is
 resolved and every config file the processes will read is validated, or ConfigError is raised.
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
@@ -36,22 +36,22 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from vilrt import faults
-from vilrt.clock import LockstepScheduler, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig
-from vilrt.estop import CommandQueue, EstopLatch
-from vilrt.estop_rules import RULES, violation
-from vilrt.loop import LoopStats
-from vilrt.messages import LoopState, ProcState
-from vilrt.preflight import preflight
+from vilrt.core import faults
+from vilrt.core.clock import LockstepScheduler, StopFlag
+from vilrt.core.estop import CommandQueue, EstopLatch
+from vilrt.core.estop_rules import RULES, violation
+from vilrt.core.loop import LoopStats
+from vilrt.core.preflight import preflight
+from vilrt.core.stack import runtime_topics
+from vilrt.core.systemd import SystemdNotifier
+from vilrt.msgs.enums import LoopState, ProcState
+from vilrt.msgs.topics import ESTOP, SUPERVISOR
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
+from vilrt.shm.namespace import Namespace
 from vilrt.shm.ring import RingReader, RingWriter
-from vilrt.shm.topics import Namespace
-from vilrt.stack import runtime_topics
-from vilrt.systemd import SystemdNotifier
-from vilrt.topics import ESTOP, SUPERVISOR
 
-log = logging.getLogger("vilrt.supervisor")
+log = logging.getLogger("vilrt.core.supervisor")
 
 PUBLISH_PERIOD_NS = 100_000_000  # sup.* and estop topics at 10 Hz
 MAX_START_FAILURES = 3  # consecutive exits before the first heartbeat: the process cannot start
@@ -157,7 +157,7 @@ class Supervisor:
             child.registered = False
         # -P: the working directory is not put on sys.path, so a child runs this installation's
         # vilrt even when started from a directory that holds another checkout's vilrt/
-        cmd = [sys.executable, "-P", "-m", "vilrt.runner", "--namespace", self.ns.name,
+        cmd = [sys.executable, "-P", "-m", "vilrt.core.runner", "--namespace", self.ns.name,
                "--config", self.runtime.source, "--process", child.name,
                "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         for override in self.runtime.overrides:

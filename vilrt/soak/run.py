@@ -3,9 +3,9 @@
     vilrt soak [--duration 1h|30m|600s] [--fast] [--seed N] [--fault-interval S] [--namespace N] [--run-dir D]
 
 It starts the default bench stack as a child `vilrt start --no-dashboard` process, attaches to
-it through shared memory like any operator tool, and on a seeded schedule (`vilrt.soak_faults`)
+it through shared memory like any operator tool, and on a seeded schedule (`vilrt.soak.schedule`)
 injects faults: kill -9, stalls, pauses, link and bus outages, NaN sensors, bursts of bad CAN
-frames and UDP datagrams, forged datagrams (`vilrt.soak_inject`). For each fault it watches a window for the
+frames and UDP datagrams, forged datagrams (`vilrt.soak.inject`). For each fault it watches a window for the
 reaction (e-stop latch and reason, restarts on `sup.<process>`, drop counters, the motor driver's
 failsafe), judges it against the fault kind's expectation, clears the fault, waits until every
 process runs again and resets the e-stop (retrying until its cause has cleared). Throughout, it
@@ -43,18 +43,18 @@ from pathlib import Path
 import can
 from rich.console import Console
 
-from vilrt.attach import Instance
+from vilrt.analysis.recording import read_metadata, recordings_in
 from vilrt.config import load_runtime
-from vilrt.estop import send_command
-from vilrt.faults import Fault, FaultSwitches
-from vilrt.recording import read_metadata, recordings_in
+from vilrt.core.estop import send_command
+from vilrt.core.faults import Fault, FaultSwitches
+from vilrt.ops.attach import Instance
 from vilrt.shm.instance import NoInstance
-from vilrt.soak_faults import (FORGED_KINDS, Expectation, FaultKind, Observation, PlannedFault, expectation,
-                               make_schedule, verdict)
-from vilrt.soak_inject import (FOREIGN_VEHICLE_ID, forged_jumps, forged_sim2v, forged_subscriptions, forged_v2sim,
+from vilrt.soak.inject import (FOREIGN_VEHICLE_ID, forged_jumps, forged_sim2v, forged_subscriptions, forged_v2sim,
                                journal_entry, send_as, send_bad_can, send_bad_udp, send_udp, udp_ports_of,
                                udp_sockets_of)
-from vilrt.soak_report import FaultResult, ProcessStats, SoakSummary, print_summary
+from vilrt.soak.schedule import (FORGED_KINDS, Expectation, FaultKind, Observation, PlannedFault, expectation,
+                               make_schedule, verdict)
+from vilrt.soak.summary import FaultResult, ProcessStats, SoakSummary, print_summary
 
 WINDOW_S = 3.0  # stack seconds a reaction is watched for after the fault (and its hold) ended
 STABLE_S = 1.0  # stack seconds the e-stop must stay clear after a reset to count as recovered
@@ -86,7 +86,7 @@ class Stack:
     def __init__(self, opts: SoakOptions, console: Console):
         opts.run_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = opts.run_dir / f"soak-{opts.namespace}-{time.strftime('%Y%m%d-%H%M%S')}.log"
-        args = [sys.executable, "-m", "vilrt.cli", "start", "--no-dashboard", "--namespace", opts.namespace,
+        args = [sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", opts.namespace,
                 "--run-dir", str(opts.run_dir)]
         if opts.fast:
             args.append("--fast")
@@ -301,7 +301,7 @@ class Soak:
         raise ValueError(f"unknown fault kind {kind}")
 
     def inject_forged(self, fault: PlannedFault) -> dict:
-        """Forged datagrams (see `vilrt.soak_inject`); `skipped` says why none could be sent."""
+        """Forged datagrams (see `vilrt.soak.inject`); `skipped` says why none could be sent."""
         procs = self.stack.processes()
         link_pid, server_pid = procs["simlink"].pid, procs["simserver"].pid
         link_sockets = udp_sockets_of(link_pid) if link_pid else {}

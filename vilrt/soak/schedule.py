@@ -1,6 +1,6 @@
 """The soak test's fault catalogue, its seeded schedule, and the verdict on each observed reaction.
 
-Pure logic (no processes, no shared memory): `vilrt.soak` injects what `make_schedule` plans,
+Pure logic (no processes, no shared memory): `vilrt.soak.run` injects what `make_schedule` plans,
 observes the stack, and asks `verdict` whether the reaction was the expected one.
 
 Catalogue (one `FaultKind` each; times in stack seconds: simulated in lock-step, else wall):

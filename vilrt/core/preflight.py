@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from vilrt.config import ConfigError, RuntimeConfig, etc_dir, load, load_etc, use_etc_dir
-from vilrt.runner import load_factory
+from vilrt.core.runner import load_factory
 
 
 def preflight(runtime: RuntimeConfig) -> None:
@@ -43,7 +43,7 @@ def _resolve_entry(runtime: RuntimeConfig, name: str, entry: str) -> None:
 
 # --- what each process module reads (the loaders it uses) -----------------------------------------
 def _vehicle(runtime: RuntimeConfig) -> None:
-    from vilrt.processes.bench import vehicle_config
+    from vilrt.processes.bench_parts import vehicle_config
 
     vehicle_config(runtime.experiment)
 
@@ -60,7 +60,7 @@ def _track(runtime: RuntimeConfig) -> None:
 
 
 def _lowlevel(runtime: RuntimeConfig) -> None:
-    from vilrt.control.lowlevel import LowLevelParams
+    from vilrt.control.lowlevel_controller import LowLevelParams
     from vilrt.control.pedal_map import PedalMapParams
     from vilrt.drivers.actuators import ActuatorDriverParams
 
@@ -112,7 +112,7 @@ def _obd(runtime: RuntimeConfig) -> None:
 ORDER = (_simlink, _sensors, _controllers, _obd, _track, _vehicle, _lowlevel)
 CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
     "vilrt.processes.plant": (_vehicle, _track, _sensors),
-    "vilrt.processes.receivers": (_sensors,),
+    "vilrt.processes.sensor_drivers": (_sensors,),
     "vilrt.processes.lowlevel": (_lowlevel, _track),
     "vilrt.processes.planner": (_controllers, _track),
     "vilrt.processes.simlink": (_simlink,),

@@ -1,11 +1,11 @@
 """Recording topics to MCAP with JSON schemas derived from the topic table, and reading them back.
 
 Every topic becomes an MCAP channel with `message_encoding="json"` and the JSON Schema of
-`vilrt.schemas` (generated from its numpy record dtype; the Foxglove bridge sends the same), so
+`vilrt.msgs.schemas` (generated from its numpy record dtype; the Foxglove bridge sends the same), so
 Foxglove and the `mcap` CLI open a recording without vilrt.
 A message's log time is the record's `t_ns` (the writer's clock). The config of the run is
 embedded as an attachment and as metadata (and, from the recorder, everything the run loaded:
-`vilrt.provenance`).
+metadata `vilrt.inputs`, `vilrt.analysis.provenance`).
 
 `RecordingWriter.flush()` closes the current chunk and fsyncs, so after a crash or power cut a
 recording is readable up to its last flush; `read_messages()` reads such a truncated file
@@ -28,8 +28,8 @@ from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from vilrt.schemas import RecordEncoder, json_schema
-from vilrt.shm.topics import TopicSpec
+from vilrt.msgs.schemas import RecordEncoder, json_schema
+from vilrt.shm.namespace import TopicSpec
 
 PROFILE = "vilrt"
 

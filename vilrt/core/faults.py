@@ -14,7 +14,7 @@ import mmap
 import posix_ipc
 
 from vilrt.shm import _seqlock
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 SIZE = 8
 

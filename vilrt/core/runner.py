@@ -1,4 +1,4 @@
-"""Entry point of every supervised process: `python -m vilrt.runner --namespace N --config F --process P`.
+"""Entry point of every supervised process: `python -m vilrt.core.runner --namespace N --config F --process P`.
 
 Set-up order: die with the supervisor (PR_SET_PDEATHSIG), stop cleanly on SIGTERM/SIGINT, load
 the config, apply real-time settings, open the clock and the health topic, build the loop body
@@ -20,12 +20,12 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from vilrt.clock import Clock, LockstepClock, RealClock, StopFlag
 from vilrt.config import ProcessConfig, RuntimeConfig, load_runtime
-from vilrt.loop import LoopRunner, LoopState, apply_realtime, settle_gc
+from vilrt.core.clock import Clock, LockstepClock, RealClock, StopFlag
+from vilrt.core.loop import LoopRunner, LoopState, apply_realtime, settle_gc
+from vilrt.core.stack import runtime_topics
+from vilrt.shm.namespace import Namespace, TopicSpec
 from vilrt.shm.ring import RingReader, RingWriter
-from vilrt.shm.topics import Namespace, TopicSpec
-from vilrt.stack import runtime_topics
 
 PR_SET_PDEATHSIG = 1
 
@@ -82,14 +82,14 @@ def _die_with_parent() -> None:
         if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM) != 0:
             raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
     except (OSError, AttributeError) as exc:  # not Linux: the process outlives a killed supervisor
-        logging.getLogger("vilrt.runner").warning("PR_SET_PDEATHSIG unavailable (%s): this process will not "
+        logging.getLogger("vilrt.core.runner").warning("PR_SET_PDEATHSIG unavailable (%s): this process will not "
                                                   "stop by itself if the supervisor is killed", exc)
     if parent == 1 or os.getppid() != parent:
         sys.exit(2)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="vilrt.runner")
+    parser = argparse.ArgumentParser(prog="vilrt.core.runner")
     parser.add_argument("--namespace", required=True)
     parser.add_argument("--config", required=True)
     parser.add_argument("--process", required=True)
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = StopFlag()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    log = logging.getLogger("vilrt.runner")
+    log = logging.getLogger("vilrt.core.runner")
     try:
         runtime = load_runtime(args.config, tuple(args.set))
         processes = runtime.enabled_processes()

@@ -1,6 +1,6 @@
 """Every enum and bit set that appears in a topic record, and the plan length of the records.
 
-The record dtypes are in `vilrt.topics`, which imports this module; the modules that produce a
+The record dtypes are in `vilrt.msgs.topics`, which imports this module; the modules that produce a
 value (the loop, the supervisor, the low level, the controllers, the GNSS decoders, the pedal
 controller) import it from here, and a reader decodes a record with nothing but this module (the
 dashboard, reports, tools): no CAN, control or process code is imported with it.

@@ -63,8 +63,9 @@ from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
+from vilrt.analysis.recording import read_messages, read_metadata
 from vilrt.energy.fuel import FuelModelParams
-from vilrt.recording import read_messages, read_metadata
+from vilrt.formatting import value_or_dash
 
 log = logging.getLogger(__name__)
 
@@ -542,20 +543,16 @@ def format_duration(seconds: float) -> str:
     return f"{total // 60}' {total % 60:02d}\""
 
 
-def _fmt(value: float | None, spec: str) -> str:
-    return "—" if value is None else format(value, spec)
-
-
 def _rows(w: WindowMetrics, kind: str | None) -> list[tuple[str, str]]:
     rows = [("Travel Time", format_duration(w.travel_time_s)),
-            ("Avg. Headway [s]", _fmt(w.avg_headway_s, ".2f")),
-            ("Mean Gap [m]", _fmt(w.mean_gap_m, ".1f")),
-            ("Max. Gap [m]", _fmt(w.max_gap_m, ".1f"))]
+            ("Avg. Headway [s]", value_or_dash(w.avg_headway_s, ".2f", dash="—")),
+            ("Mean Gap [m]", value_or_dash(w.mean_gap_m, ".1f", dash="—")),
+            ("Max. Gap [m]", value_or_dash(w.max_gap_m, ".1f", dash="—"))]
     if kind == "ev":
-        rows += [("Net Energy [kWh]", _fmt(w.net_energy_kwh, ".3f")), ("Economy [kWh/km]", _fmt(w.energy_kwh_per_km, ".3f"))]
+        rows += [("Net Energy [kWh]", value_or_dash(w.net_energy_kwh, ".3f", dash="—")), ("Economy [kWh/km]", value_or_dash(w.energy_kwh_per_km, ".3f", dash="—"))]
     else:
-        rows += [("Net Fuel [L]", _fmt(w.net_fuel_l, ".3f")), ("Economy [L/100 km]", _fmt(w.fuel_l_per_100km, ".2f"))]
-    rows += [("Distance [km]", _fmt(None if w.distance_m is None else w.distance_m / 1000, ".3f"))]
+        rows += [("Net Fuel [L]", value_or_dash(w.net_fuel_l, ".3f", dash="—")), ("Economy [L/100 km]", value_or_dash(w.fuel_l_per_100km, ".2f", dash="—"))]
+    rows += [("Distance [km]", value_or_dash(None if w.distance_m is None else w.distance_m / 1000, ".3f", dash="—"))]
     return rows
 
 
@@ -568,16 +565,16 @@ def render_table(m: Metrics) -> Group:
     rows: list[tuple[str, str]] = []
     if m.run is not None:
         rows += _rows(m.run, m.vehicle)
-        rows += [("Avg. Speed [m/s]", _fmt(m.run.avg_speed_mps, ".2f")),
+        rows += [("Avg. Speed [m/s]", value_or_dash(m.run.avg_speed_mps, ".2f", dash="—")),
                  ("Headway samples (discarded v<0.1)", f"{m.run.headway_samples} ({m.run.headway_discarded})")]
         if m.vehicle == "ev":
-            rows.append(("Battery out / regen [kWh]", f"{_fmt(m.run.battery_out_kwh, '.3f')} / {_fmt(m.run.regen_kwh, '.3f')}"))
+            rows.append(("Battery out / regen [kWh]", f"{value_or_dash(m.run.battery_out_kwh, '.3f', dash='—')} / {value_or_dash(m.run.regen_kwh, '.3f', dash='—')}"))
     rows += [("E-stop latches", "—" if m.estop_latches is None else str(m.estop_latches)),
-             ("E-stop latched [s]", _fmt(m.estop_latched_s, ".1f"))]
+             ("E-stop latched [s]", value_or_dash(m.estop_latched_s, ".1f", dash="—"))]
     if m.truth is not None:
         unit = "L" if m.truth.quantity == "fuel_l" else "kWh"
         rows.append((f"OBD estimate vs truth [{unit}]", f"{m.truth.estimate:.3f} vs {m.truth.truth:.3f} "
-                     f"({m.truth.error:+.3f}, {_fmt(m.truth.error_pct, '+.1f')} %)"))
+                     f"({m.truth.error:+.3f}, {value_or_dash(m.truth.error_pct, '+.1f', dash='—')} %)"))
     rows.append(("Recording", f"{m.duration_s:.1f} s, {'complete' if m.complete else 'INCOMPLETE (cut short)'}"))
     for name, value in rows:
         main.add_row(Text(name), Text(value))

@@ -16,8 +16,8 @@ import logging
 
 import posix_ipc
 
+from vilrt.shm.namespace import Namespace
 from vilrt.shm.ring import RingWriter
-from vilrt.shm.topics import Namespace
 
 log = logging.getLogger(__name__)
 

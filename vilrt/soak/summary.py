@@ -17,7 +17,8 @@ from dataclasses import asdict, dataclass, field
 from rich.console import Console
 from rich.table import Table
 
-from vilrt.soak_faults import WARMUP_S, Expectation, Observation, PlannedFault
+from vilrt.formatting import value_or_dash
+from vilrt.soak.schedule import WARMUP_S, Expectation, Observation, PlannedFault
 
 GROWTH_FACTOR = 1.25
 GROWTH_MIN_MIB = 20.0
@@ -122,17 +123,13 @@ class SoakSummary:
         return out
 
 
-def _fmt(value, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
-
-
 def fault_table(summary: SoakSummary) -> Table:
     table = Table(title=f"faults injected ({len(summary.faults)}, {len(summary.unexpected)} unexpected)")
     for col in ("#", "t s", "fault", "expected", "observed", "react s", "recovery s", "verdict"):
         table.add_column(col, justify="right" if col in ("#", "t s", "react s", "recovery s") else "left")
     for r in summary.faults:
         table.add_row(str(r.index), f"{r.t_s:.1f}", r.what(), r.expected_text(), r.observed.describe(),
-                      _fmt(r.observed.reaction_s, ".2f"), f"{r.recovery_wall_s:.1f}",
+                      value_or_dash(r.observed.reaction_s, ".2f"), f"{r.recovery_wall_s:.1f}",
                       "[green]OK[/]" if r.ok else "[bold red]" + "; ".join(r.problems) + "[/]")
     return table
 
@@ -144,8 +141,8 @@ def loop_table(summary: SoakSummary) -> Table:
     for p in summary.processes:
         if p.name == "supervisor":
             continue
-        table.add_row(p.name, _fmt(p.cycles, "d"), _fmt(p.wake_p99_max_us, ".0f"), _fmt(p.overruns, "d"),
-                      _fmt(p.step_errors, "d"), str(p.restarts))
+        table.add_row(p.name, value_or_dash(p.cycles, "d"), value_or_dash(p.wake_p99_max_us, ".0f"), value_or_dash(p.overruns, "d"),
+                      value_or_dash(p.step_errors, "d"), str(p.restarts))
     return table
 
 
@@ -155,7 +152,7 @@ def memory_table(summary: SoakSummary) -> Table:
         table.add_column(col, justify="left" if col in ("process", "growth") else "right")
     for p in summary.processes:
         start, end, peak = p.memory()
-        table.add_row(p.name, _fmt(start, ".1f"), _fmt(end, ".1f"), _fmt(peak, ".1f"), str(len(p.rss_mib)),
+        table.add_row(p.name, value_or_dash(start, ".1f"), value_or_dash(end, ".1f"), value_or_dash(peak, ".1f"), str(len(p.rss_mib)),
                       "[bold yellow]GROWTH[/]" if p.growth else "no")
     return table
 

@@ -4,7 +4,7 @@ Each entry says what the process runs (`entry`), how fast, whether it is critica
 policy and real-time settings, the topics it writes and reads, and the profiles it belongs to:
 `bench` (the hardware-free bench: a simulated car and an embedded simulation server) and `car`
 (the vehicle computer: no `plant`, no `simserver`). Everything else is derived from it: topic
-writers and the rates of per-cycle topics (`vilrt.topics.topic_table`), what the supervisor
+writers and the rates of per-cycle topics (`vilrt.msgs.topics.topic_table`), what the supervisor
 spawns and watches (in this order, which is also the lock-step order within one instant), which
 topics a process may open (`ProcessContext`), and each process's period (`ctx.process`).
 
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vilrt.config import ConfigError, ProcessConfig, RealtimeConfig, RuntimeConfig
-from vilrt.shm.topics import TopicSpec
-from vilrt.topics import TOPICS, topic_table
+from vilrt.msgs.topics import TOPICS, topic_table
+from vilrt.shm.namespace import TopicSpec
 
 BENCH = ("bench",)  # runs only on the bench (a simulated car, an embedded simulation server)
 
@@ -59,7 +59,7 @@ def load_stack(ref: str, file: Path | str = "<config>") -> Stack:
     except (ImportError, AttributeError, ValueError) as exc:
         raise ConfigError(file, "stack", "an importable 'module:ATTR' stack table", f"{ref!r} ({type(exc).__name__}: {exc})") from None
     if not isinstance(stack, Stack):
-        raise ConfigError(file, "stack", "a vilrt.stack.Stack", f"{ref!r} (a {type(stack).__name__})")
+        raise ConfigError(file, "stack", "a vilrt.core.stack.Stack", f"{ref!r} (a {type(stack).__name__})")
     return stack
 
 
@@ -71,10 +71,10 @@ STACK = Stack(processes=(
         writes=("plant.truth", "bench.receivers"), fallback_writes=("sensors.ins", "sensors.rtk"),
         reads=("plant.truth",)),  # its previous instance's truth, to resume the car
     ProcessConfig(  # RTK-GNSS driver (etc/sensors.toml); on the bench fed by the plant's pty
-        name="gnss", entry="vilrt.processes.receivers:gnss", rate_hz=20.0, critical=True,
+        name="gnss", entry="vilrt.processes.sensor_drivers:gnss", rate_hz=20.0, critical=True,
         writes=("sensors.rtk",), reads=("bench.receivers",)),
     ProcessConfig(  # INS driver
-        name="ins", entry="vilrt.processes.receivers:ins", rate_hz=100.0, critical=True,
+        name="ins", entry="vilrt.processes.sensor_drivers:ins", rate_hz=100.0, critical=True,
         writes=("sensors.ins",), reads=("bench.receivers",)),
     ProcessConfig(
         name="lowlevel", entry="vilrt.processes.lowlevel:lowlevel", rate_hz=100.0, critical=True, realtime=GC_OFF,

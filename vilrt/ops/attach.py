@@ -13,12 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 from rich.table import Table
 
+from vilrt.core.stack import instance_topics
+from vilrt.core.supervisor import ProcState
+from vilrt.formatting import value_or_dash
+from vilrt.msgs.topics import ESTOP
 from vilrt.shm.instance import Manifest, read_manifest
+from vilrt.shm.namespace import Namespace, TopicSpec
 from vilrt.shm.ring import RingReader
-from vilrt.shm.topics import Namespace, TopicSpec
-from vilrt.supervisor import ProcState
-from vilrt.stack import instance_topics
-from vilrt.topics import ESTOP
 
 
 @dataclass(frozen=True)
@@ -114,10 +115,6 @@ class Instance:
             reader.close()
 
 
-def _fmt(value: float | None, spec: str, none: str = "-") -> str:
-    return none if value is None else format(value, spec)
-
-
 def process_table(inst: Instance) -> Table:
     table = Table(title=f"vilrt '{inst.ns.name}' ({inst.manifest.clock_mode})", expand=False)
     for col in ("process", "state", "pid", "rate Hz", "wake p50 µs", "wake p99 µs", "overruns", "restarts", "heartbeat age"):
@@ -126,7 +123,7 @@ def process_table(inst: Instance) -> Table:
         style = {"running": "green", "starting": "yellow", "backoff": "red", "failed": "bold red"}.get(r.state, "")
         table.add_row(r.name, f"[{style}]{r.state}[/]" if style else r.state, str(r.pid),
                       f"{r.rate_hz:.1f}/{r.nominal_hz:g}", f"{r.wake_p50_us:.0f}", f"{r.wake_p99_us:.0f}",
-                      str(r.overruns), str(r.restarts), _fmt(r.heartbeat_age_s, ".2f") + (" s" if r.heartbeat_age_s is not None else ""))
+                      str(r.overruns), str(r.restarts), value_or_dash(r.heartbeat_age_s, ".2f") + (" s" if r.heartbeat_age_s is not None else ""))
     return table
 
 
@@ -135,8 +132,8 @@ def topics_table(inst: Instance) -> Table:
     for col in ("topic", "writer", "nominal Hz", "measured Hz", "records", "age s", "lost by readers"):
         table.add_column(col, justify="left" if col in ("topic", "writer") else "right")
     for r in inst.topic_rows():
-        table.add_row(r.name, r.writer, f"{r.nominal_hz:g}", _fmt(r.measured_hz, ".1f"), str(r.records),
-                      _fmt(r.age_s, ".3f"), str(r.lost))
+        table.add_row(r.name, r.writer, f"{r.nominal_hz:g}", value_or_dash(r.measured_hz, ".1f"), str(r.records),
+                      value_or_dash(r.age_s, ".3f"), str(r.lost))
     return table
 
 

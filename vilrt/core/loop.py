@@ -26,9 +26,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from vilrt.clock import Clock
 from vilrt.config import RealtimeConfig
-from vilrt.messages import LoopState
+from vilrt.core.clock import Clock
+from vilrt.msgs.enums import LoopState
 from vilrt.shm.ring import RingWriter
 
 log = logging.getLogger(__name__)

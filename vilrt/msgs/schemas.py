@@ -1,6 +1,6 @@
 """JSON Schemas and JSON encoding of topic records: the one source the recorder and the bridge share.
 
-The MCAP recorder (`vilrt.recording`) and the live Foxglove bridge
+The MCAP recorder (`vilrt.analysis.recording`) and the live Foxglove bridge
 (`vilrt.processes.foxglove_bridge`) both advertise `json_schema(spec)` and send
 `RecordEncoder(spec.dtype).encode(records)`, so a message validates against the schema
 advertised with it, live as recorded.
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from vilrt.shm.topics import TopicSpec
+from vilrt.shm.namespace import TopicSpec
 
 NULLABLE_NUMBER = {"type": ["number", "null"], "description": "null: missing (NaN or infinite)"}
 

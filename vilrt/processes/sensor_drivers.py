@@ -13,12 +13,12 @@ from __future__ import annotations
 import select
 import time
 
-from vilrt.clock import LockstepClock
 from vilrt.config import load_etc
+from vilrt.core.clock import LockstepClock
+from vilrt.core.runner import ProcessContext
 from vilrt.drivers.gnss.config import SensorDriversConfig
 from vilrt.drivers.gnss.driver import ReceiverDriver
 from vilrt.drivers.gnss.solution import InsSolution, RtkSolution
-from vilrt.runner import ProcessContext
 
 LOCKSTEP_WAIT_S = 2.0
 

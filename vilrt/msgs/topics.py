@@ -2,7 +2,7 @@
 
 Shared-memory layout, writer permissions, health checks (`vilrt topics`), `vilrt echo` and the
 recorder all read this table. A topic declares its record and rate, not its writer: the writer
-is the process of the stack table (`vilrt.stack`) that lists the topic in its `writes` (or
+is the process of the stack table (`vilrt.core.stack`) that lists the topic in its `writes` (or
 `fallback_writes`), and `topic_table` leaves out the topics no process of the run writes.
 Per-process topics (`health.<process>`, `sup.<process>`) are generated from the running
 processes, so adding a process adds its topics.
@@ -28,8 +28,8 @@ from collections.abc import Iterable
 import numpy as np
 
 from vilrt.config import ProcessConfig
-from vilrt.messages import PLAN_LEN
-from vilrt.shm.topics import TopicSpec, record_dtype
+from vilrt.msgs.enums import PLAN_LEN
+from vilrt.shm.namespace import TopicSpec, record_dtype
 
 SUPERVISOR = "supervisor"
 
@@ -82,7 +82,7 @@ ESTOP_DTYPE = record_dtype(
 HEALTH_DTYPE = record_dtype(
     ("mono_ns", "<i8"),  # real monotonic time of this heartbeat (also in lock-step)
     ("pid", "<i4"),
-    ("state", "u1"),  # vilrt.messages.LoopState
+    ("state", "u1"),  # vilrt.msgs.enums.LoopState
     ("cycles", "<u8"),
     ("overruns", "<u8"),  # cycles that ended after the next deadline
     ("missed", "<u8"),  # deadlines skipped by re-anchoring after overruns
@@ -99,7 +99,7 @@ HEALTH_DTYPE = record_dtype(
 
 SUPERVISION_DTYPE = record_dtype(
     ("pid", "<i4"),
-    ("state", "u1"),  # vilrt.messages.ProcState
+    ("state", "u1"),  # vilrt.msgs.enums.ProcState
     ("restarts", "<u4"),
     ("last_exit", "<i4"),  # exit status of the last exit (negative: killed by signal)
     ("heartbeat_age_ms", "<f4"),
@@ -109,7 +109,7 @@ ESTOP = topic("estop", ESTOP_DTYPE, 10.0, "e-stop latch state, reason and source
 
 # --- the vehicle stack (vilrt.processes.*) ------------------------------------------------------
 
-# receiver fields of both sensor records: fix type (vilrt.messages.FixType), satellites
+# receiver fields of both sensor records: fix type (vilrt.msgs.enums.FixType), satellites
 # used, the receiver's time of the fix (its own time base) and local clock - that time
 RECEIVER_FIELDS = (("fix_type", "u1"), ("sats", "u1"), ("fix_time_s", "<f8"), ("clock_offset_s", "<f8"))
 INS = topic(
@@ -125,7 +125,7 @@ RTK = topic(
 BENCH_RECEIVERS = cycle_topic(
     "bench.receivers",
     record_dtype(("gnss_link", "u4"), ("gnss_bytes", "<u8"), ("ins_link", "u4"), ("ins_bytes", "<u8"),
-                 ("dropped_bytes", "<u8"), ("fix_type", "u1"), ("dropout", "u1")),  # fix_type: vilrt.messages.FixType
+                 ("dropped_bytes", "<u8"), ("fix_type", "u1"), ("dropout", "u1")),  # fix_type: vilrt.msgs.enums.FixType
     "the bench receivers: link generation and bytes written per link, bytes dropped, RTK fix type, dropout")
 PLANT_TRUTH = cycle_topic(
     "plant.truth",
@@ -137,13 +137,13 @@ EGO = cycle_topic(
     "ego.state",
     record_dtype(("s_m", "<f8"), ("v_mps", "<f8"), ("a_mps2", "<f8"), ("v_var", "<f8"), ("a_var", "<f8"),
                  ("x_m", "<f8"), ("y_m", "<f8"), ("heading_rad", "<f8"), ("valid", "u1"),
-                 ("stale_sensors", "u1")),  # vilrt.messages.StaleSensor bits
+                 ("stale_sensors", "u1")),  # vilrt.msgs.enums.StaleSensor bits
     "the estimated ego state (the low level's estimator)")
 LOWLEVEL_STATUS = cycle_topic(
     "lowlevel.status",
     record_dtype(("a_d_mps2", "<f8"),  # the acceleration actually commanded this cycle
-                 ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),  # vilrt.messages.PedalFlag bits
-                 ("mode", "u1"),  # vilrt.messages.LowLevelMode
+                 ("pedal", "<f8"), ("steer_rad", "<f8"), ("pedal_flags", "<u4"),  # vilrt.msgs.enums.PedalFlag bits
+                 ("mode", "u1"),  # vilrt.msgs.enums.LowLevelMode
                  ("plan_age_s", "<f8"), ("actuator_ok", "u1"), ("actuator_feedback_age_s", "<f8"),
                  ("actuator_failsafe", "u1")),
     "the low level's commands, mode and actuator feedback (t_ns: the same cycle as ego.state)")
@@ -152,7 +152,7 @@ PLAN = cycle_topic(
     record_dtype(("a_d_mps2", "<f8"), ("v_d_mps", "<f8"), ("plan_dt_s", "<f8"),
                  ("plan_s_m", "<f8", (PLAN_LEN,)), ("plan_v_mps", "<f8", (PLAN_LEN,)),
                  ("plan_a_mps2", "<f8", (PLAN_LEN,)),
-                 ("flags", "<u4"),  # vilrt.messages.PlanFlag bits
+                 ("flags", "<u4"),  # vilrt.msgs.enums.PlanFlag bits
                  ("mode", "S8"), ("controller", "S8"),
                  ("solver_status", "S24"), ("iterations", "<u4"), ("solve_us", "<f8"),
                  ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("speed_limit_mps", "<f8"),

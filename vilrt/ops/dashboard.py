@@ -4,7 +4,7 @@ It attaches to a running instance through shared memory exactly like `vilrt stat
 opens readers and takes the newest record of each topic (`RingReader.latest`), so any number of
 dashboards may attach and none ever slows a loop down. It refreshes at `REFRESH_HZ`.
 
-Panels (all from the topic table, `vilrt.topics`):
+Panels (all from the topic table, `vilrt.msgs.topics`):
 - e-stop: state, reason, source and how long ago it latched (a red banner when latched);
 - processes: state, measured/nominal rate, wake latency p99, overruns, restarts, heartbeat age;
 - vehicle (`ego.state`, `sim.surroundings`): speed, acceleration, PV gap, time headway
@@ -55,18 +55,18 @@ from rich.segment import Segment
 from rich.table import Table
 from rich.text import Text
 
-from vilrt.attach import Instance, ProcessRow
-from vilrt.clock import StopFlag
-from vilrt.estop import send_command
-from vilrt.messages import LowLevelMode, PlanFlag
+from vilrt.core.clock import StopFlag
+from vilrt.core.estop import send_command
+from vilrt.formatting import DASH, value_or_dash
+from vilrt.msgs.enums import LowLevelMode, PlanFlag
+from vilrt.msgs.topics import EGO, ENERGY, ESTOP, INS, LOWLEVEL_STATUS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
+from vilrt.ops.attach import Instance, ProcessRow
+from vilrt.ops.terminal import KeyReader
 from vilrt.shm.instance import NoInstance, read_manifest
-from vilrt.terminal import KeyReader
-from vilrt.topics import EGO, ENERGY, ESTOP, INS, LOWLEVEL_STATUS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
 
 REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
 HEADWAY_MIN_SPEED_MPS = 0.1
-DASH = "-"
 PANEL_WIDTH = 34  # least width of one vehicle-side panel; as many side by side as the terminal allows,
 PANELS_PER_ROW = 3  # ... up to this many
 
@@ -123,16 +123,6 @@ def instance_alive(inst: Instance) -> bool:
 
 # --- formatting -------------------------------------------------------------------------------
 
-def fmt(value, spec: str, unit: str = "") -> str:
-    """`value` formatted, or '-' when missing, NaN or infinite."""
-    if value is None:
-        return DASH
-    value = float(value)
-    if not math.isfinite(value):
-        return DASH
-    return f"{value:{spec}}{' ' + unit if unit else ''}"
-
-
 def text_field(rec: np.void | None, name: str) -> str:
     if rec is None:
         return DASH
@@ -140,7 +130,7 @@ def text_field(rec: np.void | None, name: str) -> str:
 
 
 def flag_names(bits: int) -> str:
-    """Decoded `vilrt.messages.PlanFlag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
+    """Decoded `vilrt.msgs.enums.PlanFlag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
     known = functools.reduce(lambda a, b: a | b, PlanFlag)
     names = [f.name for f in PlanFlag if f.value and bits & f.value]
     if unknown := bits & ~known.value:
@@ -223,7 +213,7 @@ def process_table(snap: Snapshot, width: int) -> Table:
                          overflow="ellipsis")
     for r in snap.processes:
         state = Text(r.state, style=_STATE_STYLE.get(r.state, ""))
-        tail = [f"{r.wake_p99_us:.0f}", str(r.overruns), str(r.restarts), fmt(r.heartbeat_age_s, ".2f", "s")]
+        tail = [f"{r.wake_p99_us:.0f}", str(r.overruns), str(r.restarts), value_or_dash(r.heartbeat_age_s, ".2f", "s")]
         if wide:
             table.add_row(r.name, state, str(r.pid), f"{r.rate_hz:.1f}/{r.nominal_hz:g}", *tail)
         else:
@@ -245,11 +235,11 @@ def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
     mode = DASH if snap.status is None else _enum_name(LowLevelMode, int(snap.status["mode"]))
     if ego is not None and not ego["valid"]:
         mode += " (estimate invalid)"
-    return [("speed", fmt(v, ".2f", "m/s")),
-            ("accel", fmt(ego["a_mps2"] if ego is not None else None, "+.2f", "m/s²")),
-            ("PV gap", fmt(gap, ".1f", "m")),
-            ("headway", fmt(headway_s(gap, v), ".2f", "s")),
-            ("PV speed", fmt(sur["pv_v_mps"] if gap is not None else None, ".2f", "m/s")),
+    return [("speed", value_or_dash(v, ".2f", "m/s")),
+            ("accel", value_or_dash(ego["a_mps2"] if ego is not None else None, "+.2f", "m/s²")),
+            ("PV gap", value_or_dash(gap, ".1f", "m")),
+            ("headway", value_or_dash(headway_s(gap, v), ".2f", "s")),
+            ("PV speed", value_or_dash(sur["pv_v_mps"] if gap is not None else None, ".2f", "m/s")),
             ("lowlevel", mode)]
 
 
@@ -257,11 +247,11 @@ def _controller_values(snap: Snapshot) -> list[tuple[str, str]]:
     plan = snap.plan
     if plan is None:
         return [(k, DASH) for k in ("controller", "mode", "flags", "a_d / v_d", "solver", "solve")]
-    solve = f"{fmt(plan['solve_us'] * 1e-3, '.2f', 'ms')}, {int(plan['iterations'])} it"
+    solve = f"{value_or_dash(plan['solve_us'] * 1e-3, '.2f', 'ms')}, {int(plan['iterations'])} it"
     return [("controller", text_field(plan, "controller")),
             ("mode", text_field(plan, "mode") + ("" if plan["inputs_ok"] else " (inputs stale)")),
             ("flags", flag_names(int(plan["flags"]))),
-            ("a_d / v_d", f"{fmt(plan['a_d_mps2'], '+.2f')} m/s² / {fmt(plan['v_d_mps'], '.2f')} m/s"),
+            ("a_d / v_d", f"{value_or_dash(plan['a_d_mps2'], '+.2f')} m/s² / {value_or_dash(plan['v_d_mps'], '.2f')} m/s"),
             ("solver", text_field(plan, "solver_status")),
             ("solve", solve)]
 
@@ -271,17 +261,17 @@ def _energy_values(snap: Snapshot) -> list[tuple[str, str]]:
     if e is None:
         energy = [("energy", DASH)]
     elif e["battery_out_kwh"] or e["regen_kwh"] or e["power_kw"]:
-        energy = [("energy", f"{fmt(e['battery_kwh'], '.3f', 'kWh')} (regen {fmt(e['regen_kwh'], '.3f')})"),
-                  ("power", fmt(e["power_kw"], "+.1f", "kW"))]
+        energy = [("energy", f"{value_or_dash(e['battery_kwh'], '.3f', 'kWh')} (regen {value_or_dash(e['regen_kwh'], '.3f')})"),
+                  ("power", value_or_dash(e["power_kw"], "+.1f", "kW"))]
     else:
-        energy = [("fuel", fmt(e["fuel_l"], ".3f", "L")), ("fuel rate", fmt(e["fuel_rate_lph"], ".2f", "L/h"))]
+        energy = [("fuel", value_or_dash(e["fuel_l"], ".3f", "L")), ("fuel rate", value_or_dash(e["fuel_rate_lph"], ".2f", "L/h"))]
     if sur is None:
         link = [("link", DASH)]
     else:
-        link = [("link", f"{'fresh' if sur['fresh'] else 'STALE'}, age {fmt(sur['age_s'], '.2f', 's')}"),
-                ("offset/delay", f"{fmt(sur['clock_offset_s'] * 1e3, '+.1f')} / {fmt(sur['delay_s'] * 1e3, '.1f')} ms"),
+        link = [("link", f"{'fresh' if sur['fresh'] else 'STALE'}, age {value_or_dash(sur['age_s'], '.2f', 's')}"),
+                ("offset/delay", f"{value_or_dash(sur['clock_offset_s'] * 1e3, '+.1f')} / {value_or_dash(sur['delay_s'] * 1e3, '.1f')} ms"),
                 ("drops", str(int(sur["drops"])))]
-    sim = [("sim time", fmt(srv["sim_time_s"], ".1f", "s") + (" (finished)" if srv["finished"] else ""))] if srv is not None else []
+    sim = [("sim time", value_or_dash(srv["sim_time_s"], ".1f", "s") + (" (finished)" if srv["finished"] else ""))] if srv is not None else []
     return energy + link + sim
 
 
@@ -295,13 +285,13 @@ def _sensor_values(snap: Snapshot) -> list[tuple[str, str]]:
     else:
         fix = FIX_NAMES.get(int(rtk["fix_type"]), str(int(rtk["fix_type"]))) + (" LOST" if rtk["fix_lost"] else "")
         gnss = [("fix", f"{fix}, {int(rtk['sats'])} sats"),
-                ("corrections", fmt(rtk["corr_age_s"], ".1f", "s old")),
-                ("std E/N", f"{fmt(rtk['std_e_m'] * 1e2, '.1f')} / {fmt(rtk['std_n_m'] * 1e2, '.1f')} cm"),
-                ("RTK age", fmt((snap.now_ns - int(rtk["t_ns"])) * 1e-9, ".2f", "s"))]
+                ("corrections", value_or_dash(rtk["corr_age_s"], ".1f", "s old")),
+                ("std E/N", f"{value_or_dash(rtk['std_e_m'] * 1e2, '.1f')} / {value_or_dash(rtk['std_n_m'] * 1e2, '.1f')} cm"),
+                ("RTK age", value_or_dash((snap.now_ns - int(rtk["t_ns"])) * 1e-9, ".2f", "s"))]
     if ins is None:
         return gnss + [("INS", DASH)]
-    return gnss + [("INS age", fmt((snap.now_ns - int(ins["t_ns"])) * 1e-9, ".2f", "s")),
-                   ("INS std v/hdg", f"{fmt(ins['speed_std_mps'], '.2f')} m/s / {fmt(math.degrees(ins['heading_std_rad']), '.2f')}°")]
+    return gnss + [("INS age", value_or_dash((snap.now_ns - int(ins["t_ns"])) * 1e-9, ".2f", "s")),
+                   ("INS std v/hdg", f"{value_or_dash(ins['speed_std_mps'], '.2f')} m/s / {value_or_dash(math.degrees(ins['heading_std_rad']), '.2f')}°")]
 
 
 def _values_line(title: str, values: list[tuple[str, str]]) -> Text:

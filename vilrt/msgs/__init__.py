@@ -1,0 +1,1 @@
+"""Messages: the topic table, record dtypes, the enums that appear in records, their JSON schemas."""

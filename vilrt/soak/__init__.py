@@ -1,0 +1,1 @@
+"""The soak run: fault schedule, injection, reaction checks and summary."""
