@@ -13,13 +13,13 @@ from pathlib import Path
 import pytest
 
 from instance_helpers import child_env, wait_for
+from vilrt.analysis.report import load_run, metrics
 from vilrt.campaign.execute import namespace_of
 from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import load_plan
 from vilrt.config import ETC_DIR
-from vilrt.report import load_run, metrics
 from vilrt.shm.instance import NoInstance, read_manifest
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 SMOKE = ETC_DIR / "campaigns" / "smoke.toml"
 ONE_RUN = """
@@ -34,12 +34,12 @@ vehicle = "icev"
 
 
 def campaign(*args: str, timeout: float = 400) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vilrt.cli", "campaign", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "vilrt.ops.cli", "campaign", *args], capture_output=True, text=True,
                           env=child_env(), timeout=timeout)
 
 
 def start_campaign(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "vilrt.cli", "campaign", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "campaign", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=child_env())
 
 

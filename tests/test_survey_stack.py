@@ -10,7 +10,7 @@ import pytest
 
 from stack_helpers import run_stack
 from track_shapes import etc_copy, rounded_rectangle
-from vilrt.cli import main as vilrt_main
+from vilrt.ops.cli import main as vilrt_main
 from vilrt.track import Track
 
 TRAFFIC = 8  # SUMO vehicles on the 431 m loop (the paper's 74 fill its 3.2 km one)

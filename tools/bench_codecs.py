@@ -40,8 +40,8 @@ from vilrt.drivers.dbc import load_dbc  # noqa: E402
 from vilrt.drivers.frame_layout import FrameLayout  # noqa: E402
 from vilrt.drivers.gnss.ubx import PRECOMPILED  # noqa: E402
 from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok  # noqa: E402
-from vilrt.schemas import RecordEncoder  # noqa: E402
-from vilrt.topics import topic_table  # noqa: E402
+from vilrt.msgs.schemas import RecordEncoder  # noqa: E402
+from vilrt.msgs.topics import topic_table  # noqa: E402
 
 RECORDER_HZ = 10
 

@@ -29,8 +29,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_loop import parse_cyclictest  # noqa: E402  (same cyclictest parsing as the loop benchmark)
 
-from vilrt.attach import Instance  # noqa: E402
-from vilrt.recording import read_messages  # noqa: E402
+from vilrt.analysis.recording import read_messages  # noqa: E402
+from vilrt.ops.attach import Instance  # noqa: E402
 from vilrt.shm.instance import NoInstance  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -67,7 +67,7 @@ def attach(namespace: str, proc: subprocess.Popen) -> Instance:
 
 def realtime(seconds: float, run_dir: str) -> None:
     ns = f"benchstack{os.getpid()}"
-    proc = subprocess.Popen([sys.executable, "-m", "vilrt.cli", "start", "--no-dashboard", "--namespace", ns,
+    proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", ns,
                              "--duration", str(seconds + 30), "--run-dir", run_dir],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     inst = attach(ns, proc)
@@ -128,7 +128,7 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str) -> tup
     supervisor, status), both from the moment every process is running to the end, so start-up
     (imports, set-up) is not counted. CPU times are sampled from /proc every 0.1 s."""
     ns = f"benchfast{os.getpid()}"
-    cmd = [str(checkout / ".venv" / "bin" / "python"), "-m", "vilrt.cli", "start", "--fast", "--no-dashboard",
+    cmd = [str(checkout / ".venv" / "bin" / "python"), "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard",
            "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario]]
     proc = subprocess.Popen(cmd, cwd=checkout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     inst = attach(ns, proc)

@@ -8,7 +8,7 @@
 Each cell is a lock-step run ``vilrt start --fast --no-dashboard --scenario S --controller C
 --vehicle V --duration D`` in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
 ``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
-scored with ``vilrt.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables).
+scored with ``vilrt.analysis.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables).
 Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets.
 ``vilrt campaign etc/campaigns/paper.toml`` runs the same matrix with resume, retries and Ray.
 """
@@ -25,9 +25,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from vilrt.analysis.report import load_run  # noqa: E402
 from vilrt.campaign import paper  # noqa: E402
 from vilrt.campaign.paper import CONTROLLERS, PAPER, SCENARIOS, VEHICLES, Score, table  # noqa: E402,F401
-from vilrt.report import load_run  # noqa: E402
 
 DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds (a drive cycle: its pass)
 

@@ -36,7 +36,7 @@ DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wan
 
 
 def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
-    from vilrt.control.lowlevel import LowLevelParams  # here: its Kalman filter library takes seconds to import
+    from vilrt.control.lowlevel_controller import LowLevelParams  # here: its Kalman filter library takes seconds to import
 
     params = load_etc(LowLevelParams, "lowlevel.toml").calibration
     shipped = load_pedal_map(etc_dir() / "pedal_maps" / f"{args.vehicle}.toml")

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from vilrt.analysis.recording import read_messages
 from vilrt.control.calibration import CalibrationLog
 from vilrt.energy.fuel import FuelRow, FuelRowAssembler
-from vilrt.recording import read_messages
 
 
 class DriveDataError(ValueError):

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from vilrt.campaign.plan import RunSpec, experiment_of
-from vilrt.shm.topics import Namespace
+from vilrt.shm.namespace import Namespace
 
 ATTEMPTS = 2  # a failed run is retried once
 LOG_TAIL_LINES = 20
@@ -73,7 +73,7 @@ def namespace_of(key: str, out: Path) -> str:
 def command(run: RunSpec, ns: str, run_dir: Path) -> list[str]:
     """The run's command line (stack: `vilrt start` in its own namespace; ring: `vilrt.campaign.ring`)."""
     if run.kind == "stack":
-        cmd = [sys.executable, "-m", "vilrt.cli", "start", "--fast", "--no-dashboard", "--namespace", ns]
+        cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard", "--namespace", ns]
         cmd += ["--laps", str(run.laps)] if run.laps is not None else []
     else:
         cmd = [sys.executable, "-m", "vilrt.campaign.ring"]
@@ -123,7 +123,7 @@ def _attempt(cmd: list[str], log_path: Path, ns: str) -> int:
 
 
 def result_of(run: RunSpec, run_dir: Path) -> tuple[Path | None, dict | None]:
-    """(result file, metrics) of a finished attempt: the recording's `vilrt.report` metrics with
+    """(result file, metrics) of a finished attempt: the recording's `vilrt.analysis.report` metrics with
     the laps the paper's tables score (`paper_laps`; stack) or the ring metrics (ring); (None, None)
     when it left none."""
     if run.kind == "ring":
@@ -133,7 +133,7 @@ def result_of(run: RunSpec, run_dir: Path) -> tuple[Path | None, dict | None]:
         except (OSError, ValueError):  # none, or cut short
             return None, None
     from vilrt.campaign import paper
-    from vilrt.report import RecordingError, load_run, metrics
+    from vilrt.analysis.report import RecordingError, load_run, metrics
 
     found = sorted(run_dir.glob("*/recording.mcap"))
     if not found:

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from vilrt.analysis.report import Series, distance, driving_window, ego_speed, energy_rate, lap_bounds, lap_length_from_config, load_run
 from vilrt.campaign.paper import paper_controller
 from vilrt.campaign.plan import experiment_of
-from vilrt.report import Series, distance, driving_window, ego_speed, energy_rate, lap_bounds, lap_length_from_config, load_run
 
 LAP = 2  # the lap the per-controller figures show (paper: a lap in the middle of the run)
 
@@ -92,7 +92,7 @@ def controller_figures(entries: list[dict], out: Path) -> list[Path]:
 
 def time_space_figures(entries: list[dict], out: Path) -> list[Path]:
     """Time-space diagrams of the microsimulation runs (position on the ring against time)."""
-    from vilrt.report import RecordingError
+    from vilrt.analysis.report import RecordingError
 
     paths = []
     for e in entries:

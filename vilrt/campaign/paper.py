@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vilrt.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
+from vilrt.analysis.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
 from vilrt.sim.drive_cycle import cycle_scale, load_cycle
 from vilrt.sim.params import DriveCycleParams
 
@@ -100,7 +100,7 @@ class Score:
 
 
 def score(scenario: str, vehicle: str, run_laps: Sequence[WindowMetrics]) -> Score | None:
-    """A run's laps (`vilrt.report` metrics) over the paper's scored laps of `scenario`; None
+    """A run's laps (`vilrt.analysis.report` metrics) over the paper's scored laps of `scenario`; None
     without a complete one."""
     first, last = SCORED_LAPS[scenario]
     laps = [lap for lap in run_laps[first - 1:last] if lap.complete]

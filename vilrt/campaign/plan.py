@@ -145,7 +145,7 @@ def check_run(path: Path, run: RunSpec) -> None:
     try:
         runtime = load_runtime(run.config, run.overrides)
         if run.kind == "stack":
-            from vilrt.preflight import preflight
+            from vilrt.core.preflight import preflight
 
             preflight(runtime)
         else:

@@ -8,9 +8,9 @@
 
 from __future__ import annotations
 
+from vilrt.analysis.report import WindowMetrics
 from vilrt.campaign import paper
 from vilrt.campaign.plan import experiment_of
-from vilrt.report import WindowMetrics
 
 
 def laps_of(entry: dict) -> list[WindowMetrics]:

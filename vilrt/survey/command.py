@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vilrt.recording import read_messages
+from vilrt.analysis.recording import read_messages
 from vilrt.survey.build import survey_track
 from vilrt.survey.centreline import Fixes, SurveyError, SurveyParams
 from vilrt.survey.plot import plot_survey
