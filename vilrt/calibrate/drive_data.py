@@ -1,7 +1,8 @@
 """What a recording holds for each calibration, as the fits take it.
 
-- pedals: ``ego.state`` (estimated speed and acceleration, the pedal commanded that cycle), one
-  segment per recording; samples with a non-finite value are dropped.
+- pedals: ``ego.state`` (estimated speed and acceleration) joined on ``t_ns`` with the pedal the
+  low level commanded that cycle (``lowlevel.status``), one segment per recording; samples with a
+  non-finite value are dropped.
 - fuel: ``obd.samples`` MAF, commanded lambda, short / long term trims turned into
   :class:`vilrt.energy.fuel.FuelRow` (sample and hold, as the OBD logger does), and the fuel
   burnt according to ``plant.truth`` when the recording has it (the bench's known volume).
@@ -37,15 +38,22 @@ def _number(value) -> float:
 
 
 def pedal_log(paths: list[Path]) -> CalibrationLog:
-    """``ego.state`` of the recordings as one log (a segment per recording)."""
+    """``ego.state`` and the commanded pedal of the recordings as one log (a segment per recording)."""
     rows = []
     for k, path in enumerate(paths):
-        for _, t_ns, r in _messages(path, {"ego.state"}):
-            rows.append((t_ns * 1e-9, _number(r["v_mps"]), _number(r["a_mps2"]), _number(r["pedal"]), k))
+        state: dict[int, tuple[float, float]] = {}
+        pedal: dict[int, float] = {}
+        for topic, t_ns, r in _messages(path, {"ego.state", "lowlevel.status"}):
+            if topic == "ego.state":
+                state[t_ns] = (_number(r["v_mps"]), _number(r["a_mps2"]))
+            else:
+                pedal[t_ns] = _number(r["pedal"])
+        rows += [(t_ns * 1e-9, v, a, pedal[t_ns], k) for t_ns, (v, a) in sorted(state.items()) if t_ns in pedal]
     arr = np.array(rows, dtype=float).reshape(-1, 5)
     arr = arr[np.all(np.isfinite(arr), axis=1)]
     if len(arr) == 0:
-        raise DriveDataError(f"{', '.join(map(str, paths))}: no ego.state records with a speed, acceleration and pedal")
+        raise DriveDataError(f"{', '.join(map(str, paths))}: no ego.state records with a speed and acceleration "
+                             "and a lowlevel.status pedal of the same cycle")
     return CalibrationLog(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4].astype(int))
 
 
