@@ -3,6 +3,7 @@ in lock-step, calibrated with the command, checked against what the shipped file
 pedal maps on the simulated car's dyno sweeps (the data the shipped maps were fitted to), the fuel
 model on another drive's burnt fuel, R_s against the paper's 0.1 Ohm."""
 
+import os
 import sys
 import tomllib
 
@@ -18,6 +19,7 @@ from vilrt.config import DEFAULT_CONFIG, load
 from vilrt.control.calibration import CalibrationParams, classify, estimate_idle_speed, load_pedal_map, run_sweeps
 from vilrt.energy.config import EnergyConfig
 from vilrt.energy.fuel import estimate_fuel_volume_l
+from vilrt.shm.topics import Namespace
 
 ETC = DEFAULT_CONFIG.parent
 sys.path.insert(0, str(ETC.parent / "tools"))
@@ -25,8 +27,12 @@ from calibrate_pedals import SimVehicleSweep  # noqa: E402  (the simulated dyno 
 
 
 def _drive(tmp_path_factory, name: str, seconds: float, *overrides: str) -> list:
-    tmp = tmp_path_factory.mktemp(name)
-    run = run_stack(tmp, f"trkcal-{name}-{tmp.name[-6:]}", seconds, *overrides)
+    """One lock-step bench drive in a namespace of this test process (removed afterwards)."""
+    ns = Namespace(f"trkcal-{name}-{os.getpid()}")
+    try:
+        run = run_stack(tmp_path_factory.mktemp(name), ns.name, seconds, *overrides)
+    finally:
+        ns.remove_all()
     assert run.returncode == 0 and run.estops() == [], run.output[-3000:]
     return run.recordings
 
