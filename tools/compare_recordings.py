@@ -9,7 +9,9 @@ plan: `planner.plan` (a_d, v_d, the planned s / v / a, flags, mode, controller);
 paper's metrics of `vilrt report` (travel time, headway, gap, fuel or energy, per lap). Fields
 are compared by name, so a recording made before a field moved to another topic still compares
 on the fields both have. `--exact` also compares every record of every topic both recordings
-hold, except `health.*` and `sup.*` (real-time measurements and pids, different in any two runs).
+hold, except `health.*` and `sup.*` (real-time measurements and pids, different in any two runs);
+on the bench stack it also reports, as expected differences, the planner's wall-clock `solve_us`,
+the simlink's random session id (`sim.messages`) and the embedded server's free port (`sim.server`).
 Exit 0 when everything compared is identical, 1 otherwise.
 """
 
