@@ -11,9 +11,13 @@ Numbers must be finite, and a field declared with `between(lo, hi)` must lie in 
 bound sits next to the field). A `__post_init__` that checks values against each other raises
 `FieldError(key, why)`, so the message still names the dotted key.
 
-Sub-config files (controllers.toml, vehicles/<vehicle>.toml, ...) are read from the run's
-`RuntimeConfig.etc_dir` (`instance.etc_dir`, relative to the runtime config file; unset: the
-checkout's etc/): `load_etc` resolves names there once a process has called `use_etc_dir`.
+Where files are found (`find_config`, the one lookup every loader uses: runtime config, `load_etc`,
+pedal maps, DBCs, tracks, the simulation server's waypoint map): a file given by path is that file;
+a name (controllers.toml, vehicles/<vehicle>.toml, dbc/actuators.dbc, ...) is looked up in the run's
+`RuntimeConfig.etc_dir` (the runtime config's own directory, or `instance.etc_dir` relative to it),
+then in the packaged defaults (`vilrt/etc/`, package data: an installed vilrt runs from any
+directory). So `--config DIR/vilrt.toml` takes the files DIR holds and the packaged defaults for
+the rest. `load_etc` resolves names there once a process has called `use_etc_dir`.
 
 Overrides (`--set`, campaign axes) live in one dotted namespace over every file: a key whose
 first part is a section of vilrt.toml (`experiment.vehicle`, `process.foxglove.enabled`) changes
@@ -44,7 +48,7 @@ from vilrt.shm.names import check_name
 
 T = TypeVar("T")
 
-ETC_DIR = Path(__file__).resolve().parent.parent / "etc"  # the checkout's etc/ (installs are editable)
+ETC_DIR = Path(__file__).resolve().parent / "etc"  # the packaged defaults (package data; the checkout's etc/ links here)
 ETC_DIR_ENV = "VILRT_ETC_DIR"  # the sub-config directory of this process's run (set by use_etc_dir)
 OVERRIDES_ENV = "VILRT_OVERRIDES"  # JSON list of this run's sub-config overrides (set by use_runtime)
 
@@ -339,7 +343,7 @@ class InstanceConfig:
     """Identity of a running instance (its shared-memory namespace) and where its sub-configs are."""
 
     namespace: str = "vilrt"
-    etc_dir: str = ""  # sub-config directory, relative to the runtime config file; "" = the checkout's etc/
+    etc_dir: str = ""  # where sub-config files are looked up first, relative to the runtime config file; "" = its directory (then: the packaged defaults)
 
     def __post_init__(self) -> None:
         try:
@@ -439,10 +443,10 @@ class RuntimeConfig:
 
     @property
     def etc_dir(self) -> Path:
-        """Where this run's sub-config files live (`instance.etc_dir` from the runtime config's directory)."""
-        if not self.instance.etc_dir:
-            return ETC_DIR
-        return (Path(self.source).parent / self.instance.etc_dir).resolve()
+        """Where this run's sub-config files are looked up first (`find_config`): `instance.etc_dir`
+        from the runtime config's directory, unset: that directory itself (its sibling files)."""
+        base = Path(self.source).parent if self.source else ETC_DIR
+        return (base / self.instance.etc_dir).resolve()
 
 
 DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
@@ -524,7 +528,7 @@ def resolve_processes(table: Any, entries: tuple[ProcessConfig, ...], file: Path
 
 
 def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()) -> RuntimeConfig:
-    """Load the runtime config (default: etc/vilrt.toml of this checkout), then apply overrides,
+    """Load the runtime config (default: the packaged etc/vilrt.toml), then apply overrides,
     and resolve its profile of the stack table (`vilrt.core.stack.load_stack`)."""
     from vilrt.core.stack import load_stack  # the stack table imports this module
 
@@ -566,7 +570,7 @@ def sub_config_key(etc: Path, key: str) -> tuple[str, str] | None:
     parts = key.split(".")
     for i in range(1, len(parts)):
         name = "/".join(parts[:i]) + ".toml"
-        if (etc / name).is_file():
+        if find_config(name, etc).is_file():
             return name, ".".join(parts[i:])
     return None
 
@@ -584,15 +588,35 @@ def use_etc_dir(path: Path) -> None:
 
 
 def etc_dir() -> Path:
-    """The sub-config directory of this process: the one given to `use_etc_dir`, else etc/."""
+    """The sub-config directory of this process: the one given to `use_etc_dir`, else the packaged defaults."""
     return Path(os.environ.get(ETC_DIR_ENV) or ETC_DIR)
+
+
+def find_config(name: Path | str, etc: Path | str | None = None) -> Path:
+    """The file a loader reads for `name`: an absolute path is that file; a relative name is
+    `etc/name` when that exists (`etc`: the run's sub-config directory, default `etc_dir()`), else
+    the packaged default `vilrt/etc/name` (returned even when missing: reading it names the path)."""
+    path = Path(name)
+    if path.is_absolute():
+        return path
+    first = Path(etc) if etc is not None else etc_dir()
+    if (first / path).exists():
+        return first / path
+    return ETC_DIR / path
+
+
+def config_names(etc: Path | str) -> list[str]:
+    """The relative names (posix) of every file a run with sub-config directory `etc` can read:
+    those under `etc` and the packaged defaults (`find_config` says which copy is read)."""
+    return sorted({p.relative_to(d).as_posix() for d in (Path(etc), ETC_DIR) if d.is_dir()
+                   for p in d.rglob("*") if p.is_file()})
 
 
 def load_etc(cls: type[T], name: str) -> T:
     """Load a sub-config file of this run (e.g. "controllers.toml") into its dataclass, with the
     run's overrides of that file applied (see `use_runtime`)."""
     etc = etc_dir()
-    path = etc / name
+    path = find_config(name, etc)
     table = read_toml(path)
     for override in json.loads(os.environ.get(OVERRIDES_ENV) or "[]"):
         key, raw = split_override(override, path)

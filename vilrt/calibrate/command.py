@@ -27,7 +27,7 @@ import numpy as np
 from vilrt.calibrate.coverage import format_fits, map_fits, plot_pedal_calibration
 from vilrt.calibrate.drive_data import DriveDataError, battery_series, fuel_rows, pedal_log
 from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel
-from vilrt.config import etc_dir, load_etc
+from vilrt.config import find_config, load_etc
 from vilrt.control.calibration import classify, estimate_idle_speed, fit_maps, format_report, load_pedal_map
 from vilrt.energy.config import EnergyConfig
 from vilrt.toml_dump import to_toml
@@ -39,7 +39,7 @@ def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
     from vilrt.control.lowlevel_controller import LowLevelParams  # here: its Kalman filter library takes seconds to import
 
     params = load_etc(LowLevelParams, "lowlevel.toml").calibration
-    shipped = load_pedal_map(etc_dir() / "pedal_maps" / f"{args.vehicle}.toml")
+    shipped = load_pedal_map(find_config(f"pedal_maps/{args.vehicle}.toml"))
     log = pedal_log(args.recordings)
     v_idle = estimate_idle_speed(log, params) or shipped.v_idle_mps  # drives rarely creep with the pedals released
     maps, reports = fit_maps(log, params, args.vehicle, v_idle, args.pedal_tolerance, fallback=shipped)

@@ -16,13 +16,13 @@ import json
 from pathlib import Path
 
 from vilrt.campaign.plan import RunSpec
-from vilrt.config import apply_override, load_runtime, read_toml, split_override, sub_config_key, sub_config_overrides
+from vilrt.config import apply_override, config_names, find_config, load_runtime, read_toml, split_override, sub_config_key, sub_config_overrides
 
 PER_VEHICLE_DIRS = ("vehicles", "obd", "pedal_maps")
 
 
 def _effective_file(etc: Path, rel: str, overrides: list[str]) -> str:
-    path = etc / rel
+    path = find_config(rel, etc)
     if path.suffix != ".toml":
         return hashlib.sha256(path.read_bytes()).hexdigest()
     table = read_toml(path)
@@ -44,10 +44,9 @@ def run_key(run: RunSpec) -> str:
             "runtime": dataclasses.asdict(dataclasses.replace(runtime, source="", overrides=()))}
     digest.update(json.dumps(head, sort_keys=True, default=str).encode())
     sub = sub_config_overrides(run.overrides)
-    for path in sorted(p for p in etc.rglob("*") if p.is_file()):
-        rel = path.relative_to(etc).as_posix()
+    for rel in config_names(etc):
         top = rel.split("/")[0]
-        if top == "campaigns" or (top in PER_VEHICLE_DIRS and path.stem != vehicle):
+        if top == "campaigns" or (top in PER_VEHICLE_DIRS and Path(rel).stem != vehicle):
             continue
         digest.update(rel.encode() + b"\0" + _effective_file(etc, rel, sub).encode() + b"\0")
     return digest.hexdigest()

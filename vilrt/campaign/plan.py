@@ -162,13 +162,13 @@ def check_run(path: Path, run: RunSpec) -> None:
 def _blame(path: Path, run: RunSpec, exc: ConfigError) -> ConfigError:
     """The error of a run's config, named by the campaign key that caused it (when one did): the
     key's file is the error's and the key is the error's key, inside it or a table on its way."""
-    from vilrt.config import DEFAULT_CONFIG
+    from vilrt.config import DEFAULT_CONFIG, find_config
 
     etc = load_runtime(run.config).etc_dir
     runtime_file = Path(run.config or DEFAULT_CONFIG).resolve()
     for key, source in run.sources.items():
         named = sub_config_key(etc, key)
-        file, inner = (etc / named[0], named[1]) if named else (runtime_file, key)
+        file, inner = (find_config(named[0], etc), named[1]) if named else (runtime_file, key)
         related = exc.key in (inner, key) or exc.key.startswith(inner + ".") or inner.startswith(exc.key + ".")
         if Path(exc.file).resolve() == file.resolve() and related:
             return ConfigError(path, source, exc.expected, f"{exc.found} (run {run.name}, {exc.file})")

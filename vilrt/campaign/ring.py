@@ -19,7 +19,7 @@ import signal
 import sys
 from pathlib import Path
 
-from vilrt.config import ConfigError, RuntimeConfig, etc_dir, load_etc, load_runtime, use_runtime
+from vilrt.config import ConfigError, RuntimeConfig, find_config, load_etc, load_runtime, use_runtime
 from vilrt.sim.params import SimServerParams
 
 NS = 1_000_000_000
@@ -39,10 +39,10 @@ def ring_setup(runtime: RuntimeConfig):
     from vilrt.sim.sumo_world import CAV_PLACEMENTS
 
     if placement not in CAV_PLACEMENTS:
-        raise ConfigError(etc_dir() / "sim_server.toml", "sumo.cav_placement", f"one of {', '.join(CAV_PLACEMENTS)}",
+        raise ConfigError(find_config("sim_server.toml"), "sumo.cav_placement", f"one of {', '.join(CAV_PLACEMENTS)}",
                           repr(placement))
     if not 0 <= params.sumo.num_cavs <= params.sumo.num_vehicles:
-        raise ConfigError(etc_dir() / "sim_server.toml", "sumo.num_cavs", f"an integer in [0, {params.sumo.num_vehicles}]",
+        raise ConfigError(find_config("sim_server.toml"), "sumo.num_cavs", f"an integer in [0, {params.sumo.num_vehicles}]",
                           str(params.sumo.num_cavs))
     vehicle = runtime.experiment.vehicle
     vehicle_cfg = load_etc(EvConfig if vehicle == "ev" else IcevConfig, f"vehicles/{vehicle}.toml")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from vilrt.config import ConfigError, RuntimeConfig, etc_dir, load, load_etc, use_runtime
+from vilrt.config import ConfigError, RuntimeConfig, etc_dir, find_config, load, load_etc, use_runtime
 from vilrt.core.runner import load_factory
 
 
@@ -60,7 +60,7 @@ def _track(runtime: RuntimeConfig) -> None:
         else:
             build_track(load_etc(SimServerParams, "sim_server.toml"))
     except (OSError, ValueError) as exc:
-        file, key = (runtime.source, "experiment.track") if name else (etc_dir() / "sim_server.toml", "waypoints_csv")
+        file, key = (runtime.source, "experiment.track") if name else (find_config("sim_server.toml"), "waypoints_csv")
         raise ConfigError(file, key, "a readable waypoint map", str(exc)) from None
 
 
@@ -70,7 +70,7 @@ def _lowlevel(runtime: RuntimeConfig) -> None:
     from vilrt.drivers.actuators import ActuatorDriverParams
 
     load_etc(LowLevelParams, "lowlevel.toml")
-    load(PedalMapParams, etc_dir() / "pedal_maps" / f"{runtime.experiment.vehicle}.toml")
+    load(PedalMapParams, find_config(f"pedal_maps/{runtime.experiment.vehicle}.toml"))
     load_etc(ActuatorDriverParams, "actuators.toml")
 
 
@@ -99,10 +99,10 @@ def _embedded_link(runtime: RuntimeConfig) -> None:
 
     link, server = load_etc(SimLinkParams, "simlink.toml"), load_etc(SimServerParams, "sim_server.toml")
     if link.vehicle_id not in server.vehicle_ids:
-        raise ConfigError(etc_dir() / "simlink.toml", "vehicle_id", f"one of sim_server.toml's vehicle_ids {list(server.vehicle_ids)}",
+        raise ConfigError(find_config("simlink.toml"), "vehicle_id", f"one of sim_server.toml's vehicle_ids {list(server.vehicle_ids)}",
                           str(link.vehicle_id))
     if link.auth_key != server.auth_key:
-        raise ConfigError(etc_dir() / "simlink.toml", "auth_key", "the same key as sim_server.toml's auth_key",
+        raise ConfigError(find_config("simlink.toml"), "auth_key", "the same key as sim_server.toml's auth_key",
                           "a different key" if link.auth_key else "no key")
 
 

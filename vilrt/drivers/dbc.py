@@ -1,19 +1,19 @@
-"""Load the DBC files shipped inside the package (``vilrt/data/dbc/``, also reachable as ``etc/dbc``).
-
-The DBCs are package data, so an installed vilrt finds them without a source tree; ``etc/dbc`` in
-the repository is a symlink to the same directory so there is exactly one copy.
+"""Load the DBC files ``dbc/<name>.dbc`` of the run's config directory, else the packaged defaults
+(``vilrt/etc/dbc/``, package data, so an installed vilrt finds them without a source tree), through
+`vilrt.config.find_config` like every other config file.
 """
 
 from __future__ import annotations
 
 from functools import cache
-from importlib import resources
 
 import cantools
+
+from vilrt.config import find_config
 
 
 @cache
 def load_dbc(name: str) -> cantools.database.can.Database:
-    """Parse ``vilrt/data/dbc/<name>.dbc`` once per process (``name`` e.g. ``"actuators"``)."""
-    text = resources.files("vilrt").joinpath("data", "dbc", f"{name}.dbc").read_text(encoding="utf-8")
+    """Parse ``dbc/<name>.dbc`` (`find_config`) once per process (``name`` e.g. ``"actuators"``)."""
+    text = find_config(f"dbc/{name}.dbc").read_text(encoding="utf-8")
     return cantools.database.load_string(text, database_format="dbc")

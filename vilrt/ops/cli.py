@@ -203,13 +203,14 @@ def cmd_estop(args: argparse.Namespace) -> int:
 
 def cmd_sim_server(argv: list[str]) -> int:
     """`vilrt sim-server`: the simulation server program; its flags override the config file."""
-    from vilrt.config import ETC_DIR, load
+    from vilrt.config import ETC_DIR, load, use_etc_dir
     from vilrt.sim.params import SimServerParams
     from vilrt.sim.server_main import main as server_main
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--config", type=Path, default=ETC_DIR / "sim_server.toml")
     known, rest = pre.parse_known_args(argv)
+    use_etc_dir(known.config.resolve().parent)  # its waypoint map and controllers: next to it, else packaged
     return server_main(rest, load(SimServerParams, known.config))
 
 

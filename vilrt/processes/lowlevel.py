@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from vilrt.config import etc_dir, load_etc
+from vilrt.config import find_config, load_etc
 from vilrt.control.calibration import load_pedal_map
 from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
 from vilrt.core.runner import ProcessContext
@@ -34,7 +34,7 @@ class LowLevelProcess:
     def __init__(self, ctx: ProcessContext):
         self.exp = exp = ctx.runtime.experiment
         params = load_etc(LowLevelParams, "lowlevel.toml")
-        pedal_map = load_pedal_map(etc_dir() / "pedal_maps" / f"{exp.vehicle}.toml")
+        pedal_map = load_pedal_map(find_config(f"pedal_maps/{exp.vehicle}.toml"))
         self.llc = LowLevelController(params, pedal_map, track(exp.track))
         self.bus = bench_bus(exp)
         self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))

@@ -106,8 +106,8 @@ class SimServerParams:
     kernel_timestamps: bool = True  # wall-clock runs; False in lock-step on a simulated clock
     world: str = "drive_cycle"  # "drive_cycle" or "sumo"
     # the track's waypoint map (vilrt.track; generated from etc/track.toml or recorded on a track);
-    # a relative path is relative to the checkout (the parent of etc/)
-    waypoints_csv: str = "etc/track_waypoints.csv"
+    # a relative path: next to the config file (the run's etc_dir), else the packaged default (vilrt.config.find_config)
+    waypoints_csv: str = "track_waypoints.csv"
     record_path: str = ""  # where to save the virtual-vehicle record (.npz) on exit; "" = not saved
     drive_cycle: DriveCycleParams = field(default_factory=DriveCycleParams)
     sumo: SumoWorldParams = field(default_factory=SumoWorldParams)

@@ -17,8 +17,9 @@ import dataclasses
 import signal
 import sys
 import time
+from pathlib import Path
 
-from vilrt.config import ETC_DIR
+from vilrt.config import find_config
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
@@ -26,11 +27,12 @@ from vilrt.sim.vehicle_controller import ControllerFactory
 from vilrt.track import Track
 
 
-def build_track(params: SimServerParams) -> Track:
-    """The waypoint map ``waypoints_csv`` (relative paths: from the checkout, the parent of etc/)."""
+def build_track(params: SimServerParams, etc: Path | None = None) -> Track:
+    """The waypoint map ``waypoints_csv`` (`vilrt.config.find_config`: a relative path is looked up
+    in `etc`, default the run's sub-config directory, then in the packaged defaults)."""
     if not params.waypoints_csv:
-        raise ValueError("sim-server: waypoints_csv must name the track's waypoint map (etc/track_waypoints.csv)")
-    return Track.from_csv(ETC_DIR.parent / params.waypoints_csv)
+        raise ValueError("sim-server: waypoints_csv must name the track's waypoint map (track_waypoints.csv)")
+    return Track.from_csv(find_config(params.waypoints_csv, etc))
 
 
 def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None):

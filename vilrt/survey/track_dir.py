@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vilrt.config import find_config
 from vilrt.sim.sumo_net import write_loop_net
 from vilrt.track import Track
 
@@ -28,8 +29,9 @@ _HEADER = "s_m,x_m,y_m,heading_rad,speed_limit_mps,curvature_1pm"
 
 
 def track_directory(name: str, etc: Path) -> Path:
-    """``etc/tracks/NAME`` for a bare name; a name with a ``/`` is a directory path itself."""
-    return Path(name) if "/" in name else etc / "tracks" / name
+    """``tracks/NAME`` of `etc`, else of the packaged defaults (`vilrt.config.find_config`), for a
+    bare name; a name with a ``/`` is a directory path itself."""
+    return Path(name) if "/" in name else find_config(f"tracks/{name}", etc)
 
 
 def load_track(name: str, etc: Path) -> Track:
