@@ -119,7 +119,8 @@ CASES = [
          "vehicle.body.mass_kg", found="heavy"),
     Case("ev-vehicle-file", "vehicles/ev.toml", append("\n[bogus]\n"), "bogus", args=("--vehicle", "ev"), found="unknown key"),
     Case("sim-server-unknown-key", "sim_server.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
-    Case("simlink-missing", "simlink.toml", delete, found="FileNotFoundError"),
+    # (a sub-config missing from the config directory is no error: the packaged default is read)
+    Case("simlink-not-toml", "simlink.toml", lambda raw: b"vehicle_id\n" + raw, "line 1", found="syntax error"),
     Case("simlink-vehicle-not-hosted", "simlink.toml", sub("vehicle_id = 1", "vehicle_id = 7"), "vehicle_id",
          found="7"),
     Case("simlink-key-differs", "simlink.toml", sub('auth_key = ""', 'auth_key = "0123456789abcdef"'), "auth_key",

@@ -5,7 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from vilrt.config import ETC_DIR, ETC_DIR_ENV, ConfigError, RuntimeConfig, etc_dir, load_etc, load_runtime, use_etc_dir
+from vilrt.config import (ETC_DIR, ETC_DIR_ENV, ConfigError, RuntimeConfig, etc_dir, find_config, load, load_etc,
+                          load_runtime, use_etc_dir)
+from vilrt.control.following_params import ControllersConfig
 
 GOOD_PROCESS = """stack = "demo_stack:DEMO"
 [process.demo_signal]
@@ -105,14 +107,22 @@ def test_binary_file_is_a_config_error_not_a_decode_error(tmp_path):
 def test_sub_configs_are_read_from_the_configured_directory(tmp_path, monkeypatch):
     monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded, so use_etc_dir below is undone at teardown
     assert etc_dir() == ETC_DIR and load_runtime().etc_dir == ETC_DIR
-    assert load_runtime(write(tmp_path, GOOD_PROCESS)).etc_dir == ETC_DIR  # unset: the checkout's etc/
+    assert load_runtime(write(tmp_path, GOOD_PROCESS)).etc_dir == tmp_path  # unset: the config's own directory
     (tmp_path / "mine").mkdir()
     runtime = load_runtime(write(tmp_path, GOOD_PROCESS + "\n[instance]\netc_dir = 'mine'\n"))
     assert runtime.etc_dir == tmp_path / "mine"
     use_etc_dir(runtime.etc_dir)
     assert etc_dir() == tmp_path / "mine"
-    with pytest.raises(ConfigError, match="FileNotFoundError") as err:
-        load_etc(RuntimeConfig, "controllers.toml")
+    # a file the directory does not hold is the packaged default; one it holds is read from it
+    assert load_etc(ControllersConfig, "controllers.toml") == load(ControllersConfig, ETC_DIR / "controllers.toml")
+    (tmp_path / "mine" / "controllers.toml").write_text("[mpc_u]\nq_a = 1234.0\n")
+    assert find_config("controllers.toml") == tmp_path / "mine" / "controllers.toml"
+    assert load_etc(ControllersConfig, "controllers.toml").mpc_u.q_a == 1234.0
+    assert find_config("dbc/actuators.dbc") == ETC_DIR / "dbc" / "actuators.dbc"
+    assert find_config(tmp_path / "x.toml") == tmp_path / "x.toml"  # a path given is that file
+    (tmp_path / "mine" / "controllers.toml").write_text("[mpc_u]\nq_a = 'x'\n")
+    with pytest.raises(ConfigError, match="a number") as err:
+        load_etc(ControllersConfig, "controllers.toml")
     assert err.value.file == str(tmp_path / "mine" / "controllers.toml")
 
 
