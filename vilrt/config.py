@@ -605,11 +605,22 @@ def find_config(name: Path | str, etc: Path | str | None = None) -> Path:
     return ETC_DIR / path
 
 
+CONFIG_TOPS_EXTRA = ("tracks",)  # top-level names of a config directory beyond the packaged ones (`vilrt track survey`)
+
+
 def config_names(etc: Path | str) -> list[str]:
-    """The relative names (posix) of every file a run with sub-config directory `etc` can read:
-    those under `etc` and the packaged defaults (`find_config` says which copy is read)."""
-    return sorted({p.relative_to(d).as_posix() for d in (Path(etc), ETC_DIR) if d.is_dir()
-                   for p in d.rglob("*") if p.is_file()})
+    """The relative names (posix) of every file a run with sub-config directory `etc` can read
+    (`find_config` says which copy): the packaged defaults, and the files of `etc` under the
+    names the packaged directory has at its top level (or `tracks/`), so a config file kept in a
+    directory of other things takes in none of them."""
+    tops = {p.name for p in ETC_DIR.iterdir()} | set(CONFIG_TOPS_EXTRA)
+    names = {p.relative_to(ETC_DIR).as_posix() for p in ETC_DIR.rglob("*") if p.is_file()}
+    etc = Path(etc)
+    for top in sorted(tops):
+        entry = etc / top
+        found = [entry] if entry.is_file() else sorted(entry.rglob("*")) if entry.is_dir() else []
+        names |= {p.relative_to(etc).as_posix() for p in found if p.is_file()}
+    return sorted(names)
 
 
 def load_etc(cls: type[T], name: str) -> T:

@@ -1,8 +1,8 @@
 """What a run was made of, embedded in its recording, and a run's configuration restored from it.
 
 `snapshot(runtime)` is the recorder's metadata "vilrt.inputs": the runtime config's text, every
-file of the run's sub-config directory (`etc/`: sub-configs, pedal maps, DBCs, the track and its
-waypoint map, the Foxglove layout), the overrides, the package version and the git revision of the
+file the run can read (`vilrt.config.config_names`: its sub-config directory over the packaged
+defaults; sub-configs, pedal maps, DBCs, the track and its waypoint map, the Foxglove layout), the overrides, the package version and the git revision of the
 code that ran. `restore(recording, into)` writes those files back as a config directory and
 returns the config file and overrides that re-run the recording (`vilrt start --from RUN.mcap`): in
 lock-step the new recording's topic contents equal the old one's.
@@ -17,7 +17,7 @@ import subprocess
 from pathlib import Path
 
 from vilrt.analysis.recording import read_metadata
-from vilrt.config import RuntimeConfig
+from vilrt.config import RuntimeConfig, config_names, find_config
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +43,7 @@ def git_revision() -> str:
 def snapshot(runtime: RuntimeConfig) -> dict[str, str]:
     """The provenance of a run of `runtime`, as MCAP metadata (string values)."""
     etc = runtime.etc_dir
-    files = {str(p.relative_to(etc)): p.read_text(errors="replace") for p in sorted(etc.rglob("*")) if p.is_file()}
+    files = {rel: find_config(rel, etc).read_text(errors="replace") for rel in config_names(etc)}
     return {"config": Path(runtime.source).read_text(errors="replace"), "etc": json.dumps(files),
             "overrides": json.dumps(list(runtime.overrides)), "version": importlib.metadata.version("vilrt"),
             "git_revision": git_revision()}
