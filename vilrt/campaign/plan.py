@@ -44,7 +44,7 @@ class CampaignSettings:
     seed_keys: tuple[str, ...] = ()
     duration_s: float = between(1.0, 1e6, 3600.0)  # cap on each run's simulated seconds
     laps: int | None = between(1, 1000, None)  # None: each scenario's own (sim_server.toml)
-    config: str = ""  # the runtime config, relative to the campaign file ("": the checkout's etc/vilrt.toml)
+    config: str = ""  # the runtime config, relative to the campaign file ("": the packaged etc/vilrt.toml)
 
 
 @dataclass(frozen=True)
