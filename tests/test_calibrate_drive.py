@@ -6,6 +6,7 @@ model on another drive's burnt fuel, R_s against the paper's 0.1 Ohm."""
 import os
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from vilrt.ops.cli import main as vilrt_main
 from vilrt.shm.namespace import Namespace
 
 ETC = DEFAULT_CONFIG.parent
-sys.path.insert(0, str(ETC.parent / "tools"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from calibrate_pedals import SimVehicleSweep  # noqa: E402  (the simulated dyno the shipped maps come from)
 
 
