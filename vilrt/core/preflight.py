@@ -59,6 +59,8 @@ def _track(runtime: RuntimeConfig) -> None:
             load_track(name, etc_dir())
         else:
             build_track(load_etc(SimServerParams, "sim_server.toml"))
+    except ConfigError:
+        raise  # a bad key of sim_server.toml: already names its file and key
     except (OSError, ValueError) as exc:
         file, key = (runtime.source, "experiment.track") if name else (find_config("sim_server.toml"), "waypoints_csv")
         raise ConfigError(file, key, "a readable waypoint map", str(exc)) from None
