@@ -289,3 +289,24 @@ def test_the_sensors_panel_shows_fix_type_corrections_age_and_std_devs(synthetic
     assert field_value(text, "std E/N") == "3.4 / 1.2 cm"
     assert field_value(text, "INS std v/hdg") == "0.05 m/s / 0.25°"
     assert re.match(r"0\.\d\d s", field_value(text, "RTK age"))
+
+
+def process_cells(text: str) -> dict[str, list[str]]:
+    """The process table's rows by process name, without the heartbeat age (it ages between views)."""
+    names = {name for name, _ in PROCESSES}
+    rows = (line.split() for line in text.splitlines())
+    return {cells[0]: cells[:-2] for cells in rows if cells and cells[0] in names}
+
+
+def test_status_shows_the_dashboards_process_table_and_estop_line(synthetic):
+    synthetic.publish(ESTOP.name, latched=0, latch_count=3)
+    status = vilrt("status", "--namespace", synthetic.ns.name)
+    assert status.returncode == 0, status.stderr
+    dash = screen(Instance(synthetic.ns.name))
+    assert process_cells(status.stdout) == process_cells(dash) and len(process_cells(dash)) == len(PROCESSES)
+    assert "wake p99 µs" in status.stdout and "e-stop clear  (latched 3x since start)" in status.stdout
+
+    synthetic.publish(ESTOP.name, latched=1, latch_count=4, latched_t_ns=time.monotonic_ns() - 5_000_000_000,
+                      reason=b"operator e-stop", source=b"cli")
+    status = vilrt("status", "--namespace", synthetic.ns.name)
+    assert re.search(r"E-STOP LATCHED operator e-stop \[cli\] \d+\.\d s ago", status.stdout), status.stdout

@@ -25,8 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from dash_fixtures import SyntheticInstance  # noqa: E402
 
 from vilrt.msgs.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS  # noqa: E402
-from vilrt.ops.attach import Instance, estop_line, process_table  # noqa: E402
+from vilrt.ops.attach import Instance  # noqa: E402
 from vilrt.ops.dashboard import REFRESH_HZ, read_snapshot, render  # noqa: E402
+from vilrt.ops.status_view import status_view  # noqa: E402
 from vilrt.shm.namespace import Namespace  # noqa: E402
 
 BENCH_PROCESSES = (("plant", 100.0), ("lowlevel", 100.0), ("planner", 10.0), ("simlink", 10.0),
@@ -63,8 +64,7 @@ def main() -> None:
 
         def status_frame():  # what `vilrt status` draws
             console.file.seek(0)
-            console.print(process_table(inst))
-            console.print(estop_line(inst))
+            console.print(status_view(inst, args.width))
 
         def dashboard_frame():
             console.file.seek(0)

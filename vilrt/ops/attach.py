@@ -110,21 +110,13 @@ class Instance:
     def estop(self) -> np.void | None:
         return self.reader(ESTOP.name).latest()
 
+    def now_ns(self, estop: np.void | None) -> int:
+        """The instance's clock: monotonic, or in lock-step the newest e-stop record's stamp."""
+        return int(estop["t_ns"]) if self.lockstep and estop is not None else time.monotonic_ns()
+
     def close(self) -> None:
         for reader in self._readers.values():
             reader.close()
-
-
-def process_table(inst: Instance) -> Table:
-    table = Table(title=f"vilrt '{inst.ns.name}' ({inst.manifest.clock_mode})", expand=False)
-    for col in ("process", "state", "pid", "rate Hz", "wake p50 µs", "wake p99 µs", "overruns", "restarts", "heartbeat age"):
-        table.add_column(col, justify="left" if col in ("process", "state") else "right")
-    for r in inst.processes():
-        style = {"running": "green", "starting": "yellow", "backoff": "red", "failed": "bold red"}.get(r.state, "")
-        table.add_row(r.name, f"[{style}]{r.state}[/]" if style else r.state, str(r.pid),
-                      f"{r.rate_hz:.1f}/{r.nominal_hz:g}", f"{r.wake_p50_us:.0f}", f"{r.wake_p99_us:.0f}",
-                      str(r.overruns), str(r.restarts), value_or_dash(r.heartbeat_age_s, ".2f") + (" s" if r.heartbeat_age_s is not None else ""))
-    return table
 
 
 def topics_table(inst: Instance) -> Table:
@@ -135,15 +127,6 @@ def topics_table(inst: Instance) -> Table:
         table.add_row(r.name, r.writer, f"{r.nominal_hz:g}", value_or_dash(r.measured_hz, ".1f"), str(r.records),
                       value_or_dash(r.age_s, ".3f"), str(r.lost))
     return table
-
-
-def estop_line(inst: Instance) -> str:
-    rec = inst.estop()
-    if rec is None:
-        return "e-stop: unknown"
-    if rec["latched"]:
-        return f"[bold red]E-STOP LATCHED[/]: {rec['reason'].decode()} [source: {rec['source'].decode()}]"
-    return "[green]e-stop clear[/]"
 
 
 def record_to_dict(rec: np.void) -> dict:

@@ -149,12 +149,11 @@ def _attach(args: argparse.Namespace):
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from vilrt.ops.attach import estop_line, process_table
+    from vilrt.ops.status_view import status_view
 
     inst = _attach(args)
     console = _console()
-    console.print(process_table(inst))
-    console.print(estop_line(inst))
+    console.print(status_view(inst, console.width))
     return EXIT_OK
 
 

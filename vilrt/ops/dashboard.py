@@ -61,6 +61,7 @@ from vilrt.formatting import DASH, value_or_dash
 from vilrt.msgs.enums import LowLevelMode, PlanFlag
 from vilrt.msgs.topics import EGO, ENERGY, ESTOP, INS, LOWLEVEL_STATUS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
 from vilrt.ops.attach import Instance, ProcessRow
+from vilrt.ops.status_view import estop_line, latched_when, line as _line, process_line, process_table, text_field
 from vilrt.ops.terminal import KeyReader
 from vilrt.shm.instance import NoInstance, read_manifest
 
@@ -105,8 +106,7 @@ def read_snapshot(inst: Instance) -> Snapshot:
             rec = None
         records[spec.name] = None if rec is None else rec.copy()
     estop = records[ESTOP.name]
-    lockstep = inst.lockstep
-    now_ns = int(estop["t_ns"]) if lockstep and estop is not None else time.monotonic_ns()
+    now_ns = inst.now_ns(estop)
     return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
                     records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
                     now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9,
@@ -122,12 +122,6 @@ def instance_alive(inst: Instance) -> bool:
 
 
 # --- formatting -------------------------------------------------------------------------------
-
-def text_field(rec: np.void | None, name: str) -> str:
-    if rec is None:
-        return DASH
-    return rec[name].decode(errors="replace") or DASH
-
 
 def flag_names(bits: int) -> str:
     """Decoded `vilrt.msgs.enums.PlanFlag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
@@ -153,11 +147,6 @@ def headway_s(gap_m: float | None, v_mps: float | None) -> float | None:
     return gap_m / v_mps if v_mps >= HEADWAY_MIN_SPEED_MPS else None
 
 
-def _line(*parts: tuple[str, str] | str) -> Text:
-    """One cropped line from plain strings and (text, style) pairs."""
-    return Text.assemble(*parts, no_wrap=True, overflow="ellipsis")
-
-
 def _kv_table(rows: list[tuple[str, str]]) -> Table:
     grid = Table.grid(padding=(0, 1))
     grid.add_column(style="dim", no_wrap=True, min_width=max(len(k) for k, _ in rows))
@@ -172,60 +161,11 @@ def _kv_table(rows: list[tuple[str, str]]) -> Table:
 def estop_full(snap: Snapshot) -> RenderableType:
     rec = snap.estop
     if rec is None or not rec["latched"]:
-        return estop_line(snap)
+        return estop_line(rec, snap.clock_mode, snap.now_ns)
     body = Text.assemble(("E-STOP LATCHED", "bold reverse"), "\n", text_field(rec, "reason"), "\n",
-                         f"source: {text_field(rec, 'source')}   {_latched_when(snap)}",
+                         f"source: {text_field(rec, 'source')}   {latched_when(rec, snap.clock_mode, snap.now_ns)}",
                          justify="center", no_wrap=True, overflow="ellipsis")
     return Panel(body, box=box.HEAVY, style="bold white on red", padding=(0, 1))
-
-
-def estop_line(snap: Snapshot) -> Text:
-    rec = snap.estop
-    if rec is None:
-        return _line(("e-stop: unknown", "yellow"))
-    if rec["latched"]:
-        return _line(("E-STOP LATCHED", "bold reverse red"), f" {text_field(rec, 'reason')} "
-                     f"[{text_field(rec, 'source')}] {_latched_when(snap)}")
-    return _line(("e-stop clear", "green"), f"  (latched {int(rec['latch_count'])}x since start)")
-
-
-def _latched_when(snap: Snapshot) -> str:
-    t_ns = int(snap.estop["latched_t_ns"])
-    if snap.clock_mode == "lockstep":
-        return f"at sim t={t_ns * 1e-9:.1f} s"
-    return f"{(snap.now_ns - t_ns) * 1e-9:.1f} s ago"
-
-
-_STATE_STYLE = {"running": "green", "starting": "yellow", "backoff": "red", "failed": "bold red"}
-
-
-_WIDE_COLUMNS = ("process", "state", "pid", "rate/nominal Hz", "wake p99 µs", "overruns", "restarts", "heartbeat")
-_NARROW_COLUMNS = ("process", "state", "Hz", "p99 µs", "ovr", "rst", "hb age")
-WIDE_TABLE_MIN_WIDTH = 90
-
-
-def process_table(snap: Snapshot, width: int) -> Table:
-    """The process table; narrow terminals get fewer, shorter columns (cells never wrap)."""
-    wide = width >= WIDE_TABLE_MIN_WIDTH
-    table = Table(box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1), show_edge=False, expand=False)
-    for name in _WIDE_COLUMNS if wide else _NARROW_COLUMNS:
-        table.add_column(name, justify="left" if name in ("process", "state") else "right", no_wrap=True,
-                         overflow="ellipsis")
-    for r in snap.processes:
-        state = Text(r.state, style=_STATE_STYLE.get(r.state, ""))
-        tail = [f"{r.wake_p99_us:.0f}", str(r.overruns), str(r.restarts), value_or_dash(r.heartbeat_age_s, ".2f", "s")]
-        if wide:
-            table.add_row(r.name, state, str(r.pid), f"{r.rate_hz:.1f}/{r.nominal_hz:g}", *tail)
-        else:
-            table.add_row(r.name, state, f"{r.rate_hz:.1f}", *tail)
-    return table
-
-
-def process_line(snap: Snapshot) -> Text:
-    states = [r.state for r in snap.processes]
-    running = states.count("running")
-    bad = [r.name for r in snap.processes if r.state != "running"]
-    return _line(f"processes: {running}/{len(states)} running", (f"  not running: {', '.join(bad)}" if bad else "", "red"))
 
 
 def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
@@ -376,9 +316,9 @@ def render(snap: Snapshot, console: Console, width: int, height: int) -> Rendera
     per_row = max(1, min(PANELS_PER_ROW, (width + 1) // (PANEL_WIDTH + 1)))
     panel_width = max(PANEL_WIDTH, (width + 1) // per_row - 1)  # share the row's width
     slots = [
-        _Slot(0, [lambda: estop_full(snap), lambda: estop_line(snap)]),
+        _Slot(0, [lambda: estop_full(snap), lambda: estop_line(snap.estop, snap.clock_mode, snap.now_ns)]),
         _Slot(6, [lambda: header_line(snap)]),
-        _Slot(1, [lambda: process_table(snap, width), lambda: process_line(snap)]),
+        _Slot(1, [lambda: process_table(snap.processes, width), lambda: process_line(snap.processes)]),
     ]
     for i in range(0, len(SIDE_PANELS), per_row):  # rows of side-by-side panels, in priority order
         panels = SIDE_PANELS[i:i + per_row]
