@@ -8,9 +8,10 @@ from vilrt.control.collision import collision_imminent
 from vilrt.control.following_params import ControllersConfig, W99Params
 from vilrt.control.interface import EgoState, PvInfo, SpeedLimitAhead
 from vilrt.control.w99 import W99Controller, w99_accel
-from vilrt.processes.bench_parts import SpeedZones, track
+from vilrt.processes.bench_parts import SpeedZones
 from vilrt.sim.drive_cycle import modified_cycle
 from vilrt.sim.params import DriveCycleParams
+from vilrt.track import experiment_track
 
 from control_closed_loop import constant_speed_pv, run
 
@@ -86,9 +87,9 @@ def test_steady_state_gap_follows_cc0_plus_cc1_v():
 def _paper_cycle_run(cycle: str):
     """W99 behind the PV of the paper's modified drive cycle (3 laps, ego starting as on the bench)."""
     p = DriveCycleParams(cycle=cycle)
-    zones = SpeedZones(track())
+    zones = SpeedZones(experiment_track())
     s_ego0 = 20.0
-    t, s, v, a = modified_cycle(p, track(), s_ego0 + p.start_gap_m + p.vehicle_length_m)
+    t, s, v, a = modified_cycle(p, experiment_track(), s_ego0 + p.start_gap_m + p.vehicle_length_m)
     length = p.vehicle_length_m
 
     def pv(tt: float) -> tuple[float, float, float]:

@@ -10,9 +10,9 @@ from foxglove.messages import SceneUpdate
 
 from vilrt.config import ConfigError, FoxgloveConfig, load_runtime
 from vilrt.ops.foxglove_scene import EGO_COLOUR, GeodeticOrigin, Vehicle, vehicles_update, world_vehicles
-from vilrt.processes.bench_parts import track
 from vilrt.processes.foxglove_bridge import RateLimit, bind_warning, catch_up
 from vilrt.shm.namespace import TopicSpec, record_dtype
+from vilrt.track import experiment_track
 
 
 def _decode(update) -> dict:
@@ -65,7 +65,7 @@ def test_vehicles_with_a_nan_position_are_deleted_not_drawn():
 
 
 def test_world_vehicles_sit_on_the_centre_line_and_skip_unused_slots():
-    t = track()
+    t = experiment_track()
     vehicles = world_vehicles(t, np.array([7, -1, 9]), np.array([100.0, np.nan, np.nan]), pv_id=7)
     [pv] = vehicles
     assert (pv.entity_id, pv.label) == ("vehicle-7", "PV 7")

@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -80,3 +82,26 @@ def test_bad_waypoint_map_is_a_startup_error(tmp_path):
     bad.write_text("s_m,x_m,y_m,heading_rad,speed_limit_mps\n0,0,0,0,22.3\n")
     with pytest.raises(ValueError):
         Track.from_csv(bad)
+
+
+def test_experiment_track_is_the_shipped_map_a_track_directory_or_a_clear_error(tmp_path):
+    from vilrt.survey.track_dir import WAYPOINTS
+    from vilrt.track import experiment_track
+
+    assert np.array_equal(experiment_track().waypoints, Track.from_csv(ETC_MAP).waypoints)
+    small = Track.from_params(TrackParams(straight_length_m=200.0, uturn_length_m=60.0))
+    (tmp_path / "small").mkdir()
+    small.write_csv(tmp_path / "small" / WAYPOINTS)
+    loaded = experiment_track(str(tmp_path / "small"))  # a name with a '/' is the directory itself
+    assert loaded.lap_length_m == pytest.approx(520.0) and np.allclose(loaded.waypoints, small.waypoints, atol=1e-3)
+    with pytest.raises(ValueError, match="waypoints_csv must name"):
+        experiment_track(waypoints_csv="")
+
+
+def test_processes_take_the_track_without_importing_the_sim_server_program():
+    code = ("import sys, vilrt.processes.lowlevel, vilrt.processes.plant, vilrt.processes.planner, "
+            "vilrt.processes.foxglove_bridge, vilrt.processes.recorder, vilrt.core.preflight\n"
+            "print(sorted(m for m in sys.modules if m == 'vilrt.sim.server_main'))")
+    out = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "[]"

@@ -216,6 +216,26 @@ def _stadium_pose(s: np.ndarray, ls: float, lu: float):
     return x, y, psi, mu1 | mu2
 
 
+def experiment_track(name: str = "", waypoints_csv: str | None = None) -> Track:
+    """The experiment's track (``experiment.track``), the one waypoint map every process and the
+    simulation server take (RTK (x, y) <-> s): "" = the paper's stadium, the waypoint map
+    ``waypoints_csv`` (None: ``sim_server.toml``'s; relative paths: from the checkout, the parent of
+    etc/), else a track directory (``etc/tracks/NAME`` or a path, `vilrt.survey.track_dir`)."""
+    from vilrt.config import ETC_DIR, etc_dir, load_etc  # imported here: vilrt.config is above the track
+
+    if name:
+        from vilrt.survey.track_dir import load_track
+
+        return load_track(name, etc_dir())
+    if waypoints_csv is None:
+        from vilrt.sim.params import SimServerParams
+
+        waypoints_csv = load_etc(SimServerParams, "sim_server.toml").waypoints_csv
+    if not waypoints_csv:
+        raise ValueError("sim-server: waypoints_csv must name the track's waypoint map (etc/track_waypoints.csv)")
+    return Track.from_csv(ETC_DIR.parent / waypoints_csv)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m vilrt.track OUT.csv [TRACK.toml]``: write the waypoint map generated from the
     track parameters (default: the :class:`TrackParams` defaults)."""

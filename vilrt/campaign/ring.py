@@ -53,10 +53,11 @@ def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> 
     """Step the ring for `duration_s` simulated seconds (False when stopped early)."""
     from vilrt.campaign.penetration import ring_metrics
     from vilrt.sim.server import SimServer
-    from vilrt.sim.server_main import build_track, build_world, cav_controller_factory
+    from vilrt.sim.server_main import build_world, cav_controller_factory
+    from vilrt.track import experiment_track
 
     params, controllers, vehicle_cfg = ring_setup(runtime)
-    track = build_track(params)
+    track = experiment_track(waypoints_csv=params.waypoints_csv)
     factory = cav_controller_factory(runtime.experiment.controller, controllers) if params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)

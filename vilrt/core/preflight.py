@@ -49,16 +49,11 @@ def _vehicle(runtime: RuntimeConfig) -> None:
 
 
 def _track(runtime: RuntimeConfig) -> None:
-    from vilrt.sim.params import SimServerParams
-    from vilrt.sim.server_main import build_track
-    from vilrt.survey.track_dir import load_track
+    from vilrt.track import experiment_track
 
     name = runtime.experiment.track
     try:
-        if name:
-            load_track(name, etc_dir())
-        else:
-            build_track(load_etc(SimServerParams, "sim_server.toml"))
+        experiment_track(name)
     except (OSError, ValueError) as exc:
         file, key = (runtime.source, "experiment.track") if name else (etc_dir() / "sim_server.toml", "waypoints_csv")
         raise ConfigError(file, key, "a readable waypoint map", str(exc)) from None

@@ -1,4 +1,5 @@
-"""What the bench processes share: the experiment's track, vehicle files and CAN buses.
+"""What the bench processes share: vehicle files, CAN buses and speed zones (the experiment's track:
+`vilrt.track.experiment_track`).
 
 Each helper loads one etc/ file through `vilrt.config` (errors name the file and key), so every
 process of a run sees the same track and vehicle.
@@ -8,27 +9,15 @@ from __future__ import annotations
 
 import can
 
-from vilrt.config import ExperimentConfig, etc_dir, load_etc
+from vilrt.config import ExperimentConfig, load_etc
 from vilrt.drivers.canbus import CanBusParams, open_bus
 from vilrt.plant.vehicle import EvConfig, IcevConfig
-from vilrt.sim.params import SimServerParams
-from vilrt.sim.server_main import build_track
-from vilrt.survey.track_dir import load_track
 from vilrt.track import Track
 
 
 def vehicle_config(exp: ExperimentConfig) -> IcevConfig | EvConfig:
     cls = EvConfig if exp.vehicle == "ev" else IcevConfig
     return load_etc(cls, f"vehicles/{exp.vehicle}.toml")
-
-
-def track(name: str = "") -> Track:
-    """The experiment's track (``experiment.track``), the one waypoint map every process and the
-    simulation server take (RTK (x, y) <-> s): "" = the paper's stadium (``sim_server.toml``
-    ``waypoints_csv``), else a track directory (``etc/tracks/NAME`` or a path, `vilrt.survey.track_dir`)."""
-    if name:
-        return load_track(name, etc_dir())
-    return build_track(load_etc(SimServerParams, "sim_server.toml"))
 
 
 def bench_bus(exp: ExperimentConfig) -> can.BusABC:

@@ -30,9 +30,9 @@ from vilrt.msgs.schemas import RecordEncoder, json_schema
 from vilrt.msgs.topics import EGO, SURROUNDINGS, WORLD
 from vilrt.ops.foxglove_scene import (CAR_LENGTH_M, EGO_COLOUR, GeodeticOrigin, Vehicle, track_update, vehicles_update,
                                   world_vehicles)
-from vilrt.processes.bench_parts import track
 from vilrt.shm.namespace import TopicSpec
 from vilrt.shm.ring import RingReader
+from vilrt.track import experiment_track
 
 TRACK_PERIOD_NS = 1_000_000_000  # the centre line is re-sent this often (for clients that join late)
 
@@ -90,7 +90,7 @@ class SceneRelay:
     """The 3D scene (and the map fix) from ego.state, sim.world and sim.surroundings."""
 
     def __init__(self, ctx: ProcessContext, context: foxglove.Context, cfg: FoxgloveConfig):
-        self.track = track(ctx.runtime.experiment.track)
+        self.track = experiment_track(ctx.runtime.experiment.track)
         self.ego, self.world, self.surroundings = (ctx.reader(s.name) for s in (EGO, WORLD, SURROUNDINGS))
         self.ego_channel = SceneUpdateChannel("scene.ego", context=context)
         self.traffic_channel = SceneUpdateChannel("scene.traffic", context=context)

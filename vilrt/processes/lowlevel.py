@@ -27,7 +27,8 @@ from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
 from vilrt.core.runner import ProcessContext
 from vilrt.drivers.actuators import ActuatorDriver, ActuatorDriverParams
 from vilrt.msgs.enums import LowLevelMode, StaleSensor
-from vilrt.processes.bench_parts import bench_bus, track
+from vilrt.processes.bench_parts import bench_bus
+from vilrt.track import experiment_track
 
 
 class LowLevelProcess:
@@ -35,7 +36,7 @@ class LowLevelProcess:
         self.exp = exp = ctx.runtime.experiment
         params = load_etc(LowLevelParams, "lowlevel.toml")
         pedal_map = load_pedal_map(etc_dir() / "pedal_maps" / f"{exp.vehicle}.toml")
-        self.llc = LowLevelController(params, pedal_map, track(exp.track))
+        self.llc = LowLevelController(params, pedal_map, experiment_track(exp.track))
         self.bus = bench_bus(exp)
         self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))
         self.ins, self.rtk = ctx.reader("sensors.ins"), ctx.reader("sensors.rtk")

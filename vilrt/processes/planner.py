@@ -19,7 +19,8 @@ from vilrt.control.controllers import build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead
 from vilrt.core.runner import ProcessContext
-from vilrt.processes.bench_parts import SpeedZones, track
+from vilrt.processes.bench_parts import SpeedZones
+from vilrt.track import experiment_track
 
 
 def pv_from_record(sur) -> PvInfo | None:
@@ -39,7 +40,7 @@ class PlannerProcess:
         exp = ctx.runtime.experiment
         self.kind = exp.controller
         self.controller = build_controller(load_etc(ControllersConfig, "controllers.toml"), exp.controller)
-        self.zones = SpeedZones(track(exp.track))
+        self.zones = SpeedZones(experiment_track(exp.track))
         self.ego, self.surroundings = ctx.reader("ego.state"), ctx.reader("sim.surroundings")
         self.out = ctx.writer("planner.plan")
         self.ego_max_age_ns = round(exp.ego_max_age_s * 1e9)

@@ -23,7 +23,8 @@ from vilrt.core.faults import Fault, FaultSwitches
 from vilrt.core.runner import ProcessContext
 from vilrt.plant.bench import BenchPlant
 from vilrt.plant.receivers import bench_receivers, direct_defaults
-from vilrt.processes.bench_parts import bench_bus, track, vehicle_config
+from vilrt.processes.bench_parts import bench_bus, vehicle_config
+from vilrt.track import experiment_track
 
 
 RESUMED_FIELDS = ("s_m", "x_m", "y_m", "heading_rad", "v_mps", "pedal_pos", "steer_pos_rad", "fuel_l", "battery_kwh")
@@ -37,7 +38,7 @@ def resumable(truth) -> bool:
 class PlantProcess:
     def __init__(self, ctx: ProcessContext):
         exp = ctx.runtime.experiment
-        self.track = track(exp.track)
+        self.track = experiment_track(exp.track)
         self.bus = bench_bus(exp)
         last = ctx.reader("plant.truth").latest()  # written by this process's previous instance, if any
         resume = resumable(last)

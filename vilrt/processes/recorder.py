@@ -21,7 +21,7 @@ from vilrt.analysis import provenance
 from vilrt.analysis.recording import RecordingWriter, new_recording_path
 from vilrt.core.runner import ProcessContext
 from vilrt.msgs.topics import replay_start
-from vilrt.processes.bench_parts import track
+from vilrt.track import experiment_track
 
 FLUSH_PERIOD_NS = 1_000_000_000
 
@@ -38,7 +38,7 @@ class Recorder:
             "namespace": ctx.ns.name, "clock": ctx.runtime.clock.mode, "process": ctx.process.name,
             "overrides": json.dumps(list(ctx.runtime.overrides)),
             "experiment": json.dumps(dataclasses.asdict(ctx.runtime.experiment)),  # in effect, overrides applied
-            "lap_length_m": f"{track(ctx.runtime.experiment.track).lap_length_m:.3f}"}, {provenance.METADATA: provenance.snapshot(ctx.runtime)})
+            "lap_length_m": f"{experiment_track(ctx.runtime.experiment.track).lap_length_m:.3f}"}, {provenance.METADATA: provenance.snapshot(ctx.runtime)})
         self._next_flush = time.monotonic_ns() + FLUSH_PERIOD_NS
         ctx.log.info("recording to %s", self.path)
 

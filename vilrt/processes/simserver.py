@@ -21,10 +21,10 @@ from vilrt.config import load_etc
 from vilrt.control.following_params import ControllersConfig
 from vilrt.core.runner import ProcessContext
 from vilrt.msgs.topics import WORLD_MAX_VEHICLES
-from vilrt.processes.bench_parts import track as experiment_track
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
 from vilrt.sim.server_main import build_world, cav_controller_factory
+from vilrt.track import experiment_track
 
 PAPER_MPC_C_CAVS = 5  # paper: a string of 5 simulated CAVs ahead of the ego in the MPC-C microsimulation
 

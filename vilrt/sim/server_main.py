@@ -18,19 +18,11 @@ import signal
 import sys
 import time
 
-from vilrt.config import ETC_DIR
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
 from vilrt.sim.vehicle_controller import ControllerFactory
-from vilrt.track import Track
-
-
-def build_track(params: SimServerParams) -> Track:
-    """The waypoint map ``waypoints_csv`` (relative paths: from the checkout, the parent of etc/)."""
-    if not params.waypoints_csv:
-        raise ValueError("sim-server: waypoints_csv must name the track's waypoint map (etc/track_waypoints.csv)")
-    return Track.from_csv(ETC_DIR.parent / params.waypoints_csv)
+from vilrt.track import Track, experiment_track
 
 
 def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None):
@@ -80,7 +72,7 @@ def apply_overrides(params: SimServerParams, args: argparse.Namespace) -> SimSer
 def main(argv: list[str] | None = None, params: SimServerParams | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     params = apply_overrides(params or SimServerParams(), args)
-    track = build_track(params)
+    track = experiment_track(waypoints_csv=params.waypoints_csv)
     factory = cav_controller_factory(args.cav_controller) if params.world == "sumo" and params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)
