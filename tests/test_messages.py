@@ -26,7 +26,7 @@ def test_the_records_hold_plans_of_plan_len_samples():
 
 
 def test_the_dashboard_names_a_mode_and_flags_from_the_record_values():
-    from vilrt.ops.dashboard import _enum_name, flag_names
+    from vilrt.ops.dashboard.panels import _enum_name, flag_names
 
     assert _enum_name(LowLevelMode, int(LowLevelMode.ESTOP_STOP)) == "ESTOP_STOP"
     assert _enum_name(LowLevelMode, 9) == "9"  # an unknown value is shown, not raised

@@ -1,127 +1,29 @@
-"""The operator's terminal dashboard (`vilrt dash`, and the default view of `vilrt start`).
-
-It attaches to a running instance through shared memory exactly like `vilrt status`: it only
-opens readers and takes the newest record of each topic (`RingReader.latest`), so any number of
-dashboards may attach and none ever slows a loop down. It refreshes at `REFRESH_HZ`.
-
-Panels (all from the topic table, `vilrt.msgs.topics`):
-- e-stop: state, reason, source and how long ago it latched (a red banner when latched);
-- processes: state, measured/nominal rate, wake latency p99, overruns, restarts, heartbeat age;
-- vehicle (`ego.state`, `sim.surroundings`): speed, acceleration, PV gap, time headway
-  (gap / v, '-' below `HEADWAY_MIN_SPEED_MPS`, as the paper discards v < 0.1 m/s), the
-  low-level mode;
-- controller (`planner.plan`): controller, its mode, decoded `Flag` bits, a_d / v_d, solver
-  status, iterations and solve time;
-- energy and link (`energy`, `sim.surroundings`, `sim.server`): fuel [L] for the ICEV or
-  battery energy [kWh] for the EV, surroundings freshness and age, clock offset, one-way delay,
-  drops, simulation time;
-- sensors (`sensors.rtk`, `sensors.ins`): RTK fix type (and "LOST" while the fix-loss e-stop
-  flag is set), satellites used, age of the corrections, position std East/North, the age of
-  the newest RTK and INS records, the INS's speed and heading std;
-- a key help line: `e` latches the e-stop, `r` requests a reset, `q` quits (in `vilrt start`:
-  stops the instance).
-
-Degradation (deliberate choices):
-- a value that is missing (topic never written, e.g. under the demo config), NaN or infinite is
-  shown as '-';
-- the frame always fits the terminal: every line is cropped with an ellipsis instead of wrapping;
-  when the height is short, panels fall back to a one-line form and then are dropped, lowest
-  priority first (sensors, link/energy, controller, vehicle); the e-stop line, the process table and the
-  key line are kept longest;
-- colour follows rich's detection (`NO_COLOR`, `TERM=dumb`, not a terminal); without colour the
-  latched e-stop is still unmistakable (capitals, reverse video where supported);
-- the vehicle is taken to be an EV when the `energy` record carries battery energy (any of
-  discharge, regen or power non-zero), otherwise fuel is shown;
-- an instance that stops (or is replaced by a new one under the same namespace) ends the
-  dashboard with "instance stopped" and exit status 0.
-"""
+"""The dashboard's panels (each with a full and a one-line form) and the frame layout that fits them
+into the terminal (see the package docstring for the degradation rules)."""
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
-import signal
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 from rich import box
 from rich.console import Console, ConsoleOptions, Group, RenderableType
-from rich.live import Live
 from rich.panel import Panel
 from rich.segment import Segment
 from rich.table import Table
 from rich.text import Text
 
-from vilrt.core.clock import StopFlag
-from vilrt.core.estop import send_command
 from vilrt.formatting import DASH, value_or_dash
 from vilrt.msgs.enums import LowLevelMode, PlanFlag
-from vilrt.msgs.topics import EGO, ENERGY, ESTOP, INS, LOWLEVEL_STATUS, PLAN, RTK, SIM_SERVER, SURROUNDINGS
-from vilrt.ops.attach import Instance, ProcessRow
+from vilrt.ops.dashboard.snapshot import Snapshot
 from vilrt.ops.status_view import estop_line, latched_when, line as _line, process_line, process_table, text_field
-from vilrt.ops.terminal import KeyReader
-from vilrt.shm.instance import NoInstance, read_manifest
 
-REFRESH_HZ = 4.0
-DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
 HEADWAY_MIN_SPEED_MPS = 0.1
 PANEL_WIDTH = 34  # least width of one vehicle-side panel; as many side by side as the terminal allows,
 PANELS_PER_ROW = 3  # ... up to this many
 
-
-# --- reading ----------------------------------------------------------------------------------
-
-@dataclass
-class Snapshot:
-    """Everything one frame shows: copies of the newest records (None: never written)."""
-
-    namespace: str
-    clock_mode: str
-    processes: list[ProcessRow]
-    estop: np.void | None = None
-    ego: np.void | None = None
-    plan: np.void | None = None
-    surroundings: np.void | None = None
-    energy: np.void | None = None
-    server: np.void | None = None
-    now_ns: int = 0  # the instance's clock: monotonic, or in lock-step the newest e-stop record
-    uptime_s: float | None = None
-    notice: str = ""  # outcome of the operator's last key, shown on the key line
-    quit_label: str = "quit"
-    rtk: np.void | None = None
-    ins: np.void | None = None
-    status: np.void | None = None  # lowlevel.status
-
-
-def read_snapshot(inst: Instance) -> Snapshot:
-    """One frame's data; topics absent from the instance count as never written."""
-    records = {}
-    for spec in (ESTOP, EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
-        try:
-            rec = inst.reader(spec.name).latest()
-        except (KeyError, FileNotFoundError):
-            rec = None
-        records[spec.name] = None if rec is None else rec.copy()
-    estop = records[ESTOP.name]
-    now_ns = inst.now_ns(estop)
-    return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
-                    records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
-                    now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9,
-                    rtk=records[RTK.name], ins=records[INS.name], status=records[LOWLEVEL_STATUS.name])
-
-
-def instance_alive(inst: Instance) -> bool:
-    """The attached instance still runs (the same supervisor, not a successor under its name)."""
-    try:
-        return read_manifest(inst.ns) == inst.manifest
-    except NoInstance:
-        return False
-
-
-# --- formatting -------------------------------------------------------------------------------
 
 def flag_names(bits: int) -> str:
     """Decoded `vilrt.msgs.enums.PlanFlag` bits, e.g. 'NO_PV|SOLVER_FAILED' ('ok' for none)."""
@@ -341,98 +243,3 @@ def _fit(slots: list[_Slot], height: int, console: Console, options: ConsoleOpti
     for slot in sorted(slots, key=lambda s: -s.priority):  # lowest priority first
         while total() > height and slot.choice < len(slot.forms):
             slot.choice += 1
-
-
-# --- running ----------------------------------------------------------------------------------
-
-class Dashboard:
-    """The live dashboard of one attached instance.
-
-    `stop` ends it from outside (SIGTERM, SIGHUP); `on_quit` is what `q` does besides leaving (in
-    `vilrt start`, which runs it as a client process of its own: send the supervisor a stop).
-    """
-
-    def __init__(self, namespace: str, console: Console | None = None, *, stop: StopFlag | None = None,
-                 on_quit=None, quit_label: str = "quit"):
-        self.inst = Instance(namespace)
-        self.console = console or Console()
-        self.stop = stop or StopFlag()
-        self.on_quit = on_quit
-        self.quit_label = quit_label
-        self.notice = ""
-
-    def run(self) -> int:
-        """Show the dashboard until `q`, the stop flag, Ctrl-C or the instance stopping; exit status."""
-        dumb = self.console.is_dumb_terminal
-        period_s = 1.0 / (DUMB_REFRESH_HZ if dumb else REFRESH_HZ)
-        stopped = False
-        try:
-            live_view = contextlib.nullcontext() if dumb else Live(
-                console=self.console, screen=True, auto_refresh=False, redirect_stdout=False,
-                redirect_stderr=False, vertical_overflow="crop")
-            with KeyReader() as keys, live_view as live:
-                while not self.stop.is_set:
-                    if not instance_alive(self.inst):
-                        stopped = True
-                        break
-                    frame = self.frame()
-                    if dumb:
-                        self.console.print(frame)
-                    else:
-                        live.update(frame, refresh=True)
-                    for key in keys.poll(period_s):
-                        if self.handle_key(key):
-                            break
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self.inst.close()
-        if stopped:
-            self.console.print(f"vilrt dash: instance '{self.inst.ns.name}' stopped")
-        return 0
-
-    def frame(self) -> RenderableType:
-        snap = read_snapshot(self.inst)
-        snap.notice, snap.quit_label = self.notice, self.quit_label
-        size = self.console.size
-        return render(snap, self.console, size.width, size.height)
-
-    def handle_key(self, key: str) -> bool:
-        """Act on one key; True when the dashboard should end."""
-        key = key.lower()
-        if key == "q":
-            if self.on_quit is not None:
-                self.on_quit()
-            self.stop.set()
-            return True
-        if key == "e":
-            self.send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
-                       "e-stop requested")
-        elif key == "r":
-            self.send({"cmd": "reset", "source": "dashboard"},
-                       "reset requested (refused while a critical process is down)")
-        return False
-
-    def send(self, cmd: dict, notice: str) -> None:
-        """Send the supervisor `cmd`; the key line shows `notice` (or why it could not be sent)."""
-        try:
-            send_command(self.inst.ns, cmd)
-            self.notice = f"{notice} at {time.strftime('%H:%M:%S')}"
-        except (FileNotFoundError, OSError) as exc:  # instance gone or queue full: say so, keep going
-            self.notice = f"could not send: {exc}"
-
-
-def run_dash(namespace: str, stop_on_quit: bool = False) -> int:
-    """`vilrt dash`: SIGTERM and SIGHUP (an SSH session ending) leave cleanly, like `q`. With
-    `stop_on_quit` (how `vilrt start` runs it, in a process of its own) `q` also stops the instance."""
-    dash = Dashboard(namespace)
-    if stop_on_quit:
-        dash.quit_label = "stop instance"
-        dash.on_quit = lambda: dash.send({"cmd": "stop", "reason": "operator quit (dashboard)", "source": "dashboard"},
-                                         "stop requested")
-    previous = {s: signal.signal(s, lambda *_: dash.stop.set()) for s in (signal.SIGTERM, signal.SIGHUP)}
-    try:
-        return dash.run()
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
