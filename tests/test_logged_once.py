@@ -3,7 +3,7 @@ config (the report goes on without it) and a failing systemd notification socket
 
 import logging
 
-from vilrt.analysis.report import _effective_config
+from vilrt.analysis.report.load import _effective_config
 from vilrt.core.systemd import SystemdNotifier
 
 
