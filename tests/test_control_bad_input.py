@@ -13,6 +13,8 @@ from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import (FALLBACK_FLAGS as FALLBACK, PLAN_LEN, Command, EgoState, Flag,
                                      PvInfo, PvPlan, SpeedLimitAhead)
 
+from control_closed_loop import DT_S
+
 CFG = ControllersConfig()
 KINDS = sorted(BUILDERS)
 NAN = math.nan
@@ -30,7 +32,7 @@ def assert_safe(cmd: Command) -> None:
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_nan_gap_is_flagged_and_brakes(kind):
-    ctl = build_controller(CFG, kind)
+    ctl = build_controller(CFG, kind, dt_s=DT_S)
     cmd = ctl.step(EgoState(0.0, 15.0, 0.0), PvInfo(NAN, 15.0, 0.0), LIMITS)
     assert cmd.flags & Flag.BAD_PV and cmd.flags & Flag.FALLBACK_BRAKE
     assert cmd.a_d_mps2 < 0.0
@@ -39,7 +41,7 @@ def test_nan_gap_is_flagged_and_brakes(kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_negative_speed_is_clamped_and_flagged(kind):
-    ctl = build_controller(CFG, kind)
+    ctl = build_controller(CFG, kind, dt_s=DT_S)
     cmd = ctl.step(EgoState(0.0, -0.4, 0.0), PvInfo(30.0, 5.0, 0.0), LIMITS)
     assert cmd.flags & Flag.BAD_EGO
     assert not cmd.flags & (Flag.FALLBACK_BRAKE | Flag.SOLVER_FAILED)
@@ -52,7 +54,7 @@ def test_negative_speed_is_clamped_and_flagged(kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_missing_pv_is_free_road(kind):
-    ctl = build_controller(CFG, kind)
+    ctl = build_controller(CFG, kind, dt_s=DT_S)
     cmd = ctl.step(EgoState(0.0, 10.0, 0.0), None, LIMITS)
     assert cmd.flags & Flag.NO_PV and not cmd.flags & FALLBACK
     assert cmd.a_d_mps2 > 0.0            # below the limit on a free road: speed up
@@ -61,7 +63,7 @@ def test_missing_pv_is_free_road(kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_nan_ego_speed_and_bad_limits_fall_back(kind):
-    ctl = build_controller(CFG, kind)
+    ctl = build_controller(CFG, kind, dt_s=DT_S)
     cmd = ctl.step(EgoState(0.0, NAN, 0.0), PvInfo(30.0, 10.0, 0.0), LIMITS)
     assert cmd.flags & Flag.BAD_EGO and cmd.flags & FALLBACK
     assert_safe(cmd)
@@ -79,7 +81,7 @@ floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 @given(v=floats, a=floats, gap=floats, v_pv=floats, a_pv=floats, d=floats, v_next=floats,
        plan_age=floats, has_pv=st.booleans())
 def test_arbitrary_floats_never_raise(kind, v, a, gap, v_pv, a_pv, d, v_next, plan_age, has_pv):
-    ctl = build_controller(CFG, kind)
+    ctl = build_controller(CFG, kind, dt_s=DT_S)
     plan = PvPlan(10.0 - plan_age if math.isfinite(plan_age) else plan_age, 1.0,
                   np.linspace(0.0, 100.0, 18), np.full(18, v_pv))
     pv = PvInfo(gap, v_pv, a_pv, plan) if has_pv else None
@@ -91,4 +93,4 @@ def test_arbitrary_floats_never_raise(kind, v, a, gap, v_pv, a_pv, d, v_next, pl
 
 def test_unknown_kind_rejected():
     with pytest.raises(ValueError, match="unknown controller kind"):
-        build_controller(CFG, "pid")
+        build_controller(CFG, "pid", dt_s=DT_S)

@@ -9,7 +9,7 @@ from vilrt.control.following_params import ControllersConfig, IdmParams, TargetG
 from vilrt.control.idm import IdmController, IdmTargetGenerator, idm_accel, idm_desired_gap_m
 from vilrt.control.interface import SpeedLimitAhead
 
-from control_closed_loop import constant_speed_pv, run
+from control_closed_loop import DT_S, constant_speed_pv, run
 
 
 @pytest.mark.parametrize("v_pv", [5.0, 12.0, 20.0])
@@ -17,7 +17,7 @@ def test_idm_equilibrium_gap_is_s0_plus_Tv(v_pv):
     cfg = ControllersConfig()
     p = cfg.idm
     v_limit = 100.0                        # v << v0: the free-road term nearly vanishes
-    tr = run(IdmController(cfg), 200.0, v0_mps=v_pv, pv=constant_speed_pv(30.0, v_pv),
+    tr = run(IdmController(cfg, dt_s=DT_S), 200.0, v0_mps=v_pv, pv=constant_speed_pv(30.0, v_pv),
              limits=lambda s: SpeedLimitAhead(v_limit))
     gap, v = tr.arr("gap")[-50:], tr.arr("v")[-50:]
     assert np.ptp(gap) < 1e-3 and np.allclose(v, v_pv, atol=1e-3)     # it is a steady state

@@ -11,7 +11,7 @@ from vilrt.control.lag_model import discretize
 from vilrt.control.mpc import MpcController
 from vilrt.control.speed_limits import moving_speed_limit
 
-from control_closed_loop import braking_pv, constant_speed_pv, plan_of, run
+from control_closed_loop import DT_S, braking_pv, constant_speed_pv, plan_of, run
 
 CFG = ControllersConfig()
 
@@ -28,7 +28,7 @@ def test_exact_discretization_matches_fine_integration():
 
 def test_mpc_u_converges_to_target_gap():
     p = CFG.mpc_u
-    tr = run(MpcController(CFG, "u"), 120.0, v0_mps=15.0, pv=constant_speed_pv(40.0, 15.0))
+    tr = run(MpcController(CFG, "u", dt_s=DT_S), 120.0, v0_mps=15.0, pv=constant_speed_pv(40.0, 15.0))
     s_t = p.ref_gap_m + p.headway_s * 15.0          # s_r - s_t = T v + d_r
     assert tr.gap[-1] == pytest.approx(s_t, abs=0.05)
     assert tr.v[-1] == pytest.approx(15.0, abs=0.01)
@@ -36,7 +36,7 @@ def test_mpc_u_converges_to_target_gap():
 
 
 def test_mpc_c_converges_to_reference_gap_with_zero_headway():
-    tr = run(MpcController(CFG, "c"), 150.0, v0_mps=15.0, pv=constant_speed_pv(40.0, 15.0),
+    tr = run(MpcController(CFG, "c", dt_s=DT_S), 150.0, v0_mps=15.0, pv=constant_speed_pv(40.0, 15.0),
              connected=True)
     assert CFG.mpc_c.headway_s == 0.0
     assert tr.gap[-1] == pytest.approx(CFG.mpc_c.ref_gap_m, abs=0.05)
@@ -45,7 +45,7 @@ def test_mpc_c_converges_to_reference_gap_with_zero_headway():
 
 @pytest.mark.parametrize("variant", ["u", "c"])
 def test_plans_never_exceed_speed_bounds_when_feasible(variant):
-    ctl = MpcController(CFG, variant)
+    ctl = MpcController(CFG, variant, dt_s=DT_S)
     p = CFG.mpc_c if variant == "c" else CFG.mpc_u
     rng = np.random.default_rng(7)
     v_bar = np.empty(p.horizon_steps + 1)
@@ -71,7 +71,7 @@ def test_plans_never_exceed_speed_bounds_when_feasible(variant):
 def test_mpc_u_survives_hard_pv_braking_at_target_gap():
     p = CFG.mpc_u
     pv = braking_pv(p.ref_gap_m + p.headway_s * 20.0, 20.0, -5.5, 3.0)
-    tr = run(MpcController(CFG, "u"), 15.0, v0_mps=20.0, pv=pv)
+    tr = run(MpcController(CFG, "u", dt_s=DT_S), 15.0, v0_mps=20.0, pv=pv)
     # d_min is soft (eq. slim, "even under unexpectedly harsh PV braking"): stopping behind the
     # PV that braked at the hardware limit the ego may use a little of it, flagged
     assert min(tr.gap) > p.min_gap_m - 0.5
@@ -81,7 +81,7 @@ def test_mpc_u_survives_hard_pv_braking_at_target_gap():
 
 @pytest.mark.parametrize("variant,gap0", [("u", 10.0), ("c", 6.0)])
 def test_hard_braking_from_close_gap_uses_collision_slack_not_failure(variant, gap0):
-    tr = run(MpcController(CFG, variant), 30.0, v0_mps=20.0, pv=braking_pv(gap0, 20.0, -5.5, 1.0),
+    tr = run(MpcController(CFG, variant, dt_s=DT_S), 30.0, v0_mps=20.0, pv=braking_pv(gap0, 20.0, -5.5, 1.0),
              connected=variant == "c")
     assert min(tr.gap) > 0.0                                  # no collision
     assert any(c.flags & Flag.COLLISION_SLACK for c in tr.cmds)
@@ -90,7 +90,7 @@ def test_hard_braking_from_close_gap_uses_collision_slack_not_failure(variant, g
 
 
 def test_mpc_c_falls_back_to_mpc_u_on_stale_or_missing_plan():
-    ctl = MpcController(CFG, "c")
+    ctl = MpcController(CFG, "c", dt_s=DT_S)
     limits = SpeedLimitAhead(22.3)
     fresh = plan_of(constant_speed_pv(30.0, 15.0), 10.0)
     cmd = ctl.step(EgoState(10.05, 15.0, 0.0), PvInfo(30.0, 15.0, 0.0, fresh), limits)
@@ -104,15 +104,15 @@ def test_mpc_c_falls_back_to_mpc_u_on_stale_or_missing_plan():
 
 def test_failed_solve_is_flagged_fallback_never_raises():
     cfg = dataclasses.replace(CFG, mpc_u=dataclasses.replace(CFG.mpc_u, max_iter=1))
-    ctl = MpcController(cfg, "u")
+    ctl = MpcController(cfg, "u", dt_s=DT_S)
     cmd = ctl.step(EgoState(0.0, 15.0, 0.0), PvInfo(30.0, 15.0, 0.0), SpeedLimitAhead(22.3))
     assert cmd.flags & Flag.SOLVER_FAILED and cmd.flags & Flag.FALLBACK_BRAKE
     assert cmd.a_d_mps2 == cfg.fallback_decel_mps2 and cmd.solver_status != "PIQP_SOLVED"
-    assert cmd.v_d_mps == pytest.approx(15.0 + cfg.fallback_decel_mps2 * cfg.control_dt_s)
+    assert cmd.v_d_mps == pytest.approx(15.0 + cfg.fallback_decel_mps2 * DT_S)
 
 
 def test_bad_input_after_good_plan_reuses_shifted_plan():
-    ctl = MpcController(CFG, "u")
+    ctl = MpcController(CFG, "u", dt_s=DT_S)
     good = ctl.step(EgoState(0.0, 15.0, 0.0), PvInfo(40.0, 12.0, -0.5), SpeedLimitAhead(22.3))
     bad = ctl.step(EgoState(0.1, 15.0, 0.0), PvInfo(float("nan"), 12.0, -0.5), SpeedLimitAhead(22.3))
     assert bad.flags & Flag.BAD_PV and bad.flags & Flag.FALLBACK_SHIFTED
@@ -126,18 +126,18 @@ def test_bad_input_after_good_plan_reuses_shifted_plan():
 @pytest.mark.parametrize("backend", ["dense", "sparse"])
 def test_backends_give_the_same_plan(backend):
     cfg = dataclasses.replace(CFG, mpc_u=dataclasses.replace(CFG.mpc_u, backend=backend))
-    ref = MpcController(CFG, "u").step(EgoState(0.0, 12.0, 0.3), PvInfo(25.0, 10.0, -1.0), SpeedLimitAhead(22.3))
-    cmd = MpcController(cfg, "u").step(EgoState(0.0, 12.0, 0.3), PvInfo(25.0, 10.0, -1.0), SpeedLimitAhead(22.3))
+    ref = MpcController(CFG, "u", dt_s=DT_S).step(EgoState(0.0, 12.0, 0.3), PvInfo(25.0, 10.0, -1.0), SpeedLimitAhead(22.3))
+    cmd = MpcController(cfg, "u", dt_s=DT_S).step(EgoState(0.0, 12.0, 0.3), PvInfo(25.0, 10.0, -1.0), SpeedLimitAhead(22.3))
     np.testing.assert_allclose(cmd.plan_v_mps, ref.plan_v_mps, atol=1e-4)
 
 
 def test_invalid_parameters_rejected_at_construction():
     with pytest.raises(ValueError):
-        MpcController(dataclasses.replace(CFG, mpc_u=MpcParams(backend="gpu")), "u")
+        MpcController(dataclasses.replace(CFG, mpc_u=MpcParams(backend="gpu")), "u", dt_s=DT_S)
     with pytest.raises(ValueError):
-        MpcController(dataclasses.replace(CFG, mpc_u=MpcParams(horizon_steps=30)), "u")
+        MpcController(dataclasses.replace(CFG, mpc_u=MpcParams(horizon_steps=30)), "u", dt_s=DT_S)
     with pytest.raises(ValueError):
-        MpcController(CFG, "x")
+        MpcController(CFG, "x", dt_s=DT_S)
 
 
 def test_mpc_c_anticipates_a_communicated_braking_plan():
@@ -146,13 +146,13 @@ def test_mpc_c_anticipates_a_communicated_braking_plan():
     cruise = plan_of(constant_speed_pv(gap, v), now)
     brake = plan_of(braking_pv(gap, v, -2.0, 2.0), now)
     ego = EgoState(now, v, 0.0)
-    a_cruise = MpcController(CFG, "c").step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2
-    a_brake = MpcController(CFG, "c").step(ego, PvInfo(gap, v, 0.0, brake), SpeedLimitAhead(22.3)).a_d_mps2
+    a_cruise = MpcController(CFG, "c", dt_s=DT_S).step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2
+    a_brake = MpcController(CFG, "c", dt_s=DT_S).step(ego, PvInfo(gap, v, 0.0, brake), SpeedLimitAhead(22.3)).a_d_mps2
     # MPC-U sees only the current (constant-speed) PV state and cannot tell the two apart
-    a_u = MpcController(CFG, "u").step(ego, PvInfo(gap, v, 0.0, brake), SpeedLimitAhead(22.3)).a_d_mps2
+    a_u = MpcController(CFG, "u", dt_s=DT_S).step(ego, PvInfo(gap, v, 0.0, brake), SpeedLimitAhead(22.3)).a_d_mps2
     assert a_brake < a_cruise - 0.2
     assert a_u == pytest.approx(
-        MpcController(CFG, "u").step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2)
+        MpcController(CFG, "u", dt_s=DT_S).step(ego, PvInfo(gap, v, 0.0, cruise), SpeedLimitAhead(22.3)).a_d_mps2)
 
 
 def test_connected_string_over_v2v_plans():
@@ -161,7 +161,7 @@ def test_connected_string_over_v2v_plans():
     from vilrt.control.lag_model import LagPlant
 
     pv = braking_pv(CFG.mpc_u.ref_gap_m + CFG.mpc_u.headway_s * 15.0, 15.0, -4.0, 20.0)
-    leader, follower = MpcController(CFG, "u"), MpcController(CFG, "c")
+    leader, follower = MpcController(CFG, "u", dt_s=DT_S), MpcController(CFG, "c", dt_s=DT_S)
     car_l, car_f = LagPlant(0.275, 0.0, 15.0), LagPlant(0.275, -11.5, 15.0)
     length_m = 5.5                                 # leader's rear bumper = front - length
     gaps, stale = [], 0
@@ -190,7 +190,7 @@ def test_mpc_u_closes_up_to_the_minimum_gap_behind_a_standing_pv():
     # the PV does not drive backwards: the chance buffer (up to 9.4 m) must not hold the ego
     # d_min + 9.4 m behind a standing PV (it did: 11.4 m; WIE stops at CC0 = 3 m)
     cfg = ControllersConfig()
-    tr = run(MpcController(cfg, "u"), 60.0, v0_mps=5.0, pv=constant_speed_pv(30.0, 0.0))
+    tr = run(MpcController(cfg, "u", dt_s=DT_S), 60.0, v0_mps=5.0, pv=constant_speed_pv(30.0, 0.0))
     assert tr.v[-1] < 0.05
     assert cfg.mpc_u.min_gap_m - 0.1 < tr.gap[-1] < cfg.mpc_u.min_gap_m + 1.0
     moving = tr.arr("v") > 0.1

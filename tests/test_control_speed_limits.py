@@ -10,7 +10,7 @@ from vilrt.control.following_params import ControllersConfig, SpeedLimitParams
 from vilrt.control.interface import Flag, SpeedLimitAhead
 from vilrt.control.speed_limits import braking_distance_m, limit_switch, moving_speed_limit
 
-from control_closed_loop import run, speed_at, zone_approach
+from control_closed_loop import DT_S, run, speed_at, zone_approach
 
 ZONE_M = 500.0
 A_C = -2.0
@@ -58,7 +58,7 @@ def test_switch_is_paper_min_u_ac_on_the_nominal_path():
 
 @pytest.mark.parametrize("kind", sorted(BUILDERS))
 def test_each_controller_reaches_zone_at_or_below_limit(kind):
-    tr = run(build_controller(ControllersConfig(), kind), 60.0, v0_mps=22.3,
+    tr = run(build_controller(ControllersConfig(), kind, dt_s=DT_S), 60.0, v0_mps=22.3,
              limits=zone_approach(ZONE_M), stop_at_s_m=ZONE_M + 5.0)
     assert speed_at(tr, ZONE_M) <= 7.0
     assert speed_at(tr, ZONE_M) >= 6.0                    # not needlessly slow
@@ -71,6 +71,6 @@ def test_each_controller_reaches_zone_at_or_below_limit(kind):
     else:                            # the MPC spreads it (acceleration penalty), not much earlier
         assert speed_at(tr, ZONE_M - 2.0 * delta_s) >= 21.5
     # after the zone start the limit in force is 7.0 and it is kept
-    tr = run(build_controller(ControllersConfig(), kind), 20.0, v0_mps=7.0,
+    tr = run(build_controller(ControllersConfig(), kind, dt_s=DT_S), 20.0, v0_mps=7.0,
              limits=lambda s: SpeedLimitAhead(7.0))
     assert max(tr.v) <= 7.0 + 1e-3

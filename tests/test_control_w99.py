@@ -12,7 +12,7 @@ from vilrt.processes.bench_parts import SpeedZones, track
 from vilrt.sim.drive_cycle import modified_cycle
 from vilrt.sim.params import DriveCycleParams
 
-from control_closed_loop import constant_speed_pv, run
+from control_closed_loop import DT_S, constant_speed_pv, run
 
 P = W99Params()
 
@@ -55,7 +55,7 @@ def test_inside_following_band_is_f_and_keeps_its_oscillation_sign():
 
 
 def test_controller_exposes_following_state():
-    ctl = W99Controller(ControllersConfig())
+    ctl = W99Controller(ControllersConfig(), dt_s=DT_S)
     assert ctl.following_state == ""
     cmd = ctl.step(EgoState(0.0, 15.0, 0.0), PvInfo(10.0, 15.0, 0.0), SpeedLimitAhead(30.0))
     assert ctl.following_state == "A" == cmd.mode
@@ -67,7 +67,7 @@ def test_steady_state_gap_follows_cc0_plus_cc1_v():
     speeds = np.array([6.0, 12.0, 18.0, 22.0])
     mins, means = [], []
     for v in speeds:
-        tr = run(W99Controller(ControllersConfig()), 200.0, v0_mps=v, pv=constant_speed_pv(40.0, v),
+        tr = run(W99Controller(ControllersConfig(), dt_s=DT_S), 200.0, v0_mps=v, pv=constant_speed_pv(40.0, v),
                  limits=lambda s: SpeedLimitAhead(30.0))
         gap = tr.arr("gap")[-600:]
         modes = {c.mode for c in tr.cmds[-600:]}
@@ -95,7 +95,7 @@ def _paper_cycle_run(cycle: str):
         return (float(np.interp(tt, t, s)) - length - s_ego0, float(np.interp(tt, t, v)),
                 float(np.interp(tt, t, a)))
 
-    tr = run(W99Controller(ControllersConfig()), t[-1], pv=pv,
+    tr = run(W99Controller(ControllersConfig(), dt_s=DT_S), t[-1], pv=pv,
              limits=lambda s_m: SpeedLimitAhead(*zones.ahead(s_m + s_ego0)))
     return tr, pv
 

@@ -16,7 +16,7 @@ from vilrt.sim.params import DriveCycleParams
 
 def test_mpc_c_ego_uses_the_pv_plan_from_v2v():
     track, server, (client,) = lockstep_pair(lambda tr: DriveCycleWorld(DriveCycleParams(cycle="us06"), tr))
-    mpc = build_controller(ControllersConfig(), "mpc_c")
+    mpc = build_controller(ControllersConfig(), "mpc_c", dt_s=DriveCycleParams().dt_s)
     s, v, a = 300.0, 0.0, 0.0
     connected = stale = 0
     min_gap, max_gap = float("inf"), 0.0

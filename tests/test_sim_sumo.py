@@ -26,7 +26,7 @@ class KinematicEgo:
 
     def __init__(self, s_m: float) -> None:
         self.s_m, self.v_mps, self.a_mps2 = s_m, 0.0, 0.0
-        self.ctl = build_controller(ControllersConfig(), "idm")
+        self.ctl = build_controller(ControllersConfig(), "idm", dt_s=SumoWorldParams().dt_s)
 
     def step(self, t_s: float, gap_m: float | None, leader_v: float, dt: float = 0.1) -> None:
         pv = None if gap_m is None else PvInfo(gap_m, leader_v, 0.0)
@@ -83,7 +83,7 @@ def test_ring_of_74_w99_vehicles_with_an_embedded_ego():
 
 def test_mpc_c_string_of_five_cavs_exchanges_plans():
     cavs = {}
-    base = control_library_factory("mpc_c")
+    base = control_library_factory("mpc_c", dt_s=SumoWorldParams().dt_s)
 
     def factory(vehicle_id):
         cavs[vehicle_id] = base(vehicle_id)

@@ -40,6 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # bench this chec
 from vilrt.control.following_params import ControllersConfig  # noqa: E402
 from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead  # noqa: E402
 from vilrt.control.mpc import MpcController  # noqa: E402
+from vilrt.core.stack import STACK  # noqa: E402
+
+PLANNER_DT_S = 1.0 / next(p.rate_hz for p in STACK.processes if p.name == "planner")  # the stack table's
 
 PAPER_GUROBI_MEAN_MS = 2.0
 
@@ -94,9 +97,9 @@ def solve_qpsolvers(prob: dict[str, np.ndarray], solver: str) -> tuple[np.ndarra
 
 def run_variant(cfg: ControllersConfig, variant: str, n: int, seed: int) -> dict[str, dict]:
     p = cfg.mpc_c if variant == "c" else cfg.mpc_u
-    dense = MpcController(cfg, variant)
+    dense = MpcController(cfg, variant, dt_s=PLANNER_DT_S)
     cfg_sparse = dataclasses.replace(cfg, **{f"mpc_{variant}": dataclasses.replace(p, backend="sparse")})
-    sparse_ctl = MpcController(cfg_sparse, variant)
+    sparse_ctl = MpcController(cfg_sparse, variant, dt_s=PLANNER_DT_S)
     results = {name: {"t": [], "cpu": [], "du": 0.0, "fail": 0}
                for name in ("piqp dense", "piqp sparse", "step dense", "osqp", "daqp/qpsolvers")}
     osqp_once = None

@@ -42,7 +42,7 @@ def bench_server_step(steps: int, num_cavs: int = 0) -> list[tuple[str, float, f
     if num_cavs:
         from vilrt.sim.control_adapter import control_library_factory
 
-        factory = control_library_factory("mpc_c")
+        factory = control_library_factory("mpc_c", dt_s=SumoWorldParams().dt_s)  # the world's step
     world = SumoWorld(SumoWorldParams(num_cavs=num_cavs), TRACK, factory)
     server = SimServer(SimServerParams(port=0, kernel_timestamps=False), world, TRACK)
     client = SimLinkClient(SimLinkParams(server_port=server.address[1], kernel_timestamps=False))

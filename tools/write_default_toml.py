@@ -46,7 +46,13 @@ TARGETS = {
         ActuatorDriverParams(),
         "Actuator driver (vehicle computer): vilrt.drivers.actuators.ActuatorDriverParams",
     ),
-    "etc/sim_server.toml": (SimServerParams(), "vilrt sim-server: vilrt.sim.params.SimServerParams"),
+    "etc/sim_server.toml": (
+        SimServerParams(),
+        "vilrt sim-server: vilrt.sim.params.SimServerParams\n"
+        "rate_hz, drive_cycle.dt_s and sumo.dt_s (the step period, also the simulated CAVs' control period)\n"
+        "are the stand-alone `vilrt sim-server`'s only: embedded in `vilrt start` the simserver process's\n"
+        "rate in the stack table sets them (`--set process.simserver.rate_hz=...`).",
+    ),
     "etc/simlink.toml": (SimLinkParams(), "simlink client: vilrt.sim.params.SimLinkParams"),
     "etc/track.toml": (
         TrackParams(),

@@ -57,7 +57,7 @@ def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> 
 
     params, controllers, vehicle_cfg = ring_setup(runtime)
     track = build_track(params)
-    factory = cav_controller_factory(runtime.experiment.controller, controllers) if params.sumo.num_cavs else None
+    factory = cav_controller_factory(runtime.experiment.controller, params, controllers) if params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)
     try:

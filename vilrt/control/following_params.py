@@ -108,7 +108,6 @@ class ControllersConfig:
     """Everything the planner needs to build the configured controller (see controllers.py)."""
 
     kind: str = "mpc_u"            # (vilrt) "mpc_u" | "mpc_c" | "idm" | "w99"
-    control_dt_s: float = 0.1      # planner period (paper: 10 Hz); v_d = v + a_d * control_dt_s
     fallback_decel_mps2: float = -3.0  # (vilrt) bounded braking when inputs/plans are unusable
     u_min_mps2: float = -5.5       # hardware braking limit for IDM/W99 (Table mpc, underline u)
     mpc_u: MpcParams = field(default_factory=MpcParams)

@@ -54,8 +54,8 @@ def idm_accel(p: IdmParams, v_mps: float, v0_mps: float, gap_m: float = math.inf
 class IdmController(RuleBasedController):
     """IDM baseline behind the shared controller interface."""
 
-    def __init__(self, cfg: ControllersConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: ControllersConfig, *, dt_s: float) -> None:
+        super().__init__(cfg, dt_s=dt_s)
         self._p = cfg.idm
 
     def _accel(self, v_mps: float, a_mps2: float, pv: PvInfo | None,

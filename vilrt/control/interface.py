@@ -1,7 +1,8 @@
 """The one interface shared by all high-level car-following controllers.
 
-Every controller (MPC-U, MPC-C, IDM, Wiedemann 99) is called the same way, at the planner rate
-(10 Hz on the car, once per simulation step for the simulation server's CAVs):
+Every controller (MPC-U, MPC-C, IDM, Wiedemann 99) is built for a control period ``dt_s`` given by
+its caller -- the planner process's period from its rate in the stack table (`vilrt.core.stack`),
+the simulation server's step for its CAVs; ``v_d = v + a_d * dt_s`` -- and called once per period:
 
     cmd = controller.step(ego, pv, limits)
 
@@ -41,6 +42,12 @@ PLAN_DT_S = 1.0
 #: Flags that mean "the command is a fallback, not the controller's nominal output".
 FALLBACK_FLAGS = Flag.FALLBACK_SHIFTED | Flag.FALLBACK_BRAKE
 
+
+def control_period_s(dt_s: float) -> float:
+    """``dt_s`` checked as a control period (finite, > 0); ValueError otherwise."""
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0.0):
+        raise ValueError(f"control period dt_s must be a finite number > 0 s, got {dt_s!r}")
+    return float(dt_s)
 
 @dataclass(slots=True)
 class EgoState:

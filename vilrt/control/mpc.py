@@ -2,7 +2,7 @@
 
 One class, two variants, both behind the shared Controller interface:
 
-* ``MpcController(cfg, "u")`` -- MPC-U (Table mpc, MPC-U column): PV predicted with constant
+* ``MpcController(cfg, "u", dt_s=period)`` -- MPC-U (Table mpc, MPC-U column): PV predicted with constant
   acceleration and speed saturation (pv_prediction.py); collision bound from the chance
   constraint s_alpha(i) = max(s_r(i) - F^-1(alpha(i)), s_r(0)) (chance.py, buffer computed
   once). The bound s_r(0) is the paper's speed saturation v_r >= 0 applied to the random PV
@@ -10,7 +10,7 @@ One class, two variants, both behind the shared Controller interface:
   is now with probability 1. Without it the Gaussian buffer (up to 9.4 m) kept the ego 11.4 m
   behind a standing PV (WIE: CC0 = 3 m), the main cause of MPC-U's long headways in the
   U-turn stop-and-go (issue 10, item 3).
-* ``MpcController(cfg, "c")`` -- MPC-C (MPC-C column): s_r = s_alpha = the PV's communicated
+* ``MpcController(cfg, "c", dt_s=period)`` -- MPC-C (MPC-C column): s_r = s_alpha = the PV's communicated
   plan X_r* (no margin). When the plan is missing, older than ``cfg.v2v.max_plan_age_s``, from
   the future, or malformed (non-finite, |s| > 1e6 m, speeds outside [-1, 100] m/s -- a
   sender's soft v >= 0 may dip slightly below 0), that step is solved by an internal MPC-U and
@@ -18,8 +18,8 @@ One class, two variants, both behind the shared Controller interface:
 
 Per step: sanitise inputs -> build s_r, s_alpha and v_bar(i) (speed_limits.py) into preallocated
 arrays -> update + solve the QP built once (mpc_qp.py) -> command. Outputs a_d = u(0),
-v_d = v + a_d * control_dt (same definition for every controller), the plan X* of the N+1
-samples padded to PLAN_LEN with constant speed.
+v_d = v + a_d * dt_s (``dt_s``: the control period given at construction; same definition for every
+controller), the plan X* of the N+1 samples padded to PLAN_LEN with constant speed.
 
 No preceding vehicle (choice): a virtual PV ``free_road_gap_m`` ahead that drives the speed-limit
 profile v_bar(i); the gap term then pulls the ego up to the limit and the soft speed constraint
@@ -42,7 +42,7 @@ import numpy as np
 from vilrt.control.chance import buffer_profile_m
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import (MAX_SPEED_MPS, PLAN_LEN, Command, EgoState, Flag, PvInfo, PvPlan,
-                                     SpeedLimitAhead, limits_usable, rollout_plan, sanitize_ego,
+                                     SpeedLimitAhead, control_period_s, limits_usable, rollout_plan, sanitize_ego,
                                      sanitize_pv)
 from vilrt.control.mpc_qp import CarFollowingQp, QpSolution
 from vilrt.control.pv_prediction import predict_unconnected, resample_plan
@@ -55,10 +55,11 @@ _SLACK_FLAGS = (Flag.COLLISION_SLACK, Flag.SPEED_SLACK, Flag.SPEED_SLACK, Flag.A
 class MpcController:
     """MPC-U (variant "u") or MPC-C (variant "c"); see module docstring."""
 
-    def __init__(self, cfg: ControllersConfig, variant: str = "u") -> None:
+    def __init__(self, cfg: ControllersConfig, variant: str = "u", *, dt_s: float) -> None:
         if variant not in ("u", "c"):
             raise ValueError(f"variant must be 'u' or 'c', got {variant!r}")
         self._cfg = cfg
+        self._dt_s = control_period_s(dt_s)
         self._connected = variant == "c"
         self.mode = "mpc_c" if self._connected else "mpc_u"
         p = cfg.mpc_c if self._connected else cfg.mpc_u
@@ -68,7 +69,7 @@ class MpcController:
         self.qp = CarFollowingQp(p)
         n = p.horizon_steps
         self._buffer = np.zeros(n + 1) if self._connected else buffer_profile_m(cfg.chance, p.dt_h_s, n)
-        self._unconnected = MpcController(cfg, "u") if self._connected else None
+        self._unconnected = MpcController(cfg, "u", dt_s=dt_s) if self._connected else None
         self._s_r = np.zeros(n + 1)
         self._s_alpha = np.zeros(n + 1)
         self._v_bar = np.zeros(n + 1)
@@ -148,7 +149,7 @@ class MpcController:
 
     def _command(self, sol: QpSolution, v_mps: float, flags: Flag) -> Command:
         a_d = float(sol.u[0])
-        cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_mps + a_d * self._cfg.control_dt_s),
+        cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_mps + a_d * self._dt_s),
                       plan_dt_s=self._p.dt_h_s, flags=flags, solver_status=sol.status,
                       iterations=sol.iterations, solve_time_s=sol.solve_time_s, mode=self.mode,
                       collision_slack_m=float(sol.slack[0]))
@@ -185,7 +186,7 @@ class MpcController:
             beyond = np.maximum(t_q - t_plan[-1], 0.0)
             shifted[:, 0] += beyond * max(self._plan_x[-1, 1], 0.0) - shifted[0, 0]
             v_now = shifted[0, 1]
-            cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_now + a_d * self._cfg.control_dt_s),
+            cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_now + a_d * self._dt_s),
                           plan_dt_s=dt, flags=flags | Flag.FALLBACK_SHIFTED, mode=self.mode)
             self._fill_plan(cmd, shifted)
             return cmd
@@ -193,6 +194,6 @@ class MpcController:
             v_mps = max(float(self._plan_x[0, 1]), 0.0) if math.isfinite(self._plan_t_s) else 0.0
         v_last = v_mps
         a_d = max(self._cfg.fallback_decel_mps2, self._p.u_min_mps2)
-        cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_last + a_d * self._cfg.control_dt_s),
+        cmd = Command(a_d_mps2=a_d, v_d_mps=max(0.0, v_last + a_d * self._dt_s),
                       flags=flags | Flag.FALLBACK_BRAKE, mode=self.mode)
         return rollout_plan(v_last, a_d, v_last, cmd)

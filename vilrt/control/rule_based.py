@@ -9,8 +9,8 @@ A subclass supplies only the car-following law ``_accel``; this class does the r
   (BAD_PV); no usable speed limit -> bounded braking (BAD_LIMITS);
 * desired speed v_0 = the speed limit in force (paper: v_0 "desired velocity");
 * the speed-limit switching law u+ (paper sec. Speed limit control logic, see speed_limits.py);
-* clipping to [u_min, +inf), v_d = max(0, v + a_d * control_dt) (the paper's target-generator
-  form v_d = v + a_d dt), and a constant-acceleration plan rollout for followers.
+* clipping to [u_min, +inf), v_d = max(0, v + a_d * dt_s) (``dt_s``: the control period given at
+  construction; the paper's target-generator form v_d = v + a_d dt), and a constant-acceleration plan rollout for followers.
 """
 
 from __future__ import annotations
@@ -19,15 +19,16 @@ import math
 
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import (Command, EgoState, Flag, PvInfo, SpeedLimitAhead,
-                                     limits_usable, rollout_plan, sanitize_ego, sanitize_pv)
+                                     control_period_s, limits_usable, rollout_plan, sanitize_ego, sanitize_pv)
 from vilrt.control.speed_limits import limit_switch, zone_speed_limit
 
 
 class RuleBasedController:
     """Base class: see module docstring. Subclasses implement ``_accel`` (and may extend reset)."""
 
-    def __init__(self, cfg: ControllersConfig) -> None:
+    def __init__(self, cfg: ControllersConfig, *, dt_s: float) -> None:
         self._cfg = cfg
+        self._dt_s = control_period_s(dt_s)
         self._last_v_mps = 0.0
 
     def reset(self) -> None:
@@ -68,7 +69,7 @@ class RuleBasedController:
     def _finish(self, v_mps: float, u_mps2: float, limits: SpeedLimitAhead, flags: Flag,
                 mode: str) -> Command:
         u = max(u_mps2, self._cfg.u_min_mps2)
-        cmd = Command(a_d_mps2=u, v_d_mps=max(0.0, v_mps + u * self._cfg.control_dt_s),
+        cmd = Command(a_d_mps2=u, v_d_mps=max(0.0, v_mps + u * self._dt_s),
                       flags=flags, mode=mode)
         v_cap = limits.v_now_mps if math.isfinite(limits.v_now_mps) else v_mps
         return rollout_plan(v_mps, u, v_cap, cmd)

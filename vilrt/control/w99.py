@@ -127,8 +127,8 @@ class W99Controller(RuleBasedController):
     ``following_state`` exposes the last regime ('A', 'B', 'f', 'w'; '' before the first step).
     """
 
-    def __init__(self, cfg: ControllersConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: ControllersConfig, *, dt_s: float) -> None:
+        super().__init__(cfg, dt_s=dt_s)
         self._p = cfg.w99
         self._a_prev_mps2 = 0.0
         self.following_state = ""

@@ -1,4 +1,5 @@
-"""planner (10 Hz, critical): the configured car-following controller (MPC-U, MPC-C, IDM, W99).
+"""planner (critical): the configured car-following controller (MPC-U, MPC-C, IDM, W99), built for
+the control period of the process's rate in the stack table (`process.planner.rate_hz`).
 
 Reads the newest `ego.state` (the estimate, whose `t_ns` stamps the controller's `EgoState`) and
 `sim.surroundings`, computes the speed limits ahead from the
@@ -38,7 +39,8 @@ class PlannerProcess:
     def __init__(self, ctx: ProcessContext):
         exp = ctx.runtime.experiment
         self.kind = exp.controller
-        self.controller = build_controller(load_etc(ControllersConfig, "controllers.toml"), exp.controller)
+        self.controller = build_controller(load_etc(ControllersConfig, "controllers.toml"), exp.controller,
+                                           dt_s=1.0 / ctx.process.rate_hz)
         self.zones = SpeedZones(track(exp.track))
         self.ego, self.surroundings = ctx.reader("ego.state"), ctx.reader("sim.surroundings")
         self.out = ctx.writer("planner.plan")

@@ -1,4 +1,6 @@
-"""simserver (bench, 10 Hz): the simulation server embedded in `vilrt start` (`vilrt.sim.server`).
+"""simserver (bench): the simulation server embedded in `vilrt start` (`vilrt.sim.server`), stepping
+at the process's rate in the stack table (not `sim_server.toml`'s `rate_hz` / `dt_s`: those are the
+stand-alone `vilrt sim-server`'s); the simulated CAVs' controllers run at that period too.
 
 The world comes from the experiment's scenario: `us06` / `udds` -> the modified drive-cycle PV,
 `microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
@@ -30,7 +32,7 @@ PAPER_MPC_C_CAVS = 5  # paper: a string of 5 simulated CAVs ahead of the ego in 
 
 
 def server_params(ctx: ProcessContext) -> SimServerParams:
-    params = load_etc(SimServerParams, "sim_server.toml")
+    params = load_etc(SimServerParams, "sim_server.toml").at_rate(ctx.process.rate_hz)
     exp = ctx.runtime.experiment
     if exp.scenario == "microsim":
         cavs = (params.sumo.num_cavs or PAPER_MPC_C_CAVS) if exp.controller == "mpc_c" else 0
@@ -50,7 +52,7 @@ class SimServerProcess:
         self.log = ctx.log
         self.params = params = server_params(ctx)
         track = experiment_track(ctx.runtime.experiment.track)
-        factory = (cav_controller_factory("mpc_c", load_etc(ControllersConfig, "controllers.toml"))
+        factory = (cav_controller_factory("mpc_c", params, load_etc(ControllersConfig, "controllers.toml"))
                    if params.world == "sumo" and params.sumo.num_cavs else None)
         self.world = build_world(params, track, factory)
         self.server = SimServer(params, self.world, track)

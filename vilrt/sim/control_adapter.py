@@ -40,13 +40,15 @@ class ControlLibraryCav:
         return CavCommand(cmd.a_d_mps2, own)
 
 
-def control_library_factory(kind: str = "mpc_c", cfg: ControllersConfig | None = None) -> ControllerFactory:
-    """A factory giving each CAV its own controller of ``kind`` (default MPC-C, paper Table mpc)."""
+def control_library_factory(kind: str = "mpc_c", cfg: ControllersConfig | None = None, *,
+                            dt_s: float) -> ControllerFactory:
+    """A factory giving each CAV its own controller of ``kind`` (default MPC-C, paper Table mpc) for
+    the control period ``dt_s`` (the world's step: the CAVs are called once per step)."""
     config = cfg or ControllersConfig()
-    build_controller(config, kind)  # fail at start-up on an unknown kind, not at the first CAV
+    build_controller(config, kind, dt_s=dt_s)  # fail at start-up on a bad kind or period, not at the first CAV
 
     def factory(vehicle_id: int) -> ControlLibraryCav:
-        return ControlLibraryCav(vehicle_id, build_controller(config, kind))
+        return ControlLibraryCav(vehicle_id, build_controller(config, kind, dt_s=dt_s))
 
     return factory
 

@@ -4,7 +4,7 @@ and ``etc/simlink.toml``; the track itself is ``vilrt.track`` (``etc/track.toml`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,7 +87,9 @@ class SumoWorldParams:
 
 @dataclass(frozen=True, slots=True)
 class SimServerParams:
-    """Server side (``vilrt sim-server``)."""
+    """Server side (``vilrt sim-server``). ``rate_hz`` and the worlds' ``dt_s`` (the server's step
+    period) are the stand-alone ``vilrt sim-server``'s; embedded in ``vilrt start`` they come from
+    the simserver process's rate in the stack table (:meth:`at_rate`)."""
 
     host: str = "127.0.0.1"
     port: int = 47300
@@ -111,3 +113,10 @@ class SimServerParams:
     record_path: str = ""  # where to save the virtual-vehicle record (.npz) on exit; "" = not saved
     drive_cycle: DriveCycleParams = field(default_factory=DriveCycleParams)
     sumo: SumoWorldParams = field(default_factory=SumoWorldParams)
+
+    def at_rate(self, rate_hz: float) -> SimServerParams:
+        """These parameters with the server stepping at ``rate_hz`` and its worlds (and so the
+        simulated CAVs' controllers) advancing ``1 / rate_hz`` per step."""
+        dt_s = 1.0 / rate_hz
+        return replace(self, rate_hz=rate_hz, drive_cycle=replace(self.drive_cycle, dt_s=dt_s),
+                       sumo=replace(self.sumo, dt_s=dt_s))

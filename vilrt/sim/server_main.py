@@ -44,12 +44,13 @@ def build_world(params: SimServerParams, track: Track, controller_factory: Contr
     raise ValueError(f"world must be 'drive_cycle' or 'sumo', not {params.world!r}")
 
 
-def cav_controller_factory(kind: str, cfg=None) -> ControllerFactory:
+def cav_controller_factory(kind: str, params: SimServerParams, cfg=None) -> ControllerFactory:
     """Controllers for the simulated CAVs from vilrt's own control library (``vilrt.control``),
-    with ``cfg`` (a ``ControllersConfig``: the run's controllers.toml; None: the defaults)."""
+    with ``cfg`` (a ``ControllersConfig``: the run's controllers.toml; None: the defaults). Their
+    control period is the SUMO world's step ``params.sumo.dt_s`` (one call per step)."""
     from vilrt.sim.control_adapter import control_library_factory
 
-    return control_library_factory(kind, cfg)
+    return control_library_factory(kind, cfg, dt_s=params.sumo.dt_s)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,7 +82,7 @@ def main(argv: list[str] | None = None, params: SimServerParams | None = None) -
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     params = apply_overrides(params or SimServerParams(), args)
     track = build_track(params)
-    factory = cav_controller_factory(args.cav_controller) if params.world == "sumo" and params.sumo.num_cavs else None
+    factory = cav_controller_factory(args.cav_controller, params) if params.world == "sumo" and params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)
     stopping = False
