@@ -69,9 +69,10 @@ def test_a_controller_without_a_usable_period_is_refused(dt_s):
 
 
 def test_controllers_toml_with_control_dt_s_is_a_config_error_naming_the_key(tmp_path):
-    text = (ROOT / "etc/controllers.toml").read_text(encoding="utf-8")
+    lines = (ROOT / "etc/controllers.toml").read_text(encoding="utf-8").splitlines(keepends=True)
     bad = tmp_path / "controllers.toml"
-    bad.write_text("control_dt_s = 0.1\n" + text, encoding="utf-8")
+    bad.write_text("control_dt_s = 0.1\n" + "".join(x for x in lines if not x.startswith("control_dt_s")),
+                   encoding="utf-8")
     with pytest.raises(ConfigError, match="control_dt_s"):
         load(ControllersConfig, bad)
 
