@@ -41,7 +41,7 @@ class DriveCycleParams:
     uturn_exit_accel_mps2: float = 1.5  # fitted to the figure data (the paper does not say)
     start_gap_m: float = 2.0  # paper: PV starts d_min ahead of the ego (Table mpc, d_min = 2.0 m)
     laps: int = 3  # paper: cycles looped until 3 laps were completed; the scenario ends after the ego's 3rd
-    dt_s: float = 0.1
+    dt_s: float = 0.1  # step (stand-alone server; embedded: SimServerParams.at_rate)
     plan_horizon_steps: int = 17  # paper Table mpc: N = 17 for MPC-C
     plan_step_s: float = 1.0  # paper Table mpc: Delta t_h = 1.0 s
     pv_vehicle_id: int = 1001
@@ -75,7 +75,7 @@ class SumoWorldParams:
     # "spread" (evenly over the ring) or "string" (consecutive, one platoon), both from the start
     # and without an ego (the penetration sweep)
     cav_placement: str = "ahead_of_ego"
-    dt_s: float = 0.1
+    dt_s: float = 0.1  # step, also the CAVs' control period (stand-alone server; embedded: SimServerParams.at_rate)
     seed: int = 42
     vehicle_length_m: float = 4.5
     max_decel_mps2: float = 5.5  # paper Table mpc u_min
@@ -100,7 +100,7 @@ class SimServerParams:
     # shared key of the HMAC-SHA256 tag on every datagram (vilrt.sim.framing); "" = off. Must equal
     # the clients'. Recommended on a track network (>= 32 random characters); the loopback bench needs none.
     auth_key: str = ""
-    rate_hz: float = 10.0  # paper: server broadcasts at 10 Hz
+    rate_hz: float = 10.0  # paper: server broadcasts at 10 Hz (stand-alone; embedded: at_rate)
     client_timeout_s: float = 3.0  # a client silent this long is unsubscribed
     v2v_delay_s: float = 0.1  # paper: 100 ms emulated V2V delay
     sim2v_max_vehicles: int = 8

@@ -3,7 +3,7 @@ number of clients (paper sections "Simulation data exchange" and "Simulation and
 the paper names multi-client co-simulation as future work -- each client is one ego in the world).
 
 Two ways to drive it:
-- real time: ``run(stop)`` keeps absolute 10 Hz deadlines on the monotonic clock, handles
+- real time: ``run(stop)`` keeps absolute deadlines at ``rate_hz`` on the monotonic clock, handles
   datagrams as they arrive in between (so the server's receive time t1 is accurate) and calls
   ``step`` at each deadline;
 - lock-step: the caller (the supervisor's simulated clock) calls ``poll(now_ns)`` and

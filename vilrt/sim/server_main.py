@@ -1,4 +1,4 @@
-"""``vilrt sim-server``: the simulation server as a program (real time, 10 Hz).
+"""``vilrt sim-server``: the simulation server as a program (real time, at ``rate_hz``).
 
     vilrt sim-server [--world drive_cycle|sumo] [--cycle us06|udds] [--host H] [--port P]
                      [--duration-s T] [--until-finished] [--record runs/traffic.npz]
