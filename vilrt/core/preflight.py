@@ -54,6 +54,8 @@ def _track(runtime: RuntimeConfig) -> None:
     name = runtime.experiment.track
     try:
         experiment_track(name)
+    except ConfigError:  # sim_server.toml itself is bad: its own file and key
+        raise
     except (OSError, ValueError) as exc:
         file, key = (runtime.source, "experiment.track") if name else (etc_dir() / "sim_server.toml", "waypoints_csv")
         raise ConfigError(file, key, "a readable waypoint map", str(exc)) from None
