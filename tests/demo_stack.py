@@ -4,7 +4,7 @@ the runtime without the vehicle processes. A test config selects it with
 
 from vilrt.config import ProcessConfig
 from vilrt.core.stack import Stack
-from vilrt.msgs.topics import ESTOP, cycle_topic
+from vilrt.msgs.topics import ESTOP, SIM_SERVER, cycle_topic
 from vilrt.shm.namespace import record_dtype
 
 DEMO_SIGNAL = cycle_topic("demo.signal", record_dtype(("value", "<f8"), ("rate", "<f8"), ("index", "<u8")),
@@ -27,7 +27,9 @@ DEMO = Stack(processes=(
     ProcessConfig(name="broken", entry="fixture_procs:broken_setup", rate_hz=10.0, enabled=False),
     ProcessConfig(name="dump", entry="fixture_procs:TopicDump", rate_hz=20.0, enabled=False, reads=DEMO_TOPICS),
     ProcessConfig(name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, enabled=False, reads=("*",)),
-), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS))
+    ProcessConfig(name="simserver", entry="fixture_procs:FinishingSimServer", rate_hz=10.0, enabled=False,
+                  writes=("sim.server",)),  # reports its scenario finished (VILRT_TEST_FINISH_S)
+), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, SIM_SERVER))
 
 
 def enable(*names: str) -> str:

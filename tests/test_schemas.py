@@ -91,7 +91,7 @@ def _random_records(dtype: np.dtype, n: int, rng: np.random.Generator) -> np.nda
 
 def test_encoder_output_is_byte_identical_to_json_dumps_of_every_topic():
     rng = np.random.default_rng(13)
-    table = topic_table([("lowlevel", 100.0), ("foxglove", 50.0)])
+    table = runtime_topics(load_runtime(overrides=("process.foxglove.enabled=true",)))
     for spec in table.values():
         recs = _random_records(spec.dtype, 200, rng)
         assert RecordEncoder(spec.dtype).encode(recs) == _oracle(recs), spec.name

@@ -177,12 +177,7 @@ def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):
 
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_run_ends_cleanly_when_the_simulation_server_reports_its_scenario_finished(tmp_path, ns, clock):
-    finishing = DEMO_CONFIG + """
-[[process]]
-name = "simserver"
-entry = "fixture_procs:FinishingSimServer"
-rate_hz = 10.0
-"""
+    finishing = DEMO_CONFIG + enable("simserver")
     result = vilrt("start", "--config", str(write_config(tmp_path, finishing, clock=clock)), "--namespace", ns.name,
                    "--no-dashboard", "--duration", "60", "--run-dir", str(tmp_path / "runs"),
                    env=child_env(VILRT_TEST_FINISH_S="1.0"))
