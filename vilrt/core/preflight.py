@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from vilrt.config import ConfigError, RuntimeConfig, etc_dir, find_config, load, load_etc, use_runtime
+from vilrt.config import ConfigError, RuntimeConfig, find_config, load, load_etc, use_runtime
 from vilrt.core.runner import load_factory
 
 
@@ -49,18 +49,13 @@ def _vehicle(runtime: RuntimeConfig) -> None:
 
 
 def _track(runtime: RuntimeConfig) -> None:
-    from vilrt.sim.params import SimServerParams
-    from vilrt.sim.server_main import build_track
-    from vilrt.survey.track_dir import load_track
+    from vilrt.track import experiment_track
 
     name = runtime.experiment.track
     try:
-        if name:
-            load_track(name, etc_dir())
-        else:
-            build_track(load_etc(SimServerParams, "sim_server.toml"))
-    except ConfigError:
-        raise  # a bad key of sim_server.toml: already names its file and key
+        experiment_track(name)
+    except ConfigError:  # sim_server.toml itself is bad: its own file and key
+        raise
     except (OSError, ValueError) as exc:
         file, key = (runtime.source, "experiment.track") if name else (find_config("sim_server.toml"), "waypoints_csv")
         raise ConfigError(file, key, "a readable waypoint map", str(exc)) from None

@@ -1,4 +1,4 @@
-"""``vilrt sim-server``: the simulation server as a program (real time, 10 Hz).
+"""``vilrt sim-server``: the simulation server as a program (real time, at ``rate_hz``).
 
     vilrt sim-server [--world drive_cycle|sumo] [--cycle us06|udds] [--host H] [--port P]
                      [--duration-s T] [--until-finished] [--record runs/traffic.npz]
@@ -17,22 +17,12 @@ import dataclasses
 import signal
 import sys
 import time
-from pathlib import Path
 
-from vilrt.config import find_config
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
 from vilrt.sim.vehicle_controller import ControllerFactory
-from vilrt.track import Track
-
-
-def build_track(params: SimServerParams, etc: Path | None = None) -> Track:
-    """The waypoint map ``waypoints_csv`` (`vilrt.config.find_config`: a relative path is looked up
-    in `etc`, default the run's sub-config directory, then in the packaged defaults)."""
-    if not params.waypoints_csv:
-        raise ValueError("sim-server: waypoints_csv must name the track's waypoint map (track_waypoints.csv)")
-    return Track.from_csv(find_config(params.waypoints_csv, etc))
+from vilrt.track import Track, experiment_track
 
 
 def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None):
@@ -46,12 +36,13 @@ def build_world(params: SimServerParams, track: Track, controller_factory: Contr
     raise ValueError(f"world must be 'drive_cycle' or 'sumo', not {params.world!r}")
 
 
-def cav_controller_factory(kind: str, cfg=None) -> ControllerFactory:
+def cav_controller_factory(kind: str, params: SimServerParams, cfg=None) -> ControllerFactory:
     """Controllers for the simulated CAVs from vilrt's own control library (``vilrt.control``),
-    with ``cfg`` (a ``ControllersConfig``: the run's controllers.toml; None: the defaults)."""
+    with ``cfg`` (a ``ControllersConfig``: the run's controllers.toml; None: the defaults). Their
+    control period is the SUMO world's step ``params.sumo.dt_s`` (one call per step)."""
     from vilrt.sim.control_adapter import control_library_factory
 
-    return control_library_factory(kind, cfg)
+    return control_library_factory(kind, cfg, dt_s=params.sumo.dt_s)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -82,8 +73,8 @@ def apply_overrides(params: SimServerParams, args: argparse.Namespace) -> SimSer
 def main(argv: list[str] | None = None, params: SimServerParams | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     params = apply_overrides(params or SimServerParams(), args)
-    track = build_track(params)
-    factory = cav_controller_factory(args.cav_controller) if params.world == "sumo" and params.sumo.num_cavs else None
+    track = experiment_track(waypoints_csv=params.waypoints_csv)
+    factory = cav_controller_factory(args.cav_controller, params) if params.world == "sumo" and params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)
     stopping = False
