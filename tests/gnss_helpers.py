@@ -7,8 +7,8 @@ import struct
 
 import numpy as np
 
-from vilrt.drivers.gnss.config import GeodesyConfig, ReceiverConfig, RtkGateConfig
 from vilrt.drivers.gnss.driver import ReceiverDriver
+from vilrt.drivers.gnss.sensors_config import GeodesyConfig, ReceiverConfig, RtkGateConfig
 from vilrt.drivers.gnss.solution import InsSolution, RtkSolution
 from vilrt.msgs.topics import INS, RTK
 from vilrt.plant.receivers import PtyLink, ubx_frame

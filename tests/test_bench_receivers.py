@@ -7,8 +7,8 @@ import math
 import pytest
 
 from gnss_helpers import Rig
-from vilrt.drivers.gnss.config import BenchEmitterConfig, GeodesyConfig
 from vilrt.drivers.gnss.epoch import FixType
+from vilrt.drivers.gnss.sensors_config import BenchEmitterConfig, GeodesyConfig
 from vilrt.plant.receivers import BenchReceivers, FixSchedule
 from vilrt.plant.sensors import InsSample, RtkSample
 

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from stack_helpers import run_stack
-from vilrt.calibrate.command import DRIVE_PEDAL_TOLERANCE
 from vilrt.calibrate.coverage import A_EDGES, V_EDGES, covered_cells, travel_rmse
 from vilrt.calibrate.drive_data import fuel_rows, pedal_log
 from vilrt.config import DEFAULT_CONFIG, load
 from vilrt.control.calibration import CalibrationParams, classify, estimate_idle_speed, load_pedal_map, run_sweeps
-from vilrt.energy.config import EnergyConfig
+from vilrt.energy.energy_config import EnergyConfig
 from vilrt.energy.fuel import estimate_fuel_volume_l
+from vilrt.ops.calibrate_command import DRIVE_PEDAL_TOLERANCE
 from vilrt.ops.cli import main as vilrt_main
 from vilrt.shm.namespace import Namespace
 

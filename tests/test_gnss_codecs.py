@@ -6,9 +6,9 @@ import math
 import pytest
 
 from gnss_helpers import Rig, nmea, ubx
-from vilrt.drivers.gnss.config import GeodesyConfig
 from vilrt.drivers.gnss.epoch import FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame
+from vilrt.drivers.gnss.sensors_config import GeodesyConfig
 from vilrt.plant.receivers import ubx_epoch
 
 GEO = GeodesyConfig()

@@ -9,9 +9,9 @@ import pytest
 from gnss_helpers import Rig
 from vilrt.config import ExperimentConfig
 from vilrt.core.estop_rules import RULES, violation
-from vilrt.drivers.gnss.config import GeodesyConfig, RtkGateConfig
 from vilrt.drivers.gnss.epoch import FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame, antenna_to_reference, reference_to_antenna
+from vilrt.drivers.gnss.sensors_config import GeodesyConfig, RtkGateConfig
 from vilrt.plant.receivers import nmea_epoch
 
 GEO = GeodesyConfig()

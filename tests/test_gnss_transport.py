@@ -8,7 +8,7 @@ import time
 import pytest
 
 from gnss_helpers import S, Rig, nmea
-from vilrt.drivers.gnss.framing import DropCounter
+from vilrt.drivers.gnss.stream_framing import DropCounter
 from vilrt.drivers.gnss.transport import SerialTransport, TcpClientTransport, UdpTransport
 from vilrt.plant.receivers import TcpServerLink
 

@@ -10,7 +10,7 @@ from vilrt.drivers.crc import crc8_leaf
 from vilrt.drivers.evcan import LEAF_BATTERY_ID, LeafCodec
 from vilrt.drivers.obd_logger import LeafSample, ObdLogger, ObdLoggerParams
 from vilrt.plant.bench import BenchPlant
-from vilrt.plant.evcan import LeafBroadcaster
+from vilrt.plant.evcan_broadcaster import LeafBroadcaster
 from vilrt.plant.vehicle import EvConfig
 
 pytest_plugins = ("can_fixtures",)  # bus_pair / bus_trio fixtures

@@ -9,7 +9,7 @@ import pytest
 from pyubx2 import GET, VALCKSUM, UBXReader
 from pyubx2.ubxhelpers import calc_checksum
 
-from vilrt.drivers.gnss.framing import DropCounter
+from vilrt.drivers.gnss.stream_framing import DropCounter
 from vilrt.drivers.gnss.ubx import PRECOMPILED, UbxCodec
 from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok
 

@@ -25,7 +25,7 @@ from rich.console import Console  # noqa: E402
 
 from vilrt.campaign.plan import load_plan  # noqa: E402
 from vilrt.campaign.results import load_results  # noqa: E402
-from vilrt.campaign.run import run_plan  # noqa: E402
+from vilrt.ops.campaign_command import run_plan  # noqa: E402
 
 
 def measure(plan, out: Path, jobs: int, backend: str) -> tuple[float, float, int]:

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel  # noqa: E402
-from vilrt.energy.config import EnergyConfig  # noqa: E402
+from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
 from vilrt.energy.fuel import FuelRow  # noqa: E402
 from vilrt.toml_dump import to_toml  # noqa: E402
 
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
                 config,
                 [
                     f"Calibrated by tools/calibrate_energy.py {args.model} from {args.log.name}",
-                    "vilrt.energy.config.EnergyConfig",
+                    "vilrt.energy.energy_config.EnergyConfig",
                 ],
             ),
             encoding="utf-8",

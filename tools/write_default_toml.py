@@ -20,9 +20,9 @@ from vilrt.control.following_params import ControllersConfig  # noqa: E402
 from vilrt.control.lowlevel_controller import LowLevelParams  # noqa: E402
 from vilrt.drivers.actuators import ActuatorDriverParams  # noqa: E402
 from vilrt.drivers.canbus import CanBusParams  # noqa: E402
-from vilrt.drivers.gnss.config import SensorDriversConfig  # noqa: E402
+from vilrt.drivers.gnss.sensors_config import SensorDriversConfig  # noqa: E402
 from vilrt.drivers.obd_logger import LEAF_OBD_LOGGER, ObdLoggerParams  # noqa: E402
-from vilrt.energy.config import EnergyConfig  # noqa: E402
+from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
 from vilrt.plant.vehicle import EvConfig, IcevConfig  # noqa: E402
 from vilrt.sim.params import SimLinkParams, SimServerParams  # noqa: E402
 from vilrt.toml_dump import to_toml  # noqa: E402
@@ -32,7 +32,7 @@ from vilrt.track import Track, TrackParams  # noqa: E402
 TARGETS = {
     "etc/vehicles/icev.toml": (IcevConfig(), "Simulated ICEV (Mazda CX-7): vilrt.plant.vehicle.IcevConfig"),
     "etc/vehicles/ev.toml": (EvConfig(), "Simulated BEV (Nissan Leaf): vilrt.plant.vehicle.EvConfig"),
-    "etc/energy.toml": (EnergyConfig(), "OBD energy models: vilrt.energy.config.EnergyConfig"),
+    "etc/energy.toml": (EnergyConfig(), "OBD energy models: vilrt.energy.energy_config.EnergyConfig"),
     "etc/obd/icev.toml": (
         ObdLoggerParams(),
         "OBD logger, Mazda CX-7 (8 Hz, 11-bit): vilrt.drivers.obd_logger.ObdLoggerParams",

@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from vilrt.energy.battery import battery_energy, fit_series_resistance
-from vilrt.energy.config import EnergyConfig
+from vilrt.energy.energy_config import EnergyConfig
 from vilrt.energy.fuel import FuelRow, calibrate_e_f, estimate_fuel_volume_l, fit_trim_bins
 
 

@@ -1,7 +1,7 @@
 """One run of a campaign, in whatever worker executes it (a local pool thread or a Ray task).
 
 A run is its own OS process tree in its own namespace and run directory: `vilrt start --fast
---no-dashboard` for a stack run, `python -m vilrt.campaign.ring` for a ring run. It fails on a
+--no-dashboard` for a stack run, `python -m vilrt.campaign.ring_road` for a ring run. It fails on a
 non-zero exit (an e-stop for a fault, a process given up, killed) or when it leaves no result;
 it is then retried once, and recorded as failed with its log. Whatever interrupts the worker
 (Ctrl-C, a cancelled Ray task) stops the run's process tree with SIGTERM, so its supervisor
@@ -71,12 +71,12 @@ def namespace_of(key: str, out: Path) -> str:
 
 
 def command(run: RunSpec, ns: str, run_dir: Path) -> list[str]:
-    """The run's command line (stack: `vilrt start` in its own namespace; ring: `vilrt.campaign.ring`)."""
+    """The run's command line (stack: `vilrt start` in its own namespace; ring: `vilrt.campaign.ring_road`)."""
     if run.kind == "stack":
         cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard", "--namespace", ns]
         cmd += ["--laps", str(run.laps)] if run.laps is not None else []
     else:
-        cmd = [sys.executable, "-m", "vilrt.campaign.ring"]
+        cmd = [sys.executable, "-m", "vilrt.campaign.ring_road"]
     cmd += ["--run-dir", str(run_dir), "--duration", f"{run.duration_s:g}"]
     if run.config is not None:
         cmd += ["--config", run.config]

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vilrt.analysis.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
+from vilrt.formatting import value_or_dash
 from vilrt.sim.drive_cycle import cycle_scale, load_cycle
 from vilrt.sim.params import DriveCycleParams
 
@@ -138,14 +139,12 @@ def pct(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None or b == 0 else 100.0 * (a / b - 1.0)
 
 
-def _f(x: float | None, spec: str) -> str:
-    return "-" if x is None else format(x, spec)
-
 
 def _cell(paper: float | None, vilrt: float | None, spec: str) -> str:
     """"paper / vilrt (vilrt - paper)" of one table cell."""
     diff = None if paper is None or vilrt is None else vilrt - paper
-    return f"{_f(paper, spec)} / {_f(vilrt, spec)} ({_f(diff, spec if spec.startswith('+') else '+' + spec)})"
+    diff_spec = spec if spec.startswith("+") else "+" + spec
+    return f"{value_or_dash(paper, spec)} / {value_or_dash(vilrt, spec)} ({value_or_dash(diff, diff_spec)})"
 
 
 def table(scenario: str, vehicle: str, scores: dict[str, Score | None]) -> str:

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vilrt.formatting import value_or_dash
+
 WARMUP_FRACTION = 1 / 3
 ENERGY_SUBSTEP_S = 0.05  # the simulated car's sub-step on the traces (its 0.01 s default: within 1 %, 8x slower)
 VIRTUAL_BASE_ID = 10_000  # vehicle 0 of the ring (vilrt.sim.sumo_world)
@@ -111,9 +113,6 @@ def _done(entries: list[dict]) -> list[dict]:
                   key=lambda m: (m["controller"], m["placement"], m["num_cavs"], m["seed"]))
 
 
-def _f(x, spec: str) -> str:
-    return "-" if x is None else format(x, spec)
-
 
 def penetration_table(entries: list[dict]) -> str:
     """Markdown: one row per ring run, then the means over seeds per controller, placement and CAV count."""
@@ -122,12 +121,12 @@ def penetration_table(entries: list[dict]) -> str:
     rows = [head, "|" + "---|" * (len(COLUMNS) + 6)]
     for m in runs:
         rows.append(f"| {m['controller']} | {m['placement']} | {m['num_cavs']} | {_share(m):.1f} | {m['seed']} | "
-                    + " | ".join(_f(m[k], spec) for k, _, spec in COLUMNS) + f" | {m['collisions']} |")
+                    + " | ".join(value_or_dash(m[k], spec) for k, _, spec in COLUMNS) + f" | {m['collisions']} |")
     rows += ["", "Means over the seeds:", "", "| controller | placement | CAVs | penetration [%] | runs | "
              + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * (len(COLUMNS) + 5)]
     for (ctl, placement, n), group in _groups(runs).items():
         rows.append(f"| {ctl} | {placement} | {n} | {_share(group[0]):.1f} | {len(group)} | "
-                    + " | ".join(_f(_mean(group, k), spec) for k, _, spec in COLUMNS) + " |")
+                    + " | ".join(value_or_dash(_mean(group, k), spec) for k, _, spec in COLUMNS) + " |")
     unit = runs[0]["energy_unit"] if runs else "L"
     return "\n".join(rows) + f"\n\nenergy in {unit} (vilrt's simulated {runs[0]['vehicle'] if runs else 'icev'} on every trace)"
 

@@ -149,7 +149,7 @@ def check_run(path: Path, run: RunSpec) -> None:
 
             preflight(runtime)
         else:
-            from vilrt.campaign.ring import ring_setup
+            from vilrt.campaign.ring_road import ring_setup
 
             ring_setup(runtime)
     except ConfigError as exc:

@@ -11,15 +11,13 @@ from __future__ import annotations
 from vilrt.analysis.report import WindowMetrics
 from vilrt.campaign import paper
 from vilrt.campaign.plan import experiment_of
+from vilrt.formatting import value_or_dash
 
 
 def laps_of(entry: dict) -> list[WindowMetrics]:
     """The run's laps as the paper scores them, as recorded in campaign.json (`paper_laps`)."""
     return [WindowMetrics(**lap) for lap in (entry["metrics"] or {}).get("paper_laps") or []]
 
-
-def _f(x, spec: str) -> str:
-    return "-" if x is None else format(x, spec)
 
 
 def run_table(entries: list[dict]) -> str:
@@ -28,10 +26,10 @@ def run_table(entries: list[dict]) -> str:
     for e in entries:
         w = (e["metrics"] or {}).get("run") or {}
         laps = (e["metrics"] or {}).get("laps", [])
-        rows.append(f"| {e['name']} | {e['status']} | {_f(w.get('travel_time_s'), '.1f')} | "
-                    f"{_f(w.get('avg_headway_s'), '.2f')} | {_f(w.get('mean_gap_m'), '.1f')} | "
-                    f"{_f(w.get('max_gap_m'), '.1f')} | {_f(w.get('net_fuel_l'), '.3f')} | "
-                    f"{_f(w.get('net_energy_kwh'), '.3f')} | {len(laps)} ({sum(1 for lap in laps if lap['complete'])}) |")
+        rows.append(f"| {e['name']} | {e['status']} | {value_or_dash(w.get('travel_time_s'), '.1f')} | "
+                    f"{value_or_dash(w.get('avg_headway_s'), '.2f')} | {value_or_dash(w.get('mean_gap_m'), '.1f')} | "
+                    f"{value_or_dash(w.get('max_gap_m'), '.1f')} | {value_or_dash(w.get('net_fuel_l'), '.3f')} | "
+                    f"{value_or_dash(w.get('net_energy_kwh'), '.3f')} | {len(laps)} ({sum(1 for lap in laps if lap['complete'])}) |")
     return "\n".join(rows)
 
 

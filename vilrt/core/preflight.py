@@ -84,7 +84,7 @@ def _simlink(runtime: RuntimeConfig) -> None:
 
 
 def _sensors(runtime: RuntimeConfig) -> None:
-    from vilrt.drivers.gnss.config import SensorDriversConfig
+    from vilrt.drivers.gnss.sensors_config import SensorDriversConfig
 
     load_etc(SensorDriversConfig, "sensors.toml")
 
@@ -105,7 +105,7 @@ def _embedded_link(runtime: RuntimeConfig) -> None:
 
 def _obd(runtime: RuntimeConfig) -> None:
     from vilrt.drivers.obd_logger import ObdLoggerParams
-    from vilrt.energy.config import EnergyConfig
+    from vilrt.energy.energy_config import EnergyConfig
 
     load_etc(EnergyConfig, "energy.toml")
     load_etc(ObdLoggerParams, f"obd/{runtime.experiment.vehicle}.toml")

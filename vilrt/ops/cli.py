@@ -34,13 +34,11 @@ from pathlib import Path
 
 from rich.console import Console
 
-from vilrt.calibrate import command as calibrate_command
 from vilrt.config import ConfigError, load_runtime
 from vilrt.core.estop import send_command
+from vilrt.ops import calibrate_command, track_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace
-from vilrt.survey import command as track_command
-
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
 
 
@@ -240,7 +238,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_campaign(args: argparse.Namespace) -> int:
     """`vilrt campaign`: a campaign file's runs (local pool or Ray), resumable, to tables and figures."""
-    from vilrt.campaign.run import rebuild_report, run_campaign
+    from vilrt.ops.campaign_command import rebuild_report, run_campaign
 
     if args.report is not None:
         try:

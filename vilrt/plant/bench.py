@@ -13,7 +13,7 @@ import can
 
 from vilrt.drivers.canbus import drain
 from vilrt.plant.ecu import ObdEcuEmulator, obd_sources
-from vilrt.plant.evcan import LeafBroadcaster
+from vilrt.plant.evcan_broadcaster import LeafBroadcaster
 from vilrt.plant.motor_driver import SimulatedMotorDriver
 from vilrt.plant.sensors import InsSample, RtkSample, SensorSuite
 from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant

@@ -34,10 +34,10 @@ import numpy as np
 import pynmea2
 
 from vilrt.config import load_etc
-from vilrt.drivers.gnss.config import BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
 from vilrt.drivers.gnss.epoch import FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame, reference_to_antenna
 from vilrt.drivers.gnss.nmea import KNOT_MPS
+from vilrt.drivers.gnss.sensors_config import BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
 from vilrt.plant.sensors import InsSample, RtkSample
 
 if TYPE_CHECKING:

@@ -14,7 +14,7 @@ from vilrt.config import load_etc
 from vilrt.core.runner import ProcessContext
 from vilrt.drivers.obd_logger import LeafSample, ObdLogger, ObdLoggerParams
 from vilrt.energy.battery import BatteryEnergyIntegrator
-from vilrt.energy.config import EnergyConfig
+from vilrt.energy.energy_config import EnergyConfig
 from vilrt.energy.fuel import FuelIntegrator, FuelModel, FuelRowAssembler
 from vilrt.processes.bench_parts import bench_bus
 

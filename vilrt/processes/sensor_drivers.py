@@ -16,8 +16,8 @@ import time
 from vilrt.config import load_etc
 from vilrt.core.clock import LockstepClock
 from vilrt.core.runner import ProcessContext
-from vilrt.drivers.gnss.config import SensorDriversConfig
 from vilrt.drivers.gnss.driver import ReceiverDriver
+from vilrt.drivers.gnss.sensors_config import SensorDriversConfig
 from vilrt.drivers.gnss.solution import InsSolution, RtkSolution
 
 LOCKSTEP_WAIT_S = 2.0

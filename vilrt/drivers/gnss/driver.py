@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vilrt.drivers.gnss.config import ReceiverConfig
 from vilrt.drivers.gnss.epoch import Epoch, EpochAssembler
-from vilrt.drivers.gnss.framing import DropCounter, StreamDecoder
 from vilrt.drivers.gnss.nmea import NmeaCodec
+from vilrt.drivers.gnss.sensors_config import ReceiverConfig
+from vilrt.drivers.gnss.stream_framing import DropCounter, StreamDecoder
 from vilrt.drivers.gnss.transport import open_transport
 from vilrt.drivers.gnss.ubx import UbxCodec
 

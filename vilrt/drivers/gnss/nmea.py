@@ -13,7 +13,7 @@ import math
 import pynmea2
 
 from vilrt.drivers.gnss.epoch import FixType, Observation
-from vilrt.drivers.gnss.framing import DropCounter
+from vilrt.drivers.gnss.stream_framing import DropCounter
 
 MAX_SENTENCE = 120  # NMEA allows 82 bytes; receivers' proprietary sentences run somewhat longer
 KNOT_MPS = 1852.0 / 3600.0

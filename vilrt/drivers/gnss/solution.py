@@ -21,10 +21,10 @@ import math
 
 import numpy as np
 
-from vilrt.drivers.gnss.config import GeodesyConfig, RtkGateConfig
 from vilrt.drivers.gnss.epoch import Epoch, FixType
-from vilrt.drivers.gnss.framing import DropCounter
 from vilrt.drivers.gnss.geodesy import LocalFrame, antenna_to_reference
+from vilrt.drivers.gnss.sensors_config import GeodesyConfig, RtkGateConfig
+from vilrt.drivers.gnss.stream_framing import DropCounter
 
 
 def _receiver_fields(r: np.void, epoch: Epoch, now_ns: int) -> None:

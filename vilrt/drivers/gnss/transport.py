@@ -18,8 +18,8 @@ from pathlib import Path
 
 import serial
 
-from vilrt.drivers.gnss.config import ReceiverConfig
-from vilrt.drivers.gnss.framing import DropCounter
+from vilrt.drivers.gnss.sensors_config import ReceiverConfig
+from vilrt.drivers.gnss.stream_framing import DropCounter
 
 READ_SIZE = 4096
 

@@ -18,8 +18,8 @@ from pyubx2 import GET, VALCKSUM, UBXReader
 from pyubx2.exceptions import UBXMessageError, UBXParseError, UBXTypeError
 
 from vilrt.drivers.gnss.epoch import FixType, Observation
-from vilrt.drivers.gnss.framing import DropCounter
 from vilrt.drivers.gnss.nmea import ned_deg_to_enu_rad
+from vilrt.drivers.gnss.stream_framing import DropCounter
 from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok
 
 MAX_PAYLOAD = 4096

@@ -16,7 +16,7 @@ import numpy as np
 from vilrt.analysis.recording import read_messages
 from vilrt.survey.build import survey_track
 from vilrt.survey.centreline import Fixes, SurveyError, SurveyParams
-from vilrt.survey.plot import plot_survey
+from vilrt.survey.summary_plot import plot_survey
 from vilrt.survey.track_dir import PLOT, write_track_directory
 from vilrt.survey.zones import ZoneParams
 

@@ -3,7 +3,7 @@ of them driven by vilrt's controllers (`experiment.controller`, e.g. MPC-U or MP
 controllers.toml), spread evenly over the ring or as one string (`sumo.cav_placement`; "spread"
 when it is the embedded default "ahead_of_ego"); no ego stack, stepped as fast as the CPU allows.
 
-    python -m vilrt.campaign.ring --run-dir D --duration S [--config F] [--set KEY=VALUE ...]
+    python -m vilrt.campaign.ring_road --run-dir D --duration S [--config F] [--set KEY=VALUE ...]
 
 Writes `traffic.npz` (every vehicle, every step) and `ring_metrics.json` (`vilrt.campaign.penetration`)
 into the run directory. SIGTERM/SIGINT stop it early (exit 1, nothing written); a bad config
@@ -84,7 +84,7 @@ def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m vilrt.campaign.ring", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m vilrt.campaign.ring_road", description=__doc__.splitlines()[0])
     ap.add_argument("--run-dir", type=Path, required=True)
     ap.add_argument("--duration", type=float, required=True, help="simulated seconds")
     ap.add_argument("--config", default=None, help="runtime config (default: etc/vilrt.toml)")

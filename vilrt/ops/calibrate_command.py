@@ -29,7 +29,7 @@ from vilrt.calibrate.drive_data import DriveDataError, battery_series, fuel_rows
 from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel
 from vilrt.config import find_config, load_etc
 from vilrt.control.calibration import classify, estimate_idle_speed, fit_maps, format_report, load_pedal_map
-from vilrt.energy.config import EnergyConfig
+from vilrt.energy.energy_config import EnergyConfig
 from vilrt.toml_dump import to_toml
 
 DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
@@ -80,7 +80,7 @@ def _fuel(args: argparse.Namespace) -> tuple[str, list[str]]:
                  [(np.array(f.trim_factor) - f.e_f, "calibrated"),
                   (np.interp(centres, base.fuel.trim_factor_maf_gps, base.fuel.trim_factor) - base.fuel.e_f, "before")],
                  "MAF [g/s]", "E_A_bar")
-    return to_toml(config, ["Calibrated by vilrt calibrate fuel", "vilrt.energy.config.EnergyConfig"]), lines
+    return to_toml(config, ["Calibrated by vilrt calibrate fuel", "vilrt.energy.energy_config.EnergyConfig"]), lines
 
 
 def _battery(args: argparse.Namespace) -> tuple[str, list[str]]:
@@ -88,7 +88,7 @@ def _battery(args: argparse.Namespace) -> tuple[str, list[str]]:
     config, lines = calibrate_battery(t, v, i, soc, load_etc(EnergyConfig, "energy.toml"))
     _energy_plot(args.out.with_suffix(".png"), "terminal voltage vs current", i, [(v, "measured")],
                  "current [A] (> 0 discharge)", "voltage [V]")
-    return to_toml(config, ["Calibrated by vilrt calibrate battery", "vilrt.energy.config.EnergyConfig"]), lines
+    return to_toml(config, ["Calibrated by vilrt calibrate battery", "vilrt.energy.energy_config.EnergyConfig"]), lines
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
