@@ -453,15 +453,6 @@ DEFAULT_CONFIG = ETC_DIR / "vilrt.toml"
 LOADER_KEYS = ("processes", "source", "overrides")  # set by load_runtime, never by a file
 
 
-def _named_entry(entries: list, name: str, file: Path | str, key: str) -> dict:
-    """The table of an array of tables whose `name` is `name` (e.g. `process.foxglove`)."""
-    for entry in entries:
-        if isinstance(entry, dict) and entry.get("name") == name:
-            return entry
-    names = ", ".join(str(e.get("name")) for e in entries if isinstance(e, dict))
-    raise ConfigError(file, key, f"an entry named one of {names}", repr(name))
-
-
 def split_override(override: str, file: Path | str) -> tuple[str, str]:
     """("section.key", "value text") of a "section.key=value" override."""
     key, sep, raw = override.partition("=")
@@ -471,10 +462,8 @@ def split_override(override: str, file: Path | str) -> tuple[str, str]:
 
 
 def apply_override(table: dict[str, Any], override: str, file: Path | str) -> None:
-    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings).
-
-    An array of named tables is addressed by name: "process.foxglove.enabled=true".
-    """
+    """Apply one "section.key=value" override (value in TOML syntax, bare words as strings); a
+    process of the stack table is a table too: "process.foxglove.enabled=true"."""
     key, raw = split_override(override, file)
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
@@ -483,12 +472,9 @@ def apply_override(table: dict[str, Any], override: str, file: Path | str) -> No
     *path, last = key.split(".")
     node = table
     for part in path:
-        if isinstance(node, list):
-            node = _named_entry(node, part, file, key)
-        elif isinstance(node, dict):
-            node = node.setdefault(part, {})
-        else:
+        if not isinstance(node, dict):
             raise ConfigError(file, key, "a table on the way to the key", _describe(node))
+        node = node.setdefault(part, {})
     if not isinstance(node, dict):
         raise ConfigError(file, key, "a table on the way to the key", _describe(node))
     node[last] = value
