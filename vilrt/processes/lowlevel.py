@@ -31,6 +31,9 @@ from vilrt.processes.bench_parts import bench_bus
 from vilrt.track import experiment_track
 
 
+STALE_BITS = tuple(int(bit) for bit in StaleSensor)  # in est.stale's order; plain ints: no enum walk per cycle
+
+
 class LowLevelProcess:
     def __init__(self, ctx: ProcessContext):
         self.exp = exp = ctx.runtime.experiment
@@ -89,7 +92,7 @@ class LowLevelProcess:
         x, y, heading = llc.pose()
         r["x_m"], r["y_m"], r["heading_rad"] = x, y, heading
         r["valid"] = est.valid
-        r["stale_sensors"] = sum(bit for bit, stale in zip(StaleSensor, est.stale) if stale)
+        r["stale_sensors"] = sum(bit for bit, stale in zip(STALE_BITS, est.stale) if stale)
         self.out.publish()
         s = self.status.record
         s["t_ns"] = now_ns
