@@ -1,8 +1,12 @@
 """``vilrt sim-server``: the simulation server as a program (real time, at ``rate_hz``).
 
-    vilrt sim-server [--world drive_cycle|sumo] [--cycle us06|udds] [--host H] [--port P]
+    vilrt sim-server [--world drive_cycle|sumo] [--cycle us06|udds] [--track NAME] [--host H] [--port P]
                      [--duration-s T] [--until-finished] [--record runs/traffic.npz]
                      [--num-cavs 5 --cav-controller mpc_c]
+
+``--track NAME`` serves a surveyed track (``etc/tracks/NAME`` or a track directory's path, as
+``vilrt start --track``); without it the waypoint map of ``sim_server.toml`` (the paper's stadium).
+A track that cannot be loaded exits 2 with the reason.
 
 ``main(argv, params)`` takes the already-loaded :class:`SimServerParams` (the lead's config
 loader builds it from ``etc/sim_server.toml``); the flags override single keys.  SIGINT/SIGTERM
@@ -49,6 +53,8 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="vilrt sim-server", description=__doc__.split("\n")[0])
     ap.add_argument("--world", choices=["drive_cycle", "sumo"])
     ap.add_argument("--cycle", choices=["us06", "udds"])
+    ap.add_argument("--track", default="", help="surveyed track: etc/tracks/NAME or a track directory "
+                    "(default: the waypoint map of sim_server.toml, the paper's stadium)")
     ap.add_argument("--host")
     ap.add_argument("--port", type=int)
     ap.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run until stopped)")
@@ -73,7 +79,11 @@ def apply_overrides(params: SimServerParams, args: argparse.Namespace) -> SimSer
 def main(argv: list[str] | None = None, params: SimServerParams | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     params = apply_overrides(params or SimServerParams(), args)
-    track = experiment_track(waypoints_csv=params.waypoints_csv)
+    try:
+        track = experiment_track(args.track, waypoints_csv=params.waypoints_csv)
+    except (OSError, ValueError) as exc:
+        print(f"vilrt sim-server: cannot load the track {args.track or params.waypoints_csv!r}: {exc}", file=sys.stderr)
+        return 2
     factory = cav_controller_factory(args.cav_controller, params) if params.world == "sumo" and params.sumo.num_cavs else None
     world = build_world(params, track, factory)
     server = SimServer(params, world, track)
