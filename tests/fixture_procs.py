@@ -2,6 +2,7 @@
 
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -44,6 +45,11 @@ class TopicDump:
         np.savez(self.path, **{t.replace(".", "_"): np.array(r) for t, r in self.records.items()},
                  lost=np.array([r.lost for r in self.readers.values()]))
 
+
+def affinity_probe(ctx):
+    """Writes the CPUs it may run on to VILRT_TEST_AFFINITY (one line, comma-separated) at set-up."""
+    Path(os.environ["VILRT_TEST_AFFINITY"]).write_text(",".join(map(str, sorted(os.sched_getaffinity(0)))))
+    return lambda now_ns: None
 
 
 class FinishingSimServer:

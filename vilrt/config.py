@@ -357,6 +357,9 @@ class ClockConfig:
     """Time source: the real monotonic clock, or a lock-step simulated clock."""
 
     mode: Literal["realtime", "lockstep"] = "realtime"
+    # lock-step: "auto" pins the instance (supervisor and processes) to one free CPU, "off" lets them
+    # run on any (`vilrt.core.cpu_claim`)
+    lockstep_cpu: Literal["auto", "off"] = "auto"
 
 
 @dataclass(frozen=True, slots=True)

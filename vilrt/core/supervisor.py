@@ -22,7 +22,8 @@ Before anything exists, the constructor runs the pre-flight (`vilrt.core.preflig
 resolved and every config file the processes will read is validated, or ConfigError is raised.
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
-simulated time, and housekeeping runs between turns. Simulated time stands still while a process
+simulated time, and housekeeping runs between turns; with ``clock.lockstep_cpu = "auto"`` the
+instance first claims one CPU (`vilrt.core.cpu_claim`), which every process inherits. Simulated time stands still while a process
 is being restarted, so a run does not depend on how long a restart takes on the wall clock.
 """
 
@@ -41,19 +42,16 @@ from pathlib import Path
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.core import faults
 from vilrt.core.clock import LockstepScheduler, StopFlag
+from vilrt.core.cpu_claim import CpuClaim
 from vilrt.core.estop import CommandQueue, EstopLatch
 from vilrt.core.estop_rules import RULES, violation
 from vilrt.core.loop import LoopStats
 from vilrt.core.preflight import preflight
 from vilrt.core.stack import runtime_topics
-from vilrt.core.stack import runtime_topics
-from vilrt.core.systemd import SystemdNotifier
 from vilrt.core.systemd import SystemdNotifier
 from vilrt.msgs.enums import LoopState, ProcState
-from vilrt.msgs.topics import ESTOP, SUPERVISOR
 from vilrt.msgs.topics import ESTOP, SIM_SERVER, SUPERVISOR
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
-from vilrt.shm.namespace import Namespace
 from vilrt.shm.namespace import Namespace
 from vilrt.shm.ring import RingReader, RingWriter
 
@@ -115,6 +113,7 @@ class Supervisor:
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
+        self.cpu_claim: CpuClaim | None = None  # lock-step: the CPU the instance runs on
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
         self._child_signalled = True  # SIGCHLD seen since the children were last polled
 
@@ -142,6 +141,10 @@ class Supervisor:
         self.estop = EstopLatch(self.ns.writer(ESTOP))
         self._commands = CommandQueue(self.ns)
         if self.lockstep:
+            if self.runtime.clock.lockstep_cpu == "auto":
+                self.cpu_claim = CpuClaim()
+                if self.cpu_claim.cpu is not None:
+                    log.info("lock-step: the instance runs on CPU %d", self.cpu_claim.cpu)
             self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes])
             # every process runs from simulated time 0: arm the rules deterministically
             self._rules_armed_ns = round(self.runtime.experiment.stale_grace_s * 1e9)
@@ -531,6 +534,8 @@ class Supervisor:
             self._sim_server.close()
         if self._scheduler:
             self._scheduler.close()
+        if self.cpu_claim is not None:
+            self.cpu_claim.release()
         commands = getattr(self, "_commands", None)
         if commands is not None:
             commands.close()

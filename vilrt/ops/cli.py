@@ -83,7 +83,7 @@ def cmd_start(args: argparse.Namespace) -> int:
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
                   f"{runtime.clock.mode} clock, logs in {sup.run_dir}")
-    view = _dashboard_client(sup.ns.name) if live else None
+    view = _dashboard_client(sup.ns.name, sup.cpu_claim) if live else None
     clean = sup.run()
     if view:
         status = _end_client(view)
@@ -118,11 +118,15 @@ def _log_to(path: Path, also_stderr: bool) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", handlers=handlers)
 
 
-def _dashboard_client(namespace: str) -> subprocess.Popen:
+def _dashboard_client(namespace: str, cpu_claim) -> subprocess.Popen:
     """The dashboard of `vilrt start`: `vilrt dash --stop-on-quit` in a process of its own on this
     terminal (rendering never shares the supervisor's GIL; `q` sends the supervisor a stop). A
-    failing dashboard never stops the instance. `-P`: this installation's vilrt, not the cwd's."""
-    return subprocess.Popen([sys.executable, "-P", "-m", "vilrt.ops.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
+    failing dashboard never stops the instance. `-P`: this installation's vilrt, not the cwd's.
+    It takes no lock-step turns, so it runs on any CPU, not on the instance's (`cpu_claim`)."""
+    view = subprocess.Popen([sys.executable, "-P", "-m", "vilrt.ops.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
+    if cpu_claim is not None and cpu_claim.cpu is not None:
+        os.sched_setaffinity(view.pid, cpu_claim.free_cpus)
+    return view
 
 
 def _end_client(view: subprocess.Popen, grace_s: float = 5.0) -> int:
