@@ -8,9 +8,11 @@
 2. Lock-step: `vilrt start --fast --duration D` per scenario (US06 ICEV MPC-U, SUMO microsim):
    simulated seconds per wall second, and per process the CPU time it took (sampled from /proc)
    against the wall time; what no process spent on a CPU is hand-over (a woken process waiting
-   to be scheduled). `--baseline CHECKOUT` runs another checkout (its own .venv) in the same run.
+   to be scheduled). `--baseline CHECKOUT` runs another checkout (its own .venv) in the same run;
+   `--pinning` runs this checkout twice, on any CPU (`clock.lockstep_cpu = "off"`) and on the one
+   CPU the instance claims (`"auto"`, the default).
 
-    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main]
+    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main] [--pinning]
 """
 
 from __future__ import annotations
@@ -123,13 +125,14 @@ SCENARIOS = {"us06": ("--scenario", "us06", "--controller", "mpc-u", "--vehicle"
              "microsim": ("--scenario", "microsim", "--controller", "mpc-u", "--vehicle", "icev")}
 
 
-def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str) -> tuple[float, dict[str, float], str]:
+def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
+             extra: tuple[str, ...] = ()) -> tuple[float, dict[str, float], str]:
     """One `vilrt start --fast` of `checkout` (its own venv): (wall s, CPU s per process incl. the
     supervisor, status), both from the moment every process is running to the end, so start-up
     (imports, set-up) is not counted. CPU times are sampled from /proc every 0.1 s."""
     ns = f"benchfast{os.getpid()}"
     cmd = [str(checkout / ".venv" / "bin" / "python"), "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard",
-           "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario]]
+           "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario], *extra]
     proc = subprocess.Popen(cmd, cwd=checkout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     inst = attach(ns, proc)
     t0 = time.monotonic()
@@ -157,16 +160,17 @@ def compute_p50_us(run_dir: str) -> dict[str, float]:
             if topic.startswith("health.")}
 
 
-def fast(seconds: float, run_dir: str, checkouts: dict[str, Path]) -> None:
-    """Lock-step speed per scenario and checkout, and where the wall time goes per process."""
+def fast(seconds: float, run_dir: str, variants: dict[str, tuple[Path, tuple[str, ...]]]) -> None:
+    """Lock-step speed per scenario and variant (a checkout and its extra `vilrt start` options), and
+    where the wall time goes per process."""
     results, p50 = {}, {}
     for sc in SCENARIOS:
-        for label, path in checkouts.items():
-            results[label, sc] = fast_run(path, sc, seconds, run_dir)
+        for label, (path, extra) in variants.items():
+            results[label, sc] = fast_run(path, sc, seconds, run_dir, extra)
             p50[label, sc] = compute_p50_us(run_dir)
     print(f"\n--fast, {seconds:g} simulated s per run (wall and CPU from all processes running to the end); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n")
-    print(f"{'scenario':<10}{'checkout':<10}{'wall s':>8}{'sim s / wall s':>16}{'CPU s':>8}{'hand-over s':>13}  status")
+    print(f"{'scenario':<10}{'variant':<10}{'wall s':>8}{'sim s / wall s':>16}{'CPU s':>8}{'hand-over s':>13}  status")
     for (label, sc), (wall, cpu, status) in results.items():
         total = sum(cpu.values())
         print(f"{sc:<10}{label:<10}{wall:>8.1f}{seconds / wall:>16.1f}{total:>8.1f}{max(0.0, wall - total):>13.1f}  {status}")
@@ -192,15 +196,20 @@ def main() -> None:
     ap.add_argument("--fast", action="store_true", help="only the lock-step runs (no real-time run)")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="another checkout with its own .venv (e.g. the main branch) run beside this one in --fast")
+    ap.add_argument("--pinning", action="store_true",
+                    help="--fast also on any CPU (clock.lockstep_cpu off) beside the default one-CPU claim")
     ap.add_argument("--run-dir", default=None, help="keep the runs (logs, recordings) here (default: a new temp dir)")
     args = ap.parse_args()
     run_dir = args.run_dir or tempfile.mkdtemp(prefix="vilrt-bench-")
     if not args.fast:
         realtime(args.seconds, run_dir)
-    checkouts = {"this": Path(__file__).resolve().parents[1]}
+    this = Path(__file__).resolve().parents[1]
+    variants = {"this": (this, ())}
+    if args.pinning:
+        variants = {"any-cpu": (this, ("--set", 'clock.lockstep_cpu="off"')), "one-cpu": (this, ())}
     if args.baseline is not None:
-        checkouts = {"baseline": args.baseline.resolve(), **checkouts}
-    fast(args.fast_seconds, run_dir, checkouts)
+        variants = {"baseline": (args.baseline.resolve(), ()), **variants}
+    fast(args.fast_seconds, run_dir, variants)
     print(f"runs kept in {run_dir} (vilrt report <run>/recording.mcap)")
 
 
