@@ -54,12 +54,27 @@ def ev(tmp_path_factory):
     return _drive(tmp_path_factory, "ev", 40.0, 'experiment.vehicle="ev"')
 
 
+def cell_mean_rmse(params, name: str, v: np.ndarray, a: np.ndarray, travel: np.ndarray, cells: np.ndarray) -> float:
+    """Mean over the covered (speed, acceleration) cells of map `name`'s pedal-travel RMSE on the
+    samples in each cell: every covered cell counts once, however many samples the dyno has there
+    (its coast-down alone puts ~40 % of the brake samples in the one cell just above idle speed)."""
+    iv = np.clip(np.digitize(v, V_EDGES) - 1, 0, V_EDGES.size - 2)
+    ia = np.clip(np.digitize(a, A_EDGES) - 1, 0, A_EDGES.size - 2)
+    per_cell = [travel_rmse(params, name, v[k], a[k], travel[k]) for i, j in zip(*np.nonzero(cells))
+                if (k := (iv == i) & (ia == j)).any()]
+    return float(np.mean(per_cell))
+
+
 @pytest.mark.timeout(600)  # with its fixture: a 130 s lock-step drive and the dyno sweeps, on a loaded machine
 def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(us06, tmp_path, capsys):
+    """The shipped maps were fitted to these dyno sweeps (their error here is in-sample); the maps
+    calibrated from 130 s of closed-loop driving are held to within 2.5 % pedal travel of them in
+    every cell the drive reached (longer drives come closer: docs/calibration.md)."""
     out = tmp_path / "icev.toml"
     assert vilrt_main(["calibrate", "pedals", *map(str, us06), "--vehicle", "icev", "--out", str(out)]) == 0
     report = capsys.readouterr().out
     assert "cells" in report and "shipped" in report and out.with_suffix(".png").stat().st_size > 10_000
+    assert "note: the brake map rests on 7 cells" in report  # a short drive: the report asks for a longer one
     new, shipped = load_pedal_map(out), load_pedal_map(ETC / "pedal_maps" / "icev.toml")
     assert new.v_idle_mps == shipped.v_idle_mps  # the drive never crept with the pedals released: kept
     p = CalibrationParams()
@@ -73,12 +88,9 @@ def test_pedal_maps_from_a_drive_match_the_shipped_maps_on_the_dyno(us06, tmp_pa
         cells = covered_cells(drive.v_mps[seen[name]], drive.a_mps2[seen[name]])
         m = truth[name]
         v, a, travel = sweeps.v_mps[m], sweeps.a_mps2[m], np.abs(sweeps.pedal[m])
-        iv = np.clip(np.digitize(v, V_EDGES) - 1, 0, V_EDGES.size - 2)
-        ia = np.clip(np.digitize(a, A_EDGES) - 1, 0, A_EDGES.size - 2)
-        inside = cells[iv, ia]  # dyno samples where the drive had samples too
-        ours, theirs = (travel_rmse(mp, name, v[inside], a[inside], travel[inside]) for mp in (new, shipped))
-        lines.append(f"{name}: {cells.sum()} cells, dyno RMSE calibrated {ours:.4f} vs shipped {theirs:.4f}")
-        assert cells.sum() >= 5 and ours < theirs + 0.05, lines[-1]  # within 5 % pedal travel of the shipped map
+        ours, theirs = (cell_mean_rmse(mp, name, v, a, travel, cells) for mp in (new, shipped))
+        lines.append(f"{name}: {cells.sum()} cells, dyno cell-mean RMSE calibrated {ours:.4f} vs shipped {theirs:.4f}")
+        assert cells.sum() >= 5 and ours < theirs + 0.025, lines[-1]
     with capsys.disabled():
         print("\n" + "\n".join(lines))
 

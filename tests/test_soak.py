@@ -18,7 +18,10 @@ from vilrt.sim.framing import DropKind, FrameDecoder
 from vilrt.soak.inject import (ACTUATOR_IDS, FORGED_JUMP, bad_can_frames, bad_datagrams, forged_jumps, forged_sim2v,
                                forged_subscriptions, forged_v2sim, journal_entry, send_as, udp_ports_of,
                                udp_sockets_of)
-from vilrt.soak.run import missing
+from vilrt.sim.drive_cycle import modified_cycle
+from vilrt.sim.params import DriveCycleParams
+from vilrt.soak.run import laps_outlasting, missing
+from vilrt.track import experiment_track
 from vilrt.soak.schedule import (BURST_RANGE, FORGED_KINDS, FORGED_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind,
                                Observation, PlannedFault, expectation, make_schedule, parse_duration, parse_kinds,
                                verdict)
@@ -74,6 +77,16 @@ def test_schedule_honours_the_kinds_and_skips_kinds_without_target():
     assert make_schedule(1, 15, 10, PROCESSES) == []  # too short for one fault after warm-up
     with pytest.raises(ValueError):
         make_schedule(1, 600, 0, PROCESSES)
+
+
+@pytest.mark.parametrize("cycle", ["us06", "udds"])
+def test_the_soaks_laps_outlast_its_duration(cycle):
+    """The scenario end (the ego's last lap) must come after the soak's duration, or the simulation
+    server ends the run first. The PV leads the ego, so its trajectory bounds the ego's laps."""
+    track = experiment_track()
+    for duration_s in (900.0, 6 * 3600.0):
+        t, s, _, _ = modified_cycle(DriveCycleParams(cycle=cycle, laps=laps_outlasting(duration_s)), track, 0.0)
+        assert t[-1] > duration_s and s[-1] >= laps_outlasting(duration_s) * track.lap_length_m
 
 
 def test_parse_duration_and_kinds():

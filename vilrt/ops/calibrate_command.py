@@ -6,7 +6,8 @@
   pedal counts as held while within ``--pedal-tolerance``. A map the drives did not reach keeps the
   shipped surface (``pedal_maps/<vehicle>.toml``), and so does the idle speed when the drives
   never crept with the pedals released. Report: fit table, coverage of the
-  speed-acceleration plane and each map's RMSE next to the shipped map's on the same samples.
+  speed-acceleration plane and each map's RMSE next to the shipped map's on the same samples; a
+  map on fewer than ``FEW_CELLS`` covered cells gets a note suggesting a longer drive.
 - ``fuel``: E_A_bar per MAF bin and e_F (`energy.calibrate_fuel`) against ``--known-volume-l`` or,
   on the bench, the fuel the car burnt (``plant.truth``).
 - ``battery``: R_s (`energy.calibrate_battery`).
@@ -33,6 +34,7 @@ from vilrt.energy.energy_config import EnergyConfig
 from vilrt.toml_dump import to_toml
 
 DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
+FEW_CELLS = 10  # fewer covered cells than this: the report suggests a longer drive (docs/calibration.md)
 
 
 def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
@@ -44,7 +46,12 @@ def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
     v_idle = estimate_idle_speed(log, params) or shipped.v_idle_mps  # drives rarely creep with the pedals released
     maps, reports = fit_maps(log, params, args.vehicle, v_idle, args.pedal_tolerance, fallback=shipped)
     masks = classify(log, maps.v_idle_mps, params, args.pedal_tolerance)
-    report = format_report(reports, maps.v_idle_mps) + "\n" + format_fits(map_fits(log, masks, maps, shipped))
+    fits = map_fits(log, masks, maps, shipped)
+    report = format_report(reports, maps.v_idle_mps) + "\n" + format_fits(fits)
+    for fit in fits:
+        if fit.name != "low_speed" and fit.cells < FEW_CELLS:
+            report += (f"\nnote: the {fit.name} map rests on {fit.cells} cells of the plane; about 400 s of driving with "
+                       "stops and varied braking (a UDDS or US06 pass) covers 11 to 21 (docs/calibration.md)")
     plot_pedal_calibration(log, masks, f"pedal calibration samples, {args.vehicle}", args.out.with_suffix(".png"))
     header = [f"Pedal maps for {args.vehicle}, calibrated by vilrt calibrate pedals from "
               + ", ".join(p.name for p in args.recordings), *report.splitlines()]

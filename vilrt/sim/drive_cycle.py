@@ -69,7 +69,9 @@ def uturn_speed_cap(track: Track, s_m: float, decel_mps2: float, exit_accel_mps2
 def modified_cycle(p: DriveCycleParams, track: Track, pv_start_s_m: float, duration_s: float | None = None):
     """PV trajectory (t, s, v, a) on a ``dt_s`` grid from rest at ``pv_start_s_m``.
 
-    Runs until ``laps`` laps plus one plan horizon are driven (or for ``duration_s``).
+    Runs until ``laps`` laps plus one plan horizon are driven (or for ``duration_s``). Computed one
+    cycle period at a time, so a long run (a soak's hundreds of laps) allocates what it drives,
+    not its bound of 20 cycle periods per lap.
     """
     cyc_t, cyc_v = load_cycle(p.cycle)
     period = cyc_t[-1]
@@ -77,25 +79,33 @@ def modified_cycle(p: DriveCycleParams, track: Track, pv_start_s_m: float, durat
     target_m = p.laps * track.lap_length_m
     horizon_s = p.plan_horizon_steps * p.plan_step_s
     max_steps = int(math.ceil((duration_s if duration_s is not None else 20 * p.laps * period) / p.dt_s)) + 1
-    t = np.arange(max_steps) * p.dt_s
-    v_cycle = scale * np.interp(t % period, cyc_t, cyc_v)
-    s = np.empty(max_steps)
-    v = np.empty(max_steps)
+    block = max(1, int(math.ceil(period / p.dt_s)))
+    s_parts, v_parts = [], []
     pos = pv_start_s_m
     done_at = None
-    n = max_steps
-    for i in range(max_steps):
-        s[i] = pos
-        v[i] = min(v_cycle[i], uturn_speed_cap(track, pos, p.uturn_decel_mps2, p.uturn_exit_accel_mps2))
-        pos += v[i] * p.dt_s
-        if duration_s is None:
-            if done_at is None and pos - pv_start_s_m >= target_m:
-                done_at = t[i]
-            if done_at is not None and t[i] >= done_at + horizon_s:
-                n = i + 1
-                break
-    a = np.gradient(v[:n], p.dt_s) if n > 1 else np.zeros(n)
-    return t[:n], s[:n], v[:n], a
+    n = 0
+    finished = False
+    while n < max_steps and not finished:
+        t = np.arange(n, min(n + block, max_steps)) * p.dt_s
+        v_cycle = scale * np.interp(t % period, cyc_t, cyc_v)
+        s = np.empty(t.size)
+        v = np.empty(t.size)
+        for k in range(t.size):
+            s[k] = pos
+            v[k] = min(v_cycle[k], uturn_speed_cap(track, pos, p.uturn_decel_mps2, p.uturn_exit_accel_mps2))
+            pos += v[k] * p.dt_s
+            if duration_s is None:
+                if done_at is None and pos - pv_start_s_m >= target_m:
+                    done_at = t[k]
+                if done_at is not None and t[k] >= done_at + horizon_s:
+                    s, v, finished = s[:k + 1], v[:k + 1], True
+                    break
+        s_parts.append(s)
+        v_parts.append(v)
+        n += s.size
+    s, v = np.concatenate(s_parts), np.concatenate(v_parts)
+    a = np.gradient(v, p.dt_s) if n > 1 else np.zeros(n)
+    return np.arange(n) * p.dt_s, s, v, a
 
 
 class DriveCycleWorld:

@@ -20,6 +20,10 @@ signal handlers on the main thread) stays exactly the product an operator runs, 
 own work (reading /proc, sending bursts, rendering tables) never delays a housekeeping cycle or a
 lock-step turn, and a bug in the soak tool cannot take the supervisor down with it.
 
+The scenario must outlast the soak: `vilrt start` gets `--laps` for `duration` at one lap per
+`MIN_LAP_S` (faster than any car laps the track), so the simulation server never ends the run
+at its scenario's end (3 laps of a drive cycle) before the soak does.
+
 A fault is injected when it is due but never before the previous one has recovered, so a run
 ends after its last planned fault, which can be later than `duration` when recoveries were slow.
 
@@ -79,6 +83,14 @@ class SoakOptions:
     kinds: tuple[FaultKind, ...] = tuple(FaultKind)
 
 
+MIN_LAP_S = 60.0  # a lap of the paper's 3.2 km track in 60 s would be 54 m/s
+
+
+def laps_outlasting(duration_s: float) -> int:
+    """Scenario laps that take longer than `duration_s` of driving (and a spare one)."""
+    return int(duration_s // MIN_LAP_S) + 2
+
+
 # --- the stack as seen from outside --------------------------------------------------------------
 class Stack:
     """The child `vilrt start` and an attachment to its instance."""
@@ -87,7 +99,7 @@ class Stack:
         opts.run_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = opts.run_dir / f"soak-{opts.namespace}-{time.strftime('%Y%m%d-%H%M%S')}.log"
         args = [sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", opts.namespace,
-                "--run-dir", str(opts.run_dir)]
+                "--run-dir", str(opts.run_dir), "--laps", str(laps_outlasting(opts.duration_s))]
         if opts.fast:
             args.append("--fast")
         if opts.config is not None:
