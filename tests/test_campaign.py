@@ -117,6 +117,31 @@ def test_a_killed_run_is_retried_once_and_its_shared_memory_removed(tmp_path):
     assert Namespace(ns).leftovers() == []
 
 
+def parent_pid(pid: int) -> int:
+    with open(f"/proc/{pid}/stat") as fh:
+        return int(fh.read().rsplit(")", 1)[1].split()[1])
+
+
+def test_a_lost_ray_worker_s_run_is_submitted_again(tmp_path):
+    """SIGKILL the Ray worker executing the run: its run stops with it (no orphan holds the
+    namespace), Ray reports the worker lost, and the run is submitted once more and finishes."""
+    path, out = write(tmp_path, ONE_RUN), tmp_path / "out"
+    (run,) = load_plan(path).runs
+    ns = namespace_of(run_key(run), out)
+    proc = start_campaign(str(path), "--backend", "ray", "--jobs", "1", "--out", str(out))
+    first = supervisor_pid(ns, proc)
+    os.kill(parent_pid(first), signal.SIGKILL)  # the Ray worker process that started `vilrt start`
+    output, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, output
+    (entry,) = runs_of(out).values()
+    assert entry["status"] == "done", entry
+    lost, *rest = entry["attempts"]
+    assert lost["exit"] is None and "lost" in lost and [a["exit"] for a in rest] == [0], entry["attempts"]
+    with pytest.raises(ProcessLookupError):
+        os.kill(first, 0)  # the lost worker's run is gone
+    assert Namespace(ns).leftovers() == []
+
+
 def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
     path, out = write(tmp_path, ONE_RUN.replace("12.0", "600.0")), tmp_path / "out"
     (run,) = load_plan(path).runs

@@ -10,7 +10,7 @@ import pytest
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, attach, child_env, start, stop, vilrt, wait_for, wait_running, write_config
 
-from vilrt.shm.instance import InstanceLock, InstanceRunning
+from vilrt.shm.instance import InstanceLock, InstanceRunning, wait_until_free
 
 
 def estop_reason(inst):
@@ -161,6 +161,17 @@ def test_crashed_instance_leftovers_are_removed_by_next_start(tmp_path, ns):
     finally:
         lock.release()
     assert ns.leftovers() == []
+
+
+def test_waiting_for_a_namespace_to_be_free_of_a_live_supervisor(ns):
+    assert wait_until_free(ns, 0.0) and ns.leftovers() == []  # never used: free, and nothing created
+    lock = InstanceLock(ns)
+    lock.acquire()
+    try:
+        assert not wait_until_free(ns, 0.3)  # held by a live owner until the timeout
+    finally:
+        lock.release()
+    assert wait_until_free(ns, 0.0)
 
 
 def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from vilrt.campaign.plan import RunSpec, experiment_of
+from vilrt.shm.instance import wait_until_free
 from vilrt.shm.namespace import Namespace
 
 ATTEMPTS = 2  # a failed run is retried once
@@ -103,6 +104,7 @@ def _die_with_worker() -> None:
 def _attempt(cmd: list[str], log_path: Path, ns: str) -> int:
     if RUNNING.stopping.is_set():
         raise Interrupted()
+    wait_until_free(Namespace(ns), STOP_GRACE_S)  # a lost worker's run may still be stopping (its log says if not)
     with open(log_path, "w") as log:
         # its own session: the terminal's Ctrl-C reaches the campaign, which stops the run cleanly
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,

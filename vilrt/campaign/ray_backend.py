@@ -3,7 +3,9 @@ one or, without it, a local Ray started for the campaign (no dashboard) and shut
 On a cluster, `--out` must be a directory every node sees (a shared file system).
 
 A task that raises (its run's own failures are retried inside it, see `vilrt.campaign.execute`)
-or whose worker is lost is submitted once more, then recorded as failed. Ctrl-C cancels every
+or whose worker is lost is submitted once more, then recorded as failed; the lost try stays in
+the run's ``attempts`` (``exit`` None, ``lost``: Ray's error). A lost worker's run dies with it
+(``PR_SET_PDEATHSIG``), so the try submitted again finds the run's namespace free. Ctrl-C cancels every
 task: the cancelled worker stops its run cleanly (SIGTERM to the run's supervisor).
 """
 
@@ -37,6 +39,7 @@ def run_ray(todo: list[tuple[RunSpec, str]], out: Path, jobs: int, address: str 
     owned = not address
     task = ray.remote(num_cpus=1, max_retries=0)(execute)
     pending: dict = {}
+    lost: dict[str, list[dict]] = {}  # run name -> its tries whose task failed or whose worker was lost
 
     def submit(run: RunSpec, key: str, tries: int) -> None:
         ref = task.remote(run, key, out)
@@ -50,13 +53,16 @@ def run_ray(todo: list[tuple[RunSpec, str]], out: Path, jobs: int, address: str 
             done, _ = ray.wait(list(pending), num_returns=1)
             run, key, tries = pending.pop(done[0])
             try:
-                yield ray.get(done[0])
+                result = ray.get(done[0])
             except (ray.exceptions.RayError, OSError) as exc:  # the task failed or its worker was lost
+                lost.setdefault(run.name, []).append({"exit": None, "log": "", "lost": f"{type(exc).__name__}: {exc}"})
                 if tries < ATTEMPTS:
                     submit(run, key, tries + 1)
                     continue
-                yield entry(run, key, "failed", [{"exit": None, "log": ""}] * tries, 0.0,
-                            log_tail=f"{type(exc).__name__}: {exc}")
+                yield entry(run, key, "failed", lost.pop(run.name), 0.0, log_tail=f"{type(exc).__name__}: {exc}")
+                continue
+            result["attempts"] = lost.pop(run.name, []) + result["attempts"]
+            yield result
     except BaseException:
         for ref in pending:
             ray.cancel(ref)

@@ -91,6 +91,27 @@ class InstanceLock:
         self._fd = None
 
 
+def wait_until_free(ns: Namespace, timeout_s: float, poll_s: float = 0.1) -> bool:
+    """Wait until no live supervisor holds `ns` (e.g. one still stopping after its campaign worker
+    was lost); False if one still does after `timeout_s`. Creates nothing."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            fd = os.open(lock_path(ns), os.O_RDWR)
+        except FileNotFoundError:
+            return True
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True  # a crashed owner's lock: the next supervisor removes what it left
+        except BlockingIOError:
+            pass
+        finally:
+            os.close(fd)
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll_s)
+
+
 def _describe_owner(ns: Namespace) -> str:
     try:
         m = read_manifest(ns)
