@@ -85,3 +85,28 @@ def test_pv_starts_d_min_ahead_and_its_plan_is_its_future():
         assert plan.displacement_m[i] == pytest.approx(world.pv_state(world.time_s + i)[0] - s_now, abs=1e-6)
         assert plan.velocity_mps[i] == pytest.approx(world.pv_state(world.time_s + i)[1], abs=1e-6)
     assert plan.terminal_velocity_mps == pytest.approx(world.pv_state(world.time_s + 17)[1], abs=1e-6)
+
+
+@pytest.mark.parametrize("cycle", ["us06", "udds"])
+def test_the_world_computes_the_pv_ahead_of_it_and_exactly_as_the_whole_trajectory(cycle):
+    """The world computes the PV's trajectory one cycle period at a time as it reaches it (a soak's
+    hundreds of laps are never computed at the start) with the values of the whole trajectory."""
+    p = DriveCycleParams(cycle=cycle, laps=300)
+    world = DriveCycleWorld(p, TRACK)
+    world.add_ego(1, PAPER_START_S - 6.5, 0.0)
+    period_steps = int(np.ceil(load_cycle(cycle)[0][-1] / p.dt_s))
+    assert world._traj.n <= 2 * period_steps  # started: about one period, not 300 laps
+    t, s, v, a = modified_cycle(DriveCycleParams(cycle=cycle), TRACK, PAPER_START_S)  # 3 laps
+    for k in range(len(t) - 40):
+        if k % 7 == 0:  # between samples too: the interpolation, and the leader plan over the horizon
+            tau = t[k] + 0.37 * p.dt_s
+            u = (tau - t[k]) / p.dt_s
+            expected = (s[k] + u * (s[k + 1] - s[k]), v[k] + u * (v[k + 1] - v[k]), a[k] + u * (a[k + 1] - a[k]))
+            assert world.pv_state(world._t_start_s + tau) == pytest.approx(expected, abs=1e-12, rel=1e-12)
+        if k == len(t) // 2:  # the V2V plan reads the trajectory a horizon ahead of the world
+            plan = world.leader_plan(1)
+            horizon = world.time_s - world._t_start_s + p.plan_step_s * np.arange(p.plan_horizon_steps + 1)
+            expected_disp = np.interp(horizon, t, s) - world.pv_state()[0]
+            assert plan.displacement_m[1:] == pytest.approx(expected_disp[1:], abs=1e-9)
+        world.step()
+    assert world._traj.n < len(t) + 2 * period_steps  # computed as far as the world got, plus a period

@@ -13,10 +13,11 @@ U-turns by the paper's speed-limit logic (section "Speed limit control logic"):
 so the PV brakes at a_c into the U-turn, holds 7.0 m/s through it and accelerates out at a_exit
 until it meets the cycle again.  The paper says "similar logic" without the exit rule; its
 figure data shows a constant ~1.5 m/s^2 climb out of every U-turn, which is what a_exit is.
-Because the PV ignores the ego, the whole trajectory is computed once when the PV starts
-(d_min ahead of the first ego), until 3 laps plus one plan horizon are driven; stepping is then an
-array lookup, and the PV's future positions over the MPC-C horizon (its V2V plan, "a priori
-knowledge of the PV position") are read from the same arrays.
+Because the PV ignores the ego, its trajectory is computed ahead of the world (one cycle period
+at a time, :class:`PvTrajectory`) from when the PV starts (d_min ahead of the first ego) until
+3 laps plus one plan horizon are driven; stepping is then an array lookup, and the PV's future
+positions over the MPC-C horizon (its V2V plan, "a priori knowledge of the PV position") are read
+from the same arrays.
 
 ``PAPER_PV_START_BEFORE_UTURN_M`` is where the paper's PV started relative to the first U-turn
 (fitted to the figure data together with the track's zone lengths); tests start the PV there to
@@ -66,46 +67,93 @@ def uturn_speed_cap(track: Track, s_m: float, decel_mps2: float, exit_accel_mps2
     return math.sqrt(min(v1 * v1 + 2.0 * decel_mps2 * d_entry, v1 * v1 + 2.0 * exit_accel_mps2 * d_exit))
 
 
-def modified_cycle(p: DriveCycleParams, track: Track, pv_start_s_m: float, duration_s: float | None = None):
-    """PV trajectory (t, s, v, a) on a ``dt_s`` grid from rest at ``pv_start_s_m``.
-
-    Runs until ``laps`` laps plus one plan horizon are driven (or for ``duration_s``). Computed one
-    cycle period at a time, so a long run (a soak's hundreds of laps) allocates what it drives,
-    not its bound of 20 cycle periods per lap.
+class PvTrajectory:
+    """The PV's trajectory (t, s, v, a) on a ``dt_s`` grid from rest at ``pv_start_s_m``, computed
+    one cycle period at a time as far as it is asked for (:meth:`cover`): a long run (a soak's
+    hundreds of laps) computes and holds what the world reached, and no lock-step turn computes
+    more than one period. It ends (``finished``) once ``laps`` laps plus one plan horizon are
+    driven, or after ``duration_s``. ``a`` is ``np.gradient(v)`` of the whole trajectory (its
+    last sample one-sided until the next block is known).
     """
-    cyc_t, cyc_v = load_cycle(p.cycle)
-    period = cyc_t[-1]
-    scale = cycle_scale(p)
-    target_m = p.laps * track.lap_length_m
-    horizon_s = p.plan_horizon_steps * p.plan_step_s
-    max_steps = int(math.ceil((duration_s if duration_s is not None else 20 * p.laps * period) / p.dt_s)) + 1
-    block = max(1, int(math.ceil(period / p.dt_s)))
-    s_parts, v_parts = [], []
-    pos = pv_start_s_m
-    done_at = None
-    n = 0
-    finished = False
-    while n < max_steps and not finished:
-        t = np.arange(n, min(n + block, max_steps)) * p.dt_s
-        v_cycle = scale * np.interp(t % period, cyc_t, cyc_v)
+
+    def __init__(self, p: DriveCycleParams, track: Track, pv_start_s_m: float, duration_s: float | None = None):
+        self.p, self.track, self.duration_s = p, track, duration_s
+        self._cyc_t, self._cyc_v = load_cycle(p.cycle)
+        self._period = float(self._cyc_t[-1])
+        self._scale = cycle_scale(p)
+        self._start = self._pos = pv_start_s_m
+        self._target_m = p.laps * track.lap_length_m
+        self._horizon_s = p.plan_horizon_steps * p.plan_step_s
+        self._max_steps = int(math.ceil((duration_s if duration_s is not None else 20 * p.laps * self._period)
+                                        / p.dt_s)) + 1
+        self._block = max(1, int(math.ceil(self._period / p.dt_s)))
+        self._done_at: float | None = None
+        self._buf = np.empty((4, 0))  # rows t, s, v, a; capacity doubles
+        self.n = 0
+        self.finished = False
+
+    @property
+    def t(self) -> np.ndarray:
+        return self._buf[0, :self.n]
+
+    @property
+    def s(self) -> np.ndarray:
+        return self._buf[1, :self.n]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self._buf[2, :self.n]
+
+    @property
+    def a(self) -> np.ndarray:
+        return self._buf[3, :self.n]
+
+    def cover(self, tau_s: float) -> None:
+        """Compute until two samples lie beyond `tau_s` (the interpolation's right sample then has
+        its final ``a``) or the trajectory ends."""
+        while not self.finished and (self.n < 3 or self._buf[0, self.n - 2] <= tau_s):
+            self._extend()
+
+    def _extend(self) -> None:
+        p, n0 = self.p, self.n
+        t = np.arange(n0, min(n0 + self._block, self._max_steps)) * p.dt_s
+        v_cycle = self._scale * np.interp(t % self._period, self._cyc_t, self._cyc_v)
         s = np.empty(t.size)
         v = np.empty(t.size)
+        pos = self._pos
         for k in range(t.size):
             s[k] = pos
-            v[k] = min(v_cycle[k], uturn_speed_cap(track, pos, p.uturn_decel_mps2, p.uturn_exit_accel_mps2))
+            v[k] = min(v_cycle[k], uturn_speed_cap(self.track, pos, p.uturn_decel_mps2, p.uturn_exit_accel_mps2))
             pos += v[k] * p.dt_s
-            if duration_s is None:
-                if done_at is None and pos - pv_start_s_m >= target_m:
-                    done_at = t[k]
-                if done_at is not None and t[k] >= done_at + horizon_s:
-                    s, v, finished = s[:k + 1], v[:k + 1], True
+            if self.duration_s is None:
+                if self._done_at is None and pos - self._start >= self._target_m:
+                    self._done_at = t[k]
+                if self._done_at is not None and t[k] >= self._done_at + self._horizon_s:
+                    t, s, v, self.finished = t[:k + 1], s[:k + 1], v[:k + 1], True
                     break
-        s_parts.append(s)
-        v_parts.append(v)
-        n += s.size
-    s, v = np.concatenate(s_parts), np.concatenate(v_parts)
-    a = np.gradient(v, p.dt_s) if n > 1 else np.zeros(n)
-    return np.arange(n) * p.dt_s, s, v, a
+        self._pos = pos
+        n = n0 + t.size
+        if n >= self._max_steps:
+            self.finished = True
+        if n > self._buf.shape[1]:
+            grown = np.empty((4, max(n, 2 * self._buf.shape[1])))
+            grown[:, :n0] = self._buf[:, :n0]
+            self._buf = grown
+        self._buf[0, n0:n], self._buf[1, n0:n], self._buf[2, n0:n] = t, s, v
+        lo = max(0, n0 - 2)  # the gradient of the samples whose neighbours changed, as np.gradient of all
+        if n - lo > 1:
+            self._buf[3, max(0, n0 - 1):n] = np.gradient(self._buf[2, lo:n], p.dt_s)[max(0, n0 - 1) - lo:]
+        else:
+            self._buf[3, :n] = 0.0
+        self.n = n
+
+
+def modified_cycle(p: DriveCycleParams, track: Track, pv_start_s_m: float, duration_s: float | None = None):
+    """The whole PV trajectory (t, s, v, a) of :class:`PvTrajectory` (for tools and tests)."""
+    traj = PvTrajectory(p, track, pv_start_s_m, duration_s)
+    while not traj.finished:
+        traj._extend()
+    return traj.t.copy(), traj.s.copy(), traj.v.copy(), traj.a.copy()
 
 
 class DriveCycleWorld:
@@ -117,7 +165,7 @@ class DriveCycleWorld:
         self.dt_s = params.dt_s
         self.time_s = 0.0
         self._egos: dict[int, tuple[float, float]] = {}  # id -> (s front bumper, v)
-        self._traj: tuple[np.ndarray, ...] | None = None
+        self._traj: PvTrajectory | None = None
         self._t_start_s = 0.0
         self._pv_start_s = 0.0
         self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
@@ -125,14 +173,16 @@ class DriveCycleWorld:
     # --- PV ---------------------------------------------------------------------------------
     def start_pv(self, pv_start_s_m: float) -> None:
         """Start the PV (front bumper at ``pv_start_s_m``) at the current world time."""
-        self._traj = modified_cycle(self.params, self.track, pv_start_s_m)
+        self._traj = PvTrajectory(self.params, self.track, pv_start_s_m)
         self._t_start_s = self.time_s
         self._pv_start_s = pv_start_s_m
 
     def pv_state(self, t_s: float | None = None) -> tuple[float, float, float]:
         """(s, v, a) of the PV at world time ``t_s`` (default: now); at rest after the run."""
-        t, s, v, a = self._traj
+        traj = self._traj
         tau = (self.time_s if t_s is None else t_s) - self._t_start_s
+        traj.cover(tau)
+        t, s, v, a = traj.t, traj.s, traj.v, traj.a
         if tau >= t[-1]:
             return float(s[-1]), 0.0, 0.0
         k = min(int(tau / self.dt_s), len(t) - 2)
@@ -198,7 +248,9 @@ class DriveCycleWorld:
         p = self.params
         s0 = self.pv_state()[0]
         tau = self.time_s - self._t_start_s + p.plan_step_s * np.arange(p.plan_horizon_steps + 1)
-        t, s, v, _ = self._traj
+        traj = self._traj
+        traj.cover(tau[-1])
+        t, s, v = traj.t, traj.s, traj.v
         disp = np.interp(tau, t, s) - s0
         disp[0] = 0.0
         return Plan(p.pv_vehicle_id, self.time_s, p.plan_step_s, disp, np.interp(tau, t, v, right=0.0))
