@@ -162,3 +162,35 @@ def test_a_slightly_late_rtk_fix_is_carried_forward_an_older_one_rejected():
     assert late.estimate(t_filter).s_m == pytest.approx(twin.estimate(t_filter).s_m, abs=1e-4)  # not moved: 0.025 m off
     assert not late.update_position(t_filter - 0.5, fix)  # beyond the lag bound: late
     assert late.rejected["rtk_position"]["late"] == 1
+
+
+def test_the_scalar_update_is_filterpys_bit_for_bit():
+    """The estimator's own scalar update against filterpy's KalmanFilter.update (the oracle) on
+    the same prior: the same posterior state and covariance, to the last bit, for every sensor
+    (configured and reported noise), over a long random drive."""
+    import numpy as np
+    from filterpy.kalman import KalmanFilter
+
+    est = SpeedEstimator(EstimatorParams(gate_nis=1e12))
+    rng = random.Random(7)
+    t = 0.0
+    updates = (est.update_acceleration, est.update_speed, est.update_position)
+    for k in range(3000):
+        t += rng.choice((0.01, 0.01, 0.0123, 0.1))
+        sensor = rng.randrange(3)
+        s, v, a = truth(t % 30.0)
+        value = (a, v, s + 1000.0 * (t // 30.0))[sensor] + rng.gauss(0.0, 0.2)
+        std = rng.choice((math.nan, 0.01, 0.5)) if sensor else math.nan
+        est._predict_to(t)  # the prior the update starts from
+        if sensor == 2 and not est._position_seen:
+            est.update_position(t, value)  # the first fix sets the origin, no filter update
+            continue
+        ref = KalmanFilter(dim_x=3, dim_z=1)
+        ref.x, ref.P = est._kf.x.copy(), est._kf.P.copy()
+        configured = (est.params.ins_accel, est.params.ins_speed, est.params.rtk_position)[sensor].std
+        r = std * std if std > configured else configured**2
+        H = np.zeros((1, 3))
+        H[0, (2, 1, 0)[sensor]] = 1.0
+        assert (updates[sensor](t, value) if sensor == 0 else updates[sensor](t, value, std)), k
+        ref.update(np.array([[value]]), R=np.array([[r]]), H=H)
+        assert np.array_equal(est._kf.x, ref.x) and np.array_equal(est._kf.P, ref.P), (k, sensor)

@@ -10,7 +10,7 @@ acceleration model driven by white jerk of spectral density ``jerk_psd`` (m^2/s^
 
 Each sensor arrives at its own rate and is fused by its own sequential update (filterpy
 ``KalmanFilter.predict`` to the sample time with the variable ``dt``, then ``update`` with that
-sensor's ``H`` row and ``R``). Choices where the paper is silent:
+sensor's ``H`` row and ``R``, in the scalar form of filterpy's ``update_sequential``). Choices where the paper is silent:
 - Position is the 1-D path coordinate ``s`` of the RTK fix projected on the track map (the caller
   projects with :meth:`vilrt.track.Track.project`); it wraps at ``wrap_length_m`` (0 = no wrap), so
   the innovation is taken modulo the lap length while the state keeps counting distance.
@@ -104,14 +104,11 @@ class SpeedEstimator:
             if sp.std <= 0 or sp.max_age_s <= 0 or sp.min_value >= sp.max_value:
                 raise ValueError(f"bad sensor parameters {sp}")
         self._kf = KalmanFilter(dim_x=3, dim_z=1)
-        self._H = [np.zeros((1, 3)) for _ in range(3)]
-        for k in range(3):
-            self._H[k][0, (2, 1, 0)[k]] = 1.0  # accel -> a, speed -> v, position -> s
-        self._R = [np.array([[sp.std**2]]) for sp in self._sensors]
-        self._R_sample = np.zeros((1, 1))
+        self._r = tuple(sp.std**2 for sp in self._sensors)  # configured measurement variances
         self._F = np.eye(3)
         self._Q = np.zeros((3, 3))
-        self._z = np.zeros((1, 1))
+        self._I3, self._I_KH = np.eye(3), np.eye(3)
+        self._K, self._KR = np.zeros((3, 1)), np.zeros((3, 1))
         self.rejected = {name: dict.fromkeys(REJECT_REASONS, 0) for name in SENSOR_NAMES}
         self.accepted = dict.fromkeys(SENSOR_NAMES, 0)
         self.downweighted = 0  # RTK float positions fused with an inflated std (accepted ones)
@@ -172,32 +169,47 @@ class SpeedEstimator:
             self.carried_forward += 1
         self._predict_to(t_s)
         kf = self._kf
-        H, R = self._H[sensor], self._R[sensor]
-        if std > sp.std:  # a reported std above the configured floor (NaN compares False)
-            R = self._R_sample
-            R[0, 0] = std * std
-        state_index = (2, 1, 0)[sensor]
+        r = std * std if std > sp.std else self._r[sensor]  # a reported std above the floor (NaN compares False)
+        state_index = (2, 1, 0)[sensor]  # H selects a, v or s
         predicted = float(kf.x[state_index, 0])
         innovation = value - predicted
         if sensor == POSITION:
             if not self._position_seen:  # first fix: adopt it as the odometer origin
                 kf.x[0, 0] = predicted = value
-                kf.P[0, 0] = R[0, 0]
+                kf.P[0, 0] = r
                 self._position_seen = True
                 innovation = 0.0
             elif self.params.wrap_length_m > 0.0:
                 lap = self.params.wrap_length_m
                 innovation = (innovation + 0.5 * lap) % lap - 0.5 * lap
-        s_var = float(kf.P[state_index, state_index]) + float(R[0, 0])
+        s_var = float(kf.P[state_index, state_index]) + r
         was_stale = t_s - self._last_accept_s[sensor] > sp.max_age_s
         if not was_stale and innovation * innovation / s_var > self.params.gate_nis:
             self.rejected[name]["gate"] += 1
             return False
-        self._z[0, 0] = predicted + innovation  # wrapped residual, fed through filterpy's y = z - Hx
-        kf.update(self._z, R=R, H=H)
+        # the wrapped residual, as filterpy's y = z - Hx would see it with z = prediction + innovation
+        self._scalar_update(state_index, (predicted + innovation) - predicted, r)
         self._last_accept_s[sensor] = t_s
         self.accepted[name] += 1
         return True
+
+    def _scalar_update(self, j: int, y: float, r: float) -> None:
+        """Fuse residual ``y`` of a measurement of state ``j`` with variance ``r``: filterpy's
+        ``KalmanFilter.update_sequential`` for a unit ``H`` row, operation for operation (the same
+        numbers, bit for bit: ``tests/test_lowlevel_estimator.py`` holds it to filterpy), without
+        its generic reshapes, bookkeeping copies and temporaries (a third of the 100 Hz tick)::
+
+            K = P H^T / (H P H^T + r),   x += K y,   P = (I - K H) P (I - K H)^T + K r K^T
+        """
+        kf = self._kf
+        P = kf.P
+        K, I_KH, KR = self._K, self._I_KH, self._KR
+        np.multiply(P[:, j:j + 1], 1.0 / (float(P[j, j]) + r), out=K)
+        kf.x += K * y
+        I_KH[:] = self._I3
+        I_KH[:, j:j + 1] -= K
+        np.multiply(K, r, out=KR)
+        kf.P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(KR, K.T)
 
     def update_acceleration(self, t_s: float, a_mps2: float) -> bool:
         """Fuse one INS longitudinal acceleration sample; returns whether it was accepted."""
