@@ -36,3 +36,20 @@ def test_lockstep_time_is_simulated_and_rates_are_exact(tmp_path, ns):
     assert np.all(np.diff(tracked["t_ns"]) == 10_000_000)
     # the tracker always sees the newest signal, published earlier in the same tick (table order)
     assert tracked["stale"].sum() == 0 and tracked["input_age_s"].max() < 0.1 + 1e-9
+
+
+def test_profile_dir_profiles_every_process_loop(tmp_path, ns):
+    """`VILRT_PROFILE_DIR` (tools/profile_stack.py): each process leaves the cProfile statistics
+    of its loop, holding its own step function."""
+    import pstats
+
+    prof = tmp_path / "prof"
+    prof.mkdir()
+    config = write_config(tmp_path, DEMO_CONFIG, clock="lockstep")
+    result = vilrt("start", "--config", str(config), "--namespace", ns.name, "--no-dashboard", "--duration", "2",
+                   "--run-dir", str(tmp_path / "runs"), env=child_env(VILRT_PROFILE_DIR=str(prof)))
+    assert result.returncode == 0, result.stderr
+    found = {f.stem.rsplit("-", 1)[0]: pstats.Stats(str(f)) for f in prof.glob("*.pstats")}
+    assert set(found) == {"demo_signal", "demo_tracker", "demo_monitor"}
+    steps = {name: [f for (path, _, f) in stats.stats if path.endswith("demo_procs.py")] for name, stats in found.items()}
+    assert all("step" in funcs for funcs in steps.values()), steps

@@ -5,6 +5,10 @@ the config, apply real-time settings, open the clock and the health topic, build
 from the process's `entry` factory, then run the fixed-rate loop. A process module only writes
 `factory(ctx) -> step(now_ns)`; it knows nothing of this file.
 
+With ``VILRT_PROFILE_DIR`` set, the loop runs under cProfile and its statistics go to
+``<dir>/<process>-<pid>.pstats`` at the stop (`tools/profile_stack.py` runs a stack so and
+summarises them).
+
 Exit codes: 0 clean stop, 1 the loop body failed repeatedly, 2 set-up failed.
 """
 
@@ -69,6 +73,9 @@ class ProcessContext:
             raise KeyError(f"unknown topic '{topic}'; known: {', '.join(sorted(self.topics))}") from None
 
 
+PROFILE_ENV = "VILRT_PROFILE_DIR"  # set: every process profiles its loop with cProfile into this directory
+
+
 def load_factory(entry: str) -> Callable[[ProcessContext], Callable[[int], None]]:
     module_name, _, attr = entry.partition(":")
     return getattr(importlib.import_module(module_name), attr)
@@ -125,7 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     settle_gc(process.realtime)
     runner = LoopRunner(clock, process.period_ns, step, health, ctx.lost_records,
                         manual_gc=process.realtime.gc == "disabled")
-    state = runner.run()
+    profile_dir = os.environ.get(PROFILE_ENV)
+    if profile_dir:  # a developer's profile of the loop (not the set-up): tools/profile_stack.py
+        import cProfile
+
+        profiler = cProfile.Profile()
+        state = profiler.runcall(runner.run)
+        profiler.dump_stats(Path(profile_dir) / f"{process.name}-{os.getpid()}.pstats")
+    else:
+        state = runner.run()
     close = getattr(step, "close", None)
     if close is not None:
         close()
