@@ -8,8 +8,9 @@
 2. Recorder: one simulated second of every topic of the bench stack's table at its nominal rate
    (random values, 5 % of the floats NaN) in the recorder's batches (one drain per 10 Hz cycle),
    JSON-encoded with the old per-record `json.dumps` of a dict and with the new template
-   encoder, then written to an in-memory MCAP (zstd chunks, as `RecordingWriter`): records per
-   CPU second for encoding alone and for encoding + MCAP, and the file size per simulated hour.
+   encoder, then written to an in-memory MCAP (zstd chunks) with the Python `mcap` writer (the
+   old path) and with foxglove-sdk's Rust writer (`RecordingWriter`'s): records per CPU second
+   for encoding alone and for encoding + MCAP, and the file size per simulated hour.
 
 Times are CPU time (time.process_time), median of `--repeats` batches.
 
@@ -28,6 +29,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.writer import CompressionType, Writer
 from pyubx2 import GET, VALCKSUM, UBXReader
 from pyubx2.ubxhelpers import calc_checksum
@@ -41,7 +44,7 @@ from vilrt.drivers.frame_layout import FrameLayout  # noqa: E402
 from vilrt.drivers.gnss.ubx import PRECOMPILED  # noqa: E402
 from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok  # noqa: E402
 from vilrt.msgs.schemas import RecordEncoder  # noqa: E402
-from vilrt.msgs.topics import topic_table  # noqa: E402
+from vilrt.core.stack import runtime_topics  # noqa: E402
 
 RECORDER_HZ = 10
 
@@ -103,7 +106,7 @@ def ubx_rows(repeats: int) -> None:
 
 def one_second_of_topics(rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
     """(topic, batch) per recorder cycle of one simulated second, in the recorder's drain order."""
-    specs = topic_table((p.name, p.rate_hz) for p in load_runtime().enabled_processes())
+    specs = runtime_topics(load_runtime())
     batches = []
     for cycle in range(RECORDER_HZ):
         for name, spec in specs.items():
@@ -143,23 +146,40 @@ def write_mcap(batches, encoders) -> int:
     return buf.tell()
 
 
+def write_mcap_sdk(batches, encoders) -> int:
+    """Encode and write the batches to an in-memory MCAP with foxglove-sdk, as `RecordingWriter`; its size."""
+    buf = io.BytesIO()
+    context = foxglove.Context()
+    writer = foxglove.open_mcap(buf, context=context, writer_options=MCAPWriteOptions(
+        compression=MCAPCompression.Zstd, chunk_size=256 * 1024, profile="vilrt"))
+    channels = {name: foxglove.Channel(name, schema=foxglove.Schema(name=name, encoding="jsonschema", data=b"{}"),
+                                       message_encoding="json", context=context).log for name in encoders}
+    for name, recs in batches:
+        log = channels[name]
+        for t_ns, data in zip(recs["t_ns"].tolist(), encoders[name].encode(recs)):
+            log(data, log_time=t_ns)
+    writer.close()
+    return len(buf.getvalue())
+
+
 def recorder_rows(repeats: int) -> None:
     batches = one_second_of_topics(np.random.default_rng(0))
     records = sum(len(b) for _, b in batches)
     dtypes = {name: recs.dtype for name, recs in batches}
-    paths = {"old (dict + json.dumps)": {n: DictJsonEncoder(d) for n, d in dtypes.items()},
-             "new (template)": {n: RecordEncoder(d) for n, d in dtypes.items()}}
-    old_bytes = [e.encode(r) for e, r in ((paths["old (dict + json.dumps)"][n], r) for n, r in batches)]
-    new_bytes = [e.encode(r) for e, r in ((paths["new (template)"][n], r) for n, r in batches)]
+    paths = {"old (dict + json.dumps)": ({n: DictJsonEncoder(d) for n, d in dtypes.items()}, write_mcap),
+             "template, mcap (py)": ({n: RecordEncoder(d) for n, d in dtypes.items()}, write_mcap),
+             "template, foxglove-sdk": ({n: RecordEncoder(d) for n, d in dtypes.items()}, write_mcap_sdk)}
+    old_bytes = [e.encode(r) for e, r in ((paths["old (dict + json.dumps)"][0][n], r) for n, r in batches)]
+    new_bytes = [e.encode(r) for e, r in ((paths["template, foxglove-sdk"][0][n], r) for n, r in batches)]
     assert old_bytes == new_bytes, "the encoders disagree"
     print(f"\nrecorder: one simulated second of the bench stack's topics = {records} records in "
           f"{len(batches)} batches (10 Hz drains)")
     print(f"{'encoder':<26}{'encode rec/s':>14}{'us/rec':>8}{'+ MCAP rec/s':>14}{'us/rec':>8}{'MB / sim h':>12}")
     base = None
-    for label, encoders in paths.items():
+    for label, (encoders, write) in paths.items():
         enc = per_call_us(lambda: [encoders[n].encode(r) for n, r in batches], 1, repeats) / records
-        full = per_call_us(lambda: write_mcap(batches, encoders), 1, repeats) / records
-        size_mb_h = write_mcap(batches, encoders) * 3600 / 1e6
+        full = per_call_us(lambda: write(batches, encoders), 1, repeats) / records
+        size_mb_h = write(batches, encoders) * 3600 / 1e6
         base = base or (enc, full)
         print(f"{label:<26}{1e6 / enc:>14.0f}{enc:>8.2f}{1e6 / full:>14.0f}{full:>8.2f}{size_mb_h:>12.0f}"
               f"   (x{base[0] / enc:.1f} encode, x{base[1] / full:.1f} with MCAP)")

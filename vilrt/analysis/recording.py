@@ -24,9 +24,10 @@ from typing import IO
 
 import numpy as np
 from mcap.exceptions import McapError
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from vilrt.msgs.schemas import RecordEncoder, json_schema
 from vilrt.shm.namespace import TopicSpec
@@ -35,51 +36,56 @@ PROFILE = "vilrt"
 
 
 class RecordingWriter:
-    """An MCAP file being written: one channel per topic."""
+    """An MCAP file being written: one channel per topic, through foxglove-sdk's MCAP writer (Rust:
+    a third of the Python `mcap` writer's cost per message, `tools/bench_codecs.py`), in a
+    `foxglove.Context` of its own so that no other sink of the process sees its channels."""
 
     def __init__(self, path: Path, topics: list[TopicSpec], config_path: str | None, metadata: dict[str, str],
                  more_metadata: dict[str, dict[str, str]] | None = None):
         self.path = path
         self._file: IO[bytes] = open(path, "xb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
-        self._writer.start(profile=PROFILE, library="vilrt")
-        self.channels: dict[str, tuple[int, RecordEncoder]] = {}
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=256 * 1024, profile=PROFILE)
+        self._writer = foxglove.open_mcap(self._file, context=self._context, writer_options=options)
+        self.channels: dict[str, tuple[foxglove.Channel, RecordEncoder]] = {}
         for spec in topics:
-            schema_id = self._writer.register_schema(spec.name, "jsonschema", json.dumps(json_schema(spec)).encode())
-            channel_id = self._writer.register_channel(spec.name, "json", schema_id,
-                                                       {"writer": spec.writer, "nominal_rate_hz": f"{spec.rate_hz:g}"})
-            self.channels[spec.name] = (channel_id, RecordEncoder(spec.dtype))
+            schema = foxglove.Schema(name=spec.name, encoding="jsonschema", data=json.dumps(json_schema(spec)).encode())
+            channel = foxglove.Channel(spec.name, schema=schema, message_encoding="json", context=self._context,
+                                       metadata={"writer": spec.writer, "nominal_rate_hz": f"{spec.rate_hz:g}"})
+            self.channels[spec.name] = (channel, RecordEncoder(spec.dtype))
         now = time.time_ns()
         if config_path:
             text = Path(config_path).read_bytes()
-            self._writer.add_attachment(now, now, os.path.basename(config_path), "application/toml", text)
+            self._writer.attach(log_time=now, create_time=now, name=os.path.basename(config_path),
+                                media_type="application/toml", data=text)
             metadata = {**metadata, "config": text.decode(errors="replace")}
-        self._writer.add_metadata("vilrt", metadata)
+        self._writer.write_metadata("vilrt", metadata)
         for name, values in (more_metadata or {}).items():
-            self._writer.add_metadata(name, values)
-        self._sequence = 0
+            self._writer.write_metadata(name, values)
         self.messages = 0
 
     def write(self, topic: str, records: np.ndarray) -> None:
         """Append records of one topic (log time = each record's t_ns)."""
-        channel_id, encoder = self.channels[topic]
+        channel, encoder = self.channels[topic]
+        log = channel.log
         stamps = records["t_ns"].tolist()
         for t_ns, data in zip(stamps, encoder.encode(records)):
-            self._sequence += 1
-            t = max(0, t_ns)
-            self._writer.add_message(channel_id, log_time=t, data=data, publish_time=t, sequence=self._sequence)
+            log(data, log_time=t_ns if t_ns > 0 else 0)
         self.messages += len(stamps)
 
     def flush(self) -> None:
         """Make everything written so far durable (chunk closed, file fsynced)."""
         self._writer.flush()
+        self._file.flush()
         os.fsync(self._file.fileno())
 
     def close(self, summary: dict[str, str] | None = None) -> None:
         """Finish the file (summary and index); `summary` is stored as metadata "vilrt.summary"."""
         if summary:
-            self._writer.add_metadata("vilrt.summary", summary)
-        self._writer.finish()
+            self._writer.write_metadata("vilrt.summary", summary)
+        self._writer.close()
+        for channel, _ in self.channels.values():
+            channel.close()
         self._file.flush()
         os.fsync(self._file.fileno())
         self._file.close()
