@@ -14,7 +14,7 @@ cgroups are respected) that no other live instance holds. The kernel drops the l
 holder dies, so a crashed instance never keeps its CPU. When every allowed CPU is claimed, or
 only one is allowed, nothing is pinned. Children inherit the supervisor's affinity at spawn
 (a process's own ``realtime.cpu_affinity`` still wins); clients that are not turn-taking
-processes (the dashboard) get `free_cpus` back.
+processes (the dashboard) get `allowed_cpus`, the set before pinning, back.
 """
 
 from __future__ import annotations
@@ -36,10 +36,10 @@ class CpuClaim:
     """This process pinned to one free CPU of its allowed set (or, with none free, not pinned)."""
 
     def __init__(self, directory: Path | None = None) -> None:
-        self.free_cpus: frozenset[int] = frozenset(os.sched_getaffinity(0))  # the set before pinning
+        self.allowed_cpus: frozenset[int] = frozenset(os.sched_getaffinity(0))  # the set before pinning
         self.cpu: int | None = None
         self._lock_file = None
-        if len(self.free_cpus) < 2:
+        if len(self.allowed_cpus) < 2:
             return
         directory = directory or lock_directory()
         try:
@@ -47,7 +47,7 @@ class CpuClaim:
         except OSError as exc:
             log.warning("lock-step: cannot create %s (%s); processes not pinned to one CPU", directory, exc)
             return
-        for cpu in sorted(self.free_cpus):
+        for cpu in sorted(self.allowed_cpus):
             try:
                 fh = open(directory / f"cpu{cpu}.lock", "a+b")
             except OSError as exc:
@@ -62,12 +62,12 @@ class CpuClaim:
             self.cpu, self._lock_file = cpu, fh
             return
         log.info("lock-step: every allowed CPU %s is claimed by another instance; processes not pinned",
-                 sorted(self.free_cpus))
+                 sorted(self.allowed_cpus))
 
     def release(self) -> None:
         """Unpin this process and give the CPU back (idempotent)."""
         if self._lock_file is None:
             return
-        os.sched_setaffinity(0, self.free_cpus)
+        os.sched_setaffinity(0, self.allowed_cpus)
         self._lock_file.close()  # drops the flock
         self._lock_file, self.cpu = None, None

@@ -125,7 +125,7 @@ def _dashboard_client(namespace: str, cpu_claim) -> subprocess.Popen:
     It takes no lock-step turns, so it runs on any CPU, not on the instance's (`cpu_claim`)."""
     view = subprocess.Popen([sys.executable, "-P", "-m", "vilrt.ops.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
     if cpu_claim is not None and cpu_claim.cpu is not None:
-        os.sched_setaffinity(view.pid, cpu_claim.free_cpus)
+        os.sched_setaffinity(view.pid, cpu_claim.allowed_cpus)
     return view
 
 
