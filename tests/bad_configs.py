@@ -46,6 +46,7 @@ def binary(raw: bytes) -> bytes:
 
 
 V = "vilrt.toml"
+SUPERVISOR_LINE = 1 + (ETC_DIR / V).read_text().splitlines().index("[supervisor]")  # where a broken header is reported
 
 
 def process_table(name: str, text: str) -> Callable[[bytes], bytes]:
@@ -61,7 +62,7 @@ def disable_all(raw: bytes) -> bytes:
 
 CASES = [
     # syntax, encoding, duplicates
-    Case("syntax-header", V, sub("[supervisor]", "[supervisor"), "line 15", found="syntax error"),
+    Case("syntax-header", V, sub("[supervisor]", "[supervisor"), f"line {SUPERVISOR_LINE}", found="syntax error"),
     Case("syntax-value", V, sub("check_period_s = 0.02", "check_period_s = "), "supervisor.check_period_s", found="syntax error"),
     Case("duplicate-key", V, sub("shutdown_grace_s = 3.0", "shutdown_grace_s = 3.0\nshutdown_grace_s = 4.0"),
          "supervisor.shutdown_grace_s", found="Cannot overwrite"),
