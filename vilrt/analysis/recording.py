@@ -22,10 +22,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-import numpy as np
-from mcap.exceptions import McapError
 import foxglove
+import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 

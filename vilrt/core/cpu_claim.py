@@ -1,12 +1,12 @@
 """One CPU per lock-step instance (``clock.lockstep_cpu = "auto"``).
 
-A lock-step instance runs one process at a time (`vilrt.core.clock.LockstepScheduler`): every turn
-is a hand-over through shared memory from the supervisor to a process and back. When the
-processes may run on any CPU, the scheduler places the woken process on the other core, and each
-hand-over then costs a cross-CPU wake-up (an inter-processor interrupt, expensive on a virtual
-machine). Pinned to one CPU, the supervisor and all its processes hand over on that CPU, and
-parallel instances (a campaign's workers) each get a CPU of their own instead of competing for
-both. Measured on this project's 2-core machine: `tools/bench_stack.py --fast --pinning`.
+A lock-step instance runs one process at a time (`vilrt.core.clock.LockstepScheduler`), so one
+CPU serves it whole: pinned there, the supervisor and all its processes hand over on that CPU,
+and parallel instances (a campaign's workers, a soak beside another run) each get a CPU of their
+own instead of all competing for every core. Measured on this project's 2-core machine
+(`tools/bench_stack.py --fast --pinning`): alone on the machine pinning is within run-to-run noise
+(US06 5.4 / 5.3 vs 5.9 / 5.0 simulated s per wall s); beside another heavy job it took a 6 h soak
+from 2.4x to 3.4-3.9x.
 
 The claim is an exclusive ``flock`` on ``<tmp>/vilrt-lockstep-cpus/cpu<N>.lock`` held for the
 instance's life: the first CPU of the allowed set (``sched_getaffinity``, so ``taskset`` and

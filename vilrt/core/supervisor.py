@@ -23,8 +23,9 @@ resolved and every config file the processes will read is validated, or ConfigEr
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
 simulated time, and housekeeping runs between turns; with ``clock.lockstep_cpu = "auto"`` the
-instance first claims one CPU (`vilrt.core.cpu_claim`), which every process inherits. Simulated time stands still while a process
-is being restarted, so a run does not depend on how long a restart takes on the wall clock.
+instance first claims one CPU (`vilrt.core.cpu_claim`), which every process inherits. Simulated
+time stands still while a process is being restarted, so a run does not depend on how long a
+restart takes on the wall clock.
 """
 
 from __future__ import annotations

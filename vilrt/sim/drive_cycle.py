@@ -151,8 +151,7 @@ class PvTrajectory:
 def modified_cycle(p: DriveCycleParams, track: Track, pv_start_s_m: float, duration_s: float | None = None):
     """The whole PV trajectory (t, s, v, a) of :class:`PvTrajectory` (for tools and tests)."""
     traj = PvTrajectory(p, track, pv_start_s_m, duration_s)
-    while not traj.finished:
-        traj._extend()
+    traj.cover(math.inf)
     return traj.t.copy(), traj.s.copy(), traj.v.copy(), traj.a.copy()
 
 
