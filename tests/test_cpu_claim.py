@@ -11,7 +11,7 @@ import pytest
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
-from vilrt.core.cpu_claim import CpuClaim
+from vilrt.core.cpu_claim import CpuClaim, usable_cpus
 
 ALLOWED = frozenset(os.sched_getaffinity(0))
 needs_two_cpus = pytest.mark.skipif(len(ALLOWED) < 2, reason="one CPU: nothing to claim")
@@ -21,6 +21,13 @@ needs_two_cpus = pytest.mark.skipif(len(ALLOWED) < 2, reason="one CPU: nothing t
 def restore_affinity():
     yield
     os.sched_setaffinity(0, ALLOWED)
+
+
+@needs_two_cpus
+def test_usable_cpus_are_the_affinity_not_the_machine(restore_affinity):
+    assert usable_cpus() == len(ALLOWED)
+    os.sched_setaffinity(0, {min(ALLOWED)})  # as under `taskset -c N`: the campaign's default is 1 worker
+    assert usable_cpus() == 1 and os.cpu_count() >= 2
 
 
 @needs_two_cpus

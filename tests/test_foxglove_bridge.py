@@ -1,23 +1,24 @@
 """The Foxglove bridge on the running bench stack: real WebSocket clients, every message decoded
-against the schema advertised with it, the recording validated against its own schemas, and a
+against the schema advertised with it, the recording decoded from its own schemas, and a
 client that stops reading costs the stack nothing (counts, not clocks)."""
 
 import asyncio
 import json
+import math
 import os
 import subprocess
 import sys
 
-import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap_ros1.decoder import DecoderFactory
 
 from foxglove_client import (Decoder, Session, free_port, open_client, read_until_closed, stalled_socket, strict_json,
                              subscribe_all)
 from instance_helpers import child_env
 from stack_helpers import kill, run_stack
-from vilrt.analysis.recording import read_metadata
+from vilrt.analysis.recording import read_messages, read_metadata
 
 DURATION_S = 20.0
 PERIOD_50HZ_NS = 20_000_000
@@ -115,28 +116,64 @@ def test_the_map_fix_is_the_ego_position_around_the_configured_origin(bench):
         assert (fix["latitude"], fix["longitude"]) == pytest.approx(GeodeticOrigin(*ORIGIN).lat_lon(ego["x_m"], ego["y_m"]))
 
 
-def test_live_channels_advertise_exactly_the_recorded_schemas(bench):
+def _ros1_fields(definition: str) -> list[tuple]:
+    """(name, JSON type, array length) of each field of a ROS 1 definition."""
+    kinds = {"string": "string", "bool": "boolean", "float32": "number", "float64": "number"}
+    out = []
+    for line in definition.splitlines():
+        if line and not line.startswith("#"):
+            ros_type, name = line.split()
+            base, _, count = ros_type.partition("[")
+            out.append((name, kinds.get(base, "integer"), int(count[:-1]) if count else None))
+    return out
+
+
+def _json_fields(schema: dict) -> list[tuple]:
+    """(name, JSON type, array length) of each property of a JSON schema (a nullable number: number)."""
+    def kind(prop):
+        return prop["type"][0] if isinstance(prop["type"], list) else prop["type"]
+    return [(name, kind(p["items"]), p["maxItems"]) if p["type"] == "array" else (name, kind(p), None)
+            for name, p in schema["properties"].items()]
+
+
+def test_live_channels_advertise_the_fields_of_the_recorded_definitions(bench):
+    """Live JSON and recorded ROS 1 describe the same records: names in order, kinds, array lengths."""
     live, recording = bench
     with open(recording, "rb") as fh:
         summary = make_reader(fh).get_summary()
-    recorded = {c.topic: json.loads(summary.schemas[c.schema_id].data) for c in summary.channels.values()}
-    advertised = {c["topic"]: json.loads(c["schema"]) for c in live.channels.values() if c["encoding"] == "json"}
+    recorded = {c.topic: _ros1_fields(summary.schemas[c.schema_id].data.decode()) for c in summary.channels.values()}
+    advertised = {c["topic"]: _json_fields(json.loads(c["schema"])) for c in live.channels.values()
+                  if c["encoding"] == "json"}
     assert advertised == recorded
 
 
-def test_recorded_run_validates_against_the_mcaps_own_schemas(bench):
+def _same(ours, theirs) -> bool:
+    """vilrt's decoded value against mcap-ros1-support's: None is a non-finite float, lists are tuples."""
+    if isinstance(ours, list):
+        return len(ours) == len(theirs) and all(_same(a, b) for a, b in zip(ours, theirs))
+    if ours is None:
+        return isinstance(theirs, float) and not math.isfinite(theirs)
+    return ours == theirs
+
+
+def test_the_recorded_run_decodes_the_same_with_an_independent_ros1_reader(bench):
     _, recording = bench
-    nulls, checked = 0, {}
+    ours, theirs = {}, {}
+    for topic, _, rec in read_messages(recording):
+        ours.setdefault(topic, []).append(rec)
     with open(recording, "rb") as fh:
-        reader = make_reader(fh)
-        for schema, channel, message in reader.iter_messages():
-            validator = checked.setdefault(channel.topic, jsonschema.Draft202012Validator(json.loads(schema.data)))
-            msg = strict_json(message.data)
-            validator.validate(msg)
-            nulls += json.dumps(msg).count("null")
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
+            theirs.setdefault(channel.topic, []).append(msg)
         topics = {c.topic for c in reader.get_summary().channels.values()}
-    assert set(checked) == topics - {"demo.signal", "demo.tracked", "demo.stats"}  # every topic the stack wrote
-    assert nulls > 0  # missing values are there, and the schemas accept them
+    assert set(ours) == set(theirs) == topics - {"demo.signal", "demo.tracked", "demo.stats"}  # all the stack wrote
+    missing = 0
+    for topic, recs in ours.items():
+        assert len(recs) == len(theirs[topic]), topic
+        for rec, msg in zip(recs, theirs[topic]):
+            assert all(_same(value, getattr(msg, name)) for name, value in rec.items()), (topic, rec)
+            missing += sum(v is None or (isinstance(v, list) and None in v) for v in rec.values())
+    assert missing > 0  # missing values are there (NaN), and both readers agree on them
 
 
 def test_a_client_that_stops_reading_blocks_nothing_and_loses_no_record(bench):

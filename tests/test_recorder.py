@@ -1,14 +1,21 @@
-"""The recorder: every topic into MCAP with JSON schemas, config embedded, readable after a crash."""
+"""The recorder: every topic into MCAP with ROS 1 schemas, config embedded, readable after a crash;
+recordings of the earlier JSON encoding still read."""
 
+import io
 import json
 import os
 import signal
 
+import numpy as np
+import pytest
 from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, attach, start, stop, vilrt, wait_for, wait_running, write_config
-from vilrt.analysis.recording import read_messages, read_metadata, recordings_in
+from record_samples import json_oracle, random_records
+from vilrt.analysis.recording import RecordingWriter, read_messages, read_metadata, recordings_in
+from vilrt.msgs.topics import EGO, OBD, PLAN
 
 RECORDER = enable("recorder")
 
@@ -28,8 +35,8 @@ def test_lockstep_run_records_every_topic_with_schemas_and_config(tmp_path, ns):
         summary = reader.get_summary()
         topics = {c.topic for c in summary.channels.values()}
         assert {"estop", "demo.signal", "demo.tracked", "health.demo_tracker", "sup.recorder"} <= topics
-        schema = json.loads(next(s for s in summary.schemas.values() if s.name == "demo.tracked").data)
-        assert schema["properties"]["value"]["type"] == ["number", "null"]  # NaN is recorded as null
+        schema = next(s for s in summary.schemas.values() if s.name == "vilrt/demo_tracked")
+        assert schema.encoding == "ros1msg" and "float64 value" in schema.data.decode().splitlines()
     by_topic = {}
     for topic, log_time, rec in read_messages(path):
         by_topic.setdefault(topic, []).append((log_time, rec))
@@ -88,3 +95,48 @@ def test_recordings_of_a_run_come_in_the_order_they_were_written(tmp_path):
         (tmp_path / name).touch()
     assert [p.name for p in recordings_in(tmp_path)] == ["recording.mcap", "recording-1.mcap", "recording-2.mcap",
                                                          "recording-10.mcap"]
+
+
+def test_written_records_read_back_as_the_json_encoding_would_give_them(tmp_path):
+    rng = np.random.default_rng(3)
+    batches = {spec.name: random_records(spec.dtype, 50, rng) for spec in (EGO, OBD, PLAN)}
+    writer = RecordingWriter(tmp_path / "r.mcap", [EGO, OBD, PLAN], None, {"test": "1"})
+    for name, recs in batches.items():
+        recs["t_ns"] = np.arange(len(recs)) * 1000
+        writer.write(name, recs[:20])
+        writer.write(name, recs[20:])
+    writer.close()
+    read = {}
+    for topic, log_time, rec in read_messages(tmp_path / "r.mcap"):
+        assert log_time == rec["t_ns"]
+        read.setdefault(topic, []).append(rec)
+    assert read == {name: [json.loads(t) for t in json_oracle(recs)] for name, recs in batches.items()}
+
+
+def _mcap(channels: list[tuple[str, str, str, bytes, list[bytes]]]) -> bytes:
+    """An MCAP file written by the `mcap` library: (topic, schema encoding, message encoding, schema, messages)."""
+    buf = io.BytesIO()
+    writer = Writer(buf)
+    writer.start()
+    for topic, schema_encoding, message_encoding, schema, messages in channels:
+        channel = writer.register_channel(topic, message_encoding, writer.register_schema(topic, schema_encoding, schema))
+        for k, data in enumerate(messages):
+            writer.add_message(channel, log_time=k, data=data, publish_time=k)
+    writer.finish()
+    return buf.getvalue()
+
+
+def test_a_recording_of_the_json_encoding_still_reads(tmp_path):
+    (tmp_path / "old.mcap").write_bytes(_mcap([("ego.state", "jsonschema", "json", b"{}",
+                                               [b'{"t_ns":0,"v_mps":null}', b'{"t_ns":1,"v_mps":2.5}'])]))
+    assert list(read_messages(tmp_path / "old.mcap")) == [("ego.state", 0, {"t_ns": 0, "v_mps": None}),
+                                                          ("ego.state", 1, {"t_ns": 1, "v_mps": 2.5})]
+
+
+def test_a_channel_vilrt_cannot_decode_is_an_error_naming_file_and_topic(tmp_path):
+    (tmp_path / "cdr.mcap").write_bytes(_mcap([("odom", "ros2msg", "cdr", b"float64 x", [b"\0" * 12])]))
+    with pytest.raises(ValueError, match=r"cdr.mcap: channel 'odom' is 'cdr' messages"):
+        list(read_messages(tmp_path / "cdr.mcap"))
+    (tmp_path / "bad.mcap").write_bytes(_mcap([("odom", "ros1msg", "ros1", b"int64 t_ns\nfloat64 x", [b"\0" * 15])]))
+    with pytest.raises(ValueError, match=r"bad.mcap: a message on 'odom': .*does not fit"):
+        list(read_messages(tmp_path / "bad.mcap"))

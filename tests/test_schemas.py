@@ -1,12 +1,12 @@
 """The shared record schemas: a missing value (NaN, infinity) is JSON null, and the schema says so."""
 
-import json
 import math
 
 import jsonschema
 import numpy as np
 
 from foxglove_client import strict_json
+from record_samples import json_oracle, random_records
 from vilrt.config import load_runtime
 from vilrt.core.stack import runtime_topics
 from vilrt.msgs.schemas import RecordEncoder, json_schema
@@ -51,47 +51,9 @@ def test_schema_still_rejects_what_is_not_a_number():
     assert not validator.is_valid(msg | {"valid": None})  # integers are never missing
 
 
-def _oracle(records: np.ndarray) -> list[bytes]:
-    """The reference encoding: json.dumps of each record as a dict, non-finite floats as None."""
-    def clean(v):
-        if isinstance(v, np.ndarray):
-            v = v.tolist()
-        if isinstance(v, list):
-            return [clean(x) for x in v]
-        if isinstance(v, bytes):
-            return v.decode(errors="replace")
-        return None if isinstance(v, float) and not math.isfinite(v) else v
-    return [json.dumps({n: clean(v) for n, v in zip(records.dtype.names, rec)}, separators=(",", ":"),
-                       allow_nan=False).encode() for rec in records.tolist()]
-
-
-def _random_records(dtype: np.dtype, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Random values in every field: floats of all magnitudes with NaN / infinities among them,
-    full-range integers, booleans, byte strings with non-ASCII, quotes and invalid UTF-8."""
-    recs = np.zeros(n, dtype=dtype)
-    specials = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 1e16, 1e-7, 123456789.125])
-    for name in dtype.names:
-        field = dtype.fields[name][0]
-        shape = (n, *field.shape)
-        if field.base.kind == "f":
-            v = rng.normal(size=shape) * 10.0 ** rng.integers(-8, 12, size=shape)
-            pick = rng.random(size=shape) < 0.2
-            v[pick] = rng.choice(specials, size=int(pick.sum()))
-            recs[name] = v
-        elif field.base.kind in "iu":
-            info = np.iinfo(field.base)
-            recs[name] = rng.integers(info.min, info.max, size=shape, dtype=field.base, endpoint=True)
-        elif field.base.kind == "b":
-            recs[name] = rng.random(size=shape) < 0.5
-        elif field.base.kind == "S":
-            pool = [b"", b"rtk", b'quote " and \\\\', "\u00e9t\u00e9".encode(), b"\xff\xfebad", b"x" * field.base.itemsize]
-            recs[name] = [pool[k] for k in rng.integers(0, len(pool), size=n)]
-    return recs
-
-
 def test_encoder_output_is_byte_identical_to_json_dumps_of_every_topic():
     rng = np.random.default_rng(13)
     table = runtime_topics(load_runtime(overrides=("process.foxglove.enabled=true",)))
     for spec in table.values():
-        recs = _random_records(spec.dtype, 200, rng)
-        assert RecordEncoder(spec.dtype).encode(recs) == _oracle(recs), spec.name
+        recs = random_records(spec.dtype, 200, rng)
+        assert RecordEncoder(spec.dtype).encode(recs) == json_oracle(recs), spec.name

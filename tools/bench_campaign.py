@@ -25,6 +25,7 @@ from rich.console import Console  # noqa: E402
 
 from vilrt.campaign.plan import load_plan  # noqa: E402
 from vilrt.campaign.results import load_results  # noqa: E402
+from vilrt.core.cpu_claim import usable_cpus  # noqa: E402
 from vilrt.ops.campaign_command import run_plan  # noqa: E402
 
 
@@ -41,7 +42,7 @@ def measure(plan, out: Path, jobs: int, backend: str) -> tuple[float, float, int
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("file", nargs="?", default=str(ROOT / "etc" / "campaigns" / "paper.toml"))
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="N: workers of the pool and Ray CPUs")
+    ap.add_argument("--jobs", type=int, default=usable_cpus(), help="N: workers of the pool and Ray CPUs")
     ap.add_argument("--limit", type=int, default=None, help="only the first K runs of the plan")
     ap.add_argument("--duration", type=float, default=None, help="cap every run at S simulated seconds")
     ap.add_argument("--out", default="runs/bench_campaign")
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         sim_s, wall_s, done = measure(plan, out / f"{backend}-{jobs}", jobs, backend)
         rows.append((label, jobs, done, sim_s, wall_s, sim_s / wall_s if wall_s > 0 else 0.0))
     base = rows[0][5]
-    print(f"\n{Path(args.file).name}: {len(runs)} runs on {os.cpu_count()} cores\n")
+    print(f"\n{Path(args.file).name}: {len(runs)} runs on {usable_cpus()} usable CPUs (of {os.cpu_count()})\n")
     print("| mode | workers | runs done | simulated s | wall s | sim-s / wall-s | vs N x 1 worker | target (>= 90 %) |")
     print("|---|---|---|---|---|---|---|---|")
     for label, jobs, done, sim_s, wall_s, rate in rows:

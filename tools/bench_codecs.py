@@ -7,10 +7,12 @@
    pyubx2 and on their precompiled `UbxLayout`.
 2. Recorder: one simulated second of every topic of the bench stack's table at its nominal rate
    (random values, 5 % of the floats NaN) in the recorder's batches (one drain per 10 Hz cycle),
-   JSON-encoded with the old per-record `json.dumps` of a dict and with the new template
-   encoder, then written to an in-memory MCAP (zstd chunks) with the Python `mcap` writer (the
-   old path) and with foxglove-sdk's Rust writer (`RecordingWriter`'s): records per CPU second
-   for encoding alone and for encoding + MCAP, and the file size per simulated hour.
+   JSON-encoded with the old per-record `json.dumps` of a dict and with the template encoder,
+   and ROS 1-encoded (`vilrt.msgs.ros1`, the recorder's), then written to an in-memory MCAP (zstd
+   chunks) with the Python `mcap` writer (the old path) or foxglove-sdk's Rust writer
+   (`RecordingWriter`'s): records per CPU second for encoding alone and for encoding + MCAP, the
+   file size per simulated hour, and reading back (`json.loads` against `Ros1Decoder`, and
+   `read_messages` of the whole file).
 
 Times are CPU time (time.process_time), median of `--repeats` batches.
 
@@ -26,6 +28,7 @@ import math
 import os
 import random
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +46,8 @@ from vilrt.drivers.dbc import load_dbc  # noqa: E402
 from vilrt.drivers.frame_layout import FrameLayout  # noqa: E402
 from vilrt.drivers.gnss.ubx import PRECOMPILED  # noqa: E402
 from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok  # noqa: E402
+from vilrt.analysis.recording import read_messages  # noqa: E402
+from vilrt.msgs.ros1 import Ros1Decoder, Ros1Encoder, message_definition  # noqa: E402
 from vilrt.msgs.schemas import RecordEncoder  # noqa: E402
 from vilrt.core.stack import runtime_topics  # noqa: E402
 
@@ -146,29 +151,42 @@ def write_mcap(batches, encoders) -> int:
     return buf.tell()
 
 
-def write_mcap_sdk(batches, encoders) -> int:
-    """Encode and write the batches to an in-memory MCAP with foxglove-sdk, as `RecordingWriter`; its size."""
+def write_mcap_sdk(batches, encoders, schemas=None) -> int:
+    """Encode and write the batches to an in-memory MCAP with foxglove-sdk, as `RecordingWriter`
+    (`schemas`: topic -> ROS 1 definition; without: JSON); its size."""
+    return len(mcap_sdk_bytes(batches, encoders, schemas))
+
+
+def mcap_sdk_bytes(batches, encoders, schemas=None) -> bytes:
     buf = io.BytesIO()
     context = foxglove.Context()
     writer = foxglove.open_mcap(buf, context=context, writer_options=MCAPWriteOptions(
         compression=MCAPCompression.Zstd, chunk_size=256 * 1024, profile="vilrt"))
-    channels = {name: foxglove.Channel(name, schema=foxglove.Schema(name=name, encoding="jsonschema", data=b"{}"),
-                                       message_encoding="json", context=context).log for name in encoders}
+
+    def channel(name):
+        schema = (foxglove.Schema(name=name, encoding="ros1msg", data=schemas[name].encode()) if schemas
+                  else foxglove.Schema(name=name, encoding="jsonschema", data=b"{}"))
+        return foxglove.Channel(name, schema=schema, message_encoding="ros1" if schemas else "json", context=context).log
+    channels = {name: channel(name) for name in encoders}
     for name, recs in batches:
         log = channels[name]
         for t_ns, data in zip(recs["t_ns"].tolist(), encoders[name].encode(recs)):
             log(data, log_time=t_ns)
     writer.close()
-    return len(buf.getvalue())
+    return buf.getvalue()
 
 
 def recorder_rows(repeats: int) -> None:
     batches = one_second_of_topics(np.random.default_rng(0))
     records = sum(len(b) for _, b in batches)
+    specs = runtime_topics(load_runtime())
     dtypes = {name: recs.dtype for name, recs in batches}
+    definitions = {name: message_definition(specs[name]) for name in dtypes}
+    ros1_write = lambda b, e: write_mcap_sdk(b, e, definitions)  # noqa: E731
     paths = {"old (dict + json.dumps)": ({n: DictJsonEncoder(d) for n, d in dtypes.items()}, write_mcap),
              "template, mcap (py)": ({n: RecordEncoder(d) for n, d in dtypes.items()}, write_mcap),
-             "template, foxglove-sdk": ({n: RecordEncoder(d) for n, d in dtypes.items()}, write_mcap_sdk)}
+             "template, foxglove-sdk": ({n: RecordEncoder(d) for n, d in dtypes.items()}, write_mcap_sdk),
+             "ROS 1, foxglove-sdk": ({n: Ros1Encoder(d) for n, d in dtypes.items()}, ros1_write)}
     old_bytes = [e.encode(r) for e, r in ((paths["old (dict + json.dumps)"][0][n], r) for n, r in batches)]
     new_bytes = [e.encode(r) for e, r in ((paths["template, foxglove-sdk"][0][n], r) for n, r in batches)]
     assert old_bytes == new_bytes, "the encoders disagree"
@@ -183,6 +201,28 @@ def recorder_rows(repeats: int) -> None:
         base = base or (enc, full)
         print(f"{label:<26}{1e6 / enc:>14.0f}{enc:>8.2f}{1e6 / full:>14.0f}{full:>8.2f}{size_mb_h:>12.0f}"
               f"   (x{base[0] / enc:.1f} encode, x{base[1] / full:.1f} with MCAP)")
+    decode_rows(batches, records, definitions, paths, repeats)
+
+
+def decode_rows(batches, records, definitions, paths, repeats: int) -> None:
+    """Reading the same records back: the message decoders alone, and `read_messages` of the file."""
+    json_msgs = [m for e, (n, r) in ((paths["template, foxglove-sdk"][0][n], (n, r)) for n, r in batches)
+                 for m in e.encode(r)]
+    decoders = {n: Ros1Decoder(d).decode for n, d in definitions.items()}
+    ros1_msgs = [(decoders[n], m) for n, r in batches for m in paths["ROS 1, foxglove-sdk"][0][n].encode(r)]
+    assert [json.loads(m) for m in json_msgs] == [d(m) for d, m in ros1_msgs], "the decoders disagree"
+    files = {"template JSON": mcap_sdk_bytes(batches, paths["template, foxglove-sdk"][0]),
+             "ROS 1": mcap_sdk_bytes(batches, paths["ROS 1, foxglove-sdk"][0], definitions)}
+    print(f"\n{'reading back':<26}{'decode rec/s':>14}{'us/rec':>8}{'read_messages rec/s':>21}{'us/rec':>8}")
+    decode = {"template JSON": lambda: [json.loads(m) for m in json_msgs],
+              "ROS 1": lambda: [d(m) for d, m in ros1_msgs]}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, data in files.items():
+            path = Path(tmp) / "r.mcap"
+            path.write_bytes(data)
+            dec = per_call_us(decode[label], 1, repeats) / records
+            read = per_call_us(lambda: sum(1 for _ in read_messages(path)), 1, repeats) / records
+            print(f"{label:<26}{1e6 / dec:>14.0f}{dec:>8.2f}{1e6 / read:>21.0f}{read:>8.2f}")
 
 
 def main() -> None:

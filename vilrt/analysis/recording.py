@@ -1,8 +1,10 @@
-"""Recording topics to MCAP with JSON schemas derived from the topic table, and reading them back.
+"""Recording topics to MCAP with ROS 1 schemas derived from the topic table, and reading them back.
 
-Every topic becomes an MCAP channel with `message_encoding="json"` and the JSON Schema of
-`vilrt.msgs.schemas` (generated from its numpy record dtype; the Foxglove bridge sends the same), so
-Foxglove and the `mcap` CLI open a recording without vilrt.
+Every topic becomes an MCAP channel with `message_encoding="ros1"` and the ROS 1 message
+definition of `vilrt.msgs.ros1` (generated from its numpy record dtype; a record is written as
+its own bytes, text fields as strings), so Foxglove and the `mcap` CLI open a recording without
+vilrt. `read_messages` decodes every channel from the definition stored with it, and also reads
+the JSON channels (`jsonschema`) that recordings before the binary encoding hold.
 A message's log time is the record's `t_ns` (the writer's clock). The config of the run is
 embedded as an attachment and as metadata (and, from the recorder, everything the run loaded:
 metadata `vilrt.inputs`, `vilrt.analysis.provenance`).
@@ -18,7 +20,7 @@ import json
 import os
 import struct
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
@@ -26,10 +28,10 @@ import foxglove
 import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from vilrt.msgs.schemas import RecordEncoder, json_schema
+from vilrt.msgs import ros1
 from vilrt.shm.namespace import TopicSpec
 
 PROFILE = "vilrt"
@@ -47,12 +49,14 @@ class RecordingWriter:
         self._context = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=256 * 1024, profile=PROFILE)
         self._writer = foxglove.open_mcap(self._file, context=self._context, writer_options=options)
-        self.channels: dict[str, tuple[foxglove.Channel, RecordEncoder]] = {}
+        self.channels: dict[str, tuple[foxglove.Channel, ros1.Ros1Encoder]] = {}
         for spec in topics:
-            schema = foxglove.Schema(name=spec.name, encoding="jsonschema", data=json.dumps(json_schema(spec)).encode())
-            channel = foxglove.Channel(spec.name, schema=schema, message_encoding="json", context=self._context,
+            schema = foxglove.Schema(name=ros1.schema_name(spec), encoding=ros1.SCHEMA_ENCODING,
+                                     data=ros1.message_definition(spec).encode())
+            channel = foxglove.Channel(spec.name, schema=schema, message_encoding=ros1.MESSAGE_ENCODING,
+                                       context=self._context,
                                        metadata={"writer": spec.writer, "nominal_rate_hz": f"{spec.rate_hz:g}"})
-            self.channels[spec.name] = (channel, RecordEncoder(spec.dtype))
+            self.channels[spec.name] = (channel, ros1.Ros1Encoder(spec.dtype))
         now = time.time_ns()
         if config_path:
             text = Path(config_path).read_bytes()
@@ -118,14 +122,37 @@ def _records(path: Path | str) -> Iterator[object]:
             return
 
 
+def _decoder(path: Path | str, channel: Channel, schemas: dict[int, Schema]) -> Callable[[bytes], dict]:
+    """How a channel's messages become dicts: from its ROS 1 definition, or JSON."""
+    if channel.message_encoding == "json":
+        return json.loads
+    schema = schemas.get(channel.schema_id)
+    if channel.message_encoding != ros1.MESSAGE_ENCODING or schema is None or schema.encoding != ros1.SCHEMA_ENCODING:
+        raise ValueError(f"{path}: channel {channel.topic!r} is {channel.message_encoding!r} messages with "
+                         f"{'no schema' if schema is None else repr(schema.encoding)}: not an encoding vilrt writes")
+    decode = ros1.Ros1Decoder(schema.data.decode()).decode
+
+    def checked(data: bytes) -> dict:
+        try:
+            return decode(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: a message on {channel.topic!r}: {exc}") from None
+    return checked
+
+
 def read_messages(path: Path | str) -> Iterator[tuple[str, int, dict]]:
-    """(topic, log_time_ns, decoded record) of every message, in file order."""
-    topics: dict[int, str] = {}
+    """(topic, log_time_ns, decoded record) of every message, in file order: the values of
+    `vilrt.msgs.ros1.Ros1Decoder` (arrays as lists, a missing float as None, text as str)."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[str, Callable[[bytes], dict]]] = {}
     for record in _records(path):
-        if isinstance(record, Channel):
-            topics[record.id] = record.topic
-        elif isinstance(record, Message) and record.channel_id in topics:
-            yield topics[record.channel_id], record.log_time, json.loads(record.data)
+        if isinstance(record, Message):
+            if (channel := channels.get(record.channel_id)) is not None:
+                yield channel[0], record.log_time, channel[1](record.data)
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = (record.topic, _decoder(path, record, schemas))
 
 
 def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:

@@ -28,6 +28,11 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity: `taskset`, cgroups), not the machine's count."""
+    return len(os.sched_getaffinity(0))
+
+
 def lock_directory() -> Path:
     return Path(tempfile.gettempdir()) / "vilrt-lockstep-cpus"
 

@@ -1,9 +1,9 @@
-"""JSON Schemas and JSON encoding of topic records: the one source the recorder and the bridge share.
+"""JSON Schemas and JSON encoding of topic records: what the live Foxglove bridge sends.
 
-The MCAP recorder (`vilrt.analysis.recording`) and the live Foxglove bridge
-(`vilrt.processes.foxglove_bridge`) both advertise `json_schema(spec)` and send
-`RecordEncoder(spec.dtype).encode(records)`, so a message validates against the schema
-advertised with it, live as recorded.
+The bridge (`vilrt.processes.foxglove_bridge`) advertises `json_schema(spec)` and sends
+`RecordEncoder(spec.dtype).encode(records)`, so a message validates against the schema advertised
+with it. The recorder writes the same records as ROS 1 (`vilrt.msgs.ros1`), whose decoder gives
+the values this encoding gives; recordings made before it hold this JSON.
 
 JSON has no NaN or infinity: a float that is not finite (a missing value: no estimate yet, no
 preceding vehicle, an unused plan sample) is written as `null`, and the schema says so — every

@@ -20,6 +20,7 @@ from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import Plan, load_plan
 from vilrt.campaign.progress import Progress
 from vilrt.campaign.results import Results, load_results
+from vilrt.core.cpu_claim import usable_cpus
 
 
 def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address: str | None,
@@ -30,12 +31,15 @@ def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address:
 def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str | None, console: Console) -> int:
     """Run what of `plan` is not finished under `out`, then build the report; the exit status."""
     out.mkdir(parents=True, exist_ok=True)
-    jobs = jobs or os.cpu_count() or 1
+    jobs = jobs or usable_cpus()
     results = Results(out, plan.path)
     keyed = [(run, run_key(run)) for run in plan.runs]
     todo = [(run, key) for run, key in keyed if not results.finished(run.name, key)]
     console.print(f"vilrt campaign: {plan.path.name}: {len(keyed)} runs, {len(keyed) - len(todo)} already finished, "
                   f"{len(todo)} to run on {backend} ({jobs} at a time), results in {out}", highlight=False, soft_wrap=True)
+    if backend == "local" and jobs > usable_cpus():
+        console.print(f"vilrt campaign: {jobs} workers on {usable_cpus()} usable CPU(s) (of {os.cpu_count()}): "
+                      "runs will share CPUs and each go slower", style="yellow", highlight=False, soft_wrap=True)
     with Progress(len(keyed), len(keyed) - len(todo), jobs, console) as progress:
         if backend == "ray":
             from vilrt.campaign.ray_backend import run_ray

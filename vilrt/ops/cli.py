@@ -386,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("campaign", help="run a campaign file's experiment matrix (local pool or Ray), resumable")
     p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
-    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time (default: the number of cores)")
+    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time (default: the CPUs this process may use)")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
     p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
     p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
