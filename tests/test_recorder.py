@@ -111,6 +111,10 @@ def test_written_records_read_back_as_the_json_encoding_would_give_them(tmp_path
         assert log_time == rec["t_ns"]
         read.setdefault(topic, []).append(rec)
     assert read == {name: [json.loads(t) for t in json_oracle(recs)] for name, recs in batches.items()}
+    only_obd = list(read_messages(tmp_path / "r.mcap", decode={"obd.samples"}))
+    assert [t for t, _, _ in only_obd] == [t for t, _, _ in read_messages(tmp_path / "r.mcap")]  # all there, in order
+    assert [r for t, _, r in only_obd if t == "obd.samples"] == read["obd.samples"]
+    assert {r is None for t, _, r in only_obd if t != "obd.samples"} == {True}  # the others not decoded
 
 
 def _mcap(channels: list[tuple[str, str, str, bytes, list[bytes]]]) -> bytes:

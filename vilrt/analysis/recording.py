@@ -20,7 +20,7 @@ import json
 import os
 import struct
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Container, Iterator
 from pathlib import Path
 from typing import IO
 
@@ -140,19 +140,22 @@ def _decoder(path: Path | str, channel: Channel, schemas: dict[int, Schema]) -> 
     return checked
 
 
-def read_messages(path: Path | str) -> Iterator[tuple[str, int, dict]]:
+def read_messages(path: Path | str, decode: Container[str] | None = None) -> Iterator[tuple[str, int, dict | None]]:
     """(topic, log_time_ns, decoded record) of every message, in file order: the values of
-    `vilrt.msgs.ros1.Ros1Decoder` (arrays as lists, a missing float as None, text as str)."""
+    `vilrt.msgs.ros1.Ros1Decoder` (arrays as lists, a missing float as None, text as str).
+    `decode`: only these topics' records are decoded, every other message comes with None."""
     schemas: dict[int, Schema] = {}
-    channels: dict[int, tuple[str, Callable[[bytes], dict]]] = {}
+    channels: dict[int, tuple[str, Callable[[bytes], dict] | None]] = {}
     for record in _records(path):
         if isinstance(record, Message):
             if (channel := channels.get(record.channel_id)) is not None:
-                yield channel[0], record.log_time, channel[1](record.data)
+                topic, decoder = channel
+                yield topic, record.log_time, None if decoder is None else decoder(record.data)
         elif isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
-            channels[record.id] = (record.topic, _decoder(path, record, schemas))
+            wanted = decode is None or record.topic in decode
+            channels[record.id] = (record.topic, _decoder(path, record, schemas) if wanted else None)
 
 
 def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:

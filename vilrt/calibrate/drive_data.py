@@ -28,7 +28,7 @@ class DriveDataError(ValueError):
 
 def _messages(path: Path, topics: set[str]):
     try:
-        yield from ((topic, t, r) for topic, t, r in read_messages(path) if topic in topics)
+        yield from ((topic, t, r) for topic, t, r in read_messages(path, decode=topics) if topic in topics)
     except OSError as exc:
         raise DriveDataError(f"cannot read {path}: {exc.strerror or exc}") from None
 

@@ -27,7 +27,7 @@ def rtk_fixes(path: Path) -> Fixes:
     """The ``sensors.rtk`` records of a recording as :class:`Fixes` (SurveyError when it has none)."""
     rows = []
     try:
-        for topic, _, r in read_messages(path):
+        for topic, _, r in read_messages(path, decode={"sensors.rtk"}):
             if topic == "sensors.rtk":
                 rows.append([_NAN if r.get(k) is None else r[k]
                              for k in ("x_m", "y_m", "fix_type", "std_e_m", "std_n_m", "speed_mps")])

@@ -89,7 +89,7 @@ def load_run(path: Path | str) -> RunData:
     rows: dict[str, list[tuple]] = {topic: [] for topic in FIELDS}
     counts: Counter[str] = Counter()
     t_first, t_last = None, None
-    for topic, log_time, msg in read_messages(path):
+    for topic, log_time, msg in read_messages(path, decode=FIELDS):  # the others only counted
         counts[topic] += 1
         t_first = log_time if t_first is None else min(t_first, log_time)
         t_last = log_time if t_last is None else max(t_last, log_time)
