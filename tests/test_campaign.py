@@ -91,7 +91,12 @@ def test_smoke_campaign_locally_then_resumed_tables_from_the_recorded_metrics(tm
     assert again.returncode == 0 and "3 already finished, 1 to run" in again.stdout, again.stdout
     assert runs_of(out)["mpc_u-ev"]["status"] == "done"
     (out / "tables.md").unlink()
-    assert campaign("--report", str(out)).returncode == 0 and (out / "tables.md").read_text().count("| done |") == 4
+    assert campaign("--report", str(out), "--jobs", "1").returncode == 0
+    assert (out / "tables.md").read_text().count("| done |") == 4
+    serial = {p.name: p.read_bytes() for p in (out / "figures").glob("*.png")}
+    shutil.rmtree(out / "figures")
+    assert campaign("--report", str(out), "--jobs", "2").returncode == 0  # recordings read in 2 spawned processes
+    assert {p.name: p.read_bytes() for p in (out / "figures").glob("*.png")} == serial
 
 
 def test_smoke_campaign_on_a_local_ray(tmp_path):

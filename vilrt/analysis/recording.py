@@ -112,12 +112,13 @@ def recordings_in(run_dir: Path, stem: str = "recording") -> list[Path]:
     return [numbered[i] for i in sorted(numbered)]
 
 
-def _records(path: Path | str) -> Iterator[object]:
-    """Every record of a recording in file order (chunks decompressed), stopping cleanly at the
-    end of a file that was cut short by a crash."""
+def _records(path: Path | str, open_chunks: bool = True) -> Iterator[object]:
+    """Every record of a recording in file order, stopping cleanly at the end of a file that was
+    cut short by a crash; the chunks' records (schemas, channels, messages) in place of each chunk,
+    or with `open_chunks=False` the chunks themselves, neither decompressed nor parsed."""
     with open(path, "rb") as fh:
         try:
-            yield from StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True).records
+            yield from StreamReader(fh, skip_magic=False, emit_chunks=not open_chunks, validate_crcs=True).records
         except (McapError, EOFError, ValueError, OSError, struct.error):  # struct.error: cut inside a record
             return
 
@@ -159,5 +160,6 @@ def read_messages(path: Path | str, decode: Container[str] | None = None) -> Ite
 
 
 def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:
-    """Metadata records of a (possibly truncated) recording, by name."""
-    return {r.name: dict(r.metadata) for r in _records(path) if isinstance(r, Metadata)}
+    """Metadata records of a (possibly truncated) recording, by name (MCAP keeps them out of the
+    chunks, so the chunks are skipped unread)."""
+    return {r.name: dict(r.metadata) for r in _records(path, open_chunks=False) if isinstance(r, Metadata)}

@@ -7,10 +7,18 @@
 - per microsimulation run: the time-space diagram of the ring (virtual vehicles grey, CAVs
   blue, the ego red) from its `traffic.npz`;
 - ring (penetration) runs: see `vilrt.campaign.penetration`.
+
+Reading a run's recording is most of the work (a quarter of the campaign's wall time on 2 workers
+when it was serial), so the runs are read `jobs` at a time in spawned processes (the campaign's
+process has threads, the progress display's and Ray's: no fork).
 """
 
 from __future__ import annotations
 
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +28,14 @@ from vilrt.campaign.paper import paper_controller
 from vilrt.campaign.plan import experiment_of
 
 LAP = 2  # the lap the per-controller figures show (paper: a lap in the middle of the run)
+
+
+def _map(fn: Callable, items: list, jobs: int) -> list:
+    """`fn` over `items`, in order; in up to `jobs` spawned processes when there is more than one."""
+    if jobs <= 1 or len(items) <= 1:
+        return [fn(item) for item in items]
+    with ProcessPoolExecutor(min(jobs, len(items)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(fn, items))
 
 
 def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float]:
@@ -56,13 +72,11 @@ def _figure(rows: int):
     return fig, fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
 
 
-def controller_figures(entries: list[dict], out: Path) -> list[Path]:
+def controller_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
     groups: dict[tuple[str, str], list[tuple[str, tuple]]] = {}
-    for e in entries:
-        if e["status"] != "done" or e["kind"] != "stack":
-            continue
+    runs = [e for e in entries if e["status"] == "done" and e["kind"] == "stack"]
+    for e, lines in zip(runs, _map(_lap_lines, runs, jobs)):
         scenario, vehicle, controller = experiment_of(e["settings"], e["config"])
-        lines = _lap_lines(e)
         if lines is not None:
             groups.setdefault((scenario, vehicle), []).append((f"{paper_controller(controller)} ({e['name']})", lines))
     paths = []
@@ -90,34 +104,34 @@ def controller_figures(entries: list[dict], out: Path) -> list[Path]:
     return paths
 
 
-def time_space_figures(entries: list[dict], out: Path) -> list[Path]:
+def time_space_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
     """Time-space diagrams of the microsimulation runs (position on the ring against time)."""
+    runs = [e for e in entries if e["status"] == "done" and e["kind"] == "stack"
+            and experiment_of(e["settings"], e["config"])[0] == "microsim"
+            and (Path(e["result"]).parent / "traffic.npz").is_file()]
+    return [path for path in _map(partial(_time_space_figure, out=out), runs, jobs) if path is not None]
+
+
+def _time_space_figure(e: dict, out: Path) -> Path | None:
+    """One microsimulation run's time-space diagram; None when its recording is unusable."""
     from vilrt.analysis.report import RecordingError
 
-    paths = []
-    for e in entries:
-        if e["status"] != "done" or e["kind"] != "stack" or experiment_of(e["settings"], e["config"])[0] != "microsim":
-            continue
-        traffic = Path(e["result"]).parent / "traffic.npz"
-        if not traffic.is_file():
-            continue
-        try:
-            run = load_run(e["result"])
-        except RecordingError:
-            continue
-        lap_m = lap_length_from_config(run.config) or 1.0
-        path = out / f"{e['name']}-time-space.png"
-        fig, (ax,) = _figure(1)
-        plot_time_space(ax, np.load(traffic), lap_m)
-        speed = ego_speed(run)
-        if speed is not None:
-            start_m = float(run.config.get("experiment", {}).get("start_s_m", 0.0))
-            ax.plot(speed.t_s, (distance(speed).y + start_m) % lap_m, ",", color="red", label="ego")
-        ax.set_title(f"{e['name']}: time-space diagram of the ring")
-        ax.legend(loc="upper right")
-        fig.savefig(path)
-        paths.append(path)
-    return paths
+    try:
+        run = load_run(e["result"])
+    except RecordingError:
+        return None
+    lap_m = lap_length_from_config(run.config) or 1.0
+    path = out / f"{e['name']}-time-space.png"
+    fig, (ax,) = _figure(1)
+    plot_time_space(ax, np.load(Path(e["result"]).parent / "traffic.npz"), lap_m)
+    speed = ego_speed(run)
+    if speed is not None:
+        start_m = float(run.config.get("experiment", {}).get("start_s_m", 0.0))
+        ax.plot(speed.t_s, (distance(speed).y + start_m) % lap_m, ",", color="red", label="ego")
+    ax.set_title(f"{e['name']}: time-space diagram of the ring")
+    ax.legend(loc="upper right")
+    fig.savefig(path)
+    return path
 
 
 def plot_time_space(ax, traffic, lap_m: float, cav_ids: set[int] = frozenset()) -> None:
@@ -130,8 +144,10 @@ def plot_time_space(ax, traffic, lap_m: float, cav_ids: set[int] = frozenset()) 
     ax.set_ylabel("position on the ring [m]")
 
 
-def write_figures(entries: list[dict], out: Path) -> list[Path]:
+def write_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
+    """Every figure of these runs into `out`, the recordings read `jobs` at a time."""
     from vilrt.campaign.penetration import penetration_figures
 
     out.mkdir(parents=True, exist_ok=True)
-    return controller_figures(entries, out) + time_space_figures(entries, out) + penetration_figures(entries, out)
+    return (controller_figures(entries, out, jobs) + time_space_figures(entries, out, jobs)
+            + penetration_figures(entries, out))

@@ -60,7 +60,7 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
             return 1
     names = {run.name for run, _ in keyed}
     entries = [e for name, e in results.runs.items() if name in names]
-    report(entries, out, console)
+    report(entries, out, console, min(jobs, usable_cpus()))  # Ray's jobs may be a cluster's
     failed = [e["name"] for e in entries if e["status"] != "done"]
     if failed:
         console.print(f"vilrt campaign: {len(failed)} run(s) failed: {', '.join(failed)} (logs in campaign.json)",
@@ -68,18 +68,18 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
     return 1 if failed else 0
 
 
-def report(entries: list[dict], out: Path, console: Console) -> None:
-    """tables.md and the figures of these runs, into `out`."""
+def report(entries: list[dict], out: Path, console: Console, jobs: int = 1) -> None:
+    """tables.md and the figures of these runs (their recordings read `jobs` at a time), into `out`."""
     from vilrt.campaign.figures import write_figures
     from vilrt.campaign.tables import write_tables
 
     write_tables(entries, out / "tables.md")
-    figures = write_figures(entries, out / "figures")
+    figures = write_figures(entries, out / "figures", jobs)
     console.print(f"vilrt campaign: {out / 'tables.md'}, {len(figures)} figures in {out / 'figures'}",
                   highlight=False, soft_wrap=True)
 
 
-def rebuild_report(out: Path, console: Console) -> int:
-    """`vilrt campaign --report DIR`: tables and figures from the finished runs, nothing run."""
-    report(list(load_results(out).values()), out, console)
+def rebuild_report(out: Path, console: Console, jobs: int | None = None) -> int:
+    """`vilrt campaign --report DIR [--jobs N]`: tables and figures from the finished runs, nothing run."""
+    report(list(load_results(out).values()), out, console, jobs or usable_cpus())
     return 0

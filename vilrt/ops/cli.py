@@ -10,7 +10,7 @@
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
     vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
     vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
-    vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR
+    vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR [--jobs N]
     vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
@@ -246,7 +246,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     if args.report is not None:
         try:
-            return rebuild_report(args.report, _console())
+            return rebuild_report(args.report, _console(), args.jobs)
         except FileNotFoundError as exc:
             print(f"vilrt: {exc}", file=sys.stderr)
             return EXIT_USAGE
@@ -386,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("campaign", help="run a campaign file's experiment matrix (local pool or Ray), resumable")
     p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
-    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time (default: the CPUs this process may use)")
+    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
     p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
     p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
