@@ -16,12 +16,12 @@ decodes without the topic table that wrote it, into the values the JSON encoding
 
 from __future__ import annotations
 
-import math
 import re
 import struct
 
 import numpy as np
 
+from vilrt.msgs.schemas import finite_or_none, floats_or_none
 from vilrt.shm.namespace import TopicSpec
 
 SCHEMA_ENCODING = "ros1msg"
@@ -104,10 +104,6 @@ class Ros1Encoder:
         return out
 
 
-def _finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None
-
-
 class Ros1Decoder:
     """ROS 1 messages of a definition written by `message_definition` -> dicts of plain values
     (the JSON encoding's: arrays as lists, a non-finite float as None, text as str).
@@ -141,7 +137,7 @@ class Ros1Decoder:
             if count:
                 self._convert.append((index, _float_list if ros_type.startswith("float") else np.ndarray.tolist))
             elif ros_type.startswith("float"):
-                self._convert.append((index, _finite_or_none))
+                self._convert.append((index, finite_or_none))
         if fixed:
             self._runs.append(np.dtype(fixed))
 
@@ -169,4 +165,4 @@ class Ros1Decoder:
 
 
 def _float_list(values: np.ndarray) -> list:
-    return [v if math.isfinite(v) else None for v in values.tolist()]
+    return floats_or_none(values.tolist())

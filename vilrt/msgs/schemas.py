@@ -44,13 +44,14 @@ def json_schema(spec: TopicSpec) -> dict:
             "required": list(spec.dtype.names)}
 
 
-def _finite_or_none(value: float) -> float | None:
+def finite_or_none(value: float) -> float | None:
+    """A float as JSON has it: None when it is not finite (a missing value)."""
     return value if math.isfinite(value) else None
 
 
-def _float_array(values: list) -> list:
+def floats_or_none(values: list) -> list:
     """Nested lists of floats with every non-finite value replaced by None."""
-    return [_float_array(v) if isinstance(v, list) else _finite_or_none(v) for v in values]
+    return [floats_or_none(v) if isinstance(v, list) else finite_or_none(v) for v in values]
 
 
 def _text_converter(field: np.dtype):
@@ -58,7 +59,7 @@ def _text_converter(field: np.dtype):
     (None for ints and floats: a float's `str` is the `repr` that `json` writes)."""
     if field.shape:  # a sub-array comes out of tolist() as an ndarray
         if field.base.kind == "f":
-            return lambda v: json.dumps(_float_array(v.tolist()), separators=(",", ":"))
+            return lambda v: json.dumps(floats_or_none(v.tolist()), separators=(",", ":"))
         return lambda v: json.dumps(v.tolist(), separators=(",", ":"))
     if field.kind == "S":
         return lambda v: json.dumps(v.decode(errors="replace"))
