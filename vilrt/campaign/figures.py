@@ -16,8 +16,9 @@ process has threads, the progress display's and Ray's: no fork).
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 
@@ -30,12 +31,21 @@ from vilrt.campaign.plan import experiment_of
 LAP = 2  # the lap the per-controller figures show (paper: a lap in the middle of the run)
 
 
-def _map(fn: Callable, items: list, jobs: int) -> list:
-    """`fn` over `items`, in order; in up to `jobs` spawned processes when there is more than one."""
-    if jobs <= 1 or len(items) <= 1:
-        return [fn(item) for item in items]
-    with ProcessPoolExecutor(min(jobs, len(items)), mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(fn, items))
+Map = Callable[[Callable, list], list]  # fn over items, results in order
+
+
+def _serial(fn: Callable, items: list) -> list:
+    return [fn(item) for item in items]
+
+
+@contextmanager
+def _mapper(jobs: int) -> Iterator[Map]:
+    """A map over `jobs` spawned processes (one pool for every figure), or in this process for 1."""
+    if jobs <= 1:
+        yield _serial
+        return
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield lambda fn, items: list(pool.map(fn, items))
 
 
 def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float]:
@@ -72,10 +82,10 @@ def _figure(rows: int):
     return fig, fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
 
 
-def controller_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
+def controller_figures(entries: list[dict], out: Path, map_: Map = _serial) -> list[Path]:
     groups: dict[tuple[str, str], list[tuple[str, tuple]]] = {}
     runs = [e for e in entries if e["status"] == "done" and e["kind"] == "stack"]
-    for e, lines in zip(runs, _map(_lap_lines, runs, jobs)):
+    for e, lines in zip(runs, map_(_lap_lines, runs)):
         scenario, vehicle, controller = experiment_of(e["settings"], e["config"])
         if lines is not None:
             groups.setdefault((scenario, vehicle), []).append((f"{paper_controller(controller)} ({e['name']})", lines))
@@ -104,12 +114,12 @@ def controller_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Pa
     return paths
 
 
-def time_space_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
+def time_space_figures(entries: list[dict], out: Path, map_: Map = _serial) -> list[Path]:
     """Time-space diagrams of the microsimulation runs (position on the ring against time)."""
     runs = [e for e in entries if e["status"] == "done" and e["kind"] == "stack"
             and experiment_of(e["settings"], e["config"])[0] == "microsim"
             and (Path(e["result"]).parent / "traffic.npz").is_file()]
-    return [path for path in _map(partial(_time_space_figure, out=out), runs, jobs) if path is not None]
+    return [path for path in map_(partial(_time_space_figure, out=out), runs) if path is not None]
 
 
 def _time_space_figure(e: dict, out: Path) -> Path | None:
@@ -149,5 +159,5 @@ def write_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
     from vilrt.campaign.penetration import penetration_figures
 
     out.mkdir(parents=True, exist_ok=True)
-    return (controller_figures(entries, out, jobs) + time_space_figures(entries, out, jobs)
-            + penetration_figures(entries, out))
+    with _mapper(jobs) as map_:
+        return controller_figures(entries, out, map_) + time_space_figures(entries, out, map_) + penetration_figures(entries, out)
