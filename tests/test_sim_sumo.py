@@ -176,3 +176,64 @@ def test_the_ring_scenario_ends_after_the_egos_laps():
         assert world.finished
     finally:
         world.close()
+
+
+def _ring_speeds(traffic: str, steps: int, seed: int = 42):
+    """(time s, every vehicle's position and speed, the drivers' X) of a ring without an ego."""
+    world = SumoWorld(SumoWorldParams(traffic=traffic, seed=seed), TRACK)
+    try:
+        xs = sorted(world.driver_x.values())
+        s_all, v_all = [], []
+        for _ in range(steps):
+            world.step()
+            ids, s, v, _ = world.snapshot()
+            order = np.argsort(ids)
+            s_all.append(s[order]), v_all.append(v[order])
+        assert world.collisions == 0 and world.teleports == 0
+        return np.array(s_all), np.array(v_all), xs
+    finally:
+        world.close()
+
+
+def test_the_rings_vilrt_w99_drivers_slow_for_the_uturns_and_lap_like_the_papers_vissim_ring():
+    """The paper's VISSIM ring: every vehicle a W99 driver that slows for the U-turns; the WIE
+    ego's 5 laps took 1441 s (Table VILcomparisonmazda), 288 s per lap. vilrt's W99 drivers (the
+    same law and speed-limit logic as the W99 ego) give that pace; SUMO's own W99 brakes late for
+    the U-turns' lane speed and laps ~18 % faster."""
+    steps = 4000  # 400 s: the first 150 s (start from rest) are left out
+    pace = {}
+    for traffic in ("vilrt_w99", "sumo_w99"):
+        s, v, _ = _ring_speeds(traffic, steps)
+        travelled = s[-1] - s[1500]
+        pace[traffic] = LAP / (travelled.mean() / ((steps - 1 - 1500) * 0.1))  # s per lap
+        if traffic == "vilrt_w99":
+            # inside a U-turn nobody is above its 7 m/s (speed-limit logic, paper sec. Speed limit control logic)
+            in_uturn = np.vectorize(TRACK.in_uturn)(s[1500:])
+            assert v[1500:][in_uturn].max() <= 7.0 + 0.05
+    assert pace["vilrt_w99"] == pytest.approx(1441.0 / 5, rel=0.06)
+    assert pace["sumo_w99"] < 0.9 * pace["vilrt_w99"]
+
+
+def test_each_vilrt_w99_driver_draws_its_own_x_once_and_a_seed_repeats_the_ring():
+    s1, v1, x1 = _ring_speeds("vilrt_w99", 300)
+    s2, v2, x2 = _ring_speeds("vilrt_w99", 300)
+    _, _, x3 = _ring_speeds("vilrt_w99", 1, seed=7)
+    assert len(set(x1)) == 74 and 0.0 <= min(x1) and max(x1) <= 1.0
+    assert abs(np.mean(x1) - 0.5) < 0.1  # paper App.: X in [0, 1], expected value 0.5
+    assert x1 == x2 and np.array_equal(s1, s2) and np.array_equal(v1, v2)
+    assert x3 != x1
+
+
+def test_a_virtual_vehicle_moved_out_of_the_egos_slot_keeps_its_driver():
+    world = SumoWorld(SumoWorldParams(), TRACK)
+    try:
+        x_before = world.driver_x
+        world.add_ego(1, 2 * LAP / 74 + 1.0, 0.0)  # onto v2 (wire id 10002), which is moved
+        assert len(x_before) == 74 and world.driver_x == x_before  # same drivers, same X, same wire ids
+    finally:
+        world.close()
+
+
+def test_an_unknown_traffic_model_is_refused():
+    with pytest.raises(ValueError, match="traffic must be one of vilrt_w99, sumo_w99"):
+        SumoWorld(SumoWorldParams(traffic="vissim"), TRACK)

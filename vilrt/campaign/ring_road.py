@@ -59,7 +59,7 @@ def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> 
     params, controllers, vehicle_cfg = ring_setup(runtime)
     track = experiment_track(waypoints_csv=params.waypoints_csv)
     factory = cav_controller_factory(runtime.experiment.controller, params, controllers) if params.sumo.num_cavs else None
-    world = build_world(params, track, factory)
+    world = build_world(params, track, factory, drivers=controllers)
     server = SimServer(params, world, track)
     try:
         dt_ns = round(params.sumo.dt_s * NS)

@@ -56,11 +56,20 @@ class RuleBasedController:
                 return self._braking(v, limits, flags)
             if pv.gap_m <= 0.0:
                 return self._finish(v, cfg.u_min_mps2, limits, flags | Flag.BAD_PV, "collision")
-        u, mode = self._accel(v, a, pv, zone_speed_limit(limits))
-        u, switched = limit_switch(u, v, limits, cfg.speed_limit)
+        u, mode, switched = self.law(v, a, pv, limits)
         if switched:
             flags |= Flag.SPEED_LIMIT_BRAKE
         return self._finish(v, u, limits, flags, mode)
+
+    def law(self, v_mps: float, a_mps2: float, pv: PvInfo | None,
+            limits: SpeedLimitAhead) -> tuple[float, str, bool]:
+        """The driver's decision for inputs already known to be valid: the car-following law
+        with v_0 = the limit in force, the speed-limit switching law u+, clipped to u_min.
+        Returns (acceleration, mode, switching active). ``step`` is this plus the input checks
+        and the Command; a simulated driver (vilrt.sim's ring traffic) calls it directly."""
+        u, mode = self._accel(v_mps, a_mps2, pv, zone_speed_limit(limits))
+        u, switched = limit_switch(u, v_mps, limits, self._cfg.speed_limit)
+        return max(u, self._cfg.u_min_mps2), mode, switched
 
     def _braking(self, v_mps: float, limits: SpeedLimitAhead, flags: Flag) -> Command:
         return self._finish(v_mps, self._cfg.fallback_decel_mps2, limits,

@@ -133,6 +133,11 @@ class W99Controller(RuleBasedController):
         self._a_prev_mps2 = 0.0
         self.following_state = ""
 
+    @property
+    def params(self) -> W99Params:
+        """This driver's Table wie parameters (its X included)."""
+        return self._p
+
     def reset(self) -> None:
         super().reset()
         self._a_prev_mps2 = 0.0
@@ -148,7 +153,13 @@ class W99Controller(RuleBasedController):
         self.following_state = state
         return u, state
 
+    def law(self, v_mps: float, a_mps2: float, pv: PvInfo | None,
+            limits: SpeedLimitAhead) -> tuple[float, str, bool]:
+        u, mode, switched = super().law(v_mps, a_mps2, pv, limits)
+        self._a_prev_mps2 = u
+        return u, mode, switched
+
     def step(self, ego: EgoState, pv: PvInfo | None, limits: SpeedLimitAhead) -> Command:
-        cmd = super().step(ego, pv, limits)
+        cmd = super().step(ego, pv, limits)  # a_prev is the final command on every path (fallbacks too)
         self._a_prev_mps2 = cmd.a_d_mps2
         return cmd

@@ -52,9 +52,10 @@ class SimServerProcess:
         self.log = ctx.log
         self.params = params = server_params(ctx)
         track = experiment_track(ctx.runtime.experiment.track)
-        factory = (cav_controller_factory("mpc_c", params, load_etc(ControllersConfig, "controllers.toml"))
+        controllers = load_etc(ControllersConfig, "controllers.toml") if params.world == "sumo" else None
+        factory = (cav_controller_factory("mpc_c", params, controllers)
                    if params.world == "sumo" and params.sumo.num_cavs else None)
-        self.world = build_world(params, track, factory)
+        self.world = build_world(params, track, factory, drivers=controllers)
         self.server = SimServer(params, self.world, track)
         self.out = ctx.writer("sim.server")
         self.world_out = ctx.writer("sim.world")

@@ -50,7 +50,7 @@ class DriveCycleParams:
 
 @dataclass(frozen=True, slots=True)
 class W99Params:
-    """Wiedemann 99 parameters, paper Table wie."""
+    """Wiedemann 99 parameters, paper Table wie, for SUMO's own W99 (``traffic = "sumo_w99"``)."""
 
     cc0_m: float = 3.00
     cc1_s: float = 1.35
@@ -75,6 +75,10 @@ class SumoWorldParams:
     # "spread" (evenly over the ring) or "string" (consecutive, one platoon), both from the start
     # and without an ego (the penetration sweep)
     cav_placement: str = "ahead_of_ego"
+    # who drives the ring's human vehicles: "vilrt_w99" (vilrt's W99 driver with the paper's
+    # speed-limit logic and controllers.toml's Table wie, X per driver; the paper's VISSIM set-up)
+    # or "sumo_w99" (SUMO's W99 car-following with [sumo.w99]); see vilrt.sim.sumo_world
+    traffic: str = "vilrt_w99"
     dt_s: float = 0.1  # step, also the CAVs' control period (stand-alone server; embedded: SimServerParams.at_rate)
     seed: int = 42
     vehicle_length_m: float = 4.5

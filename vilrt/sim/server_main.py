@@ -29,14 +29,16 @@ from vilrt.sim.vehicle_controller import ControllerFactory
 from vilrt.track import Track, experiment_track
 
 
-def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None):
-    """The configured world: ``drive_cycle`` or ``sumo`` (libsumo, one per process)."""
+def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None,
+                drivers=None):
+    """The configured world: ``drive_cycle`` or ``sumo`` (libsumo, one per process). ``drivers``:
+    the ``ControllersConfig`` of the SUMO ring's vilrt W99 drivers (None: the defaults)."""
     if params.world == "drive_cycle":
         return DriveCycleWorld(params.drive_cycle, track)
     if params.world == "sumo":
         from vilrt.sim.sumo_world import SumoWorld
 
-        return SumoWorld(params.sumo, track, controller_factory)
+        return SumoWorld(params.sumo, track, controller_factory, drivers=drivers)
     raise ValueError(f"world must be 'drive_cycle' or 'sumo', not {params.world!r}")
 
 

@@ -7,11 +7,22 @@ VISSIM, vilrt uses SUMO).
 - Traffic: ``num_vehicles`` (paper: 74) W99 drivers with the paper's Table wie parameters, evenly
   spaced and at rest at t = 0 (paper: "the vehicles start from rest"), on repeat routes so they
   circulate for the whole run; ``--time-to-teleport -1`` (a jam never teleports), fixed seed,
-  ``speedDev = 0`` (homogeneous drivers), collisions detected and counted, never resolved by
-  SUMO silently.
-- W99 choices: CC0 is the vType ``minGap``; ``cc6`` is passed in SUMO's 1e-4 units, which is the
-  paper's 11.4 as written.  SUMO draws W99's random term each step instead of once per driver
-  (the paper's X, expected value 0.5); vilrt keeps SUMO's implementation as is (REFERENCE.md).
+  collisions detected and counted, never resolved by SUMO silently.
+- Who drives them (``traffic``):
+
+  * ``"vilrt_w99"`` (default): vilrt's own W99 driver (``vilrt.control.w99``, the ``drivers``
+    config: controllers.toml's Table wie and the paper's speed-limit control logic, the same law
+    as the W99 ego), one per vehicle with its own X drawn once, uniform on [0, 1] (paper App.:
+    "a random variable unique to the driver with expected value 0.5") from ``seed``.  Each step
+    it sees its SUMO leader (``getLeader``) and the speed zones of the track and its command is
+    applied with ``setSpeed``; SUMO only moves the vehicles (its safe-speed check stays on as a
+    last safety net, as for the CAVs).  This is the paper's set-up: VISSIM drove every vehicle
+    with W99 and slowed them for the U-turns; a ring of these drivers laps in ~287 s, the paper's
+    1441 s per 5 laps.
+  * ``"sumo_w99"``: SUMO's own W99 (``carFollowModel="W99"``; CC0 is the vType ``minGap``,
+    ``cc6`` in SUMO's 1e-4 units, ``speedDev = 0``).  SUMO redraws W99's random term every step
+    and its drivers brake late for the U-turns' lane speed, so this ring laps in ~238 s and its
+    stop-and-go wave is shallower than VISSIM's (docs/fidelity.md, item 5).
 - Egos: each client is a SUMO vehicle ``ego<id>`` inserted at its reported position (virtual
   vehicles in the way are moved to the largest free gap, so the count stays 74) with speed mode
   0, then every step moved to its reported position (``moveTo`` on its lane) with its reported
@@ -27,6 +38,7 @@ libsumo is a process-wide singleton: one SumoWorld per process at a time (``clos
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 from collections import deque
@@ -35,6 +47,9 @@ from pathlib import Path
 import libsumo
 import numpy as np
 
+from vilrt.control.following_params import ControllersConfig
+from vilrt.control.interface import PvInfo, SpeedLimitAhead
+from vilrt.control.w99 import W99Controller
 from vilrt.sim.params import SumoWorldParams
 from vilrt.sim.sumo_net import lane_position, write_loop_net
 from vilrt.sim.vehicle_controller import CavObservation, ControllerFactory
@@ -44,6 +59,7 @@ _VIRTUAL_ID_BASE = 10_000  # wire ids of virtual vehicles: 10000 + index
 _ROUTE_REPEATS = 1000  # laps a route lasts (> 2,000 km: no run ends by running out of route)
 _C = libsumo.constants
 CAV_PLACEMENTS = ("ahead_of_ego", "spread", "string")
+TRAFFIC_MODELS = ("vilrt_w99", "sumo_w99")
 _SUBSCRIBED = (_C.VAR_SPEED, _C.VAR_ACCELERATION, _C.VAR_DISTANCE)
 
 
@@ -55,11 +71,13 @@ class SumoWorld:
     """74 W99 vehicles on the track loop, plus the egos, plus optional MPC CAVs."""
 
     def __init__(self, params: SumoWorldParams, track: Track, controller_factory: ControllerFactory | None = None,
-                 workdir: str | Path | None = None) -> None:
+                 workdir: str | Path | None = None, drivers: ControllersConfig | None = None) -> None:
         if params.num_cavs > 0 and controller_factory is None:
             raise ValueError("num_cavs > 0 needs a controller_factory for the simulated CAVs")
         if params.cav_placement not in CAV_PLACEMENTS:
             raise ValueError(f"cav_placement must be one of {', '.join(CAV_PLACEMENTS)}, not {params.cav_placement!r}")
+        if params.traffic not in TRAFFIC_MODELS:
+            raise ValueError(f"traffic must be one of {', '.join(TRAFFIC_MODELS)}, not {params.traffic!r}")
         if not 0 <= params.num_cavs <= params.num_vehicles:
             raise ValueError(f"num_cavs must be 0..num_vehicles ({params.num_vehicles}), not {params.num_cavs}")
         self.params = params
@@ -70,6 +88,11 @@ class SumoWorld:
         self.teleports = 0
         self.ego_move_errors = 0
         self._controller_factory = controller_factory
+        self._driver_config = drivers or ControllersConfig()
+        self._driver_x = np.random.default_rng(params.seed)  # each driver's X, drawn once
+        self._drivers: dict[str, W99Controller] = {}  # SUMO id -> vilrt W99 driver ("vilrt_w99")
+        self._min_gap: dict[str, float] = {}  # SUMO id -> its vType's minGap (getLeader measures from there)
+        self._zone_changes = [(b, track.speed_limit(b + 1e-3)) for zone in track.uturns for b in zone]
         self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
         self._tmp = tempfile.TemporaryDirectory(prefix="vilrt-sumo-") if workdir is None else None
         self._dir = Path(workdir if workdir is not None else self._tmp.name)
@@ -110,6 +133,9 @@ class SumoWorld:
             f'  <vType id="w99" carFollowModel="W99" minGap="{w.cc0_m}" accel="{w.cc8_mps2}" {common} '
             f'cc1="{w.cc1_s}" cc2="{w.cc2_m}" cc3="{w.cc3_m}" cc4="{w.cc4_mps}" cc5="{w.cc5_mps}" cc6="{w.cc6}" '
             f'cc7="{w.cc7_mps2}" cc8="{w.cc8_mps2}" cc9="{w.cc9_mps2}"/>',
+            # vilrt's W99 drivers: speed commanded each step; minGap = CC0 for SUMO's safety check;
+            # accel = W99's largest a_max (CC8 + X at standstill, X <= 1) so SUMO never clips it
+            f'  <vType id="driven_w99" minGap="{w.cc0_m}" accel="{w.cc8_mps2 + 1.0}" {common}/>',
             # CAVs: speed commanded each step; minGap = paper Table mpc d_min for SUMO's safety check
             f'  <vType id="cav" minGap="2.0" accel="{w.cc8_mps2}" {common} color="0,0,1"/>',
             # egos: placed each step; minGap 0 so getLeader's gap is bumper to bumper; speedFactor
@@ -127,6 +153,7 @@ class SumoWorld:
                             departPos=f"{pos:.3f}", departSpeed=f"{max(speed_mps, 0.0):.3f}", departLane="0")
         libsumo.vehicle.subscribe(sumo_id, _SUBSCRIBED)
         self._start_s[sumo_id] = self.track.wrap(s_m)
+        self._min_gap[sumo_id] = libsumo.vehicletype.getMinGap(type_id)
 
     def _remove(self, sumo_id: str) -> None:
         try:
@@ -135,11 +162,22 @@ class SumoWorld:
         except libsumo.TraCIException:  # already gone
             pass
         self._state.pop(sumo_id, None)
+        self._min_gap.pop(sumo_id, None)
 
-    def _add_virtual(self, sumo_id: str, s_m: float, wire_id: int) -> None:
-        self._insert(sumo_id, s_m, "w99", 0.0)
+    def _add_virtual(self, sumo_id: str, s_m: float, wire_id: int, driver: W99Controller | None = None) -> None:
+        """A human-driven vehicle; ``driver``: the one it had before it was moved (vilrt_w99)."""
+        if self.params.traffic == "vilrt_w99":
+            self._insert(sumo_id, s_m, "driven_w99", 0.0)
+            self._drivers[sumo_id] = driver or self._new_driver()
+        else:
+            self._insert(sumo_id, s_m, "w99", 0.0)
         self._wire_id[sumo_id] = wire_id
         self._type_of[sumo_id] = VehicleType.HUMAN
+
+    def _new_driver(self) -> W99Controller:
+        cfg = self._driver_config
+        x = float(self._driver_x.uniform(0.0, 1.0))
+        return W99Controller(dataclasses.replace(cfg, w99=dataclasses.replace(cfg.w99, driver_x=x)), dt_s=self.dt_s)
 
     # --- state --------------------------------------------------------------------------------
     def _refresh_state(self) -> None:
@@ -193,12 +231,17 @@ class SumoWorld:
                 k = int(np.argmax(gaps))
                 new_id = f"{vid}r"
                 del self._wire_id[vid], self._type_of[vid]
-                self._add_virtual(new_id, positions[k] + gaps[k] / 2.0, wire)
+                driver = self._drivers.pop(vid, None)
+                if driver is not None:
+                    driver.reset()  # it restarts at rest
+                self._add_virtual(new_id, positions[k] + gaps[k] / 2.0, wire, driver)
 
     def _make_cavs(self, sumo_ids: list[str]) -> None:
         """Turn these virtual vehicles into CAVs driven by the controller factory."""
         for vid in sumo_ids:
             libsumo.vehicle.setType(vid, "cav")
+            self._min_gap[vid] = libsumo.vehicletype.getMinGap("cav")
+            self._drivers.pop(vid, None)
             self._type_of[vid] = VehicleType.CAV
             self._cavs[vid] = self._controller_factory(self._wire_id[vid])
             self._cav_plans[vid] = deque(maxlen=8)
@@ -236,6 +279,9 @@ class SumoWorld:
         for vid, controller in self._cavs.items():
             if self._in_network(vid):
                 self._drive_cav(vid, controller)
+        for vid, driver in self._drivers.items():
+            if self._in_network(vid):
+                self._drive_human(vid, driver)
         libsumo.simulationStep()
         self.time_s += self.dt_s
         self.collisions += libsumo.simulation.getCollidingVehiclesNumber()
@@ -263,18 +309,28 @@ class SumoWorld:
         if cmd.plan is not None:
             self._cav_plans[vid].append((self.time_s, cmd.plan))
 
+    def _drive_human(self, vid: str, driver: W99Controller) -> None:
+        """One step of a vilrt W99 driver (traffic "vilrt_w99"): its law on SUMO's state."""
+        st = self._state[vid]
+        v = st[_C.VAR_SPEED]
+        here, nxt, dist = self._speed_zone(self._s(vid))
+        leader = self._leader(vid)
+        lst = self._state.get(leader[0]) if leader is not None else None
+        pv = None if lst is None else PvInfo(leader[1], lst[_C.VAR_SPEED], lst[_C.VAR_ACCELERATION])
+        accel = driver.law(v, st[_C.VAR_ACCELERATION], pv, SpeedLimitAhead(here, nxt, dist))[0]
+        libsumo.vehicle.setSpeed(vid, max(v + accel * self.dt_s, 0.0))
+
     def _speed_zone(self, s_m: float) -> tuple[float, float, float]:
         """(limit here, next different limit ahead, distance to it)."""
         here = self.track.speed_limit(s_m)
         lap = self.track.lap_length_m
-        best = (math.inf, here)
-        for entry, exit_ in self.track.uturns:
-            for boundary in (entry, exit_):
-                d = (boundary - self.track.wrap(s_m)) % lap
-                nxt = self.track.speed_limit(boundary + 1e-3)
-                if nxt != here and 0 < d < best[0]:
-                    best = (d, nxt)
-        return here, best[1], best[0]
+        wrapped = self.track.wrap(s_m)
+        best_d, best_limit = math.inf, here
+        for boundary, limit in self._zone_changes:
+            d = (boundary - wrapped) % lap
+            if limit != here and 0 < d < best_d:
+                best_d, best_limit = d, limit
+        return here, best_limit, best_d
 
     def _visible_plan(self, sumo_id: str) -> Plan | None:
         """The latest plan of ``sumo_id`` published at least the V2V delay ago."""
@@ -296,8 +352,7 @@ class SumoWorld:
             if found is None or not found[0]:
                 self._leader_cache[sumo_id] = None
             else:
-                own_min_gap = 0.0 if self._type_of.get(sumo_id) == VehicleType.EGO else libsumo.vehicle.getMinGap(sumo_id)
-                self._leader_cache[sumo_id] = (found[0], found[1] + own_min_gap)
+                self._leader_cache[sumo_id] = (found[0], found[1] + self._min_gap[sumo_id])
         return self._leader_cache[sumo_id]
 
     def neighbours(self, ego_id: int, max_count: int) -> tuple[bool, list[Neighbour]]:
@@ -337,6 +392,11 @@ class SumoWorld:
         name = self._egos.get(ego_id)
         leader = self._leader(name) if name is not None and self._in_network(name) else None
         return None if leader is None else leader[1]
+
+    @property
+    def driver_x(self) -> dict[int, float]:
+        """Wire id -> X of each vilrt W99 driver (traffic "vilrt_w99"; empty for "sumo_w99")."""
+        return {self._wire_id[v]: d.params.driver_x for v, d in self._drivers.items()}
 
     @property
     def cav_wire_ids(self) -> list[int]:
