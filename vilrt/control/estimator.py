@@ -43,7 +43,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from vilrt.drivers.gnss.epoch import FixType
 
@@ -103,6 +102,10 @@ class SpeedEstimator:
         for sp in self._sensors:
             if sp.std <= 0 or sp.max_age_s <= 0 or sp.min_value >= sp.max_value:
                 raise ValueError(f"bad sensor parameters {sp}")
+        # imported here, not at the top: filterpy pulls in scipy.stats (~0.8 s), and the params
+        # of this module are read by processes that never run the filter (vilrt start's preflight)
+        from filterpy.kalman import KalmanFilter
+
         self._kf = KalmanFilter(dim_x=3, dim_z=1)
         self._r = tuple(sp.std**2 for sp in self._sensors)  # configured measurement variances
         self._F = np.eye(3)
