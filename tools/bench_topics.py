@@ -2,7 +2,9 @@
 """Topic latency and throughput: vilrt shm ring vs multiprocessing.Queue, measured in one run.
 
 Setup: one writer and three readers, each in its own OS process, ~100-byte records.
-- throughput: the writer sends N records as fast as it can; each reader consumes what it can;
+- throughput: the writer sends N records as fast as it can; each reader consumes what it can
+  and only counts (a ring record is read in place, a Queue record is turned back into one from its
+  bytes; no latency bookkeeping, which used to cost each reader more than the ring's next() itself);
   reported: records/s delivered per reader (and, for the ring, records lost to lapping);
 - latency: the writer sends a record every 1 ms stamped with CLOCK_MONOTONIC; readers poll
   (ring; sched_yield() between empty polls) or block in get() (Queue) and record now - stamp.
@@ -43,12 +45,31 @@ def ring_writer(ns, n, period_s, start):
         w.publish()
 
 
-def ring_reader(ns, batch, start, out):
+def ring_reader(ns, batch, timed, start, out):
     r = Namespace(ns).reader(SPEC)
     start.wait()
     latencies, got, t0 = [], 0, time.perf_counter()
     yield_cpu, now_ns, end = os.sched_yield, time.monotonic_ns, END
-    if batch:
+    if not timed and batch:  # throughput: the transport's own per-record cost, no latency bookkeeping
+        while True:
+            recs = r.next_batch(512)
+            if not len(recs):
+                yield_cpu()
+                continue
+            if recs[-1]["index"] == end:
+                got += len(recs) - 1
+                break
+            got += len(recs)
+    elif not timed:
+        while True:
+            rec = r.next()
+            if rec is None:
+                yield_cpu()
+                continue
+            if rec["index"] == end:
+                break
+            got += 1
+    elif batch:
         while True:
             recs = r.next_batch(512)
             if not len(recs):
@@ -87,29 +108,33 @@ def queue_writer(queues, n, period_s, start):
         q.put(None)
 
 
-def queue_reader(q, start, out):
+def queue_reader(q, timed, start, out):
     start.wait()
     latencies, got, t0 = [], 0, time.perf_counter()
     while (data := q.get()) is not None:
         now = time.monotonic_ns()
-        rec = np.frombuffer(data, dtype=DTYPE)[0]
-        latencies.append(now - int(rec["t_ns"]))
+        rec = np.frombuffer(data, dtype=DTYPE)[0]  # a usable record, as the ring's next() returns
+        if timed:
+            latencies.append(now - int(rec["t_ns"]))
         got += 1
     out.put((got, 0, time.perf_counter() - t0, np.array(latencies)))
 
 
 def run(kind, n, period_s):
+    """One measurement: throughput as fast as the writer can (period 0; the readers only count),
+    or latency at one record per ``period_s`` (the readers keep now - stamp of every record)."""
+    timed = period_s > 0
     ctx = mp.get_context("spawn")
     start, out = ctx.Barrier(READERS + 1), ctx.Queue()
     if kind.startswith("ring"):
         ns = Namespace(f"bench{os.getpid()}")
         ns.create(SPEC)
         batch = kind == "ring-batch"
-        readers = [ctx.Process(target=ring_reader, args=(ns.name, batch, start, out)) for _ in range(READERS)]
+        readers = [ctx.Process(target=ring_reader, args=(ns.name, batch, timed, start, out)) for _ in range(READERS)]
         writer = ctx.Process(target=ring_writer, args=(ns.name, n, period_s, start))
     else:
         queues = [ctx.Queue() for _ in range(READERS)]
-        readers = [ctx.Process(target=queue_reader, args=(q, start, out)) for q in queues]
+        readers = [ctx.Process(target=queue_reader, args=(q, timed, start, out)) for q in queues]
         writer = ctx.Process(target=queue_writer, args=(queues, n, period_s, start))
     for p in readers + [writer]:
         p.start()
