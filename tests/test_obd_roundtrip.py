@@ -20,6 +20,7 @@ def _rig(bus_pair, mode, pids=ALL_PIDS, rate_hz=8.0):
     plant = VehiclePlant.from_config(IcevConfig(), v0_mps=18.0)
     ecu = ObdEcuEmulator(ecu_bus, obd_sources(plant), EcuParams(addressing=mode))
     logger = ObdLogger(tester_bus, ObdLoggerParams(addressing=mode, pids=pids, rate_hz=rate_hz))
+    tester_bus.set_filters(logger.receive_filters())  # as the obdlogger process does
     return plant, ecu, logger
 
 
@@ -149,3 +150,26 @@ def test_multi_pid_physical_request_gets_multi_frame_reply(bus_pair, mode):
     expected = b"\x41" + b"\x0c" + encode_pid(0x0C, plant.powertrain.engine_rpm) + b"\x0d" + encode_pid(0x0D, 18 * 3.6)
     expected += b"\x10" + encode_pid(0x10, plant.powertrain.maf_gps)
     assert replies == [expected] and len(expected) > 7 and ecu.answered == 1
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("leaf", [False, True])
+def test_the_receive_filters_pass_the_replies_and_leaf_broadcasts_and_nothing_else(mode, leaf):
+    import types
+
+    from vilrt.drivers.evcan import LEAF_BATTERY_ID, LEAF_SOC_ID
+
+    logger = ObdLogger(can.Bus(interface="virtual", channel=f"f-{mode}-{leaf}"),
+                       ObdLoggerParams(addressing=mode, pids=(0x0D,), leaf_evcan=leaf))
+    rule = types.SimpleNamespace(_filters=logger.receive_filters())
+
+    def passes(ident, extended):
+        return can.BusABC._matches_filters(rule, can.Message(arbitration_id=ident, is_extended_id=extended))
+
+    reply = (0x7E8, False) if mode == "11bit" else (0x18DAF110, True)
+    assert passes(*reply) and not passes(reply[0], not reply[1])
+    assert not passes(0x7E0, False) and not passes(0x18DA10F1, True)  # requests (own or another tester's)
+    assert not passes(0x123, False) and not passes(0x7E9, False) and not passes(0x18DAF111, True)
+    assert passes(LEAF_BATTERY_ID, False) == leaf and passes(LEAF_SOC_ID, False) == leaf
+    assert not passes(LEAF_BATTERY_ID, True)
+    logger.bus.shutdown()

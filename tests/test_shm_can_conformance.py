@@ -8,11 +8,15 @@ import subprocess
 import sys
 import textwrap
 import time
+import types
 
 import can
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from vilrt.drivers import can_channel
+from vilrt.drivers.canbus import drain
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -303,3 +307,29 @@ def test_a_damaged_channel_directory_is_a_clear_error(ns, content):
     with pytest.raises(can.CanInitializationError, match="channel 'c'.*not a vilrt_shm channel directory"):
         open_bus(ns)
     assert can_leftovers(ns) == [path]  # the node's ring was removed again
+
+
+FILTERS = st.lists(st.fixed_dictionaries(
+    {"can_id": st.integers(0, 0x1FFFFFFF), "can_mask": st.sampled_from([0x7FF, 0x7F0, 0x700, 0x1FFFFFFF, 0x1FFFFF00, 0])},
+    optional={"extended": st.booleans()}), max_size=3)
+FRAMES = st.lists(st.one_of(st.tuples(st.integers(0, 0x7FF), st.just(False)),
+                            st.tuples(st.integers(0, 0x1FFFFFFF), st.just(True))), min_size=1, max_size=20)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(filters=FILTERS, frames=FRAMES)
+def test_the_acceptance_filter_delivers_exactly_what_python_cans_filter_rule_accepts(ns, filters, frames):
+    """The bus drops unaccepted frames before building a Message; what it delivers must be what
+    python-can's own rule (`BusABC._matches_filters`, the oracle) accepts of all frames sent.
+    (Two fresh nodes per example: a receiver sees only frames sent after it opened.)"""
+    rule = types.SimpleNamespace(_filters=filters or None)
+    expected = [(i, e) for i, e in frames
+                if can.BusABC._matches_filters(rule, can.Message(arbitration_id=i, is_extended_id=e))]
+    a, b = open_bus(ns), open_bus(ns, can_filters=filters)
+    try:
+        for ident, ext in frames:
+            a.send(can.Message(arbitration_id=ident, is_extended_id=ext))
+        assert [(m.arbitration_id, m.is_extended_id) for m in drain(b)] == expected
+    finally:
+        a.shutdown()
+        b.shutdown()

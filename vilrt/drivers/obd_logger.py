@@ -110,6 +110,17 @@ class ObdLogger:
         self._leaf_battery_ns = -1
         self._soc_pct = math.nan
 
+    def receive_filters(self) -> list[dict]:
+        """python-can receive filters for exactly the frames this logger reads: the ECU's ISO-TP
+        replies and, with EV-CAN, the Leaf's battery and SOC broadcasts. Its own bus node should
+        take them (``bus.set_filters``): on socketcan they become kernel filters, on ``vilrt_shm``
+        the node's acceptance filter, so the rest of a busy vehicle bus costs the loop nothing."""
+        width = 0x1FFFFFFF if self._extended else 0x7FF
+        filters = [{"can_id": self._rx_id, "can_mask": width, "extended": self._extended}]
+        if self.leaf is not None:
+            filters += [{"can_id": ident, "can_mask": 0x7FF, "extended": False} for ident in (LEAF_BATTERY_ID, LEAF_SOC_ID)]
+        return filters
+
     def step(self, now_ns: int) -> list[ObdSample | LeafSample]:
         """Read queued frames, expire open requests, send the requests that are due; returns the
         samples completed in this call (``now_ns``: the caller's clock, also the sample stamp)."""

@@ -28,6 +28,10 @@ bus opened without `fd=True`) and any call after `shutdown()`. `fd` is honoured 
 CAN_FD or CAN_20; a classic node ignores FD frames and counts them in `frames_fd_ignored`), while
 `bitrate`, `data_bitrate` and timing are accepted and not emulated: frames are not timed, there
 is no arbitration and no bus load. `send()` is thread-safe (`send_periodic` may run beside it).
+Receive filters (`can_filters`, `set_filters`) act like a CAN controller's acceptance filter or
+socketcan's kernel filter: a frame no filter accepts is dropped before a `Message` is built
+(python-can's rule, `BusABC._matches_filters`, applied to the raw id), so a node that needs a
+few ids of a busy channel pays nothing for the rest.
 
 The namespace defaults to `$VILRT_NAMESPACE`, else "vilrt"; the supervisor removes every ring of
 its namespace at start and exit, and the last node of a channel to close removes the channel.
@@ -114,6 +118,14 @@ class _Peer:
         self.final = final
 
 
+def _accepted(accept: tuple, ident: int, extended: bool) -> bool:
+    """Whether one of the compiled filters accepts a frame (python-can's `_matches_filters`)."""
+    for want, mask, ext in accept:
+        if (ext is None or ext == extended) and ident & mask == want:
+            return True
+    return False
+
+
 class ShmBus(can.BusABC):
     """A python-can bus node on a shared-memory CAN channel."""
 
@@ -164,6 +176,7 @@ class ShmBus(can.BusABC):
         self._known: set[int] = {self._entry.serial}  # serials attached, skipped or counted lost
         self._entries: list[Entry] = []
         self._pending: list[can.Message] = []
+        self._accept: tuple | None = None  # acceptance filter (_apply_filters); None = every frame
         self._next_housekeeping = 0
         self.frames_lost = 0
         self.frames_cut = 0  # dropped while the CAN_CUT fault switch was set
@@ -255,6 +268,14 @@ class ShmBus(can.BusABC):
         return count
 
     # --- receive -----------------------------------------------------------------------------
+    def _apply_filters(self, filters) -> None:
+        """python-can's hardware-filter hook: each filter as (can_id & can_mask, can_mask, extended
+        or None), tested on the raw frame in `_read`."""
+        self._accept = None if not filters else tuple(
+            (int(f["can_id"]) & int(f["can_mask"]), int(f["can_mask"]), f.get("extended")) for f in filters)
+        if self._accept is not None:  # frames collected before the change are held to it too
+            self._pending = [m for m in self._pending if _accepted(self._accept, m.arbitration_id, m.is_extended_id)]
+
     def _read(self, reader: RingReader, is_rx: bool) -> None:
         lost = reader.lost
         batch = reader.next_batch(64)
@@ -263,8 +284,11 @@ class ShmBus(can.BusABC):
         if not len(batch):
             return
         raw = batch["data"].tobytes()
+        accept = self._accept
         for k, (t_ns, ident, flags, dlc) in enumerate(batch[["t_ns", "arbitration_id", "flags", "dlc"]].tolist()):
             if t_ns < self._opened_ns:
+                continue
+            if accept is not None and not _accepted(accept, ident, bool(flags & FLAG_EXTENDED)):
                 continue
             if flags & FLAG_FD and not self._fd:
                 self.frames_fd_ignored += 1
@@ -315,7 +339,7 @@ class ShmBus(can.BusABC):
                     self._housekeeping(now)
                 self._collect()
             if self._pending:
-                return self._pending.pop(0), False
+                return self._pending.pop(0), self._accept is not None
             if deadline is not None and time.monotonic() >= deadline:
                 return None, False
             time.sleep(POLL_SLEEP_S)

@@ -27,6 +27,7 @@ class ObdLoggerProcess:
         energy = load_etc(EnergyConfig, "energy.toml")
         self.bus = bench_bus(exp)
         self.logger = ObdLogger(self.bus, load_etc(ObdLoggerParams, f"obd/{exp.vehicle}.toml"))
+        self.bus.set_filters(self.logger.receive_filters())  # its node reads only what the logger uses
         self.rows = FuelRowAssembler()
         self.fuel = FuelIntegrator(FuelModel(energy.fuel))
         self.battery = BatteryEnergyIntegrator(energy.battery)
