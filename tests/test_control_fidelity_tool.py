@@ -1,23 +1,14 @@
 """tools/fidelity.py: cell selection and the paper | vilrt table with its issue-10 target verdicts
 (the runs themselves are lock-step stacks, exercised by tests/test_stack.py)."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from tool_modules import load_tool
 
 
 @pytest.fixture(scope="module")
 def tool():
-    spec = importlib.util.spec_from_file_location("fidelity", ROOT / "tools" / "fidelity.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod                         # its dataclasses look the module up
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("fidelity")
 
 
 def test_only_picks_cells(tool):

@@ -1,22 +1,17 @@
 """tools/calibrate_energy.py on logs recorded from the simulated dyno."""
 
 import csv
-import importlib.util
 import tomllib
-from pathlib import Path
 
 import pytest
 from dyno import ev_run, icev_run
+from tool_modules import load_tool
 
 from vilrt.energy.fuel import FuelModelParams, FuelRow, estimate_fuel_volume_l
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("calibrate_energy", ROOT / "tools" / "calibrate_energy.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_tool("calibrate_energy")
     return mod
 
 

@@ -3,17 +3,15 @@ tools/write_default_toml.py writes, and the hand-commented ones it only lists). 
 waypoint map is checked by tests/test_track.py."""
 
 import dataclasses
-import importlib.util
 import tomllib
 import typing
 from pathlib import Path
 
 import pytest
+from tool_modules import load_tool
 
 ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("write_default_toml", ROOT / "tools" / "write_default_toml.py")
-_tool = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_tool)
+_tool = load_tool("write_default_toml")
 
 EXPECTED = {rel: obj for rel, (obj, _) in _tool.TARGETS.items()} | _tool.HAND_WRITTEN
 

@@ -2,23 +2,15 @@
 tools/calibrate_fuel_truth.py --ev, docs/fidelity.md): the plant driven along the PV's modified
 cycle, compared with the mean of the four controllers' traces over 500-2800 m."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
+from tool_modules import load_tool
 
 from vilrt.plant.vehicle import EvConfig
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def fits():
-    spec = importlib.util.spec_from_file_location("calibrate_fuel_truth", ROOT / "tools" / "calibrate_fuel_truth.py")
-    tool = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = tool
-    spec.loader.exec_module(tool)
+    tool = load_tool("calibrate_fuel_truth")
     return {f.cycle: f for f in tool.ev_fits(EvConfig())}
 
 

@@ -2,7 +2,6 @@
 re-runs it (in lock-step with identical topic contents), and the processes run the supervisor's
 own code whatever the working directory holds."""
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -10,14 +9,12 @@ from pathlib import Path
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
+from tool_modules import load_tool
 from vilrt.analysis.provenance import METADATA
 from vilrt.analysis.recording import read_metadata, recordings_in
 from vilrt.config import ETC_DIR
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("compare_recordings", ROOT / "tools" / "compare_recordings.py")
-compare_recordings = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(compare_recordings)
+compare_recordings = load_tool("compare_recordings")
 
 
 def only_recording(runs: Path) -> Path:
