@@ -8,7 +8,6 @@ from vilrt.control.collision import collision_imminent
 from vilrt.control.following_params import ControllersConfig, W99Params
 from vilrt.control.interface import EgoState, PvInfo, SpeedLimitAhead
 from vilrt.control.w99 import W99Controller, w99_accel
-from vilrt.processes.bench_parts import SpeedZones
 from vilrt.sim.drive_cycle import modified_cycle
 from vilrt.sim.params import DriveCycleParams
 from vilrt.track import experiment_track
@@ -87,9 +86,9 @@ def test_steady_state_gap_follows_cc0_plus_cc1_v():
 def _paper_cycle_run(cycle: str):
     """W99 behind the PV of the paper's modified drive cycle (3 laps, ego starting as on the bench)."""
     p = DriveCycleParams(cycle=cycle)
-    zones = SpeedZones(experiment_track())
+    track = experiment_track()
     s_ego0 = 20.0
-    t, s, v, a = modified_cycle(p, experiment_track(), s_ego0 + p.start_gap_m + p.vehicle_length_m)
+    t, s, v, a = modified_cycle(p, track, s_ego0 + p.start_gap_m + p.vehicle_length_m)
     length = p.vehicle_length_m
 
     def pv(tt: float) -> tuple[float, float, float]:
@@ -97,7 +96,7 @@ def _paper_cycle_run(cycle: str):
                 float(np.interp(tt, t, a)))
 
     tr = run(W99Controller(ControllersConfig(), dt_s=DT_S), t[-1], pv=pv,
-             limits=lambda s_m: SpeedLimitAhead(*zones.ahead(s_m + s_ego0)))
+             limits=lambda s_m: SpeedLimitAhead(*track.limits_ahead(s_m + s_ego0)))
     return tr, pv
 
 

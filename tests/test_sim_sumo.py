@@ -3,7 +3,6 @@ embedded ego sees a plausible leader every step, the MPC-C string of 5 CAVs exch
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -30,21 +29,10 @@ class KinematicEgo:
 
     def step(self, t_s: float, gap_m: float | None, leader_v: float, dt: float = 0.1) -> None:
         pv = None if gap_m is None else PvInfo(gap_m, leader_v, 0.0)
-        here = TRACK.speed_limit(self.s_m)
-        cmd = self.ctl.step(EgoState(t_s, self.v_mps, self.a_mps2), pv, _limits(self.s_m, here))
+        cmd = self.ctl.step(EgoState(t_s, self.v_mps, self.a_mps2), pv, SpeedLimitAhead(*TRACK.limits_ahead(self.s_m)))
         self.a_mps2 = cmd.a_d_mps2
         self.v_mps = max(self.v_mps + self.a_mps2 * dt, 0.0)
         self.s_m += self.v_mps * dt
-
-
-def _limits(s_m: float, here: float) -> SpeedLimitAhead:
-    best = (math.inf, here)
-    for boundary in [b for zone in TRACK.uturns for b in zone]:
-        d = (boundary - TRACK.wrap(s_m)) % LAP
-        nxt = TRACK.speed_limit(boundary + 1e-3)
-        if nxt != here and 0 < d < best[0]:
-            best = (d, nxt)
-    return SpeedLimitAhead(here, best[1], best[0])
 
 
 def test_ring_of_74_w99_vehicles_with_an_embedded_ego():

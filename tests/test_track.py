@@ -75,6 +75,11 @@ def test_speed_zones_and_map_loaded_from_csv():
     assert [round(e) for zone in track.uturns for e in zone] == [1510, 1615, 3125, 3230]
     assert track.speed_limit(100.0) == 22.3 and track.speed_limit(1550.0) == 7.0
     assert track.distance_ahead(3200.0, 10.0) == pytest.approx(40.0)
+    # what a controller sees: the limit here, the limit from the next boundary, the distance to it
+    assert track.limits_ahead(1000.0) == pytest.approx((22.3, 7.0, 510.0), abs=0.01)
+    assert track.limits_ahead(1550.0) == pytest.approx((7.0, 22.3, 65.0), abs=0.01)
+    assert track.limits_ahead(3200.0) == pytest.approx((7.0, 22.3, 30.0), abs=0.01)  # the exit is the lap seam
+    assert track.limits_ahead(track.lap_length_m + 1550.0) == pytest.approx((7.0, 22.3, 65.0), abs=0.01)  # unwrapped
 
 
 def test_bad_waypoint_map_is_a_startup_error(tmp_path):

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """A car-following controller behind the paper's modified drive-cycle PV, offline: the planner's
 closed loop on the paper's lag model (``vilrt.control.closed_loop``) with the track's speed zones
-as the planner sees them, no stack, ~1-3 s of CPU per pass. For testing hypotheses about the
-bench's headways and gaps (docs/fidelity.md) before spending a lock-step run on them.
+as the planner sees them (``Track.limits_ahead``), no stack, ~1-3 s of CPU per pass. For testing
+hypotheses about the bench's headways and gaps (docs/fidelity.md) before a lock-step run.
 
     .venv/bin/python tools/follow_offline.py [--controller mpc_c] [--cycle us06] [--vehicle icev]
                                              [--trace FROM_M TO_M]
@@ -34,7 +34,6 @@ from vilrt.control.closed_loop import DT_S, run  # noqa: E402
 from vilrt.control.controllers import build_controller  # noqa: E402
 from vilrt.control.following_params import ControllersConfig  # noqa: E402
 from vilrt.control.interface import SpeedLimitAhead  # noqa: E402
-from vilrt.processes.bench_parts import SpeedZones  # noqa: E402
 from vilrt.sim.drive_cycle import modified_cycle  # noqa: E402
 from vilrt.sim.params import DriveCycleParams  # noqa: E402
 from vilrt.track import experiment_track  # noqa: E402
@@ -51,13 +50,12 @@ def follow(controller: str, cycle: str, vehicle: str, cfg: ControllersConfig | N
     rear = s - p.vehicle_length_m - start  # in the loop's frame: the ego starts at 0
     end_s = PAPER_CYCLE_END_S[(cycle, vehicle)]
     pass_m = float(np.interp(end_s, t, s) - s[0])
-    zones = SpeedZones(track)
 
     def pv(tt: float) -> tuple[float, float, float]:
         return float(np.interp(tt, t, rear)), float(np.interp(tt, t, v)), float(np.interp(tt, t, a))
 
     def limits(s_ego: float) -> SpeedLimitAhead:
-        return SpeedLimitAhead(*zones.ahead(start + s_ego))
+        return SpeedLimitAhead(*track.limits_ahead(start + s_ego))
 
     ctl = build_controller(cfg or ControllersConfig(), controller, dt_s=DT_S)
     trace = run(ctl, t[-1], pv=pv, limits=limits, connected=controller == "mpc_c", stop_at_s_m=pass_m)

@@ -82,6 +82,7 @@ class Track:
         # each low-speed zone's own limit: the lowest waypoint limit inside it
         self._zone_limits = tuple(float(self.speed_limit_mps[(self.s_m >= a) & (self.s_m < b)].min(initial=self._v_high))
                                   for a, b in uturns)
+        self._zone_boundaries = sorted({b for zone in uturns for b in zone})
         # Segment i runs from waypoint i to i + 1 (the last one closes the loop).
         self._seg_dx = np.roll(self.x_m, -1) - self.x_m
         self._seg_dy = np.roll(self.y_m, -1) - self.y_m
@@ -160,6 +161,18 @@ class Track:
         low-speed zone (a surveyed track's curves may differ), the highest limit elsewhere."""
         s = self.wrap(s_m)
         return next((v for (entry, exit_), v in zip(self.uturns, self._zone_limits) if entry <= s < exit_), self._v_high)
+
+    def limits_ahead(self, s_m: float) -> tuple[float, float, float]:
+        """(limit at ``s_m``, limit from the next zone boundary ahead, distance to it) -- what a
+        controller sees (paper section "Speed limit control logic"); distance inf on a track
+        without zones."""
+        s = self.wrap(s_m)
+        v_now = self.speed_limit(s)
+        bounds = self._zone_boundaries
+        if not bounds:
+            return v_now, v_now, math.inf
+        nxt = next((b for b in bounds if b > s), bounds[0] + self.lap_length_m)
+        return v_now, self.speed_limit(nxt % self.lap_length_m), nxt - s
 
     def position(self, s_m: float) -> tuple[float, float, float]:
         """s -> (x, y, heading) on the centre line, interpolated between waypoints (wraps)."""

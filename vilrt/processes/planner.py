@@ -20,7 +20,6 @@ from vilrt.control.controllers import build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead
 from vilrt.core.runner import ProcessContext
-from vilrt.processes.bench_parts import SpeedZones
 from vilrt.track import experiment_track
 
 
@@ -42,7 +41,7 @@ class PlannerProcess:
         self.kind = exp.controller
         self.controller = build_controller(load_etc(ControllersConfig, "controllers.toml"), exp.controller,
                                            dt_s=1.0 / ctx.process.rate_hz)
-        self.zones = SpeedZones(experiment_track(exp.track))
+        self.track = experiment_track(exp.track)
         self.ego, self.surroundings = ctx.reader("ego.state"), ctx.reader("sim.surroundings")
         self.out = ctx.writer("planner.plan")
         self.ego_max_age_ns = round(exp.ego_max_age_s * 1e9)
@@ -52,10 +51,10 @@ class PlannerProcess:
         inputs_ok = ego is not None and bool(ego["valid"]) and now_ns - int(ego["t_ns"]) <= self.ego_max_age_ns
         if inputs_ok:
             state = EgoState(int(ego["t_ns"]) * 1e-9, float(ego["v_mps"]), float(ego["a_mps2"]))  # the estimate's time
-            v_now, v_next, distance = self.zones.ahead(float(ego["s_m"]))
+            v_now, v_next, distance = self.track.limits_ahead(float(ego["s_m"]))
         else:
             state = EgoState(now_ns * 1e-9, math.nan, math.nan)
-            v_now, v_next, distance = self.zones.ahead(0.0)
+            v_now, v_next, distance = self.track.limits_ahead(0.0)
         pv = pv_from_record(self.surroundings.latest())
         cmd = self.controller.step(state, pv, SpeedLimitAhead(v_now, v_next, distance))
         r = self.out.record

@@ -54,7 +54,7 @@ class SimServerProcess:
         track = experiment_track(ctx.runtime.experiment.track)
         controllers = load_etc(ControllersConfig, "controllers.toml") if params.world == "sumo" else None
         factory = (cav_controller_factory("mpc_c", params, controllers)
-                   if params.world == "sumo" and params.sumo.num_cavs else None)
+                   if controllers is not None and params.sumo.num_cavs else None)
         self.world = build_world(params, track, factory, drivers=controllers)
         self.server = SimServer(params, self.world, track)
         self.out = ctx.writer("sim.server")

@@ -22,6 +22,7 @@ import signal
 import sys
 import time
 
+from vilrt.control.following_params import ControllersConfig
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
@@ -30,7 +31,7 @@ from vilrt.track import Track, experiment_track
 
 
 def build_world(params: SimServerParams, track: Track, controller_factory: ControllerFactory | None = None,
-                drivers=None):
+                drivers: ControllersConfig | None = None):
     """The configured world: ``drive_cycle`` or ``sumo`` (libsumo, one per process). ``drivers``:
     the ``ControllersConfig`` of the SUMO ring's vilrt W99 drivers (None: the defaults)."""
     if params.world == "drive_cycle":

@@ -92,7 +92,6 @@ class SumoWorld:
         self._driver_x = np.random.default_rng(params.seed)  # each driver's X, drawn once
         self._drivers: dict[str, W99Controller] = {}  # SUMO id -> vilrt W99 driver ("vilrt_w99")
         self._min_gap: dict[str, float] = {}  # SUMO id -> its vType's minGap (getLeader measures from there)
-        self._zone_changes = [(b, track.speed_limit(b + 1e-3)) for zone in track.uturns for b in zone]
         self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
         self._tmp = tempfile.TemporaryDirectory(prefix="vilrt-sumo-") if workdir is None else None
         self._dir = Path(workdir if workdir is not None else self._tmp.name)
@@ -294,7 +293,7 @@ class SumoWorld:
         v = st[_C.VAR_SPEED]
         s = self._s(vid)
         leader = self._leader(vid)
-        limit_now, limit_next, dist_next = self._speed_zone(s)
+        limit_now, limit_next, dist_next = self.track.limits_ahead(s)
         lst = self._state.get(leader[0]) if leader is not None else None
         if lst is not None:
             lid, gap = leader
@@ -313,24 +312,12 @@ class SumoWorld:
         """One step of a vilrt W99 driver (traffic "vilrt_w99"): its law on SUMO's state."""
         st = self._state[vid]
         v = st[_C.VAR_SPEED]
-        here, nxt, dist = self._speed_zone(self._s(vid))
+        here, nxt, dist = self.track.limits_ahead(self._s(vid))
         leader = self._leader(vid)
         lst = self._state.get(leader[0]) if leader is not None else None
         pv = None if lst is None else PvInfo(leader[1], lst[_C.VAR_SPEED], lst[_C.VAR_ACCELERATION])
         accel = driver.law(v, st[_C.VAR_ACCELERATION], pv, SpeedLimitAhead(here, nxt, dist))[0]
         libsumo.vehicle.setSpeed(vid, max(v + accel * self.dt_s, 0.0))
-
-    def _speed_zone(self, s_m: float) -> tuple[float, float, float]:
-        """(limit here, next different limit ahead, distance to it)."""
-        here = self.track.speed_limit(s_m)
-        lap = self.track.lap_length_m
-        wrapped = self.track.wrap(s_m)
-        best_d, best_limit = math.inf, here
-        for boundary, limit in self._zone_changes:
-            d = (boundary - wrapped) % lap
-            if limit != here and 0 < d < best_d:
-                best_d, best_limit = d, limit
-        return here, best_limit, best_d
 
     def _visible_plan(self, sumo_id: str) -> Plan | None:
         """The latest plan of ``sumo_id`` published at least the V2V delay ago."""
