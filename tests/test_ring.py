@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vilrt.shm.namespace import Namespace, TopicSpec, record_dtype
-from vilrt.shm.ring import LayoutError
+from vilrt.shm.ring import HEADER_SIZE, LayoutError
 
 DTYPE = record_dtype(("index", "<u8"), ("value", "<f8"), ("tag", "S5"))
 
@@ -66,6 +66,34 @@ def test_restarted_writer_continues_the_sequence(ns):
     w2.record["index"] = 3
     w2.publish()
     assert [int(r["index"]) for r in iter(reader.next, None)] == [0, 1, 2, 3]
+
+
+def test_a_corrupt_slot_is_named_and_closed_ends_refuse_reads_and_writes(ns):
+    s = spec(depth=8)
+    ns.create(s)
+    writer, reader = ns.writer(s), ns.reader(s)
+    writer.publish()
+    assert reader.last_index == -1 and reader.cursor == 0
+    writer._buf[HEADER_SIZE:HEADER_SIZE + 8] = (0).to_bytes(8, "little")  # record 0's sequence word: older
+    with pytest.raises(LayoutError, match="topic 'x': slot of record 0 holds an older sequence"):
+        reader.next()
+    assert reader.cursor == 0 and reader.lost == 0
+    with pytest.raises(OverflowError):
+        reader.cursor = -1
+    reader.cursor = np.uint64(1)  # any integer type moves the cursor (the recorder's replay start)
+    assert reader.next() is None and reader.backlog() == 0
+    reader.close()
+    with pytest.raises(ValueError, match="closed"):
+        reader.next()
+    with pytest.raises(ValueError, match="closed"):
+        reader.latest()
+    with pytest.raises(ValueError, match="does not fit"):
+        writer.publish(bytes(writer.stride))  # a record longer than a slot is refused, nothing written
+    assert writer.write_count == 1
+    assert writer.publish(bytes(4)) == 1  # a shorter buffer is a record's first bytes (the CAN frames)
+    writer.close()
+    with pytest.raises(ValueError, match="closed"):
+        writer.publish()
 
 
 def test_dtype_mismatch_names_topic_and_both_layouts(ns):

@@ -17,12 +17,12 @@ Layout of a segment (all offsets 8-byte aligned, little-endian):
       0   sequence word    u64      2n+1 while record n is being written, 2n+2 once complete
       8   record           record-size bytes, padded to a multiple of 8
 
-Record n lives in slot n % depth. The writer publishes record n by the seqlock protocol of
-`_seqlock.write_slot` and then release-stores write count = n + 1, so a reader that acquires
-count c sees every record < c complete (unless overwritten since). A reader copies a record with
-`_seqlock.read_slot`, which returns the sequence word it observed: the copy is valid iff that
-equals 2n+2; a larger value means the writer lapped the reader and the record is gone. Ordering
-is explicit C11 acquire/release (see `_seqlock.c`), so this holds on weakly ordered CPUs too.
+Record n lives in slot n % depth. The writer (`_seqlock.Publisher.publish`) writes record n by
+the seqlock protocol and then release-stores write count = n + 1, so a reader that acquires count
+c sees every record < c complete (unless overwritten since). A reader (`_seqlock.Cursor`) copies
+a record and checks the sequence word it observed: the copy is valid iff that equals 2n+2; a
+larger value means the writer lapped the reader and the record is gone. Ordering is explicit C11
+acquire/release (see `_seqlock.c`), so this holds on weakly ordered CPUs too.
 
 The writer never blocks and never waits for readers. Each reader keeps its own cursor, so any
 number of readers (in any processes) read independently; a lapped reader skips ahead to the
@@ -131,8 +131,12 @@ class _Ring:
         self._seg.close()
 
 
-class RingWriter(_Ring):
-    """The single writer of a topic. Fill `rec` in place, then `publish()` it (no allocation)."""
+class RingWriter(_seqlock.Publisher, _Ring):
+    """The single writer of a topic. Fill `rec` in place, then `publish()` it (no allocation).
+
+    `publish(data=None)` comes from `_seqlock.Publisher`: it writes `data` (default: `rec`) as
+    the next record and returns its index, in one C call.
+    """
 
     def __init__(self, name: str, topic: str, dtype: np.dtype, depth: int, *, create: bool):
         if depth < 2:
@@ -145,27 +149,26 @@ class RingWriter(_Ring):
             _check_header(segment.map, name, topic, dtype, depth)
         super().__init__(segment, topic, dtype, depth)
         _seqlock.store_u64(self._buf, _OFF_PID, os.getpid())
-        self._next = self.write_count  # a restarted writer continues the sequence
         self.rec = np.zeros(1, dtype=dtype)
         self.record = self.rec[0]
+        self.attach(self._buf, HEADER_SIZE, self.stride, depth, _OFF_COUNT, self.rec)  # continues the sequence
 
-    def publish(self, rec: Any = None) -> int:
-        """Publish `rec` (default: the writer's own `rec` buffer); returns its record index."""
-        n = self._next
-        data = self.rec if rec is None else rec
-        _seqlock.write_slot(self._buf, HEADER_SIZE + (n % self.depth) * self.stride, 2 * n + 2, data)
-        self._next = n + 1
-        _seqlock.store_u64(self._buf, _OFF_COUNT, n + 1)
-        return n
+    def close(self) -> None:
+        self.detach()
+        super().close()
 
 
-class RingReader(_Ring):
+class RingReader(_seqlock.Cursor, _Ring):
     """One reader's cursor on a topic.
 
     `latest()` returns the newest complete record (controllers); `next()` returns every record
     in order (recorders). Returned records are views into the reader's own buffer, valid until
     its next call; copy them to keep them. `lost` counts records skipped because the writer
     lapped this reader; every record index is either returned once by `next()` or counted lost.
+
+    `next()`, `latest()` and the fields `cursor` (index of the next record `next()` returns),
+    `lost` and `last_index` (of the record most recently returned, -1 before any) come from
+    `_seqlock.Cursor`: a read is one C call that copies the record into the reader's buffer.
     """
 
     def __init__(self, name: str, topic: str, dtype: np.dtype, depth: int):
@@ -174,38 +177,13 @@ class RingReader(_Ring):
         super().__init__(segment, topic, dtype, depth)
         self._out = np.zeros(1, dtype=dtype)
         self._rec = self._out[0]
-        self.cursor = self.write_count  # index of the next record next() returns
-        self.lost = 0
-        self.last_index = -1  # index of the record most recently returned
+        self.attach(self._buf, HEADER_SIZE, self.stride, depth, _OFF_COUNT, _OFF_LOST, self._out, self._rec,
+                    LayoutError, topic)
+        self.cursor = self.write_count
         self._batch: np.ndarray | None = None
 
     def _read(self, n: int) -> int:
         return _seqlock.read_slot(self._buf, HEADER_SIZE + (n % self.depth) * self.stride, 2 * n + 2, self._out)
-
-    def latest(self) -> Any:
-        """The newest complete record, or None if nothing was published yet."""
-        while True:
-            count = self.write_count
-            if count == 0:
-                return None
-            n = count - 1
-            if self._read(n) == 2 * n + 2:
-                self.last_index = n
-                return self._rec
-            # overwritten while copying (the writer lapped the whole ring meanwhile): retry
-
-    def next(self) -> Any:
-        """The next record in order, or None when caught up. Counts records lost to lapping."""
-        status, self.cursor, skipped = _seqlock.read_next(self._buf, HEADER_SIZE, self.stride, self.depth,
-                                                          _OFF_COUNT, self.cursor, self._out)
-        if skipped:
-            self._skip(skipped)
-        if status == 1:
-            self.last_index = self.cursor - 1
-            return self._rec
-        if status < 0:  # cannot happen with one well-behaved writer
-            raise LayoutError(f"topic '{self.topic}': slot of record {self.cursor} holds an older sequence")
-        return None
 
     def next_batch(self, max_records: int = 256) -> np.ndarray:
         """Every record not yet returned, in order, up to `max_records`, in one call (recorders).
@@ -242,6 +220,10 @@ class RingReader(_Ring):
     def _skip(self, n: int) -> None:
         self.lost += n
         _seqlock.fetch_add_u64(self._buf, _OFF_LOST, n)
+
+    def close(self) -> None:
+        self.detach()
+        super().close()
 
     def backlog(self) -> int:
         """Records published but not yet returned by next()."""
