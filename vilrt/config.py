@@ -331,6 +331,9 @@ class SupervisorConfig:
     # loaded VM pauses every process at once for up to ~230 ms (cyclictest), which must not count
     heartbeat_periods: int = between(2, 10_000, 5)
     heartbeat_margin_s: float = between(0.0, 60.0, 0.3)
+    # start processes by forking a server that has their modules imported (vilrt.core.forkserver);
+    # false: a fresh interpreter per process (~0.4 s more CPU per process start)
+    fork_server: bool = True
 
     def __post_init__(self) -> None:
         if self.restart_backoff_max_s < self.restart_backoff_initial_s:

@@ -18,7 +18,6 @@ Semaphore post/wait are full memory barriers, so the shared table needs no furth
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import errno
 import mmap
 import os
@@ -46,7 +45,7 @@ class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
 
-_libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+_libc = ctypes.CDLL(None, use_errno=True)  # the process's own symbols, libc among them (find_library would run ldconfig)
 _clock_nanosleep = _libc.clock_nanosleep
 _clock_nanosleep.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
 _clock_nanosleep.restype = ctypes.c_int

@@ -147,5 +147,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if state is LoopState.STOPPED else 1
 
 
+def exit_now(code: int) -> None:
+    """End the process with `code` without the interpreter's teardown, once logs and stdio are
+    flushed. Tearing down every module costs a process ~0.1 s of CPU, ~1 s per stack stop on one
+    CPU; nothing is lost by skipping it, because every process closes what it writes in its step's
+    `close()` (the recorder its MCAP file) and vilrt registers no atexit hooks or finalizers."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

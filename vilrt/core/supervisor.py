@@ -46,6 +46,7 @@ from vilrt.core.clock import LockstepScheduler, StopFlag
 from vilrt.core.cpu_claim import CpuClaim
 from vilrt.core.estop import CommandQueue, EstopLatch
 from vilrt.core.estop_rules import RULES, violation
+from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
 from vilrt.core.loop import LoopStats
 from vilrt.core.preflight import preflight
 from vilrt.core.stack import runtime_topics
@@ -68,7 +69,7 @@ class Child:
     health: RingReader
     sup: RingWriter
     log_path: Path
-    popen: subprocess.Popen | None = None
+    popen: subprocess.Popen | ForkedProcess | None = None
     state: ProcState = ProcState.STOPPED
     restarts: int = 0
     last_exit: int = 0
@@ -114,6 +115,7 @@ class Supervisor:
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
+        self._fork_server: ForkServer | None = None
         self.cpu_claim: CpuClaim | None = None  # lock-step: the CPU the instance runs on
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
         self._child_signalled = True  # SIGCHLD seen since the children were last polled
@@ -162,8 +164,17 @@ class Supervisor:
                                          time.time_ns(), self.runtime.stack, tuple((p.name, p.rate_hz) for p in self.processes),
                                          tuple(table)))
         self.estop.publish(self.now_ns())
+        if self.runtime.supervisor.fork_server:
+            self._start_fork_server()
         for child in self.children:
             self._spawn(child)
+
+    def _start_fork_server(self) -> None:
+        modules = sorted({p.entry.partition(":")[0] for p in self.processes})
+        try:
+            self._fork_server = ForkServer.start(self.ns.name, modules, self.run_dir / "forkserver.log")
+        except OSError as exc:
+            log.warning("fork server did not start (%s): every process starts a fresh interpreter", exc)
 
     def _spawn(self, child: Child) -> None:
         if self._scheduler:
@@ -176,15 +187,28 @@ class Supervisor:
                "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         for override in self.runtime.overrides:
             cmd += ["--set", override]
-        with open(child.log_path, "ab") as out:
-            child.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                           start_new_session=True)
+        child.popen = self._start_process(cmd, child.log_path)
         child.state = ProcState.STARTING
         child.started_ns = time.monotonic_ns()
         child.heartbeat_ns = 0
         log.info("started %s (pid %d)", child.name, child.pid)
 
+    def _start_process(self, cmd: list[str], log_path: Path) -> subprocess.Popen | ForkedProcess:
+        """Fork it from the fork server when there is one, else a fresh interpreter running `cmd`."""
+        if self._fork_server is not None:
+            try:
+                return self._fork_server.spawn(cmd[4:], log_path)  # the arguments after -m vilrt.core.runner
+            except ForkServerError as exc:
+                log.warning("%s: every process starts a fresh interpreter from now on (log: %s)", exc,
+                            self.run_dir / "forkserver.log")
+                self._fork_server.close()
+                self._fork_server = None
+        with open(log_path, "ab") as out:
+            return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+
     # --- main loop ---------------------------------------------------------------------------
+
     def _on_sigchld(self, *_) -> None:
         """A child stopped, continued or exited: the lock-step loop polls the children before its
         next turn (it wakes the real-time wait through the wakeup fd in any case)."""
@@ -526,6 +550,9 @@ class Supervisor:
         return problems
 
     def _release(self) -> None:
+        if self._fork_server is not None:
+            self._fork_server.close()
+            self._fork_server = None
         for child in self.children:
             child.health.close()
             child.sup.close()

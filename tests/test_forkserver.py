@@ -1,0 +1,134 @@
+"""The fork server: processes forked from it are the supervisor's own children, restarts go
+through it, and when it is gone or asked nonsense the supervisor and the server carry on."""
+
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from instance_helpers import DEMO_CONFIG, attach, start, stop, wait_for, wait_running, write_config
+
+from vilrt.core.forkserver import ForkServer
+
+PR_SET_CHILD_SUBREAPER = 36
+
+
+def cmdline(pid: int) -> list[str]:
+    with open(f"/proc/{pid}/cmdline", "rb") as fh:
+        return fh.read().decode().split("\0")
+
+
+def status_field(pid: int, key: str) -> str:
+    with open(f"/proc/{pid}/status") as fh:
+        return next(line.split(":", 1)[1].strip() for line in fh if line.startswith(key + ":"))
+
+
+def children_of(pid: int) -> list[int]:
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if int(status_field(int(entry), "PPid")) == pid:
+                    found.append(int(entry))
+            except (FileNotFoundError, ProcessLookupError, StopIteration):
+                pass
+    return found
+
+
+def restarted(inst, name: str, restarts: int):
+    return wait_for(lambda: next((r for r in inst.processes() if r.name == name and r.restarts == restarts
+                                  and r.state == "running"), None), what=f"{name} restarted")
+
+
+def test_processes_are_forked_children_of_the_supervisor_and_a_lost_server_falls_back(tmp_path, ns):
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        rows = wait_running(inst)
+        for row in rows.values():
+            assert int(status_field(row.pid, "PPid")) == proc.pid  # re-parented: the supervisor waits for it
+            assert status_field(row.pid, "Name") == f"vilrt-{row.name}"[:15]
+            assert "vilrt.core.forkserver" in cmdline(row.pid)
+        os.kill(rows["demo_monitor"].pid, signal.SIGKILL)
+        again = restarted(inst, "demo_monitor", 1)
+        assert "vilrt.core.forkserver" in cmdline(again.pid) and int(status_field(again.pid, "PPid")) == proc.pid
+        server = next(p for p in children_of(proc.pid) if "vilrt.core.forkserver" in cmdline(p)
+                      and p not in {r.pid for r in inst.processes()})
+        assert ns.name in cmdline(server)  # ps shows which instance a server belongs to
+        os.kill(server, signal.SIGKILL)
+        os.kill(again.pid, signal.SIGKILL)
+        fresh = restarted(inst, "demo_monitor", 2)
+        assert cmdline(fresh.pid)[1:4] == ["-P", "-m", "vilrt.core.runner"] and "demo_monitor" in cmdline(fresh.pid)
+    finally:
+        rc, out = stop(proc)
+        inst.close()
+    assert "fork server" in out and "every process starts a fresh interpreter from now on" in out
+    assert rc == 0, out  # a non-critical restart keeps the run clean, the server's loss too
+
+
+def test_with_the_fork_server_off_every_process_is_a_fresh_interpreter(tmp_path, ns):
+    config = write_config(tmp_path, DEMO_CONFIG.replace("[supervisor]", "[supervisor]\nfork_server = false"))
+    proc = start(config, ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        for row in wait_running(inst).values():
+            assert cmdline(row.pid)[1:4] == ["-P", "-m", "vilrt.core.runner"]
+    finally:
+        stop(proc)
+        inst.close()
+
+
+@pytest.fixture
+def server(tmp_path):
+    """A fork server on a socket pair, spoken to in its protocol: (process, socket file)."""
+    ours, theirs = socket.socketpair()
+    popen = subprocess.Popen([sys.executable, "-P", "-m", "vilrt.core.forkserver", "--namespace", "unit",
+                              "--fd", str(theirs.fileno())], pass_fds=(theirs.fileno(),))
+    theirs.close()
+    lines = ours.makefile("rwb")
+    assert json.loads(lines.readline()) == {"ready": True}
+    yield popen, lines
+    lines.close()
+    ours.close()
+    assert popen.wait(timeout=10) == 0  # the supervisor's end closed: the server exits by itself
+
+
+def ask(lines, request: bytes) -> dict:
+    lines.write(request + b"\n")
+    lines.flush()
+    return json.loads(lines.readline())
+
+
+def test_the_server_answers_nonsense_with_an_error_and_goes_on_serving(server, tmp_path):
+    _, lines = server
+    assert "malformed request" in ask(lines, b"{not json")["error"]
+    assert "malformed request" in ask(lines, b'{"argv": "plant", "log": "x", "parent": 1}')["error"]
+    assert "malformed request" in ask(lines, b'[1, 2]')["error"]
+    assert "malformed request" in ask(lines, b'{"argv": [], "log": "x"}')["error"]  # no parent
+    libc = ctypes.CDLL(None)
+    libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0)  # as the supervisor: the forked process becomes ours
+    try:
+        request = {"argv": ["--help"], "log": str(tmp_path / "help.log"), "parent": os.getpid()}
+        pid = ask(lines, json.dumps(request).encode())["pid"]
+    finally:
+        libc.prctl(PR_SET_CHILD_SUBREAPER, 0, 0, 0, 0)
+    assert os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) == 0
+    assert "usage: vilrt.core.runner" in (tmp_path / "help.log").read_text()
+
+
+def test_a_forked_runner_exits_with_its_status_and_writes_its_log(tmp_path):
+    server = ForkServer.start("unit", ["vilrt.core.runner"], tmp_path / "forkserver.log")
+    try:
+        usage = server.spawn(["--help"], tmp_path / "help.log")
+        bad = server.spawn(["--process", "plant"], tmp_path / "bad.log")
+        assert usage.wait(timeout=20) == 0 and bad.wait(timeout=20) == 2  # our children: their statuses are ours
+        assert "usage: vilrt.core.runner" in (tmp_path / "help.log").read_text()
+        assert "the following arguments are required: --namespace" in (tmp_path / "bad.log").read_text()
+        usage.kill()  # a reaped process is never signalled (its pid may be someone else's by now)
+    finally:
+        server.close()
