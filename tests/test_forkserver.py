@@ -4,6 +4,7 @@ through it, and when it is gone or asked nonsense the supervisor and the server 
 import ctypes
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -28,18 +29,6 @@ def status_field(pid: int, key: str) -> str:
         return next(line.split(":", 1)[1].strip() for line in fh if line.startswith(key + ":"))
 
 
-def children_of(pid: int) -> list[int]:
-    found = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                if int(status_field(int(entry), "PPid")) == pid:
-                    found.append(int(entry))
-            except (FileNotFoundError, ProcessLookupError, StopIteration):
-                pass
-    return found
-
-
 def restarted(inst, name: str, restarts: int):
     return wait_for(lambda: next((r for r in inst.processes() if r.name == name and r.restarts == restarts
                                   and r.state == "running"), None), what=f"{name} restarted")
@@ -57,8 +46,9 @@ def test_processes_are_forked_children_of_the_supervisor_and_a_lost_server_falls
         os.kill(rows["demo_monitor"].pid, signal.SIGKILL)
         again = restarted(inst, "demo_monitor", 1)
         assert "vilrt.core.forkserver" in cmdline(again.pid) and int(status_field(again.pid, "PPid")) == proc.pid
-        server = next(p for p in children_of(proc.pid) if "vilrt.core.forkserver" in cmdline(p)
-                      and p not in {r.pid for r in inst.processes()})
+        log = next((tmp_path / "runs").glob(f"*-{ns.name}/supervisor.log")).read_text()
+        server = int(re.search(r"started the fork server \(pid (\d+)\)", log).group(1))
+        assert int(status_field(server, "PPid")) == proc.pid
         assert ns.name in cmdline(server)  # ps shows which instance a server belongs to
         os.kill(server, signal.SIGKILL)
         os.kill(again.pid, signal.SIGKILL)

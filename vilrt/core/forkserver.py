@@ -134,11 +134,17 @@ class ForkServer:
         if "pid" not in reply:
             raise ForkServerError(f"the fork server could not fork: {reply.get('error', reply)}")
         process = ForkedProcess(int(reply["pid"]), argv)
-        try:
-            os.waitpid(process.pid, os.WNOHANG)  # ours? (a zombie is reaped here only if it is ours)
+        try:  # ours? (a process that already exited is reaped here, and its status kept)
+            pid, status = os.waitpid(process.pid, os.WNOHANG)
         except ChildProcessError:
             raise ForkServerError(f"process {process.pid} was not re-parented to the supervisor") from None
+        if pid:
+            process.returncode = os.waitstatus_to_exitcode(status)
         return process
+
+    @property
+    def pid(self) -> int:
+        return self._popen.pid
 
     def _reply(self) -> dict:
         deadline = time.monotonic() + REPLY_TIMEOUT_S
@@ -237,8 +243,9 @@ def serve(conn: socket.socket, modules: list[str]) -> int:
     buffer = b""
     while True:
         data = conn.recv(65536)
-        if not data:
-            return 0
+        if not data:  # the supervisor closed its end: leave at once (tearing down every module took ~0.1 s)
+            sys.stderr.flush()
+            os._exit(0)
         buffer += data
         while b"\n" in buffer:
             line, _, buffer = buffer.partition(b"\n")

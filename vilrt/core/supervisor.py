@@ -173,6 +173,7 @@ class Supervisor:
         modules = sorted({p.entry.partition(":")[0] for p in self.processes})
         try:
             self._fork_server = ForkServer.start(self.ns.name, modules, self.run_dir / "forkserver.log")
+            log.info("started the fork server (pid %d)", self._fork_server.pid)
         except OSError as exc:
             log.warning("fork server did not start (%s): every process starts a fresh interpreter", exc)
 
