@@ -9,6 +9,8 @@ Setup: one writer and three readers, each in its own OS process, ~100-byte recor
 - latency: the writer sends a record every 1 ms stamped with CLOCK_MONOTONIC; readers poll
   (ring; sched_yield() between empty polls) or block in get() (Queue) and record now - stamp.
 Readers that lag are lapped on the ring (counted in `lost`); the Queue buffers without bound.
+Then the cost of one ring call in one process: publish(), latest(), next() of a waiting record
+and next() when caught up (p50 / p99 over batches of 1000 calls).
 
     .venv/bin/python tools/bench_topics.py [--records 200000] [--latency-samples 3000]
 """
@@ -146,6 +148,36 @@ def run(kind, n, period_s):
     return results
 
 
+def call_costs(batches: int = 200, calls: int = 1000) -> dict[str, np.ndarray]:
+    """Per-call cost [ns] of the ring's calls in one process (p50 over `batches` of `calls` each):
+    publish(), latest() of the newest record, next() of a waiting record, next() when caught up."""
+    ns = Namespace(f"benchcall{os.getpid()}")
+    ns.create(SPEC)
+    writer, reader = ns.writer(SPEC), ns.reader(SPEC)
+    per_call = {name: [] for name in ("publish()", "latest()", "next(), a record", "next(), caught up")}
+    try:
+        for _ in range(batches):
+            t0 = time.perf_counter_ns()
+            for _ in range(calls):
+                writer.publish()
+            t1 = time.perf_counter_ns()
+            for _ in range(calls):
+                reader.latest()
+            t2 = time.perf_counter_ns()
+            reader.cursor = writer.write_count - calls  # the batch just published is waiting
+            for _ in range(calls):
+                reader.next()
+            t3 = time.perf_counter_ns()
+            for _ in range(calls):
+                reader.next()
+            t4 = time.perf_counter_ns()
+            for name, dt in zip(per_call, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                per_call[name].append(dt / calls)
+    finally:
+        ns.remove_all()
+    return {name: np.array(v) for name, v in per_call.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--records", type=int, default=200_000)
@@ -167,6 +199,11 @@ def main() -> None:
     queue = rows[-1]
     for kind, rate, _, p50, _, _ in rows[:-1]:
         print(f"{names[kind]}: {rate / queue[1]:.1f}x the Queue's throughput, latency p50 {p50 / queue[3]:.2f} of the Queue's")
+    print(f"\nring calls in one process, {DTYPE.itemsize}-byte records (p50 / p99 of 200 batches of 1000 calls)\n")
+    print(f"{'call':<22}{'p50 us':>10}{'p99 us':>10}")
+    for name, ns_per_call in call_costs().items():
+        p50, p99 = np.percentile(ns_per_call, (50, 99)) * 1e-3
+        print(f"{name:<22}{p50:>10.3f}{p99:>10.3f}")
 
 
 if __name__ == "__main__":
