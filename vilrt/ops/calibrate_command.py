@@ -7,99 +7,31 @@
   shipped surface (``pedal_maps/<vehicle>.toml``), and so does the idle speed when the drives
   never crept with the pedals released. Report: fit table, coverage of the
   speed-acceleration plane and each map's RMSE next to the shipped map's on the same samples; a
-  map on fewer than ``FEW_CELLS`` covered cells gets a note suggesting a longer drive.
+  map on fewer than ``calibrate_fits.FEW_CELLS`` covered cells gets a note suggesting a longer drive.
 - ``fuel``: E_A_bar per MAF bin and e_F (`energy.calibrate_fuel`) against ``--known-volume-l`` or,
   on the bench, the fuel the car burnt (``plant.truth``).
 - ``battery``: R_s (`energy.calibrate_battery`).
 The energy models keep every other parameter of ``energy.toml``.
 
-Exit 0 written; 2 when a recording is unreadable or lacks the data (the message says what).
+Exit 0 written; 2 when a recording is unreadable or lacks the data (the message says what). The
+fits live in `vilrt.ops.calibrate_fits`, loaded only when a calibration runs, so that every other
+`vilrt` command starts without them.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from vilrt.calibrate.coverage import format_fits, map_fits, plot_pedal_calibration
-from vilrt.calibrate.drive_data import DriveDataError, battery_series, fuel_rows, pedal_log
-from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel
-from vilrt.config import find_config, load_etc
-from vilrt.control.calibration import classify, estimate_idle_speed, fit_maps, format_report, load_pedal_map
-from vilrt.energy.energy_config import EnergyConfig
-from vilrt.toml_dump import to_toml
-
 DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
-FEW_CELLS = 10  # fewer covered cells than this: the report suggests a longer drive (docs/calibration.md)
-
-
-def _pedals(args: argparse.Namespace) -> tuple[str, list[str]]:
-    from vilrt.control.lowlevel_controller import LowLevelParams  # here: its Kalman filter library takes seconds to import
-
-    params = load_etc(LowLevelParams, "lowlevel.toml").calibration
-    shipped = load_pedal_map(find_config(f"pedal_maps/{args.vehicle}.toml"))
-    log = pedal_log(args.recordings)
-    v_idle = estimate_idle_speed(log, params) or shipped.v_idle_mps  # drives rarely creep with the pedals released
-    maps, reports = fit_maps(log, params, args.vehicle, v_idle, args.pedal_tolerance, fallback=shipped)
-    masks = classify(log, maps.v_idle_mps, params, args.pedal_tolerance)
-    fits = map_fits(log, masks, maps, shipped)
-    report = format_report(reports, maps.v_idle_mps) + "\n" + format_fits(fits)
-    for fit in fits:
-        if fit.name != "low_speed" and fit.cells < FEW_CELLS:
-            report += (f"\nnote: the {fit.name} map rests on {fit.cells} cells of the plane; about 400 s of driving with "
-                       "stops and varied braking (a UDDS or US06 pass) covers 11 to 21 (docs/calibration.md)")
-    plot_pedal_calibration(log, masks, f"pedal calibration samples, {args.vehicle}", args.out.with_suffix(".png"))
-    header = [f"Pedal maps for {args.vehicle}, calibrated by vilrt calibrate pedals from "
-              + ", ".join(p.name for p in args.recordings), *report.splitlines()]
-    return to_toml(maps, header), report.splitlines()
-
-
-def _energy_plot(path: Path, title: str, x: np.ndarray, series: list[tuple[np.ndarray, str]], x_label: str,
-                 y_label: str) -> None:
-    from matplotlib.figure import Figure  # Agg canvas via savefig: no pyplot, no display
-
-    fig = Figure(figsize=(8, 4), dpi=100, layout="constrained")
-    ax = fig.add_subplot()
-    for y, label in series:
-        ax.plot(x, y, ".-" if len(x) < 50 else ".", markersize=3, label=label)
-    ax.set_xlabel(x_label)
-    ax.set_ylabel(y_label)
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.savefig(path)
-
-
-def _fuel(args: argparse.Namespace) -> tuple[str, list[str]]:
-    base = load_etc(EnergyConfig, "energy.toml")
-    rows, burnt_l = fuel_rows(args.recordings)
-    known = args.known_volume_l if args.known_volume_l is not None else burnt_l
-    if not (math.isfinite(known) and known > 0):
-        raise DriveDataError("no known fuel volume: give --known-volume-l (the recordings have no plant.truth)")
-    config, lines = calibrate_fuel(rows, known, base, args.bin_width_gps)
-    f = config.fuel
-    centres = np.array(f.trim_factor_maf_gps)
-    _energy_plot(args.out.with_suffix(".png"), "E_A_bar per MAF bin", centres,
-                 [(np.array(f.trim_factor) - f.e_f, "calibrated"),
-                  (np.interp(centres, base.fuel.trim_factor_maf_gps, base.fuel.trim_factor) - base.fuel.e_f, "before")],
-                 "MAF [g/s]", "E_A_bar")
-    return to_toml(config, ["Calibrated by vilrt calibrate fuel", "vilrt.energy.energy_config.EnergyConfig"]), lines
-
-
-def _battery(args: argparse.Namespace) -> tuple[str, list[str]]:
-    t, v, i, soc = battery_series(args.recordings)
-    config, lines = calibrate_battery(t, v, i, soc, load_etc(EnergyConfig, "energy.toml"))
-    _energy_plot(args.out.with_suffix(".png"), "terminal voltage vs current", i, [(v, "measured")],
-                 "current [A] (> 0 discharge)", "voltage [V]")
-    return to_toml(config, ["Calibrated by vilrt calibrate battery", "vilrt.energy.energy_config.EnergyConfig"]), lines
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    fit = {"pedals": _pedals, "fuel": _fuel, "battery": _battery}[args.model]
+    from vilrt.calibrate.drive_data import DriveDataError  # the fitting code loads only here (calibrate_fits)
+    from vilrt.ops import calibrate_fits
+
+    fit = {"pedals": calibrate_fits.pedals, "fuel": calibrate_fits.fuel, "battery": calibrate_fits.battery}[args.model]
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         text, lines = fit(args)

@@ -13,11 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vilrt.analysis.recording import read_messages
-from vilrt.survey.build import survey_track
 from vilrt.survey.centreline import Fixes, SurveyError, SurveyParams
-from vilrt.survey.summary_plot import plot_survey
-from vilrt.survey.track_dir import PLOT, write_track_directory
 from vilrt.survey.zones import ZoneParams
 
 _NAN = math.nan
@@ -25,6 +21,8 @@ _NAN = math.nan
 
 def rtk_fixes(path: Path) -> Fixes:
     """The ``sensors.rtk`` records of a recording as :class:`Fixes` (SurveyError when it has none)."""
+    from vilrt.analysis.recording import read_messages  # loaded when a survey runs, not for every `vilrt` command
+
     rows = []
     try:
         for topic, _, r in read_messages(path, decode={"sensors.rtk"}):
@@ -41,6 +39,10 @@ def rtk_fixes(path: Path) -> Fixes:
 
 def cmd_track(args: argparse.Namespace) -> int:
     """`vilrt track survey`: fit, write the track directory and its plot, print the summary."""
+    from vilrt.survey.build import survey_track  # loaded when a survey runs, not for every `vilrt` command
+    from vilrt.survey.summary_plot import plot_survey
+    from vilrt.survey.track_dir import PLOT, write_track_directory
+
     sp = SurveyParams(smooth_m=args.smooth_m, min_fix=args.min_fix)
     zp = ZoneParams(lat_accel_mps2=args.lat_accel, top_speed_mps=args.top_speed)
     try:

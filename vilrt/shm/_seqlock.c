@@ -255,6 +255,47 @@ static PyObject *read_batch(PyObject *self, PyObject *const *args, Py_ssize_t na
     return Py_BuildValue("nK", copied, (unsigned long long)observed);
 }
 
+/* Where a ring's slots and write count are in its mapping. */
+typedef struct {
+    Py_ssize_t base, stride, count_off;
+    uint64_t depth;
+} RingGeometry;
+
+/* What both ends attach with: from args (buffer, base, stride, depth, count_offset) the mapping,
+ * held writable in *ring, and its geometry; and the one-record buffer `record` (its bytes go in
+ * or out of a slot), held in *rec. Checked against each other; 0 on success, or -1 with an
+ * exception set and nothing held. */
+static int attach_ring(PyObject *const *args, PyObject *record, int record_flags, Py_buffer *ring, Py_buffer *rec,
+                       RingGeometry *g)
+{
+    g->base = PyLong_AsSsize_t(args[1]);
+    g->stride = PyLong_AsSsize_t(args[2]);
+    Py_ssize_t depth = PyLong_AsSsize_t(args[3]);
+    g->count_off = PyLong_AsSsize_t(args[4]);
+    if (PyErr_Occurred())
+        return -1;
+    if (depth <= 0 || g->stride <= 8 || g->stride % 8 || g->base % 8 || g->count_off % 8 || g->base < 0 ||
+        g->count_off < 0) {
+        PyErr_SetString(PyExc_ValueError, "bad ring geometry");
+        return -1;
+    }
+    g->depth = (uint64_t)depth;
+    if (PyObject_GetBuffer(args[0], ring, PyBUF_WRITABLE) < 0)
+        return -1;
+    if (PyObject_GetBuffer(record, rec, record_flags) < 0) {
+        PyBuffer_Release(ring);
+        return -1;
+    }
+    if (g->base + depth * g->stride > ring->len || g->count_off + 8 > ring->len || rec->len + 8 > g->stride ||
+        ((uintptr_t)ring->buf) % 8) {
+        PyBuffer_Release(ring);
+        PyBuffer_Release(rec);
+        PyErr_SetString(PyExc_IndexError, "ring outside buffer");
+        return -1;
+    }
+    return 0;
+}
+
 /* Publisher: the single writer's side of a ring; ring.py's RingWriter subclasses it.
  * attach() holds the mapping and the writer's own one-record buffer `rec`; publish(data=None)
  * writes `data` (default: rec; any buffer of at most the slot's record size) as record n into
@@ -264,8 +305,8 @@ typedef struct {
     PyObject_HEAD
     Py_buffer ring;     /* ring.obj is NULL while detached */
     Py_buffer rec;
-    Py_ssize_t base, stride, count_off;
-    uint64_t depth, next;
+    RingGeometry g;
+    uint64_t next;
 } Publisher;
 
 static void publisher_release(Publisher *w)
@@ -290,36 +331,15 @@ static PyObject *publisher_attach(Publisher *w, PyObject *const *args, Py_ssize_
         PyErr_SetString(PyExc_TypeError, "attach(buffer, base, stride, depth, count_offset, rec)");
         return NULL;
     }
-    Py_ssize_t base = PyLong_AsSsize_t(args[1]), stride = PyLong_AsSsize_t(args[2]);
-    Py_ssize_t depth = PyLong_AsSsize_t(args[3]), count_off = PyLong_AsSsize_t(args[4]);
-    if (PyErr_Occurred())
-        return NULL;
-    if (depth <= 0 || stride <= 8 || stride % 8 || base % 8 || count_off % 8 || base < 0 || count_off < 0) {
-        PyErr_SetString(PyExc_ValueError, "bad ring geometry");
-        return NULL;
-    }
     Py_buffer ring, rec;
-    if (PyObject_GetBuffer(args[0], &ring, PyBUF_WRITABLE) < 0)
+    RingGeometry g;
+    if (attach_ring(args, args[5], PyBUF_SIMPLE, &ring, &rec, &g) < 0)
         return NULL;
-    if (PyObject_GetBuffer(args[5], &rec, PyBUF_SIMPLE) < 0) {
-        PyBuffer_Release(&ring);
-        return NULL;
-    }
-    if (base + depth * stride > ring.len || count_off + 8 > ring.len || rec.len + 8 > stride ||
-        ((uintptr_t)ring.buf) % 8) {
-        PyBuffer_Release(&ring);
-        PyBuffer_Release(&rec);
-        PyErr_SetString(PyExc_IndexError, "ring outside buffer");
-        return NULL;
-    }
     publisher_release(w);
     w->ring = ring;
     w->rec = rec;
-    w->base = base;
-    w->stride = stride;
-    w->depth = (uint64_t)depth;
-    w->count_off = count_off;
-    w->next = __atomic_load_n((uint64_t *)((unsigned char *)ring.buf + count_off), __ATOMIC_ACQUIRE);
+    w->g = g;
+    w->next = __atomic_load_n((uint64_t *)((unsigned char *)ring.buf + g.count_off), __ATOMIC_ACQUIRE);
     Py_RETURN_NONE;
 }
 
@@ -344,22 +364,22 @@ static PyObject *publisher_publish(Publisher *w, PyObject *const *args, Py_ssize
     if (own) {
         if (PyObject_GetBuffer(args[0], &data, PyBUF_SIMPLE) < 0)
             return NULL;
-        if (data.len + 8 > w->stride) {
+        if (data.len + 8 > w->g.stride) {
             PyBuffer_Release(&data);
-            PyErr_Format(PyExc_ValueError, "a record of %zd bytes does not fit a slot of %zd", data.len, w->stride - 8);
+            PyErr_Format(PyExc_ValueError, "a record of %zd bytes does not fit a slot of %zd", data.len, w->g.stride - 8);
             return NULL;
         }
         src = &data;
     }
     uint64_t n = w->next, seq = 2 * n + 2;
     unsigned char *buf = (unsigned char *)w->ring.buf;
-    uint64_t *seqp = (uint64_t *)(buf + w->base + (Py_ssize_t)(n % w->depth) * w->stride);
+    uint64_t *seqp = (uint64_t *)(buf + w->g.base + (Py_ssize_t)(n % w->g.depth) * w->g.stride);
     __atomic_store_n(seqp, seq - 1, __ATOMIC_RELAXED);
     __atomic_thread_fence(__ATOMIC_RELEASE);
     copy_relaxed_store((unsigned char *)seqp + 8, (const unsigned char *)src->buf, src->len);
     __atomic_store_n(seqp, seq, __ATOMIC_RELEASE);
     w->next = n + 1;
-    __atomic_store_n((uint64_t *)(buf + w->count_off), n + 1, __ATOMIC_RELEASE);
+    __atomic_store_n((uint64_t *)(buf + w->g.count_off), n + 1, __ATOMIC_RELEASE);
     if (own)
         PyBuffer_Release(&data);
     return PyLong_FromUnsignedLongLong(n);
@@ -401,8 +421,9 @@ typedef struct {
     Py_buffer ring;     /* ring.obj is NULL while detached */
     Py_buffer out;
     PyObject *rec, *error, *topic;
-    Py_ssize_t base, stride, count_off, lost_off;
-    uint64_t depth, cursor, lost;
+    RingGeometry g;
+    Py_ssize_t lost_off;
+    uint64_t cursor, lost;
     long long last_index;
 } Cursor;
 
@@ -446,28 +467,17 @@ static PyObject *cursor_attach(Cursor *c, PyObject *const *args, Py_ssize_t narg
                         "attach(buffer, base, stride, depth, count_offset, lost_offset, out, rec, error, topic)");
         return NULL;
     }
-    Py_ssize_t base = PyLong_AsSsize_t(args[1]), stride = PyLong_AsSsize_t(args[2]);
-    Py_ssize_t depth = PyLong_AsSsize_t(args[3]), count_off = PyLong_AsSsize_t(args[4]);
     Py_ssize_t lost_off = PyLong_AsSsize_t(args[5]);
-    if (PyErr_Occurred())
+    if (lost_off == -1 && PyErr_Occurred())
         return NULL;
-    if (depth <= 0 || stride <= 8 || stride % 8 || base % 8 || count_off % 8 || lost_off % 8 ||
-        base < 0 || count_off < 0 || lost_off < 0) {
-        PyErr_SetString(PyExc_ValueError, "bad ring geometry");
-        return NULL;
-    }
     Py_buffer ring, out;
-    if (PyObject_GetBuffer(args[0], &ring, PyBUF_WRITABLE) < 0)
+    RingGeometry g;
+    if (attach_ring(args, args[6], PyBUF_WRITABLE, &ring, &out, &g) < 0)
         return NULL;
-    if (PyObject_GetBuffer(args[6], &out, PyBUF_WRITABLE) < 0) {
-        PyBuffer_Release(&ring);
-        return NULL;
-    }
-    if (base + depth * stride > ring.len || count_off + 8 > ring.len || lost_off + 8 > ring.len ||
-        out.len + 8 > stride || ((uintptr_t)ring.buf) % 8) {
+    if (lost_off < 0 || lost_off % 8 || lost_off + 8 > ring.len) {
         PyBuffer_Release(&ring);
         PyBuffer_Release(&out);
-        PyErr_SetString(PyExc_IndexError, "ring outside buffer");
+        PyErr_SetString(PyExc_IndexError, "lost counter outside buffer");
         return NULL;
     }
     cursor_release(c);
@@ -476,10 +486,7 @@ static PyObject *cursor_attach(Cursor *c, PyObject *const *args, Py_ssize_t narg
     c->rec = Py_NewRef(args[7]);
     c->error = Py_NewRef(args[8]);
     c->topic = Py_NewRef(args[9]);
-    c->base = base;
-    c->stride = stride;
-    c->depth = (uint64_t)depth;
-    c->count_off = count_off;
+    c->g = g;
     c->lost_off = lost_off;
     Py_RETURN_NONE;
 }
@@ -503,7 +510,7 @@ static PyObject *cursor_next(Cursor *c, PyObject *unused)
     if (!cursor_attached(c))
         return NULL;
     unsigned char *buf = (unsigned char *)c->ring.buf;
-    const uint64_t d = c->depth, *countp = (const uint64_t *)(buf + c->count_off);
+    const uint64_t d = c->g.depth, *countp = (const uint64_t *)(buf + c->g.count_off);
     uint64_t r = c->cursor, skipped = 0;
     int status = 0;
     for (;;) {
@@ -515,7 +522,7 @@ static PyObject *cursor_next(Cursor *c, PyObject *unused)
             r = count - d + 1;
             continue;
         }
-        unsigned char *p = buf + c->base + (Py_ssize_t)(r % d) * c->stride;
+        unsigned char *p = buf + c->g.base + (Py_ssize_t)(r % d) * c->g.stride;
         uint64_t *seqp = (uint64_t *)p, expected = 2 * r + 2;
         uint64_t seen = __atomic_load_n(seqp, __ATOMIC_ACQUIRE);
         if (seen == expected) {
@@ -557,13 +564,13 @@ static PyObject *cursor_latest(Cursor *c, PyObject *unused)
     if (!cursor_attached(c))
         return NULL;
     unsigned char *buf = (unsigned char *)c->ring.buf;
-    const uint64_t *countp = (const uint64_t *)(buf + c->count_off);
+    const uint64_t *countp = (const uint64_t *)(buf + c->g.count_off);
     for (;;) { /* a retry means the writer lapped the whole ring while we copied */
         uint64_t count = __atomic_load_n(countp, __ATOMIC_ACQUIRE);
         if (count == 0)
             Py_RETURN_NONE;
         uint64_t n = count - 1, expected = 2 * n + 2;
-        uint64_t *seqp = (uint64_t *)(buf + c->base + (Py_ssize_t)(n % c->depth) * c->stride);
+        uint64_t *seqp = (uint64_t *)(buf + c->g.base + (Py_ssize_t)(n % c->g.depth) * c->g.stride);
         if (__atomic_load_n(seqp, __ATOMIC_ACQUIRE) != expected)
             continue;
         copy_relaxed_load((unsigned char *)c->out.buf, (unsigned char *)seqp + 8, c->out.len);

@@ -35,7 +35,6 @@ import hashlib
 import mmap
 import os
 import time
-from typing import Any
 
 import numpy as np
 import posix_ipc
