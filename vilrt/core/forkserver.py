@@ -123,7 +123,10 @@ class ForkServer:
             self._reply()  # {"ready": true}
             self._ready = True
         request = {"argv": argv, "log": str(log_path), "parent": os.getpid()}
-        _prctl(PR_SET_CHILD_SUBREAPER, 1)  # the intermediate exits before the reply: we adopt the process
+        try:
+            _prctl(PR_SET_CHILD_SUBREAPER, 1)  # the intermediate exits before the reply: we adopt the process
+        except (OSError, AttributeError) as exc:  # not Linux
+            raise ForkServerError(f"cannot become a child subreaper ({exc})") from None
         try:
             self._sock.sendall(json.dumps(request).encode() + b"\n")
             reply = self._reply()
