@@ -61,6 +61,32 @@ def test_processes_are_forked_children_of_the_supervisor_and_a_lost_server_falls
     assert rc == 0, out  # a non-critical restart keeps the run clean, the server's loss too
 
 
+def test_a_stalled_server_costs_a_restart_two_seconds_and_the_supervisor_goes_on(tmp_path, ns):
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        rows = wait_running(inst)
+        log = next((tmp_path / "runs").glob(f"*-{ns.name}/supervisor.log")).read_text()
+        server = int(re.search(r"started the fork server \(pid (\d+)\)", log).group(1))
+        os.kill(server, signal.SIGSTOP)  # alive, but it never answers
+        os.kill(rows["demo_monitor"].pid, signal.SIGKILL)
+        fresh = restarted(inst, "demo_monitor", 1)
+        assert cmdline(fresh.pid)[1:4] == ["-P", "-m", "vilrt.core.runner"]
+        wait_for(lambda: not os.path.exists(f"/proc/{server}") or status_field(server, "State").startswith("Z"),
+                 what="the stalled server killed")
+        assert estop_free(inst)
+    finally:
+        rc, out = stop(proc)
+        inst.close()
+    assert "no reply from the fork server within 2 s" in out
+    assert rc == 0, out
+
+
+def estop_free(inst) -> bool:
+    rec = inst.estop()
+    return rec is None or not rec["latched"]
+
+
 def test_with_the_fork_server_off_every_process_is_a_fresh_interpreter(tmp_path, ns):
     config = write_config(tmp_path, DEMO_CONFIG.replace("[supervisor]", "[supervisor]\nfork_server = false"))
     proc = start(config, ns.name, tmp_path)

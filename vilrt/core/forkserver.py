@@ -17,8 +17,10 @@ Protocol, one request at a time on a socket pair: the server says {"ready": true
 imports are done; then a JSON line {"argv", "log", "parent"} in, {"pid"} or {"error"} out. The
 server exits when the supervisor closes its end, and with the supervisor (PR_SET_PDEATHSIG).
 Whatever goes wrong with the server (it cannot start, it died, a reply is late or malformed, the
-process was not re-parented), the supervisor logs it and starts processes with `subprocess.Popen`
-for the rest of the run: a broken server costs start-up time, never a run.
+process was not re-parented), the supervisor logs it, kills the server and starts processes with
+`subprocess.Popen` for the rest of the run: a broken server costs start-up time, never a run. A
+restart waits at most FORK_TIMEOUT_S for the server. A process forked after the supervisor gave
+up on its request is not re-parented to it, and exits without running.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ log = logging.getLogger("vilrt.core.forkserver")
 PR_SET_PDEATHSIG = 1
 PR_SET_NAME = 15
 PR_SET_CHILD_SUBREAPER = 36
-REPLY_TIMEOUT_S = 30.0  # the first reply waits for the server's imports (a loaded 1-CPU machine)
+READY_TIMEOUT_S = 30.0  # the server's imports, on a loaded 1-CPU machine (at start-up only)
+FORK_TIMEOUT_S = 2.0  # a fork takes milliseconds: the supervisor's loop never waits longer on a restart
 REPARENT_TIMEOUT_S = 5.0
 _libc = ctypes.CDLL(None, use_errno=True)
 
@@ -120,7 +123,7 @@ class ForkServer:
     def spawn(self, argv: list[str], log_path: Path) -> ForkedProcess:
         """Fork `python -m vilrt.core.runner ARGV` with its output appended to `log_path`."""
         if not self._ready:
-            self._reply()  # {"ready": true}
+            self._reply(READY_TIMEOUT_S)  # {"ready": true}
             self._ready = True
         request = {"argv": argv, "log": str(log_path), "parent": os.getpid()}
         try:
@@ -129,7 +132,7 @@ class ForkServer:
             raise ForkServerError(f"cannot become a child subreaper ({exc})") from None
         try:
             self._sock.sendall(json.dumps(request).encode() + b"\n")
-            reply = self._reply()
+            reply = self._reply(FORK_TIMEOUT_S)
         except OSError as exc:
             raise ForkServerError(f"the fork server is gone ({exc})") from None
         finally:
@@ -149,12 +152,12 @@ class ForkServer:
     def pid(self) -> int:
         return self._popen.pid
 
-    def _reply(self) -> dict:
-        deadline = time.monotonic() + REPLY_TIMEOUT_S
+    def _reply(self, timeout_s: float) -> dict:
+        deadline = time.monotonic() + timeout_s
         while b"\n" not in self._buffer:
             left = deadline - time.monotonic()
             if left <= 0 or not select.select([self._sock], [], [], left)[0]:
-                raise ForkServerError(f"no reply from the fork server within {REPLY_TIMEOUT_S:.0f} s")
+                raise ForkServerError(f"no reply from the fork server within {timeout_s:g} s")
             data = self._sock.recv(4096)
             if not data:
                 raise ForkServerError(f"the fork server exited (status {self._popen.poll()})")
@@ -169,9 +172,9 @@ class ForkServer:
         return reply
 
     def close(self) -> None:
-        self._sock.close()  # the server sees EOF and exits
+        self._sock.close()  # the server sees EOF and exits at once; a stalled one is killed
         try:
-            self._popen.wait(timeout=2.0)
+            self._popen.wait(timeout=0.5)
         except subprocess.TimeoutExpired:
             self._popen.kill()
             self._popen.wait()
