@@ -96,9 +96,6 @@ class ForkedProcess:
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
 
-    def terminate(self) -> None:
-        self.send_signal(signal.SIGTERM)
-
 
 class ForkServer:
     """The supervisor's side: start the server, ask it for processes, close it."""
@@ -121,7 +118,7 @@ class ForkServer:
         return cls(popen, ours)
 
     def spawn(self, argv: list[str], log_path: Path) -> ForkedProcess:
-        """Fork `python -m vilrt.core.runner ARGV` with its output appended to `log_path`."""
+        """Fork what `python -m vilrt.core.runner ARGV` would run, its output appended to `log_path`."""
         if not self._ready:
             self._reply(READY_TIMEOUT_S)  # {"ready": true}
             self._ready = True

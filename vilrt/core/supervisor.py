@@ -181,29 +181,30 @@ class Supervisor:
         if self._scheduler:
             self._scheduler.reset_process(child.name)
             child.registered = False
-        # -P: the working directory is not put on sys.path, so a child runs this installation's
-        # vilrt even when started from a directory that holds another checkout's vilrt/
-        cmd = [sys.executable, "-P", "-m", "vilrt.core.runner", "--namespace", self.ns.name,
-               "--config", self.runtime.source, "--process", child.name,
-               "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
+        args = ["--namespace", self.ns.name, "--config", self.runtime.source, "--process", child.name,
+                "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         for override in self.runtime.overrides:
-            cmd += ["--set", override]
-        child.popen = self._start_process(cmd, child.log_path)
+            args += ["--set", override]
+        child.popen = self._start_process(args, child.log_path)
         child.state = ProcState.STARTING
         child.started_ns = time.monotonic_ns()
         child.heartbeat_ns = 0
         log.info("started %s (pid %d)", child.name, child.pid)
 
-    def _start_process(self, cmd: list[str], log_path: Path) -> subprocess.Popen | ForkedProcess:
-        """Fork it from the fork server when there is one, else a fresh interpreter running `cmd`."""
+    def _start_process(self, args: list[str], log_path: Path) -> subprocess.Popen | ForkedProcess:
+        """`vilrt.core.runner ARGS`: forked from the fork server when there is one, else a fresh interpreter."""
         if self._fork_server is not None:
             try:
-                return self._fork_server.spawn(cmd[4:], log_path)  # the arguments after -m vilrt.core.runner
+                return self._fork_server.spawn(args, log_path)
             except ForkServerError as exc:
                 log.warning("%s: every process starts a fresh interpreter from now on (log: %s)", exc,
                             self.run_dir / "forkserver.log")
                 self._fork_server.close()
                 self._fork_server = None
+        # -P: the working directory is not put on sys.path, so a child runs this installation's
+        # vilrt even when started from a directory that holds another checkout's vilrt/ (the fork
+        # server is started with -P too)
+        cmd = [sys.executable, "-P", "-m", "vilrt.core.runner", *args]
         with open(log_path, "ab") as out:
             return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                                     start_new_session=True)

@@ -127,6 +127,7 @@ class _Ring:
         return _seqlock.load_u64(self._buf, _OFF_PID)
 
     def close(self) -> None:
+        self.detach()  # the C side (Publisher / Cursor) lets go of the mapping first
         self._seg.close()
 
 
@@ -151,11 +152,6 @@ class RingWriter(_seqlock.Publisher, _Ring):
         self.rec = np.zeros(1, dtype=dtype)
         self.record = self.rec[0]
         self.attach(self._buf, HEADER_SIZE, self.stride, depth, _OFF_COUNT, self.rec)  # continues the sequence
-
-    def close(self) -> None:
-        self.detach()
-        super().close()
-
 
 class RingReader(_seqlock.Cursor, _Ring):
     """One reader's cursor on a topic.
@@ -219,10 +215,6 @@ class RingReader(_seqlock.Cursor, _Ring):
     def _skip(self, n: int) -> None:
         self.lost += n
         _seqlock.fetch_add_u64(self._buf, _OFF_LOST, n)
-
-    def close(self) -> None:
-        self.detach()
-        super().close()
 
     def backlog(self) -> int:
         """Records published but not yet returned by next()."""
