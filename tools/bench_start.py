@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 
 def one_start(fork_server: bool, duration_s: float, run_dir: str) -> tuple[float, float]:
@@ -26,13 +27,15 @@ def one_start(fork_server: bool, duration_s: float, run_dir: str) -> tuple[float
     cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard", "--duration", str(duration_s),
            "--namespace", f"benchstart{os.getpid()}", "--run-dir", run_dir,
            "--set", f"supervisor.fork_server={'true' if fork_server else 'false'}"]
+    log_path = Path(run_dir) / "start.log"  # a file, not a pipe: a chatty run cannot block on a full pipe
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(proc.pid, 0)
     wall = time.monotonic() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
-        raise SystemExit(f"vilrt start exited with {proc.returncode}:\n{proc.stderr.read().decode()[-2000:]}")
+        raise SystemExit(f"vilrt start exited with {proc.returncode}:\n{log_path.read_text()[-2000:]}")
     return wall, usage.ru_utime + usage.ru_stime
 
 
