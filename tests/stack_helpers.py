@@ -78,9 +78,10 @@ def run_stack(tmp_path: Path, namespace: str, seconds: float, *overrides: str, f
     for path in run.recordings:
         for topic, _, rec in read_messages(path):
             run.topics.setdefault(topic, []).append(rec)
-    for topic, recs in run.topics.items():  # a restarted recorder re-records what its ring still held
-        unique = {json.dumps(r, sort_keys=True): r for r in recs}
-        run.topics[topic] = sorted(unique.values(), key=lambda r: r["t_ns"])
+    for topic, recs in run.topics.items():
+        if len(run.recordings) > 1:  # a restarted recorder re-records what its ring still held
+            recs = list({json.dumps(r, sort_keys=True): r for r in recs}.values())
+        run.topics[topic] = sorted(recs, key=lambda r: r["t_ns"])
     return run
 
 

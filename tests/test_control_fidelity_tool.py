@@ -60,11 +60,11 @@ def test_a_drive_cycle_is_scored_over_the_papers_pass_of_the_modified_cycle(tool
     paper_fig = np.loadtxt(shared_dir() / "data" / "paper" / "EPA_US06_modified__Modified_EPA_US06.csv",
                            delimiter=",", skiprows=1)
     paper_pass_m = float(np.sum(np.diff(paper_fig[:, 0]) * 0.5 * (paper_fig[1:, 1] + paper_fig[:-1, 1])))
-    sc = tool.score(tool.Cell("us06", "icev", "wie"), rec)
+    sc, _ = tool.score(tool.Cell("us06", "icev", "wie"), rec)
     assert sc.laps_scored == sc.laps_wanted == 1
     assert sc.travel_s == pytest.approx(tool.PAPER[("us06", "icev")]["wie"][0], rel=0.03)   # 560 s
     assert sc.energy * 1e4 == pytest.approx(paper_pass_m, rel=0.03)                        # 6.75 km
-    ev = tool.score(tool.Cell("us06", "ev", "wie"), rec)                                  # footnote: 520 s
+    ev, _ = tool.score(tool.Cell("us06", "ev", "wie"), rec)                                  # footnote: 520 s
     assert ev.travel_s == pytest.approx(tool.PAPER[("us06", "ev")]["wie"][0], rel=0.03)
     # a recording without a PV, or whose PV stops recording before the pass ends, is not scored
     cut = 5000                                                # 500 s < the 572 s pass
@@ -73,5 +73,39 @@ def test_a_drive_cycle_is_scored_over_the_papers_pass_of_the_modified_cycle(tool
         "sim.surroundings": records("sim.surroundings", cut, gap_m=gap[:cut], has_leader=1, fresh=1,
                                     pv_v_mps=v_pv[:cut])})
     no_pv = write(tmp_path / "no_pv.mcap", {"ego.state": records("ego.state", n, v_mps=v_ego, valid=1)})
-    assert tool.score(tool.Cell("us06", "icev", "wie"), short) is None
-    assert tool.score(tool.Cell("us06", "icev", "wie"), no_pv) is None
+    assert tool.score(tool.Cell("us06", "icev", "wie"), short) == (None, None)
+    assert tool.score(tool.Cell("us06", "icev", "wie"), no_pv) == (None, None)
+
+
+def test_microsim_fuel_is_split_like_the_papers_lap3_traces_window_rest_and_standstill(tool, tmp_path):
+    """The split behind docs/fidelity.md's "where the fuel goes": the ego laps the 3230 m track
+    at 10 m/s, standing 30 s once per lap at 3000 m (outside the traces' 500-2800 m window),
+    burning 1 g/s moving in the window, 3 g/s moving outside it and 0.25 g/s standing."""
+    from test_report import records, write
+
+    lap_m, v, stand_s, dt = 3230.0, 10.0, 30.0, 0.1
+    lap_s = lap_m / v + stand_s
+    t = np.arange(0.0, 7 * lap_s, dt)
+    in_lap = t % lap_s
+    position = np.where(in_lap < 300.0, in_lap * v, np.where(in_lap < 300.0 + stand_s, 3000.0,
+                                                            (in_lap - stand_s) * v)) % lap_m
+    moving = (in_lap < 300.0) | (in_lap >= 300.0 + stand_s)
+    distance = np.concatenate(([0.0], np.cumsum(np.where(moving, v, 0.0)[1:] * dt)))
+    window = (position >= 500.0) & (position < 2800.0)
+    rate_gps = np.where(moving, np.where(window, 1.0, 3.0), 0.25)
+    fuel_l = np.concatenate(([0.0], np.cumsum(rate_gps[1:] * dt))) / 745.0   # 0.745 kg/L (etc/energy.toml)
+    n = t.size
+    rec = write(tmp_path / "ring.mcap", {
+        "ego.state": records("ego.state", n, s_m=distance % lap_m, v_mps=np.where(moving, v, 0.0), valid=1),
+        "sim.surroundings": records("sim.surroundings", n, gap_m=30.0, has_leader=1, fresh=1, pv_v_mps=v),
+        "energy": records("energy", n, fuel_l=fuel_l)}, config="[track]\nlap_length_m = 3230.0\n")
+    sc, split = tool.score(tool.Cell("microsim", "icev", "wie"), rec)
+    assert sc.laps_scored == 5
+    assert split.window_g == pytest.approx(2300.0 / v * 1.0, rel=0.01)
+    assert split.rest_g == pytest.approx(930.0 / v * 3.0, rel=0.01)
+    assert split.standstill_g == pytest.approx(stand_s * 0.25, rel=0.02)
+    assert split.lap_g == pytest.approx(sc.energy / 5 * 745.0, rel=0.01)   # the table's fuel, all of it
+    text = tool.split_table({"wie": split, "mpc-c": None})
+    assert "| wie | 195 / 230 | 186 / 287 (8 at standstill) | 381 / 517 |" in text   # paper lap 3: 195 g in the window
+    assert "| mpc-c | 140 / - |" in text
+    assert tool.score(tool.Cell("us06", "icev", "wie"), rec)[1] is None   # split only for the microsimulated ICEV

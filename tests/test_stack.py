@@ -61,6 +61,10 @@ def assert_controlled_stop_after(run, t_fault_s, world_restarted=False):
     assert gaps(run, t_fault_s if world_restarted else np.inf).min() > TRUTH_MIN_GAP_M
 
 
+# The fault hits at 12 s, the PV of the modified US06 at 5.5 m/s and accelerating (10.7 m/s at 20 s):
+# 8 s after it are enough for a controlled stop from there, or to see the drive go on.
+FAULT_AT_S, FAULT_RUN_S = 12.0, 20.0
+
 EXPECTED_KILL = {  # process -> (e-stop expected, reason fragment)
     "plant": (True, "plant"),
     "gnss": (True, "gnss"),
@@ -76,13 +80,13 @@ EXPECTED_KILL = {  # process -> (e-stop expected, reason fragment)
 
 @pytest.mark.parametrize("process", list(EXPECTED_KILL))
 def test_kill_9_each_process(tmp_path, ns, process):
-    run = run_stack(tmp_path, ns.name, 30.0, fault=kill(process), fault_at_s=12.0)
+    run = run_stack(tmp_path, ns.name, FAULT_RUN_S, fault=kill(process), fault_at_s=FAULT_AT_S)
     estop_expected, fragment = EXPECTED_KILL[process]
     assert run.returncode == (1 if estop_expected else 0), run.output  # a fault e-stop makes the run unclean
     latches = run.estops()
     if estop_expected:
         assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
-        assert_controlled_stop_after(run, 12.0, world_restarted=process == "simserver")
+        assert_controlled_stop_after(run, FAULT_AT_S, world_restarted=process == "simserver")
     else:
         assert latches == [], [r["reason"] for r in latches]
         assert run.series("plant.truth", "v_mps")[-1] > 1.0  # the drive went on
@@ -98,10 +102,10 @@ def test_kill_9_each_process(tmp_path, ns, process):
     (switch(Fault.NAN_INS | Fault.NAN_RTK), "no valid state estimate"),
 ], ids=["stall-planner", "stop-simserver", "cut-can-bus", "nan-sensors"])
 def test_fault_ends_in_estop_and_a_controlled_stop(tmp_path, ns, fault, fragment):
-    run = run_stack(tmp_path, ns.name, 30.0, fault=fault, fault_at_s=12.0)
+    run = run_stack(tmp_path, ns.name, FAULT_RUN_S, fault=fault, fault_at_s=FAULT_AT_S)
     latches = run.estops()
     assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
-    assert_controlled_stop_after(run, 12.0, world_restarted="surroundings" in fragment)
+    assert_controlled_stop_after(run, FAULT_AT_S, world_restarted="surroundings" in fragment)
 
 
 def test_default_config_runs_and_stops_cleanly_with_duration(tmp_path, ns):

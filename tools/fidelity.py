@@ -27,7 +27,11 @@ sys.path.insert(0, str(ROOT))
 
 from vilrt.analysis.report import load_run  # noqa: E402
 from vilrt.campaign import paper  # noqa: E402
-from vilrt.campaign.paper import CONTROLLERS, PAPER, SCENARIOS, VEHICLES, Score, table  # noqa: E402,F401
+from vilrt.campaign.paper import (CONTROLLERS, PAPER, SCENARIOS, SCORED_LAPS, VEHICLES, FuelSplit,  # noqa: E402,F401
+                                  Score, table)
+from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
+from vilrt.plant.paper_traces import WINDOW_M, measured_window_fuel_g  # noqa: E402
+from vilrt.track import experiment_track  # noqa: E402
 
 DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds (a drive cycle: its pass)
 
@@ -83,10 +87,41 @@ def latest_recording(run_dir: Path) -> Path | None:
     return found[-1] if found else None
 
 
-def score(cell: Cell, recording: Path) -> Score | None:
-    """A cell's recording over the paper's scored laps (None when it has none)."""
-    laps = paper.paper_laps(load_run(recording), cell.scenario, cell.vehicle)
-    return None if laps is None else paper.score(cell.scenario, cell.vehicle, laps)
+def score(cell: Cell, recording: Path) -> tuple[Score | None, FuelSplit | None]:
+    """A cell's recording over the paper's scored laps (None when it has none), and, for the
+    microsimulated ICEV, its fuel per lap split like the paper's lap-3 traces."""
+    run = load_run(recording)
+    laps = paper.paper_laps(run, cell.scenario, cell.vehicle)
+    if laps is None:
+        return None, None
+    first, last = SCORED_LAPS[cell.scenario]
+    split = (paper.fuel_split(run, laps[first - 1:last], experiment_track().lap_length_m, EnergyConfig().fuel.fuel_density_kgpl)
+             if (cell.scenario, cell.vehicle) == ("microsim", "icev") else None)
+    return paper.score(cell.scenario, cell.vehicle, laps), split
+
+
+def split_table(splits: dict[str, FuelSplit | None]) -> str:
+    """Where each controller's fuel goes per lap: the paper's lap-3 traces cover only a window of
+    the lap (moving fuel there), the rest of its table's per-lap fuel is outside them."""
+    density = EnergyConfig().fuel.fuel_density_kgpl
+    first, last = SCORED_LAPS["microsim"]
+    laps = last - first + 1
+    w0, w1 = WINDOW_M
+    rows = [f"fuel per lap [g], paper / vilrt: moving in the traced window {w0:.0f}-{w1:.0f} m (paper: its lap 3, "
+            "Fig. vilenergy); the rest of the lap (paper: its table's per-lap fuel less the window; vilrt: moving + "
+            "standstill); the whole lap", "",
+            "| controller | window | rest | lap | rest share of lap |", "|---|---|---|---|---|"]
+    for ctl, sp in splits.items():
+        lap_p = PAPER[("microsim", "icev")][ctl][4] * density * 1e3 / laps
+        window_p = measured_window_fuel_g(ctl.upper().replace("-", "_"))
+        if sp is None:
+            rows.append(f"| {ctl} | {window_p:.0f} / - | {lap_p - window_p:.0f} / - | {lap_p:.0f} / - | - |")
+            continue
+        rest = sp.rest_g + sp.standstill_g
+        rows.append(f"| {ctl} | {window_p:.0f} / {sp.window_g:.0f} | {lap_p - window_p:.0f} / {rest:.0f} "
+                    f"({sp.standstill_g:.0f} at standstill) | {lap_p:.0f} / {sp.lap_g:.0f} | "
+                    f"{100 * (1 - window_p / lap_p):.0f} / {100 * rest / sp.lap_g:.0f} % |")
+    return "\n".join(rows + [""])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,12 +140,14 @@ def main(argv: list[str] | None = None) -> int:
     else:
         with ThreadPoolExecutor(max(1, args.jobs)) as pool:
             recs = dict(zip(cells, pool.map(lambda c: run_cell(c, out, args.duration, Path(args.root)), cells)))
-    groups: dict[tuple[str, str], dict[str, Score | None]] = {}
+    groups: dict[tuple[str, str], dict[str, tuple[Score | None, FuelSplit | None]]] = {}
     for cell, rec in recs.items():
         groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = (
-            score(cell, rec) if rec is not None else None)
-    for (scenario, vehicle), scores in groups.items():
-        print(table(scenario, vehicle, scores))
+            score(cell, rec) if rec is not None else (None, None))
+    for (scenario, vehicle), cells in groups.items():
+        print(table(scenario, vehicle, {ctl: sc for ctl, (sc, _) in cells.items()}))
+        if (scenario, vehicle) == ("microsim", "icev"):
+            print(split_table({ctl: sp for ctl, (_, sp) in cells.items()}))
     return 0
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from vilrt.analysis.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
 from vilrt.formatting import value_or_dash
+from vilrt.plant.paper_traces import V_MOVING_MPS, WINDOW_M
 from vilrt.sim.drive_cycle import cycle_scale, load_cycle
 from vilrt.sim.params import DriveCycleParams
 
@@ -132,6 +133,42 @@ def mean_score(scores: Sequence[Score]) -> Score:
 
     return Score(mean("travel_s"), mean("headway_s"), mean("mean_gap_m"), mean("max_gap_m"), mean("energy"),
                  min(s.laps_scored for s in scores), scores[0].laps_wanted)
+
+
+@dataclass(frozen=True)
+class FuelSplit:
+    """Mean fuel per lap [g], split like the paper's lap-3 traces (Fig. vilenergy): moving inside
+    their window of track position (``paper_traces.WINDOW_M``), moving in the rest of the lap, and
+    at standstill (v <= ``paper_traces.V_MOVING_MPS``; a position trace shows no standstill)."""
+
+    window_g: float
+    rest_g: float
+    standstill_g: float
+
+    @property
+    def lap_g(self) -> float:
+        return self.window_g + self.rest_g + self.standstill_g
+
+
+def fuel_split(run: RunData, laps: Sequence[WindowMetrics], lap_length_m: float, density_kgpl: float) -> FuelSplit | None:
+    """The OBD fuel of a microsimulation run's complete ``laps``, split as :class:`FuelSplit`: each
+    increment of the ``energy`` topic's fuel counts at the ego's estimated position and speed
+    (``ego.state``) at its time. None without a complete lap or without the topics."""
+    laps = [lap for lap in laps if lap.complete]
+    if not laps or not (run.has("energy") and run.has("ego.state")):
+        return None
+    e, ego = run.topics["energy"], run.topics["ego.state"]
+    t, fuel_g = e["t_s"][1:], np.diff(e["fuel_l"]) * density_kgpl * 1e3
+    position = np.interp(t, ego["t_s"], ego["s_m"]) % lap_length_m
+    moving = np.interp(t, ego["t_s"], ego["v_mps"]) > V_MOVING_MPS
+    window = (position >= WINDOW_M[0]) & (position < WINDOW_M[1])
+    in_laps = np.zeros(t.size, bool)
+    for lap in laps:
+        in_laps |= (t > lap.start_s) & (t <= lap.end_s)
+    ok = in_laps & np.isfinite(fuel_g)
+    n = len(laps)
+    return FuelSplit(float(fuel_g[ok & moving & window].sum()) / n, float(fuel_g[ok & moving & ~window].sum()) / n,
+                     float(fuel_g[ok & ~moving].sum()) / n)
 
 
 def pct(a: float | None, b: float | None) -> float | None:

@@ -29,8 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from vilrt.plant.speed_trace import follow_speed_trace, trace_in_time
-from vilrt.plant.vehicle import EvConfig, IcevConfig, VehiclePlant
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from vilrt.plant.vehicle import EvConfig, IcevConfig
+
+# The plant (vilrt.plant.vehicle, speed_trace) is imported where it is driven: the traces and
+# their window are also read by the tables' scoring (vilrt.campaign.paper), which needs no plant.
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data" / "paper"
 CONTROLLERS = ("WIE", "IDM", "MPC_U", "MPC_C")
@@ -55,22 +60,36 @@ def load_trace(name: str, controller: str) -> np.ndarray:
     return np.loadtxt(DATA_DIR / f"{name}__{controller}.csv", delimiter=",", skiprows=1)
 
 
+_WINDOW_XS = np.arange(WINDOW_M[0], WINDOW_M[1], 0.5)  # position grid of the window [m]
+
+
+def _moving_fuel_g(rate_gps: np.ndarray, v_mps: np.ndarray) -> float:
+    """Fuel over ``_WINDOW_XS`` where the car moves: the integral of rate / v over position."""
+    moving = v_mps > V_MOVING_MPS
+    return float(np.sum(rate_gps[moving] / v_mps[moving]) * (_WINDOW_XS[1] - _WINDOW_XS[0]))
+
+
+def measured_window_fuel_g(controller: str) -> float:
+    """The paper's measured lap-3 fuel [g] of ``controller`` over ``WINDOW_M`` where it moves."""
+    vel, mf = load_trace("VIL_Vel_Mazda", controller), load_trace("VIL_mf_Mazda", controller)
+    return _moving_fuel_g(np.interp(_WINDOW_XS, mf[:, 0], mf[:, 1]), np.interp(_WINDOW_XS, vel[:, 0], vel[:, 1]))
+
+
 def fuel_trace_fit(config: IcevConfig, controller: str) -> TraceFit:
     """Drive the plant of ``config`` along the paper's lap-3 speed trace of ``controller``."""
+    from vilrt.plant.speed_trace import follow_speed_trace, trace_in_time
+    from vilrt.plant.vehicle import VehiclePlant
+
     vel, mf = load_trace("VIL_Vel_Mazda", controller), load_trace("VIL_mf_Mazda", controller)
     t, x, v_ref = trace_in_time(vel[:, 0], vel[:, 1], DT_S)
     plant = VehiclePlant.from_config(config, v0_mps=float(v_ref[0]))
     rate = follow_speed_trace(plant, t, v_ref, lambda p: p.powertrain.fuel_rate_gps)
-    xs = np.arange(WINDOW_M[0], WINDOW_M[1], 0.5)
+    xs = _WINDOW_XS
     v = np.interp(xs, vel[:, 0], vel[:, 1])
     measured, simulated = np.interp(xs, mf[:, 0], mf[:, 1]), np.interp(xs, x, rate)
     bins = ((xs - xs[0]) // BIN_M).astype(int)
     err = np.bincount(bins, simulated - measured) / np.bincount(bins)
-    moving = v > V_MOVING_MPS
-    dx = xs[1] - xs[0]
-    return TraceFit(controller, float(np.sqrt(np.mean(err * err))),
-                    float(np.sum(measured[moving] / v[moving]) * dx),
-                    float(np.sum(simulated[moving] / v[moving]) * dx))
+    return TraceFit(controller, float(np.sqrt(np.mean(err * err))), _moving_fuel_g(measured, v), _moving_fuel_g(simulated, v))
 
 
 def fit_all(config: IcevConfig) -> list[TraceFit]:
@@ -105,11 +124,14 @@ def _over(x_m: np.ndarray, y: np.ndarray, xs: np.ndarray) -> np.ndarray:
 def ev_power_fit(config: EvConfig, cycle: str, t_s: np.ndarray, v_mps: np.ndarray) -> EvPowerFit:
     """Drive the EV plant of ``config`` along the PV's speed (``t_s`` uniform, from the cycle's
     start) and compare its battery power with the paper's lap-1 traces of ``cycle``."""
+    from vilrt.plant.speed_trace import follow_speed_trace
+    from vilrt.plant.vehicle import VehiclePlant
+
     plant = VehiclePlant.from_config(config, v0_mps=float(v_mps[0]))
     power_kw = follow_speed_trace(plant, t_s, v_mps, lambda p: p.powertrain.battery_power_w) * 1e-3
     x = np.concatenate(([0.0], np.cumsum(0.5 * (v_mps[1:] + v_mps[:-1]) * np.diff(t_s)))) + EV_ALIGN_M
     moving = v_mps > V_MOVING_MPS
-    xs = np.arange(WINDOW_M[0], WINDOW_M[1], 0.5)
+    xs = _WINDOW_XS
     out_pl = _over(x[moving], np.maximum(power_kw[moving], 0.0), xs)
     in_pl = _over(x[moving], np.minimum(power_kw[moving], 0.0), xs)
     traces = [(load_trace(f"{cycle}_pout_Nissan", c), load_trace(f"{cycle}_pin_Nissan", c)) for c in CONTROLLERS]
