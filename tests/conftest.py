@@ -22,3 +22,19 @@ def ns():
     namespace = Namespace(f"t{os.getpid()}-{next(_counter)}")
     yield namespace
     namespace.remove_all()
+
+
+@pytest.fixture(scope="session")
+def default_drive(tmp_path_factory):
+    """The default bench stack (US06, MPC-U, ICEV) driven once per session for DEFAULT_DRIVE_S in
+    lock-step, clean (exit 0, no e-stop): the US06 controller test's MPC-U case and the pedal and
+    fuel calibrations from a drive all read this one run."""
+    from stack_helpers import DEFAULT_DRIVE_S, run_stack
+
+    namespace = Namespace(f"drive-{os.getpid()}")
+    try:
+        run = run_stack(tmp_path_factory.mktemp("default-drive"), namespace.name, DEFAULT_DRIVE_S)
+    finally:
+        namespace.remove_all()
+    assert run.returncode == 0 and run.estops() == [], run.output[-3000:]
+    return run

@@ -15,6 +15,9 @@ from vilrt.analysis.recording import read_messages, recordings_in
 from vilrt.core.faults import Fault, FaultSwitches
 
 
+DEFAULT_DRIVE_S = 130.0  # conftest's default_drive; the pedal maps need the US06's second half
+
+
 @dataclass
 class Run:
     returncode: int

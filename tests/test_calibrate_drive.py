@@ -39,9 +39,10 @@ def _drive(tmp_path_factory, name: str, seconds: float, *overrides: str) -> list
 
 
 @pytest.fixture(scope="module")
-def us06(tmp_path_factory):
-    """An ICEV US06 drive; 130 s: the pedal maps need the speeds and braking of its second half."""
-    return _drive(tmp_path_factory, "us06", 130.0)
+def us06(default_drive):
+    """An ICEV US06 drive of 130 s (conftest's ``default_drive``): the pedal maps need the speeds
+    and braking of its second half."""
+    return default_drive.recordings
 
 
 @pytest.fixture(scope="module")

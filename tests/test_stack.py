@@ -4,7 +4,7 @@ processes in lock-step: each controller completes a run, and each fault ends in 
 import numpy as np
 import pytest
 
-from stack_helpers import kill, run_stack, stall, switch
+from stack_helpers import DEFAULT_DRIVE_S, kill, run_stack, stall, switch
 from vilrt.analysis.report import load_run, metrics
 from vilrt.core.faults import Fault
 
@@ -18,8 +18,12 @@ def gaps(run, until_s=np.inf):
 
 
 @pytest.mark.parametrize("controller", ["mpc_u", "mpc_c", "idm", "w99"])
-def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, controller):
-    run = run_stack(tmp_path, ns.name, 60.0, f'experiment.controller="{controller}"')
+def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, controller, request):
+    if controller == "mpc_u":  # the default controller: the session's default drive (conftest)
+        run, seconds = request.getfixturevalue("default_drive"), DEFAULT_DRIVE_S
+    else:
+        seconds = 60.0
+        run = run_stack(tmp_path, ns.name, seconds, f'experiment.controller="{controller}"')
     assert run.returncode == 0, run.output
     assert run.estops() == []
     v = run.series("plant.truth", "v_mps")
@@ -40,7 +44,7 @@ def test_each_controller_drives_the_us06_cycle_without_estop(tmp_path, ns, contr
     report = metrics(load_run(run.recordings[0]))  # what `vilrt report` prints
     assert report.controller == controller and report.scenario == "us06" and report.estop_latches == 0
     whole = report.run
-    assert 40.0 < whole.travel_time_s <= 60.0 and whole.distance_m > 200.0
+    assert 40.0 < whole.travel_time_s <= seconds and whole.distance_m > 200.0
     assert 0.5 < whole.avg_headway_s < 10.0 and 2.0 < whole.mean_gap_m < whole.max_gap_m < 150.0
     # net fuel is counted over the driving window (first to last move), as the OBD estimate there
     t_energy, fuel = run.times("energy"), run.series("energy", "fuel_l")
