@@ -99,16 +99,6 @@ def test_smoke_campaign_locally_then_resumed_tables_from_the_recorded_metrics(tm
     assert {p.name: p.read_bytes() for p in (out / "figures").glob("*.png")} == serial
 
 
-def test_smoke_campaign_on_a_local_ray(tmp_path):
-    out = tmp_path / "out"
-    result = campaign(str(SMOKE), "--backend", "ray", "--jobs", "2", "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
-    runs = runs_of(out)
-    assert len(runs) == 4 and all(e["status"] == "done" for e in runs.values())
-    assert all(Path(e["result"]).is_file() for e in runs.values())
-    assert not any(Namespace(namespace_of(e["key"], out)).leftovers() for e in runs.values())
-
-
 def test_a_killed_run_is_retried_once_and_its_shared_memory_removed(tmp_path):
     path, out = write(tmp_path, ONE_RUN), tmp_path / "out"
     (run,) = load_plan(path).runs
@@ -127,24 +117,28 @@ def parent_pid(pid: int) -> int:
         return int(fh.read().rsplit(")", 1)[1].split()[1])
 
 
-def test_a_lost_ray_worker_s_run_is_submitted_again(tmp_path):
-    """SIGKILL the Ray worker executing the run: its run stops with it (no orphan holds the
-    namespace), Ray reports the worker lost, and the run is submitted once more and finishes."""
-    path, out = write(tmp_path, ONE_RUN), tmp_path / "out"
-    (run,) = load_plan(path).runs
-    ns = namespace_of(run_key(run), out)
-    proc = start_campaign(str(path), "--backend", "ray", "--jobs", "1", "--out", str(out))
+def test_a_ray_campaign_finishes_every_run_and_submits_a_lost_worker_s_run_again(tmp_path):
+    """The smoke campaign's ICEV half on a local Ray, 2 runs at a time. SIGKILL the Ray worker
+    executing one run: its run stops with it (no orphan holds the namespace), Ray reports the
+    worker lost, and the run is submitted once more; both runs finish with their recordings."""
+    path = write(tmp_path, SMOKE.read_text().replace('vehicle = ["icev", "ev"]', 'vehicle = ["icev"]'))
+    out = tmp_path / "out"
+    victim, other = (run_key(r) for r in load_plan(path).runs)
+    ns = namespace_of(victim, out)
+    proc = start_campaign(str(path), "--backend", "ray", "--jobs", "2", "--out", str(out))
     first = supervisor_pid(ns, proc)
     os.kill(parent_pid(first), signal.SIGKILL)  # the Ray worker process that started `vilrt start`
     output, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, output
-    (entry,) = runs_of(out).values()
-    assert entry["status"] == "done", entry
-    lost, *rest = entry["attempts"]
-    assert lost["exit"] is None and "lost" in lost and [a["exit"] for a in rest] == [0], entry["attempts"]
+    runs = {e["key"]: e for e in runs_of(out).values()}
+    assert set(runs) == {victim, other} and all(e["status"] == "done" for e in runs.values()), runs
+    assert all(Path(e["result"]).is_file() for e in runs.values())
+    lost, *rest = runs[victim]["attempts"]
+    assert lost["exit"] is None and "lost" in lost and [a["exit"] for a in rest] == [0], runs[victim]["attempts"]
+    assert [a["exit"] for a in runs[other]["attempts"]] == [0]
     with pytest.raises(ProcessLookupError):
         os.kill(first, 0)  # the lost worker's run is gone
-    assert Namespace(ns).leftovers() == []
+    assert not any(Namespace(namespace_of(key, out)).leftovers() for key in runs)
 
 
 def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
