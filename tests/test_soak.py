@@ -84,7 +84,7 @@ def test_the_soaks_laps_outlast_its_duration(cycle):
     """The scenario end (the ego's last lap) must come after the soak's duration, or the simulation
     server ends the run first. The PV leads the ego, so its trajectory bounds the ego's laps."""
     track = experiment_track()
-    for duration_s in (900.0, 6 * 3600.0):
+    for duration_s in (900.0, 2 * 3600.0):  # 2 h: a dozen passes of either cycle, so a rate error shows
         t, s, _, _ = modified_cycle(DriveCycleParams(cycle=cycle, laps=laps_outlasting(duration_s)), track, 0.0)
         assert t[-1] > duration_s and s[-1] >= laps_outlasting(duration_s) * track.lap_length_m
 
@@ -236,15 +236,16 @@ def test_udp_ports_of_finds_a_bound_socket_of_a_process():
 
 # --- a short lock-step soak of the real stack -----------------------------------------------------
 def test_short_lockstep_soak_gets_the_expected_reaction_to_every_fault(tmp_path, ns):
-    args = [sys.executable, "-m", "vilrt.ops.cli", "soak", "--fast", "--duration", "90s", "--seed", "0",
-            "--fault-interval", "8", "--namespace", ns.name, "--run-dir", str(tmp_path / "runs")]
+    # seed 0: six faults of six kinds (bad CAN, forged vehicle, kill, bus outage, bad UDP, link outage)
+    args = [sys.executable, "-m", "vilrt.ops.cli", "soak", "--fast", "--duration", "60s", "--seed", "0",
+            "--fault-interval", "6", "--namespace", ns.name, "--run-dir", str(tmp_path / "runs")]
     proc = subprocess.run(args, capture_output=True, text=True, env=child_env(), timeout=300)
     summaries = list((tmp_path / "runs").glob(f"*-{ns.name}/soak_summary.json"))
     assert len(summaries) == 1, proc.stdout + proc.stderr
     summary = json.loads(summaries[0].read_text())
     assert proc.returncode == 0, proc.stdout + proc.stderr
     faults = summary["faults"]
-    assert len({f["fault"]["kind"] for f in faults}) >= 4
+    assert len({f["fault"]["kind"] for f in faults}) >= 5
     assert all(f["ok"] and f["problems"] == [] for f in faults), [(f["fault"], f["observed"]) for f in faults if not f["ok"]]
     assert all(f["observed"]["recovered"] for f in faults)
     # one progress line and one table row per fault
