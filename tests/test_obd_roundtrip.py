@@ -173,3 +173,20 @@ def test_the_receive_filters_pass_the_replies_and_leaf_broadcasts_and_nothing_el
     assert passes(LEAF_BATTERY_ID, False) == leaf and passes(LEAF_SOC_ID, False) == leaf
     assert not passes(LEAF_BATTERY_ID, True)
     logger.bus.shutdown()
+
+
+def test_an_idle_link_still_times_out_a_reception_left_half_done(bus_pair):
+    """The link skips its state machines when idle; a multi-frame reception whose consecutive
+    frames never come is not idle: its timeout (ISO-TP N_Cr, 1 s) fires and is counted."""
+    import isotp
+
+    from instance_helpers import wait_for
+    from vilrt.drivers.isotp_link import IsoTpLink
+
+    tester_bus, _ = bus_pair
+    link = IsoTpLink(tester_bus, isotp.Address(isotp.AddressingMode.Normal_11bits, txid=0x7E0, rxid=0x7E8))
+    assert link.process() == [] and link.errors == 0                     # idle: nothing happens
+    link.feed(can.Message(arbitration_id=0x7E8, data=bytes((0x10, 20, 1, 2, 3, 4, 5, 6)), is_extended_id=False))
+    assert link.process() == []                                          # a first frame of 20 bytes
+    wait_for(lambda: link.process() == [] and link.errors == 1, 5.0, "the consecutive-frame timeout")
+    assert link.process() == [] and link.errors == 1                     # idle again

@@ -63,11 +63,18 @@ class IsoTpLink:
         self._layer.send(payload)
 
     def process(self) -> list[bytes]:
-        """Run the ISO-TP state machines on the queued frames; returns the complete payloads received."""
-        self._layer.process(rx_timeout=0.0)
+        """Run the ISO-TP state machines on the queued frames; returns the complete payloads received.
+
+        An idle link (no frame queued either way, no transfer under way) returns at once: the
+        state machines would find nothing to do (their timers run only during a transfer), and
+        the OBD loops call this every cycle, mostly idle."""
+        layer = self._layer
+        if not self._rx and not layer.transmitting() and not layer.is_rx_active():
+            return []
+        layer.process(rx_timeout=0.0)
         out = []
-        while self._layer.available():
-            payload = self._layer.recv()
+        while layer.available():
+            payload = layer.recv()
             if payload is not None:
                 out.append(bytes(payload))
         return out
