@@ -148,7 +148,12 @@ def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
     proc = start_campaign(str(path), "--out", str(out))
     pid = supervisor_pid(ns, proc)
     proc.send_signal(signal.SIGINT)
-    output, _ = proc.communicate(timeout=120)
+    try:
+        output, _ = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:  # never leave a 600 s campaign running after the test
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60)
+        raise
     assert proc.returncode == 1 and "interrupted" in output, output
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # the run's supervisor is gone (and with it its processes)

@@ -73,7 +73,11 @@ def test_logger_to_file_and_player_back_over_vilrt_shm(ns, tmp_path, suffix):
         time.sleep(1.0)  # the logger reads the frames (it polls every 0.2 ms)
     finally:
         logger.send_signal(signal.SIGINT)
-        _, err = logger.communicate(timeout=60)
+        try:
+            _, err = logger.communicate(timeout=60)
+        except subprocess.TimeoutExpired:  # never leave it polling the bus after the test
+            logger.kill()
+            raise
     assert logger.returncode == 0, err.decode()
 
     logged = read_log(path)
