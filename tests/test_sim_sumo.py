@@ -166,11 +166,13 @@ def test_the_ring_scenario_ends_after_the_egos_laps():
         world.close()
 
 
-def _ring_speeds(traffic: str, steps: int, seed: int = 42):
-    """(time s, every vehicle's position and speed, the drivers' X) of a ring without an ego."""
-    world = SumoWorld(SumoWorldParams(traffic=traffic, seed=seed), TRACK)
+def _ring_speeds(traffic: str, steps: int, seed: int = 42, spread: float = 0.05):
+    """(every vehicle's position and speed per step, the drivers' X, their desired-speed factors)
+    of a ring without an ego; vehicles in wire-id order, X sorted."""
+    world = SumoWorld(SumoWorldParams(traffic=traffic, seed=seed, desired_speed_spread=spread), TRACK)
     try:
         xs = sorted(world.driver_x.values())
+        factors = world.desired_speed_factor
         s_all, v_all = [], []
         for _ in range(steps):
             world.step()
@@ -178,7 +180,7 @@ def _ring_speeds(traffic: str, steps: int, seed: int = 42):
             order = np.argsort(ids)
             s_all.append(s[order]), v_all.append(v[order])
         assert world.collisions == 0 and world.teleports == 0
-        return np.array(s_all), np.array(v_all), xs
+        return np.array(s_all), np.array(v_all), xs, np.array([factors.get(i, 1.0) for i in np.sort(ids)])
     finally:
         world.close()
 
@@ -191,33 +193,54 @@ def test_the_rings_vilrt_w99_drivers_slow_for_the_uturns_and_lap_like_the_papers
     steps = 4000  # 400 s: the first 150 s (start from rest) are left out
     pace = {}
     for traffic in ("vilrt_w99", "sumo_w99"):
-        s, v, _ = _ring_speeds(traffic, steps)
+        s, v, _, factor = _ring_speeds(traffic, steps)
         travelled = s[-1] - s[1500]
         pace[traffic] = LAP / (travelled.mean() / ((steps - 1 - 1500) * 0.1))  # s per lap
         if traffic == "vilrt_w99":
-            # inside a U-turn nobody is above its 7 m/s (speed-limit logic, paper sec. Speed limit control logic)
+            # inside a U-turn nobody is above its own desired U-turn speed, 7 m/s times its factor
+            # (speed-limit logic, paper sec. Speed limit control logic)
             in_uturn = np.vectorize(TRACK.in_uturn)(s[1500:])
-            assert v[1500:][in_uturn].max() <= 7.0 + 0.05
+            over = v[1500:] - 7.0 * factor[None, :]
+            assert over[in_uturn].max() <= 0.05
     assert pace["vilrt_w99"] == pytest.approx(1441.0 / 5, rel=0.06)
     assert pace["sumo_w99"] < 0.9 * pace["vilrt_w99"]
 
 
+def test_the_rings_drivers_have_their_own_desired_speeds_so_its_straights_are_not_flat():
+    """VISSIM's drivers have a desired-speed distribution: the paper's lap-3 PV runs 20.3-23.3 m/s
+    on the 22.3 m/s straights. Drivers all at the limit (spread 0) hold exactly 22.3 m/s there,
+    so a gap opened at a U-turn exit never closes (docs/fidelity.md, item 5)."""
+    steps = 3000  # 300 s; the first 150 s (start from rest) are left out
+    top = {}  # each vehicle's top speed on the straights
+    for spread in (0.0, 0.05):
+        s, v, _, factor = _ring_speeds("vilrt_w99", steps, spread=spread)
+        assert np.all(np.abs(factor - 1.0) <= spread) and (spread == 0.0) == np.all(factor == 1.0)
+        on_straight = ~np.vectorize(TRACK.in_uturn)(s[1500:])
+        top[spread] = np.where(on_straight, v[1500:], 0.0).max(axis=0)
+    assert np.all(np.abs(top[0.0] - 22.3) < 0.05)  # all alike: everyone cruises at exactly the limit
+    assert top[0.05].max() <= 22.3 * 1.05 + 0.05 and np.ptp(top[0.05]) > 0.5
+    with pytest.raises(ValueError, match="desired_speed_spread"):
+        SumoWorld(SumoWorldParams(desired_speed_spread=0.6), TRACK)
+
+
 def test_each_vilrt_w99_driver_draws_its_own_x_once_and_a_seed_repeats_the_ring():
-    s1, v1, x1 = _ring_speeds("vilrt_w99", 300)
-    s2, v2, x2 = _ring_speeds("vilrt_w99", 300)
-    _, _, x3 = _ring_speeds("vilrt_w99", 1, seed=7)
+    s1, v1, x1, f1 = _ring_speeds("vilrt_w99", 300)
+    s2, v2, x2, f2 = _ring_speeds("vilrt_w99", 300)
+    _, _, x3, f3 = _ring_speeds("vilrt_w99", 1, seed=7)
     assert len(set(x1)) == 74 and 0.0 <= min(x1) and max(x1) <= 1.0
     assert abs(np.mean(x1) - 0.5) < 0.1  # paper App.: X in [0, 1], expected value 0.5
-    assert x1 == x2 and np.array_equal(s1, s2) and np.array_equal(v1, v2)
-    assert x3 != x1
+    assert len(set(f1)) == 74 and abs(np.mean(f1) - 1.0) < 0.01  # desired speeds, uniform on 1 +- 0.05
+    assert x1 == x2 and np.array_equal(f1, f2) and np.array_equal(s1, s2) and np.array_equal(v1, v2)
+    assert x3 != x1 and not np.array_equal(f3, f1)
 
 
 def test_a_virtual_vehicle_moved_out_of_the_egos_slot_keeps_its_driver():
     world = SumoWorld(SumoWorldParams(), TRACK)
     try:
-        x_before = world.driver_x
+        x_before, f_before = world.driver_x, world.desired_speed_factor
         world.add_ego(1, 2 * LAP / 74 + 1.0, 0.0)  # onto v2 (wire id 10002), which is moved
         assert len(x_before) == 74 and world.driver_x == x_before  # same drivers, same X, same wire ids
+        assert world.desired_speed_factor == f_before
     finally:
         world.close()
 

@@ -79,6 +79,11 @@ class SumoWorldParams:
     # speed-limit logic and controllers.toml's Table wie, X per driver; the paper's VISSIM set-up)
     # or "sumo_w99" (SUMO's W99 car-following with [sumo.w99]); see vilrt.sim.sumo_world
     traffic: str = "vilrt_w99"
+    # "vilrt_w99": each driver's desired speeds (the zone limits it drives to) times its own factor,
+    # drawn once, uniform on [1 - spread, 1 + spread]: VISSIM gives its drivers a desired-speed
+    # distribution, and the paper's lap-3 PV (vissimvel__WIE.csv) runs 20.3-23.3 m/s on the 22.3
+    # m/s straights (23.3 / 22.3 = 1.045) and up to 8.9 m/s through the 7 m/s U-turns; 0 = all alike
+    desired_speed_spread: float = 0.05
     dt_s: float = 0.1  # step, also the CAVs' control period (stand-alone server; embedded: SimServerParams.at_rate)
     seed: int = 42
     vehicle_length_m: float = 4.5

@@ -13,7 +13,10 @@ VISSIM, vilrt uses SUMO).
   * ``"vilrt_w99"`` (default): vilrt's own W99 driver (``vilrt.control.w99``, the ``drivers``
     config: controllers.toml's Table wie and the paper's speed-limit control logic, the same law
     as the W99 ego), one per vehicle with its own X drawn once, uniform on [0, 1] (paper App.:
-    "a random variable unique to the driver with expected value 0.5") from ``seed``.  Each step
+    "a random variable unique to the driver with expected value 0.5") from ``seed``, and its own
+    desired-speed factor on the zone limits, uniform on 1 +- ``desired_speed_spread`` (VISSIM's
+    desired-speed distribution; without it every driver holds exactly 22.3 m/s on the
+    straights, so a gap opened at a U-turn exit never closes).  Each step
     it sees its SUMO leader (``getLeader``) and the speed zones of the track and its command is
     applied with ``setSpeed``; SUMO only moves the vehicles (its safe-speed check stays on as a
     last safety net, as for the CAVs).  This is the paper's set-up: VISSIM drove every vehicle
@@ -63,6 +66,14 @@ TRAFFIC_MODELS = ("vilrt_w99", "sumo_w99")
 _SUBSCRIBED = (_C.VAR_SPEED, _C.VAR_ACCELERATION, _C.VAR_DISTANCE)
 
 
+@dataclasses.dataclass(slots=True)
+class RingDriver:
+    """A ring vehicle's driver (traffic "vilrt_w99"): its W99 law and its desired-speed factor."""
+
+    w99: W99Controller
+    speed_factor: float  # on the zone limits it drives to
+
+
 def _ego_name(ego_id: int) -> str:
     return f"ego{ego_id}"
 
@@ -78,6 +89,8 @@ class SumoWorld:
             raise ValueError(f"cav_placement must be one of {', '.join(CAV_PLACEMENTS)}, not {params.cav_placement!r}")
         if params.traffic not in TRAFFIC_MODELS:
             raise ValueError(f"traffic must be one of {', '.join(TRAFFIC_MODELS)}, not {params.traffic!r}")
+        if not 0.0 <= params.desired_speed_spread < 0.5:
+            raise ValueError(f"desired_speed_spread must be in [0, 0.5), not {params.desired_speed_spread!r}")
         if not 0 <= params.num_cavs <= params.num_vehicles:
             raise ValueError(f"num_cavs must be 0..num_vehicles ({params.num_vehicles}), not {params.num_cavs}")
         self.params = params
@@ -90,7 +103,8 @@ class SumoWorld:
         self._controller_factory = controller_factory
         self._driver_config = drivers or ControllersConfig()
         self._driver_x = np.random.default_rng(params.seed)  # each driver's X, drawn once
-        self._drivers: dict[str, W99Controller] = {}  # SUMO id -> vilrt W99 driver ("vilrt_w99")
+        self._speed_factor_rng = np.random.default_rng(params.seed + 1)  # ... and desired-speed factor
+        self._drivers: dict[str, RingDriver] = {}  # SUMO id -> vilrt W99 driver ("vilrt_w99")
         self._min_gap: dict[str, float] = {}  # SUMO id -> its vType's minGap (getLeader measures from there)
         self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
         self._tmp = tempfile.TemporaryDirectory(prefix="vilrt-sumo-") if workdir is None else None
@@ -163,7 +177,7 @@ class SumoWorld:
         self._state.pop(sumo_id, None)
         self._min_gap.pop(sumo_id, None)
 
-    def _add_virtual(self, sumo_id: str, s_m: float, wire_id: int, driver: W99Controller | None = None) -> None:
+    def _add_virtual(self, sumo_id: str, s_m: float, wire_id: int, driver: RingDriver | None = None) -> None:
         """A human-driven vehicle; ``driver``: the one it had before it was moved (vilrt_w99)."""
         if self.params.traffic == "vilrt_w99":
             self._insert(sumo_id, s_m, "driven_w99", 0.0)
@@ -173,10 +187,13 @@ class SumoWorld:
         self._wire_id[sumo_id] = wire_id
         self._type_of[sumo_id] = VehicleType.HUMAN
 
-    def _new_driver(self) -> W99Controller:
+    def _new_driver(self) -> RingDriver:
         cfg = self._driver_config
         x = float(self._driver_x.uniform(0.0, 1.0))
-        return W99Controller(dataclasses.replace(cfg, w99=dataclasses.replace(cfg.w99, driver_x=x)), dt_s=self.dt_s)
+        spread = self.params.desired_speed_spread
+        factor = float(self._speed_factor_rng.uniform(1.0 - spread, 1.0 + spread))
+        return RingDriver(W99Controller(dataclasses.replace(cfg, w99=dataclasses.replace(cfg.w99, driver_x=x)),
+                                        dt_s=self.dt_s), factor)
 
     # --- state --------------------------------------------------------------------------------
     def _refresh_state(self) -> None:
@@ -232,7 +249,7 @@ class SumoWorld:
                 del self._wire_id[vid], self._type_of[vid]
                 driver = self._drivers.pop(vid, None)
                 if driver is not None:
-                    driver.reset()  # it restarts at rest
+                    driver.w99.reset()  # it restarts at rest
                 self._add_virtual(new_id, positions[k] + gaps[k] / 2.0, wire, driver)
 
     def _make_cavs(self, sumo_ids: list[str]) -> None:
@@ -308,7 +325,7 @@ class SumoWorld:
         if cmd.plan is not None:
             self._cav_plans[vid].append((self.time_s, cmd.plan))
 
-    def _drive_human(self, vid: str, driver: W99Controller) -> None:
+    def _drive_human(self, vid: str, driver: RingDriver) -> None:
         """One step of a vilrt W99 driver (traffic "vilrt_w99"): its law on SUMO's state."""
         st = self._state[vid]
         v = st[_C.VAR_SPEED]
@@ -316,7 +333,8 @@ class SumoWorld:
         leader = self._leader(vid)
         lst = self._state.get(leader[0]) if leader is not None else None
         pv = None if lst is None else PvInfo(leader[1], lst[_C.VAR_SPEED], lst[_C.VAR_ACCELERATION])
-        accel = driver.law(v, st[_C.VAR_ACCELERATION], pv, SpeedLimitAhead(here, nxt, dist))[0]
+        f = driver.speed_factor
+        accel = driver.w99.law(v, st[_C.VAR_ACCELERATION], pv, SpeedLimitAhead(here * f, nxt * f, dist))[0]
         libsumo.vehicle.setSpeed(vid, max(v + accel * self.dt_s, 0.0))
 
     def _visible_plan(self, sumo_id: str) -> Plan | None:
@@ -383,7 +401,12 @@ class SumoWorld:
     @property
     def driver_x(self) -> dict[int, float]:
         """Wire id -> X of each vilrt W99 driver (traffic "vilrt_w99"; empty for "sumo_w99")."""
-        return {self._wire_id[v]: d.params.driver_x for v, d in self._drivers.items()}
+        return {self._wire_id[v]: d.w99.params.driver_x for v, d in self._drivers.items()}
+
+    @property
+    def desired_speed_factor(self) -> dict[int, float]:
+        """Wire id -> desired-speed factor of each vilrt W99 driver (as ``driver_x``)."""
+        return {self._wire_id[v]: d.speed_factor for v, d in self._drivers.items()}
 
     @property
     def cav_wire_ids(self) -> list[int]:
