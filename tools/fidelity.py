@@ -26,12 +26,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vilrt.analysis.report import load_run  # noqa: E402
+from vilrt.analysis.report.load import lap_length_from_config  # noqa: E402
 from vilrt.campaign import paper  # noqa: E402
 from vilrt.campaign.paper import (CONTROLLERS, PAPER, SCENARIOS, SCORED_LAPS, VEHICLES, FuelSplit,  # noqa: E402,F401
                                   Score, table)
 from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
 from vilrt.plant.paper_traces import WINDOW_M, measured_window_fuel_g  # noqa: E402
-from vilrt.track import experiment_track  # noqa: E402
 
 DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds (a drive cycle: its pass)
 
@@ -95,8 +95,9 @@ def score(cell: Cell, recording: Path) -> tuple[Score | None, FuelSplit | None]:
     if laps is None:
         return None, None
     first, last = SCORED_LAPS[cell.scenario]
-    split = (paper.fuel_split(run, laps[first - 1:last], experiment_track().lap_length_m, EnergyConfig().fuel.fuel_density_kgpl)
-             if (cell.scenario, cell.vehicle) == ("microsim", "icev") else None)
+    lap_m = lap_length_from_config(run.config)  # the track the run drove, as its laps were cut
+    split = (paper.fuel_split(run, laps[first - 1:last], lap_m, EnergyConfig().fuel.fuel_density_kgpl)
+             if (cell.scenario, cell.vehicle) == ("microsim", "icev") and lap_m else None)
     return paper.score(cell.scenario, cell.vehicle, laps), split
 
 

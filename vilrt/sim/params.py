@@ -82,7 +82,7 @@ class SumoWorldParams:
     # "vilrt_w99": each driver's desired speeds (the zone limits it drives to) times its own factor,
     # drawn once, uniform on [1 - spread, 1 + spread]: VISSIM gives its drivers a desired-speed
     # distribution, and the paper's lap-3 PV (vissimvel__WIE.csv) runs 20.3-23.3 m/s on the 22.3
-    # m/s straights (23.3 / 22.3 = 1.045) and up to 8.9 m/s through the 7 m/s U-turns; 0 = all alike
+    # m/s straights (23.3 / 22.3 = 1.045); 0 = all alike
     desired_speed_spread: float = 0.05
     dt_s: float = 0.1  # step, also the CAVs' control period (stand-alone server; embedded: SimServerParams.at_rate)
     seed: int = 42
