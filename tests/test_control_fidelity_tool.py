@@ -80,7 +80,9 @@ def test_a_drive_cycle_is_scored_over_the_papers_pass_of_the_modified_cycle(tool
 def test_microsim_fuel_is_split_like_the_papers_lap3_traces_window_rest_and_standstill(tool, tmp_path):
     """The split behind docs/fidelity.md's "where the fuel goes": the ego laps the 3230 m track
     at 10 m/s, standing 30 s once per lap at 3000 m (outside the traces' 500-2800 m window),
-    burning 1 g/s moving in the window, 3 g/s moving outside it and 0.25 g/s standing."""
+    burning 1 g/s moving in the window, 3 g/s moving outside it and 0.25 g/s standing. The OBD
+    logger's commanded lambda is 1 but for one rich sample in lap 1 (discarded, as the paper
+    discards it) and one in lap 4; fuel cut-off and other PIDs do not count."""
     from test_report import records, write
 
     lap_m, v, stand_s, dt = 3230.0, 10.0, 30.0, 0.1
@@ -95,17 +97,23 @@ def test_microsim_fuel_is_split_like_the_papers_lap3_traces_window_rest_and_stan
     rate_gps = np.where(moving, np.where(window, 1.0, 3.0), 0.25)
     fuel_l = np.concatenate(([0.0], np.cumsum(rate_gps[1:] * dt))) / 745.0   # 0.745 kg/L (etc/energy.toml)
     n = t.size
+    pid = np.where(np.arange(n) % 2 == 0, 0x44, 0x06)               # lambda and STFT [%] alternate
+    value = np.where(pid == 0x44, 1.0, -4.0)
+    value[(pid == 0x44) & (in_lap > 100.0)] = 1.99997               # fuel cut-off in every lap
+    value[np.flatnonzero(pid == 0x44)[[200, int(3.5 * lap_s / dt) // 2]]] = (0.71, 0.82)
     rec = write(tmp_path / "ring.mcap", {
         "ego.state": records("ego.state", n, s_m=distance % lap_m, v_mps=np.where(moving, v, 0.0), valid=1),
         "sim.surroundings": records("sim.surroundings", n, gap_m=30.0, has_leader=1, fresh=1, pv_v_mps=v),
-        "energy": records("energy", n, fuel_l=fuel_l)}, config="[track]\nlap_length_m = 3230.0\n")
+        "energy": records("energy", n, fuel_l=fuel_l),
+        "obd.samples": records("obd.samples", n, pid=pid, value=value)}, config="[track]\nlap_length_m = 3230.0\n")
     sc, split = tool.score(tool.Cell("microsim", "icev", "wie"), rec)
     assert sc.laps_scored == 5
     assert split.window_g == pytest.approx(2300.0 / v * 1.0, rel=0.01)
     assert split.rest_g == pytest.approx(930.0 / v * 3.0, rel=0.01)
     assert split.standstill_g == pytest.approx(stand_s * 0.25, rel=0.02)
     assert split.lap_g == pytest.approx(sc.energy / 5 * 745.0, rel=0.01)   # the table's fuel, all of it
+    assert split.richest_lambda == pytest.approx(0.82, abs=1e-6)
     text = tool.split_table({"wie": split, "mpc-c": None})
-    assert "| wie | 195 / 230 | 186 / 287 (8 at standstill) | 381 / 517 |" in text   # paper lap 3: 195 g in the window
-    assert "| mpc-c | 140 / - |" in text
+    assert "| wie | 195 / 230 | 186 / 287 (8 at standstill) | 381 / 517 | 49 / 55 % | 0.70 / 0.82 |" in text
+    assert "| mpc-c | 140 / - |" in text and text.rstrip().endswith("| 0.88 / - |")
     assert tool.score(tool.Cell("us06", "icev", "wie"), rec)[1] is None   # split only for the microsimulated ICEV

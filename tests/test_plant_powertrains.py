@@ -10,7 +10,7 @@ from vilrt.plant.table import Table1D
 from vilrt.plant.vehicle import EvConfig, IcevConfig, PlantCommand, VehiclePlant
 
 
-def test_icev_lambda_goes_rich_at_high_power_only():
+def test_icev_lambda_goes_rich_at_high_load_only():
     plant = VehiclePlant.from_config(IcevConfig())
     pt = plant.powertrain
     lambdas = []
@@ -18,11 +18,25 @@ def test_icev_lambda_goes_rich_at_high_power_only():
     for _ in range(1200):
         plant.step(0.01, cmd)
         lambdas.append(pt.lambda_cmd)
-    assert 0.70 <= min(lambdas) < 0.75
+    assert 0.70 <= min(lambdas) < 0.75                                 # full load: lambda_min
     assert not pt.closed_loop and pt.stft_pct == 0.0  # open loop while rich
     cruise = VehiclePlant.from_config(IcevConfig(), v0_mps=20.0)
     run(cruise, 3.0, 0.15)
     assert cruise.powertrain.lambda_cmd == 1.0 and cruise.powertrain.closed_loop
+
+
+@pytest.mark.parametrize("pedal, lambda_range", [(0.55, (1.0, 1.0)), (0.8, (0.80, 0.90))])
+def test_icev_enrichment_follows_the_load_not_the_power(pedal, lambda_range):
+    """A firm pull-away in a low gear (load ~0.7 of full-load torque) is rich at a third of rated
+    power, as the paper's MPCs were (richest lambda 0.88); a moderate one (load ~0.38) is not."""
+    plant = VehiclePlant.from_config(IcevConfig(), v0_mps=8.0)
+    pt = plant.powertrain
+    run(plant, 1.5, pedal)
+    load = pt.torque_nm / Table1D(pt.p.torque_curve_rpm, pt.p.torque_curve_nm)(pt.engine_rpm)
+    brake_power_w = pt.torque_nm * pt.engine_rpm / 60.0 * 6.283185307179586
+    assert brake_power_w < 0.45 * 182e3                                 # 182 kW rated (Mazda spec sheet)
+    assert lambda_range[0] <= pt.lambda_cmd <= lambda_range[1], (load, pt.lambda_cmd)
+    assert pt.closed_loop == (pt.lambda_cmd == 1.0)
 
 
 def test_icev_signal_ranges_and_fuel_truth():

@@ -14,7 +14,7 @@ from vilrt.msgs import topics as T
 from vilrt.ops.cli import main
 
 DT_NS = 100_000_000  # 10 Hz synthetic samples
-SPECS = {s.name: s for s in (T.EGO, T.SURROUNDINGS, T.PLAN, T.ENERGY, T.ESTOP, T.PLANT_TRUTH)}
+SPECS = {s.name: s for s in (T.EGO, T.SURROUNDINGS, T.PLAN, T.ENERGY, T.ESTOP, T.PLANT_TRUTH, T.OBD)}
 
 
 def records(topic: str, n: int, **fields) -> np.ndarray:

@@ -28,9 +28,10 @@ sys.path.insert(0, str(ROOT))
 from vilrt.analysis.report import load_run  # noqa: E402
 from vilrt.analysis.report.load import lap_length_from_config  # noqa: E402
 from vilrt.campaign import paper  # noqa: E402
-from vilrt.campaign.paper import (CONTROLLERS, PAPER, SCENARIOS, SCORED_LAPS, VEHICLES, FuelSplit,  # noqa: E402,F401
-                                  Score, table)
+from vilrt.campaign.paper import (CONTROLLERS, PAPER, PAPER_RICHEST_LAMBDA, SCENARIOS, SCORED_LAPS,  # noqa: E402,F401
+                                  VEHICLES, FuelSplit, Score, table)
 from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
+from vilrt.formatting import value_or_dash  # noqa: E402
 from vilrt.plant.paper_traces import WINDOW_M, measured_window_fuel_g  # noqa: E402
 
 DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds (a drive cycle: its pass)
@@ -110,18 +111,21 @@ def split_table(splits: dict[str, FuelSplit | None]) -> str:
     w0, w1 = WINDOW_M
     rows = [f"fuel per lap [g], paper / vilrt: moving in the traced window {w0:.0f}-{w1:.0f} m (paper: its lap 3, "
             "Fig. vilenergy); the rest of the lap (paper: its table's per-lap fuel less the window; vilrt: moving + "
-            "standstill); the whole lap", "",
-            "| controller | window | rest | lap | rest share of lap |", "|---|---|---|---|---|"]
+            "standstill); the whole lap; the richest commanded lambda (paper: sec. energy results)", "",
+            "| controller | window | rest | lap | rest share of lap | richest lambda |", "|---|---|---|---|---|---|"]
     for ctl, sp in splits.items():
         lap_p = PAPER[("microsim", "icev")][ctl][4] * density * 1e3 / laps
         window_p = measured_window_fuel_g(ctl.upper().replace("-", "_"))
+        lambda_p = PAPER_RICHEST_LAMBDA[ctl]
         if sp is None:
-            rows.append(f"| {ctl} | {window_p:.0f} / - | {lap_p - window_p:.0f} / - | {lap_p:.0f} / - | - |")
+            rows.append(f"| {ctl} | {window_p:.0f} / - | {lap_p - window_p:.0f} / - | {lap_p:.0f} / - | - | "
+                        f"{lambda_p:.2f} / - |")
             continue
         rest = sp.rest_g + sp.standstill_g
         rows.append(f"| {ctl} | {window_p:.0f} / {sp.window_g:.0f} | {lap_p - window_p:.0f} / {rest:.0f} "
                     f"({sp.standstill_g:.0f} at standstill) | {lap_p:.0f} / {sp.lap_g:.0f} | "
-                    f"{100 * (1 - window_p / lap_p):.0f} / {100 * rest / sp.lap_g:.0f} % |")
+                    f"{100 * (1 - window_p / lap_p):.0f} / {100 * rest / sp.lap_g:.0f} % | "
+                    f"{lambda_p:.2f} / {value_or_dash(sp.richest_lambda, '.2f')} |")
     return "\n".join(rows + [""])
 
 

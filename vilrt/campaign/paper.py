@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vilrt.analysis.recording import read_messages
 from vilrt.analysis.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
 from vilrt.formatting import value_or_dash
 from vilrt.plant.paper_traces import V_MOVING_MPS, WINDOW_M
@@ -51,6 +52,10 @@ PAPER = {
     ("udds", "ev"): {"wie": (1353, 4.22, 16, 43, 1.855), "idm": (1355, 4.39, 22, 111, 1.639),
                      "mpc-u": (1354, 2.51, 15, 85, 1.389), "mpc-c": (1354, 3.15, 19, 79, 1.221)},
 }
+# The richest commanded lambda (OBD-II PID 0x44) per controller in the microsimulated ICEV (paper,
+# sec. energy results: "0.90, 0.88, 0.88, and 0.70"; IDM, MPC-C, MPC-U, WIE).
+PAPER_RICHEST_LAMBDA = {"wie": 0.70, "idm": 0.90, "mpc-u": 0.88, "mpc-c": 0.88}
+LAMBDA_PID = 0x44
 
 
 def cycle_pass_m(run: RunData, cycle: str, end_s: float) -> float | None:
@@ -139,11 +144,13 @@ def mean_score(scores: Sequence[Score]) -> Score:
 class FuelSplit:
     """Mean fuel per lap [g], split like the paper's lap-3 traces (Fig. vilenergy): moving inside
     their window of track position (``paper_traces.WINDOW_M``), moving in the rest of the lap, and
-    at standstill (v <= ``paper_traces.V_MOVING_MPS``; a position trace shows no standstill)."""
+    at standstill (v <= ``paper_traces.V_MOVING_MPS``; a position trace shows no standstill);
+    and the richest commanded lambda the OBD logger read in those laps (None without samples)."""
 
     window_g: float
     rest_g: float
     standstill_g: float
+    richest_lambda: float | None = None
 
     @property
     def lap_g(self) -> float:
@@ -168,7 +175,20 @@ def fuel_split(run: RunData, laps: Sequence[WindowMetrics], lap_length_m: float,
     ok = in_laps & np.isfinite(fuel_g)
     n = len(laps)
     return FuelSplit(float(fuel_g[ok & moving & window].sum()) / n, float(fuel_g[ok & moving & ~window].sum()) / n,
-                     float(fuel_g[ok & ~moving].sum()) / n)
+                     float(fuel_g[ok & ~moving].sum()) / n, richest_lambda(run, laps))
+
+
+def richest_lambda(run: RunData, laps: Sequence[WindowMetrics]) -> float | None:
+    """The smallest commanded lambda (``obd.samples``, PID 0x44) inside ``laps``, or None if the
+    recording has none there (fuel cut-off reports the largest value, so it never counts)."""
+    richest = None
+    for _, t_ns, rec in read_messages(run.path, decode={"obd.samples"}):
+        if rec is None or rec.get("pid") != LAMBDA_PID or rec.get("value") is None:
+            continue
+        t_s = (t_ns - run.t0_ns) * 1e-9
+        if any(lap.start_s < t_s <= lap.end_s for lap in laps) and (richest is None or rec["value"] < richest):
+            richest = float(rec["value"])
+    return richest
 
 
 def pct(a: float | None, b: float | None) -> float | None:

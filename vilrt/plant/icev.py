@@ -19,8 +19,11 @@ Model (choices documented here because the paper gives none of them):
 - Torque converter: below ``converter_slip_speed_mps`` the engine runs above the locked speed at
   the same torque, so the slip power (T (omega_engine - omega_turbine)) is fuel without drive;
   gearbox and final drive: ``driveline_efficiency`` on the drive torque.
-- Commanded lambda: 1 (closed loop) until the power fraction exceeds ``enrich_power_fraction``, then
-  linearly rich down to ``lambda_min`` (0.70) at rated power (open loop, STFT = 0, trims frozen).
+- Commanded lambda: 1 (closed loop) until the load (torque / full-load torque at the current rpm)
+  exceeds ``enrich_load_fraction``, then linearly rich down to ``lambda_min`` (0.70) at full load
+  (open loop, STFT = 0, trims frozen): component-protection enrichment of a downsized boosted
+  engine, which goes rich under boost at any speed, not only near rated power (paper: richest
+  lambda 0.90 IDM, 0.88 MPC-C and MPC-U, 0.70 WIE in the microsimulation; see the parameter).
 - ECU MAF estimate = true air / E_A_true(MAF), E_A_true this unit's curve: the paper's Fig. mafcorr
   curve with per-unit scatter on another grid (``IcevParams.maf_error_factor``), so the estimator's
   curve is close to the truth, not equal to it.
@@ -54,7 +57,6 @@ class IcevParams:
     efficiency and trim scatter are engineering estimates. E_A_true: the paper's Fig. mafcorr
     curve with this unit's scatter on its own grid (below)."""
 
-    rated_power_w: float = 182e3
     torque_curve_rpm: tuple[float, ...] = (750.0, 1500.0, 2500.0, 4500.0, 5000.0, 6500.0)
     torque_curve_nm: tuple[float, ...] = (160.0, 260.0, 350.0, 350.0, 347.0, 255.0)
     idle_rpm: float = 750.0
@@ -77,8 +79,14 @@ class IcevParams:
     fuel_lhv_jpkg: float = 41.9e6  # E10
     fuel_density_kgpl: float = 0.745  # E10
     afr_stoich: float = 14.1  # paper: E10
-    lambda_min: float = 0.70
-    enrich_power_fraction: float = 0.55
+    lambda_min: float = 0.70  # paper: WIE's richest commanded lambda (sec. energy results)
+    # Enrichment threshold, load = torque / full-load torque. Calibrated on the paper's richest
+    # commanded lambda per controller in the microsimulation (0.90 IDM, 0.88 MPC-C / MPC-U, 0.70
+    # WIE; text of sec. energy results, not its tables): the bench's own microsimulated runs reach
+    # loads of 0.59 / 0.55 / 0.63 / 0.85 (docs/fidelity.md, stop 24), so with lambda_min at full
+    # load 0.40 gives 0.91 / 0.93 / 0.89 / 0.78. At 0.55 of rated power (the former, power-based
+    # threshold) none of the bench's controllers ever went rich.
+    enrich_load_fraction: float = 0.40
     dfco_min_rpm: float = 1200.0
     dfco_min_speed_mps: float = 4.0
     dfco_air_gps: float = 1.5
@@ -189,7 +197,8 @@ class IcevPowertrain:
         self.engine_rpm += dt_s / (p.rpm_time_constant_s + dt_s) * (rpm_target - self.engine_rpm)
         omega = self.engine_rpm / RPM_PER_RADPS
 
-        torque_target = demand * self._torque_max(self.engine_rpm)
+        full_load_nm = self._torque_max(self.engine_rpm)
+        torque_target = demand * full_load_nm
         self.torque_nm += dt_s / (p.torque_time_constant_s + dt_s) * (torque_target - self.torque_nm)
         friction_nm = self._engine.friction_torque_nm(self.engine_rpm) + p.pumping_torque_nm * (1.0 - demand)
         creep = p.creep_force_n * max(0.0, 1.0 - v_mps / p.creep_speed_mps)
@@ -198,12 +207,11 @@ class IcevPowertrain:
         self.fuel_cut = demand <= 1e-4 and self.engine_rpm > p.dfco_min_rpm and v_mps > p.dfco_min_speed_mps
         if demand <= 1e-4:
             force -= engine_brake_blend * friction_nm * ratio / self.wheel_radius_m
-        self._fuel(dt_s, omega, friction_nm)
+        self._fuel(dt_s, omega, friction_nm, full_load_nm)
         return force
 
-    def _fuel(self, dt_s: float, omega: float, friction_nm: float) -> None:
+    def _fuel(self, dt_s: float, omega: float, friction_nm: float, full_load_nm: float) -> None:
         p = self.p
-        brake_power_w = max(0.0, self.torque_nm * omega)
         if self.fuel_cut:
             true_air_gps = p.dfco_air_gps  # throttle closed: small motoring airflow
         else:
@@ -212,8 +220,8 @@ class IcevPowertrain:
             true_air_gps = 1000.0 * p.afr_stoich * fuel_w / p.fuel_lhv_jpkg
         e_a_true = self._maf_error(true_air_gps)
         self.maf_gps = true_air_gps / e_a_true
-        power_fraction = brake_power_w / p.rated_power_w
-        richness = min(1.0, max(0.0, (power_fraction - p.enrich_power_fraction) / (1.0 - p.enrich_power_fraction)))
+        load = self.torque_nm / full_load_nm
+        richness = min(1.0, max(0.0, (load - p.enrich_load_fraction) / (1.0 - p.enrich_load_fraction)))
         self.lambda_cmd = LAMBDA_REPORTED_IN_DFCO if self.fuel_cut else 1.0 - (1.0 - p.lambda_min) * richness
         self.closed_loop = not self.fuel_cut and richness == 0.0
         self._trims(dt_s, e_a_true)
