@@ -38,6 +38,7 @@ from vilrt.drivers.gnss.epoch import FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame, reference_to_antenna
 from vilrt.drivers.gnss.nmea import KNOT_MPS
 from vilrt.drivers.gnss.sensors_config import BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
+from vilrt.drivers.gnss.ubx_layout import fletcher
 from vilrt.plant.sensors import InsSample, RtkSample
 
 if TYPE_CHECKING:
@@ -176,8 +177,8 @@ def receiver_time(t_ns: int) -> datetime.datetime:
     return RECEIVER_EPOCH + datetime.timedelta(microseconds=t_ns // 1000)
 
 
-def time_of_week_ms(t_ns: int) -> int:
-    when = receiver_time(t_ns)
+def time_of_week_ms(when: datetime.datetime) -> int:
+    """GPS time of week [ms] of a receiver time (the week starts on Sunday)."""
     return round(((when.weekday() + 1) % 7 * 86400 + when.hour * 3600 + when.minute * 60 + when.second) * 1000
                  + when.microsecond / 1000)
 
@@ -222,11 +223,7 @@ ESF_INS = struct.Struct("<I4xIiiiiii")  # UBX-ESF-INS payload (36 bytes)
 def ubx_frame(cls: int, msg_id: int, payload: bytes) -> bytes:
     """One UBX frame: sync, class, id, length, payload, 8-bit Fletcher checksum over class..payload."""
     body = struct.pack("<BBH", cls, msg_id, len(payload)) + payload
-    a = b = 0
-    for byte in body:
-        a = (a + byte) & 0xFF
-        b = (b + a) & 0xFF
-    return b"\xb5\x62" + body + bytes((a, b))
+    return b"\xb5\x62" + body + bytes(fletcher(body))
 
 
 def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_mps: float, accel_mps2: float,
@@ -234,8 +231,8 @@ def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_
     """NAV-PVT and ESF-INS of one INS epoch (a dead-reckoning u-blox in fusion mode, RTK fixed).
     Packed here with struct (the receiver's side, 100 Hz on the plant's budget); the driver
     decodes them on layouts precompiled from pyubx2's definitions (`vilrt.drivers.gnss.ubx_layout`)."""
-    itow = time_of_week_ms(t_ns)
     when = receiver_time(t_ns)
+    itow = time_of_week_ms(when)
     heading = round(enu_rad_to_ned_deg(heading_rad) * 1e5) if valid else 0
     flags = (0x01 | 0x20 | 2 << 6) if valid else 0  # gnssFixOK, headVehValid, carrSoln = fixed
     mm = round(alt * 1e3)

@@ -26,12 +26,15 @@ _INT_FORMATS = {("U", 1): "B", ("U", 2): "H", ("U", 4): "I", ("U", 8): "Q",
                 ("I", 1): "b", ("I", 2): "h", ("I", 4): "i", ("I", 8): "q", ("R", 4): "f", ("R", 8): "d"}
 
 
+def fletcher(body: bytes | bytearray) -> tuple[int, int]:
+    """(CK_A, CK_B), UBX's 8-bit Fletcher checksum of class, id, length and payload: CK_A the
+    byte sum, CK_B the sum of the running CK_A, both mod 256 (u-blox interface description)."""
+    return sum(body) & 0xFF, sum(itertools.accumulate(body)) & 0xFF
+
+
 def fletcher_ok(frame: bytes | bytearray) -> bool:
-    """The UBX 8-bit Fletcher checksum (over class, id, length and payload) of a whole frame."""
-    body = frame[2:-2]
-    ck_a = sum(body) & 0xFF
-    ck_b = sum(itertools.accumulate(body)) & 0xFF
-    return frame[-2] == ck_a and frame[-1] == ck_b
+    """The checksum of a whole frame (sync, body, CK_A, CK_B) matches its body."""
+    return fletcher(frame[2:-2]) == (frame[-2], frame[-1])
 
 
 class UbxLayout:
