@@ -82,10 +82,9 @@ class IcevParams:
     lambda_min: float = 0.70  # paper: WIE's richest commanded lambda (sec. energy results)
     # Enrichment threshold, load = torque / full-load torque. Calibrated on the paper's richest
     # commanded lambda per controller in the microsimulation (0.90 IDM, 0.88 MPC-C / MPC-U, 0.70
-    # WIE; text of sec. energy results, not its tables): the bench's own microsimulated runs reach
-    # loads of 0.59 / 0.55 / 0.63 / 0.85 (docs/fidelity.md, stop 24), so with lambda_min at full
-    # load 0.40 gives 0.91 / 0.93 / 0.89 / 0.78. At 0.55 of rated power (the former, power-based
-    # threshold) none of the bench's controllers ever went rich.
+    # WIE; text of sec. energy results, not its tables): with lambda_min at full load, 0.40 gives
+    # the bench's microsimulated runs 0.91 / 0.91 / 0.89 / 0.77 (tools/fidelity.py, docs/fidelity.md,
+    # stop 24). With the former threshold, 0.55 of rated power, none of them ever went rich.
     enrich_load_fraction: float = 0.40
     dfco_min_rpm: float = 1200.0
     dfco_min_speed_mps: float = 4.0
