@@ -7,7 +7,10 @@ from the process's `entry` factory, then run the fixed-rate loop. A process modu
 
 With ``VILRT_PROFILE_DIR`` set, the loop runs under cProfile and its statistics go to
 ``<dir>/<process>-<pid>.pstats`` at the stop (`tools/profile_stack.py` runs a stack so and
-summarises them).
+summarises them). With ``VILRT_TIMERS_DIR`` and ``VILRT_TIMERS`` (``module:Class.method,...``)
+set instead, the named methods (of modules the process has imported) are timed per call
+(`install_timers`; ~1 us per call, where cProfile's overhead scales every call) and the totals
+go to ``<dir>/<process>-<pid>.timers.json`` (`tools/profile_stack.py --timers`).
 
 Exit codes: 0 clean stop, 1 the loop body failed repeatedly, 2 set-up failed.
 """
@@ -16,11 +19,14 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import functools
 import importlib
+import json
 import logging
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -74,6 +80,41 @@ class ProcessContext:
 
 
 PROFILE_ENV = "VILRT_PROFILE_DIR"  # set: every process profiles its loop with cProfile into this directory
+TIMERS_DIR_ENV, TIMERS_ENV = "VILRT_TIMERS_DIR", "VILRT_TIMERS"  # set: per-call timers of named methods
+
+
+def install_timers(specs: str) -> tuple[dict[str, list[int]], list[str]]:
+    """Wrap every ``module:Class.method`` of the comma-separated ``specs`` whose module this process
+    has imported (none is imported for it; with the fork server every process module is) with a
+    ``perf_counter_ns`` accumulator. Returns ({spec: [calls, total ns]}, the specs not found: module
+    imported but no such class or method). Callers that bound the method before (``f = obj.method``)
+    are not timed."""
+    totals: dict[str, list[int]] = {}
+    missing = []
+    for spec in filter(None, (x.strip() for x in specs.split(","))):
+        module_name, _, qualname = spec.partition(":")
+        module = sys.modules.get(module_name)
+        if module is None:
+            continue
+        cls_name, _, method = qualname.rpartition(".")
+        cls = getattr(module, cls_name, None)
+        original = getattr(cls, method, None) if cls is not None else None
+        if original is None:
+            missing.append(spec)
+            continue
+        acc = totals[spec] = [0, 0]
+
+        @functools.wraps(original)
+        def timed(*args, _original=original, _acc=acc, **kwargs):
+            t0 = time.perf_counter_ns()
+            try:
+                return _original(*args, **kwargs)
+            finally:
+                _acc[0] += 1
+                _acc[1] += time.perf_counter_ns() - t0
+
+        setattr(cls, method, timed)
+    return totals, missing
 
 
 def load_factory(entry: str) -> Callable[[ProcessContext], Callable[[int], None]]:
@@ -132,13 +173,18 @@ def main(argv: list[str] | None = None) -> int:
     settle_gc(process.realtime)
     runner = LoopRunner(clock, process.period_ns, step, health, ctx.lost_records,
                         manual_gc=process.realtime.gc == "disabled")
-    profile_dir = os.environ.get(PROFILE_ENV)
+    profile_dir, timers_dir = os.environ.get(PROFILE_ENV), os.environ.get(TIMERS_DIR_ENV)
     if profile_dir:  # a developer's profile of the loop (not the set-up): tools/profile_stack.py
         import cProfile
 
         profiler = cProfile.Profile()
         state = profiler.runcall(runner.run)
         profiler.dump_stats(Path(profile_dir) / f"{process.name}-{os.getpid()}.pstats")
+    elif timers_dir:
+        totals, missing = install_timers(os.environ.get(TIMERS_ENV, ""))
+        state = runner.run()
+        with open(Path(timers_dir) / f"{process.name}-{os.getpid()}.timers.json", "w") as fh:
+            json.dump({"cycles": runner.stats.cycles, "timers": totals, "missing": missing}, fh)
     else:
         state = runner.run()
     close = getattr(step, "close", None)
