@@ -75,13 +75,13 @@ class PtyLink:
         tmp.symlink_to(path)
         tmp.replace(self.link)
         self._master = master
+        self._hangup = select.poll()  # one poll object per pty, asked before every write
+        self._hangup.register(master, select.POLLHUP)
         self.generation += 1
         self.written = 0
 
     def reader_present(self) -> bool:
-        poll = select.poll()
-        poll.register(self._master, select.POLLHUP)
-        return not poll.poll(0)  # POLLHUP while no process has the slave open
+        return not self._hangup.poll(0)  # POLLHUP while no process has the slave open
 
     def write(self, data: bytes) -> None:
         if not self.reader_present():
