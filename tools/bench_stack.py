@@ -4,7 +4,8 @@
 1. Real time: `vilrt start --no-dashboard` on the default config for `--seconds` (default 600),
    with cyclictest (Debian rt-tests, if installed) measuring the same machine at 100 Hz in the
    same run. Every 5 s it samples each process's CPU time (/proc/<pid>/stat), RSS (VmRSS) and
-   its `health.<process>` record (windowed wake-latency percentiles, overruns).
+   its `health.<process>` record (windowed wake-latency percentiles, compute p50, overruns); the
+   supervisor's CPU counts in the total.
 2. Lock-step: `vilrt start --fast --duration D` per scenario (US06 ICEV MPC-U, SUMO microsim):
    simulated seconds per wall second, and per process the CPU time it took (sampled from /proc)
    against the wall time; what no process spent on a CPU is hand-over (a woken process waiting
@@ -80,9 +81,11 @@ def realtime(seconds: float, run_dir: str) -> None:
     rates = dict(inst.manifest.processes)
     pids = {r.name: r.pid for r in inst.processes()}
     cpu0 = {n: cpu_seconds(p) for n, p in pids.items()}
+    supervisor_cpu0 = cpu_seconds(proc.pid)
     rss = {n: [rss_mb(p)] for n, p in pids.items()}
     p50 = {n: [] for n in names}
     p99 = {n: [] for n in names}
+    compute = {n: [] for n in names}
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds:
         time.sleep(5.0)
@@ -91,26 +94,30 @@ def realtime(seconds: float, run_dir: str) -> None:
             if rec is not None and int(rec["pid"]) == pids[n]:
                 p50[n].append(float(rec["wake_p50_us"]))
                 p99[n].append(float(rec["wake_p99_us"]))
+                compute[n].append(float(rec["compute_p50_us"]))
             rss[n].append(rss_mb(pids[n]))
     elapsed = time.monotonic() - t0
     final = {r.name: r for r in inst.processes()}
     health = {n: inst.reader(f"health.{n}").latest() for n in names}
     cpu = {n: (cpu_seconds(pids[n]) - cpu0[n]) / elapsed * 100 for n in names}
+    supervisor_cpu = (cpu_seconds(proc.pid) - supervisor_cpu0) / elapsed * 100
     estop = inst.estop()
     inst.close()
     ct_text = ct.communicate()[0] if ct else ""
     proc.terminate()
     proc.communicate(timeout=60)
     print(f"\nfull bench stack in real time for {elapsed:.0f} s on {os.cpu_count()} CPUs "
-          f"(windowed wake latency: median of the 5-s p50s, max of the p99s)\n")
-    print(f"{'process':<12}{'Hz':>6}{'CPU %':>8}{'wake p50 us':>13}{'wake p99 us':>13}{'overruns':>10}"
+          f"(windowed wake latency and compute: median of the 5-s p50s, max of the p99s)\n")
+    print(f"{'process':<12}{'Hz':>6}{'CPU %':>8}{'compute p50 us':>16}{'wake p50 us':>13}{'wake p99 us':>13}{'overruns':>10}"
           f"{'restarts':>10}{'RSS MB start':>14}{'RSS MB end':>12}")
     for n in names:
         h = health[n]
-        print(f"{n:<12}{rates[n]:>6g}{cpu[n]:>8.1f}{np.median(p50[n]) if p50[n] else float('nan'):>13.0f}"
+        print(f"{n:<12}{rates[n]:>6g}{cpu[n]:>8.1f}{np.median(compute[n]) if compute[n] else float('nan'):>16.0f}"
+              f"{np.median(p50[n]) if p50[n] else float('nan'):>13.0f}"
               f"{max(p99[n]) if p99[n] else float('nan'):>13.0f}{int(h['overruns']) if h is not None else -1:>10}"
               f"{final[n].restarts:>10}{rss[n][0]:>14.1f}{rss[n][-1]:>12.1f}")
-    print(f"{'total':<12}{'':>6}{sum(cpu.values()):>8.1f}")
+    print(f"{'supervisor':<12}{'':>6}{supervisor_cpu:>8.1f}")
+    print(f"{'total':<12}{'':>6}{sum(cpu.values()) + supervisor_cpu:>8.1f}")
     parsed = parse_cyclictest(ct_text) if ct_text else None
     if parsed:
         total, c50, c99, cmax, _ = parsed
