@@ -194,3 +194,25 @@ def test_the_scalar_update_is_filterpys_bit_for_bit():
         assert (updates[sensor](t, value) if sensor == 0 else updates[sensor](t, value, std)), k
         ref.update(np.array([[value]]), R=np.array([[r]]), H=H)
         assert np.array_equal(est._kf.x, ref.x) and np.array_equal(est._kf.P, ref.P), (k, sensor)
+
+
+def test_the_prediction_is_filterpys_bit_for_bit():
+    """The estimator's own prediction against filterpy's KalmanFilter.predict (the oracle) from the
+    same state, over a long random drive with the variable dt of the sensors' arrivals."""
+    import numpy as np
+    from filterpy.kalman import KalmanFilter
+
+    est = SpeedEstimator(EstimatorParams(gate_nis=1e12))
+    rng = random.Random(11)
+    t = 0.0
+    est.update_speed(t, 3.0)
+    for k in range(3000):
+        dt = rng.choice((0.01, 0.01, 0.0123, 0.1, 0.37))
+        ref = KalmanFilter(dim_x=3, dim_z=1)
+        ref.x, ref.P = est._kf.x.copy(), est._kf.P.copy()
+        t += dt
+        est._predict_to(t)
+        ref.predict(F=est._F, Q=est._Q)   # the model est set up for this dt
+        assert np.array_equal(est._kf.x, ref.x) and np.array_equal(est._kf.P, ref.P), k
+        s, v, a = truth(t % 30.0)
+        (est.update_acceleration(t, a + rng.gauss(0.0, 0.2)) if k % 2 else est.update_speed(t, v + rng.gauss(0.0, 0.2)))

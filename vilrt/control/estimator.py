@@ -10,7 +10,8 @@ acceleration model driven by white jerk of spectral density ``jerk_psd`` (m^2/s^
 
 Each sensor arrives at its own rate and is fused by its own sequential update (filterpy
 ``KalmanFilter.predict`` to the sample time with the variable ``dt``, then ``update`` with that
-sensor's ``H`` row and ``R``, in the scalar form of filterpy's ``update_sequential``). Choices where the paper is silent:
+sensor's ``H`` row and ``R``, in the scalar form of filterpy's ``update_sequential``; both steps
+are written out here operation for operation, and held to filterpy bit for bit by the tests). Choices where the paper is silent:
 - Position is the 1-D path coordinate ``s`` of the RTK fix projected on the track map (the caller
   projects with :meth:`vilrt.track.Track.project`); it wraps at ``wrap_length_m`` (0 = no wrap), so
   the innovation is taken modulo the lap length while the state keeps counting distance.
@@ -148,8 +149,20 @@ class SpeedEstimator:
         dt = t_s - self._t_s
         if dt > 0.0:
             self._set_model(dt)
-            self._kf.predict(F=self._F, Q=self._Q)
+            self._predict()
             self._t_s = t_s
+
+    def _predict(self) -> None:
+        """filterpy's ``KalmanFilter.predict(F, Q)`` without control input, operation for operation
+        (the same numbers, bit for bit: ``tests/test_lowlevel_estimator.py`` holds it to filterpy)::
+
+            x = F x,   P = F P F^T + Q
+
+        without its argument checks, its fading-memory factor (1: a product by 1.0 is exact) and
+        the copies of the prior it keeps (nothing here reads them)."""
+        kf, F = self._kf, self._F
+        kf.x = np.dot(F, kf.x)
+        kf.P = np.dot(np.dot(F, kf.P), F.T) + self._Q
 
     # -- updates ---------------------------------------------------------------------------
     def _update(self, sensor: int, t_s: float, value: float, std: float = math.nan) -> bool:
