@@ -75,3 +75,27 @@ def test_timers_time_named_methods_per_call_in_every_process_that_runs_them(tmp_
         assert data["cycles"] > 10 and calls == data["cycles"] + 1 and total_ns > 0
         assert data["missing"] == ["vilrt.core.loop:LoopRunner.no_such_method"]
     assert not list(out.glob("*.pstats"))   # timers replace cProfile
+
+
+class _Timed:
+    def method(self, x):
+        return x + 1
+
+    @staticmethod
+    def static(x):
+        return 2 * x
+
+    @classmethod
+    def klass(cls, x):
+        return (cls.__name__, x)
+
+
+def test_timers_keep_static_and_class_methods_what_they_were():
+    from vilrt.core.runner import install_timers
+
+    totals, missing = install_timers(f"{__name__}:_Timed.method,{__name__}:_Timed.static,{__name__}:_Timed.klass,"
+                                     f"{__name__}:_Timed.nothing,{__name__}:no_class")
+    t = _Timed()
+    assert (t.method(1), t.static(3), _Timed.static(4), t.klass(5)) == (2, 6, 8, ("_Timed", 5))
+    assert [totals[f"{__name__}:_Timed.{m}"][0] for m in ("method", "static", "klass")] == [1, 2, 1]
+    assert missing == [f"{__name__}:_Timed.nothing", f"{__name__}:no_class"]

@@ -21,6 +21,7 @@ import argparse
 import ctypes
 import functools
 import importlib
+import inspect
 import json
 import logging
 import os
@@ -98,10 +99,12 @@ def install_timers(specs: str) -> tuple[dict[str, list[int]], list[str]]:
             continue
         cls_name, _, method = qualname.rpartition(".")
         cls = getattr(module, cls_name, None)
-        original = getattr(cls, method, None) if cls is not None else None
-        if original is None:
+        raw = inspect.getattr_static(cls, method, None) if isinstance(cls, type) else None
+        if raw is None:
             missing.append(spec)
             continue
+        kind = type(raw) if isinstance(raw, (staticmethod, classmethod)) else None
+        original = raw.__func__ if kind is not None else raw
         acc = totals[spec] = [0, 0]
 
         @functools.wraps(original)
@@ -113,7 +116,7 @@ def install_timers(specs: str) -> tuple[dict[str, list[int]], list[str]]:
                 _acc[0] += 1
                 _acc[1] += time.perf_counter_ns() - t0
 
-        setattr(cls, method, timed)
+        setattr(cls, method, kind(timed) if kind is not None else timed)  # a static method stays static
     return totals, missing
 
 
