@@ -16,7 +16,7 @@ from instance_helpers import child_env, wait_for
 from vilrt.analysis.report import load_run, metrics
 from vilrt.campaign.execute import namespace_of
 from vilrt.campaign.keys import run_key
-from vilrt.campaign.plan import load_plan
+from vilrt.campaign.plan import check_run, load_plan
 from vilrt.config import ETC_DIR
 from vilrt.shm.instance import NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace
@@ -31,6 +31,18 @@ scenario = "us06"
 controller = "wie"
 vehicle = "icev"
 """
+
+
+
+@pytest.mark.parametrize("name", sorted(f.name for f in (ETC_DIR / "campaigns").glob("*.toml")))
+def test_every_shipped_campaign_file_loads_and_every_run_validates(name):
+    """The campaign files in etc/campaigns stay valid as the config changes: each run's config
+    passes the checks its processes would run at start-up."""
+    path = ETC_DIR / "campaigns" / name
+    plan = load_plan(path)
+    assert plan.runs
+    for run in plan.runs:
+        check_run(path, run)
 
 
 def campaign(*args: str, timeout: float = 400) -> subprocess.CompletedProcess:
