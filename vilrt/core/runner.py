@@ -86,8 +86,8 @@ TIMERS_DIR_ENV, TIMERS_ENV = "VILRT_TIMERS_DIR", "VILRT_TIMERS"  # set: per-call
 
 def install_timers(specs: str) -> tuple[dict[str, list[int]], list[str]]:
     """Wrap every ``module:Class.method`` of the comma-separated ``specs`` whose module this process
-    has imported (none is imported for it; with the fork server every process module is) with a
-    ``perf_counter_ns`` accumulator. Returns ({spec: [calls, total ns]}, the specs not found: module
+    has imported (it imports nothing itself; with the fork server every process has every process
+    module) with a ``perf_counter_ns`` accumulator. Returns ({spec: [calls, total ns]}, the specs not found: module
     imported but no such class or method). Callers that bound the method before (``f = obj.method``)
     are not timed."""
     totals: dict[str, list[int]] = {}
