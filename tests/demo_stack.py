@@ -25,8 +25,10 @@ DEMO = Stack(processes=(
     ProcessConfig(name="staller", entry="fixture_procs:staller", rate_hz=50.0, critical=True, heartbeat_timeout_s=0.5,
                   enabled=False),
     ProcessConfig(name="broken", entry="fixture_procs:broken_setup", rate_hz=10.0, enabled=False),
-    ProcessConfig(name="dump", entry="fixture_procs:TopicDump", rate_hz=20.0, enabled=False, reads=DEMO_TOPICS),
-    ProcessConfig(name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, enabled=False, reads=("*",)),
+    ProcessConfig(name="dump", entry="fixture_procs:TopicDump", rate_hz=20.0, enabled=False, reads=DEMO_TOPICS,
+                  reads_in_order=True),
+    ProcessConfig(name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, enabled=False, reads=("*",),
+                  reads_in_order=True),
     ProcessConfig(name="affinity_probe", entry="fixture_procs:affinity_probe", rate_hz=10.0, enabled=False),
     ProcessConfig(name="simserver", entry="fixture_procs:FinishingSimServer", rate_hz=10.0, enabled=False,
                   writes=("sim.server",)),  # reports its scenario finished (VILRT_TEST_FINISH_S)

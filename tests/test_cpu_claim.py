@@ -35,14 +35,14 @@ def test_claims_take_different_cpus_until_none_is_free(tmp_path, restore_affinit
     claims = []
     for _ in ALLOWED:  # as separate instances would: each starts from the whole allowed set
         claims.append(CpuClaim(tmp_path))
-        assert os.sched_getaffinity(0) == {claims[-1].cpu}  # pinned to its CPU
+        assert os.sched_getaffinity(0) == set(claims[-1].cpus)  # pinned to its CPU
         os.sched_setaffinity(0, ALLOWED)
-    cpus = [c.cpu for c in claims]
+    cpus = [c.cpus[0] for c in claims]
     assert sorted(cpus) == sorted(ALLOWED)
     extra = CpuClaim(tmp_path)
-    assert extra.cpu is None and os.sched_getaffinity(0) == ALLOWED  # none free: not pinned
+    assert extra.cpus == () and os.sched_getaffinity(0) == ALLOWED  # none free: not pinned
     claims[0].release()
-    assert CpuClaim(tmp_path).cpu == cpus[0]
+    assert CpuClaim(tmp_path).cpus == (cpus[0],)
     claims[0].release()  # twice: no error
 
 
@@ -50,17 +50,17 @@ def test_claims_take_different_cpus_until_none_is_free(tmp_path, restore_affinit
 def test_the_cpu_of_a_killed_holder_is_free_again(tmp_path, restore_affinity):
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pathlib import Path; "
                                "from vilrt.core.cpu_claim import CpuClaim; c = CpuClaim(Path(sys.argv[1])); "
-                               "print(c.cpu, flush=True); time.sleep(60)", str(tmp_path)],
+                               "print(c.cpus[0], flush=True); time.sleep(60)", str(tmp_path)],
                               stdout=subprocess.PIPE, text=True)
     try:
         held = int(holder.stdout.readline())
-        assert CpuClaim(tmp_path).cpu != held
+        assert CpuClaim(tmp_path).cpus != (held,)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait(timeout=10)
     os.sched_setaffinity(0, ALLOWED)
     again = [CpuClaim(tmp_path) for _ in ALLOWED]
-    assert held in [c.cpu for c in again]
+    assert (held,) in [c.cpus for c in again]
 
 
 def _probe(tmp_path, clock: str, lockstep_cpu: str = "auto") -> set[int]:

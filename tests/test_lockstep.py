@@ -1,5 +1,7 @@
 """The lock-step simulated clock: same process code, deterministic, faster than real time."""
 
+import re
+
 import numpy as np
 
 from demo_stack import enable
@@ -8,23 +10,34 @@ from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
 DUMP = enable("dump")
 
 
-def run_lockstep(tmp_path, ns, tag, seconds=4.0):
+def run_lockstep(tmp_path, ns, tag, seconds=4.0, workers=1):
     dump = tmp_path / f"{tag}.npz"
     config = write_config(tmp_path, DEMO_CONFIG + DUMP, clock="lockstep")
     result = vilrt("start", "--config", str(config), "--namespace", ns.name, "--no-dashboard",
-                   "--duration", str(seconds), "--run-dir", str(tmp_path / "runs"),
-                   env=child_env(VILRT_TEST_DUMP=str(dump)))
+                   "--duration", str(seconds), "--run-dir", str(tmp_path / f"runs-{tag}"),
+                   "--set", f"clock.lockstep_workers={workers}", env=child_env(VILRT_TEST_DUMP=str(dump)))
     assert result.returncode == 0, result.stderr
     return np.load(dump)
 
 
-def test_two_lockstep_runs_give_identical_topic_contents(tmp_path, ns):
+def turns_of(tmp_path, tag) -> tuple[int, int]:
+    """(turns given, turns begun beside another's) from the run's supervisor log."""
+    log = next((tmp_path / f"runs-{tag}").glob("*/supervisor.log")).read_text()
+    given, beside = re.search(r"lock-step: (\d+) turns, (\d+) of them begun beside", log).groups()
+    return int(given), int(beside)
+
+
+def test_two_lockstep_runs_give_identical_topic_contents_one_at_a_time_or_side_by_side(tmp_path, ns):
+    """Deterministic, and the same with turns side by side (`clock.lockstep_workers`,
+    `vilrt.core.turns`): the dump reads in order, so its turns overlap the others'."""
     a = run_lockstep(tmp_path, ns, "a")
-    b = run_lockstep(tmp_path, ns, "b")
+    b = run_lockstep(tmp_path, ns, "b", workers=2)
     for topic in ("demo_signal", "demo_tracked", "demo_stats"):
         assert len(a[topic]) > 0
         assert a[topic].tobytes() == b[topic].tobytes(), topic
     assert a["lost"].tolist() == [0, 0, 0]
+    (given_a, beside_a), (given_b, beside_b) = turns_of(tmp_path, "a"), turns_of(tmp_path, "b")
+    assert given_a == given_b and beside_a == 0 and beside_b > 0.05 * given_b
 
 
 def test_lockstep_time_is_simulated_and_rates_are_exact(tmp_path, ns):

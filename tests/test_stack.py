@@ -1,6 +1,8 @@
 """The whole bench stack (plant, lowlevel, planner, simlink, simserver, obdlogger, recorder) as real
 processes in lock-step: each controller completes a run, and each fault ends in its reaction."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -127,3 +129,27 @@ def test_default_config_runs_and_stops_cleanly_with_duration(tmp_path, ns):
     [recording] = sorted((tmp_path / "runs").glob("*/recording.mcap"))
     report = metrics(load_run(recording))
     assert report.run is not None and report.run.distance_m > 10.0  # the car drove off behind the PV
+
+
+# every topic of a bench run whose records depend only on the simulation (not on the wall clock,
+# the simlink's random session id or the embedded server's free port)
+SIMULATED_TOPICS = ("plant.truth", "bench.receivers", "sensors.ins", "sensors.rtk", "ego.state", "lowlevel.status",
+                    "planner.plan", "sim.surroundings", "sim.world", "obd.samples", "energy")
+
+
+def test_turns_side_by_side_drive_exactly_as_one_at_a_time(tmp_path, ns, default_drive):
+    """`clock.lockstep_workers = 2` (`vilrt.core.turns`, lanes on two CPUs): the first 20 s hold
+    every record of the session's one-at-a-time drive, the planner's wall-clock solve time aside."""
+    seconds = 20.0
+    run = run_stack(tmp_path, ns.name, seconds, "clock.lockstep_workers=2")
+    assert run.returncode == 0, run.output
+    log = next((tmp_path / "runs").glob("*/supervisor.log")).read_text()
+    given, beside = map(int, re.search(r"lock-step: (\d+) turns, (\d+) of them begun beside", log).groups())
+    assert beside > 0.1 * given
+
+    def simulated(records):
+        return [{k: v for k, v in r.items() if k != "solve_us"} for r in records if r["t_ns"] < seconds * 1e9]
+
+    for topic in SIMULATED_TOPICS:
+        ours = simulated(run.topics[topic])
+        assert len(ours) > 10 and ours == simulated(default_drive.topics[topic]), topic

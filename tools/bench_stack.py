@@ -11,15 +11,20 @@
    against the wall time; what no process spent on a CPU is hand-over (a woken process waiting
    to be scheduled). `--baseline CHECKOUT` runs another checkout (its own .venv) in the same run;
    `--pinning` runs this checkout twice, on any CPU (`clock.lockstep_cpu = "off"`) and on the one
-   CPU the instance claims (`"auto"`, the default).
+   CPU the instance claims (`"auto"`, the default); `--workers N` runs it one turn at a time and
+   with N turns side by side (`clock.lockstep_workers`, on N claimed CPUs) and counts the turns
+   that began beside another. `--repeat K` runs every variant K times, alternating, and adds the
+   median of each.
 
-    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main] [--pinning]
+    .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main]
+                                          [--pinning | --workers N] [--repeat K]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -136,7 +141,8 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
              extra: tuple[str, ...] = ()) -> tuple[float, dict[str, float], str]:
     """One `vilrt start --fast` of `checkout` (its own venv): (wall s, CPU s per process incl. the
     supervisor, status), both from the moment every process is running to the end, so start-up
-    (imports, set-up) is not counted. CPU times are sampled from /proc every 0.1 s."""
+    (imports, set-up) is not counted. CPU times are sampled from /proc every 0.1 s. The status
+    says how many turns began beside another's when the supervisor logged it (several workers)."""
     ns = f"benchfast{os.getpid()}"
     cmd = [str(checkout / ".venv" / "bin" / "python"), "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard",
            "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario], *extra]
@@ -155,8 +161,12 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
                 pass  # exited: keep its last sample
         time.sleep(0.1)
     wall = time.monotonic() - t0
-    proc.communicate()
-    return wall, {n: cpu[n] - cpu0[n] for n in pids}, "clean" if proc.returncode == 0 else f"exit {proc.returncode}"
+    output = proc.communicate()[0]
+    status = "clean" if proc.returncode == 0 else f"exit {proc.returncode}"
+    turns = re.search(r"lock-step: (\d+) turns, (\d+) of them begun beside", output)
+    if turns and int(turns[2]):
+        status += f", {100 * int(turns[2]) / int(turns[1]):.0f} % of turns begun beside another"
+    return wall, {n: cpu[n] - cpu0[n] for n in pids}, status
 
 
 def compute_p50_us(run_dir: str) -> dict[str, float]:
@@ -167,33 +177,45 @@ def compute_p50_us(run_dir: str) -> dict[str, float]:
             if topic.startswith("health.")}
 
 
-def fast(seconds: float, run_dir: str, variants: dict[str, tuple[Path, tuple[str, ...]]]) -> None:
+def fast(seconds: float, run_dir: str, variants: dict[str, tuple[Path, tuple[str, ...]]], repeat: int = 1) -> None:
     """Lock-step speed per scenario and variant (a checkout and its extra `vilrt start` options), and
-    where the wall time goes per process."""
+    where the wall time goes per process; with `repeat` > 1 every variant runs that many times,
+    alternating, and a median row follows each."""
     results, p50 = {}, {}
     for sc in SCENARIOS:
-        for label, (path, extra) in variants.items():
-            results[label, sc] = fast_run(path, sc, seconds, run_dir, extra)
-            p50[label, sc] = compute_p50_us(run_dir)
+        for k in range(repeat):
+            for label, (path, extra) in variants.items():
+                key = label if repeat == 1 else f"{label}#{k + 1}"
+                results[key, sc] = fast_run(path, sc, seconds, run_dir, extra)
+                p50[key, sc] = compute_p50_us(run_dir)
+        if repeat > 1:
+            for label in variants:
+                runs = [results[f"{label}#{k + 1}", sc] for k in range(repeat)]
+                names = {n for _, cpu, _ in runs for n in cpu}
+                results[f"{label}-med", sc] = (float(np.median([r[0] for r in runs])),
+                                               {n: float(np.median([r[1].get(n, np.nan) for r in runs])) for n in names},
+                                               "median")
+                p50[f"{label}-med", sc] = {n: float(np.median([p50[f"{label}#{k + 1}", sc].get(n, np.nan)
+                                                               for k in range(repeat)])) for n in p50[f"{label}#1", sc]}
     print(f"\n--fast, {seconds:g} simulated s per run (wall and CPU from all processes running to the end); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs\n")
-    print(f"{'scenario':<10}{'variant':<10}{'wall s':>8}{'sim s / wall s':>16}{'CPU s':>8}{'hand-over s':>13}  status")
+    print(f"{'scenario':<10}{'variant':<14}{'wall s':>8}{'sim s / wall s':>16}{'CPU s':>8}{'hand-over s':>13}  status")
     for (label, sc), (wall, cpu, status) in results.items():
         total = sum(cpu.values())
-        print(f"{sc:<10}{label:<10}{wall:>8.1f}{seconds / wall:>16.1f}{total:>8.1f}{max(0.0, wall - total):>13.1f}  {status}")
+        print(f"{sc:<10}{label:<14}{wall:>8.1f}{seconds / wall:>16.1f}{total:>8.1f}{max(0.0, wall - total):>13.1f}  {status}")
     names = sorted({n for _, cpu, _ in results.values() for n in cpu}, key=lambda n: (n != "supervisor", n))
     print("\nCPU ms per simulated second, per process (compute + its side of the hand-over); "
           "hand-over = wall - all CPU (waiting for a woken process to be scheduled)")
     cols = list(results)
-    print(f"{'process':<12}" + "".join(f"{sc + '/' + label:>18}" for label, sc in cols))
+    print(f"{'process':<12}" + "".join(f"{sc + '/' + label:>22}" for label, sc in cols))
     for n in names:
-        print(f"{n:<12}" + "".join(f"{1e3 * results[c][1].get(n, float('nan')) / seconds:>18.1f}" for c in cols))
-    print(f"{'hand-over':<12}" + "".join(f"{1e3 * max(0.0, results[c][0] - sum(results[c][1].values())) / seconds:>18.1f}"
+        print(f"{n:<12}" + "".join(f"{1e3 * results[c][1].get(n, float('nan')) / seconds:>22.1f}" for c in cols))
+    print(f"{'hand-over':<12}" + "".join(f"{1e3 * max(0.0, results[c][0] - sum(results[c][1].values())) / seconds:>22.1f}"
                                        for c in cols))
     print("\ncompute p50 us per cycle (the loop's own measurement, last 1024 cycles of each run)")
-    print(f"{'process':<12}" + "".join(f"{sc + '/' + label:>18}" for label, sc in cols))
+    print(f"{'process':<12}" + "".join(f"{sc + '/' + label:>22}" for label, sc in cols))
     for n in names[1:]:
-        print(f"{n:<12}" + "".join(f"{p50[c].get(n, float('nan')):>18.0f}" for c in cols))
+        print(f"{n:<12}" + "".join(f"{p50[c].get(n, float('nan')):>22.0f}" for c in cols))
 
 
 def main() -> None:
@@ -205,6 +227,9 @@ def main() -> None:
                     help="another checkout with its own .venv (e.g. the main branch) run beside this one in --fast")
     ap.add_argument("--pinning", action="store_true",
                     help="--fast also on any CPU (clock.lockstep_cpu off) beside the default one-CPU claim")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="--fast one turn at a time and with N turns side by side (clock.lockstep_workers)")
+    ap.add_argument("--repeat", type=int, default=1, help="run every --fast variant this many times, alternating")
     ap.add_argument("--run-dir", default=None, help="keep the runs (logs, recordings) here (default: a new temp dir)")
     args = ap.parse_args()
     run_dir = args.run_dir or tempfile.mkdtemp(prefix="vilrt-bench-")
@@ -214,9 +239,11 @@ def main() -> None:
     variants = {"this": (this, ())}
     if args.pinning:
         variants = {"any-cpu": (this, ("--set", 'clock.lockstep_cpu="off"')), "one-cpu": (this, ())}
+    elif args.workers is not None:
+        variants = {"1-worker": (this, ()), f"{args.workers}-workers": (this, ("--set", f"clock.lockstep_workers={args.workers}"))}
     if args.baseline is not None:
         variants = {"baseline": (args.baseline.resolve(), ()), **variants}
-    fast(args.fast_seconds, run_dir, variants)
+    fast(args.fast_seconds, run_dir, variants, args.repeat)
     print(f"runs kept in {run_dir} (vilrt report <run>/recording.mcap)")
 
 

@@ -267,6 +267,11 @@ class ProcessConfig:
     writes: tuple[str, ...] = ()  # topics only this process writes
     fallback_writes: tuple[str, ...] = ()  # topics it writes when no other process of the run does (the plant's sensors)
     reads: tuple[str, ...] = ()  # topics it may read; "*" = every topic (recorder, bridge)
+    reads_in_order: bool = False  # takes every record of what it reads with next() and writes no topic from them (recorder)
+    links: tuple[str, ...] = ()  # what it shares with other processes outside the topics (a CAN bus, a serial line, a socket)
+    # lock-step with several workers: which of the instance's CPUs it runs on (0: the supervisor's), so
+    # that the processes that hand over to each other most share a CPU and cross-CPU wake-ups stay few
+    lane: int = between(0, 15, 0)
     profiles: tuple[str, ...] = ("bench", "car")  # the stack profiles that run it
 
     def __post_init__(self) -> None:
@@ -363,6 +368,10 @@ class ClockConfig:
     # lock-step: "auto" pins the instance (supervisor and processes) to one free CPU, "off" lets them
     # run on any (`vilrt.core.cpu_claim`)
     lockstep_cpu: Literal["auto", "off"] = "auto"
+    # lock-step: how many processes may take their turns side by side; 1 is one at a time. More
+    # overlap the turns of processes that do not interact (`vilrt.core.turns`), with the same
+    # topics byte for byte; "auto" pins the instance to this many free CPUs
+    lockstep_workers: int = between(1, 16, 1)
 
 
 @dataclass(frozen=True, slots=True)

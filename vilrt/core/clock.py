@@ -9,10 +9,17 @@ preemption between computing and starting the sleep cannot shift the deadline.
 Lock-step: the supervisor's `LockstepScheduler` is a discrete-event scheduler over all processes.
 Each process's `LockstepClock.sleep_until(d)` writes its next wake time d into a shared table,
 posts its `done` semaphore and waits on its `go` semaphore. The scheduler repeatedly picks the
-process with the earliest wake time (ties: process table order), sets simulated time to it, posts
-that process's `go` and waits for its `done`. Exactly one process runs at a time and the order
-depends only on the table and the rates, so a run is deterministic and as fast as the CPUs allow.
-Semaphore post/wait are full memory barriers, so the shared table needs no further atomics.
+process with the earliest wake time (ties: process table order), posts that process's `go` and
+waits for its `done`. The order depends only on the table and the rates, so a run is
+deterministic and as fast as the CPUs allow. Semaphore post/wait are full memory barriers, so
+the shared table needs no further atomics.
+
+With one worker (``clock.lockstep_workers = 1``) exactly one process runs at a time. With more,
+the supervisor gives turns to processes that do not interact side by side (`vilrt.core.turns`),
+and every process also posts the instance's one `ended` semaphore, so the supervisor can wait for
+whichever turn ends first. A process's simulated time is the wake time of its own turn (word 0,
+the latest time handed out, serves only before its first turn), so turns of different instants
+can overlap.
 """
 
 from __future__ import annotations
@@ -88,7 +95,7 @@ class RealClock:
 
 # --- lock-step ---------------------------------------------------------------------------------
 
-_OFF_TIME, _OFF_STOP, _OFF_WAKE = 0, 1, 8  # in u64 words
+_OFF_TIME, _OFF_STOP, _OFF_WORKERS, _OFF_WAKE = 0, 1, 2, 8  # in u64 words
 _MAX_PROCESSES = 120
 
 
@@ -100,8 +107,13 @@ def _sem_name(ns: Namespace, kind: str, process: str) -> str:
     return f"/{ns.prefix}{kind}.{process}"
 
 
+def _ended_name(ns: Namespace) -> str:
+    return f"/{ns.prefix}lockstep.ended"
+
+
 class _LockstepState:
-    """The shared table: word 0 simulated time, word 1 stop flag, words 8.. next wake per process."""
+    """The shared table: word 0 the latest simulated time handed out, word 1 stop flag, word 2 the
+    number of workers, words 8.. next wake per process."""
 
     def __init__(self, ns: Namespace, create: bool):
         size = 8 * (_OFF_WAKE + _MAX_PROCESSES)
@@ -126,13 +138,18 @@ class LockstepClock:
         self._index = _OFF_WAKE + index
         self._go = posix_ipc.Semaphore(_sem_name(ns, "go", process))
         self._done = posix_ipc.Semaphore(_sem_name(ns, "done", process))
+        self._ended = posix_ipc.Semaphore(_ended_name(ns)) if self._words[_OFF_WORKERS] > 1 else None
+        self._turn_ns: int | None = None  # the time of its current turn (None before the first)
 
     def now_ns(self) -> int:
-        return int(self._words[_OFF_TIME])
+        turn = self._turn_ns
+        return int(self._words[_OFF_TIME]) if turn is None else turn
 
     def sleep_until(self, deadline_ns: int) -> bool:
         self._words[self._index] = deadline_ns
         self._done.release()
+        if self._ended is not None:
+            self._ended.release()
         while True:
             if self.stop.is_set or self._words[_OFF_STOP]:
                 return False
@@ -142,18 +159,28 @@ class LockstepClock:
                 continue
             except posix_ipc.SignalError:
                 continue
+            self._turn_ns = deadline_ns
             return not (self.stop.is_set or self._words[_OFF_STOP])
 
 
 class LockstepScheduler:
     """The supervisor side: owns simulated time and hands out turns one process at a time."""
 
-    def __init__(self, ns: Namespace, processes: list[str]):
+    def __init__(self, ns: Namespace, processes: list[str], workers: int = 1):
         if len(processes) > _MAX_PROCESSES:
             raise ValueError(f"lock-step supports at most {_MAX_PROCESSES} processes")
         self._ns = ns
         self._state = _LockstepState(ns, create=True)
         self._words = self._state.words
+        self.workers = workers
+        self._words[_OFF_WORKERS] = workers
+        self._ended: posix_ipc.Semaphore | None = None
+        if workers > 1:
+            try:
+                posix_ipc.unlink_semaphore(_ended_name(ns))
+            except posix_ipc.ExistentialError:
+                pass
+            self._ended = posix_ipc.Semaphore(_ended_name(ns), posix_ipc.O_CREX, mode=0o600, initial_value=0)
         self.names = list(processes)
         self._slot = {name: _OFF_WAKE + i for i, name in enumerate(processes)}
         self._go: dict[str, posix_ipc.Semaphore] = {}
@@ -179,15 +206,25 @@ class LockstepScheduler:
         return int(self._words[self._slot[name]])
 
     def wait_done(self, name: str, timeout_s: float) -> bool:
-        """Wait for a process to finish its turn (or to register); False on timeout."""
+        """Wait for a process to finish its turn (or to register); False on timeout (0: do not wait)."""
         try:
             self._done[name].acquire(timeout_s)
             return True
         except (posix_ipc.BusyError, posix_ipc.SignalError):
             return False
 
+    def wait_ended(self, timeout_s: float) -> bool:
+        """With several workers: wait until some process posts the end of a turn (or registers);
+        False on timeout. Which one: `wait_done(name, 0)`; a post may be of a turn already taken that way."""
+        assert self._ended is not None
+        try:
+            self._ended.acquire(timeout_s)
+            return True
+        except (posix_ipc.BusyError, posix_ipc.SignalError):
+            return False
+
     def give_turn(self, name: str) -> None:
-        """Advance simulated time to the process's wake time and let it run one cycle."""
+        """Let the process run one cycle at its wake time (word 0: the latest time handed out)."""
         wake = self._words[self._slot[name]]
         if wake > self._words[_OFF_TIME]:
             self._words[_OFF_TIME] = wake
@@ -203,3 +240,5 @@ class LockstepScheduler:
         for table in (self._go, self._done):
             for sem in table.values():
                 sem.close()
+        if self._ended is not None:
+            self._ended.close()

@@ -147,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clock", choices=("realtime", "lockstep"), required=True)
     parser.add_argument("--run-dir", required=True, help="this run's directory (logs, recordings)")
     parser.add_argument("--set", action="append", default=[], help="config override section.key=value")
+    parser.add_argument("--cpu", type=int, default=None, help="run on this CPU (lock-step lanes; realtime.cpu_affinity wins)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.process}[%(process)d] %(levelname)s %(message)s")
     _die_with_parent()
@@ -160,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         index, process = next((i, p) for i, p in enumerate(processes) if p.name == args.process)
         ns = Namespace(args.namespace)
         os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
+        if args.cpu is not None:
+            os.sched_setaffinity(0, {args.cpu})
         apply_realtime(process.realtime, process.name)
         clock: Clock
         if args.clock == "lockstep":

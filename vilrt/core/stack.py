@@ -1,7 +1,9 @@
 """The stack table: every process of vilrt, declared once (after openpilot's `process_config.py`).
 
 Each entry says what the process runs (`entry`), how fast, whether it is critical, its restart
-policy and real-time settings, the topics it writes and reads, and the profiles it belongs to:
+policy and real-time settings, the topics it writes and reads, what it shares with other processes
+outside the topics (`links`: which lock-step turns may overlap, `vilrt.core.turns`), and the
+profiles it belongs to:
 `bench` (the hardware-free bench: a simulated car and an embedded simulation server) and `car`
 (the vehicle computer: no `plant`, no `simserver`). Everything else is derived from it: topic
 writers and the rates of per-cycle topics (`vilrt.msgs.topics.topic_table`), what the supervisor
@@ -65,34 +67,45 @@ def load_stack(ref: str, file: Path | str = "<config>") -> Stack:
 
 GC_OFF = RealtimeConfig(gc="disabled")  # gc.freeze() after set-up; collection only in slack time
 
+# links outside the topics (`ProcessConfig.links`): processes sharing one never take lock-step
+# turns side by side (`vilrt.core.turns`). With several lock-step workers, lane 0 (the supervisor's
+# CPU) holds the 100 Hz chain plant -> ins -> lowlevel (-> obdlogger) -> plant, which hands over
+# every 10 ms; lane 1 the processes that can run beside it (`ProcessConfig.lane`)
+CAN = "can"  # the vehicle CAN bus: actuators, motor driver, OBD-II / EV-CAN
+GNSS_SERIAL = "gnss.serial"  # the RTK receiver's serial line (on the bench: the plant's pty)
+INS_SERIAL = "ins.serial"  # the INS's serial line
+SIM_LINK = "sim.udp"  # the UDP link between the simulation client and its server
+
 STACK = Stack(processes=(
     ProcessConfig(  # the simulated car and its sensors; publishes sensors.* itself without the drivers
         name="plant", entry="vilrt.processes.plant:plant", rate_hz=100.0, critical=True, profiles=BENCH,
         writes=("plant.truth", "bench.receivers"), fallback_writes=("sensors.ins", "sensors.rtk"),
-        reads=("plant.truth",)),  # its previous instance's truth, to resume the car
+        reads=("plant.truth",), links=(CAN, GNSS_SERIAL, INS_SERIAL)),  # reads: its previous instance's truth, to resume the car
     ProcessConfig(  # RTK-GNSS driver (etc/sensors.toml); on the bench fed by the plant's pty
         name="gnss", entry="vilrt.processes.sensor_drivers:gnss", rate_hz=20.0, critical=True,
-        writes=("sensors.rtk",), reads=("bench.receivers",)),
+        writes=("sensors.rtk",), reads=("bench.receivers",), links=(GNSS_SERIAL,), lane=1),
     ProcessConfig(  # INS driver
         name="ins", entry="vilrt.processes.sensor_drivers:ins", rate_hz=100.0, critical=True,
-        writes=("sensors.ins",), reads=("bench.receivers",)),
+        writes=("sensors.ins",), reads=("bench.receivers",), links=(INS_SERIAL,)),
     ProcessConfig(
         name="lowlevel", entry="vilrt.processes.lowlevel:lowlevel", rate_hz=100.0, critical=True, realtime=GC_OFF,
-        writes=("ego.state", "lowlevel.status"), reads=("sensors.ins", "sensors.rtk", "planner.plan", "estop")),
+        writes=("ego.state", "lowlevel.status"), reads=("sensors.ins", "sensors.rtk", "planner.plan", "estop"), links=(CAN,)),
     ProcessConfig(
         name="planner", entry="vilrt.processes.planner:planner", rate_hz=10.0, critical=True, realtime=GC_OFF,
-        writes=("planner.plan",), reads=("ego.state", "sim.surroundings")),
+        writes=("planner.plan",), reads=("ego.state", "sim.surroundings"), lane=1),
     ProcessConfig(
         name="simlink", entry="vilrt.processes.simlink:simlink", rate_hz=10.0, critical=True,
-        writes=("sim.surroundings", "sim.messages"), reads=("sim.server", "ego.state", "lowlevel.status", "planner.plan")),
+        writes=("sim.surroundings", "sim.messages"), reads=("sim.server", "ego.state", "lowlevel.status", "planner.plan"),
+        links=(SIM_LINK,)),
     ProcessConfig(  # the embedded simulation server (SUMO needs the long start-up)
         name="simserver", entry="vilrt.processes.simserver:simserver", rate_hz=10.0, startup_timeout_s=30.0,
-        profiles=BENCH, writes=("sim.server", "sim.world")),
+        profiles=BENCH, writes=("sim.server", "sim.world"), links=(SIM_LINK,), lane=1),
     ProcessConfig(
         name="obdlogger", entry="vilrt.processes.obdlogger:obdlogger", rate_hz=50.0,
-        writes=("obd.samples", "energy")),
+        writes=("obd.samples", "energy"), links=(CAN,)),
     ProcessConfig(  # drains every topic each cycle; fsync at least once a second
-        name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, reads=("*",)),
+        name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, reads=("*",), reads_in_order=True,
+        lane=1),
     ProcessConfig(  # the live Foxglove bridge ([foxglove]; `vilrt start --foxglove [PORT]`)
         name="foxglove", entry="vilrt.processes.foxglove_bridge:foxglove_bridge", rate_hz=50.0, enabled=False,
         reads=("*",)),

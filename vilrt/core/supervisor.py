@@ -22,10 +22,15 @@ Before anything exists, the constructor runs the pre-flight (`vilrt.core.preflig
 resolved and every config file the processes will read is validated, or ConfigError is raised.
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
-simulated time, and housekeeping runs between turns; with ``clock.lockstep_cpu = "auto"`` the
-instance first claims one CPU (`vilrt.core.cpu_claim`), which every process inherits. Simulated
-time stands still while a process is being restarted, so a run does not depend on how long a
-restart takes on the wall clock.
+simulated time, one at a time or, with ``clock.lockstep_workers`` > 1, side by side where
+processes do not interact (`vilrt.core.turns`), and housekeeping runs between turns. With
+``clock.lockstep_cpu = "auto"`` the instance first claims one CPU per worker
+(`vilrt.core.cpu_claim`): with one, every process inherits it; with more, the supervisor keeps the
+first and each process runs on its lane's (`ProcessConfig.lane`). Simulated time stands still
+while a process is being restarted, so a run does not depend on how long a restart takes on the
+wall clock. A run ends before the first turn that wakes after the duration, or at the first of
+the supervisor's 10 Hz records after the server reported the scenario finished: the same in every
+mode.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ from vilrt.core.loop import LoopStats
 from vilrt.core.preflight import preflight
 from vilrt.core.stack import runtime_topics
 from vilrt.core.systemd import SystemdNotifier
+from vilrt.core.turns import TurnCounts, TurnPlan
 from vilrt.msgs.enums import LoopState, ProcState
 from vilrt.msgs.topics import ESTOP, SIM_SERVER, SUPERVISOR
 from vilrt.shm.instance import InstanceLock, Manifest, write_manifest
@@ -115,6 +121,8 @@ class Supervisor:
         self.estop: EstopLatch
         self._commands: CommandQueue
         self._scheduler: LockstepScheduler | None = None
+        self._turn_plan: TurnPlan | None = None  # lock-step: who may take turns side by side
+        self.turns = TurnCounts()
         self._fork_server: ForkServer | None = None
         self.cpu_claim: CpuClaim | None = None  # lock-step: the CPU the instance runs on
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
@@ -144,11 +152,16 @@ class Supervisor:
         self.estop = EstopLatch(self.ns.writer(ESTOP))
         self._commands = CommandQueue(self.ns)
         if self.lockstep:
+            workers = self.runtime.clock.lockstep_workers
             if self.runtime.clock.lockstep_cpu == "auto":
-                self.cpu_claim = CpuClaim()
-                if self.cpu_claim.cpu is not None:
-                    log.info("lock-step: the instance runs on CPU %d", self.cpu_claim.cpu)
-            self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes])
+                self.cpu_claim = CpuClaim(count=workers)
+                if self.cpu_claim.cpus:
+                    log.info("lock-step: the instance runs on CPU %s", ", ".join(map(str, self.cpu_claim.cpus)))
+            self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes], workers)
+            self._turn_plan = TurnPlan.of(self.processes, table)
+            if workers > 1:
+                log.info("lock-step: up to %d turns side by side; processes that may: %s", workers,
+                         ", ".join(f"{a}|{b}" for a, b in self._turn_plan.side_by_side()) or "none")
             # every process runs from simulated time 0: arm the rules deterministically
             self._rules_armed_ns = round(self.runtime.experiment.stale_grace_s * 1e9)
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -166,6 +179,8 @@ class Supervisor:
         self.estop.publish(self.now_ns())
         if self.runtime.supervisor.fork_server:
             self._start_fork_server()
+        if self._lanes():  # the fork server keeps every claimed CPU; the supervisor takes lane 0's
+            os.sched_setaffinity(0, {self.cpu_claim.cpus[0]})
         for child in self.children:
             self._spawn(child)
 
@@ -185,11 +200,18 @@ class Supervisor:
                 "--clock", self.runtime.clock.mode, "--run-dir", str(self.run_dir)]
         for override in self.runtime.overrides:
             args += ["--set", override]
+        if lanes := self._lanes():
+            args += ["--cpu", str(lanes[child.cfg.lane % len(lanes)])]
         child.popen = self._start_process(args, child.log_path)
         child.state = ProcState.STARTING
         child.started_ns = time.monotonic_ns()
         child.heartbeat_ns = 0
         log.info("started %s (pid %d)", child.name, child.pid)
+
+    def _lanes(self) -> tuple[int, ...]:
+        """Lock-step with several workers on claimed CPUs: the CPU of each lane (`ProcessConfig.lane`)."""
+        claim = self.cpu_claim
+        return claim.cpus if claim is not None and len(claim.cpus) > 1 and self.runtime.clock.lockstep_workers > 1 else ()
 
     def _start_process(self, args: list[str], log_path: Path) -> subprocess.Popen | ForkedProcess:
         """`vilrt.core.runner ARGS`: forked from the fork server when there is one, else a fresh interpreter."""
@@ -286,10 +308,14 @@ class Supervisor:
         return True
 
     def _run_lockstep(self) -> None:
-        sched = self._scheduler
-        assert sched is not None
+        """Hand out turns in simulated time: one at a time, or side by side where processes do not
+        interact (`vilrt.core.turns`), with the supervisor's records as barriers."""
+        sched, plan = self._scheduler, self._turn_plan
+        assert sched is not None and plan is not None
         housekeeping_period = round(self.runtime.supervisor.check_period_s * 1e9)
         next_housekeeping = 0
+        end_ns = None if self.duration_ns is None else self.duration_ns + 1  # no turn wakes after the duration
+        running: dict[int, Child] = {}  # by table index: the processes whose turn runs
         self._await_registrations()
         while not self.stop.is_set:
             wall = time.monotonic_ns()
@@ -300,25 +326,42 @@ class Supervisor:
                 self._child_signalled = False
                 for child in self.children:
                     self._check_exit(child)
+                self._drop_ended(running)
             if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
                    for c in self.children):
                 # a restart takes no simulated time: the world waits for the process to be back
-                time.sleep(self.runtime.supervisor.check_period_s)
+                if running:
+                    self._await_turns(running)
+                else:
+                    time.sleep(self.runtime.supervisor.check_period_s)
                 continue
-            runnable = [c for c in self.children if c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING)]
-            if not runnable:
-                time.sleep(self.runtime.supervisor.check_period_s)
-                continue
-            if self._scenario_finished():  # checked every turn: the run ends at the same simulated time
-                break
-            child = min(runnable, key=lambda c: sched.next_wake_ns(c.name))  # stable: table order on ties
-            wake = sched.next_wake_ns(child.name)
-            if self.duration_ns is not None and wake > self.duration_ns:
-                self.request_stop("duration elapsed")
-                break
-            self._publish_until(wake)
-            sched.give_turn(child.name)
-            self._await_turn(child)
+            pending = sorted((sched.next_wake_ns(c.name), i) for i, c in enumerate(self.children)
+                             if i not in running and c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING))
+            if not running:
+                if not pending:
+                    time.sleep(self.runtime.supervisor.check_period_s)
+                    continue
+                first = pending[0][0]
+                if first >= self._next_publish_ns:  # the barrier: every earlier turn has ended
+                    self._publish_until(first)
+                    if self._scenario_finished():
+                        break
+                if end_ns is not None and first >= end_ns:
+                    self.request_stop("duration elapsed")
+                    break
+            before = self._next_publish_ns if end_ns is None else min(self._next_publish_ns, end_ns)
+            busy = 0
+            for i in running:
+                busy |= 1 << i
+            for i in plan.startable(pending, busy, sched.workers - len(running), before):
+                child = self.children[i]
+                child.turn_started_ns = wall
+                sched.give_turn(child.name)
+                self.turns.given += 1
+                self.turns.beside += bool(running)
+                running[i] = child
+            if running:
+                self._await_turns(running)
 
     def _scenario_finished(self) -> bool:
         """Request the stop when the simulation server reports the scenario finished."""
@@ -341,19 +384,40 @@ class Supervisor:
         if self._scheduler.wait_done(child.name, timeout_s):
             child.registered = True
 
-    def _await_turn(self, child: Child) -> None:
-        assert self._scheduler is not None
-        child.turn_started_ns = time.monotonic_ns()
-        while not self._scheduler.wait_done(child.name, 0.02):
-            self._check_exit(child)
-            if child.popen is None or child.state not in (ProcState.STARTING, ProcState.RUNNING):
-                return
-            if time.monotonic_ns() - child.turn_started_ns > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
-                self._on_silent(child, "did not finish its lock-step turn")
-                return
+    def _await_turns(self, running: dict[int, Child]) -> None:
+        """Wait until at least one running turn has ended (the process finished it, died or was
+        silent too long) and take the ended ones out of `running`."""
+        sched = self._scheduler
+        assert sched is not None
+        while running:
+            if sched.workers == 1:
+                (i, child), = running.items()
+                if sched.wait_done(child.name, 0.02):
+                    del running[i]
+                    return
+            elif sched.wait_ended(0.02):
+                ended = [i for i, child in running.items() if sched.wait_done(child.name, 0)]
+                for i in ended:
+                    del running[i]
+                if ended:
+                    return
+                continue  # the post of a turn taken before
+            now = time.monotonic_ns()
+            for i, child in list(running.items()):
+                self._check_exit(child)
+                if child.state in (ProcState.STARTING, ProcState.RUNNING) and \
+                        now - child.turn_started_ns > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
+                    self._on_silent(child, "did not finish its lock-step turn")
+            self._drop_ended(running)
             if self.stop.is_set:
                 return
             self.housekeeping()
+
+    @staticmethod
+    def _drop_ended(running: dict[int, Child]) -> None:
+        """Take the processes that died or were killed during their turn out of `running`."""
+        for i in [i for i, c in running.items() if c.popen is None or c.state not in (ProcState.STARTING, ProcState.RUNNING)]:
+            del running[i]
 
     def _publish_until(self, sim_ns: int) -> None:
         """Lock-step: publish the supervisor's 10 Hz records at their simulated times."""
@@ -534,6 +598,8 @@ class Supervisor:
             log.info("housekeeping wake latency p50 %.0f us, p99 %.0f us, max %.0f us (last %d of %d checks)",
                      s["wake_p50_us"], s["wake_p99_us"], s["wake_max_us"],
                      min(self.housekeeping_stats.cycles, self.housekeeping_stats.window), self.housekeeping_stats.cycles)
+        if self.turns.given:
+            log.info("lock-step: %d turns, %d of them begun beside another's", self.turns.given, self.turns.beside)
         log.info("stopped (%s), shutdown %s", reason, "NOT clean" if self.problems else "clean")
         return not self.problems
 

@@ -62,6 +62,8 @@ def cmd_start(args: argparse.Namespace) -> int:
         overrides += [f"sim_server.drive_cycle.laps={args.laps}", f"sim_server.sumo.laps={args.laps}"]
     if args.fast:
         overrides.append('clock.mode="lockstep"')
+    if args.workers is not None:
+        overrides.append(f"clock.lockstep_workers={args.workers}")
     if args.foxglove is not None:
         overrides.append("process.foxglove.enabled=true")
         if args.foxglove >= 0:  # a port was given (0: any free port)
@@ -124,7 +126,7 @@ def _dashboard_client(namespace: str, cpu_claim) -> subprocess.Popen:
     failing dashboard never stops the instance. `-P`: this installation's vilrt, not the cwd's.
     It takes no lock-step turns, so it runs on any CPU, not on the instance's (`cpu_claim`)."""
     view = subprocess.Popen([sys.executable, "-P", "-m", "vilrt.ops.cli", "dash", "--namespace", namespace, "--stop-on-quit"])
-    if cpu_claim is not None and cpu_claim.cpu is not None:
+    if cpu_claim is not None and cpu_claim.cpus:
         os.sched_setaffinity(view.pid, cpu_claim.allowed_cpus)
     return view
 
@@ -323,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the scenario ends after N laps of the ego (default: sim_server.toml, paper: 3 / microsim 6)")
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
+                        "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
     p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
@@ -376,6 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--duration", default="1h", help="run length: 1h, 30m, 600s (simulated with --fast)")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
+                        "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
     p.add_argument("--seed", type=int, default=None, help="seed of the fault schedule (default: random, printed)")
     p.add_argument("--fault-interval", type=float, default=20.0, help="minimum seconds between faults")
     p.add_argument("--faults", default="kill,stall,pause,link-outage,bus-outage,nan-sensors,bad-can,bad-udp,"
