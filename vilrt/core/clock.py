@@ -202,8 +202,9 @@ class LockstepScheduler:
                 pass
             table[name] = posix_ipc.Semaphore(sem_name, posix_ipc.O_CREX, mode=0o600, initial_value=0)
 
-    def next_wake_ns(self, name: str) -> int:
-        return int(self._words[self._slot[name]])
+    def wakes_ns(self) -> list[int]:
+        """Every process's next wake time, in table order."""
+        return self._words[_OFF_WAKE:_OFF_WAKE + len(self.names)].tolist()
 
     def wait_done(self, name: str, timeout_s: float) -> bool:
         """Wait for a process to finish its turn (or to register); False on timeout (0: do not wait)."""

@@ -316,27 +316,33 @@ class Supervisor:
         next_housekeeping = 0
         end_ns = None if self.duration_ns is None else self.duration_ns + 1  # no turn wakes after the duration
         running: dict[int, Child] = {}  # by table index: the processes whose turn runs
+        active: tuple[int, ...] | None = None  # who takes turns; None: to be looked at again (states changed)
         self._await_registrations()
         while not self.stop.is_set:
             wall = time.monotonic_ns()
             if wall >= next_housekeeping:
                 self.housekeeping()
                 next_housekeeping = wall + housekeeping_period
+                active = None
             if self._child_signalled:  # a death latches before the next turn, not a housekeeping later
                 self._child_signalled = False
                 for child in self.children:
                     self._check_exit(child)
                 self._drop_ended(running)
-            if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
-                   for c in self.children):
-                # a restart takes no simulated time: the world waits for the process to be back
-                if running:
-                    self._await_turns(running)
-                else:
-                    time.sleep(self.runtime.supervisor.check_period_s)
-                continue
-            pending = sorted((sched.next_wake_ns(c.name), i) for i, c in enumerate(self.children)
-                             if i not in running and c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING))
+                active = None
+            if active is None:
+                if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
+                       for c in self.children):
+                    # a restart takes no simulated time: the world waits for the process to be back
+                    if running:
+                        self._await_turns(running)
+                    else:
+                        time.sleep(self.runtime.supervisor.check_period_s)
+                    continue
+                active = tuple(i for i, c in enumerate(self.children)
+                               if c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING))
+            wakes = sched.wakes_ns()
+            pending = sorted((wakes[i], i) for i in active if i not in running)
             if not running:
                 if not pending:
                     time.sleep(self.runtime.supervisor.check_period_s)
@@ -360,8 +366,8 @@ class Supervisor:
                 self.turns.given += 1
                 self.turns.beside += bool(running)
                 running[i] = child
-            if running:
-                self._await_turns(running)
+            if running and not self._await_turns(running):
+                active = None
 
     def _scenario_finished(self) -> bool:
         """Request the stop when the simulation server reports the scenario finished."""
@@ -384,24 +390,27 @@ class Supervisor:
         if self._scheduler.wait_done(child.name, timeout_s):
             child.registered = True
 
-    def _await_turns(self, running: dict[int, Child]) -> None:
+    def _await_turns(self, running: dict[int, Child]) -> bool:
         """Wait until at least one running turn has ended (the process finished it, died or was
-        silent too long) and take the ended ones out of `running`."""
+        silent too long) and take the ended ones out of `running`. False when it had to look at
+        the processes meanwhile (their states may have changed)."""
         sched = self._scheduler
         assert sched is not None
+        quiet = True
         while running:
             if sched.workers == 1:
                 (i, child), = running.items()
                 if sched.wait_done(child.name, 0.02):
                     del running[i]
-                    return
+                    return quiet
             elif sched.wait_ended(0.02):
                 ended = [i for i, child in running.items() if sched.wait_done(child.name, 0)]
                 for i in ended:
                     del running[i]
                 if ended:
-                    return
+                    return quiet
                 continue  # the post of a turn taken before
+            quiet = False
             now = time.monotonic_ns()
             for i, child in list(running.items()):
                 self._check_exit(child)
@@ -410,8 +419,9 @@ class Supervisor:
                     self._on_silent(child, "did not finish its lock-step turn")
             self._drop_ended(running)
             if self.stop.is_set:
-                return
+                return False
             self.housekeeping()
+        return False
 
     @staticmethod
     def _drop_ended(running: dict[int, Child]) -> None:
