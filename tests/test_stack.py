@@ -153,3 +153,16 @@ def test_turns_side_by_side_drive_exactly_as_one_at_a_time(tmp_path, ns, default
     for topic in SIMULATED_TOPICS:
         ours = simulated(run.topics[topic])
         assert len(ours) > 10 and ours == simulated(default_drive.topics[topic]), topic
+
+
+def test_a_process_killed_while_turns_run_side_by_side_is_handled_as_one_at_a_time(tmp_path, ns):
+    """Two workers: the planner (lane 1, beside the 100 Hz chain) killed mid-run latches the e-stop,
+    the car stops under control, the planner is restarted and the run ends by itself."""
+    run = run_stack(tmp_path, ns.name, FAULT_RUN_S, "clock.lockstep_workers=2", fault=kill("planner"),
+                    fault_at_s=FAULT_AT_S)
+    assert run.returncode == 1, run.output
+    latches = run.estops()
+    assert latches and "critical process planner" in latches[0]["reason"], [r["reason"] for r in latches]
+    assert_controlled_stop_after(run, FAULT_AT_S)
+    assert max(r["restarts"] for r in run.topics["sup.planner"]) >= 1
+    assert "stopped (duration elapsed)" in run.output

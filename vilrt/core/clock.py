@@ -164,7 +164,7 @@ class LockstepClock:
 
 
 class LockstepScheduler:
-    """The supervisor side: owns simulated time and hands out turns one process at a time."""
+    """The supervisor side: owns simulated time and hands out turns (the supervisor decides whose)."""
 
     def __init__(self, ns: Namespace, processes: list[str], workers: int = 1):
         if len(processes) > _MAX_PROCESSES:
