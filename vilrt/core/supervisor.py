@@ -124,7 +124,7 @@ class Supervisor:
         self._turn_plan: TurnPlan | None = None  # lock-step: who may take turns side by side
         self.turns = TurnCounts()
         self._fork_server: ForkServer | None = None
-        self.cpu_claim: CpuClaim | None = None  # lock-step: the CPU the instance runs on
+        self.cpu_claim: CpuClaim | None = None  # lock-step: the CPUs the instance runs on
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
         self._child_signalled = True  # SIGCHLD seen since the children were last polled
 
