@@ -2,9 +2,9 @@
 
 Used by `tests/test_estop_timing.py` (lock-step bound) and `tools/bench_estop.py` (lock-step and
 real-time table). The kill happens once the car drives at `speed_mps` or more with the
-accelerator pressed. In lock-step the supervisor is stopped (SIGSTOP) around the kill until the
-kernel has torn the process down, so simulated time stands still: the kill time is exactly the
-newest record's time of the instance.
+accelerator pressed. In lock-step every process of the instance is stopped (SIGSTOP) around the
+kill until the kernel has torn the process down, so simulated time stands still: the kill time is
+exactly the newest record's time of the instance.
 In real time it is the monotonic clock at the kill (the stack's clock too).
 
 From the recording: the time from the kill to the latched `estop` record, to the first
@@ -67,20 +67,40 @@ class TimedKill:
         self.teardown_s = float("nan")
 
     def __call__(self, inst) -> None:
-        supervisor = inst.manifest.supervisor_pid
-        if inst.lockstep:
-            os.kill(supervisor, signal.SIGSTOP)  # no turns: simulated time stands still
+        pid = pid_of(inst, self.process)
+        # lock-step: every process of the instance stopped, so no turn runs and simulated time
+        # stands still (with one worker the processes hand turns over without the supervisor)
+        frozen = [inst.manifest.supervisor_pid, *(r.pid for r in inst.processes() if r.pid)] if inst.lockstep else []
+        for other in frozen:
+            os.kill(other, signal.SIGSTOP)
         try:
+            for other in frozen:
+                _wait_stopped(other)
             self.t_kill_ns = newest_t_ns(inst)
-            pid = pid_of(inst, self.process)
             killed_ns = time.monotonic_ns()
             os.kill(pid, signal.SIGKILL)
+            if pid in frozen:
+                os.kill(pid, signal.SIGCONT)  # a stopped process dies only once it runs again
             while not _dead(pid) and time.monotonic_ns() - killed_ns < 10e9:
                 time.sleep(0.0002)
             self.teardown_s = (time.monotonic_ns() - killed_ns) * 1e-9
         finally:
-            if inst.lockstep:
-                os.kill(supervisor, signal.SIGCONT)
+            for other in frozen:
+                if other != pid:
+                    os.kill(other, signal.SIGCONT)
+
+
+def _wait_stopped(pid: int) -> None:
+    """Until `pid` is stopped by its SIGSTOP (state T), or gone."""
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().rsplit(")", 1)[1].split()[0] in ("T", "t", "Z", "X"):
+                    return
+        except FileNotFoundError:
+            return
+        time.sleep(0.0002)
 
 
 def _dead(pid: int) -> bool:

@@ -20,24 +20,28 @@ def run_lockstep(tmp_path, ns, tag, seconds=4.0, workers=1):
     return np.load(dump)
 
 
-def turns_of(tmp_path, tag) -> tuple[int, int]:
-    """(turns given, turns begun beside another's) from the run's supervisor log."""
+def turns_of(tmp_path, tag) -> tuple[int, int, int]:
+    """(turns, turns begun beside another's, turns the processes handed over among themselves)
+    from the run's supervisor log."""
     log = next((tmp_path / f"runs-{tag}").glob("*/supervisor.log")).read_text()
-    given, beside = re.search(r"lock-step: (\d+) turns, (\d+) of them begun beside", log).groups()
-    return int(given), int(beside)
+    found = re.search(r"lock-step: (\d+) turns, (\d+) of them begun beside another's, (\d+) handed over", log)
+    return tuple(map(int, found.groups()))
 
 
 def test_two_lockstep_runs_give_identical_topic_contents_one_at_a_time_or_side_by_side(tmp_path, ns):
     """Deterministic, and the same with turns side by side (`clock.lockstep_workers`,
-    `vilrt.core.turns`): the dump reads in order, so its turns overlap the others'."""
+    `vilrt.core.turns`): the dump reads in order, so its turns overlap the others'. One at a time,
+    the processes hand all turns over among themselves but those at the supervisor's 10 Hz records."""
     a = run_lockstep(tmp_path, ns, "a")
     b = run_lockstep(tmp_path, ns, "b", workers=2)
     for topic in ("demo_signal", "demo_tracked", "demo_stats"):
         assert len(a[topic]) > 0
         assert a[topic].tobytes() == b[topic].tobytes(), topic
     assert a["lost"].tolist() == [0, 0, 0]
-    (given_a, beside_a), (given_b, beside_b) = turns_of(tmp_path, "a"), turns_of(tmp_path, "b")
+    (given_a, beside_a, handed_a), (given_b, beside_b, handed_b) = turns_of(tmp_path, "a"), turns_of(tmp_path, "b")
     assert given_a == given_b and beside_a == 0 and beside_b > 0.05 * given_b
+    barriers = 41  # t = 0 .. 4 s at 10 Hz
+    assert handed_a >= given_a - barriers and handed_b == 0
 
 
 def test_lockstep_time_is_simulated_and_rates_are_exact(tmp_path, ns):

@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         apply_realtime(process.realtime, process.name)
         clock: Clock
         if args.clock == "lockstep":
-            clock = LockstepClock(ns, process.name, index, stop)
+            clock = LockstepClock(ns, [p.name for p in processes], index, stop)
         else:
             clock = RealClock(stop)
         topics = runtime_topics(runtime)

@@ -21,9 +21,11 @@ Responsibilities, in order of a run:
 Before anything exists, the constructor runs the pre-flight (`vilrt.core.preflight`): every entry is
 resolved and every config file the processes will read is validated, or ConfigError is raised.
 
-In lock-step mode the supervisor also runs the `LockstepScheduler`: it hands out turns in
-simulated time, one at a time or, with ``clock.lockstep_workers`` > 1, side by side where
-processes do not interact (`vilrt.core.turns`), and housekeeping runs between turns. With
+In lock-step mode the supervisor also runs the `LockstepScheduler`: turns in simulated time, one
+at a time (the processes hand them over among themselves between the supervisor's 10 Hz records
+and come back to it when one of them died, `vilrt.core.clock`) or, with ``clock.lockstep_workers``
+> 1, side by side where processes do not interact (`vilrt.core.turns`); housekeeping runs while
+it waits. With
 ``clock.lockstep_cpu = "auto"`` the instance first claims one CPU per worker
 (`vilrt.core.cpu_claim`): with one, every process inherits it; with more, the supervisor keeps the
 first and each process runs on its lane's (`ProcessConfig.lane`). Simulated time stands still
@@ -203,6 +205,8 @@ class Supervisor:
         if lanes := self._lanes():
             args += ["--cpu", str(lanes[child.cfg.lane % len(lanes)])]
         child.popen = self._start_process(args, child.log_path)
+        if self._scheduler:
+            self._scheduler.set_pid(child.name, child.pid)
         child.state = ProcState.STARTING
         child.started_ns = time.monotonic_ns()
         child.heartbeat_ns = 0
@@ -341,6 +345,7 @@ class Supervisor:
                     continue
                 active = tuple(i for i, c in enumerate(self.children)
                                if c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING))
+                active_mask = sum(1 << i for i in active)
             wakes = sched.wakes_ns()
             pending = sorted((wakes[i], i) for i in active if i not in running)
             if not running:
@@ -362,6 +367,8 @@ class Supervisor:
             for i in plan.startable(pending, busy, sched.workers - len(running), before):
                 child = self.children[i]
                 child.turn_started_ns = wall
+                if sched.workers == 1:  # the processes hand over the turns up to the barrier
+                    sched.chain(before, active_mask)
                 sched.give_turn(child.name)
                 self.turns.given += 1
                 self.turns.beside += bool(running)
@@ -396,14 +403,11 @@ class Supervisor:
         the processes meanwhile (their states may have changed)."""
         sched = self._scheduler
         assert sched is not None
+        if sched.workers == 1:
+            return self._await_chain(running)
         quiet = True
         while running:
-            if sched.workers == 1:
-                (i, child), = running.items()
-                if sched.wait_done(child.name, 0.02):
-                    del running[i]
-                    return quiet
-            elif sched.wait_ended(0.02):
+            if sched.wait_ended(0.02):
                 ended = [i for i, child in running.items() if sched.wait_done(child.name, 0)]
                 for i in ended:
                     del running[i]
@@ -422,6 +426,43 @@ class Supervisor:
                 return False
             self.housekeeping()
         return False
+
+    def _await_chain(self, running: dict[int, Child]) -> bool:
+        """One worker: wait until the processes hand the turn back, or until the process whose turn
+        it is died or was silent too long (then nobody runs). False when it had to look at the
+        processes meanwhile (their states may have changed)."""
+        sched = self._scheduler
+        assert sched is not None
+        seen, since = sched.handovers(), time.monotonic_ns()
+        quiet = True
+        while True:
+            if sched.wait_handback(0.02):
+                running.clear()
+                # handed back at a barrier, or because a process died: that one latches before the next turn
+                states = [c.state for c in self.children]
+                for child in self.children:
+                    self._check_exit(child)
+                return quiet and states == [c.state for c in self.children]
+            quiet = False
+            now = time.monotonic_ns()
+            for child in self.children:
+                self._check_exit(child)
+            alive = [c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING) for c in self.children]
+            if not all(alive):  # the turn comes back at the next hand-over, never to a dead process
+                sched.hold(sum(1 << i for i, ok in enumerate(alive) if ok))
+            if (turns := sched.handovers()) != seen:
+                seen, since = turns, now
+            runner = sched.runner()
+            if runner is not None:
+                child = self.children[runner]
+                if alive[runner] and now - since > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
+                    self._on_silent(child, "did not finish its lock-step turn")
+                if child.state not in (ProcState.STARTING, ProcState.RUNNING):  # the chain broke at it
+                    running.clear()
+                    return False
+            if self.stop.is_set:
+                return False
+            self.housekeeping()
 
     @staticmethod
     def _drop_ended(running: dict[int, Child]) -> None:
@@ -525,6 +566,8 @@ class Supervisor:
     def _on_exit(self, child: Child, rc: int) -> None:
         child.last_exit = rc
         child.popen = None
+        if self._scheduler:
+            self._scheduler.set_pid(child.name, 0)
         child.registered = False
         if self.stop.is_set:
             child.state = ProcState.STOPPED
@@ -609,7 +652,9 @@ class Supervisor:
                      s["wake_p50_us"], s["wake_p99_us"], s["wake_max_us"],
                      min(self.housekeeping_stats.cycles, self.housekeeping_stats.window), self.housekeeping_stats.cycles)
         if self.turns.given:
-            log.info("lock-step: %d turns, %d of them begun beside another's", self.turns.given, self.turns.beside)
+            handed = self._scheduler.handovers() if self._scheduler else 0
+            log.info("lock-step: %d turns, %d of them begun beside another's, %d handed over by the processes",
+                     self.turns.given + handed, self.turns.beside, handed)
         log.info("stopped (%s), shutdown %s", reason, "NOT clean" if self.problems else "clean")
         return not self.problems
 
