@@ -133,6 +133,15 @@ def _handback_name(ns: Namespace) -> str:
     return f"/{ns.prefix}lockstep.handback"
 
 
+def _acquire(sem: posix_ipc.Semaphore, timeout_s: float) -> bool:
+    """Take a post of `sem` within `timeout_s` (0: only if one is there); False on timeout or a signal."""
+    try:
+        sem.acquire(timeout_s)
+        return True
+    except (posix_ipc.BusyError, posix_ipc.SignalError):
+        return False
+
+
 class _LockstepState:
     """The shared table: word 0 the latest simulated time handed out, word 1 stop flag, word 2 the
     number of workers, words 3-7 the one-worker hand-over (`before`, `active`, `runner`, count,
@@ -306,21 +315,13 @@ class LockstepScheduler:
 
     def wait_done(self, name: str, timeout_s: float) -> bool:
         """Wait for a process to finish its turn (or to register); False on timeout (0: do not wait)."""
-        try:
-            self._done[name].acquire(timeout_s)
-            return True
-        except (posix_ipc.BusyError, posix_ipc.SignalError):
-            return False
+        return _acquire(self._done[name], timeout_s)
 
     def wait_ended(self, timeout_s: float) -> bool:
         """With several workers: wait until some process posts the end of a turn (or registers);
         False on timeout. Which one: `wait_done(name, 0)`; a post may be of a turn already taken that way."""
         assert self._ended is not None
-        try:
-            self._ended.acquire(timeout_s)
-            return True
-        except (posix_ipc.BusyError, posix_ipc.SignalError):
-            return False
+        return _acquire(self._ended, timeout_s)
 
     def give_turn(self, name: str) -> None:
         """Let the process run one cycle at its wake time (word 0: the latest time handed out)."""
@@ -344,11 +345,7 @@ class LockstepScheduler:
     def wait_handback(self, timeout_s: float) -> bool:
         """Wait until a process hands the turn back; False on timeout."""
         assert self._handback is not None
-        try:
-            self._handback.acquire(timeout_s)
-            return True
-        except (posix_ipc.BusyError, posix_ipc.SignalError):
-            return False
+        return _acquire(self._handback, timeout_s)
 
     def runner(self) -> int | None:
         """The index of the process whose turn it is; None while one hands the turn back."""
