@@ -116,3 +116,40 @@ def test_timers_keep_static_and_class_methods_what_they_were():
     assert (t.method(1), t.static(3), _Timed.static(4), t.klass(5)) == (2, 6, 8, ("_Timed", 5))
     assert [totals[f"{__name__}:_Timed.{m}"][0] for m in ("method", "static", "klass")] == [1, 2, 1]
     assert missing == [f"{__name__}:_Timed.nothing", f"{__name__}:no_class"]
+
+
+def test_a_process_hands_its_next_turn_over_and_back_to_the_supervisor_once_another_has_died(ns):
+    """One worker (`LockstepClock._hand_over`, in-process): process a ends its turns; b, which
+    wakes first, gets the next turn while its process lives, and the supervisor gets it back once
+    b's process has died, so the supervisor latches before any further turn."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from vilrt.core.clock import LockstepClock, LockstepScheduler
+
+    names = ["a", "b"]
+    sched = LockstepScheduler(ns, names)
+    b = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        sched.set_pid("b", b.pid)
+        clock = LockstepClock(ns, names, 0)
+        ends = threading.Thread(target=lambda: [clock.sleep_until(t) for t in (0, 10, 20)], daemon=True)
+        ends.start()
+        assert sched.wait_done("a", 5.0)  # registered at 0
+        sched.chain(10**15, 0b11)
+        sched.give_turn("a")
+        for _ in range(500):  # its end of turn: b (wake 0, never run) is next
+            if sched.handovers() == 1:
+                break
+            time.sleep(0.01)
+        assert sched.handovers() == 1 and sched.runner() == 1
+        b.kill()
+        b.wait()
+        sched.give_turn("a")  # its next end of turn sees b's pidfd readable
+        assert sched.wait_handback(5.0) and sched.handovers() == 1 and sched.runner() is None
+    finally:
+        b.kill()
+        sched.stop_all()
+        sched.close()

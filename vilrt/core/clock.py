@@ -183,7 +183,7 @@ class LockstepClock:
         self._roster = -1  # the roster version its pidfds are of
         self._pidfds: list[int] = []
         self._deaths = select.poll()  # the other processes' pidfds: readable once one has exited
-        self._peer_gone = False  # one had exited before its pidfd could be opened
+        self._peer_gone = False  # one had exited before its pidfd could be opened (or the kernel has no pidfds)
 
     def now_ns(self) -> int:
         turn = self._turn_ns
@@ -255,7 +255,7 @@ class LockstepClock:
             if pid and i != own:
                 try:
                     fd = os.pidfd_open(pid)
-                except ProcessLookupError:
+                except OSError:  # it has exited already (or no pidfds: every turn goes back to the supervisor)
                     self._peer_gone = True
                     continue
                 self._pidfds.append(fd)
