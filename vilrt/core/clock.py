@@ -20,7 +20,7 @@ the same way (earliest wake among the `active` processes, ties in table order) a
 `go` directly, one context switch instead of two through the supervisor. It hands the turn back
 to the supervisor (the `handback` semaphore) when the next turn wakes at or after `before`: the
 supervisor's next record (a barrier), the end of the run, or 0 when the supervisor wants the
-turn back). A process also hands the turn back when another has died (a pidfd of every other
+turn back. A process also hands the turn back when another has died (a pidfd of every other
 process, polled at each hand-over): the supervisor then latches and restarts before the next
 turn, as it would between turns of its own. The supervisor watches the chain through `runner`
 (whose turn it is) and the hand-over count. A process's semaphores are created afresh when it is
@@ -28,9 +28,9 @@ respawned, and their generation tells the others to open them again.
 
 With more workers the supervisor gives turns to processes that do not interact side by side
 (`vilrt.core.turns`), and every process also posts the instance's one `ended` semaphore, so the
-supervisor can wait for whichever turn ends first. A process's simulated time is the wake time of its own turn (word 0,
-the latest time handed out, serves only before its first turn), so turns of different instants
-can overlap.
+supervisor can wait for whichever turn ends first. A process's simulated time is the wake time
+of its own turn (word 0, the latest time handed out, serves only before its first turn), so turns
+of different instants can overlap.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ _MAX_PROCESSES = 64  # the `active` mask is one word
 _OFF_WAKE = 8  # next wake per process
 _OFF_GEN = _OFF_WAKE + _MAX_PROCESSES  # generation of its semaphores per process
 _OFF_PID = _OFF_GEN + _MAX_PROCESSES  # its pid (0: none running)
-SUPERVISOR_TURN = _MAX_PROCESSES  # `runner` while a process hands the turn back
+_SUPERVISOR_TURN = _MAX_PROCESSES  # `runner` while a process hands the turn back
 
 
 def _state_name(ns: Namespace) -> str:
@@ -216,19 +216,16 @@ class LockstepClock:
         words = self._words
         if words[_OFF_ROSTER] != self._roster:
             self._watch_peers()
-        if self._peer_gone or self._deaths.poll(0):  # the supervisor reacts before the next turn
-            words[_OFF_RUNNER] = SUPERVISOR_TURN
-            self._handback.release()
-            return
-        n = len(self._names)
-        wakes = words[_OFF_WAKE:_OFF_WAKE + n].tolist()
-        active = int(words[_OFF_ACTIVE])
         best, best_wake = -1, 0
-        for i in range(n):
-            if active >> i & 1 and (best < 0 or wakes[i] < best_wake):
-                best, best_wake = i, wakes[i]
+        if not (self._peer_gone or self._deaths.poll(0)):  # after a death the supervisor takes the next turn
+            n = len(self._names)
+            wakes = words[_OFF_WAKE:_OFF_WAKE + n].tolist()
+            active = int(words[_OFF_ACTIVE])
+            for i in range(n):
+                if active >> i & 1 and (best < 0 or wakes[i] < best_wake):
+                    best, best_wake = i, wakes[i]
         if best < 0 or best_wake >= words[_OFF_BEFORE]:
-            words[_OFF_RUNNER] = SUPERVISOR_TURN
+            words[_OFF_RUNNER] = _SUPERVISOR_TURN
             self._handback.release()
             return
         gen = int(words[_OFF_GEN + best])
@@ -333,14 +330,10 @@ class LockstepScheduler:
 
     # --- one worker: the processes hand the turns over among themselves -----------------------
     def chain(self, before_ns: int, active: int) -> None:
-        """Processes may hand over turns that wake before `before_ns`, to the processes of the mask `active`."""
+        """Processes may hand over turns that wake before `before_ns` (0: none, the next comes back
+        to the supervisor), to the processes of the mask `active`."""
         self._words[_OFF_ACTIVE] = active
         self._words[_OFF_BEFORE] = before_ns
-
-    def hold(self, active: int) -> None:
-        """The turn comes back to the supervisor at the next hand-over, and none goes outside `active`."""
-        self._words[_OFF_BEFORE] = 0
-        self._words[_OFF_ACTIVE] = active
 
     def wait_handback(self, timeout_s: float) -> bool:
         """Wait until a process hands the turn back; False on timeout."""
@@ -350,7 +343,7 @@ class LockstepScheduler:
     def runner(self) -> int | None:
         """The index of the process whose turn it is; None while one hands the turn back."""
         runner = int(self._words[_OFF_RUNNER])
-        return None if runner == SUPERVISOR_TURN else runner
+        return None if runner == _SUPERVISOR_TURN else runner
 
     def handovers(self) -> int:
         """Turns the processes handed over among themselves so far."""

@@ -361,9 +361,7 @@ class Supervisor:
                     self.request_stop("duration elapsed")
                     break
             before = self._next_publish_ns if end_ns is None else min(self._next_publish_ns, end_ns)
-            busy = 0
-            for i in running:
-                busy |= 1 << i
+            busy = sum(1 << i for i in running)
             for i in plan.startable(pending, busy, sched.workers - len(running), before):
                 child = self.children[i]
                 child.turn_started_ns = wall
@@ -449,7 +447,7 @@ class Supervisor:
                 self._check_exit(child)
             alive = [c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING) for c in self.children]
             if not all(alive):  # the turn comes back at the next hand-over, never to a dead process
-                sched.hold(sum(1 << i for i, ok in enumerate(alive) if ok))
+                sched.chain(0, sum(1 << i for i, ok in enumerate(alive) if ok))
             if (turns := sched.handovers()) != seen:
                 seen, since = turns, now
             runner = sched.runner()
