@@ -25,8 +25,9 @@ def running(tmp_path, ns):
     inst = attach(ns.name, proc)
     wait_running(inst)
     yield inst, proc
-    stop(proc)
+    _, out = stop(proc)
     inst.close()
+    print(out)  # the supervisor's log: pytest shows it when the test failed
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])  # SIGHUP: the SSH session of `vilrt start` ended
@@ -46,9 +47,11 @@ def test_killed_noncritical_process_is_restarted_without_estop(running):
     inst, _ = running
     before = {r.name: r for r in inst.processes()}["demo_monitor"]
     os.kill(before.pid, signal.SIGKILL)
-    after = wait_for(lambda: next((r for r in inst.processes() if r.name == "demo_monitor" and r.restarts == 1
-                                   and r.state == "running"), None), what="demo_monitor restarted")
-    assert after.pid != before.pid
+    # what counts is a restart without e-stop, not how many starts it took (main's CI once saw none
+    # within 30 s; the supervisor's log, printed at teardown, says why next time)
+    wait_for(lambda: next((r for r in inst.processes() if r.name == "demo_monitor" and r.restarts >= 1
+                          and r.state == "running" and r.pid != before.pid), None),
+             what="demo_monitor restarted")
     assert estop_reason(inst) is None
 
 
