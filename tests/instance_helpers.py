@@ -82,6 +82,14 @@ def wait_running(inst: Instance, timeout_s: float = 30.0) -> dict:
     return wait_for(all_running, timeout_s, "all processes running")
 
 
+def wait_restarted(inst: Instance, before, timeout_s: float = 30.0):
+    """Wait until the process of ProcessRow `before` runs again as a new process with more restarts
+    than `before` had (a loaded machine's start-up may have restarted it already); its new row."""
+    return wait_for(lambda: next((r for r in inst.processes() if r.name == before.name and r.state == "running"
+                                  and r.pid != before.pid and r.restarts > before.restarts), None),
+                    timeout_s, f"{before.name} restarted")
+
+
 def stop(proc: subprocess.Popen, timeout_s: float = 30.0) -> tuple[int, str]:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)

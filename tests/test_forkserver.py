@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from instance_helpers import DEMO_CONFIG, attach, start, stop, wait_for, wait_running, write_config
+from instance_helpers import DEMO_CONFIG, attach, start, stop, wait_for, wait_restarted, wait_running, write_config
 
 from vilrt.core.forkserver import ForkServer
 
@@ -29,11 +29,6 @@ def status_field(pid: int, key: str) -> str:
         return next(line.split(":", 1)[1].strip() for line in fh if line.startswith(key + ":"))
 
 
-def restarted(inst, name: str, restarts: int):
-    return wait_for(lambda: next((r for r in inst.processes() if r.name == name and r.restarts == restarts
-                                  and r.state == "running"), None), what=f"{name} restarted")
-
-
 def test_processes_are_forked_children_of_the_supervisor_and_a_lost_server_falls_back(tmp_path, ns):
     proc = start(write_config(tmp_path), ns.name, tmp_path)
     inst = attach(ns.name, proc)
@@ -44,7 +39,7 @@ def test_processes_are_forked_children_of_the_supervisor_and_a_lost_server_falls
             assert status_field(row.pid, "Name") == f"vilrt-{row.name}"[:15]
             assert "vilrt.core.forkserver" in cmdline(row.pid)
         os.kill(rows["demo_monitor"].pid, signal.SIGKILL)
-        again = restarted(inst, "demo_monitor", 1)
+        again = wait_restarted(inst, rows["demo_monitor"])
         assert "vilrt.core.forkserver" in cmdline(again.pid) and int(status_field(again.pid, "PPid")) == proc.pid
         log = next((tmp_path / "runs").glob(f"*-{ns.name}/supervisor.log")).read_text()
         server = int(re.search(r"started the fork server \(pid (\d+)\)", log).group(1))
@@ -52,7 +47,7 @@ def test_processes_are_forked_children_of_the_supervisor_and_a_lost_server_falls
         assert ns.name in cmdline(server)  # ps shows which instance a server belongs to
         os.kill(server, signal.SIGKILL)
         os.kill(again.pid, signal.SIGKILL)
-        fresh = restarted(inst, "demo_monitor", 2)
+        fresh = wait_restarted(inst, again)
         assert cmdline(fresh.pid)[1:4] == ["-P", "-m", "vilrt.core.runner"] and "demo_monitor" in cmdline(fresh.pid)
     finally:
         rc, out = stop(proc)
@@ -70,7 +65,7 @@ def test_a_stalled_server_costs_a_restart_two_seconds_and_the_supervisor_goes_on
         server = int(re.search(r"started the fork server \(pid (\d+)\)", log).group(1))
         os.kill(server, signal.SIGSTOP)  # alive, but it never answers
         os.kill(rows["demo_monitor"].pid, signal.SIGKILL)
-        fresh = restarted(inst, "demo_monitor", 1)
+        fresh = wait_restarted(inst, rows["demo_monitor"])
         assert cmdline(fresh.pid)[1:4] == ["-P", "-m", "vilrt.core.runner"]
         wait_for(lambda: not os.path.exists(f"/proc/{server}") or status_field(server, "State").startswith("Z"),
                  what="the stalled server killed")

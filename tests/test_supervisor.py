@@ -8,7 +8,8 @@ import posix_ipc
 import pytest
 
 from demo_stack import enable
-from instance_helpers import DEMO_CONFIG, attach, child_env, start, stop, vilrt, wait_for, wait_running, write_config
+from instance_helpers import (DEMO_CONFIG, attach, child_env, start, stop, vilrt, wait_for, wait_restarted, wait_running,
+                              write_config)
 
 from vilrt.shm.instance import InstanceLock, InstanceRunning, wait_until_free
 
@@ -47,11 +48,7 @@ def test_killed_noncritical_process_is_restarted_without_estop(running):
     inst, _ = running
     before = {r.name: r for r in inst.processes()}["demo_monitor"]
     os.kill(before.pid, signal.SIGKILL)
-    # what counts is a restart without e-stop, not how many starts it took (main's CI once saw none
-    # within 30 s; the supervisor's log, printed at teardown, says why next time)
-    wait_for(lambda: next((r for r in inst.processes() if r.name == "demo_monitor" and r.restarts >= 1
-                          and r.state == "running" and r.pid != before.pid), None),
-             what="demo_monitor restarted")
+    wait_restarted(inst, before)
     assert estop_reason(inst) is None
 
 
@@ -64,8 +61,7 @@ def test_killed_critical_process_latches_estop_with_reason(running):
     rec = inst.estop()
     assert rec["source"].decode() == "supervisor" and int(rec["latched_t_ns"]) > 0
     # it stays latched after the process is back, until an explicit reset
-    wait_for(lambda: any(r.name == "demo_tracker" and r.restarts == 1 and r.state == "running"
-                         for r in inst.processes()), what="restart")
+    wait_restarted(inst, tracker)
     assert estop_reason(inst) is not None
     result = vilrt("estop", "--reset", "--namespace", inst.ns.name)
     assert result.returncode == 0, result.stderr
@@ -95,8 +91,7 @@ def run_and_stop(tmp_path, ns, action) -> tuple[int, str]:
 
 def kill_and_await_restart(inst, row):
     os.kill(row.pid, signal.SIGKILL)
-    wait_for(lambda: any(r.name == row.name and r.restarts == 1 and r.state == "running" for r in inst.processes()),
-             what=f"{row.name} restarted")
+    wait_restarted(inst, row)
 
 
 def test_a_run_whose_critical_process_was_restarted_is_not_clean(tmp_path, ns):
@@ -129,9 +124,7 @@ def test_silent_critical_process_is_detected_killed_and_estopped(tmp_path, ns):
         reason = wait_for(lambda: estop_reason(inst), what="stall detected")
         assert "staller" in reason and "heartbeat silent" in reason
         flag.unlink()
-        row = wait_for(lambda: next((r for r in inst.processes() if r.name == "staller" and r.restarts >= 1
-                                     and r.state == "running"), None), what="staller restarted")
-        assert row.pid != first.pid
+        wait_restarted(inst, first)
     finally:
         stop(proc)
         inst.close()
