@@ -95,6 +95,10 @@ CASES = [
          found="3.0"),
     Case("fifo-priority", V, sub("sched_fifo_priority = 0", "sched_fifo_priority = 150"),
          "process.lowlevel.realtime.sched_fifo_priority", found="150"),
+    Case("cpu-latency-negative", V, sub("cpu_latency_us = 0", "cpu_latency_us = -2"), "supervisor.cpu_latency_us",
+         found="-2"),
+    Case("cpu-latency-float", V, sub("cpu_latency_us = 0", "cpu_latency_us = 0.5"), "supervisor.cpu_latency_us",
+         found="0.5"),
     Case("backoff-inconsistent", V, sub("restart_backoff_max_s = 10.0", "restart_backoff_max_s = 0.1"),
          "supervisor.restart_backoff_max_s", found="restart_backoff_initial_s"),
     # the stack table, resolved before any process is forked

@@ -5,7 +5,9 @@
    with cyclictest (Debian rt-tests, if installed) measuring the same machine at 100 Hz in the
    same run. Every 5 s it samples each process's CPU time (/proc/<pid>/stat), RSS (VmRSS) and
    its `health.<process>` record (windowed wake-latency percentiles, compute p50, overruns); the
-   supervisor's CPU counts in the total.
+   supervisor's CPU counts in the total. `--cpu-latency` first runs it with
+   `supervisor.cpu_latency_us = -1` (the kernel's idle states; cyclictest with `--laptop`), then
+   with the default request (idle CPUs poll, `vilrt.core.cpu_latency`).
 2. Lock-step: `vilrt start --fast --duration D` per scenario (US06 ICEV MPC-U, SUMO microsim):
    simulated seconds per wall second, and per process the CPU time it took (sampled from /proc)
    against the wall time; what no process spent on a CPU is hand-over (a woken process waiting
@@ -17,7 +19,7 @@
    median of each.
 
     .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main]
-                                          [--pinning | --workers N] [--repeat K]
+                                          [--pinning | --workers N] [--repeat K] [--cpu-latency]
 """
 
 from __future__ import annotations
@@ -73,14 +75,18 @@ def attach(namespace: str, proc: subprocess.Popen) -> Instance:
     raise SystemExit("the stack did not come up")
 
 
-def realtime(seconds: float, run_dir: str) -> None:
+def realtime(seconds: float, run_dir: str, idle_states_left: bool = False) -> None:
+    """One real-time run; `idle_states_left`: with `supervisor.cpu_latency_us = -1` (and cyclictest
+    with `--laptop`, which makes it skip its own 0 us request), else with the default request."""
     ns = f"benchstack{os.getpid()}"
+    setting = ("--set", "supervisor.cpu_latency_us=-1") if idle_states_left else ()
     proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", ns,
-                             "--duration", str(seconds + 30), "--run-dir", run_dir],
+                             "--duration", str(seconds + 30), "--run-dir", run_dir, *setting],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     inst = attach(ns, proc)
     exe = shutil.which("cyclictest")
-    ct = (subprocess.Popen([exe, "-q", "-m", "-i", "10000", "-D", f"{int(seconds)}s", "-h", "60000"],
+    ct = (subprocess.Popen([exe, "-q", "-m", "-i", "10000", "-D", f"{int(seconds)}s", "-h", "60000",
+                            *(("--laptop",) if idle_states_left else ())],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) if exe else None)
     names = [name for name, _ in inst.manifest.processes]
     rates = dict(inst.manifest.processes)
@@ -111,7 +117,8 @@ def realtime(seconds: float, run_dir: str) -> None:
     ct_text = ct.communicate()[0] if ct else ""
     proc.terminate()
     proc.communicate(timeout=60)
-    print(f"\nfull bench stack in real time for {elapsed:.0f} s on {os.cpu_count()} CPUs "
+    print(f"\nfull bench stack in real time for {elapsed:.0f} s on {os.cpu_count()} CPUs, "
+          f"{'idle states left to the kernel (cpu_latency_us = -1)' if idle_states_left else 'CPU latency held (default)'} "
           f"(windowed wake latency and compute: median of the 5-s p50s, max of the p99s)\n")
     print(f"{'process':<12}{'Hz':>6}{'CPU %':>8}{'compute p50 us':>16}{'wake p50 us':>13}{'wake p99 us':>13}{'overruns':>10}"
           f"{'restarts':>10}{'RSS MB start':>14}{'RSS MB end':>12}")
@@ -230,10 +237,14 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None,
                     help="--fast one turn at a time and with N turns side by side (clock.lockstep_workers)")
     ap.add_argument("--repeat", type=int, default=1, help="run every --fast variant this many times, alternating")
+    ap.add_argument("--cpu-latency", action="store_true",
+                    help="real time also with supervisor.cpu_latency_us = -1 (idle states left to the kernel), first")
     ap.add_argument("--run-dir", default=None, help="keep the runs (logs, recordings) here (default: a new temp dir)")
     args = ap.parse_args()
     run_dir = args.run_dir or tempfile.mkdtemp(prefix="vilrt-bench-")
     if not args.fast:
+        if args.cpu_latency:
+            realtime(args.seconds, run_dir, idle_states_left=True)
         realtime(args.seconds, run_dir)
     this = Path(__file__).resolve().parents[1]
     variants = {"this": (this, ())}

@@ -339,6 +339,9 @@ class SupervisorConfig:
     # start processes by forking a server that has their modules imported (vilrt.core.forkserver);
     # false: a fresh interpreter per process (~0.4 s more CPU per process start)
     fork_server: bool = True
+    # real time: idle CPUs wake within this many us for the run (the kernel's CPU latency QoS,
+    # vilrt.core.cpu_latency, as cyclictest requests it); -1: the kernel's own idle states
+    cpu_latency_us: int = between(-1, 1_000_000, 0)
 
     def __post_init__(self) -> None:
         if self.restart_backoff_max_s < self.restart_backoff_initial_s:

@@ -51,6 +51,7 @@ from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.core import faults
 from vilrt.core.clock import LockstepScheduler, StopFlag
 from vilrt.core.cpu_claim import CpuClaim
+from vilrt.core.cpu_latency import CpuLatencyRequest
 from vilrt.core.estop import CommandQueue, EstopLatch
 from vilrt.core.estop_rules import RULES, violation
 from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
@@ -127,6 +128,7 @@ class Supervisor:
         self.turns = TurnCounts()
         self._fork_server: ForkServer | None = None
         self.cpu_claim: CpuClaim | None = None  # lock-step: the CPUs the instance runs on
+        self.cpu_latency: CpuLatencyRequest | None = None  # real time: idle CPUs kept in shallow idle states
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
         self._child_signalled = True  # SIGCHLD seen since the children were last polled
 
@@ -166,6 +168,8 @@ class Supervisor:
                          ", ".join(f"{a}|{b}" for a, b in self._turn_plan.side_by_side()) or "none")
             # every process runs from simulated time 0: arm the rules deterministically
             self._rules_armed_ns = round(self.runtime.experiment.stale_grace_s * 1e9)
+        else:
+            self._request_cpu_latency()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         writers = {p.name for p in self.processes}
         self._rule_readers = [(rule, self.ns.reader(table[rule.topic])) for rule in RULES
@@ -185,6 +189,19 @@ class Supervisor:
             os.sched_setaffinity(0, {self.cpu_claim.cpus[0]})
         for child in self.children:
             self._spawn(child)
+
+    def _request_cpu_latency(self) -> None:
+        """Real time: hold `supervisor.cpu_latency_us` for the run (`vilrt.core.cpu_latency`)."""
+        latency_us = self.runtime.supervisor.cpu_latency_us
+        if latency_us < 0:
+            return
+        try:
+            self.cpu_latency = CpuLatencyRequest(latency_us)
+        except OSError as exc:
+            log.warning("real time: cannot hold the CPU latency at %d us (%s); idle CPUs may sleep deeply and start "
+                        "each cycle cold (supervisor.cpu_latency_us = -1 silences this)", latency_us, exc)
+            return
+        log.info("real time: CPU latency held at %d us for the run (idle CPUs stay in shallow idle states)", latency_us)
 
     def _start_fork_server(self) -> None:
         modules = sorted({p.entry.partition(":")[0] for p in self.processes})
@@ -685,6 +702,8 @@ class Supervisor:
             self._scheduler.close()
         if self.cpu_claim is not None:
             self.cpu_claim.release()
+        if self.cpu_latency is not None:
+            self.cpu_latency.close()
         commands = getattr(self, "_commands", None)
         if commands is not None:
             commands.close()
