@@ -11,7 +11,11 @@ acceleration model driven by white jerk of spectral density ``jerk_psd`` (m^2/s^
 Each sensor arrives at its own rate and is fused by its own sequential update (filterpy
 ``KalmanFilter.predict`` to the sample time with the variable ``dt``, then ``update`` with that
 sensor's ``H`` row and ``R``, in the scalar form of filterpy's ``update_sequential``; both steps
-are written out here operation for operation, and held to filterpy bit for bit by the tests). Choices where the paper is silent:
+are written out here operation for operation, and held to filterpy bit for bit by the tests).
+filterpy is that reference, not imported at run time: the filter's ``x`` and ``P`` live in a
+`FilterState` with the names filterpy's ``KalmanFilter`` gives them. Importing filterpy pulls in
+scipy.stats, ~0.6 s of CPU and ~65 MB in every start of the low level (on the critical path of a
+stack's start-up, and of the critical low level's restart). Choices where the paper is silent:
 - Position is the 1-D path coordinate ``s`` of the RTK fix projected on the track map (the caller
   projects with :meth:`vilrt.track.Track.project`); it wraps at ``wrap_length_m`` (0 = no wrap), so
   the innovation is taken modulo the lap length while the state keeps counting distance.
@@ -94,6 +98,17 @@ class EstimateOut:
     valid: bool
 
 
+class FilterState:
+    """The filter's estimate ``x`` (3 x 1: s, v, a) and its covariance ``P`` (3 x 3), as filterpy's
+    ``KalmanFilter`` names them (`SpeedEstimator.reset` sets both)."""
+
+    __slots__ = ("x", "P")
+
+    def __init__(self) -> None:
+        self.x = np.zeros((3, 1))
+        self.P = np.eye(3)
+
+
 class SpeedEstimator:
     """Constant-acceleration KF with sequential per-sensor updates (see module docstring)."""
 
@@ -103,11 +118,7 @@ class SpeedEstimator:
         for sp in self._sensors:
             if sp.std <= 0 or sp.max_age_s <= 0 or sp.min_value >= sp.max_value:
                 raise ValueError(f"bad sensor parameters {sp}")
-        # imported here, not at the top: filterpy pulls in scipy.stats (~0.8 s), and the params
-        # of this module are read by processes that never run the filter (vilrt start's preflight)
-        from filterpy.kalman import KalmanFilter
-
-        self._kf = KalmanFilter(dim_x=3, dim_z=1)
+        self._kf = FilterState()
         self._r = tuple(sp.std**2 for sp in self._sensors)  # configured measurement variances
         self._F = np.eye(3)
         self._Q = np.zeros((3, 3))
