@@ -60,8 +60,7 @@ def test_plans_never_exceed_speed_bounds_when_feasible(variant):
         pv = PvInfo(gap, v_pv, 0.0, plan_of(constant_speed_pv(gap, v_pv), t))
         ctl.reset()
         cmd = ctl.step(EgoState(t, v, a), pv if k % 5 else None, limits)
-        sl = CFG.speed_limit
-        moving_speed_limit(v, limits, sl, p.dt_h_s, v_bar, steps_ahead=1, margin_mps=sl.mpc_margin_mps)
+        moving_speed_limit(v, limits, CFG.speed_limit, p.dt_h_s, v_bar)
         planned = cmd.plan_v_mps[1:p.horizon_steps + 1]
         assert not cmd.flags & (Flag.SPEED_SLACK | Flag.SOLVER_FAILED), (k, cmd.flags)
         assert np.all(planned <= v_bar[1:] + 1e-3), k

@@ -62,8 +62,9 @@ class SpeedLimitParams:
     """Speed limit control logic (paper sec. Speed limit control logic, eqs. vdv, deltas)."""
 
     a_c_mps2: float = -2.0      # comfortable approach deceleration a_c
-    lead_time_s: float = 0.375  # (vilrt) anticipation: tau_a + one 0.1 s control period
-    mpc_margin_mps: float = 0.1  # (vilrt) MPC: bound lowered for a slower zone is tightened by this
+    lead_time_s: float = 0.375  # (vilrt) IDM/W99 anticipation: tau_a + one 0.1 s control period
+    mpc_anticipation_s: float = 0.0  # (vilrt) MPC: a slower zone seen this much earlier; 0: paper's s~(i)
+    mpc_margin_mps: float = 0.0  # (vilrt) MPC: a bound lowered for a slower zone tightened by this; paper 0
 
 
 @dataclass(frozen=True, slots=True)

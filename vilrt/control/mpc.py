@@ -102,8 +102,7 @@ class MpcController:
             return cmd
 
         dt = self._p.dt_h_s
-        sl = self._cfg.speed_limit
-        moving_speed_limit(v, limits, sl, dt, self._v_bar, steps_ahead=1, margin_mps=sl.mpc_margin_mps)
+        moving_speed_limit(v, limits, self._cfg.speed_limit, dt, self._v_bar)
         if pv is None:
             flags |= Flag.NO_PV
             self._virtual_pv()

@@ -17,15 +17,17 @@ Deliberate choices where the paper is vague or inconsistent:
    exactly delta_s = (v_bar_1^2 - v_bar_0^2) / (2 a_c) before the zone (eq. deltas).
 2. Higher zone ahead ("similar approaches"): the limit is raised when the ego's front reaches the
    zone start (a step); the acceleration limits of each controller shape the speed-up.
-3. Anticipation: the distance is shortened by ``v * lead_time_s`` (default tau_a + one control
-   period) so the lagging acceleration and the sampled control still arrive at or below v_bar_1.
-   For the MPC the QP only sees v at whole steps of dt_h = 1 s, so v_bar(i) must also hold over
-   the interval after sample i: it is evaluated at the end of that interval, s~(i+1)
-   (``steps_ahead=1``); without this the ego crossed into the zone ~0.2 m/s too fast. And since
-   the plan is re-solved every 0.1 s, its speed approaches a bound one step ahead only
-   asymptotically from above (it crossed at 7.03 m/s); where the bound is lowered for a slower
-   zone it is therefore tightened by ``mpc_margin_mps`` (0.1 m/s), so the ego is below v_bar_1
-   at the zone start. Cruising at an unchanged limit is not affected.
+3. Anticipation, IDM/W99: the distance is shortened by ``v * lead_time_s`` (default tau_a + one
+   control period) so the lagging acceleration and the sampled control still arrive at or below
+   v_bar_1. The MPC takes the paper's bound as printed: v_bar(i) at s~(i) of the constant-speed
+   estimate, no anticipation (``mpc_anticipation_s = 0``) and no tightening (``mpc_margin_mps =
+   0``). Its QP sees v only at whole steps of dt_h = 1 s and re-solves every 0.1 s, so the ego
+   reaches a slower zone up to ~0.3 m/s above v_bar_1 and settles onto it from above (eq. vlim is
+   soft: slack eps_2). Until stop 26 the MPC saw the bound one step later plus tau_a + 0.1 s
+   (``mpc_anticipation_s = 1.375``) and 0.1 m/s below v_bar_1 (``mpc_margin_mps = 0.1``): the
+   ego entered at or below v_bar_1, but it braked ~1.4 s early into every U-turn and fell behind
+   the PV; offline behind the modified US06 PV that took MPC-C's headway from 3.02 to 3.39 s and
+   MPC-U's from 2.77 to 2.99 s (paper 2.66 and 2.64; docs/fidelity.md, stop 26).
 4. IDM/W99 switching: within delta_s (+ anticipation) of a lower zone the command is limited to
    the constant deceleration that reaches v_bar_1 at the zone, ``a_req = (v_bar_1^2 - v^2)/(2 d)``.
    On the nominal path a_req = a_c, which is the paper's u+ = min(u, a_c); from a lower speed it
@@ -58,11 +60,10 @@ def has_lower_zone_ahead(limits: SpeedLimitAhead) -> bool:
 
 
 def moving_speed_limit(v_ego_mps: float, limits: SpeedLimitAhead, params: SpeedLimitParams,
-                       dt_h_s: float, out: np.ndarray, steps_ahead: int = 0,
-                       margin_mps: float = 0.0) -> np.ndarray:
-    """v_bar(i) for i = 0..len(out)-1 (paper moving velocity constraint, choices 1-3 above).
+                       dt_h_s: float, out: np.ndarray) -> np.ndarray:
+    """v_bar(i) for i = 0..len(out)-1 (paper moving velocity constraint, choices 1-3 above; the
+    MPC's ``mpc_anticipation_s`` and ``mpc_margin_mps`` of ``params``).
 
-    ``steps_ahead`` and ``margin_mps`` are the MPC's sampling corrections of choice 3.
     Writes into ``out`` (no allocation besides small temporaries) and returns it. Invalid limit
     data (NaN, negative) is the caller's to flag; here a NaN next limit means "no change".
     """
@@ -75,14 +76,14 @@ def moving_speed_limit(v_ego_mps: float, limits: SpeedLimitAhead, params: SpeedL
     v = max(v_ego_mps, 0.0)
     d_pred = d - v * dt_h_s * np.arange(out.shape[0])   # zone start seen from s~(i)
     if v_next < v_now:
-        # anticipation and end-of-interval evaluation (choice 3) only make braking earlier
-        d_pred -= v * (params.lead_time_s + dt_h_s * steps_ahead)
+        if params.mpc_anticipation_s > 0.0:  # choice 3: only ever makes braking earlier
+            d_pred -= v * params.mpc_anticipation_s
         env = np.sqrt(np.maximum(v_next * v_next - 2.0 * params.a_c_mps2 * np.maximum(d_pred, 0.0), 0.0))
         np.minimum(env, v_now, out=out)
         out[d_pred <= 0.0] = v_next
-        if margin_mps > 0.0:
+        if params.mpc_margin_mps > 0.0:
             lowered = out < v_now
-            out[lowered] = np.maximum(out[lowered] - margin_mps, 0.0)
+            out[lowered] = np.maximum(out[lowered] - params.mpc_margin_mps, 0.0)
     else:
         out[d_pred <= 0.0] = v_next                    # raised only once the ego is in the zone
     return out
