@@ -22,7 +22,7 @@ Deliberate choices where the paper is vague or inconsistent:
    v_bar_1. The MPC takes the paper's bound as printed: v_bar(i) at s~(i) of the constant-speed
    estimate, no anticipation (``mpc_anticipation_s = 0``) and no tightening (``mpc_margin_mps =
    0``). Its QP sees v only at whole steps of dt_h = 1 s and re-solves every 0.1 s, so the ego
-   reaches a slower zone up to ~0.3 m/s above v_bar_1 and settles onto it from above (eq. vlim is
+   reaches a slower zone up to ~0.4 m/s above v_bar_1 and settles onto it from above (eq. vlim is
    soft: slack eps_2). Until stop 26 the MPC saw the bound one step later plus tau_a + 0.1 s
    (``mpc_anticipation_s = 1.375``) and 0.1 m/s below v_bar_1 (``mpc_margin_mps = 0.1``): the
    ego entered at or below v_bar_1, but it braked ~1.4 s early into every U-turn and fell behind

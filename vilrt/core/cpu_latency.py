@@ -4,9 +4,9 @@ A CPU with nothing to run goes idle; the deeper its idle state, the longer it ta
 the colder its caches are when it does. On a KVM guest such as this project's machine (cpuidle
 driver `haltpoll`) the idle state is a HLT that exits to the host. A 100 Hz loop sleeps ~9.5 ms of
 every 10 ms, so every cycle then starts cold. `tools/bench_stack.py --cpu-latency` measures both
-settings in one run; on this machine the stack's compute per cycle and its CPU in total about halve
-(plant 433 -> 144 us p50, the stack 19-21 % -> 10.4 % of a core), and the wake latency p50 drops
-from ~115 to ~75 us.
+settings in one run; on this machine, in two such runs, the stack's CPU in total went from 23.9 %
+to 18.8 % and from 26.4 % to 14.5 % of a core, the plant's compute p50 from ~500 us to 245-387 us,
+and the wake latency p50 from 118-131 us to 75-84 us.
 
 The Linux PM QoS interface (Documentation/power/pm_qos_interface.rst, "CPU latency QoS"): a
 process that holds `/dev/cpu_dma_latency` open with an s32 written to it (a latency in
