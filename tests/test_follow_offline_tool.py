@@ -3,8 +3,10 @@ over the paper's pass as tools/fidelity.py scores the bench."""
 
 import numpy as np
 import pytest
+
 from tool_modules import load_tool
 
+from vilrt.config import ETC_DIR_ENV, OVERRIDES_ENV
 from vilrt.control.interface import Flag
 
 
@@ -32,3 +34,13 @@ def test_mpc_c_gets_the_pvs_plan_every_step_and_the_tool_prints_its_table(tool, 
     assert tool.main(["--controller", "w99", "--cycle", "udds", "--trace", "100", "110"]) == 0
     out = capsys.readouterr().out
     assert "w99 behind the modified udds" in out and "1400-1600" in out and "PV v" in out
+
+
+def test_set_overrides_reach_the_controllers_and_a_bad_one_is_refused(tool, capsys, monkeypatch):
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: the tool's use_runtime is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    cfg = tool.controllers_config(["controllers.speed_limit.mpc_anticipation_s=1.375", "controllers.mpc_c.q_a=3000"])
+    assert cfg.speed_limit.mpc_anticipation_s == 1.375 and cfg.mpc_c.q_a == 3000
+    assert tool.controllers_config([]).speed_limit.mpc_anticipation_s == 0.0  # the paper's bound by default
+    assert tool.main(["--set", "controllers.speed_limit.mpc_margin_mps=fast"]) == 2
+    assert "controllers.toml: key 'speed_limit.mpc_margin_mps'" in capsys.readouterr().err

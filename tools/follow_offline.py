@@ -5,7 +5,7 @@ as the planner sees them (``Track.limits_ahead``), no stack, ~1-3 s of CPU per p
 hypotheses about the bench's headways and gaps (docs/fidelity.md) before a lock-step run.
 
     .venv/bin/python tools/follow_offline.py [--controller mpc_c] [--cycle us06] [--vehicle icev]
-                                             [--trace FROM_M TO_M]
+                                             [--trace FROM_M TO_M] [--set controllers.KEY=VALUE ...]
 
 Scored over the paper's pass of the modified cycle (``vilrt.campaign.paper.PAPER_CYCLE_END_S``,
 the distance the PV drives by then), as ``tools/fidelity.py`` scores the bench: average headway
@@ -13,7 +13,9 @@ the distance the PV drives by then), as ``tools/fidelity.py`` scores the bench: 
 time, then headway and gap per track segment. MPC-C gets the PV's exact plan (the paper's
 drive-cycle PV communicates its future positions). ``--trace`` prints the ego and the PV every
 second while the ego is between two distances from its start. The controllers read
-etc/controllers.toml (the bench's parameters).
+etc/controllers.toml (the bench's parameters); `--set` overrides its keys as `vilrt start --set`
+does (e.g. `--set controllers.speed_limit.mpc_anticipation_s=1.375`, the MPC's speed bound before
+stop 26), so a variant is one command.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from vilrt.analysis.report.metrics import MOVING_MPS  # noqa: E402
 from vilrt.campaign.paper import PAPER_CYCLE_END_S  # noqa: E402
-from vilrt.config import RuntimeConfig, load_etc  # noqa: E402
+from vilrt.config import ConfigError, RuntimeConfig, load_etc, load_runtime, use_runtime  # noqa: E402
 from vilrt.control.closed_loop import DT_S, run  # noqa: E402
 from vilrt.control.controllers import build_controller  # noqa: E402
 from vilrt.control.following_params import ControllersConfig  # noqa: E402
@@ -62,14 +64,26 @@ def follow(controller: str, cycle: str, vehicle: str, cfg: ControllersConfig | N
     return trace, pass_m, start, (t, rear, v), track.lap_length_m
 
 
+def controllers_config(overrides: list[str]) -> ControllersConfig:
+    """etc/controllers.toml with `--set` overrides applied (ConfigError on a bad one)."""
+    use_runtime(load_runtime(None, tuple(overrides)))
+    return load_etc(ControllersConfig, "controllers.toml")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="mpc_c", choices=("mpc_u", "mpc_c", "idm", "w99"))
     ap.add_argument("--cycle", default="us06", choices=("us06", "udds"))
     ap.add_argument("--vehicle", default="icev", choices=("icev", "ev"), help="which pass the paper scores")
     ap.add_argument("--trace", nargs=2, type=float, metavar=("FROM_M", "TO_M"))
+    ap.add_argument("--set", action="append", default=[], metavar="controllers.KEY=VALUE",
+                    help="override a controllers.toml key, as vilrt start --set does (repeatable)")
     args = ap.parse_args(argv)
-    cfg = load_etc(ControllersConfig, "controllers.toml")
+    try:
+        cfg = controllers_config(args.set)
+    except ConfigError as exc:
+        print(f"follow_offline: {exc}", file=sys.stderr)
+        return 2
     trace, pass_m, start, (t_pv, s_pv, v_pv), lap = follow(args.controller, args.cycle, args.vehicle, cfg)
     s, v, g = trace.arr("s"), trace.arr("v"), trace.arr("gap")
     moving = v >= MOVING_MPS
