@@ -201,11 +201,7 @@ class LockstepClock:
         while True:
             if self.stop.is_set or self._words[_OFF_STOP]:
                 return False
-            try:
-                self._go.acquire(0.5)
-            except posix_ipc.BusyError:
-                continue
-            except posix_ipc.SignalError:
+            if not _acquire(self._go, 0.5):  # a timeout or a signal: look at the stop flags again
                 continue
             self._turn_ns = deadline_ns
             return not (self.stop.is_set or self._words[_OFF_STOP])
