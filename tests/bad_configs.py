@@ -88,7 +88,9 @@ CASES = [
     Case("heartbeat-negative", V, process_table("recorder", "heartbeat_timeout_s = -1.0"),
          "process.recorder.heartbeat_timeout_s", found="-1.0"),
     Case("heartbeat-short", V, process_table("planner", "heartbeat_timeout_s = 0.15"),
-         "process.planner.heartbeat_timeout_s", found="two periods"),
+         "process.planner.heartbeat_timeout_s", found="two heartbeat periods"),
+    Case("heartbeat-short-fast-loop", V, process_table("lowlevel", "heartbeat_timeout_s = 0.05"),  # 5 of its periods,
+         "process.lowlevel.heartbeat_timeout_s", found="two heartbeat periods (0.1 s)"),  # but 1 of its heartbeats
     Case("check-period-negative", V, sub("check_period_s = 0.02", "check_period_s = -0.02"), "supervisor.check_period_s",
          found="-0.02"),
     Case("estop-decel-positive", V, sub("estop_decel_mps2 = -3.0", "estop_decel_mps2 = 3.0"), "experiment.estop_decel_mps2",

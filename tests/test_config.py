@@ -30,7 +30,8 @@ def test_default_config_loads_into_frozen_typed_objects():
     assert cfg.processes[-1].name == "foxglove" and not cfg.processes[-1].enabled  # the bridge is off by default
     lowlevel = cfg.processes[3]
     assert lowlevel.rate_hz == 100.0 and lowlevel.critical and lowlevel.realtime.gc == "disabled"
-    assert lowlevel.heartbeat_timeout_ns(cfg.supervisor) == 5 * 10_000_000 + 300_000_000
+    assert lowlevel.heartbeat_cycles == 5  # 100 Hz: a heartbeat every 5th cycle, 20 Hz
+    assert lowlevel.heartbeat_timeout_ns(cfg.supervisor) == 5 * 50_000_000 + 300_000_000  # 5 heartbeats + margin
     assert cfg.experiment.controller == "mpc_u" and cfg.experiment.estop_decel_mps2 == -3.0
     with pytest.raises(AttributeError):
         lowlevel.rate_hz = 5.0  # frozen
@@ -67,7 +68,7 @@ def test_integer_is_accepted_where_a_number_is_expected(tmp_path):
         (GOOD_PROCESS.replace("10.0", "1e12"), f"{P}.rate_hz", "a number in [0.1, 1000]", "float 1000000000000.0"),
         (GOOD_PROCESS.replace("10.0", "nan"), f"{P}.rate_hz", "a finite number", "float nan"),
         (GOOD_PROCESS + "heartbeat_timeout_s = -1.0\n", f"{P}.heartbeat_timeout_s", "a number in [0.01, 600]", "-1.0"),
-        (GOOD_PROCESS + "heartbeat_timeout_s = 0.1\n", f"{P}.heartbeat_timeout_s", "consistent values", "two periods"),
+        (GOOD_PROCESS + "heartbeat_timeout_s = 0.1\n", f"{P}.heartbeat_timeout_s", "consistent values", "two heartbeat periods"),
         ('profile = "lab"\n' + GOOD_PROCESS, "profile", "one of 'bench', 'car'", "str 'lab'"),
         (GOOD_PROCESS.replace("demo_stack:DEMO", "no_such_module:DEMO"), "stack", "an importable", "ModuleNotFoundError"),
         (GOOD_PROCESS + "\n[supervisor]\ncheck_period_s = -0.02\n", "supervisor.check_period_s", "a number in", "-0.02"),

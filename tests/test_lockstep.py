@@ -74,22 +74,21 @@ def test_profile_dir_profiles_every_process_loop(tmp_path, ns):
 
 def test_timers_time_named_methods_per_call_in_every_process_that_runs_them(tmp_path, ns):
     """`VILRT_TIMERS` (tools/profile_stack.py --timers): each process times the named methods of
-    the modules it imported, per call; the loop's heartbeat runs once per cycle and once at the
-    stop. A spec naming a missing method is reported, one of a module nobody imports is skipped."""
+    the modules it imported, per call; the loop's statistics take one sample per cycle. A spec naming a missing method is reported, one of a module nobody imports is skipped."""
     import json
 
     out = tmp_path / "timers"
     out.mkdir()
     config = write_config(tmp_path, DEMO_CONFIG, clock="lockstep")
-    specs = "vilrt.core.loop:LoopRunner._heartbeat,vilrt.core.loop:LoopRunner.no_such_method,vilrt.nowhere:X.y"
+    specs = "vilrt.core.loop:LoopStats.add,vilrt.core.loop:LoopRunner.no_such_method,vilrt.nowhere:X.y"
     result = vilrt("start", "--config", str(config), "--namespace", ns.name, "--no-dashboard", "--duration", "2",
                    "--run-dir", str(tmp_path / "runs"), env=child_env(VILRT_TIMERS_DIR=str(out), VILRT_TIMERS=specs))
     assert result.returncode == 0, result.stderr
     found = {f.name.split("-")[0]: json.loads(f.read_text()) for f in out.glob("*.timers.json")}
     assert set(found) == {"demo_signal", "demo_tracker", "demo_monitor"}
     for data in found.values():
-        calls, total_ns = data["timers"]["vilrt.core.loop:LoopRunner._heartbeat"]
-        assert data["cycles"] > 10 and calls == data["cycles"] + 1 and total_ns > 0
+        calls, total_ns = data["timers"]["vilrt.core.loop:LoopStats.add"]
+        assert data["cycles"] > 10 and calls == data["cycles"] and total_ns > 0
         assert data["missing"] == ["vilrt.core.loop:LoopRunner.no_such_method"]
     assert not list(out.glob("*.pstats"))   # timers replace cProfile
 

@@ -33,8 +33,8 @@ class ScriptedClock:
         self.t += self.compute_ns(len(self.deadlines) - 1)
 
 
-def run(clock, health=None):
-    runner = LoopRunner(clock, PERIOD, clock.step, health, compute_timer=clock.now_ns)
+def run(clock, health=None, heartbeat_cycles=1):
+    runner = LoopRunner(clock, PERIOD, clock.step, health, compute_timer=clock.now_ns, heartbeat_cycles=heartbeat_cycles)
     assert runner.run() is LoopState.STOPPED
     return runner
 
@@ -94,6 +94,17 @@ def test_heartbeat_carries_loop_statistics(ns):
     assert abs(float(rec["rate_hz"]) - 100.0) < 1e-3
     assert float(rec["wake_p99_us"]) == 100.0
     assert float(rec["compute_p50_us"]) == 2000.0 and float(rec["compute_max_us"]) == 2000.0
+
+
+def test_a_fast_loop_beats_after_its_first_cycle_then_every_kth_and_at_its_end(ns):
+    spec = TopicSpec("health.p", HEALTH_DTYPE, 64, "p", 20.0)
+    ns.create(spec)
+    reader = ns.reader(spec)
+    run(ScriptedClock(lambda k: 1_000_000, cycles=23), ns.writer(spec), heartbeat_cycles=5)
+    beats = reader.next_batch(64).copy()
+    assert beats["cycles"].tolist() == [1, 6, 11, 16, 21, 23]
+    assert beats["state"].tolist() == [LoopState.RUNNING] * 5 + [LoopState.STOPPED]
+    assert beats["t_ns"].tolist() == [k * PERIOD + 1_000_000 for k in (0, 5, 10, 15, 20, 22)]
 
 
 def test_refused_realtime_settings_are_logged_not_raised(caplog):

@@ -83,7 +83,7 @@ def test_a_killed_recorder_loses_no_record_of_any_topic(tmp_path, ns):
     assert len(run.recordings) == 2, "the recorder was restarted into a new file"
     [summary] = [meta["vilrt.summary"] for path in run.recordings if "vilrt.summary" in (meta := read_metadata(path))]
     counts = {key.removeprefix("records."): int(v) for key, v in summary.items() if key.startswith("records.")}
-    assert counts["health.lowlevel"] > 300 and counts["energy"] > 100 and counts["estop"] > 50  # traffic to lose
+    assert counts["health.lowlevel"] > 150 and counts["energy"] > 100 and counts["estop"] > 50  # traffic to lose
     missing = {topic: n - len(run.topics.get(topic, [])) for topic, n in counts.items()
                if n != len(run.topics.get(topic, []))}
     assert missing == {}, f"records missing from the recordings: {missing}"

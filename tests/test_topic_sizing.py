@@ -23,11 +23,18 @@ def test_per_cycle_topics_follow_their_writers_rate():
     assert slower["energy"].rate_hz == 25.0 and slower["energy"].depth < topics["energy"].depth
 
 
+def test_heartbeats_come_at_most_at_20_hz():
+    topics, rates = table()
+    assert rates["lowlevel"] == 100.0 and topics["health.lowlevel"].rate_hz == 20.0  # every 5th cycle
+    assert topics["health.obdlogger"].rate_hz == 50.0 / 3  # every 3rd
+    assert topics["health.planner"].rate_hz == rates["planner"] == 10.0  # every cycle
+
+
 def test_every_ring_outlasts_the_recorders_worst_restart():
     topics, _ = table()
     for spec in topics.values():
         assert spec.depth - 1 >= spec.rate_hz * RECORDER_GAP_S, dataclasses.asdict(spec) | {"dtype": None}
-    assert topics["health.lowlevel"].depth > 100 * RECORDER_GAP_S  # 64 slots (0.64 s) before
+    assert topics["health.lowlevel"].depth > 20 * RECORDER_GAP_S  # 64 slots (3.2 s of 20 Hz heartbeats) before
 
 
 def test_a_restarted_reader_at_the_replay_start_of_a_full_ring_loses_nothing(ns):

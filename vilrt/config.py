@@ -51,6 +51,10 @@ T = TypeVar("T")
 ETC_DIR = Path(__file__).resolve().parent / "etc"  # the packaged defaults (package data; the checkout's etc/ links here)
 ETC_DIR_ENV = "VILRT_ETC_DIR"  # the sub-config directory of this process's run (set by use_etc_dir)
 OVERRIDES_ENV = "VILRT_OVERRIDES"  # JSON list of this run's sub-config overrides (set by use_runtime)
+# A loop faster than this sends its heartbeat (`health.<process>`) every few cycles, not every
+# cycle: its statistics change once per second, the supervisor's silence timeout is hundreds of
+# milliseconds, and 100 Hz heartbeats were a third of a bench recording's messages.
+HEARTBEAT_MAX_HZ = 20.0
 
 
 class ConfigError(ValueError):
@@ -278,9 +282,10 @@ class ProcessConfig:
         module, sep, factory = self.entry.partition(":")
         if not (sep and module and factory):
             raise FieldError("entry", f"process '{self.name}': entry must look like 'module:factory', got {self.entry!r}")
-        if self.heartbeat_timeout_s is not None and self.heartbeat_timeout_s * self.rate_hz < 2:
-            raise FieldError("heartbeat_timeout_s", f"process '{self.name}': heartbeat_timeout_s must cover at least "
-                                                    f"two periods ({2 / self.rate_hz:g} s), got {self.heartbeat_timeout_s:g}")
+        if self.heartbeat_timeout_s is not None and self.heartbeat_timeout_s * 1e9 < 2 * self.heartbeat_period_ns:
+            raise FieldError("heartbeat_timeout_s", f"process '{self.name}': heartbeat_timeout_s must cover at least two "
+                                                    f"heartbeat periods ({2 * self.heartbeat_period_ns * 1e-9:g} s), "
+                                                    f"got {self.heartbeat_timeout_s:g}")
 
     @property
     def period_ns(self) -> int:
@@ -290,11 +295,22 @@ class ProcessConfig:
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
+    @property
+    def heartbeat_cycles(self) -> int:
+        """Loop cycles per heartbeat: 1 up to `HEARTBEAT_MAX_HZ`, else the fewest that keep the
+        heartbeat at or under it (100 Hz: every 5th cycle; 50 Hz: every 3rd)."""
+        return max(1, math.ceil(self.rate_hz / HEARTBEAT_MAX_HZ - 1e-9))
+
+    @property
+    def heartbeat_period_ns(self) -> int:
+        return self.heartbeat_cycles * self.period_ns
+
     def heartbeat_timeout_ns(self, supervisor: SupervisorConfig) -> int:
-        """Its own `heartbeat_timeout_s`, else `supervisor.heartbeat_periods` of its period plus the margin."""
+        """Its own `heartbeat_timeout_s`, else `supervisor.heartbeat_periods` of its heartbeat
+        period plus the margin."""
         if self.heartbeat_timeout_s is not None:
             return round(self.heartbeat_timeout_s * 1e9)
-        return supervisor.heartbeat_periods * self.period_ns + round(supervisor.heartbeat_margin_s * 1e9)
+        return supervisor.heartbeat_periods * self.heartbeat_period_ns + round(supervisor.heartbeat_margin_s * 1e9)
 
     def may_read(self, topic: str) -> bool:
         return "*" in self.reads or topic in self.reads
@@ -332,8 +348,8 @@ class SupervisorConfig:
     restart_backoff_initial_s: float = between(0.01, 600.0, 0.5)
     restart_backoff_max_s: float = between(0.01, 3600.0, 10.0)
     restart_backoff_reset_s: float = between(0.0, 86400.0, 30.0)  # a process that ran this long gets its backoff reset
-    # a process is silent after this many of its periods without a heartbeat, plus the margin: a
-    # loaded VM pauses every process at once for up to ~230 ms (cyclictest), which must not count
+    # a process is silent after this many of its heartbeat periods (`ProcessConfig.heartbeat_cycles`)
+    # without a heartbeat, plus the margin: a loaded VM pauses every process at once for up to ~230 ms (cyclictest), which must not count
     heartbeat_periods: int = between(2, 10_000, 5)
     heartbeat_margin_s: float = between(0.0, 60.0, 0.3)
     # start processes by forking a server that has their modules imported (vilrt.core.forkserver);

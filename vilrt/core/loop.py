@@ -12,7 +12,8 @@ set-up are frozen (`gc.freeze`) so those collections stay short.
 
 Statistics are kept in preallocated rings of the last `window` cycles; percentiles are computed
 once per statistics period (not per cycle) and published with every heartbeat to the process's
-`health.<name>` topic.
+`health.<name>` topic. The heartbeat goes out after the first cycle, then every `heartbeat_cycles`
+cycles (`ProcessConfig.heartbeat_cycles`: at most 20 Hz), and once more when the loop ends.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ class LoopRunner:
         manual_gc: bool = False,
         stats_window: int = 1024,
         compute_timer: Callable[[], int] = time.perf_counter_ns,
+        heartbeat_cycles: int = 1,
     ):
         self.clock = clock
         self.period_ns = period_ns
@@ -91,6 +93,7 @@ class LoopRunner:
         self.manual_gc = manual_gc
         self.compute_timer = compute_timer  # CPU-side time of the body (real ns even in lock-step)
         self._stats_every = max(1, stats_period_ns // period_ns)
+        self.heartbeat_cycles = heartbeat_cycles
         self._summary = self.stats.summary()
         self._rate_hz = 0.0
         self._window_start_ns = 0
@@ -103,7 +106,7 @@ class LoopRunner:
         deadline = clock.now_ns()
         self._window_start_ns = deadline
         consecutive_errors = 0
-        timer = self.compute_timer
+        timer, beat_every = self.compute_timer, self.heartbeat_cycles
         self.state = LoopState.RUNNING
         while clock.sleep_until(deadline):
             woke = clock.now_ns()
@@ -132,7 +135,8 @@ class LoopRunner:
                 self._refresh_summary(end)
                 if self.manual_gc:  # automatic gc is off: collect here, in slack time, once per window
                     gc.collect()
-            self._heartbeat()
+            if stats.cycles % beat_every == 1 % beat_every:  # cycles 1, 1 + k, 1 + 2k, ...
+                self._heartbeat()
         if self.state is not LoopState.FAILED:
             self.state = LoopState.STOPPED
         self._heartbeat()

@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     settle_gc(process.realtime)
     runner = LoopRunner(clock, process.period_ns, step, health, ctx.lost_records,
-                        manual_gc=process.realtime.gc == "disabled")
+                        manual_gc=process.realtime.gc == "disabled", heartbeat_cycles=process.heartbeat_cycles)
     profile_dir, timers_dir = os.environ.get(PROFILE_ENV), os.environ.get(TIMERS_DIR_ENV)
     if profile_dir:  # a developer's profile of the loop (not the set-up): tools/profile_stack.py
         import cProfile

@@ -197,8 +197,8 @@ TOPICS: tuple[TopicSpec, ...] = (ESTOP, INS, RTK, PLANT_TRUTH, EGO, LOWLEVEL_STA
                                  OBD, ENERGY, BENCH_RECEIVERS)
 
 
-def health_topic(process: str, rate_hz: float) -> TopicSpec:
-    return topic(f"health.{process}", HEALTH_DTYPE, rate_hz, f"heartbeat and loop statistics of {process}", writer=process)
+def health_topic(process: str, heartbeat_hz: float) -> TopicSpec:
+    return topic(f"health.{process}", HEALTH_DTYPE, heartbeat_hz, f"heartbeat and loop statistics of {process}", writer=process)
 
 
 def supervision_topic(process: str) -> TopicSpec:
@@ -229,6 +229,6 @@ def topic_table(topics: Iterable[TopicSpec], processes: Iterable[ProcessConfig])
             rate_hz = writer.rate_hz if t.name in _CYCLE_TOPICS else t.rate_hz
             table[t.name] = dataclasses.replace(t, writer=writer.name, rate_hz=rate_hz, depth=ring_depth(rate_hz))
     for p in processes:
-        for spec in (health_topic(p.name, p.rate_hz), supervision_topic(p.name)):
+        for spec in (health_topic(p.name, p.rate_hz / p.heartbeat_cycles), supervision_topic(p.name)):
             table[spec.name] = spec
     return table
