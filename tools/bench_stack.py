@@ -25,6 +25,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -73,6 +74,34 @@ def attach(namespace: str, proc: subprocess.Popen) -> Instance:
             pass
         time.sleep(0.1)
     raise SystemExit("the stack did not come up")
+
+
+# run by the checkout's own interpreter: a baseline's topic layout (ring depths) may differ from this one's
+RUNNING_PIDS = """
+import json, sys, time
+from vilrt.ops.attach import Instance
+from vilrt.shm.instance import NoInstance
+for _ in range(600):
+    try:
+        inst = Instance(sys.argv[1])
+        rows = inst.processes()
+        inst.close()
+        if all(r.state == "running" for r in rows):
+            print(json.dumps({r.name: r.pid for r in rows}))
+            break
+    except (NoInstance, FileNotFoundError):
+        pass
+    time.sleep(0.1)
+"""
+
+
+def running_pids(checkout: Path, namespace: str, proc: subprocess.Popen) -> dict[str, int]:
+    """The pid of every process of `checkout`'s instance once all run (read with that checkout's code)."""
+    out = subprocess.run([str(checkout / ".venv" / "bin" / "python"), "-c", RUNNING_PIDS, namespace], cwd=checkout,
+                         capture_output=True, text=True).stdout
+    if not out.strip():
+        raise SystemExit(f"the stack did not come up (exit {proc.poll()}):\n{proc.stdout.read() if proc.poll() is not None else ''}")
+    return json.loads(out)
 
 
 def realtime(seconds: float, run_dir: str, idle_states_left: bool = False) -> None:
@@ -154,10 +183,8 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
     cmd = [str(checkout / ".venv" / "bin" / "python"), "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard",
            "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario], *extra]
     proc = subprocess.Popen(cmd, cwd=checkout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    inst = attach(ns, proc)
+    pids = {"supervisor": proc.pid} | running_pids(checkout, ns, proc)
     t0 = time.monotonic()
-    pids = {"supervisor": proc.pid} | {r.name: r.pid for r in inst.processes()}
-    inst.close()
     cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
     cpu = dict(cpu0)
     while proc.poll() is None:
