@@ -20,7 +20,9 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import errno
+import functools
 import math
+import operator
 import os
 import random
 import select
@@ -28,10 +30,9 @@ import socket
 import struct
 import tty
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pynmea2
 
 from vilrt.config import load_etc
 from vilrt.drivers.gnss.epoch import FixType
@@ -173,14 +174,41 @@ class FixSchedule:
         return fix, t_s < self._dropout_until_s
 
 
-def receiver_time(t_ns: int) -> datetime.datetime:
-    return RECEIVER_EPOCH + datetime.timedelta(microseconds=t_ns // 1000)
+class ReceiverTime(NamedTuple):
+    """The receiver's clock at one plant time: its UTC calendar fields and GPS time of week."""
+
+    year: int
+    month: int
+    day: int
+    hour: int
+    minute: int
+    second: int
+    microsecond: int
+    tow_ms: int  # GPS time of week [ms] (the week starts on Sunday)
 
 
-def time_of_week_ms(when: datetime.datetime) -> int:
-    """GPS time of week [ms] of a receiver time (the week starts on Sunday)."""
-    return round(((when.weekday() + 1) % 7 * 86400 + when.hour * 3600 + when.minute * 60 + when.second) * 1000
-                 + when.microsecond / 1000)
+_DAY_US = 86_400_000_000
+_EPOCH_US_OF_DAY = (RECEIVER_EPOCH.hour * 3600 + RECEIVER_EPOCH.minute * 60 + RECEIVER_EPOCH.second) * 1_000_000
+
+
+@functools.lru_cache(maxsize=4)
+def _receiver_day(day: int) -> tuple[int, int, int, int]:
+    """(year, month, day, seconds from the start of the GPS week to 0:00) of the `day`-th day
+    after RECEIVER_EPOCH's: the only calendar arithmetic, once a day, not per epoch."""
+    date = RECEIVER_EPOCH.date() + datetime.timedelta(days=day)
+    return date.year, date.month, date.day, (date.weekday() + 1) % 7 * 86400
+
+
+def receiver_time(t_ns: int) -> ReceiverTime:
+    """The receiver time at plant time `t_ns`: RECEIVER_EPOCH at 0, in whole microseconds
+    (`t_ns // 1000`), the time of week rounded to the millisecond (`round`: half to even)."""
+    day, us_of_day = divmod(t_ns // 1000 + _EPOCH_US_OF_DAY, _DAY_US)
+    year, month, mday, week_s = _receiver_day(day)
+    s, microsecond = divmod(us_of_day, 1_000_000)
+    hour, minute_s = divmod(s, 3600)
+    minute, second = divmod(minute_s, 60)
+    return ReceiverTime(year, month, mday, hour, minute, second, microsecond,
+                        round((week_s + s) * 1000 + microsecond / 1000))
 
 
 def _ddmm(deg: float, hemispheres: str, width: int) -> tuple[str, str]:
@@ -193,10 +221,11 @@ def nmea_epoch(t_ns: int, lat: float, lon: float, alt: float, fix: FixType, std_
                speed_mps: float, heading_rad: float) -> bytes:
     """GGA, GST, RMC, VTG and HDT of one RTK epoch (a ZED-F9P configured for them)."""
     when = receiver_time(t_ns)
-    hms = when.strftime("%H%M%S.") + f"{when.microsecond // 10000:02d}"
+    hms = f"{when.hour:02d}{when.minute:02d}{when.second:02d}.{when.microsecond // 10000:02d}"
+    date = f"{when.day:02d}{when.month:02d}{when.year % 100:02d}"
     if fix == FixType.NO_FIX:
         gga = ("GN", "GGA", (hms, "", "", "", "", "0", "00", "99.99", "", "M", "", "M", "", ""))
-        rmc = ("GN", "RMC", (hms, "V", "", "", "", "", "", "", when.strftime("%d%m%y"), "", "", "N", "V"))
+        rmc = ("GN", "RMC", (hms, "V", "", "", "", "", "", "", date, "", "", "N", "V"))
         return _render(*gga) + _render(*rmc)
     la, ns = _ddmm(lat, "NS", 2)
     lo, ew = _ddmm(lon, "EW", 3)
@@ -205,7 +234,7 @@ def nmea_epoch(t_ns: int, lat: float, lon: float, alt: float, fix: FixType, std_
     sentences = (
         ("GN", "GGA", (hms, la, ns, lo, ew, str(NMEA_QUALITY[fix]), "14", "0.6", f"{alt:.3f}", "M", "0.000", "M", "1.0", "0001")),
         ("GN", "GST", (hms, f"{std_m:.3f}", f"{std_m:.3f}", f"{std_m:.3f}", "0.0", f"{std_m:.3f}", f"{std_m:.3f}", f"{2 * std_m:.3f}")),
-        ("GN", "RMC", (hms, "A", la, ns, lo, ew, f"{knots:.3f}", f"{course:.2f}", when.strftime("%d%m%y"), "", "", "R", "V")),
+        ("GN", "RMC", (hms, "A", la, ns, lo, ew, f"{knots:.3f}", f"{course:.2f}", date, "", "", "R", "V")),
         ("GN", "VTG", (f"{course:.2f}", "T", "", "M", f"{knots:.3f}", "N", f"{max(speed_mps, 0.0) * 3.6:.3f}", "K", "R")),
         ("GN", "HDT", (f"{course:.2f}", "T")),
     )
@@ -213,35 +242,52 @@ def nmea_epoch(t_ns: int, lat: float, lon: float, alt: float, fix: FixType, std_
 
 
 def _render(talker: str, kind: str, fields: tuple[str, ...]) -> bytes:
-    return (str(getattr(pynmea2, kind)(talker, kind, fields)) + "\r\n").encode()
+    """One sentence as pynmea2 renders it (`str(pynmea2.GGA(talker, kind, fields))`, the tests'
+    oracle): `$`, talker + type, the fields, `*` and the XOR of the characters between, CR LF."""
+    body = f"{talker}{kind},{','.join(fields)}".encode()
+    return b"$%s*%02X\r\n" % (body, functools.reduce(operator.xor, body, 0))
 
 
+UBX_SYNC = b"\xb5\x62"
+_UBX_HEADER = "<2sBBH"  # sync, class, id, payload length
 NAV_PVT = struct.Struct("<IHBBBBBBIiBBBBiiiiIIiiiiiIIHH4xihH")  # UBX-NAV-PVT payload (92 bytes)
 ESF_INS = struct.Struct("<I4xIiiiiii")  # UBX-ESF-INS payload (36 bytes)
+_NAV_PVT_FRAME = struct.Struct(_UBX_HEADER + NAV_PVT.format[1:])  # the frame up to its checksum
+_ESF_INS_FRAME = struct.Struct(_UBX_HEADER + ESF_INS.format[1:])
+
+
+def _with_checksum(frame: bytes) -> bytes:
+    """A UBX frame from sync to payload, with its checksum over class..payload appended."""
+    return frame + bytes(fletcher(memoryview(frame)[2:]))
 
 
 def ubx_frame(cls: int, msg_id: int, payload: bytes) -> bytes:
     """One UBX frame: sync, class, id, length, payload, 8-bit Fletcher checksum over class..payload."""
-    body = struct.pack("<BBH", cls, msg_id, len(payload)) + payload
-    return b"\xb5\x62" + body + bytes(fletcher(body))
+    return _with_checksum(struct.pack(_UBX_HEADER, UBX_SYNC, cls, msg_id, len(payload)) + payload)
 
 
 def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_mps: float, accel_mps2: float,
               heading_rad: float, std_m: float) -> bytes:
     """NAV-PVT and ESF-INS of one INS epoch (a dead-reckoning u-blox in fusion mode, RTK fixed).
-    Packed here with struct (the receiver's side, 100 Hz on the plant's budget); the driver
-    decodes them on layouts precompiled from pyubx2's definitions (`vilrt.drivers.gnss.ubx_layout`)."""
+    Packed here with struct, header and payload of each frame in one (the receiver's side, 100 Hz
+    on the plant's budget); the driver decodes them on layouts precompiled from pyubx2's
+    definitions (`vilrt.drivers.gnss.ubx_layout`)."""
     when = receiver_time(t_ns)
-    itow = time_of_week_ms(when)
+    itow = when.tow_ms
     heading = round(enu_rad_to_ned_deg(heading_rad) * 1e5) if valid else 0
     flags = (0x01 | 0x20 | 2 << 6) if valid else 0  # gnssFixOK, headVehValid, carrSoln = fixed
     mm = round(alt * 1e3)
-    pvt = NAV_PVT.pack(itow, when.year, when.month, when.day, when.hour, when.minute, when.second, 0x07, 20,
-                       0, 4 if valid else 0, flags, 0, 14 if valid else 0, round(lon * 1e7), round(lat * 1e7), mm, mm,
-                       round(std_m * 1e3), round(2 * std_m * 1e3), 0, 0, 0,
-                       round(max(speed_mps, 0.0) * 1e3) if valid else 0, heading, 20, 20000, 120, 0, heading, 0, 0)
-    ins = ESF_INS.pack(1 | (1 << 11 if valid else 0), itow, 0, 0, 0, round(accel_mps2 * 100) if valid else 0, 0, 0)
-    return ubx_frame(0x01, 0x07, pvt) + ubx_frame(0x10, 0x15, ins)
+    pvt = _NAV_PVT_FRAME.pack(UBX_SYNC, 0x01, 0x07, NAV_PVT.size,
+                              itow, when.year, when.month, when.day, when.hour, when.minute, when.second, 0x07, 20,
+                              0, 4 if valid else 0, flags, 0, 14 if valid else 0, round(lon * 1e7), round(lat * 1e7), mm, mm,
+                              round(std_m * 1e3), round(2 * std_m * 1e3), 0, 0, 0,
+                              round(max(speed_mps, 0.0) * 1e3) if valid else 0, heading, 20, 20000, 120, 0, heading, 0, 0)
+    ins = _ESF_INS_FRAME.pack(UBX_SYNC, 0x10, 0x15, ESF_INS.size,
+                              1 | (1 << 11 if valid else 0), itow, 0, 0, 0, round(accel_mps2 * 100) if valid else 0, 0, 0)
+    return _with_checksum(pvt) + _with_checksum(ins)
+
+
+_STATUS_FIELDS = (("gnss_link", "gnss_bytes"), ("ins_link", "ins_bytes"))  # of `bench.receivers`, per link
 
 
 class BenchReceivers:
@@ -288,11 +334,14 @@ class BenchReceivers:
 
     def fill_status(self, r: np.void) -> None:
         """The `bench.receivers` record (link generations and bytes written, for lock-step)."""
-        for name, link in (("gnss", self.gnss), ("ins", self.ins)):
-            r[f"{name}_link"] = 0 if link is None else link.generation
-            r[f"{name}_bytes"] = 0 if link is None else link.written
-        r["dropped_bytes"] = sum(link.dropped for link in (self.gnss, self.ins) if link is not None)
-        r["fix_type"], r["dropout"] = self.fix, self.silent
+        dropped = 0
+        for (link_field, bytes_field), link in zip(_STATUS_FIELDS, (self.gnss, self.ins)):
+            if link is None:
+                r[link_field] = r[bytes_field] = 0
+            else:
+                r[link_field], r[bytes_field] = link.generation, link.written
+                dropped += link.dropped
+        r["dropped_bytes"], r["fix_type"], r["dropout"] = dropped, self.fix, self.silent
 
     def close(self) -> None:
         for link in (self.gnss, self.ins):
