@@ -22,7 +22,13 @@ def frame_of(layout: UbxLayout, payload: bytes) -> bytes:
 
 
 def public(msg) -> dict:
+    """pyubx2's attributes of a message, by name."""
     return {k: v for k, v in vars(msg).items() if not k.startswith("_") and k != "identity"}
+
+
+def attributes(msg) -> dict:
+    """A layout message's attributes, by name."""
+    return {k: getattr(msg, k) for k in msg.attributes}
 
 
 @pytest.mark.parametrize("identity", PRECOMPILED)
@@ -34,8 +40,8 @@ def test_parse_gives_pyubx2s_attributes_values_and_types(identity):
         ref = UBXReader.parse(frame_of(layout, payload), validate=VALCKSUM, msgmode=GET)
         mine = layout.parse(payload)
         assert mine.identity == ref.identity
-        assert public(mine) == public(ref)
-        assert {k: type(v) for k, v in public(mine).items()} == {k: type(v) for k, v in public(ref).items()}
+        assert attributes(mine) == public(ref)
+        assert {k: type(v) for k, v in attributes(mine).items()} == {k: type(v) for k, v in public(ref).items()}
 
 
 @pytest.mark.parametrize("identity", PRECOMPILED)

@@ -2,11 +2,11 @@
 
 `pyubx2.UBXReader.parse` interprets its payload definition attribute by attribute on every
 frame. `UbxLayout` compiles the same definition (`pyubx2.ubxtypes_get.UBX_PAYLOADS_GET`, so
-pyubx2 stays the single source of the layout) once at start-up into one `struct` format, the
-scale of each scaled attribute and the shift / mask of each bit of a bitfield, and `parse`
-returns an object with pyubx2's attribute names and values: integers as integers, scaled
-attributes as `round(raw * scale, SCALROUND)`, bits as integers (tests/test_ubx_layout.py
-keeps pyubx2 as the oracle). Only flat definitions compile (no repeating groups, strings or
+pyubx2 stays the single source of the layout) once at start-up into one `struct` format and a
+message class whose attributes are pyubx2's names and values, each computed when read (a
+handler reads a third of them): integers as integers, scaled attributes as
+`round(raw * scale, SCALROUND)`, bits as integers (tests/test_ubx_layout.py keeps pyubx2 as the
+oracle); `parse` only unpacks. Only flat definitions compile (no repeating groups, strings or
 high-precision parts); the codec sends everything else, and every frame of the wrong length or
 with a bad checksum, to pyubx2 as before.
 """
@@ -14,9 +14,9 @@ with a bad checksum, to pyubx2 as before.
 from __future__ import annotations
 
 import itertools
+import operator
 import re
 import struct
-from types import SimpleNamespace
 
 from pyubx2.ubxtypes_core import SCALROUND, UBX_MSGIDS
 from pyubx2.ubxtypes_get import UBX_PAYLOADS_GET
@@ -37,18 +37,24 @@ def fletcher_ok(frame: bytes | bytearray) -> bool:
     return fletcher(frame[2:-2]) == (frame[-2], frame[-1])
 
 
-class UbxLayout:
-    """One flat pyubx2 payload definition as a struct format plus per-attribute post-processing."""
+def _scaled(item: int, scale: float) -> property:
+    return property(lambda msg: round(msg[item] * scale, SCALROUND), doc=f"raw item {item} * {scale}")
 
-    __slots__ = ("identity", "msg_class", "msg_id", "length", "_struct", "_plain", "_scaled", "_bits")
+
+def _bits(item: int, shift: int, mask: int) -> property:
+    return property(lambda msg: (msg[item] >> shift) & mask, doc=f"bits {shift}.. of raw item {item}")
+
+
+class UbxLayout:
+    """One flat pyubx2 payload definition as a struct format plus a message class over its items."""
+
+    __slots__ = ("identity", "msg_class", "msg_id", "length", "_struct", "_message")
 
     def __init__(self, identity: str) -> None:
         self.identity = identity
         self.msg_class, self.msg_id = next(k for k, v in UBX_MSGIDS.items() if v == identity)
         fmt = "<"
-        self._plain: list[tuple[int, str]] = []  # (struct item, attribute)
-        self._scaled: list[tuple[int, str, float]] = []
-        self._bits: list[tuple[int, str, int, int]] = []  # (struct item, attribute, shift, mask)
+        attributes: dict[str, property] = {}  # pyubx2's attribute -> its value from the unpacked items
         for item, (name, spec) in enumerate(UBX_PAYLOADS_GET[identity].items()):
             kind, scale = (spec, 1) if isinstance(spec, str) else spec
             if not isinstance(kind, str) or not _TYPE.fullmatch(kind) or name.startswith("_HP"):
@@ -60,28 +66,24 @@ class UbxLayout:
                 for bit, bit_kind in scale.items():
                     width = int(bit_kind[1:4])
                     if not bit.startswith("reserved"):  # pyubx2 does not set reserved bits either
-                        self._bits.append((item, bit, shift, (1 << width) - 1))
+                        attributes[bit] = _bits(item, shift, (1 << width) - 1)
                     shift += width
             elif kind[0] == "X":
                 fmt += f"{size}s"
-                self._plain.append((item, name))
+                attributes[name] = property(operator.itemgetter(item))
             elif (code := _INT_FORMATS.get(("U" if kind[0] in "EL" else kind[0], size))) is not None:
                 fmt += code  # E (enumeration) and L (logical) are unsigned integers too
-                if scale == 1:
-                    self._plain.append((item, name))
-                else:
-                    self._scaled.append((item, name, scale))
+                attributes[name] = property(operator.itemgetter(item)) if scale == 1 else _scaled(item, scale)
             else:
                 raise ValueError(f"UBX {identity}: attribute {name} of type {kind} has no precompiled layout")
+        if clash := set(attributes) & set(dir(tuple)):
+            raise ValueError(f"UBX {identity}: attributes {sorted(clash)} would shadow the message's tuple methods")
         self._struct = struct.Struct(fmt)
         self.length = self._struct.size
+        self._message = type(identity.replace("-", "_"), (tuple,), {
+            "__slots__": (), "__doc__": f"UBX {identity}: the unpacked items, pyubx2's attributes over them",
+            "identity": identity, "attributes": tuple(attributes), **attributes})
 
-    def parse(self, payload: bytes | bytearray) -> SimpleNamespace:
-        """pyubx2's attributes of one payload of exactly `length` bytes."""
-        raw = self._struct.unpack(payload)
-        out = {name: raw[item] for item, name in self._plain}
-        for item, name, scale in self._scaled:
-            out[name] = round(raw[item] * scale, SCALROUND)
-        for item, name, shift, mask in self._bits:
-            out[name] = (raw[item] >> shift) & mask
-        return SimpleNamespace(identity=self.identity, **out)
+    def parse(self, payload: bytes | bytearray) -> tuple:
+        """pyubx2's attributes (`attributes`: their names) of one payload of exactly `length` bytes."""
+        return self._message(self._struct.unpack(payload))
