@@ -27,7 +27,6 @@ class ReceiverProcess:
     def __init__(self, ctx: ProcessContext, kind: str):
         cfg = load_etc(SensorDriversConfig, "sensors.toml")
         gnss = kind == "gnss"
-        self.kind = kind
         self.out = ctx.writer("sensors.rtk" if gnss else "sensors.ins")
         solution = (lambda drops: RtkSolution(cfg.geodesy, cfg.rtk, drops)) if gnss else InsSolution
         receiver = cfg.gnss if gnss else cfg.ins
@@ -35,6 +34,7 @@ class ReceiverProcess:
         lockstep = isinstance(ctx.clock, LockstepClock) and receiver.transport == "serial"
         self.bench = ctx.reader("bench.receivers") if lockstep else None
         self._base: tuple[int, int, int] | None = None  # (transport opens, link generation, bytes announced) at open
+        self._status_fields = (f"{kind}_link", f"{kind}_bytes")  # this link's in `bench.receivers`
 
     def __call__(self, now_ns: int) -> None:
         data = self.driver.transport.read(now_ns)
@@ -48,7 +48,8 @@ class ReceiverProcess:
         status = self.bench.latest()
         if not t.is_open or status is None:
             return b""
-        generation, announced = int(status[f"{self.kind}_link"]), int(status[f"{self.kind}_bytes"])
+        link_field, bytes_field = self._status_fields
+        generation, announced = int(status[link_field]), int(status[bytes_field])
         if self._base is None or self._base[0] != t.opens:
             self._base = (t.opens, generation, announced - t.received)
         if self._base[1] != generation:

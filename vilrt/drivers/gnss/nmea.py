@@ -77,7 +77,7 @@ class NmeaCodec:
         if values is None:
             drops.add("unknown", line[:16])
             return []
-        if any(isinstance(v, float) and not math.isfinite(v) for v in values.values()):
+        if not all(map(math.isfinite, values.values())):  # values are numbers (a FixType is an int)
             drops.add("nan", line)
             return []
         if not values:

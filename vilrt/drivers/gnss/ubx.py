@@ -127,7 +127,7 @@ class UbxCodec:
         except (AttributeError, TypeError, ValueError) as exc:  # a payload of the wrong length or version
             drops.add("malformed", f"UBX {msg.identity}: {exc}")
             return []
-        if any(isinstance(v, float) and not math.isfinite(v) for v in values.values()):
+        if not all(map(math.isfinite, values.values())):  # values are numbers (a FixType is an int)
             drops.add("nan", f"UBX {msg.identity}")
             return []
         return [Observation(msg.iTOW * 1e-3, values)] if values else []
