@@ -2,9 +2,9 @@
 exponential backoff when it fails, and re-opened when it stalls.
 
 `read(now_ns)` never blocks and never raises: it returns the bytes that arrived (b"" when none or
-while closed). A failed open, a lost device (a USB receiver unplugged: pyserial raises), a closed
-or reset TCP connection and a stream silent for `stall_s` close the transport, count the event in
-`drops` and log it; the next open is tried after the backoff (`backoff_initial_s` doubling to
+while closed). A failed open, a lost device (a USB receiver unplugged: its read fails or reads
+nothing), a closed or reset TCP connection and a stream silent for `stall_s` close the
+transport, count the event in `drops` and log it; the next open is tried after the backoff (`backoff_initial_s` doubling to
 `backoff_max_s`, reset by the first bytes of a new connection). Times come from the caller's
 clock, so the backoff runs on simulated time in lock-step.
 """
@@ -12,6 +12,7 @@ clock, so the backoff runs on simulated time in lock-step.
 from __future__ import annotations
 
 import errno
+import os
 import select
 import socket
 from pathlib import Path
@@ -107,18 +108,28 @@ class SerialTransport(Transport):
         super().__init__(f"serial {device}", drops, **timing)
         self.device, self.baud = device, baud
         self._port: serial.Serial | None = None
+        self._readable: select.poll | None = None  # the open port's descriptor, polled before each read
 
     def _open(self) -> None:
         try:
             self._port = serial.Serial(str(self.device), self.baud, timeout=0, exclusive=True)
         except (serial.SerialException, ValueError) as exc:
             raise OSError(str(exc)) from None
+        self._readable = select.poll()
+        self._readable.register(self._port.fd, select.POLLIN)
 
     def _read(self) -> bytes:
+        """What pyserial's `read(timeout=0)` returns, without its select and timeout objects per
+        call: a port that polls readable is read once; readable and empty is a vanished device."""
+        if not self._readable.poll(0):
+            return b""
         try:
-            return self._port.read(READ_SIZE)
-        except serial.SerialException as exc:  # also raised for a vanished device
-            raise OSError(str(exc)) from None
+            data = os.read(self._port.fd, READ_SIZE)
+        except BlockingIOError:
+            return b""
+        if not data:
+            raise OSError("device reports readiness to read but returned no data (disconnected?)")
+        return data
 
     def _close(self) -> None:
         self._port.close()
