@@ -258,7 +258,7 @@ _ESF_INS_FRAME = struct.Struct(_UBX_HEADER + ESF_INS.format[1:])
 
 def _with_checksum(frame: bytes) -> bytes:
     """A UBX frame from sync to payload, with its checksum over class..payload appended."""
-    return frame + bytes(fletcher(memoryview(frame)[2:]))
+    return frame + bytes(fletcher(frame[2:]))  # a copy of the body sums faster than a memoryview
 
 
 def ubx_frame(cls: int, msg_id: int, payload: bytes) -> bytes:
