@@ -76,3 +76,27 @@ def test_drivers_and_plant_in_separate_processes(monkeypatch):
             bus.shutdown()
         stop.set()
         proc.join(10)
+
+
+def test_the_actuator_drivers_node_takes_only_the_motor_drivers_feedback(ns):
+    """The low level's node on a shared vehicle bus (as `vilrt.processes.lowlevel` opens it):
+    OBD-II replies, EV-CAN broadcasts and an extended id equal to a feedback id never reach it."""
+    import can
+
+    from vilrt.drivers.actuator_protocol import ACTUATOR_STATUS_ID, ENCODER_FEEDBACK_ID
+    from vilrt.drivers.canbus import drain
+    from vilrt.drivers.evcan import LEAF_BATTERY_ID
+
+    lowlevel = can.Bus(interface="vilrt_shm", channel="vehicle", namespace=ns.name)
+    lowlevel.set_filters(ActuatorDriver.receive_filters())
+    other = can.Bus(interface="vilrt_shm", channel="vehicle", namespace=ns.name)
+    try:
+        sent = [(ACTUATOR_STATUS_ID, False), (0x7E8, False), (LEAF_BATTERY_ID, False), (ENCODER_FEEDBACK_ID, True),
+                (ENCODER_FEEDBACK_ID, False), (0x7DF, False)]
+        for ident, extended in sent:
+            other.send(can.Message(arbitration_id=ident, is_extended_id=extended, data=bytes(8)))
+        got = [(m.arbitration_id, m.is_extended_id) for m in drain(lowlevel)]
+        assert got == [(ACTUATOR_STATUS_ID, False), (ENCODER_FEEDBACK_ID, False)]
+    finally:
+        lowlevel.shutdown()
+        other.shutdown()

@@ -146,6 +146,14 @@ class ActuatorDriver:
             fb.pedal_pos = sig["PedalPos"]
             fb.steer_pos_rad = sig["SteerPos"]
 
+    @staticmethod
+    def receive_filters() -> list[dict]:
+        """python-can receive filters for exactly the frames this driver reads: the motor
+        driver's ``ACTUATOR_STATUS`` and ``ENCODER_FEEDBACK`` (11-bit). Its own bus node should
+        take them (``bus.set_filters``; socketcan: kernel filters, ``vilrt_shm``: the node's
+        acceptance filter), so OBD-II, EV-CAN and the rest of a vehicle bus cost the loop nothing."""
+        return [{"can_id": ident, "can_mask": 0x7FF, "extended": False} for ident in (ACTUATOR_STATUS_ID, ENCODER_FEEDBACK_ID)]
+
     def poll(self, now_ns: int) -> ActuatorFeedback:
         """Consume queued feedback frames; returns the (in-place updated) feedback."""
         for msg in drain(self.bus):

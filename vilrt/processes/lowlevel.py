@@ -42,6 +42,7 @@ class LowLevelProcess:
         self.llc = LowLevelController(params, pedal_map, experiment_track(exp.track))
         self.bus = bench_bus(exp)
         self.actuator = ActuatorDriver(self.bus, load_etc(ActuatorDriverParams, "actuators.toml"))
+        self.bus.set_filters(self.actuator.receive_filters())  # its node reads only the motor driver's feedback
         self.ins, self.rtk = ctx.reader("sensors.ins"), ctx.reader("sensors.rtk")
         self.plan, self.estop = ctx.reader("planner.plan"), ctx.reader("estop")
         self.out, self.status = ctx.writer("ego.state"), ctx.writer("lowlevel.status")
