@@ -99,7 +99,8 @@ def server(tmp_path):
     """A fork server on a socket pair, spoken to in its protocol: (process, socket file)."""
     ours, theirs = socket.socketpair()
     popen = subprocess.Popen([sys.executable, "-P", "-m", "vilrt.core.forkserver", "--namespace", "unit",
-                              "--fd", str(theirs.fileno())], pass_fds=(theirs.fileno(),))
+                              "--fd", str(theirs.fileno()), "--log", str(tmp_path / "forkserver.log")],
+                             pass_fds=(theirs.fileno(),))
     theirs.close()
     lines = ours.makefile("rwb")
     assert json.loads(lines.readline()) == {"ready": True}
@@ -143,3 +144,25 @@ def test_a_forked_runner_exits_with_its_status_and_writes_its_log(tmp_path):
         usage.kill()  # a reaped process is never signalled (its pid may be someone else's by now)
     finally:
         server.close()
+
+
+def test_the_server_creates_its_log_with_the_first_request_and_reports_a_failed_preload_there(tmp_path):
+    """It may start before the run directory exists (beside the supervisor's pre-flight, which a
+    bad config ends with nothing created): nothing is written until a process is asked of it."""
+    run_dir = tmp_path / "run"
+    server = ForkServer.start("unit", ["vilrt.core.runner", "no_such_module_here"], run_dir / "forkserver.log")
+    try:  # the first spawn waits for the server's imports; its log's directory is missing: it serves on
+        assert server.spawn(["--help"], tmp_path / "help.log").wait(timeout=20) == 0
+    finally:
+        server.close()
+    assert not run_dir.exists()  # the server made no directory
+    run_dir.mkdir()
+    server = ForkServer.start("unit", ["vilrt.core.runner", "no_such_module_here"], run_dir / "forkserver.log")
+    try:
+        assert not (run_dir / "forkserver.log").exists()
+        usage = server.spawn(["--help"], tmp_path / "help2.log")
+        assert usage.wait(timeout=20) == 0
+    finally:
+        server.close()
+    log_text = (run_dir / "forkserver.log").read_text()
+    assert "preloading no_such_module_here failed (ModuleNotFoundError" in log_text

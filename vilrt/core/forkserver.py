@@ -108,12 +108,14 @@ class ForkServer:
 
     @classmethod
     def start(cls, namespace: str, modules: list[str], log_path: Path) -> ForkServer:
+        """Start the server; it imports `modules` at once and opens `log_path` (appending) with the
+        first request, so it may start before the run directory exists (and before the
+        supervisor's pre-flight, which a bad config ends with nothing created)."""
         ours, theirs = socket.socketpair()
         cmd = [sys.executable, "-P", "-m", "vilrt.core.forkserver", "--namespace", namespace,
-               "--fd", str(theirs.fileno()), "--preload", ",".join(modules)]
-        with open(log_path, "ab") as out:
-            popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                     pass_fds=(theirs.fileno(),))
+               "--fd", str(theirs.fileno()), "--preload", ",".join(modules), "--log", str(log_path)]
+        popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 pass_fds=(theirs.fileno(),))
         theirs.close()
         return cls(popen, ours)
 
@@ -235,15 +237,26 @@ def _become_process(request: dict, conn: socket.socket) -> int:
     return 0  # not reached
 
 
-def serve(conn: socket.socket, modules: list[str]) -> int:
-    for module in modules:  # a module that fails here is imported (and its error reported) by its process
+def _log_to(path: Path) -> None:
+    """The server's stdout and stderr from now on: `path`, appended to."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    out = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    os.dup2(out, 1)
+    os.dup2(out, 2)
+    os.close(out)
+
+
+def serve(conn: socket.socket, modules: list[str], log_path: Path) -> int:
+    failures = []  # a module that fails here is imported (and its error reported) by its process
+    for module in modules:
         try:
             importlib.import_module(module)
         except Exception as exc:  # noqa: BLE001
-            print(f"fork server: preloading {module} failed ({type(exc).__name__}: {exc})", file=sys.stderr)
+            failures.append(f"fork server: preloading {module} failed ({type(exc).__name__}: {exc})")
     gc.freeze()  # what the imports made is never collected in the processes: its pages stay shared
     conn.sendall(b'{"ready": true}\n')
-    buffer = b""
+    buffer, logging_to_file = b"", False
     while True:
         data = conn.recv(65536)
         if not data:  # the supervisor closed its end: leave at once (tearing down every module took ~0.1 s)
@@ -261,6 +274,14 @@ def serve(conn: socket.socket, modules: list[str]) -> int:
             except (ValueError, KeyError, TypeError) as exc:
                 conn.sendall(json.dumps({"error": f"malformed request ({exc})"}).encode() + b"\n")
                 continue
+            if not logging_to_file:  # the first request: the run directory exists now
+                logging_to_file = True
+                try:
+                    _log_to(log_path)
+                except OSError:  # no log (its directory is gone): serve on, silent
+                    pass
+                for failure in failures:
+                    print(failure, file=sys.stderr, flush=True)
             if _fork(request, conn) is not None:
                 return _become_process(request, conn)
 
@@ -270,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--namespace", required=True, help="the instance (shown in ps; the server serves only it)")
     parser.add_argument("--fd", type=int, required=True, help="the socket shared with the supervisor")
     parser.add_argument("--preload", default="", help="modules to import before serving (comma-separated)")
+    parser.add_argument("--log", type=Path, required=True, help="the server's log, opened with the first request")
     args = parser.parse_args(argv)
     try:
         _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -277,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the supervisor's to handle
     conn = socket.socket(fileno=args.fd)
-    return serve(conn, [m for m in args.preload.split(",") if m])
+    return serve(conn, [m for m in args.preload.split(",") if m], args.log)
 
 
 if __name__ == "__main__":

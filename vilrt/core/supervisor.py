@@ -20,6 +20,9 @@ Responsibilities, in order of a run:
 
 Before anything exists, the constructor runs the pre-flight (`vilrt.core.preflight`): every entry is
 resolved and every config file the processes will read is validated, or ConfigError is raised.
+The fork server (`vilrt.core.forkserver`) is started just before it, so that its imports of the
+same modules run beside the pre-flight's; it creates nothing (not even its log) until the first
+process is asked of it, and is closed when the pre-flight fails or the namespace is taken.
 
 In lock-step mode the supervisor also runs the `LockstepScheduler`: turns in simulated time, one
 at a time (the processes hand them over among themselves between the supervisor's 10 Hz records
@@ -102,18 +105,25 @@ class Child:
 class Supervisor:
     def __init__(self, runtime: RuntimeConfig, *, namespace: str | None = None,
                  duration_s: float | None = None, run_dir: Path | None = None):
-        preflight(runtime)
         self.runtime = runtime
         self.ns = Namespace(namespace or runtime.instance.namespace)
         self.duration_ns = None if duration_s is None else round(duration_s * 1e9)
         self.processes = runtime.enabled_processes()
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.run_dir = (run_dir or Path(os.environ.get("VILRT_RUN_DIR", "runs"))) / f"{stamp}-{self.ns.name}"
+        # the fork server imports the processes' modules while the pre-flight imports them here
+        # (on two CPUs at once); it creates nothing before its first request
+        self._fork_server: ForkServer | None = self._start_fork_server() if runtime.supervisor.fork_server else None
+        try:
+            preflight(runtime)
+        except BaseException:
+            self._close_fork_server()
+            raise
         self.lockstep = runtime.clock.mode == "lockstep"
         self.stop = StopFlag()
         self.stop_reason = ""
         self.problems: list[str] = []  # why the run was not clean (filled at shutdown)
         self._fault_latches: list[str] = []  # reasons of the e-stop latches for faults
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.run_dir = (run_dir or Path(os.environ.get("VILRT_RUN_DIR", "runs"))) / f"{stamp}-{self.ns.name}"
         self.children: list[Child] = []
         self._lock = InstanceLock(self.ns)
         self._systemd = SystemdNotifier()
@@ -126,7 +136,6 @@ class Supervisor:
         self._scheduler: LockstepScheduler | None = None
         self._turn_plan: TurnPlan | None = None  # lock-step: who may take turns side by side
         self.turns = TurnCounts()
-        self._fork_server: ForkServer | None = None
         self.cpu_claim: CpuClaim | None = None  # lock-step: the CPUs the instance runs on
         self.cpu_latency: CpuLatencyRequest | None = None  # real time: idle CPUs kept in shallow idle states
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
@@ -138,7 +147,11 @@ class Supervisor:
 
     # --- set-up ------------------------------------------------------------------------------
     def start(self) -> None:
-        self._lock.acquire()
+        try:
+            self._lock.acquire()
+        except BaseException:  # the namespace is taken: nothing of this instance runs
+            self._close_fork_server()
+            raise
         if self._lock.removed_stale:
             log.warning("removed %d stale objects of a crashed instance '%s': %s", len(self._lock.removed_stale),
                         self.ns.name, ", ".join(os.path.basename(p) for p in self._lock.removed_stale))
@@ -183,8 +196,10 @@ class Supervisor:
                                          time.time_ns(), self.runtime.stack, tuple((p.name, p.rate_hz) for p in self.processes),
                                          tuple(table)))
         self.estop.publish(self.now_ns())
-        if self.runtime.supervisor.fork_server:
-            self._start_fork_server()
+        if self._fork_server is not None:
+            log.info("started the fork server (pid %d)", self._fork_server.pid)
+            if self.cpu_claim is not None and self.cpu_claim.cpus:  # started before the claim: onto its CPUs
+                os.sched_setaffinity(self._fork_server.pid, set(self.cpu_claim.cpus))
         if self._lanes():  # the fork server keeps every claimed CPU; the supervisor takes lane 0's
             os.sched_setaffinity(0, {self.cpu_claim.cpus[0]})
         for child in self.children:
@@ -203,13 +218,18 @@ class Supervisor:
             return
         log.info("real time: CPU latency held at %d us for the run (idle CPUs stay in shallow idle states)", latency_us)
 
-    def _start_fork_server(self) -> None:
+    def _start_fork_server(self) -> ForkServer | None:
         modules = sorted({p.entry.partition(":")[0] for p in self.processes})
         try:
-            self._fork_server = ForkServer.start(self.ns.name, modules, self.run_dir / "forkserver.log")
-            log.info("started the fork server (pid %d)", self._fork_server.pid)
+            return ForkServer.start(self.ns.name, modules, self.run_dir / "forkserver.log")
         except OSError as exc:
             log.warning("fork server did not start (%s): every process starts a fresh interpreter", exc)
+            return None
+
+    def _close_fork_server(self) -> None:
+        if self._fork_server is not None:
+            self._fork_server.close()
+            self._fork_server = None
 
     def _spawn(self, child: Child) -> None:
         if self._scheduler:
@@ -242,8 +262,7 @@ class Supervisor:
             except ForkServerError as exc:
                 log.warning("%s: every process starts a fresh interpreter from now on (log: %s)", exc,
                             self.run_dir / "forkserver.log")
-                self._fork_server.close()
-                self._fork_server = None
+                self._close_fork_server()
         # -P: the working directory is not put on sys.path, so a child runs this installation's
         # vilrt even when started from a directory that holds another checkout's vilrt/ (the fork
         # server is started with -P too)
@@ -688,9 +707,7 @@ class Supervisor:
         return problems
 
     def _release(self) -> None:
-        if self._fork_server is not None:
-            self._fork_server.close()
-            self._fork_server = None
+        self._close_fork_server()
         for child in self.children:
             child.health.close()
             child.sup.close()
