@@ -166,3 +166,12 @@ def test_a_process_killed_while_turns_run_side_by_side_is_handled_as_one_at_a_ti
     assert_controlled_stop_after(run, FAULT_AT_S)
     assert max(r["restarts"] for r in run.topics["sup.planner"]) >= 1
     assert "stopped (duration elapsed)" in run.output
+
+
+def test_a_sub_config_override_reaches_the_process_that_reads_the_file(tmp_path, ns):
+    """`--set obd.icev.rate_hz=2` (a key of etc/obd/icev.toml, not of vilrt.toml): the obdlogger,
+    forked from the fork server, polls its six PIDs at 2 Hz instead of the file's 8 Hz."""
+    run = run_stack(tmp_path, ns.name, 4.0, "obd.icev.rate_hz=2.0")
+    assert run.returncode == 0, run.output
+    samples = run.topics["obd.samples"]
+    assert 2 * 6 * 4 - 6 <= len(samples) <= 2 * 6 * 4 + 6  # 8 Hz would be 192

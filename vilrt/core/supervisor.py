@@ -50,7 +50,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from vilrt.config import ProcessConfig, RuntimeConfig
+from vilrt.config import ProcessConfig, RuntimeConfig, use_runtime
 from vilrt.core import faults
 from vilrt.core.clock import LockstepScheduler, StopFlag
 from vilrt.core.cpu_claim import CpuClaim
@@ -112,7 +112,9 @@ class Supervisor:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = (run_dir or Path(os.environ.get("VILRT_RUN_DIR", "runs"))) / f"{stamp}-{self.ns.name}"
         # the fork server imports the processes' modules while the pre-flight imports them here
-        # (on two CPUs at once); it creates nothing before its first request
+        # (on two CPUs at once); it creates nothing before its first request. Its processes inherit
+        # its environment: this run's sub-config directory and overrides (set again by the pre-flight)
+        use_runtime(runtime)
         self._fork_server: ForkServer | None = self._start_fork_server() if runtime.supervisor.fork_server else None
         try:
             preflight(runtime)
