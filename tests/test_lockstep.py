@@ -74,7 +74,8 @@ def test_profile_dir_profiles_every_process_loop(tmp_path, ns):
 
 def test_timers_time_named_methods_per_call_in_every_process_that_runs_them(tmp_path, ns):
     """`VILRT_TIMERS` (tools/profile_stack.py --timers): each process times the named methods of
-    the modules it imported, per call; the loop's statistics take one sample per cycle. A spec naming a missing method is reported, one of a module nobody imports is skipped."""
+    the modules it imported, per call; the loop's statistics take one sample per cycle. A spec
+    naming a missing method is reported, one of a module nobody imports is skipped."""
     import json
 
     out = tmp_path / "timers"

@@ -100,7 +100,8 @@ def running_pids(checkout: Path, namespace: str, proc: subprocess.Popen) -> dict
     out = subprocess.run([str(checkout / ".venv" / "bin" / "python"), "-c", RUNNING_PIDS, namespace], cwd=checkout,
                          capture_output=True, text=True).stdout
     if not out.strip():
-        raise SystemExit(f"the stack did not come up (exit {proc.poll()}):\n{proc.stdout.read() if proc.poll() is not None else ''}")
+        exited = proc.poll() is not None
+        raise SystemExit(f"the stack did not come up (exit {proc.poll()}):\n{proc.stdout.read() if exited else ''}")
     return json.loads(out)
 
 

@@ -349,7 +349,8 @@ class SupervisorConfig:
     restart_backoff_max_s: float = between(0.01, 3600.0, 10.0)
     restart_backoff_reset_s: float = between(0.0, 86400.0, 30.0)  # a process that ran this long gets its backoff reset
     # a process is silent after this many of its heartbeat periods (`ProcessConfig.heartbeat_cycles`)
-    # without a heartbeat, plus the margin: a loaded VM pauses every process at once for up to ~230 ms (cyclictest), which must not count
+    # without a heartbeat, plus the margin: a loaded VM pauses every process at once for up to
+    # ~230 ms (cyclictest), which must not count
     heartbeat_periods: int = between(2, 10_000, 5)
     heartbeat_margin_s: float = between(0.0, 60.0, 0.3)
     # start processes by forking a server that has their modules imported (vilrt.core.forkserver);

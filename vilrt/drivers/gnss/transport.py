@@ -4,9 +4,9 @@ exponential backoff when it fails, and re-opened when it stalls.
 `read(now_ns)` never blocks and never raises: it returns the bytes that arrived (b"" when none or
 while closed). A failed open, a lost device (a USB receiver unplugged: its read fails or reads
 nothing), a closed or reset TCP connection and a stream silent for `stall_s` close the
-transport, count the event in `drops` and log it; the next open is tried after the backoff (`backoff_initial_s` doubling to
-`backoff_max_s`, reset by the first bytes of a new connection). Times come from the caller's
-clock, so the backoff runs on simulated time in lock-step.
+transport, count the event in `drops` and log it; the next open is tried after the backoff
+(`backoff_initial_s` doubling to `backoff_max_s`, reset by the first bytes of a new connection).
+Times come from the caller's clock, so the backoff runs on simulated time in lock-step.
 """
 
 from __future__ import annotations
