@@ -12,6 +12,7 @@ from vilrt.drivers.gnss.sensors_config import GeodesyConfig, ReceiverConfig, Rtk
 from vilrt.drivers.gnss.solution import InsSolution, RtkSolution
 from vilrt.msgs.topics import INS, RTK
 from vilrt.plant.receivers import PtyLink, ubx_frame
+from vilrt.shm.record_view import record_view
 
 S = 1_000_000_000
 
@@ -38,7 +39,8 @@ class Rig:
         rcfg = ReceiverConfig(device=f"{kind}.pty", protocols=protocols, **cfg)
         make = (lambda d: RtkSolution(geodesy, gate, d)) if kind == "gnss" else InsSolution
         self.driver = ReceiverDriver(rcfg, tmp_path, logging.getLogger("test.gnss"), f"test {kind}", make)
-        self.record = np.zeros((), (RTK if kind == "gnss" else INS).dtype)[()]
+        self.buffer = np.zeros(1, (RTK if kind == "gnss" else INS).dtype)
+        self.record, self.fields = self.buffer[0], record_view(self.buffer)  # the driver fills the fields
         self.records: list[np.void] = []
         self.now_ns = S
         self._pending = 0  # bytes written to the link and not read yet
@@ -69,7 +71,7 @@ class Rig:
             select.select([t.fileno()], [], [], 2.0)
             data += t.read(self.now_ns)
         new: list[np.void] = []
-        self.driver.poll(self.now_ns, self.record, lambda: new.append(self.record.copy()), bytes(data))
+        self.driver.poll(self.now_ns, self.fields, lambda: new.append(self.record.copy()), bytes(data))
         self.records += new
         return new
 

@@ -333,3 +333,50 @@ def test_the_acceptance_filter_delivers_exactly_what_python_cans_filter_rule_acc
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def _drain_one_frame_at_a_time(bus) -> list[can.Message]:
+    """python-can's interface contract, one `_recv_internal` per frame: the generic path of
+    `vilrt.drivers.canbus.drain`, the oracle of the bus's own `drain_queued`."""
+    out = []
+    while True:
+        msg, filtered = bus._recv_internal(timeout=0.0)
+        if msg is None:
+            return out
+        if filtered or bus._matches_filters(msg):
+            out.append(msg)
+
+
+def test_drain_returns_what_one_frame_at_a_time_returns_and_reads_each_ring_once(ns, monkeypatch):
+    filters = [{"can_id": 0x100, "can_mask": 0x700}]
+    senders = [open_bus(ns) for _ in range(3)]
+    fast, generic = open_bus(ns, can_filters=filters), open_bus(ns, can_filters=filters)
+    reads = []
+    original_read = type(fast)._read
+    monkeypatch.setattr(type(fast), "_read", lambda self, reader, is_rx: reads.append(self) or original_read(self, reader, is_rx))
+    try:
+        def send(count):
+            for i in range(count):
+                for k, bus in enumerate(senders):  # a frame the filter rejects after each accepted one
+                    bus.send(can.Message(arbitration_id=0x100 + k, is_extended_id=False, data=i.to_bytes(2, "little")))
+                    bus.send(can.Message(arbitration_id=0x200 + k, is_extended_id=False))
+
+        def key(frames):
+            return [(m.arbitration_id, bytes(m.data)) for m in frames]  # each node has its own epoch offset
+
+        send(100)  # more than one batch (64 frames) of every ring
+        expected = key(_drain_one_frame_at_a_time(generic))
+        assert len(expected) == 300
+        got = drain(fast, max_frames=250)
+        assert key(got) == expected[:250]
+        assert key(drain(fast)) == expected[250:]  # the rest, then nothing
+        assert drain(fast) == []
+        send(5)
+        reads.clear()
+        assert key(drain(fast)) == key(_drain_one_frame_at_a_time(generic))
+        rings = len(senders) + 1  # the other receiver is a node too
+        assert sum(r is fast for r in reads) == rings, "each ring read once"
+        assert sum(r is generic for r in reads) == 2 * rings, "the oracle reads each ring once more to find it empty"
+    finally:
+        for bus in (*senders, fast, generic):
+            bus.shutdown()

@@ -152,21 +152,18 @@ class LoopRunner:
     def _heartbeat(self) -> None:
         if self.health is None:
             return
-        r = self.health.record
+        r = self.health.fields
         s = self.stats
-        r["t_ns"] = self.clock.now_ns()
-        r["mono_ns"] = time.monotonic_ns()
-        r["pid"] = os.getpid()
-        r["state"] = self.state
-        r["cycles"] = s.cycles
-        r["overruns"] = s.overruns
-        r["missed"] = s.missed
-        r["step_errors"] = s.step_errors
-        r["rate_hz"] = self._rate_hz
+        r.t_ns = self.clock.now_ns()
+        r.mono_ns = time.monotonic_ns()
+        r.pid = os.getpid()
+        r.state = self.state
+        r.cycles, r.overruns, r.missed, r.step_errors = s.cycles, s.overruns, s.missed, s.step_errors
+        r.rate_hz = self._rate_hz
         for key, value in self._summary.items():
-            r[key] = value
+            setattr(r, key, value)
         if self.lost_counter is not None:
-            r["lost"] = self.lost_counter()
+            r.lost = self.lost_counter()
         self.health.publish()
 
 

@@ -61,8 +61,14 @@ def drain(bus: can.BusABC, max_frames: int = 1000) -> list[can.Message]:
     one frame its software filter rejects, leaving the rest queued. So this uses the interface-level
     contract ``_recv_internal`` / ``_matches_filters`` that every python-can interface implements.
     Bounded by ``max_frames`` so a flood cannot stall a loop; a read error ends this drain (the next
-    call tries again) instead of raising into the loop.
+    call tries again) instead of raising into the loop. A bus with a ``drain_queued(max_frames)``
+    (the bench's `vilrt_shm`) returns the same frames itself, with fewer reads.
     """
+    if (drain_queued := getattr(bus, "drain_queued", None)) is not None:
+        try:
+            return drain_queued(max_frames)
+        except can.CanError:
+            return []
     frames = []
     for _ in range(max_frames):
         try:

@@ -67,6 +67,7 @@ assert FRAME_STRUCT.size == FRAME_DTYPE.itemsize
 RING_DEPTH = 4096
 HOUSEKEEPING_PERIOD_NS = 100_000_000  # how often a receiving node looks for dead or expired nodes
 POLL_SLEEP_S = 0.0002
+READ_BATCH = 64  # frames read from one ring at a time
 FD_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 
 _node_counter = itertools.count()
@@ -276,13 +277,14 @@ class ShmBus(can.BusABC):
         if self._accept is not None:  # frames collected before the change are held to it too
             self._pending = [m for m in self._pending if _accepted(self._accept, m.arbitration_id, m.is_extended_id)]
 
-    def _read(self, reader: RingReader, is_rx: bool) -> None:
+    def _read(self, reader: RingReader, is_rx: bool) -> bool:
+        """Queue the next frames of one ring; True if there may be more (a full batch was read)."""
         lost = reader.lost
-        batch = reader.next_batch(64)
+        batch = reader.next_batch(READ_BATCH)
         if lost != reader.lost:
             self.frames_lost += reader.lost - lost
         if not len(batch):
-            return
+            return False
         raw = batch["data"].tobytes()
         accept = self._accept
         for k, (t_ns, ident, flags, dlc) in enumerate(batch[["t_ns", "arbitration_id", "flags", "dlc"]].tolist()):
@@ -311,18 +313,43 @@ class ShmBus(can.BusABC):
                 channel=self._channel,
                 check=False,
             ))
+        return len(batch) == READ_BATCH
 
-    def _collect(self) -> None:
-        if self._own is not None:
-            self._read(self._own, False)
+    def _collect(self) -> bool:
+        """Queue the next frames of every ring; True if a ring may hold more."""
+        more = self._read(self._own, False) if self._own is not None else False
         for peer in self._peers.values():
-            self._read(peer.reader, True)
+            more = self._read(peer.reader, True) or more
         if self._closing:
             for serial in [s for s, p in self._peers.items() if p.final is not None and p.reader.cursor >= p.final]:
                 self._peers.pop(serial).reader.close()  # a closed node, read to its last frame
                 self._closing -= 1
         if len(self._pending) > 1:
             self._pending.sort(key=lambda m: m.timestamp)
+        return more
+
+    def _refresh_and_collect(self) -> bool:
+        """Attach to new nodes, let dead ones be reaped when due, queue the next frames; True if a
+        ring may hold more."""
+        generation = self._dir.generation
+        if generation != self._generation:
+            self._generation = generation
+            self._scan(self._dir.entries(), at_open=False)
+        now = time.monotonic_ns()
+        if now >= self._next_housekeeping:
+            self._housekeeping(now)
+        return self._collect()
+
+    def drain_queued(self, max_frames: int) -> list[can.Message]:
+        """Every frame already queued, up to `max_frames`, filters applied: what
+        `vilrt.drivers.canbus.drain` returns, with each ring read once per call instead of once more
+        to find it empty (the bench's 100 Hz loops drain every cycle)."""
+        if self._is_shutdown:
+            raise can.CanOperationError("vilrt_shm: recv() on a bus that is shut down")
+        while len(self._pending) < max_frames and self._refresh_and_collect():
+            pass  # a full batch was read from some ring: it may hold more
+        frames, self._pending = self._pending[:max_frames], self._pending[max_frames:]
+        return frames
 
     def _recv_internal(self, timeout: float | None):
         if self._is_shutdown:
@@ -330,14 +357,7 @@ class ShmBus(can.BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             if not self._pending:
-                generation = self._dir.generation
-                if generation != self._generation:
-                    self._generation = generation
-                    self._scan(self._dir.entries(), at_open=False)
-                now = time.monotonic_ns()
-                if now >= self._next_housekeeping:
-                    self._housekeeping(now)
-                self._collect()
+                self._refresh_and_collect()
             if self._pending:
                 return self._pending.pop(0), self._accept is not None
             if deadline is not None and time.monotonic() >= deadline:

@@ -287,7 +287,6 @@ def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_
     return _with_checksum(pvt) + _with_checksum(ins)
 
 
-_STATUS_FIELDS = (("gnss_link", "gnss_bytes"), ("ins_link", "ins_bytes"))  # of `bench.receivers`, per link
 
 
 class BenchReceivers:
@@ -332,16 +331,14 @@ class BenchReceivers:
         e, n = reference_to_antenna(x_m, y_m, self._motion[1], self.geodesy.antenna_forward_m, self.geodesy.antenna_left_m)
         return self.frame.to_geodetic(e, n, 0.0)
 
-    def fill_status(self, r: np.void) -> None:
-        """The `bench.receivers` record (link generations and bytes written, for lock-step)."""
-        dropped = 0
-        for (link_field, bytes_field), link in zip(_STATUS_FIELDS, (self.gnss, self.ins)):
-            if link is None:
-                r[link_field] = r[bytes_field] = 0
-            else:
-                r[link_field], r[bytes_field] = link.generation, link.written
-                dropped += link.dropped
-        r["dropped_bytes"], r["fix_type"], r["dropout"] = dropped, self.fix, self.silent
+    def fill_status(self, r) -> None:
+        """The `bench.receivers` record (link generations and bytes written, for lock-step), through
+        the writer's `fields` view."""
+        gnss, ins = self.gnss, self.ins
+        r.gnss_link, r.gnss_bytes = (0, 0) if gnss is None else (gnss.generation, gnss.written)
+        r.ins_link, r.ins_bytes = (0, 0) if ins is None else (ins.generation, ins.written)
+        r.dropped_bytes = (0 if gnss is None else gnss.dropped) + (0 if ins is None else ins.dropped)
+        r.fix_type, r.dropout = self.fix, self.silent
 
     def close(self) -> None:
         for link in (self.gnss, self.ins):

@@ -32,6 +32,9 @@ from vilrt.track import experiment_track
 
 
 STALE_BITS = tuple(int(bit) for bit in StaleSensor)  # in est.stale's order; plain ints: no enum walk per cycle
+INS_FIELDS = ["t_ns", "speed_mps", "accel_mps2", "heading_rad", "speed_std_mps"]  # LowLevelController.on_ins
+RTK_FIELDS = ["t_ns", "x_m", "y_m", "std_e_m", "std_n_m", "fix_type"]  # _on_rtk
+SAMPLE_BATCH = 64  # records read from a sensor topic at a time
 
 
 class LowLevelProcess:
@@ -53,28 +56,30 @@ class LowLevelProcess:
         """Every new INS and RTK sample, merged in time order: the drivers publish from separate
         processes, so an RTK fix can be older than INS samples read in the same cycle, and the
         estimator rejects a sample older than its state as late."""
-        rtk = self._drain(self.rtk)
+        rtk = self._new_samples(self.rtk, RTK_FIELDS)
         j = 0
-        while len(batch := self.ins.next_batch(64)):
-            for r in batch:
-                while j < len(rtk) and rtk[j]["t_ns"] <= r["t_ns"]:
-                    self._on_rtk(llc, rtk[j])
-                    j += 1
-                llc.on_ins(r["t_ns"] * 1e-9, r["speed_mps"], r["accel_mps2"], r["heading_rad"], r["speed_std_mps"])
-        for r in rtk[j:]:
-            self._on_rtk(llc, r)
+        for t_ns, speed, accel, heading, speed_std in self._new_samples(self.ins, INS_FIELDS):
+            while j < len(rtk) and rtk[j][0] <= t_ns:
+                self._on_rtk(llc, *rtk[j])
+                j += 1
+            llc.on_ins(t_ns * 1e-9, speed, accel, heading, speed_std)
+        for sample in rtk[j:]:
+            self._on_rtk(llc, *sample)
 
     @staticmethod
-    def _on_rtk(llc, r) -> None:
-        llc.on_rtk(r["t_ns"] * 1e-9, r["x_m"], r["y_m"], float(np.fmax(r["std_e_m"], r["std_n_m"])), r["fix_type"])
+    def _on_rtk(llc, t_ns: int, x_m: float, y_m: float, std_e_m: float, std_n_m: float, fix_type: int) -> None:
+        llc.on_rtk(t_ns * 1e-9, x_m, y_m, float(np.fmax(std_e_m, std_n_m)), fix_type)
 
     @staticmethod
-    def _drain(reader) -> list:
-        """Every RTK record not yet read, as copies (a batch view is reused by the next call)."""
+    def _new_samples(reader, fields: list[str]) -> list[tuple]:
+        """The `fields` of every record not yet read, as tuples of Python numbers (one `tolist`
+        per batch: iterating numpy records costs ~5 us per record)."""
         out = []
-        while len(batch := reader.next_batch(16)):
-            out.extend(batch.copy())
-        return out
+        while True:
+            batch = reader.next_batch(SAMPLE_BATCH)
+            out += batch[fields].tolist()
+            if len(batch) < SAMPLE_BATCH:  # caught up
+                return out
 
     def __call__(self, now_ns: int) -> None:
         llc = self.llc
@@ -87,33 +92,34 @@ class LowLevelProcess:
         feedback = self.actuator.poll(now_ns)
         self.actuator.send(out.pedal.pedal, out.steering.steering_wheel_rad, enable=True)
         est = out.estimate
-        r = self.out.record
-        r["t_ns"] = now_ns
-        r["s_m"], r["v_mps"], r["a_mps2"], r["v_var"], r["a_var"] = est.s_m, est.v_mps, est.a_mps2, est.var_v, est.var_a
-        x, y, heading = llc.pose()
-        r["x_m"], r["y_m"], r["heading_rad"] = x, y, heading
-        r["valid"] = est.valid
-        r["stale_sensors"] = sum(bit for bit, stale in zip(STALE_BITS, est.stale) if stale)
+        r = self.out.fields
+        r.t_ns = now_ns
+        r.s_m, r.v_mps, r.a_mps2, r.v_var, r.a_var = est.s_m, est.v_mps, est.a_mps2, est.var_v, est.var_a
+        r.x_m, r.y_m, r.heading_rad = llc.pose()
+        r.valid = est.valid
+        r.stale_sensors = sum(bit for bit, stale in zip(STALE_BITS, est.stale) if stale)
         self.out.publish()
-        s = self.status.record
-        s["t_ns"] = now_ns
-        s["a_d_mps2"], s["pedal"], s["steer_rad"] = a_d, out.pedal.pedal, out.steering.steering_wheel_rad
-        s["pedal_flags"] = int(out.pedal.flags)
-        s["mode"], s["plan_age_s"] = mode, plan_age_s
-        s["actuator_ok"], s["actuator_failsafe"] = not feedback.stale, feedback.failsafe
-        s["actuator_feedback_age_s"] = math.inf if feedback.last_rx_ns is None else (now_ns - feedback.last_rx_ns) * 1e-9
+        s = self.status.fields
+        s.t_ns = now_ns
+        s.a_d_mps2, s.pedal, s.steer_rad = a_d, out.pedal.pedal, out.steering.steering_wheel_rad
+        s.pedal_flags = int(out.pedal.flags)
+        s.mode, s.plan_age_s = mode, plan_age_s
+        s.actuator_ok, s.actuator_failsafe = not feedback.stale, feedback.failsafe
+        s.actuator_feedback_age_s = math.inf if feedback.last_rx_ns is None else (now_ns - feedback.last_rx_ns) * 1e-9
         self.status.publish()
 
     def _command(self, now_ns: int) -> tuple[float, LowLevelMode, float]:
         """(a_d, mode, plan age): the planner's a_d unless the e-stop or a stale plan overrides it."""
         plan = self.plan.latest()
-        age_s = math.inf if plan is None else (now_ns - int(plan["t_ns"])) * 1e-9
-        estop = self.estop.latest()
-        if estop is not None and estop["latched"]:
+        age_s = math.inf if plan is None else (now_ns - self.plan.fields.t_ns) * 1e-9
+        if self.estop.latest() is not None and self.estop.fields.latched:
             return self.exp.estop_decel_mps2, LowLevelMode.ESTOP_STOP, age_s
-        if plan is None or now_ns - int(plan["t_ns"]) > self.plan_max_age_ns or not math.isfinite(plan["a_d_mps2"]):
+        if plan is None:
             return math.nan, LowLevelMode.NO_PLAN, age_s
-        return float(plan["a_d_mps2"]), LowLevelMode.NORMAL, age_s
+        p = self.plan.fields
+        if now_ns - p.t_ns > self.plan_max_age_ns or not math.isfinite(p.a_d_mps2):
+            return math.nan, LowLevelMode.NO_PLAN, age_s
+        return p.a_d_mps2, LowLevelMode.NORMAL, age_s
 
     def close(self) -> None:
         self.bus.shutdown()

@@ -49,12 +49,12 @@ class ObdLoggerProcess:
                     rate = self.fuel.model.rate_gps(row.maf_gps, row.lambda_cmd) if row.lambda_cmd > 0 else math.nan
                     self._rate_lph = rate * 3.6 / self.fuel.model.params.fuel_density_kgpl
         battery = self.battery.result
-        r = self.energy_out.record
-        r["t_ns"] = now_ns
-        r["fuel_l"], r["fuel_rate_lph"] = self.fuel.volume_l, self._rate_lph
-        r["battery_kwh"], r["battery_out_kwh"], r["regen_kwh"] = battery.net_kwh, battery.discharge_kwh, battery.regen_kwh
-        r["power_kw"] = self._power_kw
-        r["obd_timeouts"], r["obd_malformed"], r["samples"] = self.logger.timeouts, self.logger.malformed, self.count
+        r = self.energy_out.fields
+        r.t_ns = now_ns
+        r.fuel_l, r.fuel_rate_lph = self.fuel.volume_l, self._rate_lph
+        r.battery_kwh, r.battery_out_kwh, r.regen_kwh = battery.net_kwh, battery.discharge_kwh, battery.regen_kwh
+        r.power_kw = self._power_kw
+        r.obd_timeouts, r.obd_malformed, r.samples = self.logger.timeouts, self.logger.malformed, self.count
         self.energy_out.publish()
 
     def _on_leaf(self, s: LeafSample) -> None:
@@ -64,8 +64,9 @@ class ObdLoggerProcess:
             self._publish_sample(s.t_ns, pid, name, getattr(s, name))
 
     def _publish_sample(self, t_ns: int, pid: int, name: str, value: float) -> None:
-        r = self.samples_out.record
-        r["t_ns"], r["pid"], r["name"], r["value"] = t_ns, pid, name.encode()[:24], value
+        r, f = self.samples_out.record, self.samples_out.fields
+        f.t_ns, f.pid, f.value = t_ns, pid, value
+        r["name"] = name.encode()[:24]  # a string: not in the fields view
         self.samples_out.publish()
 
     def close(self) -> None:

@@ -79,30 +79,31 @@ class PlantProcess:
         faults = self.faults.active()
         if self.receivers is not None:
             self.receivers.step(now_ns, ins, rtk, not faults & Fault.NAN_INS, not faults & Fault.NAN_RTK)
-            self.receivers.fill_status(self.receivers_status.record)
-            self.receivers_status.record["t_ns"] = now_ns
+            status = self.receivers_status.fields
+            self.receivers.fill_status(status)
+            status.t_ns = now_ns
             self.receivers_status.publish()
         if ins is not None and self.ins is not None:
-            r = self.ins.record
-            r["t_ns"], r["speed_mps"], r["accel_mps2"], r["heading_rad"] = ins.t_ns, ins.speed_mps, ins.accel_mps2, ins.heading_rad
+            r = self.ins.fields
+            r.t_ns, r.speed_mps, r.accel_mps2, r.heading_rad = ins.t_ns, ins.speed_mps, ins.accel_mps2, ins.heading_rad
             if faults & Fault.NAN_INS:
-                r["speed_mps"] = r["accel_mps2"] = r["heading_rad"] = math.nan
+                r.speed_mps = r.accel_mps2 = r.heading_rad = math.nan
             self.ins.publish()
         if rtk is not None and self.rtk is not None:
-            r = self.rtk.record
-            r["t_ns"], r["x_m"], r["y_m"] = rtk.t_ns, rtk.x_m, rtk.y_m
+            r = self.rtk.fields
+            r.t_ns, r.x_m, r.y_m = rtk.t_ns, rtk.x_m, rtk.y_m
             if faults & Fault.NAN_RTK:
-                r["x_m"] = r["y_m"] = math.nan
+                r.x_m = r.y_m = math.nan
             self.rtk.publish()
         st, pt = self.bench.plant.state, self.bench.plant.powertrain
-        r = self.truth.record
-        r["t_ns"] = now_ns
-        r["s_m"] = self.track.wrap(self.start_s_m + st.s_m)
-        r["x_m"], r["y_m"], r["v_mps"], r["a_mps2"], r["heading_rad"] = st.x_m, st.y_m, st.v_mps, st.a_mps2, st.heading_rad
-        r["pedal_pos"], r["steer_pos_rad"] = st.pedal_pos, st.steer_pos_rad
-        r["fuel_l"] = 0.0 if self._ev else pt.fuel_volume_l
-        r["battery_kwh"] = pt.energy_net_j / 3.6e6 if self._ev else 0.0
-        r["failsafe"] = self.bench.motor_driver.safety.failsafe
+        r = self.truth.fields
+        r.t_ns = now_ns
+        r.s_m = self.track.wrap(self.start_s_m + st.s_m)
+        r.x_m, r.y_m, r.v_mps, r.a_mps2, r.heading_rad = st.x_m, st.y_m, st.v_mps, st.a_mps2, st.heading_rad
+        r.pedal_pos, r.steer_pos_rad = st.pedal_pos, st.steer_pos_rad
+        r.fuel_l = 0.0 if self._ev else pt.fuel_volume_l
+        r.battery_kwh = pt.energy_net_j / 3.6e6 if self._ev else 0.0
+        r.failsafe = self.bench.motor_driver.safety.failsafe
         self.truth.publish()
 
     def close(self) -> None:

@@ -40,7 +40,7 @@ class ReceiverProcess:
         data = self.driver.transport.read(now_ns)
         if self.bench is not None:
             data += self._lockstep_rest(now_ns)
-        self.driver.poll(now_ns, self.out.record, self.out.publish, data)
+        self.driver.poll(now_ns, self.out.fields, self.out.publish, data)
 
     def _lockstep_rest(self, now_ns: int) -> bytes:
         """The rest of the bytes the bench wrote to this link up to now (lock-step only)."""
@@ -49,7 +49,7 @@ class ReceiverProcess:
         if not t.is_open or status is None:
             return b""
         link_field, bytes_field = self._status_fields
-        generation, announced = int(status[link_field]), int(status[bytes_field])
+        generation, announced = getattr(self.bench.fields, link_field), getattr(self.bench.fields, bytes_field)
         if self._base is None or self._base[0] != t.opens:
             self._base = (t.opens, generation, announced - t.received)
         if self._base[1] != generation:

@@ -40,6 +40,7 @@ import numpy as np
 import posix_ipc
 
 from vilrt.shm import _seqlock
+from vilrt.shm.record_view import record_view
 
 MAGIC = b"VILRTRNG"
 LAYOUT_VERSION = 1
@@ -134,6 +135,10 @@ class _Ring:
 class RingWriter(_seqlock.Publisher, _Ring):
     """The single writer of a topic. Fill `rec` in place, then `publish()` it (no allocation).
 
+    `record` is `rec[0]`, a numpy record; `fields` is a view of its numeric fields as attributes
+    (`vilrt.shm.record_view`: `fields.v_mps = v`, ~5x faster than `record["v_mps"] = v`), for the
+    loops that fill a record every cycle.
+
     `publish(data=None)` comes from `_seqlock.Publisher`: it writes `data` (default: `rec`) as
     the next record and returns its index, in one C call.
     """
@@ -151,6 +156,7 @@ class RingWriter(_seqlock.Publisher, _Ring):
         _seqlock.store_u64(self._buf, _OFF_PID, os.getpid())
         self.rec = np.zeros(1, dtype=dtype)
         self.record = self.rec[0]
+        self.fields = record_view(self.rec)
         self.attach(self._buf, HEADER_SIZE, self.stride, depth, _OFF_COUNT, self.rec)  # continues the sequence
 
 class RingReader(_seqlock.Cursor, _Ring):
@@ -164,6 +170,9 @@ class RingReader(_seqlock.Cursor, _Ring):
     `next()`, `latest()` and the fields `cursor` (index of the next record `next()` returns),
     `lost` and `last_index` (of the record most recently returned, -1 before any) come from
     `_seqlock.Cursor`: a read is one C call that copies the record into the reader's buffer.
+    `fields` views that buffer's numeric fields as attributes (`vilrt.shm.record_view`): after a
+    `latest()` or `next()` that returned a record, `fields.a_d_mps2` is its value as a Python
+    float, ~3x faster than `record["a_d_mps2"]`.
     """
 
     def __init__(self, name: str, topic: str, dtype: np.dtype, depth: int):
@@ -172,6 +181,7 @@ class RingReader(_seqlock.Cursor, _Ring):
         super().__init__(segment, topic, dtype, depth)
         self._out = np.zeros(1, dtype=dtype)
         self._rec = self._out[0]
+        self.fields = record_view(self._out)
         self.attach(self._buf, HEADER_SIZE, self.stride, depth, _OFF_COUNT, _OFF_LOST, self._out, self._rec,
                     LayoutError, topic)
         self.cursor = self.write_count

@@ -11,13 +11,12 @@ import logging
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from vilrt.drivers.gnss.epoch import Epoch, EpochAssembler
 from vilrt.drivers.gnss.nmea import NmeaCodec
 from vilrt.drivers.gnss.sensors_config import ReceiverConfig
 from vilrt.drivers.gnss.stream_framing import DropCounter, StreamDecoder
 from vilrt.drivers.gnss.transport import open_transport
+from vilrt.shm.record_view import RecordView
 from vilrt.drivers.gnss.ubx import UbxCodec
 
 CODECS = {"nmea": NmeaCodec, "ubx": UbxCodec}
@@ -33,8 +32,9 @@ class ReceiverDriver:
         self.solution = make_solution(self.drops)
         self._opens = 0
 
-    def poll(self, now_ns: int, record: np.void, publish: Callable[[], None], data: bytes | None = None) -> int:
-        """Read (or take `data` already read), decode, publish finished epochs; their count."""
+    def poll(self, now_ns: int, record: RecordView, publish: Callable[[], None], data: bytes | None = None) -> int:
+        """Read (or take `data` already read), decode, fill `record` (a writer's `fields`) and
+        `publish` finished epochs; their count."""
         if data is None:
             data = self.transport.read(now_ns)
         if self.transport.opens != self._opens:
@@ -47,7 +47,7 @@ class ReceiverDriver:
         done = self.assembler.flush_complete(self.solution.complete)
         return published + self._publish(done, now_ns, record, publish)
 
-    def _publish(self, epoch: Epoch | None, now_ns: int, record: np.void, publish: Callable[[], None]) -> int:
+    def _publish(self, epoch: Epoch | None, now_ns: int, record: RecordView, publish: Callable[[], None]) -> int:
         if epoch is None or not self.solution.fill(record, epoch, now_ns):
             return 0
         publish()

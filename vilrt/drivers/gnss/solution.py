@@ -19,20 +19,19 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from vilrt.drivers.gnss.epoch import Epoch, FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame, antenna_to_reference
 from vilrt.drivers.gnss.sensors_config import GeodesyConfig, RtkGateConfig
 from vilrt.drivers.gnss.stream_framing import DropCounter
+from vilrt.shm.record_view import RecordView
 
 
-def _receiver_fields(r: np.void, epoch: Epoch, now_ns: int) -> None:
-    r["t_ns"] = now_ns
-    r["fix_type"] = FixType.NO_FIX if epoch.fix is None else epoch.fix
-    r["sats"] = min(epoch.sats, 255)
-    r["fix_time_s"] = epoch.time_s
-    r["clock_offset_s"] = now_ns * 1e-9 - epoch.time_s
+def _receiver_fields(r: RecordView, epoch: Epoch, now_ns: int) -> None:
+    r.t_ns = now_ns
+    r.fix_type = FixType.NO_FIX if epoch.fix is None else epoch.fix
+    r.sats = min(epoch.sats, 255)
+    r.fix_time_s = epoch.time_s
+    r.clock_offset_s = now_ns * 1e-9 - epoch.time_s
 
 
 class RtkSolution:
@@ -52,8 +51,8 @@ class RtkSolution:
         self._last_fixed_ns: int | None = None
         self._speed_mps = 0.0
 
-    def fill(self, r: np.void, epoch: Epoch, now_ns: int) -> bool:
-        """Fill record `r` from `epoch`; False when the epoch is dropped (counted)."""
+    def fill(self, r: RecordView, epoch: Epoch, now_ns: int) -> bool:
+        """Fill record `r` (a writer's `fields`) from `epoch`; False when the epoch is dropped (counted)."""
         if epoch.fix is None:
             self.drops.add("incomplete", f"epoch {epoch.time_s:.3f} s without a fix message")
             return False
@@ -69,10 +68,10 @@ class RtkSolution:
         if epoch.has("speed_mps"):
             self._speed_mps = epoch.speed_mps
         _receiver_fields(r, epoch, now_ns)
-        r["x_m"], r["y_m"] = x, y
-        r["std_e_m"], r["std_n_m"] = epoch.std_e_m, epoch.std_n_m
-        r["corr_age_s"], r["speed_mps"] = epoch.corr_age_s, epoch.speed_mps
-        r["fix_lost"] = self._fix_lost(epoch.fix, now_ns)
+        r.x_m, r.y_m = x, y
+        r.std_e_m, r.std_n_m = epoch.std_e_m, epoch.std_n_m
+        r.corr_age_s, r.speed_mps = epoch.corr_age_s, epoch.speed_mps
+        r.fix_lost = self._fix_lost(epoch.fix, now_ns)
         return True
 
     def _reference(self, e: float, n: float, epoch: Epoch) -> tuple[float, float]:
@@ -115,14 +114,14 @@ class InsSolution:
     def __init__(self, drops: DropCounter) -> None:
         self.drops = drops
 
-    def fill(self, r: np.void, epoch: Epoch, now_ns: int) -> bool:
+    def fill(self, r: RecordView, epoch: Epoch, now_ns: int) -> bool:
         if not epoch.has("speed_mps"):
             self.drops.add("incomplete", f"epoch {epoch.time_s:.3f} s without a speed")
             return False
         _receiver_fields(r, epoch, now_ns)
         heading = epoch.heading_rad if epoch.has("heading_rad") else epoch.course_rad
         valid = epoch.fix != FixType.NO_FIX  # no solution: its speed and heading are meaningless
-        r["speed_mps"], r["heading_rad"] = (epoch.speed_mps, heading) if valid else (math.nan, math.nan)
-        r["accel_mps2"] = epoch.accel_mps2
-        r["speed_std_mps"], r["heading_std_rad"] = epoch.speed_std_mps, epoch.heading_std_rad
+        r.speed_mps, r.heading_rad = (epoch.speed_mps, heading) if valid else (math.nan, math.nan)
+        r.accel_mps2 = epoch.accel_mps2
+        r.speed_std_mps, r.heading_std_rad = epoch.speed_std_mps, epoch.heading_std_rad
         return True
