@@ -534,13 +534,9 @@ class Supervisor:
     def _publish(self, t_ns: int) -> None:
         now = time.monotonic_ns()
         for child in self.children:
-            r = child.sup.record
-            r["t_ns"] = t_ns
-            r["pid"] = child.pid
-            r["state"] = child.state
-            r["restarts"] = child.restarts
-            r["last_exit"] = child.last_exit
-            r["heartbeat_age_ms"] = (now - child.heartbeat_ns) * 1e-6 if child.heartbeat_ns else -1.0
+            r = child.sup.fields
+            r.t_ns, r.pid, r.state, r.restarts, r.last_exit = t_ns, child.pid, child.state, child.restarts, child.last_exit
+            r.heartbeat_age_ms = (now - child.heartbeat_ns) * 1e-6 if child.heartbeat_ns else -1.0
             child.sup.publish()
         self._check_rules(t_ns)
         self.estop.publish(t_ns)
