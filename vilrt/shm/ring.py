@@ -186,6 +186,8 @@ class RingReader(_seqlock.Cursor, _Ring):
                     LayoutError, topic)
         self.cursor = self.write_count
         self._batch: np.ndarray | None = None
+        self._none = np.zeros(0, dtype=dtype)  # what next_batch returns when caught up
+        self._none.flags.writeable = False
 
     def _read(self, n: int) -> int:
         return _seqlock.read_slot(self._buf, HEADER_SIZE + (n % self.depth) * self.stride, 2 * n + 2, self._out)
@@ -196,10 +198,12 @@ class RingReader(_seqlock.Cursor, _Ring):
         Returns a view into the reader's batch buffer (valid until the next call); an empty array
         when caught up. Lapping is handled and counted exactly as in `next()`.
         """
+        r = self.cursor
+        if r >= self.write_count:  # caught up (most calls of a recorder): no view to make
+            return self._none
         if self._batch is None or len(self._batch) < max_records:
             self._batch = np.zeros(max_records, dtype=self.dtype)
         out = self._batch[:max_records]
-        r = self.cursor
         while True:
             count = self.write_count
             if r >= count:
