@@ -345,7 +345,7 @@ class ShmBus(can.BusABC):
         `vilrt.drivers.canbus.drain` returns, with each ring read once per call instead of once more
         to find it empty (the bench's 100 Hz loops drain every cycle)."""
         if self._is_shutdown:
-            raise can.CanOperationError("vilrt_shm: recv() on a bus that is shut down")
+            raise can.CanOperationError("vilrt_shm: drain_queued() on a bus that is shut down")
         while len(self._pending) < max_frames and self._refresh_and_collect():
             pass  # a full batch was read from some ring: it may hold more
         frames, self._pending = self._pending[:max_frames], self._pending[max_frames:]
