@@ -160,6 +160,8 @@ class Tmux:
         self.socket = f"vilrt-test-{uuid.uuid4().hex[:10]}"
         self.env = child_env()
         self.env.pop("TMUX", None)
+        for name in ("COLUMNS", "LINES"):  # the pane's size is the dashboard's (pytest-xdist sets 80 x 24)
+            self.env.pop(name, None)
 
     def run(self, *args: str) -> str:
         result = subprocess.run(["tmux", "-L", self.socket, *args], capture_output=True, text=True, env=self.env,
