@@ -62,7 +62,7 @@ FRAME_DTYPE = record_dtype(
     ("data", "u1", (64,)),
 )
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD, FLAG_BRS, FLAG_ESI = 1, 2, 4, 8, 16, 32
-FRAME_STRUCT = struct.Struct("<qIBB64s")  # FRAME_DTYPE packed in one call (send); data zero-padded
+FRAME_STRUCT = struct.Struct("<qIBB64s")  # FRAME_DTYPE in one call: packed by send, unpacked by _read
 assert FRAME_STRUCT.size == FRAME_DTYPE.itemsize
 RING_DEPTH = 4096
 HOUSEKEEPING_PERIOD_NS = 100_000_000  # how often a receiving node looks for dead or expired nodes
@@ -285,9 +285,8 @@ class ShmBus(can.BusABC):
             self.frames_lost += reader.lost - lost
         if not len(batch):
             return False
-        raw = batch["data"].tobytes()
         accept = self._accept
-        for k, (t_ns, ident, flags, dlc) in enumerate(batch[["t_ns", "arbitration_id", "flags", "dlc"]].tolist()):
+        for t_ns, ident, flags, dlc, data in FRAME_STRUCT.iter_unpack(batch.tobytes()):  # one C call per batch
             if t_ns < self._opened_ns:
                 continue
             if accept is not None and not _accepted(accept, ident, bool(flags & FLAG_EXTENDED)):
@@ -309,7 +308,7 @@ class ShmBus(can.BusABC):
                 error_state_indicator=bool(flags & FLAG_ESI),
                 is_rx=is_rx,
                 dlc=dlc,  # python-can's dlc is the payload length in bytes, FD included
-                data=None if flags & FLAG_REMOTE else raw[64 * k:64 * k + dlc],
+                data=None if flags & FLAG_REMOTE else data[:dlc],
                 channel=self._channel,
                 check=False,
             ))

@@ -201,25 +201,26 @@ class RingReader(_seqlock.Cursor, _Ring):
         r = self.cursor
         if r >= self.write_count:  # caught up (most calls of a recorder): no view to make
             return self._none
-        if self._batch is None or len(self._batch) < max_records:
-            self._batch = np.zeros(max_records, dtype=self.dtype)
-        out = self._batch[:max_records]
+        batch = self._batch
+        if batch is None or len(batch) < max_records:
+            batch = self._batch = np.zeros(max_records, dtype=self.dtype)
         while True:
             count = self.write_count
             if r >= count:
                 self.cursor = r
-                return out[:0]
+                return self._none
             oldest = count - self.depth + 1
             if r < oldest:
                 self._skip(oldest - r)
                 r = oldest
             want = min(max_records, count - r)
+            view = batch[:want]
             copied, seen = _seqlock.read_batch(self._buf, HEADER_SIZE, self.stride, self.depth, r,
-                                               self.dtype.itemsize, out[:want])
+                                               self.dtype.itemsize, view)
             if copied:
                 self.cursor = r + copied
                 self.last_index = r + copied - 1
-                return out[:copied]
+                return view if copied == want else batch[:copied]
             if seen < 2 * r + 2:
                 raise LayoutError(f"topic '{self.topic}': slot of record {r} holds older sequence {seen}")
             newer = max(r + 1, self.write_count - self.depth + 1)
