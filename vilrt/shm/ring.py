@@ -172,7 +172,8 @@ class RingReader(_seqlock.Cursor, _Ring):
     `_seqlock.Cursor`: a read is one C call that copies the record into the reader's buffer.
     `fields` views that buffer's numeric fields as attributes (`vilrt.shm.record_view`): after a
     `latest()` or `next()` that returned a record, `fields.a_d_mps2` is its value as a Python
-    float, ~3x faster than `record["a_d_mps2"]`.
+    float, ~3x faster than `record["a_d_mps2"]`. Like the returned record, it holds until the
+    reader's next `latest()`, `next()` or `recent()`.
     """
 
     def __init__(self, name: str, topic: str, dtype: np.dtype, depth: int):
