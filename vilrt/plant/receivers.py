@@ -41,6 +41,7 @@ from vilrt.drivers.gnss.nmea import KNOT_MPS
 from vilrt.drivers.gnss.sensors_config import BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
 from vilrt.drivers.gnss.ubx_layout import fletcher
 from vilrt.plant.sensors import InsSample, RtkSample
+from vilrt.shm.record_view import RecordView
 
 if TYPE_CHECKING:
     from vilrt.core.runner import ProcessContext
@@ -287,8 +288,6 @@ def ubx_epoch(t_ns: int, lat: float, lon: float, alt: float, valid: bool, speed_
     return _with_checksum(pvt) + _with_checksum(ins)
 
 
-
-
 class BenchReceivers:
     """The emulated receivers of the bench car, fed with the plant's samples each tick."""
 
@@ -331,7 +330,7 @@ class BenchReceivers:
         e, n = reference_to_antenna(x_m, y_m, self._motion[1], self.geodesy.antenna_forward_m, self.geodesy.antenna_left_m)
         return self.frame.to_geodetic(e, n, 0.0)
 
-    def fill_status(self, r) -> None:
+    def fill_status(self, r: RecordView) -> None:
         """The `bench.receivers` record (link generations and bytes written, for lock-step), through
         the writer's `fields` view."""
         gnss, ins = self.gnss, self.ins

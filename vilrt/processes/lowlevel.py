@@ -110,16 +110,14 @@ class LowLevelProcess:
 
     def _command(self, now_ns: int) -> tuple[float, LowLevelMode, float]:
         """(a_d, mode, plan age): the planner's a_d unless the e-stop or a stale plan overrides it."""
-        plan = self.plan.latest()
-        age_s = math.inf if plan is None else (now_ns - self.plan.fields.t_ns) * 1e-9
+        plan = self.plan.fields if self.plan.latest() is not None else None
+        age_ns = None if plan is None else now_ns - plan.t_ns
+        age_s = math.inf if age_ns is None else age_ns * 1e-9
         if self.estop.latest() is not None and self.estop.fields.latched:
             return self.exp.estop_decel_mps2, LowLevelMode.ESTOP_STOP, age_s
-        if plan is None:
+        if age_ns is None or age_ns > self.plan_max_age_ns or not math.isfinite(plan.a_d_mps2):
             return math.nan, LowLevelMode.NO_PLAN, age_s
-        p = self.plan.fields
-        if now_ns - p.t_ns > self.plan_max_age_ns or not math.isfinite(p.a_d_mps2):
-            return math.nan, LowLevelMode.NO_PLAN, age_s
-        return p.a_d_mps2, LowLevelMode.NORMAL, age_s
+        return plan.a_d_mps2, LowLevelMode.NORMAL, age_s
 
     def close(self) -> None:
         self.bus.shutdown()

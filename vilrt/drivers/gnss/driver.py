@@ -16,8 +16,8 @@ from vilrt.drivers.gnss.nmea import NmeaCodec
 from vilrt.drivers.gnss.sensors_config import ReceiverConfig
 from vilrt.drivers.gnss.stream_framing import DropCounter, StreamDecoder
 from vilrt.drivers.gnss.transport import open_transport
-from vilrt.shm.record_view import RecordView
 from vilrt.drivers.gnss.ubx import UbxCodec
+from vilrt.shm.record_view import RecordView
 
 CODECS = {"nmea": NmeaCodec, "ubx": UbxCodec}
 
