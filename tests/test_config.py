@@ -184,3 +184,18 @@ def test_vilrt_start_checks_sub_config_overrides_before_anything_starts(tmp_path
     assert result.returncode == 2
     assert "sim_server.toml: key 'sumo.nope'" in result.stderr and "Traceback" not in result.stderr
     assert vilrt("start", "--laps", "0").returncode == 2  # a whole number of laps >= 1
+
+
+def test_vilrt_start_laps_loop_a_drive_cycle_until_then(monkeypatch):
+    """`--laps N` ends a drive cycle after N laps, not after its default one pass (the soak relies on it)."""
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.ops.cli import build_parser, start_overrides
+    from vilrt.sim.params import SimServerParams
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    use_runtime(load_runtime(None, tuple(start_overrides(build_parser().parse_args(["start"])))))
+    assert load_etc(SimServerParams, "sim_server.toml").drive_cycle.passes == 1
+    use_runtime(load_runtime(None, tuple(start_overrides(build_parser().parse_args(["start", "--laps", "40"])))))
+    sim = load_etc(SimServerParams, "sim_server.toml")
+    assert (sim.drive_cycle.laps, sim.drive_cycle.passes, sim.sumo.laps) == (40, 0, 40)

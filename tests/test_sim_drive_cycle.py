@@ -1,4 +1,5 @@
-"""Drive-cycle world reproduces the paper's modified US06 and UDDS cycles; 3 laps complete."""
+"""Drive-cycle world reproduces the paper's modified US06 and UDDS cycles; the scenario ends after
+one pass of the cycle (the paper's tables), or after its laps when the cycle loops."""
 
 from __future__ import annotations
 
@@ -39,24 +40,52 @@ def test_modified_cycle_matches_the_paper_figure(cycle, name):
     assert np.percentile(np.abs(err), 95) < 0.8
 
 
+def _follow_until_finished(world: DriveCycleWorld) -> None:
+    """An ego 6.5 m behind the PV (its start: d_min + a car length) until the world is finished."""
+    world.add_ego(1, PAPER_START_S - 6.5, 0.0)
+    steps = 0
+    while not world.finished and steps < 30000:
+        world.step()
+        world.set_ego_state(1, world.pv_state()[0] - 6.5, 0.0)
+        steps += 1
+    assert world.finished
+
+
 @pytest.mark.parametrize("cycle", ["us06", "udds"])
-def test_uturn_limits_are_respected_and_three_laps_complete(cycle):
-    p = DriveCycleParams(cycle=cycle)
+def test_uturn_limits_are_respected_and_three_laps_complete_when_the_cycle_loops(cycle):
+    p = DriveCycleParams(cycle=cycle, passes=0)
     t, s, v, a = modified_cycle(p, TRACK, PAPER_START_S)
     in_uturn = np.array([TRACK.speed_limit(x) < 10 for x in s])
     assert np.all(v[in_uturn] <= 7.0 + 1e-9)
     assert a.min() >= -2.0 - 0.05  # the cycle's own decelerations are milder than a_c after scaling
     assert s[-1] - s[0] >= 3 * TRACK.lap_length_m
     world = DriveCycleWorld(p, TRACK)
-    world.add_ego(1, PAPER_START_S - 6.5, 0.0)
-    steps = 0
-    while not world.finished and steps < 30000:  # the ego follows 6.5 m behind the PV
-        world.step()
-        world.set_ego_state(1, world.pv_state()[0] - 6.5, 0.0)
-        steps += 1
-    assert world.finished and world.laps_completed == 3
+    _follow_until_finished(world)
+    assert world.laps_completed == 3
     driven = world.ego_laps.driven_m - 3 * TRACK.lap_length_m
     assert FINISH_MARGIN_M <= driven < FINISH_MARGIN_M + 3.0  # finished within one step's travel of the ego's 3rd lap
+
+
+@pytest.mark.parametrize("cycle,laps_in_pass", [("us06", 2), ("udds", 2)])
+def test_the_scenario_ends_after_one_pass_of_the_modified_cycle(cycle, laps_in_pass):
+    """The paper's tables score one pass of the modified cycle (US06: 6.75 km, 2.1 laps), so by
+    default the scenario ends once the ego has driven as far as the PV did in that pass."""
+    p = DriveCycleParams(cycle=cycle)
+    assert p.passes == 1 and p.laps == 3
+    period = load_cycle(cycle)[0][-1]
+    t, s, _, _ = modified_cycle(p, TRACK, PAPER_START_S)
+    pass_m = float(np.interp(period, t, s)) - s[0]  # how far the PV drives in one pass
+    world = DriveCycleWorld(p, TRACK)
+    _follow_until_finished(world)
+    assert world.laps_completed == laps_in_pass  # before the 3 laps the cycle would loop for
+    assert FINISH_MARGIN_M <= world.ego_laps.driven_m - pass_m < FINISH_MARGIN_M + 3.0  # within one step's travel
+    assert period <= world.time_s < period + 60.0  # the PV's next pass has only begun
+
+
+def test_a_pass_longer_than_the_laps_ends_at_the_laps():
+    world = DriveCycleWorld(DriveCycleParams(cycle="us06", laps=1), TRACK)
+    _follow_until_finished(world)
+    assert world.laps_completed == 1 and world.time_s < load_cycle("us06")[0][-1]
 
 
 def test_the_scenario_ends_after_the_first_egos_laps_not_the_pvs():

@@ -48,9 +48,8 @@ def _namespace(args: argparse.Namespace) -> str:
     return load_runtime(args.config).instance.namespace
 
 
-def cmd_start(args: argparse.Namespace) -> int:
-    from vilrt.core.supervisor import Supervisor
-
+def start_overrides(args: argparse.Namespace) -> list[str]:
+    """`vilrt start`'s config overrides: the `--set` ones, then those its options stand for."""
     overrides = list(args.set)
     if args.track is not None:
         overrides.append(f"experiment.track={json.dumps(args.track)}")
@@ -59,7 +58,8 @@ def cmd_start(args: argparse.Namespace) -> int:
             value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
             overrides.append(f"experiment.{key}={json.dumps(value)}")
     if args.laps is not None:  # the scenario (drive cycle or ring) ends after this many ego laps
-        overrides += [f"sim_server.drive_cycle.laps={args.laps}", f"sim_server.sumo.laps={args.laps}"]
+        overrides += [f"sim_server.drive_cycle.laps={args.laps}", "sim_server.drive_cycle.passes=0",
+                      f"sim_server.sumo.laps={args.laps}"]
     if args.fast:
         overrides.append('clock.mode="lockstep"')
     if args.workers is not None:
@@ -68,6 +68,13 @@ def cmd_start(args: argparse.Namespace) -> int:
         overrides.append("process.foxglove.enabled=true")
         if args.foxglove >= 0:  # a port was given (0: any free port)
             overrides.append(f"foxglove.port={args.foxglove}")
+    return overrides
+
+
+def cmd_start(args: argparse.Namespace) -> int:
+    from vilrt.core.supervisor import Supervisor
+
+    overrides = start_overrides(args)
     config = args.config
     if args.from_recording is not None:
         config, recorded = _restore(args)
@@ -322,7 +329,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--duration", type=_duration_arg, default=None, help="stop after S seconds (simulated seconds with --fast)")
     p.add_argument("--laps", type=_laps_arg, default=None,
-                   help="the scenario ends after N laps of the ego (default: sim_server.toml, paper: 3 / microsim 6)")
+                   help="the scenario ends after N laps of the ego, a drive cycle looped until then (default: "
+                        "sim_server.toml: a drive cycle after one pass of its modified cycle, the microsimulation "
+                        "after 6 laps)")
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--workers", type=int, default=None, metavar="N",

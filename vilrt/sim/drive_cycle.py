@@ -15,7 +15,7 @@ until it meets the cycle again.  The paper says "similar logic" without the exit
 figure data shows a constant ~1.5 m/s^2 climb out of every U-turn, which is what a_exit is.
 Because the PV ignores the ego, its trajectory is computed ahead of the world (one cycle period
 at a time, :class:`PvTrajectory`) from when the PV starts (d_min ahead of the first ego) until
-3 laps plus one plan horizon are driven; stepping is then an array lookup, and the PV's future
+``laps`` laps plus one plan horizon are driven; stepping is then an array lookup, and the PV's future
 positions over the MPC-C horizon (its V2V plan, "a priori knowledge of the PV position") are read
 from the same arrays.
 
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from vilrt.sim.params import DriveCycleParams
-from vilrt.sim.world import EgoLaps, Neighbour, Plan, VehicleType
+from vilrt.sim.world import FINISH_MARGIN_M, EgoLaps, Neighbour, Plan, VehicleType
 from vilrt.track import Track
 
 CYCLE_DIR = Path(__file__).resolve().parent.parent / "data" / "cycles"
@@ -91,6 +91,18 @@ class PvTrajectory:
         self._buf = np.empty((4, 0))  # rows t, s, v, a; capacity doubles
         self.n = 0
         self.finished = False
+
+    @property
+    def period_s(self) -> float:
+        """One pass of the (looped) cycle [s]."""
+        return self._period
+
+    def distance_at(self, tau_s: float) -> float | None:
+        """How far the PV has driven [m] at trajectory time ``tau_s``; None while the trajectory
+        does not reach it yet (or never will: it ended before)."""
+        if self.n == 0 or self._buf[0, self.n - 1] < tau_s:
+            return None
+        return float(np.interp(tau_s, self.t, self.s)) - self._start
 
     @property
     def t(self) -> np.ndarray:
@@ -168,11 +180,13 @@ class DriveCycleWorld:
         self._t_start_s = 0.0
         self._pv_start_s = 0.0
         self.ego_laps = EgoLaps(track.lap_length_m, params.laps)
+        self._passes_m: float | None = None  # how far the PV drove in its `passes` passes, once known
 
     # --- PV ---------------------------------------------------------------------------------
     def start_pv(self, pv_start_s_m: float) -> None:
         """Start the PV (front bumper at ``pv_start_s_m``) at the current world time."""
         self._traj = PvTrajectory(self.params, self.track, pv_start_s_m)
+        self._passes_m = None
         self._t_start_s = self.time_s
         self._pv_start_s = pv_start_s_m
 
@@ -199,8 +213,19 @@ class DriveCycleWorld:
 
     @property
     def finished(self) -> bool:
-        """The ego drove its ``laps`` laps (the PV, ahead of it, has then too)."""
-        return self.ego_laps.finished
+        """The ego drove as far as the PV in its ``passes`` passes of the cycle (plus
+        ``FINISH_MARGIN_M``), or its ``laps`` laps, whichever came first."""
+        return self.ego_laps.finished or self._passes_driven()
+
+    def _passes_driven(self) -> bool:
+        if self._passes_m is None:
+            if self.params.passes == 0 or self._traj is None:
+                return False
+            # known once the trajectory, always computed ahead of the world, gets there
+            self._passes_m = self._traj.distance_at(self.params.passes * self._traj.period_s)
+            if self._passes_m is None:
+                return False
+        return self.ego_laps.ego_id is not None and self.ego_laps.driven_m >= self._passes_m + FINISH_MARGIN_M
 
     # --- World protocol ---------------------------------------------------------------------
     def add_ego(self, ego_id: int, s_m: float, v_mps: float) -> None:

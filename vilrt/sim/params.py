@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from vilrt.config import between
+
 
 @dataclass(frozen=True, slots=True)
 class SimLinkParams:
@@ -40,7 +42,12 @@ class DriveCycleParams:
     uturn_decel_mps2: float = 2.0  # paper a_c = -2.0 m/s^2 (section "Speed limit control logic")
     uturn_exit_accel_mps2: float = 1.5  # fitted to the figure data (the paper does not say)
     start_gap_m: float = 2.0  # paper: PV starts d_min ahead of the ego (Table mpc, d_min = 2.0 m)
-    laps: int = 3  # paper: cycles looped until 3 laps were completed; the scenario ends after the ego's 3rd
+    # The scenario ends once the ego has driven as far as its PV did in `passes` passes of the modified
+    # cycle, or after the ego's `laps`-th lap if that comes first (the cycle loops until then).
+    # The paper says its cycles were looped for 3 laps, but its tables score one pass of the cycle
+    # (docs/fidelity.md, item 7: US06 6.75 km = 2.1 laps), so one pass is the default; 0: laps only.
+    laps: int = between(1, 100000, 3)
+    passes: int = between(0, 100000, 1)
     dt_s: float = 0.1  # step (stand-alone server; embedded: SimServerParams.at_rate)
     plan_horizon_steps: int = 17  # paper Table mpc: N = 17 for MPC-C
     plan_step_s: float = 1.0  # paper Table mpc: Delta t_h = 1.0 s

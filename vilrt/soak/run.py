@@ -22,7 +22,7 @@ lock-step turn, and a bug in the soak tool cannot take the supervisor down with 
 
 The scenario must outlast the soak: `vilrt start` gets `--laps` for `duration` at one lap per
 `MIN_LAP_S` (faster than any car laps the track), so the simulation server never ends the run
-at its scenario's end (3 laps of a drive cycle) before the soak does.
+at its scenario's end (one pass of a drive cycle) before the soak does.
 
 A fault is injected when it is due but never before the previous one has recovered, so a run
 ends after its last planned fault, which can be later than `duration` when recoveries were slow.
