@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vilrt.track import Track, TrackParams, main
 
@@ -110,3 +112,38 @@ def test_processes_take_the_track_without_importing_the_sim_server_program():
     out = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == "[]"
+
+
+def _zoned_track() -> Track:
+    """A 1000 m loop with four zones of their own limits: one from the lap's start, two adjacent,
+    one up to the lap seam."""
+    zones = (((0.0, 50.0), 5.0), ((200.0, 260.0), 7.0), ((260.0, 300.0), 9.0), ((900.0, 1000.0), 6.0))
+    s = np.arange(0.0, 1000.0, 10.0)
+    limit = np.full(s.size, 22.3)
+    for (a, b), v in zones:
+        limit[(s >= a) & (s < b)] = v
+    angle = s / 1000.0 * 2 * math.pi
+    radius = 1000.0 / (2 * math.pi)
+    wp = np.column_stack([s, radius * np.cos(angle), radius * np.sin(angle), angle + math.pi / 2, limit])
+    return Track(wp, 1000.0, tuple(zone for zone, _ in zones))
+
+
+def _limit_by_definition(track: Track, s_m: float) -> float:
+    s = s_m % track.lap_length_m
+    for (entry, exit_), v in zip(track.uturns, track._zone_limits):
+        if entry <= s < exit_:
+            return v
+    return track._v_high
+
+
+@pytest.mark.parametrize("track", [Track.from_params(TrackParams()), _zoned_track()], ids=["stadium", "zoned"])
+@given(s_m=st.floats(-1e5, 1e5, allow_nan=False) | st.sampled_from([-1e-300, 0.0, 50.0, 260.0, 1510.0, 1615.0, 3125.0, 3229.999999]))
+@settings(max_examples=400, deadline=None)
+def test_zone_lookups_by_bisection_equal_the_zone_definition(track, s_m):
+    """speed_limit and limits_ahead find the zone by bisection; they must equal the definition (the
+    first zone holding the wrapped s, else the highest limit; the first boundary ahead) exactly."""
+    assert track.speed_limit(s_m) == _limit_by_definition(track, s_m)
+    s = s_m % track.lap_length_m
+    bounds = sorted({b for zone in track.uturns for b in zone})
+    nxt = next((b for b in bounds if b > s), bounds[0] + track.lap_length_m)
+    assert track.limits_ahead(s_m) == (_limit_by_definition(track, s), _limit_by_definition(track, nxt), nxt - s)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import sys
+from bisect import bisect_right
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,6 +84,9 @@ class Track:
         self._zone_limits = tuple(float(self.speed_limit_mps[(self.s_m >= a) & (self.s_m < b)].min(initial=self._v_high))
                                   for a, b in uturns)
         self._zone_boundaries = sorted({b for zone in uturns for b in zone})
+        # the limit is constant between consecutive boundaries: _interval_limits[i] holds over
+        # [boundaries[i - 1], boundaries[i]) (index 0: before the first), looked up by bisection
+        self._interval_limits = (self._v_high, *(self._zone_limit_at(b) for b in self._zone_boundaries))
         # Segment i runs from waypoint i to i + 1 (the last one closes the loop).
         self._seg_dx = np.roll(self.x_m, -1) - self.x_m
         self._seg_dy = np.roll(self.y_m, -1) - self.y_m
@@ -156,23 +160,27 @@ class Track:
         s = self.wrap(s_m)
         return any(entry <= s < exit_ for entry, exit_ in self.uturns)
 
+    def _zone_limit_at(self, s: float) -> float:
+        """The limit at a wrapped ``s`` by definition: the first zone holding it, else the highest."""
+        return next((v for (entry, exit_), v in zip(self.uturns, self._zone_limits) if entry <= s < exit_), self._v_high)
+
     def speed_limit(self, s_m: float) -> float:
         """Posted speed limit (m/s) at ``s_m`` (paper Fig. TestTrack): the zone's own limit inside a
         low-speed zone (a surveyed track's curves may differ), the highest limit elsewhere."""
-        s = self.wrap(s_m)
-        return next((v for (entry, exit_), v in zip(self.uturns, self._zone_limits) if entry <= s < exit_), self._v_high)
+        return self._interval_limits[bisect_right(self._zone_boundaries, s_m % self.lap_length_m)]
 
     def limits_ahead(self, s_m: float) -> tuple[float, float, float]:
         """(limit at ``s_m``, limit from the next zone boundary ahead, distance to it) -- what a
         controller sees (paper section "Speed limit control logic"); distance inf on a track
         without zones."""
-        s = self.wrap(s_m)
+        s = s_m % self.lap_length_m  # can round to the lap itself: speed_limit wraps it once more
         v_now = self.speed_limit(s)
         bounds = self._zone_boundaries
         if not bounds:
             return v_now, v_now, math.inf
-        nxt = next((b for b in bounds if b > s), bounds[0] + self.lap_length_m)
-        return v_now, self.speed_limit(nxt % self.lap_length_m), nxt - s
+        i = bisect_right(bounds, s)  # bounds[i] is the first boundary ahead
+        nxt = bounds[i] if i < len(bounds) else bounds[0] + self.lap_length_m
+        return v_now, self.speed_limit(nxt), nxt - s
 
     def position(self, s_m: float) -> tuple[float, float, float]:
         """s -> (x, y, heading) on the centre line, interpolated between waypoints (wraps)."""

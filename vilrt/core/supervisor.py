@@ -11,12 +11,12 @@ Responsibilities, in order of a run:
    a critical one also latches the e-stop with reason, source and time; a silent one is killed
    and handled like an exit;
 4. stop on SIGINT/SIGTERM/SIGHUP (an SSH session ending), after `duration`, or when the simulation
-   server reports its scenario finished (`finished` on `sim.server`: the ego drove its laps): latch
-   e-stop "shutdown", give processes
-   `shutdown_grace_s` to stop, kill the rest, remove every shared-memory object. `run()`
-   returns True when the run was clean: every process stopped by itself with status 0, none was
-   given up, no critical process was restarted and the e-stop latched for no fault (an operator's
-   e-stop is not a fault). Otherwise `problems` says what happened.
+   server reports its scenario finished (`finished` on `sim.server`: the ego drove its laps, or
+   its pass of a drive cycle): latch e-stop "shutdown", give processes `shutdown_grace_s` to stop,
+   kill the rest, remove every shared-memory object. `run()` returns True when the run was clean:
+   every process stopped by itself with status 0, none was given up, no critical process was
+   restarted and the e-stop latched for no fault (an operator's e-stop is not a fault). Otherwise
+   `problems` says what happened.
 
 Before anything exists, the constructor runs the pre-flight (`vilrt.core.preflight`): every entry is
 resolved and every config file the processes will read is validated, or ConfigError is raised.

@@ -5,7 +5,8 @@ stand-alone `vilrt sim-server`'s); the simulated CAVs' controllers run at that p
 The world comes from the experiment's scenario: `us06` / `udds` -> the modified drive-cycle PV,
 `microsim` -> the SUMO ring of 74 W99 vehicles (with the MPC-C string of simulated CAVs when the
 ego runs MPC-C: `sumo.num_cavs` of them, the paper's 5 when it is 0). `finished` on `sim.server`
-says the scenario is over (the ego drove its `laps`); the supervisor then stops the instance. Each cycle it receives the clients' datagrams, steps the world and broadcasts.
+says the scenario is over (the ego drove its pass of a drive cycle, or its `laps`); the supervisor
+then stops the instance. Each cycle it receives the clients' datagrams, steps the world and broadcasts.
 In lock-step runs it is stepped by the simulated clock; the virtual-vehicle record of the run
 is saved to `<run_dir>/traffic.npz` when it stops; every step's vehicles are also published on
 `sim.world` (for the Foxglove scene). It binds a free UDP port and publishes it on

@@ -89,7 +89,8 @@ class World(Protocol):
 
     @property
     def finished(self) -> bool:
-        """True when the scenario is complete: the first ego drove its ``laps`` laps (`EgoLaps`)."""
+        """True when the scenario is complete: the first ego drove its ``laps`` laps (`EgoLaps`), or, on a
+        drive cycle, as far as its PV in the cycle's ``passes``."""
 
     def add_ego(self, ego_id: int, s_m: float, v_mps: float) -> None: ...
 
