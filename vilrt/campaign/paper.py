@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vilrt.analysis.recording import read_messages
 from vilrt.analysis.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
 from vilrt.formatting import value_or_dash
 from vilrt.plant.paper_traces import V_MOVING_MPS, WINDOW_M
@@ -181,14 +180,15 @@ def fuel_split(run: RunData, laps: Sequence[WindowMetrics], lap_length_m: float,
 def richest_lambda(run: RunData, laps: Sequence[WindowMetrics]) -> float | None:
     """The smallest commanded lambda (``obd.samples``, PID 0x44) inside ``laps``, or None if the
     recording has none there (fuel cut-off reports the largest value, so it never counts)."""
-    richest = None
-    for _, t_ns, rec in read_messages(run.path, decode={"obd.samples"}):
-        if rec is None or rec.get("pid") != LAMBDA_PID or rec.get("value") is None:
-            continue
-        t_s = (t_ns - run.t0_ns) * 1e-9
-        if any(lap.start_s < t_s <= lap.end_s for lap in laps) and (richest is None or rec["value"] < richest):
-            richest = float(rec["value"])
-    return richest
+    if not run.has("obd.samples"):
+        return None
+    obd = run.topics["obd.samples"]
+    t_s = obd["t_s"]
+    in_laps = np.zeros(t_s.size, bool)
+    for lap in laps:
+        in_laps |= (t_s > lap.start_s) & (t_s <= lap.end_s)
+    values = obd["value"][in_laps & (obd["pid"] == LAMBDA_PID) & np.isfinite(obd["value"])]
+    return float(values.min()) if values.size else None
 
 
 def pct(a: float | None, b: float | None) -> float | None:
