@@ -8,7 +8,7 @@ import signal
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
+from mcap.reader import SeekingReader, make_reader
 from mcap.writer import Writer
 
 from demo_stack import enable
@@ -144,3 +144,22 @@ def test_a_channel_vilrt_cannot_decode_is_an_error_naming_file_and_topic(tmp_pat
     (tmp_path / "bad.mcap").write_bytes(_mcap([("odom", "ros1msg", "ros1", b"int64 t_ns\nfloat64 x", [b"\0" * 15])]))
     with pytest.raises(ValueError, match=r"bad.mcap: a message on 'odom': .*does not fit"):
         list(read_messages(tmp_path / "bad.mcap"))
+
+
+def test_metadata_is_read_from_the_summary_and_from_a_file_cut_short(tmp_path):
+    """A finished recording's metadata comes from its summary's index; a copy cut short (no summary)
+    still gives what was written before the cut, by scanning."""
+    writer = RecordingWriter(tmp_path / "r.mcap", [EGO], None, {"test": "1"})
+    recs = random_records(EGO.dtype, 400, np.random.default_rng(5))
+    recs["t_ns"] = np.arange(len(recs)) * 1000
+    writer.write(EGO.name, recs)
+    writer.flush()
+    cut = (tmp_path / "r.mcap").stat().st_size  # everything before the summary and the closing metadata
+    writer.close({"lost.ego.state": "0"})
+    finished = read_metadata(tmp_path / "r.mcap")
+    assert finished["vilrt"]["test"] == "1" and finished["vilrt.summary"] == {"lost.ego.state": "0"}
+    with open(tmp_path / "r.mcap", "rb") as fh:
+        assert [m.name for m in SeekingReader(fh).get_summary().metadata_indexes]  # the path taken above
+    (tmp_path / "cut.mcap").write_bytes((tmp_path / "r.mcap").read_bytes()[:cut])
+    short = read_metadata(tmp_path / "cut.mcap")
+    assert short["vilrt"] == finished["vilrt"] and "vilrt.summary" not in short

@@ -28,6 +28,7 @@ import foxglove
 import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -160,6 +161,14 @@ def read_messages(path: Path | str, decode: Container[str] | None = None) -> Ite
 
 
 def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:
-    """Metadata records of a (possibly truncated) recording, by name (MCAP keeps them out of the
-    chunks, so the chunks are skipped unread)."""
+    """Metadata records of a (possibly truncated) recording, by name. A finished file's summary
+    indexes them, so only they are read; a file without one (cut short) is scanned, its chunks
+    skipped unread (MCAP keeps metadata out of the chunks)."""
+    try:
+        with open(path, "rb") as fh:
+            summary = SeekingReader(fh).get_summary()
+            if summary is not None and summary.metadata_indexes:
+                return {r.name: dict(r.metadata) for r in SeekingReader(fh).iter_metadata()}
+    except (McapError, EOFError, ValueError, OSError, struct.error):  # no summary: cut short
+        pass
     return {r.name: dict(r.metadata) for r in _records(path, open_chunks=False) if isinstance(r, Metadata)}
