@@ -173,7 +173,7 @@ class Track:
         """(limit at ``s_m``, limit from the next zone boundary ahead, distance to it) -- what a
         controller sees (paper section "Speed limit control logic"); distance inf on a track
         without zones."""
-        s = s_m % self.lap_length_m  # can round to the lap itself: speed_limit wraps it once more
+        s = self.wrap(s_m)  # can round to the lap itself: speed_limit wraps it once more
         v_now = self.speed_limit(s)
         bounds = self._zone_boundaries
         if not bounds:

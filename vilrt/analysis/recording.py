@@ -166,9 +166,10 @@ def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:
     skipped unread (MCAP keeps metadata out of the chunks)."""
     try:
         with open(path, "rb") as fh:
-            summary = SeekingReader(fh).get_summary()
+            reader = SeekingReader(fh)
+            summary = reader.get_summary()
             if summary is not None and summary.metadata_indexes:
-                return {r.name: dict(r.metadata) for r in SeekingReader(fh).iter_metadata()}
+                return {r.name: dict(r.metadata) for r in reader.iter_metadata()}
     except (McapError, EOFError, ValueError, OSError, struct.error):  # no summary: cut short
         pass
     return {r.name: dict(r.metadata) for r in _records(path, open_chunks=False) if isinstance(r, Metadata)}
