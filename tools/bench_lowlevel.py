@@ -3,7 +3,10 @@
 same run (this machine is noisy: read ratios, not absolute numbers).
 
 Rows: one full control tick of LowLevelController (KF predict + INS speed/accel updates, RTK at
-10 Hz, pedal controller, pure pursuit) against the 10 ms tick budget; pure pursuit with the
+10 Hz, pedal controller, pure pursuit) against the 10 ms tick budget; the same tick paced at
+100 Hz as a loop runs it, waiting by sleeping or by spinning, against back to back (what this VM's
+caches cost a body that runs every 10 ms: on this machine 2-4x, sleeping or spinning alike, so it
+is not the idle state; `--paced-ticks`); pure pursuit with the
 windowed nearest-waypoint search against a full-map search every call; pedal-map evaluation
 (Horner on floats) against numpy's polyval2d; calibration order selection with per-fold Gram
 matrices against refitting every fold with lstsq.
@@ -48,7 +51,8 @@ def demo_surface(order_v: int = 5, order_a: int = 3) -> PolySurfaceParams:
     return PolySurfaceParams(order_v, order_a, 0.0, 25.0, -3.0, 2.0, tuple(rng.normal(0, 0.1, n)))
 
 
-def bench_tick(track: Track, ticks: int):
+def bench_tick(track: Track, ticks: int, period_s: float = 0.0, spin: bool = False):
+    """`ticks` ticks back to back, or one every `period_s` (waiting by `time.sleep` or spinning)."""
     surf = demo_surface()
     coast = PolySurfaceParams(1, 0, 0.0, 25.0, -1.0, 1.0, (-0.2, -0.2))
     maps = PedalMapParams(vehicle="bench", v_idle_mps=2.0, coast=coast, accelerator=surf,
@@ -58,7 +62,15 @@ def bench_tick(track: Track, ticks: int):
     samples = []
     clock = time.perf_counter
     v = 15.0
+    deadline = clock()
     for k in range(ticks):
+        if period_s:
+            deadline += period_s
+            if spin:
+                while clock() < deadline:
+                    pass
+            else:
+                time.sleep(max(0.0, deadline - clock()))
         t = k * 0.01
         s = 200.0 + v * t
         x, y, h = track.position(s)
@@ -139,12 +151,17 @@ def bench_fit(repeats: int = 3):
 def main() -> int:
     ap = argparse.ArgumentParser(description="low-level layer benchmark")
     ap.add_argument("--ticks", type=int, default=5000)
+    ap.add_argument("--paced-ticks", type=int, default=1000, help="ticks of each paced row (10 ms each)")
     args = ap.parse_args()
     track = Track.from_params(TrackParams())
     rows = []
     tick = bench_tick(track, args.ticks)
     rows.append(("full 100 Hz tick (KF+pedal+steer)", stats_us(tick), (1e4, 1e4, 1e4),
                  "10 ms tick budget"))
+    for spin in (False, True):
+        paced = bench_tick(track, args.paced_ticks, period_s=0.01, spin=spin)
+        rows.append((f"the tick every 10 ms, {'spinning' if spin else 'sleeping'}", stats_us(paced),
+                     stats_us(tick), "back to back"))
     windowed, full = bench_pure_pursuit(track, args.ticks)
     rows.append(("pure pursuit, local index descent", stats_us(windowed), stats_us(full),
                  "full-map search"))
