@@ -1,4 +1,4 @@
-"""Shared fixtures: a unique shared-memory namespace per test, removed afterwards."""
+"""Shared fixtures: a unique shared-memory namespace per test, removed afterwards (with its command queue)."""
 
 import itertools
 import os
@@ -6,6 +6,8 @@ import signal
 
 import pytest
 
+from vilrt.core import stale
+from vilrt.shm.instance import InstanceRunning
 from vilrt.shm.namespace import Namespace
 
 _counter = itertools.count()
@@ -19,9 +21,14 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 @pytest.fixture
 def ns():
+    """A fresh namespace; afterwards every object of it, the command queue of a supervisor the test
+    killed too (leaked queues count against RLIMIT_MSGQUEUE: ~90 and `vilrt start` fails)."""
     namespace = Namespace(f"t{os.getpid()}-{next(_counter)}")
     yield namespace
-    namespace.remove_all()
+    try:
+        stale.remove(namespace.name)
+    except InstanceRunning:  # something the test started still holds it: its objects at least
+        namespace.remove_all()
 
 
 @pytest.fixture(scope="session")

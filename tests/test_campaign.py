@@ -10,14 +10,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import posix_ipc
 import pytest
 
 from instance_helpers import child_env, wait_for
 from vilrt.analysis.report import load_run, metrics
-from vilrt.campaign.execute import namespace_of
+from vilrt.campaign.execute import _attempt, namespace_of
 from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import check_run, load_plan
 from vilrt.config import ETC_DIR
+from vilrt.core.estop import queue_name
 from vilrt.shm.instance import NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace
 
@@ -122,6 +124,29 @@ def test_a_killed_run_is_retried_once_and_its_shared_memory_removed(tmp_path):
     (entry,) = runs_of(out).values()
     assert entry["status"] == "done" and [a["exit"] for a in entry["attempts"]] == [-9, 0]
     assert Namespace(ns).leftovers() == []
+
+
+KILLED_START = """
+import os, signal, sys
+from vilrt.core.estop import CommandQueue
+from vilrt.shm.instance import InstanceLock
+from vilrt.shm.namespace import Namespace, TopicSpec, record_dtype
+ns = Namespace(sys.argv[1])
+InstanceLock(ns).acquire()
+CommandQueue(ns)
+ns.create(TopicSpec("demo.topic", record_dtype(("x", "<f8")), 64, "test", 0.0))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_an_attempt_killed_outright_leaves_neither_shared_memory_nor_its_command_queue(tmp_path, ns):
+    """What a supervisor killed with its namespace claimed leaves: every object, the message queue too
+    (leaked queues exhaust RLIMIT_MSGQUEUE), removed by the campaign when the attempt ends."""
+    rc = _attempt([sys.executable, "-c", KILLED_START, ns.name], tmp_path / "attempt.log", ns.name)
+    assert rc == -signal.SIGKILL
+    assert ns.leftovers() == []
+    with pytest.raises(posix_ipc.ExistentialError):
+        posix_ipc.MessageQueue(queue_name(ns))
 
 
 def parent_pid(pid: int) -> int:

@@ -8,7 +8,6 @@ import pytest
 
 from instance_helpers import attach, child_env, start, stop, vilrt, wait_running, write_config
 from vilrt.core.estop import queue_name
-from vilrt.shm.instance import InstanceLock
 
 
 @pytest.fixture
@@ -64,18 +63,12 @@ def test_estop_on_a_dead_instance_exits_3_even_with_its_command_queue_left(tmp_p
     inst.close()
     proc.kill()  # the supervisor dies without cleaning up: its manifest and command queue stay
     proc.wait()
-    try:
-        posix_ipc.MessageQueue(queue_name(ns)).close()  # the leftover queue a request would go into
-        result = vilrt("estop", "--namespace", ns.name)
-        assert result.returncode == 3, result.stdout + result.stderr
-        assert "is not running" in result.stderr and "request sent" not in result.stdout
-        result = vilrt("estop", "--reset", "--namespace", ns.name)
-        assert result.returncode == 3
-    finally:
-        lock = InstanceLock(ns)  # what the next start does: remove the crashed instance's objects
-        lock.acquire()
-        lock.release()
-        posix_ipc.unlink_message_queue(queue_name(ns))
+    posix_ipc.MessageQueue(queue_name(ns)).close()  # the leftover queue a request would go into (`ns` removes it)
+    result = vilrt("estop", "--namespace", ns.name)
+    assert result.returncode == 3, result.stdout + result.stderr
+    assert "is not running" in result.stderr and "request sent" not in result.stdout
+    result = vilrt("estop", "--reset", "--namespace", ns.name)
+    assert result.returncode == 3
 
 
 def test_systemd_ready_and_watchdog_notifications(tmp_path, ns):

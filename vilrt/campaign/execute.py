@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 from vilrt.campaign.plan import RunSpec, experiment_of
-from vilrt.shm.instance import wait_until_free
+from vilrt.core import stale
+from vilrt.shm.instance import InstanceRunning, wait_until_free
 from vilrt.shm.namespace import Namespace
 
 ATTEMPTS = 2  # a failed run is retried once
@@ -117,11 +118,20 @@ def _attempt(cmd: list[str], log_path: Path, ns: str) -> int:
         raise
     finally:
         RUNNING.discard(proc)
-    if rc < 0:  # killed outright: its supervisor could not remove the namespace's shared memory
-        Namespace(ns).remove_all()
+    if rc < 0:  # killed outright: its supervisor could not remove the namespace's objects
+        _remove_leftovers(ns)
     if RUNNING.stopping.is_set():
         raise Interrupted()
     return rc
+
+
+def _remove_leftovers(ns: str) -> None:
+    """A killed run's shared memory and command queue (each leaked queue counts against the user's
+    RLIMIT_MSGQUEUE: ~90 of them and no further `vilrt start` of that user could make its own)."""
+    try:
+        stale.remove(ns)
+    except InstanceRunning:  # another start took the namespace meanwhile: the objects are its own
+        pass
 
 
 def result_of(run: RunSpec, run_dir: Path) -> tuple[Path | None, dict | None]:

@@ -6,6 +6,7 @@
     vilrt topics  [--namespace N]         every topic's rate, age of last record, drops
     vilrt echo TOPIC [--count K] [--namespace N]   print records as they arrive
     vilrt estop   [--reason R] | --reset  latch (or reset) the e-stop of a running instance
+    vilrt clean   [--namespace N] [--dry-run]   remove what crashed instances left in /dev/shm
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
     vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
@@ -211,6 +212,47 @@ def cmd_estop(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_clean(args: argparse.Namespace) -> int:
+    """`vilrt clean`: remove what crashed instances left in /dev/shm; live instances are left alone."""
+    from rich.table import Table
+
+    from vilrt.core.stale import namespaces_present, remove, survey
+
+    found = [survey(name) for name in ([args.namespace] if args.namespace else namespaces_present())]
+    found = [f for f in found if f.objects or not f.stale]
+    console = _console()
+    if not found:
+        console.print(f"vilrt clean: namespace {args.namespace!r} has no objects left" if args.namespace else
+                      "vilrt clean: no vilrt namespace has objects in /dev/shm (or /dev/mqueue)")
+        return EXIT_OK
+    table = Table(title="vilrt namespaces in /dev/shm (objects: shared memory, semaphores, lock, command queue)")
+    for column in ("namespace", "state", "objects", "tmpfs", "action"):
+        table.add_column(column, justify="right" if column in ("objects", "tmpfs") else "left")
+    removed_bytes = removed_namespaces = 0
+    for f in found:
+        if not f.stale:
+            action = "left alone"
+        elif args.dry_run:
+            action = "would remove"
+        else:
+            try:
+                remove(f.namespace)
+                action = "removed"
+                removed_bytes += f.tmpfs_bytes
+                removed_namespaces += 1
+            except InstanceRunning:  # a supervisor started in it meanwhile
+                action = "left alone (started meanwhile)"
+        state = "stale" if f.stale else f"running ({f.owner})"
+        table.add_row(f.namespace, state, str(f.objects), f"{f.tmpfs_bytes / 2**20:.1f} MiB", action)
+    console.print(table)
+    if not args.dry_run:
+        console.print(f"removed {removed_namespaces} stale namespace(s), {removed_bytes / 2**20:.1f} MiB")
+    if args.namespace and not found[0].stale:
+        print(f"vilrt: instance '{args.namespace}' is running ({found[0].owner}); stop it first", file=sys.stderr)
+        return EXIT_FAIL
+    return EXIT_OK
+
+
 def cmd_sim_server(argv: list[str]) -> int:
     """`vilrt sim-server`: the simulation server program; its flags override the config file."""
     from vilrt.config import ETC_DIR, load, use_etc_dir
@@ -410,6 +452,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="rebuild tables.md and the figures of a finished campaign directory, run nothing")
     p.set_defaults(func=cmd_campaign)
+
+    p = sub.add_parser("clean", help="remove the shared memory that crashed instances left (running ones are left alone)")
+    p.add_argument("--namespace", "-n", type=_namespace_arg, default=None,
+                   help="only this namespace (default: every vilrt namespace in /dev/shm)")
+    p.add_argument("--dry-run", action="store_true", help="list what would be removed, remove nothing")
+    p.set_defaults(func=cmd_clean)
 
     track_command.add_parser(sub)
     calibrate_command.add_parser(sub)

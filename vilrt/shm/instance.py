@@ -95,21 +95,26 @@ def wait_until_free(ns: Namespace, timeout_s: float, poll_s: float = 0.1) -> boo
     """Wait until no live supervisor holds `ns` (e.g. one still stopping after its campaign worker
     was lost); False if one still does after `timeout_s`. Creates nothing."""
     deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            fd = os.open(lock_path(ns), os.O_RDWR)
-        except FileNotFoundError:
-            return True
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return True  # a crashed owner's lock: the next supervisor removes what it left
-        except BlockingIOError:
-            pass
-        finally:
-            os.close(fd)
+    while is_held(ns):
         if time.monotonic() >= deadline:
             return False
         time.sleep(poll_s)
+    return True
+
+
+def is_held(ns: Namespace) -> bool:
+    """Whether a live supervisor holds `ns` (a crashed owner's lock file is not held). Creates nothing."""
+    try:
+        fd = os.open(lock_path(ns), os.O_RDWR)
+    except FileNotFoundError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False  # free: the next supervisor (or `vilrt clean`) removes what a crashed owner left
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
 
 
 def _describe_owner(ns: Namespace) -> str:
@@ -138,7 +143,8 @@ def read_manifest(ns: Namespace) -> Manifest:
     except (OSError, ValueError) as exc:
         raise NoInstance(f"instance '{ns.name}': unreadable manifest ({exc})") from None
     if not _pid_alive(raw.get("supervisor_pid", 0)):
-        raise NoInstance(f"instance '{ns.name}' is not running (stale manifest of pid {raw.get('supervisor_pid')})")
+        raise NoInstance(f"instance '{ns.name}' is not running (stale manifest of pid {raw.get('supervisor_pid')}; "
+                         f"`vilrt clean -n {ns.name}` removes what it left)")
     raw["processes"] = tuple((n, float(r)) for n, r in raw["processes"])
     raw["topics"] = tuple(raw["topics"])
     return Manifest(**raw)

@@ -1,0 +1,109 @@
+"""What crashed instances left in shared memory, and its removal (`vilrt clean`).
+
+A supervisor removes its namespace's objects when it stops. One killed outright (SIGKILL, the OOM
+killer) leaves them in /dev/shm: ring segments, CAN rings, the lock-step state and semaphores,
+the fault switches, manifest and lock file, and its command queue. The next start in the same
+namespace removes them (`InstanceLock.acquire`, `CommandQueue`), but a namespace that is never
+started again (a benchmark's, a test's, a crashed campaign worker's) keeps them until reboot: 2-4 MiB
+of tmpfs each, and a message queue that counts against the user's RLIMIT_MSGQUEUE (819200 bytes by
+default: after ~90 leaked queues no `vilrt start` of that user can create its own).
+
+`namespaces_present` finds every namespace that has objects in /dev/shm (or /dev/mqueue), `survey`
+what they are and whether a live supervisor holds the namespace; `remove` takes the namespace's lock as a starting supervisor would (so a start cannot race it,
+and a running instance is refused), removes every object and releases the lock.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import posix_ipc
+
+from vilrt.core.estop import queue_name
+from vilrt.shm.instance import InstanceLock, is_held, read_manifest, NoInstance
+from vilrt.shm.namespace import SHM_DIR, Namespace
+
+MQUEUE_DIR = "/dev/mqueue"  # the message queues, where that file system is mounted (not needed to remove one)
+_PREFIXES = ("vilrt.", "sem.vilrt.")  # shared-memory objects, (POSIX) named semaphores, message queues
+
+
+@dataclass(frozen=True)
+class Leftovers:
+    """One namespace's objects in /dev/shm."""
+
+    namespace: str
+    paths: tuple[str, ...]  # in /dev/shm
+    tmpfs_bytes: int  # memory they take (allocated blocks, not their nominal sizes)
+    queue: bool  # its command queue exists
+    owner: str | None  # a live supervisor holding the namespace ("supervisor pid N"), None if stale
+
+    @property
+    def stale(self) -> bool:
+        return self.owner is None
+
+    @property
+    def objects(self) -> int:
+        return len(self.paths) + self.queue
+
+
+def namespaces_present(dirs: tuple[str, ...] = (SHM_DIR, MQUEUE_DIR)) -> list[str]:
+    """Every namespace with at least one object in `dirs` (those that exist), sorted; names that are
+    not a valid namespace are not vilrt's and are ignored. Without /dev/mqueue mounted, a namespace
+    that left only its command queue is not found (`remove` by name still removes it)."""
+    found = set()
+    entries = [e for d in dirs if os.path.isdir(d) for e in os.listdir(d)]
+    for entry in entries:
+        for prefix in _PREFIXES:
+            if entry.startswith(prefix):
+                name = entry[len(prefix):].split(".", 1)[0]
+                try:
+                    found.add(Namespace(name).name)
+                except ValueError:
+                    pass
+    return sorted(found)
+
+
+def survey(name: str) -> Leftovers:
+    """The objects of namespace `name` and whether a live supervisor holds it."""
+    ns = Namespace(name)
+    paths, size = [], 0
+    for path in ns.leftovers():
+        try:
+            size += os.stat(path).st_blocks * 512
+            paths.append(path)
+        except FileNotFoundError:  # removed by its owner meanwhile
+            pass
+    return Leftovers(name, tuple(paths), size, _queue_exists(ns), _owner(ns) if is_held(ns) else None)
+
+
+def remove(name: str) -> list[str]:
+    """Remove every object of the stale namespace `name` (InstanceRunning if a live supervisor holds
+    it); returns what was removed, its command queue included."""
+    ns = Namespace(name)
+    before = ns.leftovers()
+    lock = InstanceLock(ns)
+    lock.acquire()
+    lock.release()  # removes every object, the lock file last
+    removed = [path for path in before if not os.path.exists(path)]
+    try:
+        posix_ipc.unlink_message_queue(queue_name(ns))
+        removed.append(f"message queue {queue_name(ns)}")
+    except posix_ipc.ExistentialError:
+        pass
+    return removed
+
+
+def _queue_exists(ns: Namespace) -> bool:
+    try:
+        posix_ipc.MessageQueue(queue_name(ns)).close()
+        return True
+    except posix_ipc.ExistentialError:
+        return False
+
+
+def _owner(ns: Namespace) -> str:
+    try:
+        return f"supervisor pid {read_manifest(ns).supervisor_pid}"
+    except NoInstance:
+        return "a supervisor starting or stopping"
