@@ -3,6 +3,7 @@
 The tests name their namespace (`-n`) or only list (`--dry-run`): a clean of every namespace would
 also remove the segments other tests of a parallel run create without a supervisor."""
 
+import resource
 import subprocess
 import sys
 
@@ -10,7 +11,7 @@ import numpy as np
 import posix_ipc
 import pytest
 
-from instance_helpers import attach, start, vilrt, wait_for, wait_running, write_config
+from instance_helpers import attach, child_env, start, vilrt, wait_for, wait_running, write_config
 from vilrt.core.estop import queue_name
 from vilrt.core.estop import CommandQueue
 from vilrt.core.stale import namespaces_present, remove, survey
@@ -124,3 +125,18 @@ def test_namespaces_are_read_from_segment_semaphore_and_queue_names(tmp_path):
             (d / name).write_bytes(np.zeros(8).tobytes())
     assert namespaces_present((str(shm), str(mqueue))) == ["b_2", "queue-only", "run-1", "t42-0"]
     assert namespaces_present((str(shm), str(tmp_path / "not-mounted"))) == ["b_2", "run-1", "t42-0"]
+
+
+def test_a_start_whose_message_queue_limit_is_used_up_says_so_and_leaves_nothing(tmp_path, ns):
+    """RLIMIT_MSGQUEUE (per user, what ~90 leaked command queues exhaust) below one queue's size."""
+    def tiny_queue_limit():
+        resource.setrlimit(resource.RLIMIT_MSGQUEUE, (1024, 1024))
+
+    result = subprocess.run(
+        [sys.executable, "-m", "vilrt.ops.cli", "start", "--config", str(write_config(tmp_path)), "--namespace",
+         ns.name, "--no-dashboard", "--run-dir", str(tmp_path / "runs")],
+        capture_output=True, text=True, env=child_env(), timeout=60, preexec_fn=tiny_queue_limit)
+    assert result.returncode == 1, result.stderr
+    assert "cannot create the command queue" in result.stderr and "vilrt clean" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert ns.leftovers() == [] and not _queue_exists(ns)

@@ -28,6 +28,10 @@ def queue_name(ns: Namespace) -> str:
     return f"/{ns.prefix}cmd"
 
 
+class CommandQueueError(RuntimeError):
+    """The supervisor cannot create its command queue (the instance does not start)."""
+
+
 class EstopLatch:
     """Latched e-stop state, published on the `estop` topic by its owner (the supervisor)."""
 
@@ -87,8 +91,15 @@ class CommandQueue:
             posix_ipc.unlink_message_queue(self.name)
         except posix_ipc.ExistentialError:
             pass
-        self._mq = posix_ipc.MessageQueue(self.name, posix_ipc.O_CREX, mode=0o600,
-                                          max_messages=8, max_message_size=MAX_COMMAND_BYTES)
+        try:
+            self._mq = posix_ipc.MessageQueue(self.name, posix_ipc.O_CREX, mode=0o600,
+                                              max_messages=8, max_message_size=MAX_COMMAND_BYTES)
+        except OSError as exc:  # posix_ipc words RLIMIT_MSGQUEUE's EMFILE as "maximum number of files open"
+            raise CommandQueueError(
+                f"cannot create the command queue {self.name}: {exc}. If the user's message-queue limit "
+                f"(`ulimit -q`, bytes) is used up by the queues of killed instances, `vilrt clean` removes "
+                f"them (a queue whose instance left nothing else it finds with /dev/mqueue mounted: "
+                f"`mount -t mqueue none /dev/mqueue`)") from None
         self.rejected = 0
 
     def poll(self) -> list[dict]:

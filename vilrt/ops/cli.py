@@ -36,7 +36,7 @@ from pathlib import Path
 from rich.console import Console
 
 from vilrt.config import ConfigError, load_runtime
-from vilrt.core.estop import send_command
+from vilrt.core.estop import CommandQueueError, send_command
 from vilrt.ops import calibrate_command, track_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace
@@ -477,7 +477,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"vilrt: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except InstanceRunning as exc:
+    except (InstanceRunning, CommandQueueError) as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_FAIL
     except (NoInstance, FileNotFoundError) as exc:
