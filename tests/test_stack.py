@@ -123,8 +123,8 @@ def test_default_config_runs_and_stops_cleanly_with_duration(tmp_path, ns):
                    "--run-dir", str(tmp_path / "runs"), timeout=120)
     assert result.returncode == 0, result.stderr
     assert "shutdown clean" in result.stderr
-    assert "E-STOP latched: shutdown: duration elapsed" in result.stderr
-    assert result.stderr.count("E-STOP latched") == 1, "no e-stop before the end of the run"
+    assert "e-stop latched to hold the car braked: shutdown: duration elapsed" in result.stderr
+    assert "E-STOP latched" not in result.stderr and " ERROR " not in result.stderr, "no fault e-stop, no error"
     assert ns.leftovers() == []
     [recording] = sorted((tmp_path / "runs").glob("*/recording.mcap"))
     report = metrics(load_run(recording))

@@ -44,15 +44,20 @@ class EstopLatch:
         self.latched_t_ns = 0
         self._published: tuple | None = None  # (t_ns, state) of the newest record
 
-    def latch(self, reason: str, source: str, now_ns: int) -> bool:
-        """Latch with a reason; True if this call latched it (False: already latched)."""
+    def latch(self, reason: str, source: str, now_ns: int, fault: bool = True) -> bool:
+        """Latch with a reason; True if this call latched it (False: already latched). `fault=False`
+        for the supervisor's latch at every shutdown (the car held braked while the processes stop),
+        which is logged as information, not as an error."""
         if self.latched:
             log.warning("e-stop already latched (%s); also: %s [%s]", self.reason, reason, source)
             return False
         self.latched, self.reason, self.source = True, reason, source
         self.latched_t_ns = now_ns
         self.latch_count += 1
-        log.error("E-STOP latched: %s [source: %s]", reason, source)
+        if fault:
+            log.error("E-STOP latched: %s [source: %s]", reason, source)
+        else:
+            log.info("e-stop latched to hold the car braked: %s [source: %s]", reason, source)
         self.publish(now_ns)
         return True
 

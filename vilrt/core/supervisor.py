@@ -654,7 +654,7 @@ class Supervisor:
         reason = self.stop_reason or "supervisor exiting"
         self.stop.set()
         if not self.estop.latched:
-            self.estop.latch(f"shutdown: {reason}", SUPERVISOR, self.now_ns())
+            self.estop.latch(f"shutdown: {reason}", SUPERVISOR, self.now_ns(), fault=False)
         if self._scheduler:  # processes wake up, see the stop flag and leave their loops
             self._scheduler.stop_all()
         else:
