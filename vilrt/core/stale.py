@@ -9,8 +9,9 @@ of tmpfs each, and a message queue that counts against the user's RLIMIT_MSGQUEU
 default: after ~90 leaked queues no `vilrt start` of that user can create its own).
 
 `namespaces_present` finds every namespace that has objects in /dev/shm (or /dev/mqueue), `survey`
-what they are and whether a live supervisor holds the namespace; `remove` takes the namespace's lock as a starting supervisor would (so a start cannot race it,
-and a running instance is refused), removes every object and releases the lock.
+what they are and whether a live supervisor holds the namespace; `remove` takes the namespace's
+lock as a starting supervisor would (so a start cannot race it, and a running instance is
+refused), removes every object and releases the lock.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 import posix_ipc
 
 from vilrt.core.estop import queue_name
-from vilrt.shm.instance import InstanceLock, is_held, read_manifest, NoInstance
+from vilrt.shm.instance import InstanceLock, NoInstance, is_held, read_manifest
 from vilrt.shm.namespace import SHM_DIR, Namespace
 
 MQUEUE_DIR = "/dev/mqueue"  # the message queues, where that file system is mounted (not needed to remove one)
@@ -30,7 +31,7 @@ _PREFIXES = ("vilrt.", "sem.vilrt.")  # shared-memory objects, (POSIX) named sem
 
 @dataclass(frozen=True)
 class Leftovers:
-    """One namespace's objects in /dev/shm."""
+    """One namespace's objects: those in /dev/shm and its command queue."""
 
     namespace: str
     paths: tuple[str, ...]  # in /dev/shm
