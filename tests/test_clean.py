@@ -87,10 +87,10 @@ def test_a_held_namespace_is_left_alone_and_refused_by_name(ns, holder):
         remove(ns.name)
 
     result = vilrt("clean", "-n", ns.name)
-    assert result.returncode == 1 and "is running" in result.stderr and "left alone" in result.stdout
+    assert result.returncode == 1 and "is in use (a supervisor starting or stopping)" in result.stderr and "left alone" in result.stdout
     listing = vilrt("clean", "--dry-run")
     row = next(line for line in listing.stdout.splitlines() if f" {ns.name} " in line)
-    assert "running" in row and "left alone" in row
+    assert "in use: a supervisor" in row and "left alone" in row
     assert ns.leftovers() == before
     reader = ns.reader(TopicSpec("held.topic", record_dtype(("x", "<f8")), 64, "test", 0.0))
     assert reader.latest() is None  # the holder's segment is still the one it created
@@ -140,3 +140,34 @@ def test_a_start_whose_message_queue_limit_is_used_up_says_so_and_leaves_nothing
     assert "cannot create the command queue" in result.stderr and "vilrt clean" in result.stderr
     assert "Traceback" not in result.stderr
     assert ns.leftovers() == [] and not _queue_exists(ns)
+
+
+BUS_NODE = """
+import sys, can
+bus = can.Bus(interface="vilrt_shm", channel="c0", namespace=sys.argv[1])
+bus.send(can.Message(arbitration_id=0x123, data=b"\\x01", is_extended_id=False))
+print("open", flush=True)
+sys.stdin.read()
+"""
+
+
+def test_a_can_bus_without_an_instance_is_in_use_while_a_node_lives(ns):
+    """python-can tools on a `vilrt_shm` channel hold no namespace lock: their live nodes keep it in use."""
+    node = subprocess.Popen([sys.executable, "-c", BUS_NODE, ns.name], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, env=child_env())
+    try:
+        assert node.stdout.readline().strip() == "open"
+        left = ns.leftovers()
+        assert any(p.endswith("can.c0.dir") for p in left) and any(f"can.c0.{node.pid}-" in p for p in left)
+        found = survey(ns.name)
+        assert not found.stale and str(node.pid) in found.owner and "bus nodes" in found.owner
+        result = vilrt("clean", "-n", ns.name)
+        assert result.returncode == 1 and "in use (vilrt_shm bus nodes" in result.stderr
+        assert ns.leftovers() == left
+    finally:
+        node.kill()  # the node dies without closing: its ring and the channel directory stay
+        node.wait()
+    assert survey(ns.name).stale and ns.leftovers() == left
+    result = vilrt("clean", "-n", ns.name)
+    assert result.returncode == 0 and "removed 1 stale namespace(s)" in result.stdout
+    assert ns.leftovers() == []

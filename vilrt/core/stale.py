@@ -11,7 +11,10 @@ default: after ~90 leaked queues no `vilrt start` of that user can create its ow
 `namespaces_present` finds every namespace that has objects in /dev/shm (or /dev/mqueue), `survey`
 what they are and whether a live supervisor holds the namespace; `remove` takes the namespace's
 lock as a starting supervisor would (so a start cannot race it, and a running instance is
-refused), removes every object and releases the lock.
+refused), removes every object and releases the lock. A namespace in use without a supervisor
+(python-can tools on a `vilrt_shm` channel) counts as in use while a node of it lives; other
+processes that open a namespace's rings without an instance (the project's benchmarks and tests)
+are not seen: do not clean every namespace while they run.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from dataclasses import dataclass
 import posix_ipc
 
 from vilrt.core.estop import queue_name
+from vilrt.drivers.can_channel import live_node_pids
 from vilrt.shm.instance import InstanceLock, NoInstance, is_held, read_manifest
 from vilrt.shm.namespace import SHM_DIR, Namespace
 
@@ -37,7 +41,7 @@ class Leftovers:
     paths: tuple[str, ...]  # in /dev/shm
     tmpfs_bytes: int  # memory they take (allocated blocks, not their nominal sizes)
     queue: bool  # its command queue exists
-    owner: str | None  # a live supervisor holding the namespace ("supervisor pid N"), None if stale
+    owner: str | None  # who uses it: a live supervisor ("supervisor pid N") or live CAN bus nodes; None if stale
 
     @property
     def stale(self) -> bool:
@@ -75,12 +79,13 @@ def survey(name: str) -> Leftovers:
             paths.append(path)
         except FileNotFoundError:  # removed by its owner meanwhile
             pass
-    return Leftovers(name, tuple(paths), size, _queue_exists(ns), _owner(ns) if is_held(ns) else None)
+    return Leftovers(name, tuple(paths), size, _queue_exists(ns), _owner(ns))
 
 
 def remove(name: str) -> list[str]:
     """Remove every object of the stale namespace `name` (InstanceRunning if a live supervisor holds
-    it); returns what was removed, its command queue included."""
+    it; the caller checks `survey(name).stale` for bus nodes without one); returns what was removed,
+    its command queue included."""
     ns = Namespace(name)
     before = ns.leftovers()
     lock = InstanceLock(ns)
@@ -103,8 +108,15 @@ def _queue_exists(ns: Namespace) -> bool:
         return False
 
 
-def _owner(ns: Namespace) -> str:
-    try:
-        return f"supervisor pid {read_manifest(ns).supervisor_pid}"
-    except NoInstance:
-        return "a supervisor starting or stopping"
+def _owner(ns: Namespace) -> str | None:
+    """Who uses `ns`: a live supervisor (its lock), else live `vilrt_shm` bus nodes (a python-can tool
+    on the namespace without an instance); None when nobody does."""
+    if is_held(ns):
+        try:
+            return f"supervisor pid {read_manifest(ns).supervisor_pid}"
+        except NoInstance:
+            return "a supervisor starting or stopping"
+    nodes = live_node_pids(ns)
+    if nodes:
+        return f"vilrt_shm bus nodes, pid {', '.join(map(str, sorted(nodes)))}"
+    return None

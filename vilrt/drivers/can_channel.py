@@ -22,6 +22,7 @@ opener that was waiting for the lock on that file sees it unlinked and starts a 
 from __future__ import annotations
 
 import fcntl
+import glob
 import mmap
 import os
 import struct
@@ -88,6 +89,27 @@ def reap_due(e: Entry, now_ns: int) -> bool:
     if e.state == OPEN:
         return not pid_alive(e.pid)
     return e.state == CLOSED and now_ns - e.close_ns >= GRACE_NS
+
+
+def live_node_pids(ns: Namespace) -> set[int]:
+    """The pids of the live OPEN nodes of every channel of `ns` (python-can buses, with or without a
+    supervisor), read from a snapshot of each directory file: nothing is created, locked or mapped."""
+    pids = set()
+    for path in glob.glob(f"{SHM_DIR}/{glob.escape(ns.prefix)}can.*.dir"):
+        try:
+            with open(path, "rb") as fh:
+                raw = fh.read(SIZE)
+        except FileNotFoundError:  # the channel's last node removed it meanwhile
+            continue
+        if len(raw) != SIZE or raw[0:8] != MAGIC:
+            continue  # not a directory of this layout: no node of it can be alive and of this version
+        for slot in range(SLOTS):
+            off = HEADER_SIZE + slot * ENTRY_SIZE
+            if int.from_bytes(raw[off:off + 8], "little") == OPEN:
+                pid = _ENTRY.unpack_from(raw, off + 8)[1]
+                if pid_alive(pid):
+                    pids.add(pid)
+    return pids
 
 
 class ChannelDirectory:

@@ -213,7 +213,8 @@ def cmd_estop(args: argparse.Namespace) -> int:
 
 
 def cmd_clean(args: argparse.Namespace) -> int:
-    """`vilrt clean`: remove what crashed instances left in /dev/shm; live instances are left alone."""
+    """`vilrt clean`: remove what crashed instances left in /dev/shm; namespaces in use (a live supervisor,
+    live `vilrt_shm` bus nodes) are left alone."""
     from rich.table import Table
 
     from vilrt.core.stale import namespaces_present, remove, survey
@@ -242,13 +243,13 @@ def cmd_clean(args: argparse.Namespace) -> int:
                 removed_namespaces += 1
             except InstanceRunning:  # a supervisor started in it meanwhile
                 action = "left alone (started meanwhile)"
-        state = "stale" if f.stale else f"running ({f.owner})"
+        state = "stale" if f.stale else f"in use: {f.owner}"
         table.add_row(f.namespace, state, str(f.objects), f"{f.tmpfs_bytes / 2**20:.1f} MiB", action)
     console.print(table)
     if not args.dry_run:
         console.print(f"removed {removed_namespaces} stale namespace(s), {removed_bytes / 2**20:.1f} MiB")
     if args.namespace and not found[0].stale:
-        print(f"vilrt: instance '{args.namespace}' is running ({found[0].owner}); stop it first", file=sys.stderr)
+        print(f"vilrt: namespace '{args.namespace}' is in use ({found[0].owner}); stop it first", file=sys.stderr)
         return EXIT_FAIL
     return EXIT_OK
 
