@@ -8,7 +8,7 @@ import pytest
 
 from vilrt.core import stale
 from vilrt.shm.instance import InstanceRunning
-from vilrt.shm.namespace import Namespace
+from vilrt.shm.namespace import Namespace, StaleObjectError
 
 _counter = itertools.count()
 
@@ -29,6 +29,8 @@ def ns():
         stale.remove(namespace.name)
     except InstanceRunning:  # something the test started still holds it: its objects at least
         namespace.remove_all()
+    except StaleObjectError:  # one a test made unremovable on purpose: the test removes it
+        pass
 
 
 @pytest.fixture(scope="session")

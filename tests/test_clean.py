@@ -3,6 +3,7 @@
 The tests name their namespace (`-n`) or only list (`--dry-run`): a clean of every namespace would
 also remove the segments other tests of a parallel run create without a supervisor."""
 
+import os
 import resource
 import subprocess
 import sys
@@ -16,7 +17,7 @@ from vilrt.core.estop import queue_name
 from vilrt.core.estop import CommandQueue
 from vilrt.core.stale import namespaces_present, remove, survey
 from vilrt.shm.instance import InstanceRunning, is_held
-from vilrt.shm.namespace import TopicSpec, record_dtype
+from vilrt.shm.namespace import SHM_DIR, TopicSpec, record_dtype
 
 HOLDER = """
 import sys
@@ -171,3 +172,23 @@ def test_a_can_bus_without_an_instance_is_in_use_while_a_node_lives(ns):
     result = vilrt("clean", "-n", ns.name)
     assert result.returncode == 0 and "removed 1 stale namespace(s)" in result.stdout
     assert ns.leftovers() == []
+
+
+def test_an_object_that_cannot_be_removed_is_named_by_clean_and_by_a_start(tmp_path, ns):
+    """As another user's objects would be (here a directory, which unlink refuses even to root)."""
+    spec = TopicSpec("odd.topic", record_dtype(("x", "<f8")), 64, "test", 0.0)
+    ns.create(spec)
+    blocker = f"{SHM_DIR}/{ns.prefix}odd"
+    os.mkdir(blocker)
+    try:
+        result = vilrt("clean", "-n", ns.name)
+        assert result.returncode == 1 and "not all removed" in result.stdout
+        assert f"cannot remove {blocker} (Is a directory)" in result.stderr and "Traceback" not in result.stderr
+        assert ns.leftovers() == [blocker]  # everything else is gone
+
+        start = vilrt("start", "--config", str(write_config(tmp_path)), "--namespace", ns.name, "--no-dashboard",
+                      "--run-dir", str(tmp_path / "runs"))
+        assert start.returncode == 1 and f"cannot remove {blocker}" in start.stderr
+        assert "Traceback" not in start.stderr and not is_held(ns)
+    finally:
+        os.rmdir(blocker)

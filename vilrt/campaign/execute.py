@@ -25,7 +25,7 @@ from pathlib import Path
 from vilrt.campaign.plan import RunSpec, experiment_of
 from vilrt.core import stale
 from vilrt.shm.instance import InstanceRunning, wait_until_free
-from vilrt.shm.namespace import Namespace
+from vilrt.shm.namespace import Namespace, StaleObjectError
 
 ATTEMPTS = 2  # a failed run is retried once
 LOG_TAIL_LINES = 20
@@ -131,6 +131,8 @@ def _remove_leftovers(ns: str) -> None:
     try:
         stale.remove(ns)
     except InstanceRunning:  # another start took the namespace meanwhile: the objects are its own
+        pass
+    except StaleObjectError:  # one it cannot remove: the run's next attempt says so (its log, exit 1)
         pass
 
 

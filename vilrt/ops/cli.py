@@ -39,7 +39,7 @@ from vilrt.config import ConfigError, load_runtime
 from vilrt.core.estop import CommandQueueError, send_command
 from vilrt.ops import calibrate_command, track_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
-from vilrt.shm.namespace import Namespace
+from vilrt.shm.namespace import Namespace, StaleObjectError
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
 
 
@@ -230,6 +230,7 @@ def cmd_clean(args: argparse.Namespace) -> int:
     for column in ("namespace", "state", "objects", "tmpfs", "action"):
         table.add_column(column, justify="right" if column in ("objects", "tmpfs") else "left")
     removed_bytes = removed_namespaces = 0
+    refused = []
     for f in found:
         if not f.stale:
             action = "left alone"
@@ -243,15 +244,20 @@ def cmd_clean(args: argparse.Namespace) -> int:
                 removed_namespaces += 1
             except InstanceRunning:  # a supervisor started in it meanwhile
                 action = "left alone (started meanwhile)"
+            except StaleObjectError as exc:
+                action = "not all removed"
+                refused.append(str(exc))
         state = "stale" if f.stale else f"in use: {f.owner}"
         table.add_row(f.namespace, state, str(f.objects), f"{f.tmpfs_bytes / 2**20:.1f} MiB", action)
     console.print(table)
     if not args.dry_run:
         console.print(f"removed {removed_namespaces} stale namespace(s), {removed_bytes / 2**20:.1f} MiB")
+    for message in refused:
+        print(f"vilrt: {message}", file=sys.stderr)
     if args.namespace and not found[0].stale:
         print(f"vilrt: namespace '{args.namespace}' is in use ({found[0].owner}); stop it first", file=sys.stderr)
         return EXIT_FAIL
-    return EXIT_OK
+    return EXIT_FAIL if refused else EXIT_OK
 
 
 def cmd_sim_server(argv: list[str]) -> int:
@@ -478,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"vilrt: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (InstanceRunning, CommandQueueError) as exc:
+    except (InstanceRunning, CommandQueueError, StaleObjectError) as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_FAIL
     except (NoInstance, FileNotFoundError) as exc:

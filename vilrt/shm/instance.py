@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import time
 from dataclasses import dataclass
 
-from vilrt.shm.namespace import SHM_DIR, Namespace
+from vilrt.shm.namespace import SHM_DIR, Namespace, StaleObjectError
+
+log = logging.getLogger(__name__)
 
 
 class InstanceRunning(RuntimeError):
@@ -75,20 +78,31 @@ class InstanceLock:
             os.close(fd)
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
+        try:
+            self.removed_stale = self.ns.remove_all(keep=(self.path,))
+        except StaleObjectError:  # a stale object in the way: the namespace cannot be used, nothing claimed
+            self._drop_lock(fd)
+            raise
         self._fd = fd
-        self.removed_stale = self.ns.remove_all(keep=(self.path,))
 
     def release(self) -> None:
         """Remove every object of the namespace, the lock file last, then drop the lock."""
         if self._fd is None:
             return
-        self.ns.remove_all(keep=(self.path,))
+        try:
+            self.ns.remove_all(keep=(self.path,))
+        except StaleObjectError as exc:  # at shutdown: say so, remove the lock and drop it all the same
+            log.warning("%s", exc)
+        self._drop_lock(self._fd)
+        self._fd = None
+
+    def _drop_lock(self, fd: int) -> None:
+        """Unlink the lock file while holding it (a waiting opener sees it unlinked), then drop it."""
         try:
             os.unlink(self.path)
         except FileNotFoundError:
             pass
-        os.close(self._fd)
-        self._fd = None
+        os.close(fd)
 
 
 def wait_until_free(ns: Namespace, timeout_s: float, poll_s: float = 0.1) -> bool:

@@ -47,6 +47,10 @@ class TopicSpec:
             raise ValueError(f"topic name {self.name!r} must be non-empty and contain no '/'")
 
 
+class StaleObjectError(RuntimeError):
+    """An object of a namespace that this process cannot remove."""
+
+
 class Namespace:
     """The shared-memory names of one running instance."""
 
@@ -75,8 +79,10 @@ class Namespace:
         return sorted(p for pattern in patterns for p in glob.glob(pattern))
 
     def remove_all(self, keep: tuple[str, ...] = ()) -> list[str]:
-        """Remove every segment and semaphore of this namespace; returns what was removed."""
-        removed = []
+        """Remove every segment and semaphore of this namespace; returns what was removed.
+        StaleObjectError, once every other object is gone, names those it could not remove (another
+        user's, a directory)."""
+        removed, refused = [], []
         for path in self.leftovers():
             if path in keep:
                 continue
@@ -85,4 +91,9 @@ class Namespace:
                 removed.append(path)
             except FileNotFoundError:
                 pass
+            except OSError as exc:
+                refused.append(f"{path} ({exc.strerror or exc})")
+        if refused:
+            raise StaleObjectError(f"namespace '{self.name}': cannot remove {', '.join(refused)}; remove "
+                                   f"{'them' if len(refused) > 1 else 'it'} by hand or choose another namespace")
         return removed
