@@ -8,7 +8,8 @@ import pytest
 from matplotlib.image import imread
 
 from instance_helpers import vilrt
-from vilrt.analysis.recording import RecordingWriter
+from record_samples import random_records
+from vilrt.analysis.recording import RecordingWriter, read_indexed_messages, read_summary_index
 from vilrt.analysis.report import RecordingError, load_run, metrics, plot, render_table
 from vilrt.msgs import topics as T
 from vilrt.ops.cli import main
@@ -269,6 +270,61 @@ def test_vilrt_report_command_exit_status(tmp_path):
     path = write(tmp_path / "run.mcap", following(100))
     result = vilrt("report", str(path), "--no-plots")
     assert result.returncode == 0 and "Avg. Headway [s]" in result.stdout
+
+
+def _random_recording(path, parts: int = 4, n: int = 400):
+    """Every report topic, one the report does not read (lowlevel.status) and one with text fields
+    (estop), random values, written in `parts` flushed chunks."""
+    specs = [*SPECS.values(), T.LOWLEVEL_STATUS]
+    rng = np.random.default_rng(3)
+    writer = RecordingWriter(path, specs, None, {})
+    for part in range(parts):
+        for spec in specs:
+            recs = random_records(spec.dtype, n, rng)
+            recs["t_ns"] = np.sort(rng.integers(0, 10**12, n)) + part * 10**12
+            writer.write(spec.name, recs)
+        writer.flush()
+    writer.close()
+    return path
+
+
+def _same_run(a, b):
+    assert (a.t0_ns, a.end_s, a.counts) == (b.t0_ns, b.end_s, b.counts)
+    for topic, columns in a.topics.items():
+        for name, col in columns.items():
+            other = b.topics[topic][name]
+            same = (col == other).all() if col.dtype == object else np.array_equal(col, other, equal_nan=True)
+            assert col.dtype == other.dtype and same, (topic, name)
+
+
+def test_a_finished_recording_reads_through_its_summary_index_as_a_scan_reads_it(tmp_path, caplog):
+    """The summary path (only the report's topics read) against the record-by-record scan of the
+    same bytes without their last one (no closing magic: a file cut short, scanned whole)."""
+    full = _random_recording(tmp_path / "full.mcap")
+    index = read_summary_index(full)
+    assert index is not None and len(index.chunks) >= 4 and "lowlevel.status" in index.counts
+    wanted = sum(n for topic, n in index.counts.items() if topic != "lowlevel.status")
+    assert sum(1 for _ in read_indexed_messages(full, index, set(SPECS))) == wanted
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[:-1])
+    indexed = load_run(full)
+    assert "damage" not in caplog.text  # read through the index, not scanned after a failure
+    scanned = load_run(cut)
+    assert indexed.complete and not scanned.complete
+    assert indexed.counts["lowlevel.status"] == 1600 and len(indexed.topics["estop"]["reason"]) == 1600
+    _same_run(indexed, scanned)
+
+
+def test_a_damaged_chunk_of_a_finished_recording_is_read_up_to_the_damage(tmp_path, caplog):
+    full = _random_recording(tmp_path / "r.mcap")
+    index = read_summary_index(full)
+    third = index.chunks[len(index.chunks) // 2]
+    data = bytearray(full.read_bytes())
+    data[third.chunk_start_offset + third.chunk_length // 2] ^= 0xFF  # inside its compressed records
+    full.write_bytes(bytes(data))
+    run = load_run(full)
+    assert run.complete and "reading it record by record up to the damage" in caplog.text
+    assert 0 < len(run.topics["ego.state"]["t_s"]) < 1600
 
 
 def test_a_cut_at_any_byte_never_crashes_the_report(tmp_path):

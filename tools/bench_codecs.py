@@ -12,7 +12,8 @@
    chunks) with the Python `mcap` writer (the old path) or foxglove-sdk's Rust writer
    (`RecordingWriter`'s): records per CPU second for encoding alone and for encoding + MCAP, the
    file size per simulated hour, and reading back (`json.loads` against `Ros1Decoder`, and
-   `read_messages` of the whole file).
+   `read_messages` of the whole file); `load_run` of a minute of them through the finished file's
+   summary index against the record-by-record scan.
 
 Times are CPU time (time.process_time), median of `--repeats` batches.
 
@@ -202,6 +203,7 @@ def recorder_rows(repeats: int) -> None:
         print(f"{label:<26}{1e6 / enc:>14.0f}{enc:>8.2f}{1e6 / full:>14.0f}{full:>8.2f}{size_mb_h:>12.0f}"
               f"   (x{base[0] / enc:.1f} encode, x{base[1] / full:.1f} with MCAP)")
     decode_rows(batches, records, definitions, paths, repeats)
+    report_load_rows(batches, definitions, paths["ROS 1, foxglove-sdk"][0], repeats)
 
 
 def decode_rows(batches, records, definitions, paths, repeats: int) -> None:
@@ -223,6 +225,31 @@ def decode_rows(batches, records, definitions, paths, repeats: int) -> None:
             dec = per_call_us(decode[label], 1, repeats) / records
             read = per_call_us(lambda: sum(1 for _ in read_messages(path)), 1, repeats) / records
             print(f"{label:<26}{1e6 / dec:>14.0f}{dec:>8.2f}{1e6 / read:>21.0f}{read:>8.2f}")
+
+
+def report_load_rows(batches, definitions, encoders, repeats: int, seconds: int = 60) -> None:
+    """`load_run` (the report's and the campaign's scoring) of `seconds` simulated seconds: a finished
+    file read through its summary index (only the report's topics) against the record-by-record
+    scan, which a file cut short gets (the same bytes without their last one)."""
+    from vilrt.analysis.report import load_run
+
+    longer = []
+    for k in range(seconds):
+        for name, recs in batches:
+            shifted = recs.copy()
+            shifted["t_ns"] += k * 1_000_000_000
+            longer.append((name, shifted))
+    data = mcap_sdk_bytes(longer, encoders, definitions)
+    print(f"\nload_run of {seconds} simulated s ({sum(len(r) for _, r in longer)} records, {len(data) / 1e6:.1f} MB)")
+    print(f"{'path':<26}{'ms per load':>12}")
+    with tempfile.TemporaryDirectory() as tmp:
+        full, cut = Path(tmp) / "full.mcap", Path(tmp) / "cut.mcap"
+        full.write_bytes(data)
+        cut.write_bytes(data[:-1])
+        scan = per_call_us(lambda: load_run(cut), 1, repeats) / 1e3
+        indexed = per_call_us(lambda: load_run(full), 1, repeats) / 1e3
+    print(f"{'scan (old)':<26}{scan:>12.0f}")
+    print(f"{'summary index':<26}{indexed:>12.0f}   (x{scan / indexed:.1f})")
 
 
 def main() -> None:

@@ -21,6 +21,7 @@ import os
 import struct
 import time
 from collections.abc import Callable, Container, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -29,8 +30,9 @@ import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from vilrt.msgs import ros1
 from vilrt.shm.namespace import TopicSpec
@@ -158,6 +160,67 @@ def read_messages(path: Path | str, decode: Container[str] | None = None) -> Ite
         elif isinstance(record, Channel):
             wanted = decode is None or record.topic in decode
             channels[record.id] = (record.topic, _decoder(path, record, schemas) if wanted else None)
+
+
+@dataclass(frozen=True)
+class SummaryIndex:
+    """What a finished recording's summary says: enough to read chosen topics and skip the rest."""
+
+    counts: dict[str, int]  # messages per topic (its statistics)
+    log_time_range: tuple[int, int]  # first and last log time of any message [ns]
+    channels: dict[int, Channel]
+    schemas: dict[int, Schema]
+    chunks: tuple[ChunkIndex, ...]  # in file order
+
+
+def read_summary_index(path: Path | str) -> SummaryIndex | None:
+    """The summary index of a finished recording; None without one (cut short, or written without
+    statistics or chunk indexes): `read_messages` then scans it."""
+    try:
+        with open(path, "rb") as fh:
+            summary = SeekingReader(fh).get_summary()
+    except (McapError, EOFError, ValueError, OSError, struct.error):
+        return None
+    if summary is None or summary.statistics is None or not summary.chunk_indexes:
+        return None
+    stats = summary.statistics
+    counts: dict[str, int] = {}
+    for channel_id, n in stats.channel_message_counts.items():
+        if n:  # a channel without messages is not a topic of the file's messages
+            topic = summary.channels[channel_id].topic
+            counts[topic] = counts.get(topic, 0) + n
+    return SummaryIndex(counts, (stats.message_start_time, stats.message_end_time), dict(summary.channels),
+                        dict(summary.schemas), tuple(sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)))
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time; the data follows
+_OPCODE_MESSAGE = 0x05
+
+
+def read_indexed_messages(path: Path | str, index: SummaryIndex,
+                          topics: Container[str]) -> Iterator[tuple[str, int, dict]]:
+    """(topic, log_time_ns, decoded record) of the messages of `topics` only, in file order (those
+    of `read_messages`): only the chunks that hold one are decompressed, and in them only a
+    message's channel id is read unless it is wanted. A damaged chunk raises (McapError, ValueError
+    for a CRC mismatch, struct.error): `read_messages` reads such a file up to the damage."""
+    wanted = {cid: (c.topic, _decoder(path, c, index.schemas)) for cid, c in index.channels.items() if c.topic in topics}
+    with open(path, "rb") as fh:
+        for chunk_index in index.chunks:
+            if not any(cid in wanted for cid in chunk_index.message_index_offsets):
+                continue
+            fh.seek(chunk_index.chunk_start_offset + _RECORD_HEAD.size)
+            chunk = Chunk.read(ReadDataStream(fh))
+            data = get_chunk_data_stream(chunk, validate_crc=True)[0].read(chunk.uncompressed_size)
+            pos, end = 0, len(data)
+            while pos < end:
+                opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+                body = pos + _RECORD_HEAD.size
+                if opcode == _OPCODE_MESSAGE:
+                    channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, body)
+                    if (channel := wanted.get(channel_id)) is not None:
+                        yield channel[0], log_time, channel[1](data[body + _MESSAGE_HEAD.size:body + length])
+                pos = body + length
 
 
 def read_metadata(path: Path | str) -> dict[str, dict[str, str]]:

@@ -5,14 +5,16 @@ from __future__ import annotations
 import json
 import logging
 import math
+import struct
 import tomllib
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import McapError
 
-from vilrt.analysis.recording import read_messages, read_metadata
+from vilrt.analysis.recording import SummaryIndex, read_indexed_messages, read_messages, read_metadata, read_summary_index
 
 log = logging.getLogger(__name__)
 
@@ -87,16 +89,9 @@ def load_run(path: Path | str) -> RunData:
     """Read a recording (possibly cut short by a crash) into columns; RecordingError if unusable."""
     path = Path(path)
     complete = _check_file(path)
-    rows: dict[str, list[tuple]] = {topic: [] for topic in FIELDS}
-    counts: Counter[str] = Counter()
-    t_first, t_last = None, None
-    for topic, log_time, msg in read_messages(path, decode=FIELDS):  # the others only counted
-        counts[topic] += 1
-        t_first = log_time if t_first is None else min(t_first, log_time)
-        t_last = log_time if t_last is None else max(t_last, log_time)
-        fields = FIELDS.get(topic)
-        if fields is not None:
-            rows[topic].append((log_time, *(msg.get(f) for f in fields)))
+    index = read_summary_index(path) if complete else None
+    read = _read_indexed(path, index) if index is not None else None
+    rows, counts, t_first, t_last = read if read is not None else _scan(path)
     if t_first is None:
         raise RecordingError(f"{path} holds no messages (empty or cut short before the first flush)")
     topics = {}
@@ -109,6 +104,39 @@ def load_run(path: Path | str) -> RunData:
     metadata = read_metadata(path)
     return RunData(path, t_first, (t_last - t_first) * 1e-9, topics, dict(counts),
                    _effective_config(metadata.get("vilrt", {})), metadata, complete)
+
+
+_Read = tuple[dict[str, list[tuple]], dict[str, int], int | None, int | None]  # FIELDS rows, counts, first and last log time
+
+
+def _read_indexed(path: Path, index: SummaryIndex) -> _Read | None:
+    """A finished file through its summary index: only the FIELDS messages are read (counts and
+    time range from its statistics); None when a chunk is damaged (then `_scan` reads up to it)."""
+    rows: dict[str, list[tuple]] = {topic: [] for topic in FIELDS}
+    try:
+        for topic, log_time, msg in read_indexed_messages(path, index, FIELDS):
+            rows[topic].append((log_time, *(msg.get(f) for f in FIELDS[topic])))
+    except (McapError, ValueError, struct.error) as exc:
+        log.warning("%s: %s; reading it record by record up to the damage", path, exc)
+        return None
+    t_first, t_last = index.log_time_range
+    return rows, index.counts, t_first if index.counts else None, t_last
+
+
+def _scan(path: Path) -> _Read:
+    """Every message of a file without a summary (cut short): the FIELDS rows, the message count of
+    every topic and the first and last log time (None, None if it has none)."""
+    rows: dict[str, list[tuple]] = {topic: [] for topic in FIELDS}
+    counts: Counter[str] = Counter()
+    t_first, t_last = None, None
+    for topic, log_time, msg in read_messages(path, decode=FIELDS):  # the others only counted
+        counts[topic] += 1
+        t_first = log_time if t_first is None else min(t_first, log_time)
+        t_last = log_time if t_last is None else max(t_last, log_time)
+        fields = FIELDS.get(topic)
+        if fields is not None:
+            rows[topic].append((log_time, *(msg.get(f) for f in fields)))
+    return rows, dict(counts), t_first, t_last
 
 
 def _effective_config(meta: dict[str, str]) -> dict:
