@@ -4,7 +4,8 @@ Every topic becomes an MCAP channel with `message_encoding="ros1"` and the ROS 1
 definition of `vilrt.msgs.ros1` (generated from its numpy record dtype; a record is written as
 its own bytes, text fields as strings), so Foxglove and the `mcap` CLI open a recording without
 vilrt. `read_messages` decodes every channel from the definition stored with it, and also reads
-the JSON channels (`jsonschema`) that recordings before the binary encoding hold.
+the JSON channels (`jsonschema`) that recordings before the binary encoding hold;
+`read_indexed_messages` reads only chosen topics of a finished file, through its summary index.
 A message's log time is the record's `t_ns` (the writer's clock). The config of the run is
 embedded as an attachment and as metadata (and, from the recorder, everything the run loaded:
 metadata `vilrt.inputs`, `vilrt.analysis.provenance`).
