@@ -3,9 +3,12 @@ re-runs it (in lock-step with identical topic contents), and the processes run t
 own code whatever the working directory holds."""
 
 import json
+import platform
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
@@ -32,6 +35,9 @@ def test_a_recording_replayed_with_from_gives_identical_topic_contents(tmp_path,
     assert json.loads(meta["overrides"]) == ["process.demo_signal.rate_hz=20"]
     assert json.loads(meta["etc"])["controllers.toml"] == (ETC_DIR / "controllers.toml").read_text()
     assert meta["version"] and meta["git_revision"]
+    env = json.loads(meta["environment"])
+    assert env["packages"]["numpy"] == np.__version__ and env["python"] == platform.python_version()
+    assert env["cpu"] and "piqp" in env["packages"]
     again = vilrt("start", "--from", str(a), "--namespace", ns.name, "--no-dashboard", "--duration", "3",
                   "--run-dir", str(tmp_path / "b"))
     assert again.returncode == 0, again.stderr

@@ -3,7 +3,7 @@
 `snapshot(runtime)` is the recorder's metadata "vilrt.inputs": the runtime config's text, every
 file the run can read (`vilrt.config.config_names`: its sub-config directory over the packaged
 defaults; sub-configs, pedal maps, DBCs, the track and its waypoint map, the Foxglove layout), the overrides, the package version and the git revision of the
-code that ran. `restore(recording, into)` writes those files back as a config directory and
+code that ran, and the environment (CPU model, Python, every installed package's version). `restore(recording, into)` writes those files back as a config directory and
 returns the config file and overrides that re-run the recording (`vilrt start --from RUN.mcap`): in
 lock-step the new recording's topic contents equal the old one's.
 """
@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import logging
+import platform
 import subprocess
 from pathlib import Path
 
@@ -40,13 +41,28 @@ def git_revision() -> str:
     return head + ("+dirty" if dirty else "")
 
 
+def environment() -> dict:
+    """Where the run ran: CPU model, machine, Python and every installed distribution's version.
+    Lock-step runs are bit-identical on one machine; across CPU models or package versions the
+    chaotic cells (the microsimulated MPC-C ring) can diverge, and this is what to compare then."""
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    packages = {d.metadata["Name"]: d.version for d in importlib.metadata.distributions() if d.metadata["Name"]}
+    return {"cpu": cpu, "machine": platform.machine(), "python": platform.python_version(),
+            "packages": dict(sorted(packages.items(), key=lambda kv: kv[0].lower()))}
+
+
 def snapshot(runtime: RuntimeConfig) -> dict[str, str]:
     """The provenance of a run of `runtime`, as MCAP metadata (string values)."""
     etc = runtime.etc_dir
     files = {rel: find_config(rel, etc).read_text(errors="replace") for rel in config_names(etc)}
     return {"config": Path(runtime.source).read_text(errors="replace"), "etc": json.dumps(files),
             "overrides": json.dumps(list(runtime.overrides)), "version": importlib.metadata.version("vilrt"),
-            "git_revision": git_revision()}
+            "git_revision": git_revision(), "environment": json.dumps(environment())}
 
 
 def restore(recording: Path, into: Path) -> tuple[Path, tuple[str, ...]]:
