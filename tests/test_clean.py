@@ -3,6 +3,7 @@
 The tests name their namespace (`-n`) or only list (`--dry-run`): a clean of every namespace would
 also remove the segments other tests of a parallel run create without a supervisor."""
 
+import json
 import os
 import resource
 import subprocess
@@ -16,7 +17,7 @@ from instance_helpers import attach, child_env, start, vilrt, wait_for, wait_run
 from vilrt.core.estop import queue_name
 from vilrt.core.estop import CommandQueue
 from vilrt.core.stale import namespaces_present, remove, survey
-from vilrt.shm.instance import InstanceRunning, is_held
+from vilrt.shm.instance import InstanceRunning, is_held, manifest_path
 from vilrt.shm.namespace import SHM_DIR, TopicSpec, record_dtype
 
 HOLDER = """
@@ -192,3 +193,12 @@ def test_an_object_that_cannot_be_removed_is_named_by_clean_and_by_a_start(tmp_p
         assert "Traceback" not in start.stderr and not is_held(ns)
     finally:
         os.rmdir(blocker)
+
+
+@pytest.mark.parametrize("pid", ["not-a-pid", -1, 0, 2**80])
+def test_a_manifest_with_a_damaged_pid_is_a_stale_instance_not_a_crash(ns, pid):
+    with open(manifest_path(ns), "w") as fh:
+        json.dump({"namespace": ns.name, "supervisor_pid": pid}, fh)
+    status = vilrt("status", "-n", ns.name)
+    assert status.returncode == 3 and "is not running" in status.stderr and "Traceback" not in status.stderr
+    assert survey(ns.name).stale

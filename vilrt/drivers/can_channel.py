@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from vilrt.shm import _seqlock
+from vilrt.shm.instance import pid_alive
 from vilrt.shm.namespace import SHM_DIR, Namespace
 
 MAGIC = b"VILRTCHD"
@@ -71,17 +72,6 @@ class Entry:
 
 def ring_topic(channel: str, ring: str) -> str:
     return f"can.{channel}.{ring}"
-
-
-def pid_alive(pid: int) -> bool:
-    """True if a process with this pid exists (a pid we may not signal exists too)."""
-    try:
-        os.kill(pid, 0)
-    except PermissionError:
-        return True
-    except (ProcessLookupError, OverflowError, ValueError, OSError):
-        return False
-    return True
 
 
 def reap_due(e: Entry, now_ns: int) -> bool:

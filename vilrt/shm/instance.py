@@ -156,7 +156,7 @@ def read_manifest(ns: Namespace) -> Manifest:
         raise NoInstance(f"no running vilrt instance with namespace '{ns.name}'") from None
     except (OSError, ValueError) as exc:
         raise NoInstance(f"instance '{ns.name}': unreadable manifest ({exc})") from None
-    if not _pid_alive(raw.get("supervisor_pid", 0)):
+    if not pid_alive(raw.get("supervisor_pid", 0)):
         raise NoInstance(f"instance '{ns.name}' is not running (stale manifest of pid {raw.get('supervisor_pid')}; "
                          f"`vilrt clean -n {ns.name}` removes what it left)")
     raw["processes"] = tuple((n, float(r)) for n, r in raw["processes"])
@@ -164,16 +164,18 @@ def read_manifest(ns: Namespace) -> Manifest:
     return Manifest(**raw)
 
 
-def _pid_alive(pid: int) -> bool:
-    if pid <= 0:
+def pid_alive(pid: int) -> bool:
+    """True if a process with this pid exists (one we may not signal exists too); a pid read from
+    a damaged or stale file (<= 0, out of range) is not alive."""
+    if not isinstance(pid, int) or pid <= 0:
         return False
     try:
         os.kill(pid, 0)
-        return True
-    except ProcessLookupError:
-        return False
     except PermissionError:
         return True
+    except (OSError, OverflowError, ValueError):  # ProcessLookupError among them
+        return False
+    return True
 
 
 def wait_for_instance(ns: Namespace, timeout_s: float) -> Manifest:
