@@ -2,10 +2,11 @@
 
 `snapshot(runtime)` is the recorder's metadata "vilrt.inputs": the runtime config's text, every
 file the run can read (`vilrt.config.config_names`: its sub-config directory over the packaged
-defaults; sub-configs, pedal maps, DBCs, the track and its waypoint map, the Foxglove layout), the overrides, the package version and the git revision of the
-code that ran, and the environment (CPU model, Python, every installed package's version). `restore(recording, into)` writes those files back as a config directory and
-returns the config file and overrides that re-run the recording (`vilrt start --from RUN.mcap`): in
-lock-step the new recording's topic contents equal the old one's.
+defaults; sub-configs, pedal maps, DBCs, the track and its waypoint map, the Foxglove layout), the
+overrides, the package version and the git revision of the code that ran, and the environment (CPU
+model, Python, every installed package's version). `restore(recording, into)` writes those files
+back as a config directory and returns the config file and overrides that re-run the recording
+(`vilrt start --from RUN.mcap`): in lock-step the new recording's topic contents equal the old one's.
 """
 
 from __future__ import annotations

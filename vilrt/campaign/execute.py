@@ -130,10 +130,8 @@ def _remove_leftovers(ns: str) -> None:
     RLIMIT_MSGQUEUE: ~90 of them and no further `vilrt start` of that user could make its own)."""
     try:
         stale.remove(ns)
-    except InstanceRunning:  # another start took the namespace meanwhile: the objects are its own
-        pass
-    except StaleObjectError:  # one it cannot remove: the run's next attempt says so (its log, exit 1)
-        pass
+    except (InstanceRunning, StaleObjectError):  # another start took it meanwhile (the objects are its
+        pass                                     # own), or one it cannot remove (the next attempt says so)
 
 
 def result_of(run: RunSpec, run_dir: Path) -> tuple[Path | None, dict | None]:

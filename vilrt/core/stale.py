@@ -70,7 +70,7 @@ def namespaces_present(dirs: tuple[str, ...] = (SHM_DIR, MQUEUE_DIR)) -> list[st
 
 
 def survey(name: str) -> Leftovers:
-    """The objects of namespace `name` and whether a live supervisor holds it."""
+    """The objects of namespace `name` and who uses it (a live supervisor, live bus nodes), if anyone."""
     ns = Namespace(name)
     paths, size = [], 0
     for path in ns.leftovers():
