@@ -25,6 +25,7 @@ DEMO = Stack(processes=(
     ProcessConfig(name="staller", entry="fixture_procs:staller", rate_hz=50.0, critical=True, heartbeat_timeout_s=0.5,
                   enabled=False),
     ProcessConfig(name="broken", entry="fixture_procs:broken_setup", rate_hz=10.0, enabled=False),
+    ProcessConfig(name="raiser", entry="fixture_procs:raiser", rate_hz=10.0, enabled=False),
     ProcessConfig(name="dump", entry="fixture_procs:TopicDump", rate_hz=20.0, enabled=False, reads=DEMO_TOPICS,
                   reads_in_order=True),
     ProcessConfig(name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, enabled=False, reads=("*",),

@@ -20,6 +20,18 @@ def staller(ctx):
     return step
 
 
+def raiser(ctx):
+    """Runs 5 cycles, then its body raises every cycle (the loop gives up after 20: exit 1)."""
+    cycles = [0]
+
+    def step(now_ns):
+        cycles[0] += 1
+        if cycles[0] > 5:
+            raise ValueError("this body fails from its 6th cycle on")
+
+    return step
+
+
 def broken_setup(ctx):
     """A process whose set-up always fails (its entry resolves: only the child finds the fault)."""
     raise RuntimeError("this process cannot set up")

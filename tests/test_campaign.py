@@ -15,7 +15,7 @@ import pytest
 
 from instance_helpers import child_env, wait_for
 from vilrt.analysis.report import load_run, metrics
-from vilrt.campaign.execute import _attempt, namespace_of
+from vilrt.campaign.execute import _attempt, command, namespace_of
 from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import check_run, load_plan
 from vilrt.config import ETC_DIR
@@ -45,6 +45,15 @@ def test_every_shipped_campaign_file_loads_and_every_run_validates(name):
     assert plan.runs
     for run in plan.runs:
         check_run(path, run)
+
+
+def test_stack_runs_are_fused_unless_the_campaign_sets_how_processes_run(tmp_path):
+    """Fused runs give the topics of separate processes (tests/test_fused.py, test_stack.py), faster."""
+    (fused,) = load_plan(write(tmp_path, ONE_RUN)).runs
+    assert "--fused" in command(fused, "n", tmp_path)
+    (separate,) = load_plan(write(tmp_path, ONE_RUN + 'clock.lockstep_processes = "separate"\n')).runs
+    cmd = command(separate, "n", tmp_path)
+    assert "--fused" not in cmd and 'clock.lockstep_processes="separate"' in cmd
 
 
 def campaign(*args: str, timeout: float = 400) -> subprocess.CompletedProcess:

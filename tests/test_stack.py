@@ -155,6 +155,24 @@ def test_turns_side_by_side_drive_exactly_as_one_at_a_time(tmp_path, ns, default
         assert len(ours) > 10 and ours == simulated(default_drive.topics[topic]), topic
 
 
+def test_fused_processes_drive_exactly_as_separate_ones(tmp_path, ns, default_drive):
+    """`clock.lockstep_processes = "fused"` (`vilrt.core.fused`): every loop in the supervisor's
+    process; the first 20 s hold every record of the session's drive with separate processes."""
+    seconds = 20.0
+    run = run_stack(tmp_path, ns.name, seconds, 'clock.lockstep_processes="fused"')
+    assert run.returncode == 0, run.output
+    assert "turns of fused processes" in run.output and " ERROR " not in run.output
+
+    def simulated(records):
+        return [{k: v for k, v in r.items() if k != "solve_us"} for r in records if r["t_ns"] < seconds * 1e9]
+
+    for topic in SIMULATED_TOPICS:
+        ours = simulated(run.topics[topic])
+        assert len(ours) > 10 and ours == simulated(default_drive.topics[topic]), topic
+    pids = {r["pid"] for topic, records in run.topics.items() if topic.startswith("health.") for r in records}
+    assert len(pids) == 1, "one process"
+
+
 def test_a_process_killed_while_turns_run_side_by_side_is_handled_as_one_at_a_time(tmp_path, ns):
     """Two workers: the planner (lane 1, beside the 100 Hz chain) killed mid-run latches the e-stop,
     the car stops under control, the planner is restarted and the run ends by itself."""

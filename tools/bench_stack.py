@@ -15,11 +15,13 @@
    `--pinning` runs this checkout twice, on any CPU (`clock.lockstep_cpu = "off"`) and on the one
    CPU the instance claims (`"auto"`, the default); `--workers N` runs it one turn at a time and
    with N turns side by side (`clock.lockstep_workers`, on N claimed CPUs) and counts the turns
-   that began beside another. `--repeat K` runs every variant K times, alternating, and adds the
+   that began beside another; `--fused` runs it with separate processes and fused into the
+   supervisor (`clock.lockstep_processes`; per process there: the wall time of its turns, from
+   the supervisor's log). `--repeat K` runs every variant K times, alternating, and adds the
    median of each.
 
     .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main]
-                                          [--pinning | --workers N] [--repeat K] [--cpu-latency]
+                                          [--pinning | --workers N | --fused] [--repeat K] [--cpu-latency]
 """
 
 from __future__ import annotations
@@ -185,6 +187,7 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
            "--namespace", ns, "--duration", str(seconds), "--run-dir", run_dir, *SCENARIOS[scenario], *extra]
     proc = subprocess.Popen(cmd, cwd=checkout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pids = {"supervisor": proc.pid} | running_pids(checkout, ns, proc)
+    pids = {n: pid for n, pid in pids.items() if n == "supervisor" or pid != proc.pid}  # fused: all in the supervisor
     t0 = time.monotonic()
     cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
     cpu = dict(cpu0)
@@ -201,7 +204,13 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
     turns = re.search(r"lock-step: (\d+) turns, (\d+) of them begun beside", output)
     if turns and int(turns[2]):
         status += f", {100 * int(turns[2]) / int(turns[1]):.0f} % of turns begun beside another"
-    return wall, {n: cpu[n] - cpu0[n] for n in pids}, status
+    cpu = {n: cpu[n] - cpu0[n] for n in pids}
+    fused = re.search(r"compute per process \(ms per simulated s\): (.*)", output)
+    if fused:  # one process: split its CPU by the wall time of each process's turns (the supervisor's log)
+        turns_s = {name: float(ms) * seconds * 1e-3 for name, ms in (item.rsplit(" ", 1) for item in fused[1].split(", "))}
+        cpu = {"supervisor": cpu["supervisor"] - sum(turns_s.values()), **turns_s}
+        status += ", fused (per process: the wall time of its turns)"
+    return wall, cpu, status
 
 
 def compute_p50_us(run_dir: str) -> dict[str, float]:
@@ -264,6 +273,8 @@ def main() -> None:
                     help="--fast also on any CPU (clock.lockstep_cpu off) beside the default one-CPU claim")
     ap.add_argument("--workers", type=int, default=None,
                     help="--fast one turn at a time and with N turns side by side (clock.lockstep_workers)")
+    ap.add_argument("--fused", action="store_true",
+                    help="--fast with separate processes and fused into the supervisor (clock.lockstep_processes)")
     ap.add_argument("--repeat", type=int, default=1, help="run every --fast variant this many times, alternating")
     ap.add_argument("--cpu-latency", action="store_true",
                     help="real time also with supervisor.cpu_latency_us = -1 (idle states left to the kernel), first")
@@ -278,6 +289,8 @@ def main() -> None:
     variants = {"this": (this, ())}
     if args.pinning:
         variants = {"any-cpu": (this, ("--set", 'clock.lockstep_cpu="off"')), "one-cpu": (this, ())}
+    elif args.fused:
+        variants = {"separate": (this, ()), "fused": (this, ("--fused",))}
     elif args.workers is not None:
         variants = {"1-worker": (this, ()), f"{args.workers}-workers": (this, ("--set", f"clock.lockstep_workers={args.workers}"))}
     if args.baseline is not None:

@@ -392,6 +392,15 @@ class ClockConfig:
     # overlap the turns of processes that do not interact (`vilrt.core.turns`), with the same
     # topics byte for byte; "auto" pins the instance to this many free CPUs
     lockstep_workers: int = between(1, 16, 1)
+    # lock-step: "separate" runs every process as an OS process of its own; "fused" runs their
+    # loops inside the supervisor's process, turn after turn, with the same topics byte for byte
+    # and no hand-overs (`vilrt.core.fused`: faster, but no isolation; one worker only)
+    lockstep_processes: Literal["separate", "fused"] = "separate"
+
+    def __post_init__(self) -> None:
+        if self.lockstep_processes == "fused" and self.lockstep_workers > 1:
+            raise FieldError("lockstep_processes", f"fused processes take their turns one at a time, so "
+                             f"lockstep_workers must be 1 (it is {self.lockstep_workers})")
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,10 @@
 """One run of a campaign, in whatever worker executes it (a local pool thread or a Ray task).
 
 A run is its own OS process tree in its own namespace and run directory: `vilrt start --fast
---no-dashboard` for a stack run, `python -m vilrt.campaign.ring_road` for a ring run. It fails on a
+--fused --no-dashboard` for a stack run (fused: every loop in the supervisor's process, the same
+topics as separate processes and faster, `vilrt.core.fused`; a campaign that sets
+`clock.lockstep_processes` itself, e.g. to "separate", gets what it sets), `python -m
+vilrt.campaign.ring_road` for a ring run. It fails on a
 non-zero exit (an e-stop for a fault, a process given up, killed) or when it leaves no result;
 it is then retried once, and recorded as failed with its log. Whatever interrupts the worker
 (Ctrl-C, a cancelled Ray task) stops the run's process tree with SIGTERM, so its supervisor
@@ -77,6 +80,8 @@ def command(run: RunSpec, ns: str, run_dir: Path) -> list[str]:
     if run.kind == "stack":
         cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard", "--namespace", ns]
         cmd += ["--laps", str(run.laps)] if run.laps is not None else []
+        if "clock.lockstep_processes" not in run.settings:  # fused unless the campaign says otherwise: the same topics, faster
+            cmd.append("--fused")
     else:
         cmd = [sys.executable, "-m", "vilrt.campaign.ring_road"]
     cmd += ["--run-dir", str(run_dir), "--duration", f"{run.duration_s:g}"]

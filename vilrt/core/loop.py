@@ -98,45 +98,63 @@ class LoopRunner:
         self._rate_hz = 0.0
         self._window_start_ns = 0
         self._window_cycles = 0
+        self._consecutive_errors = 0
         self.state = LoopState.STARTING
 
     def run(self) -> LoopState:
         """Run until stopped; returns the final state (STOPPED, or FAILED after repeated errors)."""
-        clock, period, stats = self.clock, self.period_ns, self.stats
-        deadline = clock.now_ns()
-        self._window_start_ns = deadline
-        consecutive_errors = 0
-        timer, beat_every = self.compute_timer, self.heartbeat_cycles
-        self.state = LoopState.RUNNING
+        clock = self.clock
+        deadline = self.begin(clock.now_ns())
         while clock.sleep_until(deadline):
-            woke = clock.now_ns()
-            t0 = timer()
-            try:
-                self.step(woke)
-                consecutive_errors = 0
-            except Exception:  # a programming error: count it, log it, keep the rate
-                stats.step_errors += 1
-                consecutive_errors += 1
-                if stats.step_errors <= 5 or consecutive_errors == MAX_CONSECUTIVE_ERRORS:
-                    log.error("loop body raised (error %d):\n%s", stats.step_errors, traceback.format_exc())
-                if consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
-                    self.state = LoopState.FAILED
-                    break
-            compute = timer() - t0
-            stats.add(woke - deadline, compute)
-            end = clock.now_ns()
-            deadline += period
-            if end >= deadline:
-                stats.overruns += 1
-                skipped = (end - deadline) // period + 1
-                stats.missed += skipped
-                deadline += skipped * period
-            if stats.cycles % self._stats_every == 0:
-                self._refresh_summary(end)
-                if self.manual_gc:  # automatic gc is off: collect here, in slack time, once per window
-                    gc.collect()
-            if stats.cycles % beat_every == 1 % beat_every:  # cycles 1, 1 + k, 1 + 2k, ...
-                self._heartbeat()
+            deadline = self.cycle(deadline)
+            if self.state is LoopState.FAILED:
+                break
+        return self.finish()
+
+    def begin(self, now_ns: int) -> int:
+        """Start the loop at `now_ns`; returns the first deadline. `run` calls it, or a host that
+        drives the cycles itself (`vilrt.core.fused`)."""
+        self._window_start_ns = now_ns
+        self._consecutive_errors = 0
+        self.state = LoopState.RUNNING
+        return now_ns
+
+    def cycle(self, deadline: int) -> int:
+        """One cycle of the body, woken for `deadline`; returns the next deadline. A body that
+        kept raising leaves the state FAILED (the caller ends the loop)."""
+        clock, period, stats, timer = self.clock, self.period_ns, self.stats, self.compute_timer
+        woke = clock.now_ns()
+        t0 = timer()
+        try:
+            self.step(woke)
+            self._consecutive_errors = 0
+        except Exception:  # a programming error: count it, log it, keep the rate
+            stats.step_errors += 1
+            self._consecutive_errors += 1
+            if stats.step_errors <= 5 or self._consecutive_errors == MAX_CONSECUTIVE_ERRORS:
+                log.error("loop body raised (error %d):\n%s", stats.step_errors, traceback.format_exc())
+            if self._consecutive_errors >= MAX_CONSECUTIVE_ERRORS:
+                self.state = LoopState.FAILED
+                return deadline
+        compute = timer() - t0
+        stats.add(woke - deadline, compute)
+        end = clock.now_ns()
+        deadline += period
+        if end >= deadline:
+            stats.overruns += 1
+            skipped = (end - deadline) // period + 1
+            stats.missed += skipped
+            deadline += skipped * period
+        if stats.cycles % self._stats_every == 0:
+            self._refresh_summary(end)
+            if self.manual_gc:  # automatic gc is off: collect here, in slack time, once per window
+                gc.collect()
+        if stats.cycles % self.heartbeat_cycles == 1 % self.heartbeat_cycles:  # cycles 1, 1 + k, 1 + 2k, ...
+            self._heartbeat()
+        return deadline
+
+    def finish(self) -> LoopState:
+        """End the loop: STOPPED unless it FAILED, and a last heartbeat saying so."""
         if self.state is not LoopState.FAILED:
             self.state = LoopState.STOPPED
         self._heartbeat()

@@ -55,12 +55,15 @@ class ProcessContext:
         self.topics = topics
         self.log = logging.getLogger(f"vilrt.{process.name}")
         self._readers: list[RingReader] = []
+        self._writers: list[RingWriter] = []
 
     def writer(self, topic: str) -> RingWriter:
         spec = self._spec(topic)
         if spec.writer != self.process.name:
             raise PermissionError(f"process '{self.process.name}' may not write topic '{topic}' (its writer is '{spec.writer}')")
-        return self.ns.writer(spec)
+        writer = self.ns.writer(spec)
+        self._writers.append(writer)
+        return writer
 
     def reader(self, topic: str) -> RingReader:
         spec = self._spec(topic)
@@ -72,6 +75,12 @@ class ProcessContext:
 
     def lost_records(self) -> int:
         return sum(r.lost for r in self._readers)
+
+    def close(self) -> None:
+        """Unmap every topic it opened (a process that exits need not: a fused one does, `vilrt.core.fused`)."""
+        for ring in (*self._readers, *self._writers):
+            ring.close()
+        self._readers, self._writers = [], []
 
     def _spec(self, topic: str) -> TopicSpec:
         try:

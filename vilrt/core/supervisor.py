@@ -58,6 +58,7 @@ from vilrt.core.cpu_latency import CpuLatencyRequest
 from vilrt.core.estop import CommandQueue, EstopLatch
 from vilrt.core.estop_rules import RULES, violation
 from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
+from vilrt.core.fused import FusedHost, FusedProcess
 from vilrt.core.loop import LoopStats
 from vilrt.core.preflight import preflight
 from vilrt.core.stack import runtime_topics
@@ -81,7 +82,7 @@ class Child:
     health: RingReader
     sup: RingWriter
     log_path: Path
-    popen: subprocess.Popen | ForkedProcess | None = None
+    popen: subprocess.Popen | ForkedProcess | FusedProcess | None = None
     state: ProcState = ProcState.STOPPED
     restarts: int = 0
     last_exit: int = 0
@@ -115,13 +116,15 @@ class Supervisor:
         # (on two CPUs at once); it creates nothing before its first request. Its processes inherit
         # its environment: this run's sub-config directory and overrides (set again by the pre-flight)
         use_runtime(runtime)
-        self._fork_server: ForkServer | None = self._start_fork_server() if runtime.supervisor.fork_server else None
+        self.lockstep = runtime.clock.mode == "lockstep"
+        self.fused = self.lockstep and runtime.clock.lockstep_processes == "fused"
+        self._fork_server: ForkServer | None = (self._start_fork_server() if runtime.supervisor.fork_server and not self.fused
+                                                else None)
         try:
             preflight(runtime)
         except BaseException:
             self._close_fork_server()
             raise
-        self.lockstep = runtime.clock.mode == "lockstep"
         self.stop = StopFlag()
         self.stop_reason = ""
         self.problems: list[str] = []  # why the run was not clean (filled at shutdown)
@@ -135,7 +138,8 @@ class Supervisor:
         self._sim_server: RingReader | None = None  # `finished` ends the run (when simserver runs)
         self.estop: EstopLatch
         self._commands: CommandQueue
-        self._scheduler: LockstepScheduler | None = None
+        self._scheduler: LockstepScheduler | None = None  # lock-step, separate processes
+        self._host: FusedHost | None = None  # lock-step, fused processes
         self._turn_plan: TurnPlan | None = None  # lock-step: who may take turns side by side
         self.turns = TurnCounts()
         self.cpu_claim: CpuClaim | None = None  # lock-step: the CPUs the instance runs on
@@ -145,6 +149,8 @@ class Supervisor:
 
     # --- clock used for the supervisor's own records -----------------------------------------
     def now_ns(self) -> int:
+        if self._host:
+            return self._host.now_ns
         return self._scheduler.now_ns if self._scheduler else time.monotonic_ns()
 
     # --- set-up ------------------------------------------------------------------------------
@@ -176,7 +182,13 @@ class Supervisor:
                 self.cpu_claim = CpuClaim(count=workers)
                 if self.cpu_claim.cpus:
                     log.info("lock-step: the instance runs on CPU %s", ", ".join(map(str, self.cpu_claim.cpus)))
-            self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes], workers)
+                    if self.fused:
+                        os.sched_setaffinity(0, set(self.cpu_claim.cpus))
+            if self.fused:
+                self._host = FusedHost(self.runtime, self.ns, table, self.run_dir)
+                log.info("lock-step: every process runs fused in the supervisor's process (pid %d)", os.getpid())
+            else:
+                self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes], workers)
             self._turn_plan = TurnPlan.of(self.processes, table)
             if workers > 1:
                 log.info("lock-step: up to %d turns side by side; processes that may: %s", workers,
@@ -191,9 +203,10 @@ class Supervisor:
                               if rule.topic in table and table[rule.topic].writer in writers]
         if SIM_SERVER.name in table and table[SIM_SERVER.name].writer in writers:
             self._sim_server = self.ns.reader(table[SIM_SERVER.name])
-        for p in self.processes:
+        for p in self.processes:  # fused processes log to the supervisor's log
+            log_path = self.run_dir / ("supervisor.log" if self.fused else f"{p.name}.log")
             self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
-                                       self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
+                                       self.ns.writer(table[f"sup.{p.name}"]), log_path))
         write_manifest(self.ns, Manifest(self.ns.name, os.getpid(), self.runtime.source, self.runtime.clock.mode,
                                          time.time_ns(), self.runtime.stack, tuple((p.name, p.rate_hz) for p in self.processes),
                                          tuple(table)))
@@ -243,7 +256,11 @@ class Supervisor:
             args += ["--set", override]
         if lanes := self._lanes():
             args += ["--cpu", str(lanes[child.cfg.lane % len(lanes)])]
-        child.popen = self._start_process(args, child.log_path)
+        if self._host:
+            child.popen = self._host.spawn(child.cfg)
+            child.registered = child.popen.poll() is None  # its first turn is at the current time
+        else:
+            child.popen = self._start_process(args, child.log_path)
         if self._scheduler:
             self._scheduler.set_pid(child.name, child.pid)
         child.state = ProcState.STARTING
@@ -291,7 +308,9 @@ class Supervisor:
         self._wake_fd = wake_r
         try:
             self._systemd.notify("READY=1")
-            if self._scheduler:
+            if self._host:
+                self._run_fused()
+            elif self._scheduler:
                 self._run_lockstep()
             else:
                 self._run_realtime()
@@ -412,6 +431,51 @@ class Supervisor:
             if running and not self._await_turns(running):
                 active = None
 
+    def _run_fused(self) -> None:
+        """Give the fused processes their turns in the lock-step order (earliest wake, ties in table
+        order; `vilrt.core.fused`), with the supervisor's records as barriers and housekeeping on
+        the wall clock between turns."""
+        host = self._host
+        assert host is not None
+        sup = self.runtime.supervisor
+        housekeeping_period = round(sup.check_period_s * 1e9)
+        next_housekeeping = 0
+        end_ns = None if self.duration_ns is None else self.duration_ns + 1  # no turn wakes after the duration
+        limits = [c.cfg.heartbeat_timeout_ns(sup) * 1e-9 for c in self.children]
+        turns: list[tuple[FusedProcess, float, Child]] = []  # who takes turns; empty: to be looked at again
+        monotonic_ns = time.monotonic_ns
+        while not self.stop.is_set:
+            if monotonic_ns() >= next_housekeeping:
+                self.housekeeping()
+                next_housekeeping = monotonic_ns() + housekeeping_period
+                turns = []
+            if not turns:
+                if any(c.state is ProcState.BACKOFF for c in self.children):
+                    time.sleep(sup.check_period_s)  # a restart takes no simulated time
+                    continue
+                turns = [(c.popen, limit, c) for c, limit in zip(self.children, limits)
+                         if c.registered and c.state in (ProcState.STARTING, ProcState.RUNNING)]
+                if not turns:
+                    time.sleep(sup.check_period_s)
+                    continue
+            member, limit, child = turns[0]
+            for entry in turns:  # the earliest wake; ties: the first in table order
+                if entry[0].wake_ns < member.wake_ns:
+                    member, limit, child = entry
+            first = member.wake_ns
+            if first >= self._next_publish_ns:  # the barrier: every earlier turn has ended
+                self._publish_until(first)
+                if self._scenario_finished():
+                    break
+            if end_ns is not None and first >= end_ns:
+                self.request_stop("duration elapsed")
+                break
+            if not host.turn(member, limit):
+                self._on_silent(child, f"did not finish its lock-step turn within {limit:g} s")
+            if member.returncode is not None:
+                self._check_exit(child)
+                turns = []
+
     def _scenario_finished(self) -> bool:
         """Request the stop when the simulation server reports the scenario finished."""
         rec = self._sim_server.latest() if self._sim_server is not None else None
@@ -526,7 +590,7 @@ class Supervisor:
                 self._spawn(child)
             if self._scheduler and child.state is ProcState.STARTING and not child.registered:
                 self._poll_registration(child, timeout_s=0)
-        if not self._scheduler and now >= self._next_publish_ns:
+        if not self.lockstep and now >= self._next_publish_ns:
             self._publish(now)
             self._next_publish_ns = now + PUBLISH_PERIOD_NS
         self._systemd.ping_watchdog()
@@ -571,13 +635,13 @@ class Supervisor:
         if child.state is ProcState.STARTING and not child.heartbeat_ns:
             if now - child.started_ns > round(child.cfg.startup_timeout_s * 1e9) and not self._in_turn(child):
                 self._on_silent(child, f"sent no heartbeat within {child.cfg.startup_timeout_s:g} s of start")
-        elif child.state is ProcState.RUNNING and not self._scheduler:
+        elif child.state is ProcState.RUNNING and not self.lockstep:
             age = now - child.heartbeat_ns
             if age > child.cfg.heartbeat_timeout_ns(self.runtime.supervisor):
                 self._on_silent(child, f"heartbeat silent for {age / 1e6:.0f} ms")
 
     def _in_turn(self, child: Child) -> bool:
-        return bool(self._scheduler) and child.registered
+        return self.lockstep and child.registered
 
     def _on_silent(self, child: Child, why: str) -> None:
         log.error("%s %s: killing it", child.name, why)
@@ -614,7 +678,7 @@ class Supervisor:
             child.state = ProcState.FAILED
             log.error("%s failed to start %d times in a row: giving up (see %s)", child.name,
                       child.start_failures, child.log_path)
-            if self._scheduler:  # simulated time waits for restarts: a run cannot go on without it
+            if self.lockstep:  # simulated time waits for restarts: a run cannot go on without it
                 self.request_stop(f"{child.name} cannot start")
             return
         if child.cfg.restart == "always":
@@ -683,6 +747,9 @@ class Supervisor:
             log.info("housekeeping wake latency p50 %.0f us, p99 %.0f us, max %.0f us (last %d of %d checks)",
                      s["wake_p50_us"], s["wake_p99_us"], s["wake_max_us"],
                      min(self.housekeeping_stats.cycles, self.housekeeping_stats.window), self.housekeeping_stats.cycles)
+        if self._host:
+            log.info("lock-step: %d turns of fused processes; compute per process (ms per simulated s): %s",
+                     self._host.turns, self._host.compute_summary(self.now_ns()))
         if self.turns.given:
             handed = self._scheduler.handovers() if self._scheduler else 0
             log.info("lock-step: %d turns, %d of them begun beside another's, %d handed over by the processes",
@@ -715,6 +782,8 @@ class Supervisor:
             self._sim_server.close()
         if self._scheduler:
             self._scheduler.close()
+        if self._host:
+            self._host.close()
         if self.cpu_claim is not None:
             self.cpu_claim.release()
         if self.cpu_latency is not None:

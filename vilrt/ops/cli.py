@@ -65,6 +65,8 @@ def start_overrides(args: argparse.Namespace) -> list[str]:
         overrides.append('clock.mode="lockstep"')
     if args.workers is not None:
         overrides.append(f"clock.lockstep_workers={args.workers}")
+    if args.fused:
+        overrides.append('clock.lockstep_processes="fused"')
     if args.foxglove is not None:
         overrides.append("process.foxglove.enabled=true")
         if args.foxglove >= 0:  # a port was given (0: any free port)
@@ -81,6 +83,9 @@ def cmd_start(args: argparse.Namespace) -> int:
         config, recorded = _restore(args)
         overrides = [*recorded, *overrides]
     runtime = load_runtime(config, tuple(overrides))
+    if args.fused and runtime.clock.mode != "lockstep":
+        print("vilrt: --fused runs the processes' loops in lock-step: add --fast", file=sys.stderr)
+        return EXIT_USAGE
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
@@ -386,6 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
                         "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
+    p.add_argument("--fused", action="store_true",
+                   help="lock-step: every process's loop inside the supervisor's process, turn after turn, with the "
+                        "same topics and no hand-overs (clock.lockstep_processes; ~2x faster, no process isolation)")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
     p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),

@@ -48,7 +48,7 @@ import can
 from rich.console import Console
 
 from vilrt.analysis.recording import read_metadata, recordings_in
-from vilrt.config import load_runtime
+from vilrt.config import ConfigError, load_runtime
 from vilrt.core.estop import send_command
 from vilrt.core.faults import Fault, FaultSwitches
 from vilrt.ops.attach import Instance
@@ -243,6 +243,9 @@ class Soak:
         self.opts = opts
         self.console = console
         runtime = load_runtime(opts.config)
+        if (opts.fast or runtime.clock.mode == "lockstep") and runtime.clock.lockstep_processes == "fused":
+            raise ConfigError(runtime.source, "clock.lockstep_processes", '"separate" (the soak\'s faults signal each '
+                              "process's pid; fused, every pid is the supervisor's)", '"fused"')
         self.critical = frozenset(p.name for p in runtime.processes if p.critical)
         self.can_channel = runtime.experiment.can_channel
         self.warnings: list[str] = []

@@ -1,0 +1,194 @@
+"""Fused lock-step: every process's loop inside the supervisor's own process, one turn after another.
+
+``clock.lockstep_processes = "fused"`` (`vilrt start --fast --fused`). Lock-step hands out turns
+one at a time in a fixed order (`vilrt.core.clock`): earliest wake time first, ties in stack table
+order, the supervisor's 10 Hz records as barriers. Run as separate processes, each turn costs a
+hand-over (a semaphore post, a context switch, and on a VM a cold wake of the next process's
+CPU state). Fused, the supervisor calls each process's loop body directly, in the same order at
+the same simulated times, so every process reads and writes exactly what it would as a process of
+its own and the topics are the same byte for byte; only the hand-overs are gone.
+
+A `FusedProcess` stands in for the OS process of one stack entry. It has the part of the
+`subprocess.Popen` interface the supervisor uses (pid, poll, wait, send_signal, kill), so the
+supervisor watches, e-stops and restarts it as it would a process: a body that keeps raising ends
+it with status 1 (as the runner's loop does), a set-up that fails with status 2, a stop request
+with 0 after its `close()`; a turn that runs longer than the process's heartbeat timeout is
+interrupted (SIGALRM raises `TurnOverrun` into it) and the process is killed (-SIGKILL).
+
+What is given up against separate processes: isolation (a crash in native code ends the whole
+run; the supervisor cannot preempt a body stuck in native code), per-process real-time settings
+(CPU affinity, SCHED_FIFO, gc: the collector runs as in the supervisor), per-process CPU time
+from /proc (the compute time per process is in its health records and in the supervisor's log)
+and per-process log files (every process logs to the supervisor's log, by logger name). The soak
+refuses it: its faults signal process pids, and here every pid is the supervisor's.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+
+from vilrt.config import ProcessConfig, RuntimeConfig
+from vilrt.core.clock import StopFlag
+from vilrt.core.loop import LoopRunner
+from vilrt.core.runner import ProcessContext, load_factory
+from vilrt.msgs.enums import LoopState
+from vilrt.shm.namespace import Namespace, TopicSpec
+
+log = logging.getLogger("vilrt.core.fused")
+
+
+class TurnOverrun(BaseException):
+    """Raised into a fused process's body that ran past its turn's limit (not an `Exception`: the
+    loop's per-cycle error handling must not swallow it)."""
+
+
+class TurnClock:
+    """A fused process's clock: the time of its current turn. Its host drives the loop, so it
+    never sleeps."""
+
+    __slots__ = ("stop", "turn_ns")
+
+    def __init__(self, stop: StopFlag, turn_ns: int):
+        self.stop = stop
+        self.turn_ns = turn_ns
+
+    def now_ns(self) -> int:
+        return self.turn_ns
+
+    def sleep_until(self, deadline_ns: int) -> bool:
+        raise RuntimeError("a fused process's loop is driven by its host (vilrt.core.fused), it does not sleep")
+
+
+class FusedProcess:
+    """One stack entry run inside the supervisor: its loop body, its loop runner and its next wake."""
+
+    def __init__(self, host: FusedHost, process: ProcessConfig):
+        self.name = process.name
+        self.pid = os.getpid()
+        self.args = [process.name]  # for subprocess.TimeoutExpired
+        self.returncode: int | None = None
+        self.wake_ns = host.now_ns  # a (re)started process takes its first turn at the current time
+        self._host = host
+        self._step = None
+        self._runner: LoopRunner | None = None
+        self._clock = TurnClock(StopFlag(), self.wake_ns)
+        self._ctx = ProcessContext(host.runtime, process, host.ns, self._clock, host.topics, host.run_dir)
+        try:
+            health = self._ctx.writer(f"health.{process.name}")
+            self._step = load_factory(process.entry)(self._ctx)
+        except Exception:
+            log.exception("%s: set-up failed", self.name)
+            self._end(2)
+            return
+        self._runner = LoopRunner(self._clock, process.period_ns, self._step, health, self._ctx.lost_records,
+                                  heartbeat_cycles=process.heartbeat_cycles)
+        self._runner.begin(self.wake_ns)
+
+    @property
+    def cycles(self) -> int:
+        return self._runner.stats.cycles if self._runner is not None else 0
+
+    def turn(self, limit_s: float) -> bool:
+        """Run one cycle at its wake time; False when the turn ran past `limit_s` (the caller
+        kills it). A body that kept raising ends the process with status 1."""
+        clock, runner = self._clock, self._runner
+        clock.turn_ns = self.wake_ns
+        try:
+            signal.setitimer(signal.ITIMER_REAL, limit_s)
+            try:
+                self.wake_ns = runner.cycle(self.wake_ns)
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+        except TurnOverrun:
+            return False
+        if runner.state is LoopState.FAILED:
+            self._stop(1)
+        return True
+
+    # --- the part of subprocess.Popen the supervisor uses ---------------------------------------
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is None:  # nothing ends it while the supervisor waits: only a signal
+            raise subprocess.TimeoutExpired(self.args, timeout or 0.0)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        """SIGKILL ends it at once; any other signal stops it as SIGTERM stops a process: its
+        loop ends (a last heartbeat) and its body is closed, status 0."""
+        if self.returncode is not None:
+            return
+        if sig == signal.SIGKILL:
+            self._end(-signal.SIGKILL)
+        else:
+            self._stop(0)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    # --- its end --------------------------------------------------------------------------------
+    def _stop(self, status: int) -> None:
+        self._runner.finish()
+        self._end(status)
+
+    def _end(self, status: int) -> None:
+        """Close what it holds (its body's `close()`, best effort after a kill) and set its status."""
+        self.returncode = status
+        close = getattr(self._step, "close", None)
+        if close is not None:
+            try:
+                close()
+            except Exception:
+                log.exception("%s: close() failed", self.name)
+        self._ctx.close()
+
+
+class FusedHost:
+    """What fused processes share: the run's config, namespace and topics, and simulated time."""
+
+    def __init__(self, runtime: RuntimeConfig, ns: Namespace, topics: dict[str, TopicSpec], run_dir: Path):
+        self.runtime = runtime
+        self.ns = ns
+        self.topics = topics
+        self.run_dir = run_dir
+        self.now_ns = 0  # the latest turn's time
+        self.turns = 0
+        self.compute_ns: Counter[str] = Counter()  # per process: wall time of its turns
+        os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
+        self._in_turn = False
+        self._previous_alarm = signal.signal(signal.SIGALRM, self._on_alarm)
+
+    def spawn(self, process: ProcessConfig) -> FusedProcess:
+        return FusedProcess(self, process)
+
+    def turn(self, member: FusedProcess, limit_s: float) -> bool:
+        """Give `member` its turn (the caller picked it: earliest wake, ties in table order)."""
+        self.now_ns = max(self.now_ns, member.wake_ns)
+        self.turns += 1
+        self._in_turn = True
+        t0 = time.perf_counter_ns()
+        try:
+            return member.turn(limit_s)
+        finally:
+            self._in_turn = False
+            self.compute_ns[member.name] += time.perf_counter_ns() - t0
+
+    def compute_summary(self, simulated_ns: int) -> str:
+        """Each process's turns in wall ms per simulated second, the largest first."""
+        seconds = max(simulated_ns, 1) * 1e-9
+        return ", ".join(f"{name} {ns * 1e-6 / seconds:.1f}" for name, ns in self.compute_ns.most_common())
+
+    def _on_alarm(self, *_) -> None:
+        if self._in_turn:
+            raise TurnOverrun
+
+    def close(self) -> None:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, self._previous_alarm)
