@@ -3,10 +3,11 @@
     tools/fidelity.py                          # the whole matrix (24 runs, 32-48 min on 2 cores with --jobs 2)
     tools/fidelity.py --only us06:icev:wie,mpc-c --jobs 2
     tools/fidelity.py --only us06 --out runs/fidelity --rescore   # re-score finished runs
-    tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout   # e.g. before / after
+    tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout --separate  # e.g. before / after
 
-Each cell is a lock-step run ``vilrt start --fast --no-dashboard --scenario S --controller C
---vehicle V --duration D`` in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
+Each cell is a lock-step run ``vilrt start --fast --fused --no-dashboard --scenario S --controller C
+--vehicle V --duration D`` (``--separate``: without ``--fused``, for a checkout older than fused
+lock-step; the topics are the same either way) in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
 ``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
 scored with ``vilrt.analysis.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables).
 Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets.
@@ -68,11 +69,11 @@ def parse_only(spec: str | None) -> list[Cell]:
     return list(dict.fromkeys(cells))
 
 
-def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path) -> Path | None:
+def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path, fused: bool = True) -> Path | None:
     """One lock-step run of the vilrt checkout ``root``; returns its recording (None if none)."""
     run_dir = out / cell.name
     run_dir.mkdir(parents=True, exist_ok=True)
-    cmd = [str(root / ".venv" / "bin" / "vilrt"), "start", "--fast", "--no-dashboard",
+    cmd = [str(root / ".venv" / "bin" / "vilrt"), "start", "--fast", *(["--fused"] if fused else []), "--no-dashboard",
            "--scenario", cell.scenario, "--controller", cell.controller, "--vehicle", cell.vehicle,
            "--duration", str(duration_s or DURATION_S[cell.scenario]),
            "--namespace", f"fid-{out.name}-{cell.name}", "--run-dir", str(run_dir)]
@@ -136,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="runs/fidelity", help="one run directory per cell under here")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default per scenario)")
     ap.add_argument("--root", default=str(ROOT), help="vilrt checkout to run (its .venv and etc/)")
+    ap.add_argument("--separate", action="store_true", help="run each cell's processes separately (not --fused)")
     ap.add_argument("--rescore", action="store_true", help="score the recordings already under --out, run nothing")
     args = ap.parse_args(argv)
     cells = parse_only(args.only)
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         recs = {c: latest_recording(out / c.name) for c in cells}
     else:
         with ThreadPoolExecutor(max(1, args.jobs)) as pool:
-            recs = dict(zip(cells, pool.map(lambda c: run_cell(c, out, args.duration, Path(args.root)), cells)))
+            recs = dict(zip(cells, pool.map(lambda c: run_cell(c, out, args.duration, Path(args.root), not args.separate), cells)))
     groups: dict[tuple[str, str], dict[str, tuple[Score | None, FuelSplit | None]]] = {}
     for cell, rec in recs.items():
         groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = (
