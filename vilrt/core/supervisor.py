@@ -409,13 +409,7 @@ class Supervisor:
                 if not pending:
                     time.sleep(self.runtime.supervisor.check_period_s)
                     continue
-                first = pending[0][0]
-                if first >= self._next_publish_ns:  # the barrier: every earlier turn has ended
-                    self._publish_until(first)
-                    if self._scenario_finished():
-                        break
-                if end_ns is not None and first >= end_ns:
-                    self.request_stop("duration elapsed")
+                if self._run_ends_at(pending[0][0], end_ns):
                     break
             before = self._next_publish_ns if end_ns is None else min(self._next_publish_ns, end_ns)
             busy = sum(1 << i for i in running)
@@ -462,19 +456,26 @@ class Supervisor:
             for entry in turns:  # the earliest wake; ties: the first in table order
                 if entry[0].wake_ns < member.wake_ns:
                     member, limit, child = entry
-            first = member.wake_ns
-            if first >= self._next_publish_ns:  # the barrier: every earlier turn has ended
-                self._publish_until(first)
-                if self._scenario_finished():
-                    break
-            if end_ns is not None and first >= end_ns:
-                self.request_stop("duration elapsed")
+            if self._run_ends_at(member.wake_ns, end_ns):
                 break
             if not host.turn(member, limit):
                 self._on_silent(child, f"did not finish its lock-step turn within {limit:g} s")
             if member.returncode is not None:
                 self._check_exit(child)
                 turns = []
+
+    def _run_ends_at(self, first_ns: int, end_ns: int | None) -> bool:
+        """Lock-step, no turn running, the next one waking at `first_ns`: the supervisor's records
+        up to it (the barrier: every earlier turn has ended). True when the run ends there: the
+        scenario finished, or the turn would wake after the duration (`end_ns`)."""
+        if first_ns >= self._next_publish_ns:
+            self._publish_until(first_ns)
+            if self._scenario_finished():
+                return True
+        if end_ns is not None and first_ns >= end_ns:
+            self.request_stop("duration elapsed")
+            return True
+        return False
 
     def _scenario_finished(self) -> bool:
         """Request the stop when the simulation server reports the scenario finished."""
