@@ -2,8 +2,12 @@
 
 import logging
 
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
 from vilrt.config import RealtimeConfig
-from vilrt.core.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, apply_realtime
+from vilrt.core.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, LoopStats, apply_realtime
 from vilrt.msgs.topics import HEALTH_DTYPE
 from vilrt.shm.namespace import TopicSpec
 
@@ -112,3 +116,19 @@ def test_refused_realtime_settings_are_logged_not_raised(caplog):
         refused = apply_realtime(RealtimeConfig(cpu_affinity=(4096,)), "proc")
     assert len(refused) == 1 and "cpu_affinity" in refused[0]
     assert "refused" in caplog.text
+
+
+@given(st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 10**9)), min_size=1, max_size=40),
+       st.sampled_from([1, 2, 5, 16]))
+def test_statistics_are_numpys_percentiles_of_the_window(cycles, window):
+    """The summary's own interpolation gives np.percentile's (default "linear") values, over the
+    last `window` cycles once the window is full."""
+    stats = LoopStats(window)
+    for wake_ns, compute_ns in cycles:
+        stats.add(wake_ns, compute_ns)
+    n = min(len(cycles), window)
+    got = stats.summary()
+    for kind, column in (("wake", stats.wake_us[:n]), ("compute", stats.compute_us[:n])):
+        assert got[f"{kind}_max_us"] == column.max()
+        for q in (50, 99):
+            assert np.isclose(got[f"{kind}_p{q}_us"], np.percentile(column, q), rtol=1e-12, atol=1e-9), (kind, q)

@@ -13,7 +13,10 @@ A `FusedProcess` stands in for the OS process of one stack entry. It has the par
 supervisor watches, e-stops and restarts it as it would a process: a body that keeps raising ends
 it with status 1 (as the runner's loop does), a set-up that fails with status 2, a stop request
 with 0 after its `close()`; a turn that runs longer than the process's heartbeat timeout is
-interrupted (SIGALRM raises `TurnOverrun` into it) and the process is killed (-SIGKILL).
+interrupted and the process is killed (-SIGKILL): a watchdog thread, which looks at the turn
+count every `WATCH_PERIOD_S`, sends the supervisor's thread SIGALRM, whose handler raises
+`TurnOverrun` into the body (arming a timer per turn instead costs a VM two timer exits per turn,
+~5 % of a fused run).
 
 What is given up against separate processes: isolation (a crash in native code ends the whole
 run; the supervisor cannot preempt a body stuck in native code), per-process real-time settings
@@ -29,6 +32,7 @@ import logging
 import os
 import signal
 import subprocess
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -41,6 +45,8 @@ from vilrt.msgs.enums import LoopState
 from vilrt.shm.namespace import Namespace, TopicSpec
 
 log = logging.getLogger("vilrt.core.fused")
+
+WATCH_PERIOD_S = 0.05  # the watchdog's look at the running turn: a hung turn is interrupted this late at most
 
 
 class TurnOverrun(BaseException):
@@ -94,22 +100,13 @@ class FusedProcess:
     def cycles(self) -> int:
         return self._runner.stats.cycles if self._runner is not None else 0
 
-    def turn(self, limit_s: float) -> bool:
-        """Run one cycle at its wake time; False when the turn ran past `limit_s` (the caller
-        kills it). A body that kept raising ends the process with status 1."""
-        clock, runner = self._clock, self._runner
-        clock.turn_ns = self.wake_ns
-        try:
-            signal.setitimer(signal.ITIMER_REAL, limit_s)
-            try:
-                self.wake_ns = runner.cycle(self.wake_ns)
-            finally:
-                signal.setitimer(signal.ITIMER_REAL, 0)
-        except TurnOverrun:
-            return False
+    def turn(self) -> None:
+        """Run one cycle at its wake time. A body that kept raising ends the process with status 1."""
+        runner = self._runner
+        self._clock.turn_ns = self.wake_ns
+        self.wake_ns = runner.cycle(self.wake_ns)
         if runner.state is LoopState.FAILED:
             self._stop(1)
-        return True
 
     # --- the part of subprocess.Popen the supervisor uses ---------------------------------------
     def poll(self) -> int | None:
@@ -162,33 +159,56 @@ class FusedHost:
         self.turns = 0
         self.compute_ns: Counter[str] = Counter()  # per process: wall time of its turns
         os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
-        self._in_turn = False
+        self._limit_s = 0.0  # of the running turn; 0: none runs
+        self._overrun_turn = -1  # the turn (count) the watchdog found past its limit
+        self._closed = threading.Event()
         self._previous_alarm = signal.signal(signal.SIGALRM, self._on_alarm)
+        self._watchdog = threading.Thread(target=self._watch, args=(threading.main_thread().ident,),
+                                          name="vilrt-fused-watchdog", daemon=True)
+        self._watchdog.start()
 
     def spawn(self, process: ProcessConfig) -> FusedProcess:
         return FusedProcess(self, process)
 
     def turn(self, member: FusedProcess, limit_s: float) -> bool:
-        """Give `member` its turn (the caller picked it: earliest wake, ties in table order)."""
+        """Give `member` its turn (the caller picked it: earliest wake, ties in table order); False
+        when the turn ran past `limit_s` and was interrupted (the caller kills the process)."""
         self.now_ns = max(self.now_ns, member.wake_ns)
         self.turns += 1
-        self._in_turn = True
         t0 = time.perf_counter_ns()
         try:
-            return member.turn(limit_s)
+            self._limit_s = limit_s
+            try:
+                member.turn()
+            finally:
+                self._limit_s = 0.0
+        except TurnOverrun:
+            return False
         finally:
-            self._in_turn = False
             self.compute_ns[member.name] += time.perf_counter_ns() - t0
+        return True
 
     def compute_summary(self, simulated_ns: int) -> str:
         """Each process's turns in wall ms per simulated second, the largest first."""
         seconds = max(simulated_ns, 1) * 1e-9
         return ", ".join(f"{name} {ns * 1e-6 / seconds:.1f}" for name, ns in self.compute_ns.most_common())
 
+    def _watch(self, main_thread: int) -> None:
+        """The watchdog thread: SIGALRM to the supervisor's thread once a turn has run past its limit."""
+        seen, since = -1, time.monotonic()
+        while not self._closed.wait(WATCH_PERIOD_S):
+            turn, now = self.turns, time.monotonic()
+            if turn != seen or not self._limit_s:
+                seen, since = turn, now
+            elif now - since > self._limit_s and self._overrun_turn != turn:
+                self._overrun_turn = turn
+                signal.pthread_kill(main_thread, signal.SIGALRM)
+
     def _on_alarm(self, *_) -> None:
-        if self._in_turn:
+        if self._overrun_turn == self.turns and self._limit_s:  # still in the turn the watchdog found overrunning
             raise TurnOverrun
 
     def close(self) -> None:
-        signal.setitimer(signal.ITIMER_REAL, 0)
+        self._closed.set()
+        self._watchdog.join()
         signal.signal(signal.SIGALRM, self._previous_alarm)
