@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Idempotent set-up: creates .venv (once) and (re)installs vilrt with its test extra whenever
-# pyproject.toml, setup.py or the compiled helper changed. Safe to run before every command.
+# pyproject.toml, constraints.txt, setup.py or the compiled helper changed. Safe to run before
+# every command. Packages are pinned by constraints.txt; VILRT_UNPINNED=1 installs the newest
+# versions pyproject.toml allows instead (then regenerate constraints.txt, see its header).
 set -euo pipefail
 cd "$(dirname "$0")"
 PY=${PYTHON:-python3}
@@ -9,10 +11,12 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 stamp=.venv/.vilrt-installed
-want=$(cat pyproject.toml setup.py vilrt/shm/_seqlock.c | sha256sum | cut -d' ' -f1)
+pins=(-c constraints.txt)
+if [ -n "${VILRT_UNPINNED:-}" ]; then pins=(); fi
+want=$(cat pyproject.toml constraints.txt setup.py vilrt/shm/_seqlock.c | sha256sum | cut -d' ' -f1)${VILRT_UNPINNED:+-unpinned}
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "setup: installing vilrt and its dependencies into .venv (log: .venv/install.log)" >&2
-    if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install -e '.[test]'; } \
+    if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install "${pins[@]}" -e '.[test]'; } \
             > .venv/install.log 2>&1; then
         tail -40 .venv/install.log >&2
         echo "setup: installation failed; full log in .venv/install.log" >&2
