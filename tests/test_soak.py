@@ -302,3 +302,18 @@ def _cmdline(pid: str) -> str:
             return f.read().decode(errors="replace")
     except OSError:
         return ""
+
+
+def test_a_recording_cut_short_by_a_killed_recorder_is_a_note_not_a_loss():
+    from rich.console import Console
+
+    from vilrt.soak.summary import SoakSummary, print_summary
+
+    summary = SoakSummary(seed=1, duration_s=10.0, clock="lockstep", namespace="n", run_dir="/tmp/r", faults=[],
+                          processes=[], lost_by_readers={}, recorder_lost={}, stack_exit=0,
+                          recordings=[{"file": "recording.mcap", "closed": False}, {"file": "recording-1.mcap", "closed": True}])
+    console = Console(record=True, width=200)
+    print_summary(summary, console)
+    text = console.export_text()
+    assert "records lost (0)" in text and "SOAK PASSED" in text
+    assert "note: recording.mcap was cut short by a killed recorder" in text and "recording-1.mcap was cut" not in text

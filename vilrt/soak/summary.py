@@ -165,9 +165,6 @@ def lost_table(summary: SoakSummary) -> Table:
         table.add_row("lost_by_readers", topic, str(n))
     for topic, n in sorted(summary.recorder_lost.items()):
         table.add_row("recorder metadata", topic, str(n))
-    for rec in summary.recordings:
-        if not rec["closed"]:
-            table.add_row("recording", rec["file"], "no summary (recorder killed)")
     if not table.row_count:
         table.add_row("-", "-", "0")
     return table
@@ -176,6 +173,10 @@ def lost_table(summary: SoakSummary) -> Table:
 def print_summary(summary: SoakSummary, console: Console) -> None:
     for table in (fault_table(summary), loop_table(summary), memory_table(summary), lost_table(summary)):
         console.print(table)
+    for rec in summary.recordings:  # cut short is not lost: every record written before the kill is read by a scan
+        if not rec["closed"]:
+            console.print(f"note: {rec['file']} was cut short by a killed recorder (no summary index; "
+                          "`vilrt report` reads every record in it by a scan)")
     for warning in summary.warnings:
         console.print(f"[bold yellow]warning:[/] {warning}")
     if summary.error:
