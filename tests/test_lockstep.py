@@ -3,6 +3,7 @@
 import re
 
 import numpy as np
+import pytest
 
 from demo_stack import enable
 from instance_helpers import DEMO_CONFIG, child_env, vilrt, write_config
@@ -55,21 +56,24 @@ def test_lockstep_time_is_simulated_and_rates_are_exact(tmp_path, ns):
     assert tracked["stale"].sum() == 0 and tracked["input_age_s"].max() < 0.1 + 1e-9
 
 
-def test_profile_dir_profiles_every_process_loop(tmp_path, ns):
+@pytest.mark.parametrize("processes", ["separate", "fused"])
+def test_profile_dir_profiles_every_process_loop(tmp_path, ns, processes):
     """`VILRT_PROFILE_DIR` (tools/profile_stack.py): each process leaves the cProfile statistics
-    of its loop, holding its own step function."""
+    of its loop, holding its own step function and no other's (fused too: a profile per process)."""
     import pstats
 
     prof = tmp_path / "prof"
     prof.mkdir()
     config = write_config(tmp_path, DEMO_CONFIG, clock="lockstep")
     result = vilrt("start", "--config", str(config), "--namespace", ns.name, "--no-dashboard", "--duration", "2",
-                   "--run-dir", str(tmp_path / "runs"), env=child_env(VILRT_PROFILE_DIR=str(prof)))
+                   "--run-dir", str(tmp_path / "runs"), "--set", f'clock.lockstep_processes="{processes}"',
+                   env=child_env(VILRT_PROFILE_DIR=str(prof)))
     assert result.returncode == 0, result.stderr
     found = {f.stem.rsplit("-", 1)[0]: pstats.Stats(str(f)) for f in prof.glob("*.pstats")}
     assert set(found) == {"demo_signal", "demo_tracker", "demo_monitor"}
-    steps = {name: [f for (path, _, f) in stats.stats if path.endswith("demo_procs.py")] for name, stats in found.items()}
-    assert all("step" in funcs for funcs in steps.values()), steps
+    steps = {name: {line for (path, line, f) in stats.stats if path.endswith("demo_procs.py") and f == "step"}
+             for name, stats in found.items()}
+    assert all(len(lines) == 1 for lines in steps.values()) and len(set.union(*steps.values())) == 3, steps
 
 
 def test_timers_time_named_methods_per_call_in_every_process_that_runs_them(tmp_path, ns):

@@ -4,7 +4,10 @@ under cProfile (``VILRT_PROFILE_DIR``, `vilrt.core.runner`), then per process it
 profiled time and the functions with the most own time.
 
     .venv/bin/python tools/profile_stack.py [--scenario us06|udds|microsim] [--duration 120] [--top 8]
-                                            [--process plant,lowlevel] [--out DIR] [--timers SPECS]
+                                            [--process plant,lowlevel] [--out DIR] [--timers SPECS] [--fused]
+
+`--fused` profiles a fused run (`vilrt start --fast --fused`, `vilrt.core.fused`): each process's
+turns under a cProfile of its own, no hand-over to report.
 
 Time in the lock-step hand-over (`posix_ipc.Semaphore` acquire / release: waiting for the turn,
 and giving the CPU to the woken supervisor) is reported apart from the compute. cProfile's
@@ -70,13 +73,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--process", default="", help="only these processes (comma-separated)")
     ap.add_argument("--out", type=Path, default=None, help="keep the run and the .pstats here (default: a temp dir)")
     ap.add_argument("--timers", default="", help="time these module:Class.method (comma-separated) instead of cProfile")
+    ap.add_argument("--fused", action="store_true", help="profile a fused run (every loop in the supervisor's process)")
     args = ap.parse_args(argv)
+    if args.fused and args.timers:
+        ap.error("--timers times methods per OS process: not with --fused (every process is the supervisor)")
     out = args.out or Path(tempfile.mkdtemp(prefix="vilrt-profile-"))
     prof = out / "pstats"
     prof.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "vilrt.ops.cli", "start", "--fast", "--no-dashboard", "--namespace",
            f"profile{os.getpid()}", "--duration", str(args.duration), "--scenario", args.scenario,
-           "--run-dir", str(out / "runs")]
+           "--run-dir", str(out / "runs"), *(["--fused"] if args.fused else [])]
     print(f"profiling: {' '.join(cmd[2:])}", flush=True)
     env = dict(os.environ, **({"VILRT_TIMERS_DIR": str(prof), "VILRT_TIMERS": args.timers} if args.timers
                               else {"VILRT_PROFILE_DIR": str(prof)}))

@@ -24,10 +24,14 @@ run; the supervisor cannot preempt a body stuck in native code), per-process rea
 from /proc (the compute time per process is in its health records and in the supervisor's log)
 and per-process log files (every process logs to the supervisor's log, by logger name). The soak
 refuses it: its faults signal process pids, and here every pid is the supervisor's.
+
+With ``VILRT_PROFILE_DIR`` set (`tools/profile_stack.py --fused`), each process's turns run under a
+cProfile of its own, saved at its end as ``<dir>/<process>-<pid>.<start>.pstats``.
 """
 
 from __future__ import annotations
 
+import cProfile
 import logging
 import os
 import signal
@@ -40,7 +44,7 @@ from pathlib import Path
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.core.clock import StopFlag
 from vilrt.core.loop import LoopRunner
-from vilrt.core.runner import ProcessContext, load_factory
+from vilrt.core.runner import PROFILE_ENV, ProcessContext, load_factory
 from vilrt.msgs.enums import LoopState
 from vilrt.shm.namespace import Namespace, TopicSpec
 
@@ -84,6 +88,9 @@ class FusedProcess:
         self._step = None
         self._runner: LoopRunner | None = None
         self._clock = TurnClock(StopFlag(), self.wake_ns)
+        self._start = host.starts[process.name]  # how many times it was started before
+        host.starts[process.name] += 1
+        self._profile = cProfile.Profile() if os.environ.get(PROFILE_ENV) else None
         self._ctx = ProcessContext(host.runtime, process, host.ns, self._clock, host.topics, host.run_dir)
         try:
             health = self._ctx.writer(f"health.{process.name}")
@@ -104,7 +111,14 @@ class FusedProcess:
         """Run one cycle at its wake time. A body that kept raising ends the process with status 1."""
         runner = self._runner
         self._clock.turn_ns = self.wake_ns
-        self.wake_ns = runner.cycle(self.wake_ns)
+        if self._profile is None:
+            self.wake_ns = runner.cycle(self.wake_ns)
+        else:
+            self._profile.enable()
+            try:
+                self.wake_ns = runner.cycle(self.wake_ns)
+            finally:
+                self._profile.disable()
         if runner.state is LoopState.FAILED:
             self._stop(1)
 
@@ -138,6 +152,8 @@ class FusedProcess:
     def _end(self, status: int) -> None:
         """Close what it holds (its body's `close()`, best effort after a kill) and set its status."""
         self.returncode = status
+        if self._profile is not None:
+            self._profile.dump_stats(Path(os.environ[PROFILE_ENV]) / f"{self.name}-{self.pid}.{self._start}.pstats")
         close = getattr(self._step, "close", None)
         if close is not None:
             try:
@@ -158,6 +174,7 @@ class FusedHost:
         self.now_ns = 0  # the latest turn's time
         self.turns = 0
         self.compute_ns: Counter[str] = Counter()  # per process: wall time of its turns
+        self.starts: Counter[str] = Counter()  # per process: how many times it was started
         os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
         self._limit_s = 0.0  # of the running turn; 0: none runs
         self._overrun_turn = -1  # the turn (count) the watchdog found past its limit
