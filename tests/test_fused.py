@@ -65,6 +65,7 @@ def test_a_fused_process_whose_set_up_fails_is_given_up(tmp_path, ns):
     assert result.returncode == 1
     assert "broken: set-up failed" in log and "RuntimeError: this process cannot set up" in log
     assert "broken exited with status 2" in log and "broken failed to start 3 times in a row" in log
+    assert "lock-step: 0 turns of fused processes" in log, "the world waits for a process being restarted"
     assert ns.leftovers() == []
 
 

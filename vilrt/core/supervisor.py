@@ -444,6 +444,10 @@ class Supervisor:
                 next_housekeeping = monotonic_ns() + housekeeping_period
                 turns = []
             if not turns:
+                for child in self.children:  # a set-up that failed at a restart is an exit before any turn
+                    self._check_exit(child)
+                if self.stop.is_set:  # one given up: the run ends here
+                    break
                 if any(c.state is ProcState.BACKOFF for c in self.children):
                     time.sleep(sup.check_period_s)  # a restart takes no simulated time
                     continue
