@@ -1,6 +1,6 @@
 """Reproduce the paper's result tables on the bench: controllers x scenarios x vehicles.
 
-    tools/fidelity.py                          # the whole matrix (24 runs, 32-48 min on 2 cores with --jobs 2)
+    tools/fidelity.py                          # the whole matrix (24 fused runs, ~20 min on 2 cores with --jobs 2)
     tools/fidelity.py --only us06:icev:wie,mpc-c --jobs 2
     tools/fidelity.py --only us06 --out runs/fidelity --rescore   # re-score finished runs
     tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout --separate  # e.g. before / after
