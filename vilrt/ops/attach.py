@@ -85,7 +85,8 @@ class Instance:
                 wake_p99_us=float(health["wake_p99_us"]) if alive else 0.0,
                 overruns=int(health["overruns"]) if alive else 0,
                 restarts=int(sup["restarts"]) if sup is not None else 0,
-                heartbeat_age_s=(now - int(health["mono_ns"])) * 1e-9 if alive else None,
+                # a heartbeat published after `now` was read is fresh, not from the future
+                heartbeat_age_s=max(0.0, (now - int(health["mono_ns"])) * 1e-9) if alive else None,
             ))
         return rows
 
