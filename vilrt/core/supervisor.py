@@ -35,7 +35,9 @@ first and each process runs on its lane's (`ProcessConfig.lane`). Simulated time
 while a process is being restarted, so a run does not depend on how long a restart takes on the
 wall clock. A run ends before the first turn that wakes after the duration, or at the first of
 the supervisor's 10 Hz records after the server reported the scenario finished: the same in every
-mode.
+mode. With ``clock.lockstep_processes = "fused"`` there are no child processes: the supervisor
+runs every process's loop itself, in the same order (`vilrt.core.fused`), and watches, e-stops and
+restarts each as it would a process.
 """
 
 from __future__ import annotations
@@ -182,17 +184,15 @@ class Supervisor:
                 self.cpu_claim = CpuClaim(count=workers)
                 if self.cpu_claim.cpus:
                     log.info("lock-step: the instance runs on CPU %s", ", ".join(map(str, self.cpu_claim.cpus)))
-                    if self.fused:
-                        os.sched_setaffinity(0, set(self.cpu_claim.cpus))
             if self.fused:
                 self._host = FusedHost(self.runtime, self.ns, table, self.run_dir)
                 log.info("lock-step: every process runs fused in the supervisor's process (pid %d)", os.getpid())
             else:
                 self._scheduler = LockstepScheduler(self.ns, [p.name for p in self.processes], workers)
-            self._turn_plan = TurnPlan.of(self.processes, table)
-            if workers > 1:
-                log.info("lock-step: up to %d turns side by side; processes that may: %s", workers,
-                         ", ".join(f"{a}|{b}" for a, b in self._turn_plan.side_by_side()) or "none")
+                self._turn_plan = TurnPlan.of(self.processes, table)
+                if workers > 1:
+                    log.info("lock-step: up to %d turns side by side; processes that may: %s", workers,
+                             ", ".join(f"{a}|{b}" for a, b in self._turn_plan.side_by_side()) or "none")
             # every process runs from simulated time 0: arm the rules deterministically
             self._rules_armed_ns = round(self.runtime.experiment.stale_grace_s * 1e9)
         else:
