@@ -6,7 +6,9 @@ body returns at once) runs `--seconds` simulated seconds; every turn is then onl
 work: the loop (statistics, heartbeat), the clock's hand-over to the next process
 (`vilrt.core.clock.LockstepClock`) and the kernel's wake-up. Baseline in the same run: two
 processes on the same CPU handing one token back and forth on two POSIX semaphores
-(`posix_ipc`, the primitive the clock uses), the least one hand-over can cost from Python.
+(`posix_ipc`, the primitive the clock uses), the least one hand-over can cost from Python. The
+same processes fused (`clock.lockstep_processes = "fused"`, `vilrt.core.fused`) show what a turn
+costs without any hand-over: the loop and the supervisor's choice of the next turn.
 
     .venv/bin/python tools/bench_turns.py [--seconds 120] [--processes 6] [--repeat 3]
 
@@ -48,11 +50,12 @@ STACK = Stack(processes=tuple(ProcessConfig(name=f"noop{i}", entry="bench_turns:
                               for i in range(MAX_PROCESSES)), topics=(ESTOP,))
 
 
-def runtime_turns(seconds: float, processes: int, run_dir: str) -> tuple[float, int]:
-    """(wall s, turns) of one lock-step run of `processes` no-op processes."""
+def runtime_turns(seconds: float, processes: int, run_dir: str, fused: bool = False) -> tuple[float, int]:
+    """(wall s, turns) of one lock-step run of `processes` no-op processes (`fused`: in the supervisor)."""
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     config = Path(run_dir) / "vilrt.toml"
     config.write_text('stack = "bench_turns:STACK"\n[clock]\nmode = "lockstep"\n'
+                      + f'lockstep_processes = "{"fused" if fused else "separate"}"\n'
                       + "".join(f"[process.noop{i}]\nenabled = false\n" for i in range(processes, MAX_PROCESSES)))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "tools"), os.environ.get("PYTHONPATH", "")]))
     ns = f"benchturns{os.getpid()}"
@@ -113,18 +116,21 @@ def main() -> None:
     if not 1 <= args.processes <= MAX_PROCESSES:
         ap.error(f"--processes must be in 1..{MAX_PROCESSES}")
     short = 2.0  # start-up and shutdown: measured apart and subtracted
-    runtime, floor = [], []
+    runtime, fused, floor = [], [], []
     with tempfile.TemporaryDirectory(prefix="vilrt-turns-") as tmp:
         for k in range(args.repeat):
-            wall_short, turns_short = runtime_turns(short, args.processes, f"{tmp}/short{k}")
-            wall, turns = runtime_turns(args.seconds, args.processes, f"{tmp}/long{k}")
-            runtime.append((wall - wall_short) / (turns - turns_short) * 1e6)
+            for variant, out in ((False, runtime), (True, fused)):
+                wall_short, turns_short = runtime_turns(short, args.processes, f"{tmp}/short{k}{variant}", variant)
+                wall, turns = runtime_turns(args.seconds, args.processes, f"{tmp}/long{k}{variant}", variant)
+                out.append((wall - wall_short) / (turns - turns_short) * 1e6)
             floor.append(ping_pong_us(100_000))
     print(f"lock-step turns of {args.processes} no-op 100 Hz processes, {args.seconds:g} simulated s "
           f"(median of {args.repeat}, alternating with the baseline)\n")
     print(f"{'':34}{'us per turn':>12}")
     print(f"{'runtime (loop + clock hand-over)':34}{statistics.median(runtime):>12.1f}   runs: "
           + ", ".join(f"{v:.1f}" for v in runtime))
+    print(f"{'fused (loop, no hand-over)':34}{statistics.median(fused):>12.1f}   runs: "
+          + ", ".join(f"{v:.1f}" for v in fused))
     print(f"{'posix_ipc ping-pong, one CPU':34}{statistics.median(floor):>12.1f}   runs: "
           + ", ".join(f"{v:.1f}" for v in floor))
     print(f"{'ratio':34}{statistics.median(runtime) / statistics.median(floor):>12.1f}")
