@@ -114,6 +114,20 @@ def test_fault_ends_in_estop_and_a_controlled_stop(tmp_path, ns, fault, fragment
     assert_controlled_stop_after(run, FAULT_AT_S, world_restarted="surroundings" in fragment)
 
 
+@pytest.mark.parametrize("fault, fragment", [
+    (switch(Fault.CAN_CUT), "actuator feedback"),
+    (switch(Fault.NAN_INS | Fault.NAN_RTK), "no valid state estimate"),
+], ids=["cut-can-bus", "nan-sensors"])
+def test_a_fault_in_a_fused_run_ends_in_estop_and_a_controlled_stop(tmp_path, ns, fault, fragment):
+    """Fused lock-step (`vilrt.core.fused`): the e-stop rules and the low level's controlled stop
+    work as with separate processes."""
+    run = run_stack(tmp_path, ns.name, FAULT_RUN_S, 'clock.lockstep_processes="fused"', fault=fault, fault_at_s=FAULT_AT_S)
+    latches = run.estops()
+    assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
+    assert_controlled_stop_after(run, FAULT_AT_S)
+    assert "turns of fused processes" in run.output
+
+
 def test_default_config_runs_and_stops_cleanly_with_duration(tmp_path, ns):
     """The README's `vilrt start` on the default config, as from a fresh clone; in lock-step, so
     that "no e-stop before the end" cannot be broken by a loaded machine's scheduling."""
