@@ -200,6 +200,7 @@ def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_pat
     assert result.returncode == 1
     assert "broken failed to start 3 times in a row" in result.stderr
     assert "stopped (broken cannot start)" in result.stderr
+    assert " turns, " not in result.stderr, "the world waited for it, and no turn followed giving it up"
     assert ns.leftovers() == []
 
 

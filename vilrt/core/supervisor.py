@@ -391,6 +391,8 @@ class Supervisor:
                     self._check_exit(child)
                 self._drop_ended(running)
                 active = None
+            if self.stop.is_set:  # a process was given up: the run ends before another turn
+                break
             if active is None:
                 if any(c.state is ProcState.BACKOFF or (c.state is ProcState.STARTING and not c.registered)
                        for c in self.children):
