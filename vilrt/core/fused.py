@@ -84,7 +84,6 @@ class FusedProcess:
         self.args = [process.name]  # for subprocess.TimeoutExpired
         self.returncode: int | None = None
         self.wake_ns = host.now_ns  # a (re)started process takes its first turn at the current time
-        self._host = host
         self._step = None
         self._runner: LoopRunner | None = None
         self._clock = TurnClock(StopFlag(), self.wake_ns)
@@ -102,10 +101,6 @@ class FusedProcess:
         self._runner = LoopRunner(self._clock, process.period_ns, self._step, health, self._ctx.lost_records,
                                   heartbeat_cycles=process.heartbeat_cycles)
         self._runner.begin(self.wake_ns)
-
-    @property
-    def cycles(self) -> int:
-        return self._runner.stats.cycles if self._runner is not None else 0
 
     def turn(self) -> None:
         """Run one cycle at its wake time. A body that kept raising ends the process with status 1."""
