@@ -12,7 +12,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.vilrt-installed
 pins=(-c constraints.txt)
-if [ -n "${VILRT_UNPINNED:-}" ]; then pins=(); fi
+if [ -n "${VILRT_UNPINNED:-}" ]; then pins=(--upgrade --upgrade-strategy eager); fi  # every dependency to its newest
 want=$(cat pyproject.toml constraints.txt setup.py vilrt/shm/_seqlock.c | sha256sum | cut -d' ' -f1)${VILRT_UNPINNED:+-unpinned}
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "setup: installing vilrt and its dependencies into .venv (log: .venv/install.log)" >&2
