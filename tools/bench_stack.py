@@ -208,7 +208,8 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
     fused = re.search(r"compute per process \(ms per simulated s\): (.*)", output)
     if fused:  # one process: split its CPU by the wall time of each process's turns (the supervisor's log)
         turns_s = {name: float(ms) * seconds * 1e-3 for name, ms in (item.rsplit(" ", 1) for item in fused[1].split(", "))}
-        cpu = {"supervisor": cpu["supervisor"] - sum(turns_s.values()), **turns_s}
+        # the supervisor's own share: its CPU less the turns' wall time (which counts preemptions too), at least 0
+        cpu = {"supervisor": max(0.0, cpu["supervisor"] - sum(turns_s.values())), **turns_s}
         status += ", fused (per process: the wall time of its turns)"
     return wall, cpu, status
 
