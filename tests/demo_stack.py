@@ -26,6 +26,7 @@ DEMO = Stack(processes=(
                   enabled=False),
     ProcessConfig(name="broken", entry="fixture_procs:broken_setup", rate_hz=10.0, enabled=False),
     ProcessConfig(name="raiser", entry="fixture_procs:raiser", rate_hz=10.0, enabled=False),
+    ProcessConfig(name="gil_holder", entry="fixture_procs:gil_holder", rate_hz=10.0, enabled=False),
     ProcessConfig(name="dump", entry="fixture_procs:TopicDump", rate_hz=20.0, enabled=False, reads=DEMO_TOPICS,
                   reads_in_order=True),
     ProcessConfig(name="recorder", entry="vilrt.processes.recorder:recorder", rate_hz=10.0, enabled=False, reads=("*",),

@@ -20,6 +20,20 @@ def staller(ctx):
     return step
 
 
+def gil_holder(ctx):
+    """Runs normally until VILRT_TEST_HOLD_AT_S (its clock), then sleeps in libc holding the GIL: a hang
+    that nothing inside its process can interrupt (ctypes.PyDLL keeps the GIL across the call)."""
+    import ctypes
+
+    hold_at_ns = round(float(os.environ["VILRT_TEST_HOLD_AT_S"]) * 1e9)
+
+    def step(now_ns):
+        if now_ns >= hold_at_ns:
+            ctypes.PyDLL(None).sleep(3600)
+
+    return step
+
+
 def raiser(ctx):
     """Runs 5 cycles, then its body raises every cycle (the loop gives up after 20: exit 1)."""
     cycles = [0]

@@ -15,7 +15,7 @@ import pytest
 
 from instance_helpers import child_env, wait_for
 from vilrt.analysis.report import load_run, metrics
-from vilrt.campaign.execute import _attempt, command, namespace_of
+from vilrt.campaign.execute import _attempt, _SimulatedTime, command, namespace_of
 from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import check_run, load_plan
 from vilrt.config import ETC_DIR
@@ -133,6 +133,42 @@ def test_a_killed_run_is_retried_once_and_its_shared_memory_removed(tmp_path):
     (entry,) = runs_of(out).values()
     assert entry["status"] == "done" and [a["exit"] for a in entry["attempts"]] == [-9, 0]
     assert Namespace(ns).leftovers() == []
+
+
+def test_a_run_whose_simulated_time_stands_still_is_killed_and_retried(tmp_path):
+    """A fused run whose process hangs holding the GIL (no watchdog inside it can act): after
+    `stall_s` wall seconds without simulated progress the campaign kills it, retries it once, then
+    records it failed, its shared memory removed."""
+    from demo_stack import enable
+    from instance_helpers import DEMO_CONFIG, write_config
+
+    write_config(tmp_path, DEMO_CONFIG + enable("gil_holder"), clock="lockstep")
+    path, out = write(tmp_path, '[campaign]\nduration_s = 60.0\nstall_s = 2.0\nconfig = "vilrt.toml"\n'), tmp_path / "out"
+    (run,) = load_plan(path).runs
+    result = subprocess.run([sys.executable, "-m", "vilrt.ops.cli", "campaign", str(path), "--out", str(out)],
+                            capture_output=True, text=True, env=child_env(VILRT_TEST_HOLD_AT_S="1.0"), timeout=120)
+    assert result.returncode == 1, result.stdout + result.stderr
+    (entry,) = runs_of(out).values()
+    assert entry["status"] == "failed" and [a["exit"] for a in entry["attempts"]] == [-9, -9]
+    log = Path(entry["attempts"][-1]["log"]).read_text()
+    assert "no simulated progress for 2 s (simulated time 1.0 s): killing the run" in log
+    assert Namespace(namespace_of(run_key(run), out)).leftovers() == []
+
+
+def test_the_stall_guard_reads_the_instances_time_once_it_is_up(tmp_path, ns):
+    """`_SimulatedTime`: None while no instance runs, then the supervisor's record time, advancing
+    (a real-time demo instance: its records' time is the monotonic clock's)."""
+    from instance_helpers import DEMO_CONFIG, start, stop, write_config
+
+    clock = _SimulatedTime(ns.name)
+    assert clock.now_ns() is None
+    proc = start(write_config(tmp_path, DEMO_CONFIG), ns.name, tmp_path)
+    try:
+        first = wait_for(clock.now_ns, 30.0, "the instance's first record")
+        wait_for(lambda: clock.now_ns() > first, 10.0, "its time to advance")
+    finally:
+        clock.close()
+        assert stop(proc)[0] == 0
 
 
 KILLED_START = """

@@ -6,7 +6,10 @@ topics as separate processes and faster, `vilrt.core.fused`; a campaign that set
 `clock.lockstep_processes` itself, e.g. to "separate", gets what it sets), `python -m
 vilrt.campaign.ring_road` for a ring run. It fails on a
 non-zero exit (an e-stop for a fault, a process given up, killed) or when it leaves no result;
-it is then retried once, and recorded as failed with its log. Whatever interrupts the worker
+it is then retried once, and recorded as failed with its log. A stack run whose simulated time
+stands still for the campaign's `stall_s` wall seconds is killed with its process group (a hang
+that no watchdog inside the run can see: a fused run's body stuck in native code holds the
+supervisor too). Whatever interrupts the worker
 (Ctrl-C, a cancelled Ray task) stops the run's process tree with SIGTERM, so its supervisor
 shuts down cleanly and removes its shared memory; a tree that was killed outright has its
 namespace cleaned here.
@@ -17,6 +20,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -27,12 +31,16 @@ from pathlib import Path
 
 from vilrt.campaign.plan import RunSpec, experiment_of
 from vilrt.core import stale
-from vilrt.shm.instance import InstanceRunning, wait_until_free
+from vilrt.core.stack import instance_topics
+from vilrt.msgs.topics import ESTOP
+from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest, wait_until_free
 from vilrt.shm.namespace import Namespace, StaleObjectError
+from vilrt.shm.ring import RingReader
 
 ATTEMPTS = 2  # a failed run is retried once
 LOG_TAIL_LINES = 20
 STOP_GRACE_S = 30.0  # a stopping supervisor's own grace is 3 s per process
+STALL_POLL_S = 1.0  # how often a stack run's simulated time is looked at
 
 
 PR_SET_PDEATHSIG = 1
@@ -107,7 +115,56 @@ def _die_with_worker() -> None:
     ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def _attempt(cmd: list[str], log_path: Path, ns: str) -> int:
+class _SimulatedTime:
+    """A stack run's simulated time: its supervisor's latest e-stop record (10 Hz in simulated time)."""
+
+    def __init__(self, ns: str):
+        self._ns = Namespace(ns)
+        self._reader: RingReader | None = None
+
+    def now_ns(self) -> int | None:
+        """None until the instance is up (and after it removed its topics)."""
+        if self._reader is None:
+            try:
+                manifest = read_manifest(self._ns)
+                self._reader = self._ns.reader(instance_topics(manifest.stack, manifest.processes)[ESTOP.name])
+            except (NoInstance, FileNotFoundError, KeyError, ValueError):
+                return None
+        record = self._reader.latest()
+        return None if record is None else int(record["t_ns"])
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+
+
+def _wait(proc: subprocess.Popen, ns: str, stall_s: float | None, log_path: Path) -> int:
+    """The run's exit status. With `stall_s`, a run whose simulated time has not advanced for
+    `stall_s` wall seconds (from its start: its set-up counts) is killed with its process group."""
+    if stall_s is None:
+        return proc.wait()
+    clock = _SimulatedTime(ns)
+    try:
+        seen, since = None, time.monotonic()
+        while True:
+            try:
+                return proc.wait(timeout=STALL_POLL_S)
+            except subprocess.TimeoutExpired:
+                pass
+            now = clock.now_ns()
+            if now != seen:
+                seen, since = now, time.monotonic()
+            elif time.monotonic() - since > stall_s:
+                with open(log_path, "a") as log:
+                    log.write(f"vilrt campaign: no simulated progress for {stall_s:g} s (simulated time "
+                              f"{'-' if seen is None else f'{seen * 1e-9:.1f} s'}): killing the run\n")
+                os.killpg(proc.pid, signal.SIGKILL)
+                return proc.wait()
+    finally:
+        clock.close()
+
+
+def _attempt(cmd: list[str], log_path: Path, ns: str, stall_s: float | None = None) -> int:
     if RUNNING.stopping.is_set():
         raise Interrupted()
     wait_until_free(Namespace(ns), STOP_GRACE_S)  # a lost worker's run may still be stopping (its log says if not)
@@ -117,7 +174,7 @@ def _attempt(cmd: list[str], log_path: Path, ns: str) -> int:
                                 start_new_session=True, preexec_fn=_die_with_worker)
     RUNNING.add(proc)
     try:
-        rc = proc.wait()
+        rc = _wait(proc, ns, stall_s, log_path)
     except BaseException:  # interrupted (KeyboardInterrupt, a cancelled Ray task): stop the run cleanly
         _terminate(proc)
         raise
@@ -178,7 +235,7 @@ def execute(run: RunSpec, key: str, out: Path) -> dict:
         attempt_dir.mkdir(parents=True)
         log_path = attempt_dir / "campaign.log"
         ns = namespace_of(key, out)
-        rc = _attempt(command(run, ns, attempt_dir), log_path, ns)
+        rc = _attempt(command(run, ns, attempt_dir), log_path, ns, run.stall_s if run.kind == "stack" else None)
         result, metrics = result_of(run, attempt_dir)
         attempts.append({"exit": rc, "log": str(log_path)})
         if rc == 0 and metrics is not None:

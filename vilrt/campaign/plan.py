@@ -6,6 +6,7 @@
     seed_keys = ["sim_server.sumo.seed"]   # the keys that take the repetition's seed
     duration_s = 950.0              # cap on a run's simulated seconds
     laps = 3                        # the scenario ends after this many ego laps (default: sim_server.toml)
+    stall_s = 300.0                 # a stack run whose simulated time stands still this long (wall s) is killed
 
     [base]                          # the base experiment: any key of the one dotted namespace
     scenario = "us06"               # shorthands: scenario, vehicle, controller (-> experiment.*)
@@ -45,6 +46,9 @@ class CampaignSettings:
     duration_s: float = between(1.0, 1e6, 3600.0)  # cap on each run's simulated seconds
     laps: int | None = between(1, 1000, None)  # None: each scenario's own (sim_server.toml)
     config: str = ""  # the runtime config, relative to the campaign file ("": the packaged etc/vilrt.toml)
+    # wall seconds a stack run may go without its simulated time advancing before it is killed (and
+    # retried once): a hang no process watchdog sees (fused: a body stuck in native code)
+    stall_s: float = between(1.0, 86400.0, 300.0)
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,7 @@ class RunSpec:
     laps: int | None
     config: str | None  # runtime config path (None: the default)
     sources: dict[str, str] = field(default_factory=dict)  # dotted key -> where the campaign file sets it
+    stall_s: float = 300.0  # stack runs: killed when their simulated time stands still this long (wall s)
 
     @property
     def overrides(self) -> tuple[str, ...]:
@@ -130,7 +135,8 @@ def load_plan(path: Path | str) -> Plan:
             values = dict(base) | dict(zip(axes, combo)) | {k: seed for k in settings.seed_keys}
             label = "-".join(str(v) for v in combo) or "base"
             name = f"{label}-s{seed}" if len(settings.seeds) > 1 or settings.seed_keys else label
-            runs.append(RunSpec(name, values, seed, settings.kind, settings.duration_s, settings.laps, config, sources))
+            runs.append(RunSpec(name, values, seed, settings.kind, settings.duration_s, settings.laps, config, sources,
+                                settings.stall_s))
     names = [r.name for r in runs]
     if len(set(names)) != len(names):
         raise ConfigError(path, "seeds", "distinct seeds and axis values", "runs with the same name")

@@ -19,7 +19,8 @@ count every `WATCH_PERIOD_S`, sends the supervisor's thread SIGALRM, whose handl
 ~5 % of a fused run).
 
 What is given up against separate processes: isolation (a crash in native code ends the whole
-run; the supervisor cannot preempt a body stuck in native code), per-process real-time settings
+run; the supervisor cannot preempt a body stuck in native code: a campaign's `stall_s`
+guard kills such a run from outside), per-process real-time settings
 (CPU affinity, SCHED_FIFO, gc: the collector runs as in the supervisor), per-process CPU time
 from /proc (the compute time per process is in its health records and in the supervisor's log)
 and per-process log files (every process logs to the supervisor's log, by logger name). The soak
