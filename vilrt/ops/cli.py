@@ -393,7 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
     p.add_argument("--fused", action="store_true",
                    help="lock-step: every process's loop inside the supervisor's process, turn after turn, with the "
-                        "same topics and no hand-overs (clock.lockstep_processes; ~2x faster, no process isolation)")
+                        "same topics and no hand-overs (clock.lockstep_processes; 1.3-1.5x faster measured, no process isolation)")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
     p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
