@@ -35,6 +35,8 @@ def test_fused_processes_give_the_topics_of_separate_ones_in_as_many_turns(tmp_p
     fused_turns = int(re.search(r"lock-step: (\d+) turns of fused processes", fused_log)[1])
     assert fused_turns == separate_turns == 41 + 401 + 21 + 81  # 4 s: 10, 100, 5 and 20 Hz, t = 0 included
     assert "every process runs fused in the supervisor's process" in fused_log
+    for log in (separate_log, fused_log):  # the run's speed, over its turns
+        assert re.search(r"lock-step: 4\.0 simulated s in \d+\.\d s wall, \d+\.\dx real time", log), log[-2000:]
     assert not list((tmp_path / "runs-fused").glob("*/demo_tracker.log")), "fused processes log to the supervisor's log"
     assert ns.leftovers() == []
 

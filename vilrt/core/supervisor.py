@@ -148,6 +148,7 @@ class Supervisor:
         self.cpu_latency: CpuLatencyRequest | None = None  # real time: idle CPUs kept in shallow idle states
         self.housekeeping_stats = LoopStats(window=4096)  # real time: wake latency and duration of each check
         self._child_signalled = True  # SIGCHLD seen since the children were last polled
+        self._turns_began: float | None = None  # lock-step: monotonic time of the first turn (the speed line)
 
     # --- clock used for the supervisor's own records -----------------------------------------
     def now_ns(self) -> int:
@@ -379,6 +380,7 @@ class Supervisor:
         running: dict[int, Child] = {}  # by table index: the processes whose turn runs
         active: tuple[int, ...] | None = None  # who takes turns; None: to be looked at again (states changed)
         self._await_registrations()
+        self._turns_began = time.monotonic()
         while not self.stop.is_set:
             wall = time.monotonic_ns()
             if wall >= next_housekeeping:
@@ -440,6 +442,7 @@ class Supervisor:
         limits = [c.cfg.heartbeat_timeout_ns(sup) * 1e-9 for c in self.children]
         turns: list[tuple[FusedProcess, float, Child]] = []  # who takes turns; empty: to be looked at again
         monotonic_ns = time.monotonic_ns
+        self._turns_began = time.monotonic()
         while not self.stop.is_set:
             if monotonic_ns() >= next_housekeeping:
                 self.housekeeping()
@@ -724,6 +727,10 @@ class Supervisor:
     def _shutdown(self) -> bool:
         reason = self.stop_reason or "supervisor exiting"
         self.stop.set()
+        if self._turns_began is not None:  # before the processes stop: the turns' wall time only
+            wall_s, simulated_s = time.monotonic() - self._turns_began, self.now_ns() * 1e-9
+            log.info("lock-step: %.1f simulated s in %.1f s wall, %.1fx real time", simulated_s, wall_s,
+                     simulated_s / max(wall_s, 1e-9))
         if not self.estop.latched:
             self.estop.latch(f"shutdown: {reason}", SUPERVISOR, self.now_ns(), fault=False)
         if self._scheduler:  # processes wake up, see the stop flag and leave their loops
