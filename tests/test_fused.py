@@ -37,7 +37,6 @@ def test_fused_processes_give_the_topics_of_separate_ones_in_as_many_turns(tmp_p
     assert "every process runs fused in the supervisor's process" in fused_log
     for log in (separate_log, fused_log):  # the run's speed, over its turns
         assert re.search(r"lock-step: 4\.0 simulated s in \d+\.\d s wall, \d+\.\dx real time", log), log[-2000:]
-    assert not list((tmp_path / "runs-fused").glob("*/demo_tracker.log")), "fused processes log to the supervisor's log"
     assert ns.leftovers() == []
 
 
@@ -46,6 +45,9 @@ def test_a_fused_body_that_keeps_raising_ends_with_status_1_and_is_restarted(tmp
     assert result.returncode == 0, result.stderr  # not critical: restarting it keeps the run clean
     assert "ValueError: this body fails from its 6th cycle on" in log
     assert "raiser exited with status 1" in log and "restarting raiser in" in log
+    [own] = (tmp_path / "runs-raiser").glob("*/raiser.log")  # what it logged, as a process of its own would
+    assert "ValueError: this body fails from its 6th cycle on" in own.read_text()
+    assert "restarting raiser" not in own.read_text(), "the supervisor's own records stay in its log"
     tracked = np.load(dump)["demo_tracked"]
     assert len(tracked) == 601 and np.all(np.diff(tracked["t_ns"]) == 10_000_000), "the others ran on, at their rates"
 
@@ -67,6 +69,8 @@ def test_a_fused_process_whose_set_up_fails_is_given_up(tmp_path, ns):
     assert result.returncode == 1
     assert "broken: set-up failed" in log and "RuntimeError: this process cannot set up" in log
     assert "broken exited with status 2" in log and "broken failed to start 3 times in a row" in log
+    [own] = (tmp_path / "runs-broken").glob("*/broken.log")
+    assert own.read_text().count("RuntimeError: this process cannot set up") == 3
     assert "lock-step: 0 turns of fused processes" in log, "the world waits for a process being restarted"
     assert ns.leftovers() == []
 

@@ -185,6 +185,8 @@ def test_fused_processes_drive_exactly_as_separate_ones(tmp_path, ns, default_dr
         assert len(ours) > 10 and ours == simulated(default_drive.topics[topic]), topic
     pids = {r["pid"] for topic, records in run.topics.items() if topic.startswith("health.") for r in records}
     assert len(pids) == 1, "one process"
+    [simserver_log] = (tmp_path / "runs").glob("*/simserver.log")  # each process's own log, fused too
+    assert "steps, 0 clients timed out" in simserver_log.read_text()
 
 
 def test_a_process_killed_while_turns_run_side_by_side_is_handled_as_one_at_a_time(tmp_path, ns):

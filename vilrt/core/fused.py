@@ -21,10 +21,11 @@ count every `WATCH_PERIOD_S`, sends the supervisor's thread SIGALRM, whose handl
 What is given up against separate processes: isolation (a crash in native code ends the whole
 run; the supervisor cannot preempt a body stuck in native code: a campaign's `stall_s`
 guard kills such a run from outside), per-process real-time settings
-(CPU affinity, SCHED_FIFO, gc: the collector runs as in the supervisor), per-process CPU time
-from /proc (the compute time per process is in its health records and in the supervisor's log)
-and per-process log files (every process logs to the supervisor's log, by logger name). The soak
-refuses it: its faults signal process pids, and here every pid is the supervisor's.
+(CPU affinity, SCHED_FIFO, gc: the collector runs as in the supervisor) and per-process CPU time
+from /proc (the compute time per process is in its health records and in the supervisor's log).
+Logs stay per process: what is logged during a process's set-up, turns and close goes to
+``<run dir>/<process>.log`` as well as to the supervisor's log (`ProcessLogs`). The soak refuses
+fused processes: its faults signal process pids, and here every pid is the supervisor's.
 
 With ``VILRT_PROFILE_DIR`` set (`tools/profile_stack.py --fused`), each process's turns run under a
 cProfile of its own, saved at its end as ``<dir>/<process>-<pid>.<start>.pstats``.
@@ -76,6 +77,38 @@ class TurnClock:
         raise RuntimeError("a fused process's loop is driven by its host (vilrt.core.fused), it does not sleep")
 
 
+class ProcessLogs(logging.Handler):
+    """Copies every log record made while a fused process has the supervisor's thread (its set-up,
+    its turns, its close) into that process's ``<run dir>/<process>.log``, as its own process would
+    have written it; records of the supervisor's own work stay in the supervisor's log only."""
+
+    def __init__(self, run_dir: Path):
+        super().__init__()
+        self.run_dir = run_dir
+        self.current: str | None = None  # the process that has the thread
+        self._files: dict[str, object] = {}
+        self.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        name = self.current
+        if name is None or threading.current_thread() is not threading.main_thread():
+            return
+        try:
+            out = self._files.get(name)
+            if out is None:
+                out = self._files[name] = open(self.run_dir / f"{name}.log", "a")
+            out.write(self.format(record) + "\n")
+            out.flush()
+        except Exception:
+            self.handleError(record)
+
+    def close(self) -> None:
+        for out in self._files.values():
+            out.close()
+        self._files = {}
+        super().close()
+
+
 class FusedProcess:
     """One stack entry run inside the supervisor: its loop body, its loop runner and its next wake."""
 
@@ -91,7 +124,9 @@ class FusedProcess:
         self._start = host.starts[process.name]  # how many times it was started before
         host.starts[process.name] += 1
         self._profile = cProfile.Profile() if os.environ.get(PROFILE_ENV) else None
+        self._logs = host.logs
         self._ctx = ProcessContext(host.runtime, process, host.ns, self._clock, host.topics, host.run_dir)
+        self._logs.current = self.name
         try:
             health = self._ctx.writer(f"health.{process.name}")
             self._step = load_factory(process.entry)(self._ctx)
@@ -99,6 +134,8 @@ class FusedProcess:
             log.exception("%s: set-up failed", self.name)
             self._end(2)
             return
+        finally:
+            self._logs.current = None
         self._runner = LoopRunner(self._clock, process.period_ns, self._step, health, self._ctx.lost_records,
                                   heartbeat_cycles=process.heartbeat_cycles)
         self._runner.begin(self.wake_ns)
@@ -148,6 +185,13 @@ class FusedProcess:
     def _end(self, status: int) -> None:
         """Close what it holds (its body's `close()`, best effort after a kill) and set its status."""
         self.returncode = status
+        self._logs.current = self.name
+        try:
+            self._close()
+        finally:
+            self._logs.current = None
+
+    def _close(self) -> None:
         if self._profile is not None:
             self._profile.dump_stats(Path(os.environ[PROFILE_ENV]) / f"{self.name}-{self.pid}.{self._start}.pstats")
         close = getattr(self._step, "close", None)
@@ -172,6 +216,8 @@ class FusedHost:
         self.compute_ns: Counter[str] = Counter()  # per process: wall time of its turns
         self.starts: Counter[str] = Counter()  # per process: how many times it was started
         os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
+        self.logs = ProcessLogs(run_dir)
+        logging.getLogger().addHandler(self.logs)
         self._limit_s = 0.0  # of the running turn; 0: none runs
         self._overrun_turn = -1  # the turn (count) the watchdog found past its limit
         self._closed = threading.Event()
@@ -191,10 +237,12 @@ class FusedHost:
         t0 = time.perf_counter_ns()
         try:
             self._limit_s = limit_s
+            self.logs.current = member.name
             try:
                 member.turn()
             finally:
                 self._limit_s = 0.0
+                self.logs.current = None
         except TurnOverrun:
             return False
         finally:
@@ -225,3 +273,5 @@ class FusedHost:
         self._closed.set()
         self._watchdog.join()
         signal.signal(signal.SIGALRM, self._previous_alarm)
+        logging.getLogger().removeHandler(self.logs)
+        self.logs.close()

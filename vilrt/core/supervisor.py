@@ -204,10 +204,9 @@ class Supervisor:
                               if rule.topic in table and table[rule.topic].writer in writers]
         if SIM_SERVER.name in table and table[SIM_SERVER.name].writer in writers:
             self._sim_server = self.ns.reader(table[SIM_SERVER.name])
-        for p in self.processes:  # fused processes log to the supervisor's log
-            log_path = self.run_dir / ("supervisor.log" if self.fused else f"{p.name}.log")
+        for p in self.processes:
             self.children.append(Child(p, self.ns.reader(table[f"health.{p.name}"]),
-                                       self.ns.writer(table[f"sup.{p.name}"]), log_path))
+                                       self.ns.writer(table[f"sup.{p.name}"]), self.run_dir / f"{p.name}.log"))
         write_manifest(self.ns, Manifest(self.ns.name, os.getpid(), self.runtime.source, self.runtime.clock.mode,
                                          time.time_ns(), self.runtime.stack, tuple((p.name, p.rate_hz) for p in self.processes),
                                          tuple(table)))
