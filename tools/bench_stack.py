@@ -16,7 +16,7 @@
    CPU the instance claims (`"auto"`, the default); `--workers N` runs it one turn at a time and
    with N turns side by side (`clock.lockstep_workers`, on N claimed CPUs) and counts the turns
    that began beside another; `--fused` runs it with separate processes and fused into the
-   supervisor (`clock.lockstep_processes`; per process there: the wall time of its turns, from
+   supervisor (`clock.lockstep_processes`; per process there: its loop's compute time, from
    the supervisor's log). `--repeat K` runs every variant K times, alternating, and adds the
    median of each.
 
@@ -206,11 +206,11 @@ def fast_run(checkout: Path, scenario: str, seconds: float, run_dir: str,
         status += f", {100 * int(turns[2]) / int(turns[1]):.0f} % of turns begun beside another"
     cpu = {n: cpu[n] - cpu0[n] for n in pids}
     fused = re.search(r"compute per process \(ms per simulated s\): (.*)", output)
-    if fused:  # one process: split its CPU by the wall time of each process's turns (the supervisor's log)
+    if fused:  # one process: split its CPU by each process's compute (its loop's own measurement, the supervisor's log)
         turns_s = {name: float(ms) * seconds * 1e-3 for name, ms in (item.rsplit(" ", 1) for item in fused[1].split(", "))}
-        # the supervisor's own share: its CPU less the turns' wall time (which counts preemptions too), at least 0
+        # the supervisor's own share: its CPU less the processes' compute (wall time: preemptions count), at least 0
         cpu = {"supervisor": max(0.0, cpu["supervisor"] - sum(turns_s.values())), **turns_s}
-        status += ", fused (per process: the wall time of its turns)"
+        status += ", fused (per process: its loop's compute)"
     return wall, cpu, status
 
 

@@ -42,6 +42,7 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
+from typing import TextIO
 
 from vilrt.config import ProcessConfig, RuntimeConfig
 from vilrt.core.clock import StopFlag
@@ -86,7 +87,7 @@ class ProcessLogs(logging.Handler):
         super().__init__()
         self.run_dir = run_dir
         self.current: str | None = None  # the process that has the thread
-        self._files: dict[str, object] = {}
+        self._files: dict[str, TextIO] = {}
         self.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
 
     def emit(self, record: logging.LogRecord) -> None:
@@ -125,6 +126,7 @@ class FusedProcess:
         host.starts[process.name] += 1
         self._profile = cProfile.Profile() if os.environ.get(PROFILE_ENV) else None
         self._logs = host.logs
+        self._compute_ns = host.compute_ns  # its loop's compute time is added at its end
         self._ctx = ProcessContext(host.runtime, process, host.ns, self._clock, host.topics, host.run_dir)
         self._logs.current = self.name
         try:
@@ -192,6 +194,8 @@ class FusedProcess:
             self._logs.current = None
 
     def _close(self) -> None:
+        if self._runner is not None:
+            self._compute_ns[self.name] += self._runner.stats.compute_ns_total
         if self._profile is not None:
             self._profile.dump_stats(Path(os.environ[PROFILE_ENV]) / f"{self.name}-{self.pid}.{self._start}.pstats")
         close = getattr(self._step, "close", None)
@@ -213,7 +217,7 @@ class FusedHost:
         self.run_dir = run_dir
         self.now_ns = 0  # the latest turn's time
         self.turns = 0
-        self.compute_ns: Counter[str] = Counter()  # per process: wall time of its turns
+        self.compute_ns: Counter[str] = Counter()  # per process: its loop's compute time, added at its end
         self.starts: Counter[str] = Counter()  # per process: how many times it was started
         os.environ["VILRT_NAMESPACE"] = ns.name  # the vilrt_shm CAN bench bus joins this instance
         self.logs = ProcessLogs(run_dir)
@@ -234,7 +238,6 @@ class FusedHost:
         when the turn ran past `limit_s` and was interrupted (the caller kills the process)."""
         self.now_ns = max(self.now_ns, member.wake_ns)
         self.turns += 1
-        t0 = time.perf_counter_ns()
         try:
             self._limit_s = limit_s
             self.logs.current = member.name
@@ -245,12 +248,11 @@ class FusedHost:
                 self.logs.current = None
         except TurnOverrun:
             return False
-        finally:
-            self.compute_ns[member.name] += time.perf_counter_ns() - t0
         return True
 
     def compute_summary(self, simulated_ns: int) -> str:
-        """Each process's turns in wall ms per simulated second, the largest first."""
+        """Each ended process's compute (its loop's own measurement) in ms per simulated second,
+        the largest first."""
         seconds = max(simulated_ns, 1) * 1e-9
         return ", ".join(f"{name} {ns * 1e-6 / seconds:.1f}" for name, ns in self.compute_ns.most_common())
 

@@ -45,6 +45,7 @@ class LoopStats:
         self._us = np.zeros((2, window), dtype=np.float64)  # rows: wake latency, compute time
         self.wake_us, self.compute_us = self._us
         self.cycles = 0
+        self.compute_ns_total = 0  # of every cycle so far (a fused run's per-process share)
         self.overruns = 0
         self.missed = 0
         self.step_errors = 0
@@ -53,6 +54,7 @@ class LoopStats:
         i = self.cycles % self.window
         self.wake_us[i] = wake_ns * 1e-3
         self.compute_us[i] = compute_ns * 1e-3
+        self.compute_ns_total += compute_ns
         self.cycles += 1
 
     def summary(self) -> dict[str, float]:
