@@ -9,7 +9,8 @@ Each cell is a lock-step run ``vilrt start --fast --fused --no-dashboard --scena
 --vehicle V --duration D`` (``--separate``: without ``--fused``, for a checkout older than fused
 lock-step; the topics are the same either way) in its own ``--namespace`` (``fid-<out dir name>-<cell>``, so two
 ``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
-scored with ``vilrt.analysis.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables).
+scored with ``vilrt.analysis.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables) as
+soon as its run ends, beside the runs still going.
 Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets.
 ``vilrt campaign etc/campaigns/paper.toml`` runs the same matrix with resume, retries and Ray.
 """
@@ -133,7 +134,7 @@ def split_table(splits: dict[str, FuelSplit | None]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", help="cells: scenario[:vehicle[:controller]],... (default: all 24)")
-    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel")
+    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (each scored as soon as it ends)")
     ap.add_argument("--out", default="runs/fidelity", help="one run directory per cell under here")
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default per scenario)")
     ap.add_argument("--root", default=str(ROOT), help="vilrt checkout to run (its .venv and etc/)")
@@ -142,15 +143,19 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     cells = parse_only(args.only)
     out = Path(args.out).resolve()
-    if args.rescore:
-        recs = {c: latest_recording(out / c.name) for c in cells}
-    else:
-        with ThreadPoolExecutor(max(1, args.jobs)) as pool:
-            recs = dict(zip(cells, pool.map(lambda c: run_cell(c, out, args.duration, Path(args.root), not args.separate), cells)))
+
+    def scored(cell: Cell) -> tuple[Score | None, FuelSplit | None]:
+        """Run the cell (unless re-scoring) and score it: a cell is scored as soon as its run ends,
+        beside the runs still going, not all of them after the last."""
+        rec = (latest_recording(out / cell.name) if args.rescore
+               else run_cell(cell, out, args.duration, Path(args.root), not args.separate))
+        return score(cell, rec) if rec is not None else (None, None)
+
+    with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+        scores = dict(zip(cells, pool.map(scored, cells)))
     groups: dict[tuple[str, str], dict[str, tuple[Score | None, FuelSplit | None]]] = {}
-    for cell, rec in recs.items():
-        groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = (
-            score(cell, rec) if rec is not None else (None, None))
+    for cell, cell_score in scores.items():
+        groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = cell_score
     for (scenario, vehicle), cells in groups.items():
         print(table(scenario, vehicle, {ctl: sc for ctl, (sc, _) in cells.items()}))
         if (scenario, vehicle) == ("microsim", "icev"):
