@@ -19,9 +19,12 @@
    supervisor (`clock.lockstep_processes`; per process there: its loop's compute time, from
    the supervisor's log). `--repeat K` runs every variant K times, alternating, and adds the
    median of each.
+3. `--set KEY=VALUE` (repeatable) goes to every run, e.g. the stack without the GNSS / INS driver
+   processes (`--set process.gnss.enabled=false --set process.ins.enabled=false`: the plant then
+   publishes the sensor topics itself, as before the drivers existed).
 
     .venv/bin/python tools/bench_stack.py [--seconds 600] [--fast-seconds 120] [--fast] [--baseline ../main]
-                                          [--pinning | --workers N | --fused] [--repeat K] [--cpu-latency]
+                                          [--pinning | --workers N | --fused] [--repeat K] [--cpu-latency] [--set K=V ...]
 """
 
 from __future__ import annotations
@@ -107,11 +110,12 @@ def running_pids(checkout: Path, namespace: str, proc: subprocess.Popen) -> dict
     return json.loads(out)
 
 
-def realtime(seconds: float, run_dir: str, idle_states_left: bool = False) -> None:
+def realtime(seconds: float, run_dir: str, idle_states_left: bool = False, settings: tuple[str, ...] = ()) -> None:
     """One real-time run; `idle_states_left`: with `supervisor.cpu_latency_us = -1` (and cyclictest
-    with `--laptop`, which makes it skip its own 0 us request), else with the default request."""
+    with `--laptop`, which makes it skip its own 0 us request), else with the default request;
+    `settings`: `vilrt start` arguments (the benchmark's `--set`s)."""
     ns = f"benchstack{os.getpid()}"
-    setting = ("--set", "supervisor.cpu_latency_us=-1") if idle_states_left else ()
+    setting = (*settings, *(("--set", "supervisor.cpu_latency_us=-1") if idle_states_left else ()))
     proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "start", "--no-dashboard", "--namespace", ns,
                              "--duration", str(seconds + 30), "--run-dir", run_dir, *setting],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -280,12 +284,15 @@ def main() -> None:
     ap.add_argument("--cpu-latency", action="store_true",
                     help="real time also with supervisor.cpu_latency_us = -1 (idle states left to the kernel), first")
     ap.add_argument("--run-dir", default=None, help="keep the runs (logs, recordings) here (default: a new temp dir)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for every run (vilrt start --set), e.g. process.ins.enabled=false")
     args = ap.parse_args()
     run_dir = args.run_dir or tempfile.mkdtemp(prefix="vilrt-bench-")
+    settings = tuple(arg for override in args.set for arg in ("--set", override))
     if not args.fast:
         if args.cpu_latency:
-            realtime(args.seconds, run_dir, idle_states_left=True)
-        realtime(args.seconds, run_dir)
+            realtime(args.seconds, run_dir, idle_states_left=True, settings=settings)
+        realtime(args.seconds, run_dir, settings=settings)
     this = Path(__file__).resolve().parents[1]
     variants = {"this": (this, ())}
     if args.pinning:
@@ -296,6 +303,7 @@ def main() -> None:
         variants = {"1-worker": (this, ()), f"{args.workers}-workers": (this, ("--set", f"clock.lockstep_workers={args.workers}"))}
     if args.baseline is not None:
         variants = {"baseline": (args.baseline.resolve(), ()), **variants}
+    variants = {label: (path, (*settings, *extra)) for label, (path, extra) in variants.items()}
     fast(args.fast_seconds, run_dir, variants, args.repeat)
     print(f"runs kept in {run_dir} (vilrt report <run>/recording.mcap)")
 
