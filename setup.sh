@@ -5,9 +5,11 @@
 # versions pyproject.toml allows instead (then regenerate constraints.txt, see its header).
 set -euo pipefail
 cd "$(dirname "$0")"
-PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
-    echo "setup: creating .venv with $("$PY" --version)" >&2
+    # PYTHON, else the fastest build of python3's version on PATH (tools/pick_python.py: e.g. the
+    # distribution's PGO/LTO build over pyenv's default one; every candidate's timing goes to stderr)
+    PY=${PYTHON:-$(python3 tools/pick_python.py || echo python3)}
+    echo "setup: creating .venv with $("$PY" --version) ($PY)" >&2
     "$PY" -m venv .venv
 fi
 stamp=.venv/.vilrt-installed
