@@ -6,8 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 if [ ! -x .venv/bin/python ]; then
-    # PYTHON, else the fastest build of python3's version on PATH (tools/pick_python.py: e.g. the
-    # distribution's PGO/LTO build over pyenv's default one; every candidate's timing goes to stderr)
+    # PYTHON, else a static build of python3's version on PATH if there is one (tools/pick_python.py:
+    # e.g. the distribution's over pyenv's shared-libpython build; what it found goes to stderr)
     PY=${PYTHON:-$(python3 tools/pick_python.py || echo python3)}
     echo "setup: creating .venv with $("$PY" --version) ($PY)" >&2
     "$PY" -m venv .venv
