@@ -117,3 +117,20 @@ def test_microsim_fuel_is_split_like_the_papers_lap3_traces_window_rest_and_stan
     assert "| wie | 195 / 230 | 186 / 287 (8 at standstill) | 381 / 517 | 49 / 55 % | 0.70 / 0.82 |" in text
     assert "| mpc-c | 140 / - |" in text and text.rstrip().endswith("| 0.88 / - |")
     assert tool.score(tool.Cell("us06", "icev", "wie"), rec)[1] is None   # split only for the microsimulated ICEV
+
+
+def test_compare_holds_each_row_to_the_docs_current_table_and_names_what_differs(tool, tmp_path):
+    """`--compare docs/fidelity.md`: the doc's first table per scenario and vehicle is the current
+    one (older stops' tables follow it); every printed row against it, the fuel split ignored."""
+    exact = {c: _paper_score(tool, "us06", "icev", c) for c in tool.CONTROLLERS}
+    now = tool.table("us06", "icev", exact)
+    older = tool.table("us06", "icev", dict(exact, wie=_paper_score(tool, "us06", "icev", "wie", 1.1)))
+    doc = tmp_path / "fidelity.md"
+    doc.write_text(f"## Matrix\n\n{now.replace('### ', '#### ')}\n\n### An older stop\n\n{older.replace('### ', '#### ')}\n")
+    rows = tool.table_rows(now)
+    assert set(rows) == {("us06 icev", c) for c in (*tool.CONTROLLERS, "targets")}
+    assert tool.compare(now + "\n| wie | after the targets: the fuel split, not the table |\n", doc) == []
+    differences = tool.compare(older, doc)
+    assert [d.split(":")[0] for d in differences] == ["us06 icev wie", "us06 icev idm", "us06 icev mpc-u",
+                                                      "us06 icev mpc-c", "us06 icev targets"]
+    assert tool.compare(now.replace("us06 icev", "udds ev"), doc)[0] == f"udds ev wie: not in {doc}"

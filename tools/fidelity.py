@@ -3,6 +3,7 @@
     tools/fidelity.py                          # the whole matrix (24 fused runs, ~20 min on 2 cores with --jobs 2)
     tools/fidelity.py --only us06:icev:wie,mpc-c --jobs 2
     tools/fidelity.py --only us06 --out runs/fidelity --rescore   # re-score finished runs
+    tools/fidelity.py --jobs 2 --compare docs/fidelity.md         # and hold every row to the doc's tables
     tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout --separate  # e.g. before / after
 
 Each cell is a lock-step run ``vilrt start --fast --fused --no-dashboard --scenario S --controller C
@@ -18,6 +19,7 @@ Prints, per (scenario, vehicle), the paper | vilrt | difference table and the is
 from __future__ import annotations
 
 import argparse
+import re
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -131,6 +133,37 @@ def split_table(splits: dict[str, FuelSplit | None]) -> str:
     return "\n".join(rows + [""])
 
 
+def table_rows(text: str) -> dict[tuple[str, str], str]:
+    """The rows of every paper | vilrt table in `text` (this tool's output, or docs/fidelity.md),
+    keyed by ("scenario vehicle", controller or "targets"); of a table that appears more than once
+    (the doc keeps older stops' tables below the current ones), the first."""
+    rows: dict[tuple[str, str], str] = {}
+    group = None
+    for line in text.splitlines():
+        heading = re.match(r"#{2,4} (microsim|us06|udds) (icev|ev)\b", line)
+        if heading:
+            group = f"{heading[1]} {heading[2]}"
+        elif group and line.startswith("| ") and line.split("|")[1].strip() in CONTROLLERS:
+            rows.setdefault((group, line.split("|")[1].strip()), line.strip())
+        elif group and line.startswith("targets:"):
+            rows.setdefault((group, "targets"), line.strip())
+            group = None  # what follows a table's targets (the fuel split) is not the table
+    return rows
+
+
+def compare(printed: str, doc: Path) -> list[str]:
+    """How the tables just printed differ from the current tables of `doc`: one line per row
+    that differs or that the doc lacks (empty: every row the same)."""
+    current = table_rows(doc.read_text())
+    out = []
+    for key, row in table_rows(printed).items():
+        if key not in current:
+            out.append(f"{key[0]} {key[1]}: not in {doc}")
+        elif current[key] != row:
+            out.append(f"{key[0]} {key[1]}:\n  doc: {current[key]}\n  now: {row}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", help="cells: scenario[:vehicle[:controller]],... (default: all 24)")
@@ -140,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--root", default=str(ROOT), help="vilrt checkout to run (its .venv and etc/)")
     ap.add_argument("--separate", action="store_true", help="run each cell's processes separately (not --fused)")
     ap.add_argument("--rescore", action="store_true", help="score the recordings already under --out, run nothing")
+    ap.add_argument("--compare", type=Path, metavar="DOC",
+                    help="then compare every row with DOC's current tables (docs/fidelity.md); exit 1 if one differs")
     args = ap.parse_args(argv)
     cells = parse_only(args.only)
     out = Path(args.out).resolve()
@@ -156,11 +191,19 @@ def main(argv: list[str] | None = None) -> int:
     groups: dict[tuple[str, str], dict[str, tuple[Score | None, FuelSplit | None]]] = {}
     for cell, cell_score in scores.items():
         groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = cell_score
+    printed = []
     for (scenario, vehicle), cells in groups.items():
-        print(table(scenario, vehicle, {ctl: sc for ctl, (sc, _) in cells.items()}))
+        printed.append(table(scenario, vehicle, {ctl: sc for ctl, (sc, _) in cells.items()}))
         if (scenario, vehicle) == ("microsim", "icev"):
-            print(split_table({ctl: sp for ctl, (_, sp) in cells.items()}))
-    return 0
+            printed.append(split_table({ctl: sp for ctl, (_, sp) in cells.items()}))
+    print("\n".join(printed))
+    if args.compare is None:
+        return 0
+    rows, differences = len(table_rows("\n".join(printed))), compare("\n".join(printed), args.compare)
+    print(f"compared with {args.compare}: {rows - len(differences)} of {rows} rows the same", flush=True)
+    for line in differences:
+        print(line)
+    return 1 if differences else 0
 
 
 if __name__ == "__main__":
