@@ -196,10 +196,11 @@ def main(argv: list[str] | None = None) -> int:
         printed.append(table(scenario, vehicle, {ctl: sc for ctl, (sc, _) in cells.items()}))
         if (scenario, vehicle) == ("microsim", "icev"):
             printed.append(split_table({ctl: sp for ctl, (_, sp) in cells.items()}))
-    print("\n".join(printed))
+    text = "\n".join(printed)
+    print(text)
     if args.compare is None:
         return 0
-    rows, differences = len(table_rows("\n".join(printed))), compare("\n".join(printed), args.compare)
+    rows, differences = len(table_rows(text)), compare(text, args.compare)
     print(f"compared with {args.compare}: {rows - len(differences)} of {rows} rows the same", flush=True)
     for line in differences:
         print(line)
