@@ -10,7 +10,8 @@ if [ ! -x .venv/bin/python ]; then
     # e.g. the distribution's over pyenv's shared-libpython build; what it found goes to stderr)
     PY=${PYTHON:-$(python3 tools/pick_python.py || echo python3)}
     echo "setup: creating .venv with $("$PY" --version) ($PY)" >&2
-    if ! "$PY" -m venv .venv && [ -z "${PYTHON:-}" ] && [ "$PY" != python3 ]; then
+    if ! "$PY" -m venv .venv; then
+        if [ -n "${PYTHON:-}" ] || [ "$PY" = python3 ]; then exit 1; fi  # nothing else to try
         echo "setup: $PY could not make the venv; making it with python3" >&2  # e.g. a distribution's venv package missing
         rm -rf .venv
         python3 -m venv .venv

@@ -9,7 +9,7 @@ distributions (Debian, Ubuntu, Fedora) and python.org's source defaults build a 
 interpreter (libpython linked into the executable; the distributions with PGO and LTO as well),
 while pyenv's and conda's default builds load a shared libpython (position-independent code and
 calls through the PLT in the eval loop; pyenv's without PGO). On this project's 2-CPU VM Debian's
-static 3.11.2 ran a pure-Python loop 1.4-1.5x faster than pyenv's shared 3.11.7, the plant's step
+static 3.11.2 ran a pure-Python loop 1.4-1.6x faster (less under load) than pyenv's shared 3.11.7, the plant's step
 1.4x, the fused lock-step stack 8-9 % (README, set-up). Timing the candidates at set-up was tried
 and dropped: on this VM a one-second timing picked the slower build once in a few tries.
 
