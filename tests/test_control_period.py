@@ -9,12 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from vilrt.config import ConfigError, load, load_runtime
+from process_helpers import process_context
+from vilrt.config import ConfigError, load
 from vilrt.control.controllers import BUILDERS, build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import EgoState, SpeedLimitAhead
-from vilrt.core.runner import ProcessContext
-from vilrt.core.stack import runtime_topics
 from vilrt.processes.planner import planner
 from vilrt.processes.simserver import server_params
 from vilrt.sim.params import SimServerParams
@@ -25,19 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 NS_PER_S = 1_000_000_000
 
 
-def _context(ns, tmp_path, name: str, *overrides: str) -> ProcessContext:
-    runtime = load_runtime(overrides=overrides)
-    process = next(p for p in runtime.processes if p.name == name)
-    topics = runtime_topics(runtime)
-    if ns is not None:
-        for spec in topics.values():
-            ns.create(spec)
-    return ProcessContext(runtime, process, ns, None, topics, tmp_path)
-
-
 @pytest.mark.parametrize("overrides", [(), ("process.planner.rate_hz=20",), ("process.planner.rate_hz=5",)])
 def test_planner_controller_runs_at_the_planner_rate(ns, tmp_path, overrides):
-    ctx = _context(ns, tmp_path, "planner", *overrides)
+    ctx = process_context(ns, tmp_path, "planner", *overrides)
     dt_s = 1.0 / ctx.process.rate_hz
     step = planner(ctx)
     ego = ns.writer(ctx.topics["ego.state"])
@@ -45,6 +34,9 @@ def test_planner_controller_runs_at_the_planner_rate(ns, tmp_path, overrides):
     r = ego.record
     r["t_ns"], r["valid"], r["v_mps"], r["a_mps2"], r["s_m"] = now_ns, True, 5.0, 0.0, 50.0
     ego.publish()
+    road = ns.writer(ctx.topics["sim.surroundings"])  # fresh surroundings, no leader: a free road
+    road.record["t_ns"], road.record["fresh"], road.record["has_leader"] = now_ns, True, False
+    road.publish()
     step(now_ns)
     plan = ns.reader(ctx.topics["planner.plan"]).latest()
     assert plan["inputs_ok"]
@@ -80,7 +72,7 @@ def test_controllers_toml_with_control_dt_s_is_a_config_error_naming_the_key(tmp
 @pytest.mark.parametrize("rate_hz", [10.0, 20.0])
 def test_embedded_sim_server_steps_at_the_simserver_rate(tmp_path, rate_hz):
     for scenario, controller in (("us06", "mpc_u"), ("microsim", "mpc_c")):
-        ctx = _context(None, tmp_path, "simserver", f"process.simserver.rate_hz={rate_hz}",
+        ctx = process_context(None, tmp_path, "simserver", f"process.simserver.rate_hz={rate_hz}",
                        f"experiment.scenario={scenario}", f"experiment.controller={controller}")
         params = server_params(ctx)
         assert params.rate_hz == rate_hz

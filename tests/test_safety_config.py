@@ -1,5 +1,6 @@
 """Safety thresholds come from the config, not from literals: the e-stop rules' ages and moving
-threshold (`[experiment]`) and the default heartbeat timeout (`[supervisor]`)."""
+threshold (`[experiment]`) and the default heartbeat timeout (`[supervisor]`); and the collision
+rule, which has no threshold: a negative gap is a collision."""
 
 import dataclasses
 
@@ -7,7 +8,7 @@ import numpy as np
 
 from vilrt.config import load_runtime
 from vilrt.core.estop_rules import RULES, violation
-from vilrt.msgs.topics import PLAN
+from vilrt.msgs.topics import PLAN, SURROUNDINGS
 
 
 def plan_record(t_ns: int, v_d_mps: float = 5.0, slack_m: float = 0.0):
@@ -31,6 +32,22 @@ def test_the_collision_slack_rule_applies_above_the_configured_moving_speed():
     slow = plan_record(0, v_d_mps=0.5, slack_m=5.0)
     assert violation(rule, slow, 0, exp) is None
     assert violation(rule, slow, 0, dataclasses.replace(exp, moving_v_d_mps=0.2)) is not None
+
+
+def surroundings_record(gap_m: float, fresh: bool = True, has_leader: bool = True):
+    rec = np.zeros(1, SURROUNDINGS.dtype)[0]
+    rec["fresh"], rec["has_leader"], rec["gap_m"] = fresh, has_leader, gap_m
+    return rec
+
+
+def test_a_negative_gap_to_the_virtual_pv_latches_a_collision():
+    rule = next(r for r in RULES if r.field == "gap_m")
+    exp = load_runtime().experiment
+    assert "collision with the virtual PV: sim.surroundings.gap_m = -0.2" in violation(rule, surroundings_record(-0.2), 0, exp)
+    assert violation(rule, surroundings_record(0.3), 0, exp) is None  # close behind, not touching
+    assert violation(rule, surroundings_record(float("nan")), 0, exp) is None  # no gap measured: the staleness rules' case
+    assert violation(rule, surroundings_record(-0.2, fresh=False), 0, exp) is None  # an old gap: the staleness rules' case
+    assert violation(rule, surroundings_record(-0.2, has_leader=False), 0, exp) is None
 
 
 def test_the_default_heartbeat_timeout_is_periods_plus_margin_from_the_supervisor_config():

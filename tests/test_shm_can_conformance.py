@@ -291,8 +291,10 @@ def test_many_short_lived_nodes_in_parallel_processes_lose_nothing_uncounted(ns)
             got += receive(rx, 1000, timeout=0.05)
         got += receive(rx, 1000, timeout=0.2)
         assert [p.wait(60) for p in procs] == [0, 0, 0]
-        for k in (1, 2, 3):
-            assert indices(m for m in got if m.arbitration_id == k) == list(range(15))
+        for k in (1, 2, 3):  # on failure: every frame of that sender, its data and when it was sent
+            mine = [m for m in got if m.arbitration_id == k]
+            assert indices(mine) == list(range(15)), (k, [(bytes(m.data), m.timestamp) for m in mine],
+                                                      rx.frames_lost, rx.peers_rejected)
         assert rx.frames_lost == 0
     finally:
         rx.shutdown()

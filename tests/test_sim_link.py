@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import math
 import random
 
 import numpy as np
 
 from sim_helpers import DT, EGO_START_S, NS, T0, ego_at, lockstep_pair, run_steps, settle
 from vilrt.sim import vil_pb2
-from vilrt.sim.client import SimLinkClient
+from vilrt.sim.client import EgoState, SimLinkClient
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.framing import DropKind, HeaderStamper, encode
 from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams
@@ -109,6 +110,28 @@ def test_link_goes_stale_and_resubscribes_when_the_server_returns():
         now = run_steps(track, server, [client], 10, 15)
         assert client.surroundings(now).fresh and client.state.subscribed
         assert 1 in server.clients
+    finally:
+        client.close(); server.close()
+
+
+def test_no_subscription_goes_out_before_the_ego_state_is_finite():
+    """The estimator is not valid in the first cycles of a real-time start: a subscription then
+    would carry a NaN probe, which the server refuses, and the next try would come a whole
+    resubscribe interval later (the car would wait ~1 s blind). The first finite state subscribes."""
+    track, server, (client,) = lockstep_pair(world_factory, resubscribe_interval_s=1.0)
+    nan_ego = EgoState(math.nan, math.nan, math.nan, math.nan)
+    try:
+        for k in range(3):
+            client.step(T0 + k * DT, nan_ego)
+            settle(server, timeout_s=0.05)
+            server.poll(T0 + k * DT)
+            server.step(T0 + k * DT)
+        assert server.decoder.total_dropped == 0 and 1 not in server.clients  # nothing was sent
+        assert client.invalid_ego_states == 3
+        now = run_steps(track, server, [client], 3, 2)  # 0.2 s of a valid state, well within the interval
+        st = client.surroundings(now)
+        assert st.subscribed and st.fresh and st.has_leader
+        assert server.decoder.total_dropped == 0
     finally:
         client.close(); server.close()
 

@@ -38,6 +38,10 @@ RULES: tuple[EstopRule, ...] = (
     EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", max_age=lambda e: e.surroundings_stale_estop_s),
     EstopRule("sim.surroundings", "stale surroundings (simulation link lost)", field="fresh",
               trips=lambda r, e: not r["fresh"]),
+    # the ego ran into the virtual PV (a negative gap on fresh surroundings): the run is void and
+    # the controller past its model (no paper run comes within 1.7 m); stop the real car
+    EstopRule("sim.surroundings", "collision with the virtual PV", field="gap_m",
+              trips=lambda r, e: bool(r["fresh"]) and bool(r["has_leader"]) and r["gap_m"] < 0.0),
     # while moving (experiment.moving_v_d_mps): in motion it means the safe gap is being lost
     EstopRule("planner.plan", "collision-constraint slack beyond threshold", field="collision_slack_m",
               trips=lambda r, e: r["collision_slack_m"] > e.collision_slack_estop_m and r["v_d_mps"] > e.moving_v_d_mps),

@@ -79,6 +79,7 @@ class PlanFlag(enum.IntFlag):
     SPEED_SLACK = enum.auto()      # epsilon_2/epsilon_3 > 0: speed bounds relaxed
     ACCEL_SLACK = enum.auto()      # epsilon_4 > 0: acceleration-state bound relaxed
     SPEED_LIMIT_BRAKE = enum.auto()  # IDM/W99: the speed-limit switch u+ = min(u, .) is active
+    NO_TRAFFIC = enum.auto()       # planner: no fresh sim.surroundings (traffic ahead unknown): fallback
 
 
 class FixType(enum.IntEnum):

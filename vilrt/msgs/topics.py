@@ -156,7 +156,7 @@ PLAN = cycle_topic(
                  ("mode", "S8"), ("controller", "S8"),
                  ("solver_status", "S24"), ("iterations", "<u4"), ("solve_us", "<f8"),
                  ("gap_m", "<f8"), ("pv_v_mps", "<f8"), ("speed_limit_mps", "<f8"),
-                 ("collision_slack_m", "<f8"), ("inputs_ok", "u1")),  # 0: stale ego state -> bounded braking was planned
+                 ("collision_slack_m", "<f8"), ("inputs_ok", "u1")),  # 0: stale ego state or traffic unknown -> fallback
     "the high-level command a_d, v_d and the planned trajectory X*")
 SURROUNDINGS = cycle_topic(
     "sim.surroundings",

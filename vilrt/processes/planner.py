@@ -7,6 +7,12 @@ track, runs `vilrt.control` and publishes a_d, v_d and the plan X* on `planner.p
 sends that plan to followers over V2V). An ego state older than `experiment.ego_max_age_s` or
 flagged invalid is not planned on: the controller gets no usable ego state, which makes it
 return its bounded-braking fallback, and `inputs_ok = 0` says why.
+
+Nor is a road whose traffic is unknown: until the simulation link delivers fresh surroundings
+(at start-up, before the first Sim2V; when the link goes stale) "no leader" does not mean free
+road, since the PV may stand 2 m ahead. The controller then gets an unusable PV (NaN), so it
+returns its fallback (the MPC: its last plan while young, else bounded braking; at rest the car
+stays braked), the plan's flags carry NO_TRAFFIC and `inputs_ok = 0`.
 """
 
 from __future__ import annotations
@@ -20,7 +26,10 @@ from vilrt.control.controllers import build_controller
 from vilrt.control.following_params import ControllersConfig
 from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead
 from vilrt.core.runner import ProcessContext
+from vilrt.msgs.enums import PlanFlag
 from vilrt.track import experiment_track
+
+UNKNOWN_TRAFFIC = PvInfo(math.nan, math.nan, math.nan, None)  # no fresh surroundings: the controller falls back
 
 
 def pv_from_record(sur) -> PvInfo | None:
@@ -48,24 +57,28 @@ class PlannerProcess:
 
     def __call__(self, now_ns: int) -> None:
         ego = self.ego.latest()
-        inputs_ok = ego is not None and bool(ego["valid"]) and now_ns - int(ego["t_ns"]) <= self.ego_max_age_ns
-        if inputs_ok:
+        ego_ok = ego is not None and bool(ego["valid"]) and now_ns - int(ego["t_ns"]) <= self.ego_max_age_ns
+        if ego_ok:
             state = EgoState(int(ego["t_ns"]) * 1e-9, float(ego["v_mps"]), float(ego["a_mps2"]))  # the estimate's time
             v_now, v_next, distance = self.track.limits_ahead(float(ego["s_m"]))
         else:
             state = EgoState(now_ns * 1e-9, math.nan, math.nan)
             v_now, v_next, distance = self.track.limits_ahead(0.0)
-        pv = pv_from_record(self.surroundings.latest())
+        sur = self.surroundings.latest()
+        traffic_known = sur is not None and bool(sur["fresh"])
+        pv = pv_from_record(sur) if traffic_known else UNKNOWN_TRAFFIC
         cmd = self.controller.step(state, pv, SpeedLimitAhead(v_now, v_next, distance))
+        flags = cmd.flags if traffic_known else cmd.flags | PlanFlag.NO_TRAFFIC
         r = self.out.record
         r["t_ns"] = now_ns
         r["a_d_mps2"], r["v_d_mps"], r["plan_dt_s"] = cmd.a_d_mps2, cmd.v_d_mps, cmd.plan_dt_s
         r["plan_s_m"], r["plan_v_mps"], r["plan_a_mps2"] = cmd.plan_s_m, cmd.plan_v_mps, cmd.plan_a_mps2
-        r["flags"], r["mode"], r["controller"] = int(cmd.flags), cmd.mode.encode()[:8], self.kind.encode()
+        r["flags"], r["mode"], r["controller"] = int(flags), cmd.mode.encode()[:8], self.kind.encode()
         r["solver_status"], r["iterations"], r["solve_us"] = cmd.solver_status.encode()[:24], cmd.iterations, cmd.solve_time_s * 1e6
         r["gap_m"] = pv.gap_m if pv is not None else math.nan
         r["pv_v_mps"] = pv.v_mps if pv is not None else math.nan
-        r["speed_limit_mps"], r["collision_slack_m"], r["inputs_ok"] = v_now, cmd.collision_slack_m, inputs_ok
+        r["speed_limit_mps"], r["collision_slack_m"] = v_now, cmd.collision_slack_m
+        r["inputs_ok"] = ego_ok and traffic_known
         self.out.publish()
 
 

@@ -8,8 +8,10 @@ to shared memory).  The pieces are also callable one by one: ``poll``, ``send_v2
 ``send_plan``, ``surroundings``.  No threads, no blocking.
 
 Behaviour:
-- Subscription: sent at start and, while no fresh Sim2V arrives (no ack yet, link stale, server
-  restarted), every ``resubscribe_interval_s``: the client comes back by itself.
+- Subscription: sent with the first finite ego state and, while no fresh Sim2V arrives (no ack
+  yet, link stale, server restarted), every ``resubscribe_interval_s``: the client comes back by
+  itself. A non-finite ego state (the estimator not valid yet) sends no subscription (the server
+  would refuse its probe as INVALID_VALUE and the next try would wait a whole interval).
 - Link health: ``Surroundings.fresh`` is False once the last Sim2V is older than
   ``stale_after_s``; the values then still hold the last data, for the planner's and e-stop
   logic's own decision.
@@ -217,6 +219,8 @@ class SimLinkClient:
     def _maintain_subscription(self, now_ns: int, ego: EgoState) -> None:
         if self.state.subscribed and self._is_fresh(now_ns):
             return
+        if not _finite_probe(ego):
+            return  # counted once per cycle, by send_v2sim
         last = self._last_subscribe_sent_ns
         if last is not None and now_ns - last < self.params.resubscribe_interval_s * NS:
             return
@@ -234,8 +238,7 @@ class SimLinkClient:
 
     def send_v2sim(self, now_ns: int, ego: EgoState) -> bool:
         """Send the ego state; non-finite values are not sent (error flag semantics: counted)."""
-        values = (ego.x_m, ego.y_m, ego.v_mps, ego.heading_rad)
-        if not all(math.isfinite(v) for v in values):
+        if not _finite_probe(ego):
             self.invalid_ego_states += 1
             return False
         self._ego_v_mps = ego.v_mps
@@ -307,3 +310,8 @@ class SimLinkClient:
         if now_ns is not None and ego is not None:
             self.send_subscription(now_ns, ego, subscribe=False)
         self.udp.close()
+
+
+def _finite_probe(ego: EgoState) -> bool:
+    """True if the ego values a probe carries (position, speed, heading) are all finite."""
+    return all(math.isfinite(v) for v in (ego.x_m, ego.y_m, ego.v_mps, ego.heading_rad))
