@@ -7,9 +7,13 @@ so a receiver that reads an entry can open the ring it names. Receivers poll the
 atomic load) and re-read the table only when it changed, so a new node is heard at once.
 
 Writers (register, close, reap) hold an exclusive `flock` on the file, which the kernel releases
-when a process dies, so a SIGKILL never leaves the channel locked. Readers take no lock: every
-field of an entry is written before its state word (release store) and the generation is bumped
-after (release store), so a reader that acquires them sees the whole entry.
+when a process dies, so a SIGKILL never leaves the channel locked. Readers take no lock: the
+generation is the table's seqlock. A writer makes it odd, writes the entry word by word (release
+stores) and makes it even again; a reader (`snapshot`) takes the table only if it read the same
+even generation before and after it (acquire loads), else it tries again on its next poll. A
+writer rewrites live entries (OPEN -> CLOSED -> REAPED, a tombstone's slot reused), so an entry
+read while it is written would mix old and new words: a node then read as another node's ring
+(before the seqlock: one frame in some thousand short-lived nodes lost and another delivered twice).
 
 Lifetime: a closing node's ring outlives it, so a sender that sends and exits at once still
 reaches everybody. Its entry says CLOSED with the number of frames sent; any node's `reap` unlinks
@@ -25,7 +29,6 @@ import fcntl
 import glob
 import mmap
 import os
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -42,7 +45,8 @@ FREE, OPEN, CLOSED, REAPED = 0, 1, 2, 3
 
 _OFF_VERSION, _OFF_GENERATION, _OFF_SERIAL = 8, 16, 24
 HEADER_SIZE = 64
-_ENTRY = struct.Struct("<QQQqqq")  # serial, pid, node, open_ns, close_ns, frames; the state word precedes it
+# an entry: the state word, then serial, pid, node, open_ns, close_ns, frames (u64 words; times in ns)
+_FIELDS = 6
 ENTRY_SIZE = 64
 SIZE = HEADER_SIZE + SLOTS * ENTRY_SIZE
 
@@ -86,20 +90,34 @@ def live_node_pids(ns: Namespace) -> set[int]:
     supervisor), read from a snapshot of each directory file: nothing is created, locked or mapped."""
     pids = set()
     for path in glob.glob(f"{SHM_DIR}/{glob.escape(ns.prefix)}can.*.dir"):
-        try:
-            with open(path, "rb") as fh:
-                raw = fh.read(SIZE)
-        except FileNotFoundError:  # the channel's last node removed it meanwhile
-            continue
-        if len(raw) != SIZE or raw[0:8] != MAGIC:
-            continue  # not a directory of this layout: no node of it can be alive and of this version
+        raw = _settled_read(path)
+        if raw is None or len(raw) != SIZE or raw[0:8] != MAGIC:
+            continue  # gone, or not a directory of this layout: no node of it can be alive and of this version
         for slot in range(SLOTS):
             off = HEADER_SIZE + slot * ENTRY_SIZE
             if int.from_bytes(raw[off:off + 8], "little") == OPEN:
-                pid = _ENTRY.unpack_from(raw, off + 8)[1]
+                pid = int.from_bytes(raw[off + 16:off + 24], "little")
                 if pid_alive(pid):
                     pids.add(pid)
     return pids
+
+
+def _settled_read(path: str, tries: int = 100) -> bytes | None:
+    """The directory file's bytes with no write in progress or in between (an even generation and
+    the same bytes read twice), or None if it is gone; after `tries`, the last read as it is."""
+    raw = None
+    for _ in range(tries):
+        try:
+            with open(path, "rb") as fh:
+                first = fh.read(SIZE)
+                fh.seek(0)
+                raw = fh.read(SIZE)
+        except FileNotFoundError:  # the channel's last node removed it meanwhile
+            return None
+        if raw == first and not int.from_bytes(raw[_OFF_GENERATION:_OFF_GENERATION + 8], "little") & 1:
+            return raw
+        time.sleep(0.001)
+    return raw
 
 
 class ChannelDirectory:
@@ -115,17 +133,27 @@ class ChannelDirectory:
     # --- lock-free reading -------------------------------------------------------------------
     @property
     def generation(self) -> int:
-        """Bumped (release) after every change of the table."""
+        """Changes with every write of the table; odd while a writer is writing it."""
         return _seqlock.load_u64(self._map, _OFF_GENERATION)
 
+    def snapshot(self) -> tuple[int, list[Entry]] | None:
+        """(generation, every used slot) read without the lock, or None if a writer changed the
+        table meanwhile (try again later)."""
+        generation = self.generation
+        if generation & 1:
+            return None
+        entries = self.entries()
+        return (generation, entries) if self.generation == generation else None
+
     def entries(self) -> list[Entry]:
-        """Every used slot, in slot order."""
+        """Every used slot, in slot order: consistent under the lock (writers) or inside `snapshot`."""
         out = []
+        m = self._map
         for slot in range(SLOTS):
             off = HEADER_SIZE + slot * ENTRY_SIZE
-            state = _seqlock.load_u64(self._map, off)
+            state = _seqlock.load_u64(m, off)
             if state != FREE:
-                out.append(Entry(slot, state, *_ENTRY.unpack_from(self._map, off + 8)))
+                out.append(Entry(slot, state, *(_seqlock.load_u64(m, off + 8 + 8 * i) for i in range(_FIELDS))))
         return out
 
     # --- writing (under the lock) ------------------------------------------------------------
@@ -231,10 +259,18 @@ class ChannelDirectory:
         return min(tombstones, key=lambda e: e.serial).slot
 
     def _write(self, e: Entry) -> None:
+        """Write entry `e` inside the seqlock (release stores: the odd generation is seen before
+        any word of the entry, the entry before the even one). A generation left odd by a writer
+        that died mid-write is passed over to the next odd value."""
+        m = self._map
+        generation = _seqlock.load_u64(m, _OFF_GENERATION)
+        generation += 2 if generation & 1 else 1
+        _seqlock.store_u64(m, _OFF_GENERATION, generation)
         off = HEADER_SIZE + e.slot * ENTRY_SIZE
-        _ENTRY.pack_into(self._map, off + 8, e.serial, e.pid, e.node, e.open_ns, e.close_ns, e.frames)
-        _seqlock.store_u64(self._map, off, e.state)
-        _seqlock.fetch_add_u64(self._map, _OFF_GENERATION, 1)
+        for i, word in enumerate((e.serial, e.pid, e.node, e.open_ns, e.close_ns, e.frames)):
+            _seqlock.store_u64(m, off + 8 + 8 * i, word)
+        _seqlock.store_u64(m, off, e.state)
+        _seqlock.store_u64(m, _OFF_GENERATION, generation + 1)
 
     def _unlink_ring(self, e: Entry) -> None:
         try:

@@ -330,10 +330,11 @@ class ShmBus(can.BusABC):
     def _refresh_and_collect(self) -> bool:
         """Attach to new nodes, let dead ones be reaped when due, queue the next frames; True if a
         ring may hold more."""
-        generation = self._dir.generation
-        if generation != self._generation:
-            self._generation = generation
-            self._scan(self._dir.entries(), at_open=False)
+        if self._dir.generation != self._generation:
+            snapshot = self._dir.snapshot()
+            if snapshot is not None:  # else a writer is changing the table: the next poll reads it
+                self._generation, entries = snapshot
+                self._scan(entries, at_open=False)
         now = time.monotonic_ns()
         if now >= self._next_housekeeping:
             self._housekeeping(now)
