@@ -1,4 +1,6 @@
-"""The one "value or -" formatter of the tables and panels (status, dashboard, report, soak)."""
+"""Text formatters shared across vilrt: the one "value or -" formatter of the tables and panels
+(status, dashboard, report, soak), and the one way a program's help takes its description from its
+module docstring (the tools, `vilrt sim-server`)."""
 
 from __future__ import annotations
 
@@ -15,3 +17,9 @@ def value_or_dash(value, spec: str, unit: str = "", dash: str = DASH) -> str:
         return dash
     number = int(value) if isinstance(value, numbers.Integral) else float(value)
     return f"{number:{spec}}{' ' + unit if unit else ''}"
+
+
+def doc_summary(doc: str | None) -> str:
+    """The first paragraph of a docstring on one line (its lines joined): the description a
+    program's `--help` shows, a whole sentence rather than its first line cut off."""
+    return " ".join((doc or "").strip().split("\n\n")[0].split())
