@@ -84,3 +84,50 @@ def test_server_process_refuses_a_missing_track(tmp_path):
                           env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "cannot load the track" in proc.stderr and "nowhere" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def _sim_server(*flags: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vilrt.ops.cli", "sim-server", *flags],
+                          env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize("flags, says", [
+    (("--port", "99999"), "argument --port: expected a whole number 0..65535"),
+    (("--host", "nosuch.invalid"), "cannot resolve the host 'nosuch.invalid'"),
+    (("--world", "sumo", "--num-cavs", "-3"), "argument --num-cavs: expected a whole number >= 0"),
+    (("--world", "sumo", "--num-cavs", "75"), "num_cavs must be 0..num_vehicles (74), not 75"),
+    (("--world", "sumo", "--num-cavs", "2", "--cav-controller", "mpc-x"), "argument --cav-controller: invalid choice"),
+    (("--duration-s", "-1"), "argument --duration-s: expected seconds > 0"),
+    (("--duration-s", "0"), "argument --duration-s: expected seconds > 0"),
+    (("--record", "/proc/nope/x.npz"), "cannot write /proc/nope/x.npz"),
+    (("--config", "/nonexistent/sim.toml"), "/nonexistent/sim.toml"),
+], ids=["port-range", "host", "num-cavs-negative", "num-cavs-too-many", "cav-controller", "duration-negative",
+        "duration-zero", "record-path", "config-missing"])
+def test_bad_sim_server_flags_exit_2_with_one_line_before_serving(flags, says):
+    """Each is refused before the server starts (no `... world on ...` line, nothing run)."""
+    result = _sim_server("--port", "0", *flags)
+    assert result.returncode == 2, result.stderr
+    assert says in result.stderr and "Traceback" not in result.stderr, result.stderr
+    assert "world on" not in result.stdout
+
+
+def test_sim_server_on_a_taken_port_exits_1_naming_the_address():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        result = _sim_server("--port", str(port), "--duration-s", "5")
+    assert result.returncode == 1, result.stderr
+    assert f"cannot listen on 127.0.0.1:{port}: Address already in use" in result.stderr
+    assert "Traceback" not in result.stderr and "world on" not in result.stdout
+
+
+def test_sim_server_takes_the_controller_spellings_of_vilrt_start():
+    result = _sim_server("--port", "0", "--world", "sumo", "--num-cavs", "2", "--cav-controller", "mpc-u",
+                         "--duration-s", "0.3")
+    assert result.returncode == 0, result.stderr
+    assert "sumo world on" in result.stdout
+
+
+def test_sim_server_help_lists_config():
+    result = _sim_server("--help")
+    assert result.returncode == 0 and "--config CONFIG" in result.stdout and "sim_server.toml" in result.stdout

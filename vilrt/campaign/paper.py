@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vilrt.analysis.report import MOVING_MPS, RunData, WindowMetrics, distance, metrics, pv_speed
+from vilrt.control.following_params import PAPER_CONTROLLER_NAMES
 from vilrt.formatting import value_or_dash
 from vilrt.plant.paper_traces import V_MOVING_MPS, WINDOW_M
 from vilrt.sim.drive_cycle import cycle_scale, load_cycle
@@ -89,7 +90,7 @@ def paper_laps(run: RunData, scenario: str, vehicle: str) -> list[WindowMetrics]
 
 def paper_controller(controller: str) -> str:
     """The paper's name of a config controller ("w99" -> "wie", "mpc_u" -> "mpc-u")."""
-    return {"w99": "wie"}.get(controller, controller).replace("_", "-")
+    return PAPER_CONTROLLER_NAMES.get(controller, controller)
 
 
 @dataclass(frozen=True)

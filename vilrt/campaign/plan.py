@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from vilrt.config import ConfigError, between, build, load_runtime, read_toml, sub_config_key
+from vilrt.control.following_params import controller_kind
 
 SHORTHANDS = {"scenario": "experiment.scenario", "vehicle": "experiment.vehicle", "controller": "experiment.controller"}
 SECTIONS = ("campaign", "base", "axes")
@@ -104,7 +105,7 @@ def _normalise(key: str, value: Any) -> tuple[str, Any]:
     """Shorthand keys to their dotted names; the paper's controller names to the config's."""
     key = SHORTHANDS.get(key, key)
     if key == "experiment.controller" and isinstance(value, str):
-        value = {"wie": "w99"}.get(value, value).replace("-", "_")
+        value = controller_kind(value)
     return key, value
 
 

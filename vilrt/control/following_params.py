@@ -104,6 +104,18 @@ class W99Params:
     comfort_decel_mps2: float = 3.5  # (vilrt) braking bound unless a collision is imminent
 
 
+# the controller kinds (ControllersConfig.kind) and the paper's name of each; the command lines
+# and campaign files accept either spelling
+PAPER_CONTROLLER_NAMES = {"mpc_u": "mpc-u", "mpc_c": "mpc-c", "idm": "idm", "w99": "wie"}
+CONTROLLER_SPELLINGS = tuple(dict.fromkeys([*PAPER_CONTROLLER_NAMES.values(), *PAPER_CONTROLLER_NAMES]))
+
+
+def controller_kind(name: str) -> str:
+    """The controller kind of a paper's name ("wie" -> "w99", "mpc-u" -> "mpc_u"); a kind, or any
+    other name, as it is."""
+    return {paper: kind for kind, paper in PAPER_CONTROLLER_NAMES.items()}.get(name, name)
+
+
 @dataclass(frozen=True, slots=True)
 class ControllersConfig:
     """Everything the planner needs to build the configured controller (see controllers.py)."""

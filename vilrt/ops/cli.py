@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
 import signal
 import subprocess
@@ -35,7 +34,9 @@ from pathlib import Path
 
 from rich.console import Console
 
+from vilrt.argtypes import seconds, whole
 from vilrt.config import ConfigError, load_runtime
+from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
 from vilrt.core.estop import CommandQueueError, send_command
 from vilrt.ops import calibrate_command, track_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
@@ -54,9 +55,9 @@ def start_overrides(args: argparse.Namespace) -> list[str]:
     overrides = list(args.set)
     if args.track is not None:
         overrides.append(f"experiment.track={json.dumps(args.track)}")
-    for key, value in (("scenario", args.scenario), ("controller", args.controller), ("vehicle", args.vehicle)):
+    controller = None if args.controller is None else controller_kind(args.controller)
+    for key, value in (("scenario", args.scenario), ("controller", controller), ("vehicle", args.vehicle)):
         if value is not None:
-            value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
             overrides.append(f"experiment.{key}={json.dumps(value)}")
     if args.laps is not None:  # the scenario (drive cycle or ring) ends after this many ego laps
         overrides += [f"sim_server.drive_cycle.laps={args.laps}", "sim_server.drive_cycle.passes=0",
@@ -266,16 +267,10 @@ def cmd_clean(args: argparse.Namespace) -> int:
 
 
 def cmd_sim_server(argv: list[str]) -> int:
-    """`vilrt sim-server`: the simulation server program; its flags override the config file."""
-    from vilrt.config import ETC_DIR, load, use_etc_dir
-    from vilrt.sim.params import SimServerParams
+    """`vilrt sim-server`: the simulation server program (`vilrt.sim.server_main`, its own flags and `--config`)."""
     from vilrt.sim.server_main import main as server_main
 
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--config", type=Path, default=ETC_DIR / "sim_server.toml")
-    known, rest = pre.parse_known_args(argv)
-    use_etc_dir(known.config.resolve().parent)  # its waypoint map and controllers: next to it, else packaged
-    return server_main(rest, load(SimServerParams, known.config))
+    return server_main(argv)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -345,31 +340,6 @@ def _namespace_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _duration_arg(text: str) -> float:
-    """--duration: a finite number of seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
-    return value
-
-
-def _jobs_arg(text: str) -> int:
-    """--jobs: a whole number >= 1."""
-    if not text.strip().isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}")
-    return int(text)
-
-
-def _laps_arg(text: str) -> int:
-    """--laps: a whole number of laps >= 1."""
-    if not text.strip().isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of laps >= 1, got {text!r}")
-    return int(text)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -381,8 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
-    p.add_argument("--duration", type=_duration_arg, default=None, help="stop after S seconds (simulated seconds with --fast)")
-    p.add_argument("--laps", type=_laps_arg, default=None,
+    p.add_argument("--duration", type=seconds, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--laps", type=whole(1, "laps"), default=None,
                    help="the scenario ends after N laps of the ego, a drive cycle looped until then (default: "
                         "sim_server.toml: a drive cycle after one pass of its modified cycle, the microsimulation "
                         "after 6 laps)")
@@ -396,8 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "same topics and no hand-overs (clock.lockstep_processes; 1.3-1.5x faster measured, no process isolation)")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
-    p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
-                   help="car-following controller of the planner")
+    p.add_argument("--controller", choices=CONTROLLER_SPELLINGS,
+                   help="car-following controller of the planner (the paper's name or the config's)")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
     p.add_argument("--track", help="a surveyed track: etc/tracks/NAME (vilrt track survey) or a directory path (default: the paper's stadium)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -460,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("campaign", help="run a campaign file's experiment matrix (local pool or Ray), resumable")
     p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
-    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
+    p.add_argument("--jobs", type=whole(1, "workers"), default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
     p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
     p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")

@@ -1,17 +1,21 @@
 """``vilrt sim-server``: the simulation server as a program (real time, at ``rate_hz``).
 
-    vilrt sim-server [--world drive_cycle|sumo] [--cycle us06|udds] [--track NAME] [--host H] [--port P]
-                     [--duration-s T] [--until-finished] [--record runs/traffic.npz]
-                     [--num-cavs 5 --cav-controller mpc_c]
+    vilrt sim-server [--config etc/sim_server.toml] [--world drive_cycle|sumo] [--cycle us06|udds] [--track NAME]
+                     [--host H] [--port P] [--duration-s T] [--until-finished] [--record runs/traffic.npz]
+                     [--num-cavs 5 --cav-controller mpc-c]
 
-``--track NAME`` serves a surveyed track (``etc/tracks/NAME`` or a track directory's path, as
-``vilrt start --track``); without it the waypoint map of ``sim_server.toml`` (the paper's stadium).
-A track that cannot be loaded exits 2 with the reason.
+``--config`` is the server's parameter file (default: the packaged ``sim_server.toml``); its
+directory is the run's config directory (waypoint map, controllers), and the flags override
+single keys. ``--track NAME`` serves a surveyed track (``etc/tracks/NAME`` or a track directory's
+path, as ``vilrt start --track``); without it the waypoint map of ``sim_server.toml`` (the paper's
+stadium). ``--cav-controller`` takes the spellings ``vilrt start --controller`` takes.
 
-``main(argv, params)`` takes the already-loaded :class:`SimServerParams` (the lead's config
-loader builds it from ``etc/sim_server.toml``); the flags override single keys.  SIGINT/SIGTERM
-stop the server cleanly; on exit the virtual-vehicle record is saved (``record_path``) and the
-drop counters are printed.  ``build_world`` is the embeddable part for ``vilrt start``.
+SIGINT/SIGTERM stop the server cleanly; on exit the virtual-vehicle record is saved
+(``record_path``) and the drop counters are printed. Exit 2, one line on stderr, for a bad flag, a
+bad config file, a track that cannot be loaded, a world the parameters cannot build, a host that
+does not resolve or a record path that cannot be written (tried before the server starts); exit 1
+when the address cannot be bound (the port taken). ``build_world`` is the embeddable part for
+``vilrt start``.
 """
 
 from __future__ import annotations
@@ -19,10 +23,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import signal
+import socket
 import sys
 import time
+from pathlib import Path
 
-from vilrt.control.following_params import ControllersConfig
+from vilrt.argtypes import port, seconds, whole
+from vilrt.config import ETC_DIR, ConfigError, load, use_etc_dir
+from vilrt.control.following_params import CONTROLLER_SPELLINGS, ControllersConfig, controller_kind
+from vilrt.formatting import doc_summary
+from vilrt.output_paths import output_problem
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import SimServerParams
 from vilrt.sim.server import SimServer
@@ -53,18 +63,21 @@ def cav_controller_factory(kind: str, params: SimServerParams, cfg=None) -> Cont
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="vilrt sim-server", description=__doc__.split("\n")[0])
-    ap.add_argument("--world", choices=["drive_cycle", "sumo"])
-    ap.add_argument("--cycle", choices=["us06", "udds"])
+    ap = argparse.ArgumentParser(prog="vilrt sim-server", description=doc_summary(__doc__))
+    ap.add_argument("--config", type=Path, default=ETC_DIR / "sim_server.toml",
+                    help="the server's parameter file (default: the packaged sim_server.toml); the flags override its keys")
+    ap.add_argument("--world", choices=["drive_cycle", "sumo"], help="the modified drive cycle or the SUMO ring")
+    ap.add_argument("--cycle", choices=["us06", "udds"], help="drive-cycle world: the PV's cycle")
     ap.add_argument("--track", default="", help="surveyed track: etc/tracks/NAME or a track directory "
                     "(default: the waypoint map of sim_server.toml, the paper's stadium)")
-    ap.add_argument("--host")
-    ap.add_argument("--port", type=int)
-    ap.add_argument("--duration-s", type=float, default=None, help="stop after this long (default: run until stopped)")
+    ap.add_argument("--host", help="address to listen on (default: sim_server.toml's host)")
+    ap.add_argument("--port", type=port, help="UDP port to listen on, 0..65535 (default: sim_server.toml's port)")
+    ap.add_argument("--duration-s", type=seconds, default=None, help="stop after this many seconds > 0 (default: run until stopped)")
     ap.add_argument("--until-finished", action="store_true", help="stop when the world's scenario is complete")
     ap.add_argument("--record", help="save the virtual-vehicle record (.npz) here on exit")
-    ap.add_argument("--num-cavs", type=int, help="SUMO world: simulated CAVs ahead of the ego (paper MPC-C: 5)")
-    ap.add_argument("--cav-controller", default="mpc_c", help="vilrt.control kind for the CAVs (default mpc_c)")
+    ap.add_argument("--num-cavs", type=whole(0, "CAVs"), help="SUMO world: simulated CAVs ahead of the ego (paper MPC-C: 5)")
+    ap.add_argument("--cav-controller", choices=CONTROLLER_SPELLINGS, default="mpc_c",
+                    help="controller of the simulated CAVs, as `vilrt start --controller` (default %(default)s)")
     return ap
 
 
@@ -79,17 +92,36 @@ def apply_overrides(params: SimServerParams, args: argparse.Namespace) -> SimSer
     return params
 
 
-def main(argv: list[str] | None = None, params: SimServerParams | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
-    params = apply_overrides(params or SimServerParams(), args)
+    use_etc_dir(args.config.resolve().parent)  # its waypoint map and controllers: next to it, else packaged
+    try:
+        params = apply_overrides(load(SimServerParams, args.config), args)
+    except ConfigError as exc:
+        return _refuse(f"config error: {exc}")
+    if params.record_path and (problem := output_problem(params.record_path)):
+        return _refuse(problem)
     try:
         track = experiment_track(args.track, waypoints_csv=params.waypoints_csv)
     except (OSError, ValueError) as exc:
-        print(f"vilrt sim-server: cannot load the track {args.track or params.waypoints_csv!r}: {exc}", file=sys.stderr)
-        return 2
-    factory = cav_controller_factory(args.cav_controller, params) if params.world == "sumo" and params.sumo.num_cavs else None
-    world = build_world(params, track, factory)
-    server = SimServer(params, world, track)
+        return _refuse(f"cannot load the track {args.track or params.waypoints_csv!r}: {exc}")
+    try:
+        socket.getaddrinfo(params.host, params.port, type=socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        return _refuse(f"cannot resolve the host {params.host!r}: {exc}")
+    try:
+        factory = (cav_controller_factory(controller_kind(args.cav_controller), params)
+                   if params.world == "sumo" and params.sumo.num_cavs else None)
+        world = build_world(params, track, factory)
+    except ValueError as exc:
+        return _refuse(str(exc))
+    try:
+        server = SimServer(params, world, track)
+    except OSError as exc:
+        if hasattr(world, "close"):
+            world.close()
+        print(f"vilrt sim-server: cannot listen on {params.host}:{params.port}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     stopping = False
 
     def _stop(_signum, _frame):
@@ -114,6 +146,12 @@ def main(argv: list[str] | None = None, params: SimServerParams | None = None) -
         if hasattr(world, "close"):
             world.close()
     return 0
+
+
+def _refuse(problem: str) -> int:
+    """A bad flag, config or input: one line on stderr, exit 2."""
+    print(f"vilrt sim-server: {problem}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
