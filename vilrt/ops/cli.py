@@ -34,7 +34,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from vilrt.argtypes import seconds, whole
+from vilrt.argtypes import positive, seconds, whole
 from vilrt.config import ConfigError, load_runtime
 from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
 from vilrt.core.estop import CommandQueueError, send_command
@@ -389,8 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("echo", help="print a topic's records as JSON lines as they arrive")
     common(p)
-    p.add_argument("topic")
-    p.add_argument("--count", type=int, default=None, help="stop after K records")
+    p.add_argument("topic", help="a topic of the instance, e.g. ego.state (`vilrt topics` lists them)")
+    p.add_argument("--count", type=whole(1, "records"), default=None, metavar="K",
+                   help="stop after K >= 1 records (default: until Ctrl-C)")
     p.set_defaults(func=cmd_echo)
 
     p = sub.add_parser("dash", help="live dashboard of a running instance (e: e-stop, r: reset, q: quit)")
@@ -400,7 +401,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("estop", help="latch (or --reset) the e-stop of a running instance")
     common(p)
-    p.add_argument("--reason", default="operator e-stop (vilrt estop)")
+    p.add_argument("--reason", default="operator e-stop (vilrt estop)",
+                   help="why, as the e-stop records it (default: %(default)s)")
     p.add_argument("--reset", action="store_true", help="reset a latched e-stop once its cause cleared")
     p.set_defaults(func=cmd_estop)
 
@@ -409,7 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="directory for the PNG plots (default: next to the recording)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     p.add_argument("--x", choices=("time", "position"), default="time", help="x axis of the plots")
-    p.add_argument("--lap-m", type=float, default=None, help="lap length [m] for the per-lap table (default: from the config)")
+    p.add_argument("--lap-m", type=positive("metres"), default=None,
+                   help="lap length [m] > 0 for the per-lap table (default: from the config)")
     p.add_argument("--no-plots", action="store_true", help="metrics only")
     p.set_defaults(func=cmd_report)
 
@@ -421,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
                         "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
     p.add_argument("--seed", type=int, default=None, help="seed of the fault schedule (default: random, printed)")
-    p.add_argument("--fault-interval", type=float, default=20.0, help="minimum seconds between faults")
+    p.add_argument("--fault-interval", type=seconds, default=20.0, help="minimum seconds between faults (> 0)")
     p.add_argument("--faults", default="kill,stall,pause,link-outage,bus-outage,nan-sensors,bad-can,bad-udp,"
                    "forged-v2sim-jump,forged-sim2v-jump,forged-takeover,forged-vehicle",
                    help="comma-separated fault kinds to draw from (default: the whole catalogue)")
