@@ -16,8 +16,14 @@ from instance_helpers import vilrt
     (("report", "run.mcap", "--lap-m", "nan"), "vilrt report", "argument --lap-m: expected metres > 0"),
     (("echo", "ego.state", "--count", "-1"), "vilrt echo", "argument --count: expected a whole number >= 1"),
     (("echo", "ego.state", "--count", "0"), "vilrt echo", "argument --count: expected a whole number >= 1"),
+    (("start", "--duraton", "5"), "vilrt start", "unrecognized arguments: --duraton 5"),
+    (("soak", "--duration", "1m", "--set", "x=1"), "vilrt soak", "unrecognized arguments: --set x=1"),
+    (("status", "--bogus"), "vilrt status", "unrecognized arguments: --bogus"),
+    (("calibrate", "fuel", "run.mcap", "--out", "e.toml", "--bogus"), "vilrt calibrate fuel",
+     "unrecognized arguments: --bogus"),
 ], ids=["soak-interval-negative", "soak-interval-zero", "report-lap-negative", "report-lap-zero", "report-lap-nan",
-        "echo-count-negative", "echo-count-zero"])
+        "echo-count-negative", "echo-count-zero", "start-misspelt-option", "soak-unknown-option",
+        "status-unknown-option", "calibrate-unknown-option"])
 def test_bad_arguments_are_the_subcommands_usage_error(args, usage, says, tmp_path):
     result = vilrt(*args, "--namespace", "nobody-runs-this") if args[0] in ("echo", "status") else vilrt(*args)
     assert result.returncode == 2, result.stderr

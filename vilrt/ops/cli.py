@@ -340,9 +340,21 @@ def _namespace_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+class _SubcommandParser(argparse.ArgumentParser):
+    """A subcommand's parser that refuses arguments it does not know itself, with its own usage:
+    argparse hands a subcommand's unknown arguments up to the top-level parser, whose error would
+    show `vilrt`'s usage instead of the subcommand's."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_SubcommandParser)
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--config", type=Path, default=None, help="runtime config (default: etc/vilrt.toml)")
