@@ -5,9 +5,9 @@ one-line usage error up front, not a failure after a long run (or a file written
         print(f"vilrt: {problem}", file=sys.stderr)
         return 2
 
-The directory is created (with its parents) and a file is written in it and removed again: a
-permission check alone would pass as root, where only trying the write tells (/proc, a read-only
-mount).
+Nothing is created: a file is made and removed again in the nearest directory that exists (the
+writer creates the missing ones below it). Only trying tells: a permission check alone passes as
+root, where /proc or a read-only mount still refuse the write.
 """
 
 from __future__ import annotations
@@ -18,17 +18,18 @@ from pathlib import Path
 
 def output_problem(path: Path | str, directory: bool = False) -> str | None:
     """Why nothing can be written at `path` (a file, or with `directory` a directory to write
-    files into), or None when it can; the directory (a file's parent) is created if missing."""
+    files into), or None when it can."""
     path = Path(path)
-    into = path if directory else path.parent
+    existing = path if directory else path.parent
     try:
         if not directory and path.is_dir():
             return f"cannot write {path}: it is a directory"
-        into.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=into):
+        while not existing.exists():
+            existing = existing.parent
+        if not existing.is_dir():
+            return f"cannot write {path}: {existing} is not a directory"
+        with tempfile.TemporaryFile(dir=existing):
             pass
     except OSError as exc:
-        failed = Path(exc.filename) if exc.filename else path
-        where = f" ({failed})" if failed != path and path.is_relative_to(failed) else ""  # a parent it could not create
-        return f"cannot write {path}: {exc.strerror or exc}{where}"
+        return f"cannot write {path}: no file can be created in {existing} ({exc.strerror or exc})"
     return None

@@ -16,6 +16,7 @@ import logging
 
 import posix_ipc
 
+from vilrt.shm.instance import NoInstance
 from vilrt.shm.namespace import Namespace
 from vilrt.shm.ring import RingWriter
 
@@ -133,11 +134,11 @@ class CommandQueue:
 
 
 def send_command(ns: Namespace, cmd: dict) -> None:
-    """Send a command to the running supervisor of `ns` (raises FileNotFoundError if none)."""
+    """Send a command to the running supervisor of `ns` (NoInstance if none)."""
     try:
         mq = posix_ipc.MessageQueue(queue_name(ns))
     except posix_ipc.ExistentialError:
-        raise FileNotFoundError(f"no running vilrt instance with namespace '{ns.name}'") from None
+        raise NoInstance(f"no running vilrt instance with namespace '{ns.name}'") from None
     try:
         mq.send(json.dumps(cmd).encode(), timeout=1.0)
     finally:

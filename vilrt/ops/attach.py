@@ -17,7 +17,7 @@ from vilrt.core.stack import instance_topics
 from vilrt.core.supervisor import ProcState
 from vilrt.formatting import value_or_dash
 from vilrt.msgs.topics import ESTOP
-from vilrt.shm.instance import Manifest, read_manifest
+from vilrt.shm.instance import Manifest, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace, TopicSpec
 from vilrt.shm.ring import RingReader
 
@@ -67,7 +67,10 @@ class Instance:
                 spec = self.topics[topic]
             except KeyError:
                 raise KeyError(f"unknown topic '{topic}'; known: {', '.join(sorted(self.topics))}") from None
-            self._readers[topic] = self.ns.reader(spec)
+            try:
+                self._readers[topic] = self.ns.reader(spec)
+            except FileNotFoundError:  # the supervisor removed its topics: it stopped
+                raise NoInstance(f"instance '{self.ns.name}' stopped (its topic {topic} is gone)") from None
         return self._readers[topic]
 
     def processes(self) -> list[ProcessRow]:

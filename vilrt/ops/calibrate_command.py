@@ -13,7 +13,8 @@
 - ``battery``: R_s (`energy.calibrate_battery`).
 The energy models keep every other parameter of ``energy.toml``.
 
-Exit 0 written; 2 when a recording is unreadable or lacks the data (the message says what). The
+Exit 0 written; 2 when a recording is unreadable or lacks the data, or ``FILE`` (or its PNG)
+cannot be written, tried before the fit (the message says what). The
 fits live in `vilrt.ops.calibrate_fits`, loaded only when a calibration runs, so that every other
 `vilrt` command starts without them.
 """
@@ -24,6 +25,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from vilrt.output_paths import output_problem
+
 DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
 
 
@@ -32,6 +35,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from vilrt.ops import calibrate_fits
 
     fit = {"pedals": calibrate_fits.pedals, "fuel": calibrate_fits.fuel, "battery": calibrate_fits.battery}[args.model]
+    problem = output_problem(args.out) or output_problem(args.out.with_suffix(".png"))
+    if problem:
+        print(f"vilrt: calibrate {args.model}: {problem}", file=sys.stderr)
+        return 2
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         text, lines = fit(args)

@@ -5,12 +5,14 @@ Every run of the plan is keyed (`keys.run_key`); those already finished under `-
 same key are skipped, the others run on the chosen backend with the live progress display, and
 each finished run is recorded in campaign.json at once. Then tables.md and the figures are built
 from the recorded runs. Exit 0 when every run finished, 1 when one failed or the campaign was
-interrupted (Ctrl-C: every running run is stopped cleanly first).
+interrupted (Ctrl-C: every running run is stopped cleanly first), 2 when `--out` cannot be
+written (nothing run).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -21,6 +23,7 @@ from vilrt.campaign.plan import Plan, load_plan
 from vilrt.campaign.progress import Progress
 from vilrt.campaign.results import Results, load_results
 from vilrt.core.cpu_claim import usable_cpus
+from vilrt.output_paths import output_problem
 
 
 def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address: str | None,
@@ -29,7 +32,11 @@ def run_campaign(path: Path, out: Path, jobs: int | None, backend: str, address:
 
 
 def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str | None, console: Console) -> int:
-    """Run what of `plan` is not finished under `out`, then build the report; the exit status."""
+    """Run what of `plan` is not finished under `out`, then build the report; the exit status (2,
+    nothing run, when `out` cannot be written)."""
+    if problem := output_problem(out, directory=True):
+        print(f"vilrt campaign: {problem}", file=sys.stderr)
+        return 2
     out.mkdir(parents=True, exist_ok=True)
     jobs = jobs or usable_cpus()
     results = Results(out, plan.path)

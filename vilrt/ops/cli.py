@@ -16,8 +16,9 @@
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
 failure at run time or an unclean run (a process given up or failing at shutdown, a critical
-process restarted, the e-stop latched for a fault), 2 bad usage or a bad config file (file and
-dotted key on stderr), 3 no running instance to attach to.
+process restarted, the e-stop latched for a fault), 2 bad usage, a bad config file (file and
+dotted key on stderr) or a path that cannot be read or written (the path on stderr), 3 no running
+instance to attach to (`NoInstance`).
 """
 
 from __future__ import annotations
@@ -480,9 +481,13 @@ def main(argv: list[str] | None = None) -> int:
     except (InstanceRunning, CommandQueueError, StaleObjectError) as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_FAIL
-    except (NoInstance, FileNotFoundError) as exc:
+    except NoInstance as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_NO_INSTANCE
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as exc:  # a path given
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vilrt: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyError as exc:
         print(f"vilrt: {exc.args[0]}", file=sys.stderr)
         return EXIT_USAGE

@@ -138,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if params.record_path:
+            Path(params.record_path).parent.mkdir(parents=True, exist_ok=True)
             server.recorder.save(params.record_path)
         drops = {k: v for k, v in server.drop_counts().items() if v}
         print(f"vilrt sim-server: {server.steps} steps, {len(server.recorder)} records, "

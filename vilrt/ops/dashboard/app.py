@@ -15,6 +15,7 @@ from vilrt.ops.attach import Instance
 from vilrt.ops.dashboard.panels import render
 from vilrt.ops.dashboard.snapshot import instance_alive, read_snapshot
 from vilrt.ops.terminal import KeyReader
+from vilrt.shm.instance import NoInstance
 
 REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
@@ -93,7 +94,7 @@ class Dashboard:
         try:
             send_command(self.inst.ns, cmd)
             self.notice = f"{notice} at {time.strftime('%H:%M:%S')}"
-        except (FileNotFoundError, OSError) as exc:  # instance gone or queue full: say so, keep going
+        except (NoInstance, OSError) as exc:  # instance gone or queue full: say so, keep going
             self.notice = f"could not send: {exc}"
 
 

@@ -40,7 +40,7 @@ def read_snapshot(inst: Instance) -> Snapshot:
     for spec in (ESTOP, EGO, LOWLEVEL_STATUS, PLAN, SURROUNDINGS, ENERGY, SIM_SERVER, RTK, INS):
         try:
             rec = inst.reader(spec.name).latest()
-        except (KeyError, FileNotFoundError):
+        except (KeyError, NoInstance):
             rec = None
         records[spec.name] = None if rec is None else rec.copy()
     estop = records[ESTOP.name]
