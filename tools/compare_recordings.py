@@ -9,29 +9,49 @@ plan: `planner.plan` (a_d, v_d, the planned s / v / a, flags, mode, controller);
 paper's metrics of `vilrt report` (travel time, headway, gap, fuel or energy, per lap). Fields
 are compared by name, so a recording made before a field moved to another topic still compares
 on the fields both have. `--exact` also compares every record of every topic both recordings
-hold, except `health.*` and `sup.*` (real-time measurements and pids, different in any two runs);
-on the bench stack it also reports, as expected differences, the planner's wall-clock `solve_us`,
-the simlink's random session id (`sim.messages`) and the embedded server's free port (`sim.server`).
-Exit 0 when everything compared is identical, 1 otherwise.
+hold, except `health.*` and `sup.*` (real-time measurements and pids, different in any two runs),
+and without the fields of EXPECTED, which differ between any two runs of the same settings on the
+bench stack: the planner's wall-clock `solve_us`, the random session ids of the exchange
+(`sim.messages`) and the embedded server's free port (`sim.server`); a row `expected` names each
+one that differed and was left out. Exit 0 when everything compared is identical, 1 otherwise, 2
+when a recording cannot be read.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from vilrt.analysis.recording import read_messages  # noqa: E402
-from vilrt.analysis.report import load_run, metrics  # noqa: E402
+from vilrt.analysis.report import RecordingError, load_run, metrics  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 
 TRAJECTORY = {"ego.state": ("t_ns", "s_m", "v_mps", "a_mps2", "x_m", "y_m", "heading_rad", "valid"),
               "plant.truth": ("t_ns", "s_m", "x_m", "y_m", "v_mps", "a_mps2")}
 PLAN = {"planner.plan": ("t_ns", "a_d_mps2", "v_d_mps", "plan_s_m", "plan_v_mps", "plan_a_mps2", "flags", "mode",
                          "controller")}
 NOT_EXACT = ("health.", "sup.")  # real-time statistics and pids
+IDENTICAL = "identical"
+_SESSION_ID = re.compile(r'"sessionId": "\d*"')  # in a message's protobuf JSON, cut short (truncated) or not
+
+
+def _without(field: str) -> Callable[[dict], dict]:
+    return lambda rec: {k: v for k, v in rec.items() if k != field}
+
+
+# topic -> (what differs between any two runs of the same settings, the record without it)
+EXPECTED: dict[str, tuple[str, Callable[[dict], dict]]] = {
+    "planner.plan": ("solve_us, the solver's wall time", _without("solve_us")),
+    "sim.messages": ("sessionId, each sender's random session id",
+                     lambda rec: rec | {"json": _SESSION_ID.sub('"sessionId": ""', rec.get("json", ""))}),
+    "sim.server": ("port, the embedded server's free port", _without("port")),
+}
 
 
 def topics_of(path: Path) -> dict[str, list[dict]]:
@@ -52,7 +72,7 @@ def compare_fields(a: list[dict], b: list[dict], fields: tuple[str, ...] | None)
                 return f"record {i} (t_ns {ra.get('t_ns')}): {name} {ra[name]!r} vs {rb[name]!r}"
             if fields is None and (name in ra) != (name in rb):
                 return f"field {name} only in {'A' if name in ra else 'B'}"
-    return "identical"
+    return IDENTICAL
 
 
 def metric_rows(path: Path) -> dict[str, object]:
@@ -67,34 +87,46 @@ def metric_rows(path: Path) -> dict[str, object]:
 
 
 def compare(a_path: Path, b_path: Path, exact: bool) -> list[tuple[str, str, str]]:
-    """(section, what, verdict) rows."""
+    """(section, what, verdict) rows; RecordingError or ValueError when a recording cannot be read."""
+    ma, mb = metric_rows(a_path), metric_rows(b_path)
     a, b = topics_of(a_path), topics_of(b_path)
     rows = []
     for section, table in (("trajectory", TRAJECTORY), ("plan", PLAN)):
         for topic, fields in table.items():
             if topic in a or topic in b:
                 rows.append((section, topic, compare_fields(a.get(topic, []), b.get(topic, []), fields)))
-    ma, mb = metric_rows(a_path), metric_rows(b_path)
     differ = [k for k in sorted(set(ma) | set(mb)) if ma.get(k) != mb.get(k)]
-    rows.append(("metrics", f"{len(ma)} values", "identical" if not differ else
+    rows.append(("metrics", f"{len(ma)} values", IDENTICAL if not differ else
                  "; ".join(f"{k} {ma.get(k)!r} vs {mb.get(k)!r}" for k in differ[:5])))
     if exact:
         for topic in sorted(set(a) | set(b)):
-            if not topic.startswith(NOT_EXACT):
-                verdict = compare_fields(a[topic], b[topic], None) if topic in a and topic in b else \
-                    f"only in {'A' if topic in a else 'B'}"
-                rows.append(("exact", topic, verdict))
+            if topic.startswith(NOT_EXACT):
+                continue
+            if topic not in a or topic not in b:
+                rows.append(("exact", topic, f"only in {'A' if topic in a else 'B'}"))
+                continue
+            verdict = compare_fields(a[topic], b[topic], None)
+            if verdict != IDENTICAL and topic in EXPECTED:
+                what, without = EXPECTED[topic]
+                verdict = compare_fields([without(r) for r in a[topic]], [without(r) for r in b[topic]], None)
+                rows.append(("expected", topic, f"{what}: differs, left out"))
+            rows.append(("exact", topic, verdict))
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("a", type=Path)
-    ap.add_argument("b", type=Path)
-    ap.add_argument("--exact", action="store_true", help="also every record of every topic (not health.*, sup.*)")
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("a", type=Path, help="the first recording (A.mcap)")
+    ap.add_argument("b", type=Path, help="the recording to compare it with (B.mcap)")
+    ap.add_argument("--exact", action="store_true",
+                    help="also every record of every topic (not health.*, sup.*; without the expected differences)")
     ap.add_argument("--json", action="store_true", help="the rows as JSON")
     args = ap.parse_args(argv)
-    rows = compare(args.a, args.b, args.exact)
+    try:
+        rows = compare(args.a, args.b, args.exact)
+    except (RecordingError, ValueError) as exc:
+        print(f"compare_recordings: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps([dict(zip(("section", "what", "verdict"), r)) for r in rows], indent=1))
     else:
@@ -102,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         width = max(len(w) for _, w, _ in rows)
         for section, what, verdict in rows:
             print(f"{section:<10} {what:<{width}}  {verdict}")
-    same = all(verdict == "identical" for _, _, verdict in rows)
+    same = all(verdict == IDENTICAL for section, _, verdict in rows if section != "expected")
     print("IDENTICAL" if same else "DIFFERENT")
     return 0 if same else 1
 
