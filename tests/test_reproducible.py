@@ -51,8 +51,12 @@ def test_a_recording_replayed_with_from_gives_identical_topic_contents(tmp_path,
 def test_from_refuses_a_config_too_and_a_file_that_is_not_a_recording(tmp_path, ns):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not a recording")
-    result = vilrt("start", "--from", str(junk), "--namespace", ns.name, "--run-dir", str(tmp_path))
-    assert result.returncode == 2 and str(junk) in result.stderr and "Traceback" not in result.stderr
+    toml = tmp_path / "bad.toml"
+    toml.write_text("[experiment]\n")
+    for path in (junk, toml, tmp_path / "missing.mcap"):
+        result = vilrt("start", "--from", str(path), "--namespace", ns.name, "--run-dir", str(tmp_path / "runs"))
+        assert result.returncode == 2 and str(path) in result.stderr and "Traceback" not in result.stderr
+        assert not (tmp_path / "runs").exists(), "nothing is created for a recording that cannot be restored"
     result = vilrt("start", "--from", str(junk), "--config", str(ETC_DIR / "vilrt.toml"), "--namespace", ns.name)
     assert result.returncode == 2 and "either --from or --config" in result.stderr
 

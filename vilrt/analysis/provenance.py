@@ -69,15 +69,20 @@ def snapshot(runtime: RuntimeConfig) -> dict[str, str]:
 def restore(recording: Path, into: Path) -> tuple[Path, tuple[str, ...]]:
     """Write the configuration a recording embeds under `into` (`vilrt.toml` and `etc/`); returns
     that config file and the overrides of the recorded run (its sub-config directory pointed at
-    the restored `etc/`). ValueError when the recording holds no provenance."""
-    meta = read_metadata(recording).get(METADATA)
+    the restored `etc/`). ValueError or KeyError when the recording cannot be read or holds no
+    (or broken) provenance, and then nothing is created; OSError only when `into` cannot be written."""
+    try:
+        meta = read_metadata(recording).get(METADATA)
+    except OSError as exc:
+        raise ValueError(f"cannot read {recording}: {exc.strerror or exc}") from None
     if meta is None:
         raise ValueError(f"{recording}: no {METADATA} metadata (recorded by an older vilrt?)")
-    etc = into / ETC_NAME
-    for rel, text in json.loads(meta["etc"]).items():
-        path = etc / rel
+    files, overrides, config_text = json.loads(meta["etc"]), json.loads(meta["overrides"]), meta["config"]
+    into.mkdir(parents=True, exist_ok=True)
+    for rel, text in files.items():
+        path = into / ETC_NAME / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
     config = into / CONFIG_NAME
-    config.write_text(meta["config"])
-    return config, (*json.loads(meta["overrides"]), f'instance.etc_dir="{ETC_NAME}"')
+    config.write_text(config_text)
+    return config, (*overrides, f'instance.etc_dir="{ETC_NAME}"')

@@ -113,16 +113,15 @@ def cmd_start(args: argparse.Namespace) -> int:
 
 def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
     """The config file and overrides of the recording `--from` names, its files restored into a
-    directory of their own under the run directory's parent."""
+    directory of their own under the run directory's parent, created once the recording is read."""
     from vilrt.analysis.provenance import restore
 
     if args.config is not None:
         raise ConfigError(args.from_recording, "", "either --from or --config", "both (the recording holds its config)")
     into = Path(args.run_dir or os.environ.get("VILRT_RUN_DIR", "runs")) / f"from-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
-    into.mkdir(parents=True, exist_ok=True)
     try:
         return restore(Path(args.from_recording), into)
-    except (OSError, ValueError, KeyError) as exc:
+    except (ValueError, KeyError) as exc:
         raise ConfigError(args.from_recording, "", "a recording with vilrt.inputs metadata", str(exc)) from None
 
 
