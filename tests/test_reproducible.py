@@ -31,6 +31,7 @@ def test_a_recording_replayed_with_from_gives_identical_topic_contents(tmp_path,
                   "--set", "process.demo_signal.rate_hz=20", "--run-dir", str(tmp_path / "a"))
     assert first.returncode == 0, first.stderr
     a = only_recording(tmp_path / "a")
+    assert f", logs in {a.parent}\n" in first.stderr, first.stderr  # unwrapped, however long, off a terminal
     meta = read_metadata(a)[METADATA]
     assert json.loads(meta["overrides"]) == ["process.demo_signal.rate_hz=20"]
     assert json.loads(meta["etc"])["controllers.toml"] == (ETC_DIR / "controllers.toml").read_text()

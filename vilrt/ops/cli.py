@@ -99,7 +99,8 @@ def cmd_start(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
-                  f"{runtime.clock.mode} clock{', fused into the supervisor' if sup.fused else ''}, logs in {sup.run_dir}")
+                  f"{runtime.clock.mode} clock{', fused into the supervisor' if sup.fused else ''}, logs in {sup.run_dir}",
+                  highlight=False, soft_wrap=True)  # the path whole on its line, to copy and grep
     view = _dashboard_client(sup.ns.name, sup.cpu_claim) if live else None
     clean = sup.run()
     if view:
