@@ -26,6 +26,7 @@ from rich.console import Console  # noqa: E402
 from vilrt.campaign.plan import load_plan  # noqa: E402
 from vilrt.campaign.results import load_results  # noqa: E402
 from vilrt.core.cpu_claim import usable_cpus  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.ops.campaign_command import run_plan  # noqa: E402
 
 
@@ -40,12 +41,14 @@ def measure(plan, out: Path, jobs: int, backend: str) -> tuple[float, float, int
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("file", nargs="?", default=str(ROOT / "etc" / "campaigns" / "paper.toml"))
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("file", nargs="?", default=str(ROOT / "etc" / "campaigns" / "paper.toml"),
+                    help="campaign file whose runs are timed (default: etc/campaigns/paper.toml)")
     ap.add_argument("--jobs", type=int, default=usable_cpus(), help="N: workers of the pool and Ray CPUs")
     ap.add_argument("--limit", type=int, default=None, help="only the first K runs of the plan")
     ap.add_argument("--duration", type=float, default=None, help="cap every run at S simulated seconds")
-    ap.add_argument("--out", default="runs/bench_campaign")
+    ap.add_argument("--out", default="runs/bench_campaign",
+                    help="parent of each mode's fresh results directory (default: %(default)s)")
     args = ap.parse_args(argv)
     plan = load_plan(args.file)
     runs = plan.runs[: args.limit]

@@ -48,6 +48,7 @@ from vilrt.drivers.frame_layout import FrameLayout  # noqa: E402
 from vilrt.drivers.gnss.ubx import PRECOMPILED  # noqa: E402
 from vilrt.drivers.gnss.ubx_layout import UbxLayout, fletcher_ok  # noqa: E402
 from vilrt.analysis.recording import read_messages  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.msgs.ros1 import Ros1Decoder, Ros1Encoder, message_definition  # noqa: E402
 from vilrt.msgs.schemas import RecordEncoder  # noqa: E402
 from vilrt.core.stack import runtime_topics  # noqa: E402
@@ -253,8 +254,8 @@ def report_load_rows(batches, definitions, encoders, repeats: int, seconds: int 
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=5)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--repeats", type=int, default=5, help="timed batches per row; the median is shown (default %(default)s)")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (CPU time, median of {args.repeats})")
     can_rows(args.repeats)

@@ -24,6 +24,7 @@ from rich.console import Console
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from dash_fixtures import SyntheticInstance  # noqa: E402
 
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.msgs.topics import EGO, ENERGY, ESTOP, PLAN, SIM_SERVER, SURROUNDINGS  # noqa: E402
 from vilrt.ops.attach import Instance  # noqa: E402
 from vilrt.ops.dashboard import REFRESH_HZ, read_snapshot, render  # noqa: E402
@@ -44,10 +45,10 @@ def timed(frame, frames: int) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=400)
-    ap.add_argument("--width", type=int, default=120)
-    ap.add_argument("--height", type=int, default=40)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--frames", type=int, default=400, help="frames rendered of each view (default %(default)s)")
+    ap.add_argument("--width", type=int, default=120, help="columns of the off-screen console (default %(default)s)")
+    ap.add_argument("--height", type=int, default=40, help="rows of the off-screen console (default %(default)s)")
     args = ap.parse_args()
     ns = Namespace(f"bench-dash-{os.getpid()}")
     synthetic = SyntheticInstance(ns, BENCH_PROCESSES)

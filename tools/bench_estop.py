@@ -24,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from estop_timing import CRITICAL, kill_while_accelerating  # noqa: E402
 
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.shm.namespace import Namespace  # noqa: E402
 
 BOUND_MS = 20.0  # two cycles of the 100 Hz low level
@@ -34,9 +35,11 @@ def ms(seconds: float) -> str:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--modes", default="lockstep,realtime")
-    parser.add_argument("--processes", default=",".join(CRITICAL))
+    parser = argparse.ArgumentParser(description=doc_summary(__doc__))
+    parser.add_argument("--modes", default="lockstep,realtime",
+                        help="clocks to run, comma-separated: lockstep, realtime (default: both)")
+    parser.add_argument("--processes", default=",".join(CRITICAL),
+                        help="processes to kill, comma-separated (default: every critical one, %(default)s)")
     args = parser.parse_args()
     print(f"{'process':10s} {'clock':9s} {'v kill':>7s} {'latch':>6s} {'lowlevel':>8s} {'brake':>6s} "
           f"{'bound':>6s} {'gain':>7s} {'teardown':>8s}")

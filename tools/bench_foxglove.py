@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "tests"))
 from bench_stack import attach, cpu_seconds  # noqa: E402  (same attach and /proc CPU as the stack benchmark)
 from foxglove_client import Session, free_port, open_client, read_until_closed, subscribe_all  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 
 SAMPLE_S = 5.0
 
@@ -93,7 +94,7 @@ def _own_cpu_s() -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--seconds", type=float, default=40.0, help="measured seconds per run (<= 60)")
     args = ap.parse_args()
     run_dir = tempfile.mkdtemp(prefix="vilrt-bench-foxglove-")

@@ -25,6 +25,7 @@ import numpy as np
 from vilrt.config import RealtimeConfig
 from vilrt.core.clock import RealClock
 from vilrt.core.loop import LoopRunner, apply_realtime
+from vilrt.formatting import doc_summary
 from vilrt.msgs.topics import health_topic
 from vilrt.shm.namespace import Namespace
 
@@ -92,8 +93,8 @@ def parse_cyclictest(text):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=60.0)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--seconds", type=float, default=60.0, help="how long all three loops run (default %(default)s)")
     ap.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority for all three (0 = SCHED_OTHER)")
     args = ap.parse_args()
     ns = Namespace(f"benchloop{os.getpid()}")

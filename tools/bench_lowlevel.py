@@ -27,6 +27,7 @@ from vilrt.control.calibration import CalibrationParams, _design, _normalise, fi
 from vilrt.control.lowlevel_controller import LowLevelController, LowLevelParams
 from vilrt.control.pedal_map import PedalMapParams, PolySurface, PolySurfaceParams
 from vilrt.control.pure_pursuit import PurePursuit, PurePursuitParams
+from vilrt.formatting import doc_summary
 from vilrt.track import Track, TrackParams
 
 
@@ -149,8 +150,8 @@ def bench_fit(repeats: int = 3):
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description="low-level layer benchmark")
-    ap.add_argument("--ticks", type=int, default=5000)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--ticks", type=int, default=5000, help="calls of each back-to-back row (default %(default)s)")
     ap.add_argument("--paced-ticks", type=int, default=1000, help="ticks of each paced row (10 ms each)")
     args = ap.parse_args()
     track = Track.from_params(TrackParams())

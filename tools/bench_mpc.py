@@ -41,6 +41,7 @@ from vilrt.control.following_params import ControllersConfig  # noqa: E402
 from vilrt.control.interface import EgoState, PvInfo, PvPlan, SpeedLimitAhead  # noqa: E402
 from vilrt.control.mpc import MpcController  # noqa: E402
 from vilrt.core.stack import STACK  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 
 PLANNER_DT_S = 1.0 / next(p.rate_hz for p in STACK.processes if p.name == "planner")  # the stack table's
 
@@ -139,9 +140,9 @@ def run_variant(cfg: ControllersConfig, variant: str, n: int, seed: int) -> dict
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--states", type=int, default=10_000)
-    ap.add_argument("--seed", type=int, default=1)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--states", type=int, default=10_000, help="random feasible states per variant (default %(default)s)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the random states (default %(default)s)")
     args = ap.parse_args()
     cfg = ControllersConfig()
     gc.disable()

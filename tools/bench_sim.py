@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from vilrt.formatting import doc_summary
 from vilrt.sim.client import EgoState, SimLinkClient
 from vilrt.sim.drive_cycle import DriveCycleWorld
 from vilrt.sim.params import DriveCycleParams, SimLinkParams, SimServerParams, SumoWorldParams
@@ -173,9 +174,9 @@ def bench_raw_echo(rounds: int, size: int) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--rounds", type=int, default=400)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--steps", type=int, default=2000, help="server steps timed on the SUMO ring (default %(default)s)")
+    ap.add_argument("--rounds", type=int, default=400, help="round trips timed per client count (default %(default)s)")
     args = ap.parse_args()
 
     print("\nServer step cost, SUMO ring of 74 W99 vehicles + 1 ego, dt = 0.1 s")

@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_loop import parse_cyclictest  # noqa: E402  (same cyclictest parsing as the loop benchmark)
 
 from vilrt.analysis.recording import read_messages  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.ops.attach import Instance  # noqa: E402
 from vilrt.shm.instance import NoInstance  # noqa: E402
 
@@ -268,9 +269,10 @@ def fast(seconds: float, run_dir: str, variants: dict[str, tuple[Path, tuple[str
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=600.0)
-    ap.add_argument("--fast-seconds", type=float, default=120.0)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--seconds", type=float, default=600.0, help="length of the real-time run [s] (default %(default)s)")
+    ap.add_argument("--fast-seconds", type=float, default=120.0,
+                    help="simulated seconds of each --fast (lock-step) run (default %(default)s)")
     ap.add_argument("--fast", action="store_true", help="only the lock-step runs (no real-time run)")
     ap.add_argument("--baseline", type=Path, default=None,
                     help="another checkout with its own .venv (e.g. the main branch) run beside this one in --fast")

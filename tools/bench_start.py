@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from vilrt.formatting import doc_summary
+
 
 def one_start(fork_server: bool, duration_s: float, run_dir: str) -> tuple[float, float]:
     """(wall s, CPU s of the tree) of one start-run-stop."""
@@ -40,7 +42,7 @@ def one_start(fork_server: bool, duration_s: float, run_dir: str) -> tuple[float
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--runs", type=int, default=5, help="starts per variant")
     ap.add_argument("--duration", type=float, default=0.5, help="simulated seconds per run")
     args = ap.parse_args()

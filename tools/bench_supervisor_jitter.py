@@ -27,6 +27,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from vilrt.formatting import doc_summary  # noqa: E402
+
 LATENCY = re.compile(r"housekeeping wake latency p50 (\d+) us, p99 (\d+) us, max (\d+) us \(last (\d+)")
 
 
@@ -88,9 +90,10 @@ def measure(mode: str, seconds: float) -> str:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=30.0)
-    ap.add_argument("--dashboard", choices=("process", "thread", "both"), default="both")
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--seconds", type=float, default=30.0, help="length of each run [s] (default %(default)s)")
+    ap.add_argument("--dashboard", choices=("process", "thread", "both"), default="both",
+                    help="the dashboard as its own process, as a thread in the supervisor, or a run of each (default %(default)s)")
     ap.add_argument("--inner-thread", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--namespace", help=argparse.SUPPRESS)
     ap.add_argument("--run-dir", type=Path, help=argparse.SUPPRESS)

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from vilrt.formatting import doc_summary
 from vilrt.shm.namespace import Namespace, TopicSpec, record_dtype
 
 DTYPE = record_dtype(("index", "<u8"), ("payload", "<f8", (11,)))  # 104 bytes
@@ -179,9 +180,10 @@ def call_costs(batches: int = 200, calls: int = 1000) -> dict[str, np.ndarray]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--records", type=int, default=200_000)
-    ap.add_argument("--latency-samples", type=int, default=3000)
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--records", type=int, default=200_000, help="records of the throughput run (default %(default)s)")
+    ap.add_argument("--latency-samples", type=int, default=3000,
+                    help="records of the latency run, one a millisecond (default %(default)s)")
     args = ap.parse_args()
     rows = []
     names = {"ring": "shm ring, next()", "ring-batch": "shm ring, next_batch()", "queue": "multiprocessing.Queue"}

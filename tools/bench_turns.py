@@ -36,6 +36,7 @@ import posix_ipc  # noqa: E402
 
 from vilrt.config import ProcessConfig  # noqa: E402
 from vilrt.core.stack import Stack  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.msgs.topics import ESTOP  # noqa: E402
 
 MAX_PROCESSES = 32
@@ -108,7 +109,7 @@ def ping_pong_us(n: int) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--seconds", type=float, default=120.0, help="simulated seconds per runtime run")
     ap.add_argument("--processes", type=int, default=6, help=f"no-op 100 Hz processes (1..{MAX_PROCESSES})")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each, alternating; the median is printed")

@@ -47,7 +47,7 @@ def bus_pair(name: str):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=5, help="timed batches per row; the median is shown (default %(default)s)")
     r = parser.parse_args().repeats
     rows = []
 

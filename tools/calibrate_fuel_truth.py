@@ -25,6 +25,7 @@ import dataclasses
 import numpy as np
 
 from vilrt.config import load_etc
+from vilrt.formatting import doc_summary
 from vilrt.plant.paper_traces import DT_S, EV_CYCLES, EvPowerFit, ev_power_fit, fit_all, savings_pct, WINDOW_M
 from vilrt.plant.vehicle import EvConfig, IcevConfig
 from vilrt.sim.drive_cycle import PAPER_PV_START_BEFORE_UTURN_M, modified_cycle
@@ -112,10 +113,11 @@ def ev_table(cfg: EvConfig) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--check", action="store_true", help="only print the fit of etc/vehicles/icev.toml")
     ap.add_argument("--ev", action="store_true", help="only print the EV battery power of etc/vehicles/ev.toml")
-    ap.add_argument("--passes", type=int, default=2)
+    ap.add_argument("--passes", type=int, default=2,
+                    help="passes of the parameter search over its grid (default %(default)s)")
     args = ap.parse_args(argv)
     if args.ev:
         print(ev_table(load_etc(EvConfig, "vehicles/ev.toml")))

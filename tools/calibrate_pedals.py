@@ -26,6 +26,7 @@ from pathlib import Path
 
 from vilrt.control.calibration import (CalibrationParams, fit_maps, format_report,
                                        read_log_csv, run_sweeps, write_log_csv)
+from vilrt.formatting import doc_summary
 from vilrt.toml_dump import to_toml
 
 
@@ -66,12 +67,13 @@ def load_calibration_params(path: Path) -> CalibrationParams:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--vehicle", required=True, help="vehicle name: icev (Mazda CX-7) or ev (Leaf)")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--plant", default="sim", help="'sim' (vilrt.plant) or MODULE:FACTORY")
     src.add_argument("--log", type=Path, help="recorded CSV log (t_s,v_mps,a_mps2,pedal)")
-    ap.add_argument("--config", type=Path, default=Path("etc/lowlevel.toml"))
+    ap.add_argument("--config", type=Path, default=Path("etc/lowlevel.toml"),
+                    help="low-level config whose [calibration] settings the fit uses (default %(default)s)")
     ap.add_argument("--out", type=Path, help="map file (default etc/pedal_maps/<vehicle>.toml)")
     ap.add_argument("--save-log", type=Path, help="also write the sweep log as CSV")
     ap.add_argument("--v-idle", type=float, help="override the idle speed estimated from the data")

@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from bad_configs import CASES, prepare, problems  # noqa: E402  (the tests' table, shared)
 
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.shm.namespace import Namespace  # noqa: E402
 from vilrt.soak.run import Soak, SoakOptions  # noqa: E402
 from vilrt.soak.schedule import FORGED_KINDS, WARMUP_S, FaultKind, PlannedFault  # noqa: E402
@@ -125,7 +126,7 @@ def print_table(rows: list[dict], lost: int, console: Console) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--kills-per-process", type=int, default=10, help="SIGKILLs of each process (default 10)")
     ap.add_argument("--udp-bursts", type=int, default=20, help="bursts of malformed datagrams (default 20)")
     ap.add_argument("--can-bursts", type=int, default=20, help="bursts of hostile CAN frames (default 20)")
@@ -133,9 +134,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--burst", type=int, default=100, help="datagrams or frames per burst (default 100)")
     ap.add_argument("--no-configs", action="store_true", help="skip the bad-configuration campaign")
     ap.add_argument("--fast", action="store_true", help="lock-step clock (faster than real time)")
-    ap.add_argument("--seed", type=int, default=None)
-    ap.add_argument("--namespace", default="vilrt-campaign")
-    ap.add_argument("--run-dir", type=Path, default=Path("runs"))
+    ap.add_argument("--seed", type=int, default=None, help="seed of the injected faults (default: random, printed)")
+    ap.add_argument("--namespace", default="vilrt-campaign", help="namespace of the bench instance (default %(default)s)")
+    ap.add_argument("--run-dir", type=Path, default=Path("runs"), help="where the stack's run goes (default %(default)s)")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
     args = ap.parse_args(argv)
     if min(args.kills_per_process, args.udp_bursts, args.can_bursts, args.forged_per_kind) < 0 or args.burst < 1:

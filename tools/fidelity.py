@@ -35,7 +35,7 @@ from vilrt.campaign import paper  # noqa: E402
 from vilrt.campaign.paper import (CONTROLLERS, PAPER, PAPER_RICHEST_LAMBDA, SCENARIOS, SCORED_LAPS,  # noqa: E402,F401
                                   VEHICLES, FuelSplit, Score, table)
 from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
-from vilrt.formatting import value_or_dash  # noqa: E402
+from vilrt.formatting import doc_summary, value_or_dash  # noqa: E402
 from vilrt.plant.paper_traces import WINDOW_M, measured_window_fuel_g  # noqa: E402
 
 DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds (a drive cycle: its pass)
@@ -165,7 +165,7 @@ def compare(printed: str, doc: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
     ap.add_argument("--only", help="cells: scenario[:vehicle[:controller]],... (default: all 24)")
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (each scored as soon as it ends)")
     ap.add_argument("--out", default="runs/fidelity", help="one run directory per cell under here")

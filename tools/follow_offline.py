@@ -36,6 +36,7 @@ from vilrt.control.closed_loop import DT_S, run  # noqa: E402
 from vilrt.control.controllers import build_controller  # noqa: E402
 from vilrt.control.following_params import ControllersConfig  # noqa: E402
 from vilrt.control.interface import SpeedLimitAhead  # noqa: E402
+from vilrt.formatting import doc_summary  # noqa: E402
 from vilrt.sim.drive_cycle import modified_cycle  # noqa: E402
 from vilrt.sim.params import DriveCycleParams  # noqa: E402
 from vilrt.track import experiment_track  # noqa: E402
@@ -71,11 +72,15 @@ def controllers_config(overrides: list[str]) -> ControllersConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--controller", default="mpc_c", choices=("mpc_u", "mpc_c", "idm", "w99"))
-    ap.add_argument("--cycle", default="us06", choices=("us06", "udds"))
-    ap.add_argument("--vehicle", default="icev", choices=("icev", "ev"), help="which pass the paper scores")
-    ap.add_argument("--trace", nargs=2, type=float, metavar=("FROM_M", "TO_M"))
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--controller", default="mpc_c", choices=("mpc_u", "mpc_c", "idm", "w99"),
+                    help="the car-following controller (default %(default)s)")
+    ap.add_argument("--cycle", default="us06", choices=("us06", "udds"), help="the PV's modified drive cycle (default %(default)s)")
+    ap.add_argument("--vehicle", default="icev", choices=("icev", "ev"),
+                    help="the vehicle whose paper pass is scored: the cycle's end for it (US06: ICEV 572 s, EV 527 s) "
+                         "sets the pass; the lag model is the same (default %(default)s)")
+    ap.add_argument("--trace", nargs=2, type=float, metavar=("FROM_M", "TO_M"),
+                    help="also print the ego and the PV once a second while the ego is between these distances [m]")
     ap.add_argument("--set", action="append", default=[], metavar="controllers.KEY=VALUE",
                     help="override a controllers.toml key, as vilrt start --set does (repeatable)")
     args = ap.parse_args(argv)

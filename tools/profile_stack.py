@@ -32,6 +32,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from vilrt.formatting import doc_summary
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -66,8 +68,9 @@ def timers_table(files: list[Path], wanted: set[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="us06", choices=("us06", "udds", "microsim"))
+    ap = argparse.ArgumentParser(description=doc_summary(__doc__))
+    ap.add_argument("--scenario", default="us06", choices=("us06", "udds", "microsim"),
+                    help="traffic of the run: a drive cycle or the SUMO ring (default %(default)s)")
     ap.add_argument("--duration", type=float, default=120.0, help="simulated seconds")
     ap.add_argument("--top", type=int, default=8, help="functions shown per process")
     ap.add_argument("--process", default="", help="only these processes (comma-separated)")

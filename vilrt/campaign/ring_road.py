@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from vilrt.config import ConfigError, RuntimeConfig, find_config, load_etc, load_runtime, use_runtime
+from vilrt.formatting import doc_summary
 from vilrt.sim.params import SimServerParams
 
 NS = 1_000_000_000
@@ -84,11 +85,12 @@ def run_ring(runtime: RuntimeConfig, run_dir: Path, duration_s: float, stop) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m vilrt.campaign.ring_road", description=__doc__.splitlines()[0])
-    ap.add_argument("--run-dir", type=Path, required=True)
+    ap = argparse.ArgumentParser(prog="python -m vilrt.campaign.ring_road", description=doc_summary(__doc__))
+    ap.add_argument("--run-dir", type=Path, required=True, help="where traffic.npz and ring_metrics.json go")
     ap.add_argument("--duration", type=float, required=True, help="simulated seconds")
     ap.add_argument("--config", default=None, help="runtime config (default: etc/vilrt.toml)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override one key of any config file, as vilrt start --set (repeatable)")
     args = ap.parse_args(argv)
     stopping: list[int] = []
     for sig in (signal.SIGTERM, signal.SIGINT):

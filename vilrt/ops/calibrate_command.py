@@ -62,10 +62,13 @@ def add_parser(sub) -> None:
                        help="TOML to write (" + ("etc/pedal_maps/<vehicle>.toml" if name == "pedals" else "etc/energy.toml") + ")")
         m.set_defaults(func=cmd_calibrate)
         if name == "pedals":
-            m.add_argument("--vehicle", choices=("icev", "ev"), default="icev")
+            m.add_argument("--vehicle", choices=("icev", "ev"), default="icev",
+                           help="the recorded vehicle; its shipped maps (pedal_maps/<vehicle>.toml) keep what the "
+                                "drives did not reach (default %(default)s)")
             m.add_argument("--pedal-tolerance", type=float, default=DRIVE_PEDAL_TOLERANCE,
                            help="pedal travel within which the pedal counts as held (default %(default)s)")
         elif name == "fuel":
             m.add_argument("--known-volume-l", type=float, default=None,
                            help="fuel used over the drives [L] (default on the bench: from plant.truth)")
-            m.add_argument("--bin-width-gps", type=float, default=10.0)
+            m.add_argument("--bin-width-gps", type=float, default=10.0,
+                           help="width of the MAF bins of E_A_bar [g/s] (default %(default)s)")
