@@ -12,7 +12,7 @@
     vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
     vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
     vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR [--jobs N]
-    vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
+    vilrt soak    [--duration 1h] [--fast [--workers N]] [--seed N] [--fault-interval S] [--faults K,..] [--config F] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
 failure at run time or an unclean run (a process given up or failing at shutdown, a critical
