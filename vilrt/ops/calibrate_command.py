@@ -13,7 +13,8 @@
 - ``battery``: R_s (`energy.calibrate_battery`).
 The energy models keep every other parameter of ``energy.toml``.
 
-Exit 0 written; 2 when a recording is unreadable or lacks the data (the message says what). The
+Exit 0 written; 2 when a recording is unreadable or lacks the data, or ``FILE`` (or its PNG)
+cannot be written, tried before the fit (the message says what). The
 fits live in `vilrt.ops.calibrate_fits`, loaded only when a calibration runs, so that every other
 `vilrt` command starts without them.
 """
@@ -24,6 +25,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from vilrt.output_paths import output_problem
+
 DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
 
 
@@ -32,6 +35,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from vilrt.ops import calibrate_fits
 
     fit = {"pedals": calibrate_fits.pedals, "fuel": calibrate_fits.fuel, "battery": calibrate_fits.battery}[args.model]
+    problem = output_problem(args.out) or output_problem(args.out.with_suffix(".png"))
+    if problem:
+        print(f"vilrt: calibrate {args.model}: {problem}", file=sys.stderr)
+        return 2
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         text, lines = fit(args)
@@ -55,10 +62,13 @@ def add_parser(sub) -> None:
                        help="TOML to write (" + ("etc/pedal_maps/<vehicle>.toml" if name == "pedals" else "etc/energy.toml") + ")")
         m.set_defaults(func=cmd_calibrate)
         if name == "pedals":
-            m.add_argument("--vehicle", choices=("icev", "ev"), default="icev")
+            m.add_argument("--vehicle", choices=("icev", "ev"), default="icev",
+                           help="the recorded vehicle; its shipped maps (pedal_maps/<vehicle>.toml) keep what the "
+                                "drives did not reach (default %(default)s)")
             m.add_argument("--pedal-tolerance", type=float, default=DRIVE_PEDAL_TOLERANCE,
                            help="pedal travel within which the pedal counts as held (default %(default)s)")
         elif name == "fuel":
             m.add_argument("--known-volume-l", type=float, default=None,
                            help="fuel used over the drives [L] (default on the bench: from plant.truth)")
-            m.add_argument("--bin-width-gps", type=float, default=10.0)
+            m.add_argument("--bin-width-gps", type=float, default=10.0,
+                           help="width of the MAF bins of E_A_bar [g/s] (default %(default)s)")

@@ -12,12 +12,13 @@
     vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
     vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
     vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR [--jobs N]
-    vilrt soak    [--duration 1h] [--fast] [--seed N] [--fault-interval S] [--faults K,..] [--namespace N] [--run-dir D]
+    vilrt soak    [--duration 1h] [--fast [--workers N]] [--seed N] [--fault-interval S] [--faults K,..] [--config F] [--namespace N] [--run-dir D]
 
 Exit status: 0 success (for `start`: a clean run, stopped by the operator, its duration or its scenario's end), 1 a
 failure at run time or an unclean run (a process given up or failing at shutdown, a critical
-process restarted, the e-stop latched for a fault), 2 bad usage or a bad config file (file and
-dotted key on stderr), 3 no running instance to attach to.
+process restarted, the e-stop latched for a fault), 2 bad usage, a bad config file (file and
+dotted key on stderr) or a path that cannot be read or written (the path on stderr), 3 no running
+instance to attach to (`NoInstance`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
 import signal
 import subprocess
@@ -35,7 +35,9 @@ from pathlib import Path
 
 from rich.console import Console
 
+from vilrt.argtypes import positive, seconds, whole
 from vilrt.config import ConfigError, load_runtime
+from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
 from vilrt.core.estop import CommandQueueError, send_command
 from vilrt.ops import calibrate_command, track_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
@@ -54,9 +56,9 @@ def start_overrides(args: argparse.Namespace) -> list[str]:
     overrides = list(args.set)
     if args.track is not None:
         overrides.append(f"experiment.track={json.dumps(args.track)}")
-    for key, value in (("scenario", args.scenario), ("controller", args.controller), ("vehicle", args.vehicle)):
+    controller = None if args.controller is None else controller_kind(args.controller)
+    for key, value in (("scenario", args.scenario), ("controller", controller), ("vehicle", args.vehicle)):
         if value is not None:
-            value = {"wie": "w99"}.get(value, value).replace("-", "_")  # the paper's names accepted
             overrides.append(f"experiment.{key}={json.dumps(value)}")
     if args.laps is not None:  # the scenario (drive cycle or ring) ends after this many ego laps
         overrides += [f"sim_server.drive_cycle.laps={args.laps}", "sim_server.drive_cycle.passes=0",
@@ -97,7 +99,8 @@ def cmd_start(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     sup.start()
     console.print(f"vilrt: instance '{sup.ns.name}' started, {len(sup.children)} processes, "
-                  f"{runtime.clock.mode} clock{', fused into the supervisor' if sup.fused else ''}, logs in {sup.run_dir}")
+                  f"{runtime.clock.mode} clock{', fused into the supervisor' if sup.fused else ''}, logs in {sup.run_dir}",
+                  highlight=False, soft_wrap=True)  # the path whole on its line, to copy and grep
     view = _dashboard_client(sup.ns.name, sup.cpu_claim) if live else None
     clean = sup.run()
     if view:
@@ -111,16 +114,15 @@ def cmd_start(args: argparse.Namespace) -> int:
 
 def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
     """The config file and overrides of the recording `--from` names, its files restored into a
-    directory of their own under the run directory's parent."""
+    directory of their own under the run directory's parent, created once the recording is read."""
     from vilrt.analysis.provenance import restore
 
     if args.config is not None:
         raise ConfigError(args.from_recording, "", "either --from or --config", "both (the recording holds its config)")
     into = Path(args.run_dir or os.environ.get("VILRT_RUN_DIR", "runs")) / f"from-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
-    into.mkdir(parents=True, exist_ok=True)
     try:
         return restore(Path(args.from_recording), into)
-    except (OSError, ValueError, KeyError) as exc:
+    except (ValueError, KeyError) as exc:
         raise ConfigError(args.from_recording, "", "a recording with vilrt.inputs metadata", str(exc)) from None
 
 
@@ -266,16 +268,10 @@ def cmd_clean(args: argparse.Namespace) -> int:
 
 
 def cmd_sim_server(argv: list[str]) -> int:
-    """`vilrt sim-server`: the simulation server program; its flags override the config file."""
-    from vilrt.config import ETC_DIR, load, use_etc_dir
-    from vilrt.sim.params import SimServerParams
+    """`vilrt sim-server`: the simulation server program (`vilrt.sim.server_main`, its own flags and `--config`)."""
     from vilrt.sim.server_main import main as server_main
 
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--config", type=Path, default=ETC_DIR / "sim_server.toml")
-    known, rest = pre.parse_known_args(argv)
-    use_etc_dir(known.config.resolve().parent)  # its waypoint map and controllers: next to it, else packaged
-    return server_main(rest, load(SimServerParams, known.config))
+    return server_main(argv)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -345,34 +341,21 @@ def _namespace_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _duration_arg(text: str) -> float:
-    """--duration: a finite number of seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
-    return value
+class _SubcommandParser(argparse.ArgumentParser):
+    """A subcommand's parser that refuses arguments it does not know itself, with its own usage:
+    argparse hands a subcommand's unknown arguments up to the top-level parser, whose error would
+    show `vilrt`'s usage instead of the subcommand's."""
 
-
-def _jobs_arg(text: str) -> int:
-    """--jobs: a whole number >= 1."""
-    if not text.strip().isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of workers >= 1, got {text!r}")
-    return int(text)
-
-
-def _laps_arg(text: str) -> int:
-    """--laps: a whole number of laps >= 1."""
-    if not text.strip().isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number of laps >= 1, got {text!r}")
-    return int(text)
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vilrt", description="Vehicle-in-the-Loop runtime")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_SubcommandParser)
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--config", type=Path, default=None, help="runtime config (default: etc/vilrt.toml)")
@@ -381,8 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
-    p.add_argument("--duration", type=_duration_arg, default=None, help="stop after S seconds (simulated seconds with --fast)")
-    p.add_argument("--laps", type=_laps_arg, default=None,
+    p.add_argument("--duration", type=seconds, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--laps", type=whole(1, "laps"), default=None,
                    help="the scenario ends after N laps of the ego, a drive cycle looped until then (default: "
                         "sim_server.toml: a drive cycle after one pass of its modified cycle, the microsimulation "
                         "after 6 laps)")
@@ -396,8 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "same topics and no hand-overs (clock.lockstep_processes; 1.3-1.5x faster measured, no process isolation)")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
-    p.add_argument("--controller", choices=("mpc-u", "mpc-c", "idm", "wie", "mpc_u", "mpc_c", "w99"),
-                   help="car-following controller of the planner")
+    p.add_argument("--controller", choices=CONTROLLER_SPELLINGS,
+                   help="car-following controller of the planner (the paper's name or the config's)")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
     p.add_argument("--track", help="a surveyed track: etc/tracks/NAME (vilrt track survey) or a directory path (default: the paper's stadium)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -419,8 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("echo", help="print a topic's records as JSON lines as they arrive")
     common(p)
-    p.add_argument("topic")
-    p.add_argument("--count", type=int, default=None, help="stop after K records")
+    p.add_argument("topic", help="a topic of the instance, e.g. ego.state (`vilrt topics` lists them)")
+    p.add_argument("--count", type=whole(1, "records"), default=None, metavar="K",
+                   help="stop after K >= 1 records (default: until Ctrl-C)")
     p.set_defaults(func=cmd_echo)
 
     p = sub.add_parser("dash", help="live dashboard of a running instance (e: e-stop, r: reset, q: quit)")
@@ -430,7 +414,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("estop", help="latch (or --reset) the e-stop of a running instance")
     common(p)
-    p.add_argument("--reason", default="operator e-stop (vilrt estop)")
+    p.add_argument("--reason", default="operator e-stop (vilrt estop)",
+                   help="why, as the e-stop records it (default: %(default)s)")
     p.add_argument("--reset", action="store_true", help="reset a latched e-stop once its cause cleared")
     p.set_defaults(func=cmd_estop)
 
@@ -439,7 +424,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="directory for the PNG plots (default: next to the recording)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     p.add_argument("--x", choices=("time", "position"), default="time", help="x axis of the plots")
-    p.add_argument("--lap-m", type=float, default=None, help="lap length [m] for the per-lap table (default: from the config)")
+    p.add_argument("--lap-m", type=positive("metres"), default=None,
+                   help="lap length [m] > 0 for the per-lap table (default: from the config)")
     p.add_argument("--no-plots", action="store_true", help="metrics only")
     p.set_defaults(func=cmd_report)
 
@@ -451,7 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
                         "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
     p.add_argument("--seed", type=int, default=None, help="seed of the fault schedule (default: random, printed)")
-    p.add_argument("--fault-interval", type=float, default=20.0, help="minimum seconds between faults")
+    p.add_argument("--fault-interval", type=seconds, default=20.0, help="minimum seconds between faults (> 0)")
     p.add_argument("--faults", default="kill,stall,pause,link-outage,bus-outage,nan-sensors,bad-can,bad-udp,"
                    "forged-v2sim-jump,forged-sim2v-jump,forged-takeover,forged-vehicle",
                    help="comma-separated fault kinds to draw from (default: the whole catalogue)")
@@ -460,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("campaign", help="run a campaign file's experiment matrix (local pool or Ray), resumable")
     p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
-    p.add_argument("--jobs", type=_jobs_arg, default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
+    p.add_argument("--jobs", type=whole(1, "workers"), default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
     p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
     p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
@@ -495,9 +481,13 @@ def main(argv: list[str] | None = None) -> int:
     except (InstanceRunning, CommandQueueError, StaleObjectError) as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_FAIL
-    except (NoInstance, FileNotFoundError) as exc:
+    except NoInstance as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_NO_INSTANCE
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as exc:  # a path given
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vilrt: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyError as exc:
         print(f"vilrt: {exc.args[0]}", file=sys.stderr)
         return EXIT_USAGE
