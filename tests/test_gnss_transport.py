@@ -2,6 +2,7 @@
 TCP stream, a closed connection, UDP datagrams; every event counted and logged, never raised."""
 
 import logging
+import os
 import socket
 import time
 
@@ -45,18 +46,46 @@ def test_a_replugged_serial_receiver_is_reopened_after_the_backoff(tmp_path, cap
         rig.close()
 
 
-def test_a_missing_device_backs_off_exponentially_up_to_the_maximum(tmp_path):
+def test_a_missing_device_is_waited_for_then_backs_off_exponentially_up_to_the_maximum(tmp_path, caplog):
     d = drops()
     t = SerialTransport(tmp_path / "ttyACM9", 115200, d, **TIMING)
     now = S
     opens_tried = []
-    for _ in range(40):  # 4 s in 0.1 s steps
-        before = d.counts["open_failed"]
-        t.read(now)
-        if d.counts["open_failed"] > before:
-            opens_tried.append(round((now - S) * 1e-9, 1))
-        now += 100_000_000
-    assert opens_tried == [0.0, 0.5, 1.5, 3.5]  # backoff 0.5, 1, 2 (max), ...
+    with caplog.at_level(logging.INFO, logger="test.transport"):
+        for _ in range(50):  # 5 s in 0.1 s steps
+            before = d.counts["open_failed"]
+            t.read(now)
+            if d.counts["open_failed"] > before:
+                opens_tried.append(round((now - S) * 1e-9, 1))
+            now += 100_000_000
+    # waited for stall_s = 1 s (tried at 0, 0.5), then counted with backoff 0.5, 1, 2 (max), ...
+    assert opens_tried == [1.0, 1.5, 2.5, 4.5]
+    first_warning = next(r for r in caplog.records if r.levelno >= logging.WARNING)
+    assert "dropped open_failed (1 so far)" in first_warning.getMessage()
+    assert [r.getMessage() for r in caplog.records if r.levelno == logging.INFO] == [
+        f"serial {tmp_path / 'ttyACM9'}: not there yet, waiting up to 1.0 s"]
+
+
+def test_a_device_that_appears_while_the_driver_waits_is_opened_without_a_drop(tmp_path, caplog):
+    """The bench's start: the drivers start while the plant makes the ptys they read."""
+    d = drops()
+    link = tmp_path / "gnss.pty"
+    t = SerialTransport(link, 115200, d, **TIMING)
+    with caplog.at_level(logging.WARNING):
+        assert t.read(S) == b"" and not t.is_open
+        master, slave = os.openpty()
+        try:
+            link.symlink_to(os.ttyname(slave))
+            assert t.read(S + 400_000_000) == b"" and not t.is_open  # the next try is one initial backoff on
+            t.read(S + 500_000_000)
+            assert t.is_open and t.opens == 1
+            os.write(master, LINE)
+            assert read_until(t, S + 600_000_000, len(LINE)) == LINE
+        finally:
+            t.close()
+            os.close(master)
+            os.close(slave)
+    assert d.total() == 0 and not caplog.records
 
 
 @pytest.fixture

@@ -6,7 +6,11 @@ while closed). A failed open, a lost device (a USB receiver unplugged: its read 
 nothing), a closed or reset TCP connection and a stream silent for `stall_s` close the
 transport, count the event in `drops` and log it; the next open is tried after the backoff
 (`backoff_initial_s` doubling to `backoff_max_s`, reset by the first bytes of a new connection).
-Times come from the caller's clock, so the backoff runs on simulated time in lock-step.
+A serial device that is not there yet when the driver starts (the bench plant makes its ptys
+while the drivers start; a receiver still enumerating on USB) is waited for: logged once, tried
+again every `backoff_initial_s`, not counted, for up to `stall_s`; after that, or once it was
+opened, a failed open counts as above. Times come from the caller's clock, so the backoff runs
+on simulated time in lock-step.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ class Transport:
         self.opens = 0
         self.received = 0  # bytes read since the current open
         self.log = drops.log
+        self._first_try_ns: int | None = None
 
     def read(self, now_ns: int) -> bytes:
         if not self.is_open and not self._try_open(now_ns):
@@ -70,9 +75,16 @@ class Transport:
     def _try_open(self, now_ns: int) -> bool:
         if self._next_open_ns is not None and now_ns < self._next_open_ns:
             return False
+        if self._first_try_ns is None:
+            self._first_try_ns = now_ns
         try:
             self._open()
         except OSError as exc:
+            if self.opens == 0 and not self._present() and now_ns - self._first_try_ns < self._stall_ns:
+                if now_ns == self._first_try_ns:
+                    self.log.info("%s: not there yet, waiting up to %.1f s", self.name, self._stall_ns * 1e-9)
+                self._next_open_ns = now_ns + self._backoff0_ns
+                return False
             self.drops.add("open_failed", f"{self.name}: {exc}; retry in {self._schedule(now_ns):.1f} s")
             return False
         self.is_open, self._fresh, self._last_rx_ns, self.received = True, True, now_ns, 0
@@ -90,6 +102,10 @@ class Transport:
         self._next_open_ns = now_ns + delay_ns
         self._backoff_ns = min(2 * delay_ns, self._backoff_max_ns)
         return delay_ns * 1e-9
+
+    def _present(self) -> bool:
+        """Whether the device exists (a missing one is waited for at start-up); sockets always do."""
+        return True
 
     def _open(self) -> None:
         raise NotImplementedError
@@ -109,6 +125,9 @@ class SerialTransport(Transport):
         self.device, self.baud = device, baud
         self._port: serial.Serial | None = None
         self._readable: select.poll | None = None  # the open port's descriptor, polled before each read
+
+    def _present(self) -> bool:
+        return self.device.exists()  # False for a link to a pty that is gone, too
 
     def _open(self) -> None:
         try:
