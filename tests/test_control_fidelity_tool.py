@@ -134,3 +134,18 @@ def test_compare_holds_each_row_to_the_docs_current_table_and_names_what_differs
     assert [d.split(":")[0] for d in differences] == ["us06 icev wie", "us06 icev idm", "us06 icev mpc-u",
                                                       "us06 icev mpc-c", "us06 icev targets"]
     assert tool.compare(now.replace("us06 icev", "udds ev"), doc)[0] == f"udds ev wie: not in {doc}"
+
+
+def test_every_cell_runs_with_the_overrides_given(tool, tmp_path):
+    """`--set` goes to each cell's `vilrt start` (a stand-in checkout records the command line)."""
+    root = tmp_path / "checkout"
+    (root / ".venv" / "bin").mkdir(parents=True)
+    vilrt = root / ".venv" / "bin" / "vilrt"
+    vilrt.write_text(f'#!/bin/sh\necho "$@" > {tmp_path / "argv"}\n')
+    vilrt.chmod(0o755)
+    cell = tool.Cell("microsim", "ev", "wie")
+    assert tool.run_cell(cell, tmp_path / "out", 5.0, root, True, ("sim_server.sumo.seed=7", "a.b=1")) is None
+    argv = (tmp_path / "argv").read_text().split()
+    assert argv[:3] == ["start", "--fast", "--fused"]
+    assert argv[-4:] == ["--set", "sim_server.sumo.seed=7", "--set", "a.b=1"]
+    assert argv[argv.index("--scenario") + 1] == "microsim" and argv[argv.index("--duration") + 1] == "5.0"

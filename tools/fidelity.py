@@ -5,6 +5,7 @@
     tools/fidelity.py --only us06 --out runs/fidelity --rescore   # re-score finished runs
     tools/fidelity.py --jobs 2 --compare docs/fidelity.md         # and hold every row to the doc's tables
     tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout --separate  # e.g. before / after
+    tools/fidelity.py --only microsim --set sim_server.sumo.seed=7 --out runs/seed7  # other ring drivers
 
 Each cell is a lock-step run ``vilrt start --fast --fused --no-dashboard --scenario S --controller C
 --vehicle V --duration D`` (``--separate``: without ``--fused``, for a checkout older than fused
@@ -72,14 +73,17 @@ def parse_only(spec: str | None) -> list[Cell]:
     return list(dict.fromkeys(cells))
 
 
-def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path, fused: bool = True) -> Path | None:
-    """One lock-step run of the vilrt checkout ``root``; returns its recording (None if none)."""
+def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path, fused: bool = True,
+             overrides: tuple[str, ...] = ()) -> Path | None:
+    """One lock-step run of the vilrt checkout ``root`` (``overrides``: ``--set`` KEY=VALUE each);
+    returns its recording (None if none)."""
     run_dir = out / cell.name
     run_dir.mkdir(parents=True, exist_ok=True)
     cmd = [str(root / ".venv" / "bin" / "vilrt"), "start", "--fast", *(["--fused"] if fused else []), "--no-dashboard",
            "--scenario", cell.scenario, "--controller", cell.controller, "--vehicle", cell.vehicle,
            "--duration", str(duration_s or DURATION_S[cell.scenario]),
-           "--namespace", f"fid-{out.name}-{cell.name}", "--run-dir", str(run_dir)]
+           "--namespace", f"fid-{out.name}-{cell.name}", "--run-dir", str(run_dir),
+           *(arg for override in overrides for arg in ("--set", override))]
     with open(run_dir / "fidelity.log", "w") as log:
         rc = subprocess.run(cmd, cwd=root, stdout=log, stderr=subprocess.STDOUT).returncode
     rec = latest_recording(run_dir)
@@ -173,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--root", default=str(ROOT), help="vilrt checkout to run (its .venv and etc/)")
     ap.add_argument("--separate", action="store_true", help="run each cell's processes separately (not --fused)")
     ap.add_argument("--rescore", action="store_true", help="score the recordings already under --out, run nothing")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for every cell (vilrt start --set), e.g. sim_server.sumo.seed=7; repeatable")
     ap.add_argument("--compare", type=Path, metavar="DOC",
                     help="then compare every row with DOC's current tables (docs/fidelity.md); exit 1 if one differs")
     args = ap.parse_args(argv)
@@ -183,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         """Run the cell (unless re-scoring) and score it: a cell is scored as soon as its run ends,
         beside the runs still going, not all of them after the last."""
         rec = (latest_recording(out / cell.name) if args.rescore
-               else run_cell(cell, out, args.duration, Path(args.root), not args.separate))
+               else run_cell(cell, out, args.duration, Path(args.root), not args.separate, tuple(args.set)))
         return score(cell, rec) if rec is not None else (None, None)
 
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
