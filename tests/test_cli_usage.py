@@ -25,9 +25,11 @@ SMOKE = Path(__file__).resolve().parents[1] / "etc" / "campaigns" / "smoke.toml"
     (("status", "--bogus"), "vilrt status", "unrecognized arguments: --bogus"),
     (("calibrate", "fuel", "run.mcap", "--out", "e.toml", "--bogus"), "vilrt calibrate fuel",
      "unrecognized arguments: --bogus"),
+    (("start", "--fast", "--fused", "--workers", "2"), "vilrt start",
+     "argument --workers: not allowed with argument --fused"),
 ], ids=["soak-interval-negative", "soak-interval-zero", "report-lap-negative", "report-lap-zero", "report-lap-nan",
         "echo-count-negative", "echo-count-zero", "start-misspelt-option", "soak-unknown-option",
-        "status-unknown-option", "calibrate-unknown-option"])
+        "status-unknown-option", "calibrate-unknown-option", "start-fused-with-workers"])
 def test_bad_arguments_are_the_subcommands_usage_error(args, usage, says, tmp_path):
     result = vilrt(*args, "--namespace", "nobody-runs-this") if args[0] in ("echo", "status") else vilrt(*args)
     assert result.returncode == 2, result.stderr

@@ -371,12 +371,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "after 6 laps)")
     p.add_argument("--no-dashboard", action="store_true", help="log to stderr instead of showing the dashboard")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
-                        "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
-    p.add_argument("--fused", action="store_true",
-                   help="lock-step: every process's loop inside the supervisor's process, turn after turn, with the "
-                        "same topics and no hand-overs (clock.lockstep_processes; 1.3-1.5x faster measured, no process isolation)")
+    turns = p.add_mutually_exclusive_group()  # fused turns are taken one at a time, in one process
+    turns.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
+                            "same topics (clock.lockstep_workers; pays off with the SUMO ring, not on a drive cycle)")
+    turns.add_argument("--fused", action="store_true",
+                       help="lock-step: every process's loop inside the supervisor's process, turn after turn, with the "
+                            "same topics and no hand-overs (clock.lockstep_processes; 1.3-1.5x faster measured, no process "
+                            "isolation)")
     p.add_argument("--run-dir", default=None, help="where run logs go (default: ./runs or $VILRT_RUN_DIR)")
     p.add_argument("--scenario", choices=("us06", "udds", "microsim"), help="traffic: drive cycle or SUMO ring")
     p.add_argument("--controller", choices=CONTROLLER_SPELLINGS,
