@@ -23,6 +23,7 @@ import argparse
 import re
 import subprocess
 import sys
+import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,16 @@ from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
 from vilrt.formatting import doc_summary, value_or_dash  # noqa: E402
 from vilrt.plant.paper_traces import WINDOW_M, measured_window_fuel_g  # noqa: E402
 
-DURATION_S = {"microsim": 1800.0, "us06": 650.0, "udds": 1450.0}   # simulated seconds (a drive cycle: its pass)
+PAPER_CAMPAIGN = ROOT / "etc" / "campaigns" / "paper.toml"
+
+
+def duration_cap_s() -> float:
+    """The paper campaign's cap on a run (etc/campaigns/paper.toml `duration_s`): each run ends by
+    itself at its scenario's end (a drive cycle after its pass, the ring after its laps); the cap
+    only stops one that never gets there. (Until stop 33 the ring was capped at 1800 s, so a slow
+    cell completed 4 of its 5 scored laps and was scaled.)"""
+    with open(PAPER_CAMPAIGN, "rb") as f:
+        return float(tomllib.load(f)["campaign"]["duration_s"])
 
 
 @dataclass(frozen=True)
@@ -81,7 +91,7 @@ def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path, fused:
     run_dir.mkdir(parents=True, exist_ok=True)
     cmd = [str(root / ".venv" / "bin" / "vilrt"), "start", "--fast", *(["--fused"] if fused else []), "--no-dashboard",
            "--scenario", cell.scenario, "--controller", cell.controller, "--vehicle", cell.vehicle,
-           "--duration", str(duration_s or DURATION_S[cell.scenario]),
+           "--duration", str(duration_s or duration_cap_s()),
            "--namespace", f"fid-{out.name}-{cell.name}", "--run-dir", str(run_dir),
            *(arg for override in overrides for arg in ("--set", override))]
     with open(run_dir / "fidelity.log", "w") as log:
@@ -173,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", help="cells: scenario[:vehicle[:controller]],... (default: all 24)")
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (each scored as soon as it ends)")
     ap.add_argument("--out", default="runs/fidelity", help="one run directory per cell under here")
-    ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default per scenario)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated seconds at most (default: the paper campaign's cap; a run ends at its scenario's end)")
     ap.add_argument("--root", default=str(ROOT), help="vilrt checkout to run (its .venv and etc/)")
     ap.add_argument("--separate", action="store_true", help="run each cell's processes separately (not --fused)")
     ap.add_argument("--rescore", action="store_true", help="score the recordings already under --out, run nothing")
