@@ -1,6 +1,8 @@
 """tools/fidelity.py: cell selection and the paper | vilrt table with its issue-10 target verdicts
 (the runs themselves are lock-step stacks, exercised by tests/test_stack.py)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from tool_modules import load_tool
@@ -25,10 +27,15 @@ def _paper_score(tool, scenario, vehicle, ctl, energy_factor=1.0, headway_factor
     return tool.Score(travel, headway * headway_factor, mean_gap, max_gap, energy * energy_factor, 3, 3)
 
 
+def _one_draw(scores):
+    """A table's draws of single runs (the configured seed): controller -> {None: score}."""
+    return {ctl: {None: s} for ctl, s in scores.items()}
+
+
 def test_table_meets_every_target_on_the_paper_numbers_and_names_each_miss(tool):
-    exact = {c: _paper_score(tool, "us06", "icev", c) for c in tool.CONTROLLERS}
+    exact = _one_draw({c: _paper_score(tool, "us06", "icev", c) for c in tool.CONTROLLERS})
     assert "targets: all met" in tool.table("us06", "icev", exact)
-    off = dict(exact, **{"mpc-c": _paper_score(tool, "us06", "icev", "mpc-c", 1.3, 1.4)})
+    off = dict(exact, **_one_draw({"mpc-c": _paper_score(tool, "us06", "icev", "mpc-c", 1.3, 1.4)}))
     text = tool.table("us06", "icev", off)
     assert "mpc-c saving off by +20.4 pp" in text          # -32.0 % -> -11.6 %
     assert "mpc-c headway +40 %" in text
@@ -122,9 +129,9 @@ def test_microsim_fuel_is_split_like_the_papers_lap3_traces_window_rest_and_stan
 def test_compare_holds_each_row_to_the_docs_current_table_and_names_what_differs(tool, tmp_path):
     """`--compare docs/fidelity.md`: the doc's first table per scenario and vehicle is the current
     one (older stops' tables follow it); every printed row against it, the fuel split ignored."""
-    exact = {c: _paper_score(tool, "us06", "icev", c) for c in tool.CONTROLLERS}
+    exact = _one_draw({c: _paper_score(tool, "us06", "icev", c) for c in tool.CONTROLLERS})
     now = tool.table("us06", "icev", exact)
-    older = tool.table("us06", "icev", dict(exact, wie=_paper_score(tool, "us06", "icev", "wie", 1.1)))
+    older = tool.table("us06", "icev", dict(exact, wie={None: _paper_score(tool, "us06", "icev", "wie", 1.1)}))
     doc = tmp_path / "fidelity.md"
     doc.write_text(f"## Matrix\n\n{now.replace('### ', '#### ')}\n\n### An older stop\n\n{older.replace('### ', '#### ')}\n")
     rows = tool.table_rows(now)
@@ -149,3 +156,84 @@ def test_every_cell_runs_with_the_overrides_given(tool, tmp_path):
     assert argv[:3] == ["start", "--fast", "--fused"]
     assert argv[-4:] == ["--set", "sim_server.sumo.seed=7", "--set", "a.b=1"]
     assert argv[argv.index("--scenario") + 1] == "microsim" and argv[argv.index("--duration") + 1] == "5.0"
+
+
+def test_draws_of_the_ring_are_scored_as_their_mean_with_each_verdict_counted_per_draw(tool):
+    """`--seeds`: a cell's draws (seeds of the ring's drivers) are averaged; a target missed on the
+    mean says in how many draws it is missed, one met on the mean but missed in a draw says so, and
+    each draw's saving is against the WIE of the same draw."""
+    wie = tool.PAPER[("microsim", "ev")]["wie"][4]
+    idm_paper = tool.PAPER[("microsim", "ev")]["idm"][4]
+
+    def draw(wie_factor, idm_energy, travel_factor=1.0):
+        d = {c: _paper_score(tool, "microsim", "ev", c) for c in tool.CONTROLLERS}
+        d["wie"] = _paper_score(tool, "microsim", "ev", "wie", wie_factor)
+        d["idm"] = dataclasses.replace(d["idm"], travel_s=d["idm"].travel_s * travel_factor, energy=idm_energy)
+        return d
+
+    # IDM's saving against WIE per draw: -8.8 % (the paper's), -25 %, -20 %; mean -18.0 %
+    draws = {7: draw(1.0, idm_paper), 8: draw(1.0, 0.75 * wie, 1.05), 9: draw(1.0, 0.80 * wie)}
+    by_controller = {c: {seed: d[c] for seed, d in draws.items()} for c in tool.CONTROLLERS}
+    text = tool.table("microsim", "ev", by_controller)
+    assert text.startswith("### microsim ev, mean of 3 draws (seeds 7, 8, 9)")
+    mean_idm = (idm_paper + 0.75 * wie + 0.80 * wie) / 3
+    saving = 100 * (mean_idm / wie - 1)
+    idm_row = next(line for line in text.splitlines() if line.startswith("| idm |"))
+    assert f"{idm_paper:.3f} / {mean_idm:.3f}" in idm_row and f"/ {saving:+.1f} (" in idm_row
+    targets = next(line for line in text.splitlines() if line.startswith("targets (on the mean): "))
+    assert f"idm saving off by {saving + 8.8:+.1f} pp (missed in 2 of 3 draws: seed 8, seed 9)" in targets
+    # the travel time: +1.7 % on the mean (met), +5 % in draw 8
+    assert "met on the mean, missed in 1 of 3 draws (seed 8: idm travel time +5.0 %)" in targets
+    assert "wie" not in targets                                   # WIE met its targets in every draw
+    per_draw = next(line for line in text.splitlines() if line.startswith("| idm | ") and line.count("|") == 6)
+    assert per_draw.split("|")[3:6] == [" -8.8, 1429, 5.81 ", " -25.0, 1500, 5.81 ", " -20.0, 1429, 5.81 "]
+    # a draw's saving is against its own WIE: a WIE 10 % dearer in draw 9 only moves draw 9
+    draws[9]["wie"] = _paper_score(tool, "microsim", "ev", "wie", 1.1)
+    text = tool.table("microsim", "ev", {c: {seed: d[c] for seed, d in draws.items()} for c in tool.CONTROLLERS})
+    row = next(line for line in text.splitlines() if line.startswith("| idm | ") and line.count("|") == 6)
+    assert row.split("|")[5] == f" {100 * (0.80 / 1.1 - 1):+.1f}, 1429, 5.81 "
+
+
+def test_a_draw_missing_for_one_controller_is_left_out_of_every_mean(tool):
+    """Draws pair across controllers: a seed whose run failed for one controller is not averaged
+    into the others (their means would be over other traffic)."""
+    base = {c: _paper_score(tool, "microsim", "icev", c) for c in tool.CONTROLLERS}
+    dear = {c: _paper_score(tool, "microsim", "icev", c, 2.0) for c in tool.CONTROLLERS}
+    draws = {c: {1: base[c], 2: base[c], 3: dear[c]} for c in tool.CONTROLLERS}
+    del draws["mpc-c"][3]
+    text = tool.table("microsim", "icev", draws)
+    assert "mean of 2 draws (seeds 1, 2)" in text and "targets (on the mean): all met" in text
+    assert "seed 3" not in text
+
+
+def test_seeds_repeat_only_the_ring_cells_each_in_its_own_run_directory(tool, tmp_path):
+    cells = tool.with_seeds(tool.parse_only("microsim:ev:wie,us06:ev:wie"), (42, 1))
+    assert [c.name for c in cells] == ["microsim-ev-wie-s42", "microsim-ev-wie-s1", "us06-ev-wie"]
+    assert cells[1].overrides == ("sim_server.sumo.seed=1",) and cells[2].overrides == ()
+    assert tool.with_seeds(cells[2:], ()) == cells[2:]
+    assert tool.parse_seeds("42,1,2") == (42, 1, 2)
+    for bad in ("42,x", "1,1", ""):
+        with pytest.raises(Exception, match="integers|repeat"):
+            tool.parse_seeds(bad)
+    root = tmp_path / "checkout"
+    (root / ".venv" / "bin").mkdir(parents=True)
+    (root / ".venv" / "bin" / "vilrt").write_text(f'#!/bin/sh\necho "$@" > {tmp_path / "argv"}\n')
+    (root / ".venv" / "bin" / "vilrt").chmod(0o755)
+    tool.run_cell(cells[1], tmp_path / "out", 5.0, root, True, ("a.b=1",))
+    argv = (tmp_path / "argv").read_text().split()
+    assert argv[-4:] == ["--set", "a.b=1", "--set", "sim_server.sumo.seed=1"]
+    assert argv[argv.index("--run-dir") + 1] == str(tmp_path / "out" / "microsim-ev-wie-s1")
+    with pytest.raises(SystemExit):                              # --seeds and a seed of --set
+        tool.main(["--seeds", "1,2", "--set", "sim_server.sumo.seed=3", "--rescore", "--out", str(tmp_path)])
+
+
+def test_a_mean_of_draws_compares_only_with_a_mean_of_the_same_draws(tool, tmp_path):
+    single = {c: {None: _paper_score(tool, "microsim", "icev", c)} for c in tool.CONTROLLERS}
+    three = {c: {s: _paper_score(tool, "microsim", "icev", c) for s in (42, 1, 2)} for c in tool.CONTROLLERS}
+    doc = tmp_path / "fidelity.md"
+    doc.write_text(tool.table("microsim", "icev", three).replace("### ", "#### ") + "\n"
+                   + tool.table("microsim", "icev", single).replace("### ", "#### "))
+    assert tool.compare(tool.table("microsim", "icev", three), doc) == []
+    assert tool.compare(tool.table("microsim", "icev", single), doc) == []
+    other = {c: {s: _paper_score(tool, "microsim", "icev", c) for s in (42, 1, 3)} for c in tool.CONTROLLERS}
+    assert tool.compare(tool.table("microsim", "icev", other), doc)[0].endswith(f"wie: not in {doc}")

@@ -6,6 +6,7 @@
     tools/fidelity.py --jobs 2 --compare docs/fidelity.md         # and hold every row to the doc's tables
     tools/fidelity.py --only us06:icev:wie --root /path/to/other/checkout --separate  # e.g. before / after
     tools/fidelity.py --only microsim --set sim_server.sumo.seed=7 --out runs/seed7  # other ring drivers
+    tools/fidelity.py --only microsim --seeds 42,1,2 --jobs 2     # the ring as the mean of three draws
 
 Each cell is a lock-step run ``vilrt start --fast --fused --no-dashboard --scenario S --controller C
 --vehicle V --duration D`` (``--separate``: without ``--fused``, for a checkout older than fused
@@ -14,6 +15,11 @@ lock-step; the topics are the same either way) in its own ``--namespace`` (``fid
 scored with ``vilrt.analysis.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables) as
 soon as its run ends, beside the runs still going.
 Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets.
+``--seeds A,B,...`` runs each microsimulated cell once per seed of the ring's drivers
+(``sim_server.sumo.seed``, run directory ``<cell>-s<seed>``) and scores its mean, the verdicts with
+the number of draws that miss each target and a table of the draws: one ring run moves the EV
+savings by up to 8 pp (docs/fidelity.md, stop 33), more than the 5 pp target. The drive cycles
+have no random traffic and run once.
 ``vilrt campaign etc/campaigns/paper.toml`` runs the same matrix with resume, retries and Ray.
 """
 
@@ -41,6 +47,8 @@ from vilrt.formatting import doc_summary, value_or_dash  # noqa: E402
 from vilrt.plant.paper_traces import WINDOW_M, measured_window_fuel_g  # noqa: E402
 
 PAPER_CAMPAIGN = ROOT / "etc" / "campaigns" / "paper.toml"
+RING_SEED_KEY = "sim_server.sumo.seed"  # draws the ring's drivers (desired speed, W99's X), as VISSIM's seed
+SEEDED_SCENARIOS = ("microsim",)        # the scenarios with random traffic; a drive cycle has none
 
 
 def duration_cap_s() -> float:
@@ -57,10 +65,34 @@ class Cell:
     scenario: str
     vehicle: str
     controller: str
+    seed: int | None = None  # the ring's seed (`RING_SEED_KEY`); None: the configured one
 
     @property
     def name(self) -> str:
-        return f"{self.scenario}-{self.vehicle}-{self.controller}"
+        return f"{self.scenario}-{self.vehicle}-{self.controller}" + ("" if self.seed is None else f"-s{self.seed}")
+
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        return () if self.seed is None else (f"{RING_SEED_KEY}={self.seed}",)
+
+
+def with_seeds(cells: list[Cell], seeds: tuple[int, ...]) -> list[Cell]:
+    """Each seeded-scenario cell once per seed (``--seeds``); the other cells once."""
+    if not seeds:
+        return cells
+    return [Cell(c.scenario, c.vehicle, c.controller, seed) if c.scenario in SEEDED_SCENARIOS else c
+            for c in cells for seed in (seeds if c.scenario in SEEDED_SCENARIOS else (None,))]
+
+
+def parse_seeds(spec: str) -> tuple[int, ...]:
+    """``--seeds``: distinct integers, comma-separated."""
+    try:
+        seeds = tuple(int(item) for item in spec.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {spec!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds repeat: {spec!r}")
+    return seeds
 
 
 def parse_only(spec: str | None) -> list[Cell]:
@@ -85,15 +117,15 @@ def parse_only(spec: str | None) -> list[Cell]:
 
 def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path, fused: bool = True,
              overrides: tuple[str, ...] = ()) -> Path | None:
-    """One lock-step run of the vilrt checkout ``root`` (``overrides``: ``--set`` KEY=VALUE each);
-    returns its recording (None if none)."""
+    """One lock-step run of the vilrt checkout ``root`` (``overrides``: ``--set`` KEY=VALUE each, then
+    the cell's seed); returns its recording (None if none)."""
     run_dir = out / cell.name
     run_dir.mkdir(parents=True, exist_ok=True)
     cmd = [str(root / ".venv" / "bin" / "vilrt"), "start", "--fast", *(["--fused"] if fused else []), "--no-dashboard",
            "--scenario", cell.scenario, "--controller", cell.controller, "--vehicle", cell.vehicle,
            "--duration", str(duration_s or duration_cap_s()),
            "--namespace", f"fid-{out.name}-{cell.name}", "--run-dir", str(run_dir),
-           *(arg for override in overrides for arg in ("--set", override))]
+           *(arg for override in (*overrides, *cell.overrides) for arg in ("--set", override))]
     with open(run_dir / "fidelity.log", "w") as log:
         rc = subprocess.run(cmd, cwd=root, stdout=log, stderr=subprocess.STDOUT).returncode
     rec = latest_recording(run_dir)
@@ -120,16 +152,18 @@ def score(cell: Cell, recording: Path) -> tuple[Score | None, FuelSplit | None]:
     return paper.score(cell.scenario, cell.vehicle, laps), split
 
 
-def split_table(splits: dict[str, FuelSplit | None]) -> str:
+def split_table(splits: dict[str, FuelSplit | None], seed: int | None = None) -> str:
     """Where each controller's fuel goes per lap: the paper's lap-3 traces cover only a window of
-    the lap (moving fuel there), the rest of its table's per-lap fuel is outside them."""
+    the lap (moving fuel there), the rest of its table's per-lap fuel is outside them (``seed``:
+    the draw the splits are of, named in the heading)."""
     density = EnergyConfig().fuel.fuel_density_kgpl
     first, last = SCORED_LAPS["microsim"]
     laps = last - first + 1
     w0, w1 = WINDOW_M
     rows = [f"fuel per lap [g], paper / vilrt: moving in the traced window {w0:.0f}-{w1:.0f} m (paper: its lap 3, "
             "Fig. vilenergy); the rest of the lap (paper: its table's per-lap fuel less the window; vilrt: moving + "
-            "standstill); the whole lap; the richest commanded lambda (paper: sec. energy results)", "",
+            "standstill); the whole lap; the richest commanded lambda (paper: sec. energy results)"
+            + ("" if seed is None else f"; the draw with seed {seed}"), "",
             "| controller | window | rest | lap | rest share of lap | richest lambda |", "|---|---|---|---|---|---|"]
     for ctl, sp in splits.items():
         lap_p = PAPER[("microsim", "icev")][ctl][4] * density * 1e3 / laps
@@ -149,17 +183,18 @@ def split_table(splits: dict[str, FuelSplit | None]) -> str:
 
 def table_rows(text: str) -> dict[tuple[str, str], str]:
     """The rows of every paper | vilrt table in `text` (this tool's output, or docs/fidelity.md),
-    keyed by ("scenario vehicle", controller or "targets"); of a table that appears more than once
-    (the doc keeps older stops' tables below the current ones), the first."""
+    keyed by (heading, controller or "targets"), the heading "scenario vehicle" with its draws if
+    more than one (a mean of seeds compares only with a mean of the same seeds); of a table that
+    appears more than once (the doc keeps older stops' tables below the current ones), the first."""
     rows: dict[tuple[str, str], str] = {}
     group = None
     for line in text.splitlines():
-        heading = re.match(r"#{2,4} (microsim|us06|udds) (icev|ev)\b", line)
+        heading = re.match(r"#{2,4} ((?:microsim|us06|udds) (?:icev|ev)\b.*)$", line)
         if heading:
-            group = f"{heading[1]} {heading[2]}"
+            group = heading[1].strip()
         elif group and line.startswith("| ") and line.split("|")[1].strip() in CONTROLLERS:
             rows.setdefault((group, line.split("|")[1].strip()), line.strip())
-        elif group and line.startswith("targets:"):
+        elif group and line.startswith("targets"):
             rows.setdefault((group, "targets"), line.strip())
             group = None  # what follows a table's targets (the fuel split) is not the table
     return rows
@@ -190,10 +225,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rescore", action="store_true", help="score the recordings already under --out, run nothing")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for every cell (vilrt start --set), e.g. sim_server.sumo.seed=7; repeatable")
+    ap.add_argument("--seeds", type=parse_seeds, default=(), metavar="A,B,...",
+                    help=f"run each microsimulated cell once per seed ({RING_SEED_KEY}) and score the mean of the "
+                         "draws, with the spread (default: one run, the configured seed)")
     ap.add_argument("--compare", type=Path, metavar="DOC",
                     help="then compare every row with DOC's current tables (docs/fidelity.md); exit 1 if one differs")
     args = ap.parse_args(argv)
-    cells = parse_only(args.only)
+    cells = with_seeds(parse_only(args.only), args.seeds)
+    if any(override.split("=")[0].strip() == RING_SEED_KEY for override in args.set) and args.seeds:
+        ap.error(f"--seeds and --set {RING_SEED_KEY}=... are alternatives")
     out = Path(args.out).resolve()
 
     def scored(cell: Cell) -> tuple[Score | None, FuelSplit | None]:
@@ -205,14 +245,20 @@ def main(argv: list[str] | None = None) -> int:
 
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         scores = dict(zip(cells, pool.map(scored, cells)))
-    groups: dict[tuple[str, str], dict[str, tuple[Score | None, FuelSplit | None]]] = {}
-    for cell, cell_score in scores.items():
-        groups.setdefault((cell.scenario, cell.vehicle), {})[cell.controller] = cell_score
+    draws: dict[tuple[str, str], dict[str, dict]] = {}
+    split_seed = args.seeds[0] if args.seeds else None  # the fuel split is of one draw: the first seed's
+    splits: dict[str, FuelSplit | None] = {}
+    for cell, (cell_score, split) in scores.items():
+        draw = draws.setdefault((cell.scenario, cell.vehicle), {}).setdefault(cell.controller, {})
+        if cell_score is not None:
+            draw[cell.seed] = cell_score
+        if (cell.scenario, cell.vehicle) == ("microsim", "icev") and cell.seed == split_seed:
+            splits[cell.controller] = split
     printed = []
-    for (scenario, vehicle), cells in groups.items():
-        printed.append(table(scenario, vehicle, {ctl: sc for ctl, (sc, _) in cells.items()}))
+    for (scenario, vehicle), group in draws.items():
+        printed.append(table(scenario, vehicle, group))
         if (scenario, vehicle) == ("microsim", "icev"):
-            printed.append(split_table({ctl: sp for ctl, (_, sp) in cells.items()}))
+            printed.append(split_table(splits, split_seed))
     text = "\n".join(printed)
     print(text)
     if args.compare is None:

@@ -10,7 +10,7 @@ laps it did complete). Used by `vilrt campaign` (tables.md) and `tools/fidelity.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -205,46 +205,121 @@ def _cell(paper: float | None, vilrt: float | None, spec: str) -> str:
     return f"{value_or_dash(paper, spec)} / {value_or_dash(vilrt, spec)} ({value_or_dash(diff, diff_spec)})"
 
 
-def table(scenario: str, vehicle: str, scores: dict[str, Score | None]) -> str:
-    """The paper's table of one (scenario, vehicle) in its layout, every cell paper / vilrt
-    (difference), then the issue-10 target verdicts: ranking MPC-C < MPC-U < WIE, savings against
-    WIE within 5 pp, WIE energy within 15 %, headway of WIE / MPC-U / MPC-C within 25 %, travel time
-    within 3 %, microsimulation mean gap within 30 %."""
+Draws = Mapping[str, Mapping[object, Score]]
+"""Repetitions of each controller's cell: controller -> {draw label (the run's seed) -> its score}."""
+
+
+def target_misses(scenario: str, vehicle: str, scores: Mapping[str, Score | None]) -> dict[str, str]:
+    """The issue-10 targets `scores` (one score per controller) miss: key -> message. Ranking
+    MPC-C < MPC-U < WIE, savings against WIE within 5 pp, WIE energy within 15 %, headway of WIE /
+    MPC-U / MPC-C within 25 %, travel time within 3 %, microsimulation mean gap within 30 %."""
     paper = PAPER[(scenario, vehicle)]
+    wie = scores.get("wie")
+    misses: dict[str, str] = {}
+    for ctl in CONTROLLERS:
+        if ctl not in scores:
+            continue
+        p, s = paper[ctl], scores[ctl]
+        if s is None:
+            misses[f"{ctl} scored"] = f"{ctl}: no scored lap"
+            continue
+        save_p = None if ctl == "wie" else pct(p[4], paper["wie"][4])
+        save_v = pct(s.energy, wie.energy) if wie and ctl != "wie" else None
+        diff = None if save_v is None or save_p is None else save_v - save_p
+        if diff is not None and abs(diff) > 5.0:
+            misses[f"{ctl} saving"] = f"{ctl} saving off by {diff:+.1f} pp"
+        if ctl in ("wie", "mpc-u", "mpc-c") and s.headway_s is not None and abs(pct(s.headway_s, p[1])) > 25.0:
+            misses[f"{ctl} headway"] = f"{ctl} headway {pct(s.headway_s, p[1]):+.0f} %"
+        if abs(pct(s.travel_s, p[0])) > 3.0:
+            misses[f"{ctl} travel"] = f"{ctl} travel time {pct(s.travel_s, p[0]):+.1f} %"
+        if scenario == "microsim" and s.mean_gap_m is not None and abs(pct(s.mean_gap_m, p[2])) > 30.0:
+            misses[f"{ctl} gap"] = f"{ctl} mean gap {pct(s.mean_gap_m, p[2]):+.0f} %"
+    if wie and wie.energy is not None and abs(pct(wie.energy, paper["wie"][4])) > 15.0:
+        misses["wie energy"] = f"WIE energy {pct(wie.energy, paper['wie'][4]):+.1f} %"
+    e = {c: scores[c].energy for c in ("wie", "mpc-u", "mpc-c") if scores.get(c) and scores[c].energy is not None}
+    if len(e) == 3 and not e["mpc-c"] < e["mpc-u"] < e["wie"]:
+        misses["ranking"] = "ranking MPC-C < MPC-U < WIE broken"
+    return misses
+
+
+def paired_draws(draws: Draws) -> list[object]:
+    """The draw labels every controller of `draws` with any has, in the first one's order: a draw
+    is one seed of the ring for all four, so its savings compare like with like."""
+    labels = [list(d) for d in draws.values() if d]
+    return [label for label in labels[0] if all(label in other for other in labels[1:])] if labels else []
+
+
+def table(scenario: str, vehicle: str, draws: Draws) -> str:
+    """The paper's table of one (scenario, vehicle) in its layout, every cell paper / vilrt
+    (difference), then the issue-10 target verdicts (`target_misses`).
+
+    Each controller's row is the mean (`mean_score`) of its draws (repetitions with other seeds of
+    the ring's drivers; one draw: that run). With more than one paired draw the heading names them,
+    each verdict says in how many draws the target is missed, a target met on the mean but missed
+    in some draw is listed as such, and a table of the draws' savings, travel times and headways
+    follows: the paper drove each cell once, so a fair comparison is with the spread."""
+    paper = PAPER[(scenario, vehicle)]
+    labels = paired_draws(draws)
+    scores = {ctl: mean_score([d[label] for label in labels] if labels else list(d.values())) if d else None
+              for ctl, d in draws.items()}
     energy = "net fuel [L]" if vehicle == "icev" else "net energy [kWh]"
-    rows = [f"### {scenario} {vehicle}", "", "each cell: paper / vilrt (difference)", "",
+    heading = f"### {scenario} {vehicle}" + (f", mean of {len(labels)} draws (seeds {', '.join(map(str, labels))})"
+                                            if len(labels) > 1 else "")
+    rows = [heading, "", "each cell: paper / vilrt (difference)", "",
             f"| controller | travel time [s] | avg headway [s] | mean gap [m] | max gap [m] | {energy} | % vs WIE | laps |",
             "|---|---|---|---|---|---|---|---|"]
     wie = scores.get("wie")
-    verdicts: list[str] = []
+    first, last = SCORED_LAPS[scenario]
     for ctl in CONTROLLERS:
         if ctl not in scores:
             continue
         p, s = paper[ctl], scores[ctl]
         save_p = None if ctl == "wie" else pct(p[4], paper["wie"][4])
         save_v = pct(s.energy, wie.energy) if s and wie and ctl != "wie" else None
-        diff = None if save_v is None or save_p is None else save_v - save_p
-        first, last = SCORED_LAPS[scenario]
         rows.append(
             f"| {ctl} | {_cell(p[0], s and s.travel_s, '.0f')} | {_cell(p[1], s and s.headway_s, '.2f')} | "
             f"{_cell(p[2], s and s.mean_gap_m, '.0f')} | {_cell(p[3], s and s.max_gap_m, '.0f')} | "
             f"{_cell(p[4], s and s.energy, '.3f')} | {_cell(save_p, save_v, '+.1f')} | "
             f"{s.laps_scored if s else 0}/{last - first + 1} |")
-        if s is None:
-            verdicts.append(f"{ctl}: no scored lap")
-            continue
-        if diff is not None and abs(diff) > 5.0:
-            verdicts.append(f"{ctl} saving off by {diff:+.1f} pp")
-        if ctl in ("wie", "mpc-u", "mpc-c") and s.headway_s is not None and abs(pct(s.headway_s, p[1])) > 25.0:
-            verdicts.append(f"{ctl} headway {pct(s.headway_s, p[1]):+.0f} %")
-        if abs(pct(s.travel_s, p[0])) > 3.0:
-            verdicts.append(f"{ctl} travel time {pct(s.travel_s, p[0]):+.1f} %")
-        if scenario == "microsim" and s.mean_gap_m is not None and abs(pct(s.mean_gap_m, p[2])) > 30.0:
-            verdicts.append(f"{ctl} mean gap {pct(s.mean_gap_m, p[2]):+.0f} %")
-    if wie and wie.energy is not None and abs(pct(wie.energy, paper["wie"][4])) > 15.0:
-        verdicts.append(f"WIE energy {pct(wie.energy, paper['wie'][4]):+.1f} %")
-    e = {c: scores[c].energy for c in ("wie", "mpc-u", "mpc-c") if scores.get(c) and scores[c].energy is not None}
-    if len(e) == 3 and not e["mpc-c"] < e["mpc-u"] < e["wie"]:
-        verdicts.append("ranking MPC-C < MPC-U < WIE broken")
-    rows += ["", "targets: " + ("all met" if not verdicts else "; ".join(verdicts)), ""]
+    misses = target_misses(scenario, vehicle, scores)
+    if len(labels) <= 1:
+        rows += ["", "targets: " + ("all met" if not misses else "; ".join(misses.values())), ""]
+        return "\n".join(rows)
+    per_draw = [target_misses(scenario, vehicle, {ctl: d.get(label) for ctl, d in draws.items()}) for label in labels]
+
+    def missed_in(key: str) -> list[object]:
+        return [label for label, m in zip(labels, per_draw) if key in m]
+
+    def count(missed: list[object]) -> str:
+        return "in every draw" if len(missed) == len(labels) else f"in {len(missed)} of {len(labels)} draws"
+
+    verdicts = [f"{message} (missed {count(missed_in(key))}"
+                + ("" if len(missed_in(key)) == len(labels) else
+                   ": " + (", ".join(f"seed {label}" for label in missed_in(key)) or "none")) + ")"
+                for key, message in misses.items()]
+    verdicts += [f"met on the mean, missed {count(missed_in(key))} ("
+                 + ", ".join(f"seed {label}: {per_draw[labels.index(label)][key]}" for label in missed_in(key)) + ")"
+                 for key in dict.fromkeys(k for m in per_draw for k in m) if key not in misses]
+    rows += ["", "targets (on the mean): " + ("all met" if not verdicts else "; ".join(verdicts)), "",
+             draws_table(scenario, vehicle, draws, labels)]
     return "\n".join(rows)
+
+
+def draws_table(scenario: str, vehicle: str, draws: Draws, labels: Sequence[object]) -> str:
+    """Each paired draw's saving against its own WIE, travel time and average headway, per controller."""
+    paper = PAPER[(scenario, vehicle)]
+    cols = " | ".join(f"seed {label}" for label in labels)
+    rows = ["per draw: % vs WIE, travel time [s], avg headway [s] (paper first)", "",
+            f"| controller | paper | {cols} |", "|---|---|" + "---|" * len(labels)]
+    for ctl, d in draws.items():
+        if not d:
+            continue
+        save_p = None if ctl == "wie" else pct(paper[ctl][4], paper["wie"][4])
+        cells = []
+        for label in labels:
+            s, w = d[label], draws["wie"][label] if "wie" in draws else None
+            save = pct(s.energy, w.energy) if w and ctl != "wie" else None
+            cells.append(f"{value_or_dash(save, '+.1f')}, {s.travel_s:.0f}, {value_or_dash(s.headway_s, '.2f')}")
+        rows.append(f"| {ctl} | {value_or_dash(save_p, '+.1f')}, {paper[ctl][0]:.0f}, {paper[ctl][1]:.2f} | "
+                    + " | ".join(cells) + " |")
+    return "\n".join(rows + [""])

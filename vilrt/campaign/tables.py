@@ -34,21 +34,19 @@ def run_table(entries: list[dict]) -> str:
 
 
 def paper_tables(entries: list[dict]) -> list[str]:
-    """The paper's tables of the (scenario, vehicle) pairs among the finished stack runs."""
-    groups: dict[tuple[str, str], dict[str, list]] = {}
+    """The paper's tables of the (scenario, vehicle) pairs among the finished stack runs, each
+    controller's repetitions (its runs' seeds) as the table's draws."""
+    groups: dict[tuple[str, str], dict[str, dict]] = {}
     for e in entries:
         if e["status"] != "done":
             continue
         scenario, vehicle, controller = experiment_of(e["settings"], e["config"])
         s = paper.score(scenario, vehicle, laps_of(e))
-        cell = groups.setdefault((scenario, vehicle), {}).setdefault(paper.paper_controller(controller), [])
+        cell = groups.setdefault((scenario, vehicle), {}).setdefault(paper.paper_controller(controller), {})
         if s is not None:
-            cell.append(s)
-    out = []
-    for (scenario, vehicle) in sorted(groups, key=lambda g: (paper.SCENARIOS.index(g[0]), paper.VEHICLES.index(g[1]))):
-        scores = {c: paper.mean_score(v) if v else None for c, v in groups[(scenario, vehicle)].items()}
-        out.append(paper.table(scenario, vehicle, scores))
-    return out
+            cell[e["seed"]] = s
+    return [paper.table(scenario, vehicle, groups[(scenario, vehicle)])
+            for scenario, vehicle in sorted(groups, key=lambda g: (paper.SCENARIOS.index(g[0]), paper.VEHICLES.index(g[1])))]
 
 
 def write_tables(entries: list[dict], path) -> str:
