@@ -14,7 +14,8 @@ lock-step; the topics are the same either way) in its own ``--namespace`` (``fid
 ``--out`` trees can run at once) and ``--run-dir`` (``--jobs N`` at a time),
 scored with ``vilrt.analysis.report`` and ``vilrt.campaign.paper`` (the paper's scored laps and tables) as
 soon as its run ends, beside the runs still going.
-Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets.
+Prints, per (scenario, vehicle), the paper | vilrt | difference table and the issue-10 targets
+(on stdout; a line per finished cell with the time to go on stderr, and a failed run's log).
 ``--seeds A,B,...`` runs each microsimulated cell once per seed of the ring's drivers
 (``sim_server.sumo.seed``, run directory ``<cell>-s<seed>``) and scores its mean, the verdicts with
 the number of draws that miss each target and a table of the draws: one ring run moves the EV
@@ -29,6 +30,8 @@ import argparse
 import re
 import subprocess
 import sys
+import threading
+import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -129,7 +132,8 @@ def run_cell(cell: Cell, out: Path, duration_s: float | None, root: Path, fused:
     with open(run_dir / "fidelity.log", "w") as log:
         rc = subprocess.run(cmd, cwd=root, stdout=log, stderr=subprocess.STDOUT).returncode
     rec = latest_recording(run_dir)
-    print(f"{cell.name}: exit {rc}, {rec or 'no recording'}", flush=True)
+    if rc != 0 or rec is None:
+        print(f"{cell.name}: exit {rc}, {rec or 'no recording'} (log: {run_dir / 'fidelity.log'})", flush=True)
     return rec
 
 
@@ -236,12 +240,23 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seeds and --set {RING_SEED_KEY}=... are alternatives")
     out = Path(args.out).resolve()
 
+    t0, done, lock = time.monotonic(), [0], threading.Lock()
+
     def scored(cell: Cell) -> tuple[Score | None, FuelSplit | None]:
         """Run the cell (unless re-scoring) and score it: a cell is scored as soon as its run ends,
-        beside the runs still going, not all of them after the last."""
+        beside the runs still going, not all of them after the last. Prints a progress line."""
+        started = time.monotonic()
         rec = (latest_recording(out / cell.name) if args.rescore
                else run_cell(cell, out, args.duration, Path(args.root), not args.separate, tuple(args.set)))
-        return score(cell, rec) if rec is not None else (None, None)
+        result = score(cell, rec) if rec is not None else (None, None)
+        with lock:
+            done[0] += 1
+            elapsed = time.monotonic() - t0
+            eta = elapsed / done[0] * (len(cells) - done[0])
+            print(f"[{done[0]}/{len(cells)}] {cell.name}: {'scored' if result[0] else 'NOT scored'} "
+                  f"({time.monotonic() - started:.0f} s; {elapsed / 60:.1f} min so far, ~{eta / 60:.0f} min to go)",
+                  file=sys.stderr, flush=True)
+        return result
 
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         scores = dict(zip(cells, pool.map(scored, cells)))
