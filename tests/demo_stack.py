@@ -3,7 +3,7 @@ the runtime without the vehicle processes. A test config selects it with
 `stack = "demo_stack:DEMO"` and enables the extra processes it needs (`[process.staller]`)."""
 
 from vilrt.config import ProcessConfig
-from vilrt.core.stack import Stack
+from vilrt.core.stack import BENCH, Stack
 from vilrt.msgs.topics import ESTOP, SIM_SERVER, cycle_topic
 from vilrt.shm.namespace import record_dtype
 
@@ -34,6 +34,9 @@ DEMO = Stack(processes=(
     ProcessConfig(name="affinity_probe", entry="fixture_procs:affinity_probe", rate_hz=10.0, enabled=False),
     ProcessConfig(name="simserver", entry="fixture_procs:FinishingSimServer", rate_hz=10.0, enabled=False,
                   writes=("sim.server",)),  # reports its scenario finished (VILRT_TEST_FINISH_S)
+    # a stand-in for the car (bench only, as the plant) and a vehicle-computer process, stamping their exits
+    ProcessConfig(name="car_stand_in", entry="fixture_procs:ExitStamp", rate_hz=10.0, enabled=False, profiles=BENCH),
+    ProcessConfig(name="driver", entry="fixture_procs:ExitStamp", rate_hz=10.0, enabled=False),
 ), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, SIM_SERVER))
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from demo_stack import DEMO_TOPICS
+from vilrt.core.stack import BENCH
 
 
 def staller(ctx):
@@ -70,6 +71,24 @@ class TopicDump:
         self(0)
         np.savez(self.path, **{t.replace(".", "_"): np.array(r) for t, r in self.records.items()},
                  lost=np.array([r.lost for r in self.readers.values()]))
+
+
+class ExitStamp:
+    """Appends "<process name> <CLOCK_MONOTONIC ns>" to VILRT_TEST_EXITS when it stops (its close),
+    after VILRT_TEST_EXIT_DELAY_S when it is a vehicle-computer process: the order the processes
+    of one shutdown ended in."""
+
+    def __init__(self, ctx):
+        self.name, self.path = ctx.process.name, Path(os.environ["VILRT_TEST_EXITS"])
+        self.delay_s = 0.0 if ctx.process.profiles == BENCH else float(os.environ.get("VILRT_TEST_EXIT_DELAY_S", "0"))
+
+    def __call__(self, now_ns):
+        pass
+
+    def close(self):
+        time.sleep(self.delay_s)
+        with open(self.path, "a") as f:
+            f.write(f"{self.name} {time.monotonic_ns()}\n")
 
 
 def affinity_probe(ctx):

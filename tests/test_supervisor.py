@@ -182,6 +182,20 @@ def test_duration_stops_cleanly_and_config_errors_exit_2(tmp_path, ns):
     assert "process.demo_signal.rate_hz" in result.stderr and str(bad) in result.stderr
 
 
+def test_a_real_time_shutdown_stops_the_vehicle_computer_before_the_benchs_stand_ins(tmp_path, ns):
+    """The plant's ptys and CAN bus outlive the drivers that read them (a driver stopping after its
+    device had vanished logged a lost device on every clean bench stop): the stand-in is signalled
+    only once the vehicle-computer process has exited, even one that takes 0.5 s to close."""
+    exits = tmp_path / "exits"
+    result = vilrt("start", "--config", str(write_config(tmp_path, DEMO_CONFIG + enable("car_stand_in", "driver"))),
+                   "--namespace", ns.name, "--no-dashboard", "--duration", "1.5", "--run-dir", str(tmp_path / "runs"),
+                   env=child_env(VILRT_TEST_EXITS=str(exits), VILRT_TEST_EXIT_DELAY_S="0.5"))
+    assert result.returncode == 0, result.stderr
+    stamps = dict(line.split() for line in exits.read_text().splitlines())
+    assert int(stamps["car_stand_in"]) > int(stamps["driver"]), stamps
+    assert ns.leftovers() == []
+
+
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_run_ends_cleanly_when_the_simulation_server_reports_its_scenario_finished(tmp_path, ns, clock):
     finishing = DEMO_CONFIG + enable("simserver")

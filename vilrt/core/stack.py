@@ -28,6 +28,7 @@ from vilrt.msgs.topics import TOPICS, topic_table
 from vilrt.shm.namespace import TopicSpec
 
 BENCH = ("bench",)  # runs only on the bench (a simulated car, an embedded simulation server)
+VEHICLE_COMPUTER = "car"  # the profile of what runs on the car's computer (the bench runs it too)
 
 
 @dataclass(frozen=True)

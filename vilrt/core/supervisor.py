@@ -13,7 +13,9 @@ Responsibilities, in order of a run:
 4. stop on SIGINT/SIGTERM/SIGHUP (an SSH session ending), after `duration`, or when the simulation
    server reports its scenario finished (`finished` on `sim.server`: the ego drove its laps, or
    its pass of a drive cycle): latch e-stop "shutdown", give processes `shutdown_grace_s` to stop,
-   kill the rest, remove every shared-memory object. `run()` returns True when the run was clean:
+   kill the rest, remove every shared-memory object. In real time the vehicle computer's
+   processes are stopped first, then the bench's stand-ins for the car and the world
+   (`shutdown_waves`). `run()` returns True when the run was clean:
    every process stopped by itself with status 0, none was given up, no critical process was
    restarted and the e-stop latched for no fault (an operator's e-stop is not a fault). Otherwise
    `problems` says what happened.
@@ -63,7 +65,7 @@ from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
 from vilrt.core.fused import FusedHost, FusedProcess
 from vilrt.core.loop import LoopStats
 from vilrt.core.preflight import preflight
-from vilrt.core.stack import runtime_topics
+from vilrt.core.stack import VEHICLE_COMPUTER, runtime_topics
 from vilrt.core.systemd import SystemdNotifier
 from vilrt.core.turns import TurnCounts, TurnPlan
 from vilrt.msgs.enums import LoopState, ProcState
@@ -103,6 +105,17 @@ class Child:
     @property
     def pid(self) -> int:
         return self.popen.pid if self.popen else 0
+
+
+def shutdown_waves(children: list[Child]) -> list[list[Child]]:
+    """The order in which a real-time shutdown stops the processes: the vehicle computer's (those of
+    the `car` profile) first, then the bench's stand-ins for the car and the world (plant,
+    simserver). The serial lines, the CAN bus and the simulation link stay up until their users
+    have stopped, as a car stays on while its computer shuts down (with one wave, the INS driver saw
+    the plant's pty vanish and logged a lost device on every clean bench stop)."""
+    computer = [c for c in children if VEHICLE_COMPUTER in c.cfg.profiles]
+    stand_ins = [c for c in children if VEHICLE_COMPUTER not in c.cfg.profiles]
+    return [wave for wave in (computer, stand_ins) if wave]
 
 
 class Supervisor:
@@ -734,23 +747,13 @@ class Supervisor:
             self.estop.latch(f"shutdown: {reason}", SUPERVISOR, self.now_ns(), fault=False)
         if self._scheduler:  # processes wake up, see the stop flag and leave their loops
             self._scheduler.stop_all()
+            self._wait_stopped(self.children)
         else:
-            for child in self.children:
-                if child.popen is not None and child.popen.poll() is None:
-                    child.popen.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + self.runtime.supervisor.shutdown_grace_s
-        for child in self.children:
-            if child.popen is None:
-                continue
-            try:
-                rc = child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                log.error("%s did not stop within %.1f s: killing it", child.name, self.runtime.supervisor.shutdown_grace_s)
-                child.popen.kill()
-                rc = child.popen.wait()
-            if rc != 0:
-                self.problems.append(f"{child.name} stopped with status {rc}")
-            child.last_exit, child.popen, child.state = rc, None, ProcState.STOPPED
+            for wave in shutdown_waves(self.children):
+                for child in wave:
+                    if child.popen is not None and child.popen.poll() is None:
+                        child.popen.send_signal(signal.SIGTERM)
+                self._wait_stopped(wave)
         self.problems += self._run_problems()
         self._release()
         for problem in self.problems:
@@ -769,6 +772,22 @@ class Supervisor:
                      self.turns.given + handed, self.turns.beside, handed)
         log.info("stopped (%s), shutdown %s", reason, "NOT clean" if self.problems else "clean")
         return not self.problems
+
+    def _wait_stopped(self, children: list[Child]) -> None:
+        """Wait up to `shutdown_grace_s` for `children` to exit (SIGKILL after it), noting each exit."""
+        deadline = time.monotonic() + self.runtime.supervisor.shutdown_grace_s
+        for child in children:
+            if child.popen is None:
+                continue
+            try:
+                rc = child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.error("%s did not stop within %.1f s: killing it", child.name, self.runtime.supervisor.shutdown_grace_s)
+                child.popen.kill()
+                rc = child.popen.wait()
+            if rc != 0:
+                self.problems.append(f"{child.name} stopped with status {rc}")
+            child.last_exit, child.popen, child.state = rc, None, ProcState.STOPPED
 
     def _run_problems(self) -> list[str]:
         """What happened during the run that an operator must hear of: given-up processes,
