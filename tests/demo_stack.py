@@ -4,7 +4,7 @@ the runtime without the vehicle processes. A test config selects it with
 
 from vilrt.config import ProcessConfig
 from vilrt.core.stack import BENCH, Stack
-from vilrt.msgs.topics import ESTOP, SIM_SERVER, cycle_topic
+from vilrt.msgs.topics import ESTOP, SIM_SERVER, SURROUNDINGS, cycle_topic
 from vilrt.shm.namespace import record_dtype
 
 DEMO_SIGNAL = cycle_topic("demo.signal", record_dtype(("value", "<f8"), ("rate", "<f8"), ("index", "<u8")),
@@ -37,7 +37,9 @@ DEMO = Stack(processes=(
     # a stand-in for the car (bench only, as the plant) and a vehicle-computer process, stamping their exits
     ProcessConfig(name="car_stand_in", entry="fixture_procs:ExitStamp", rate_hz=10.0, enabled=False, profiles=BENCH),
     ProcessConfig(name="driver", entry="fixture_procs:ExitStamp", rate_hz=10.0, enabled=False),
-), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, SIM_SERVER))
+    ProcessConfig(name="surroundings", entry="fixture_procs:colliding_surroundings", rate_hz=10.0, enabled=False,
+                  writes=("sim.surroundings",)),
+), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, SIM_SERVER, SURROUNDINGS))
 
 
 def enable(*names: str) -> str:

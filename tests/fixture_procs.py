@@ -91,6 +91,18 @@ class ExitStamp:
             f.write(f"{self.name} {time.monotonic_ns()}\n")
 
 
+def colliding_surroundings(ctx):
+    """Fresh `sim.surroundings` with a leader at VILRT_TEST_GAP_M from the first cycle (a car placed
+    into its PV, or one driving into it at once)."""
+    out, gap_m = ctx.writer("sim.surroundings"), float(os.environ["VILRT_TEST_GAP_M"])
+
+    def step(now_ns):
+        out.record["t_ns"], out.record["fresh"], out.record["has_leader"], out.record["gap_m"] = now_ns, 1, 1, gap_m
+        out.publish()
+
+    return step
+
+
 def affinity_probe(ctx):
     """Writes the CPUs it may run on to VILRT_TEST_AFFINITY (one line, comma-separated) at set-up."""
     Path(os.environ["VILRT_TEST_AFFINITY"]).write_text(",".join(map(str, sorted(os.sched_getaffinity(0)))))

@@ -196,6 +196,24 @@ def test_a_real_time_shutdown_stops_the_vehicle_computer_before_the_benchs_stand
     assert ns.leftovers() == []
 
 
+@pytest.mark.parametrize("gap_m", [-0.5, 1.0])
+def test_a_collision_with_the_virtual_pv_latches_from_the_first_check_not_after_the_start_up_grace(tmp_path, ns, gap_m):
+    """The collision rule is judged on fresh data only, so it is armed from the start: a car
+    placed into its PV (or driving into it in second 1, stop 33's start-up collision) is stopped
+    long before `stale_grace_s`; a car close behind is not. In lock-step: the same at every run."""
+    config = DEMO_CONFIG + enable("surroundings") + "\n[experiment]\nstale_grace_s = 30.0\n"
+    result = vilrt("start", "--config", str(write_config(tmp_path, config, clock="lockstep")), "--namespace", ns.name,
+                   "--no-dashboard", "--duration", "3", "--run-dir", str(tmp_path / "runs"),
+                   env=child_env(VILRT_TEST_GAP_M=str(gap_m)))
+    if gap_m < 0:
+        assert result.returncode == 1, result.stderr
+        assert "collision with the virtual PV: sim.surroundings.gap_m = -0.5" in result.stderr
+    else:
+        assert result.returncode == 0, result.stderr
+        assert "collision with the virtual PV" not in result.stderr and "shutdown clean" in result.stderr
+    assert ns.leftovers() == []
+
+
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_run_ends_cleanly_when_the_simulation_server_reports_its_scenario_finished(tmp_path, ns, clock):
     finishing = DEMO_CONFIG + enable("simserver")

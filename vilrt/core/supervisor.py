@@ -628,14 +628,16 @@ class Supervisor:
         self.estop.publish(t_ns)
 
     def _check_rules(self, now_ns: int) -> None:
-        """Latch the e-stop on the first broken topic rule (after the start-up grace)."""
-        if self._rules_armed_ns is None:
-            if all(c.state is ProcState.RUNNING for c in self.children):
-                self._rules_armed_ns = now_ns + round(self.runtime.experiment.stale_grace_s * 1e9)
+        """Latch the e-stop on the first broken topic rule: a rule `from_start` from the first check,
+        the others after the start-up grace (`vilrt.core.estop_rules`)."""
+        if self._rules_armed_ns is None and all(c.state is ProcState.RUNNING for c in self.children):
+            self._rules_armed_ns = now_ns + round(self.runtime.experiment.stale_grace_s * 1e9)
+        if self.estop.latched:
             return
-        if now_ns < self._rules_armed_ns or self.estop.latched:
-            return
+        armed = self._rules_armed_ns is not None and now_ns >= self._rules_armed_ns
         for rule, reader in self._rule_readers:
+            if not (armed or rule.from_start):
+                continue
             reason = violation(rule, reader.latest(), now_ns, self.runtime.experiment)
             if reason is not None:
                 self._latch_fault(reason, "rules", now_ns)
