@@ -34,7 +34,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 ACCELERATOR, BRAKE, LOW_SPEED = 1, 2, 3  # paper Fig. SSLongiCtrl case numbers
-REGION_NAMES = {ACCELERATOR: "accelerator", BRAKE: "brake", LOW_SPEED: "low_speed"}
 
 
 @dataclass(frozen=True, slots=True)

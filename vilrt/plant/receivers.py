@@ -47,7 +47,6 @@ if TYPE_CHECKING:
     from vilrt.core.runner import ProcessContext
 
 RECEIVER_EPOCH = datetime.datetime(2026, 6, 1, 8, 0, 0)  # receiver time at plant time 0 (a Monday)
-GPS_WEEK_S = 604800.0
 NMEA_QUALITY = {FixType.NO_FIX: 0, FixType.SINGLE: 1, FixType.DGPS: 2, FixType.RTK_FIXED: 4,
                 FixType.RTK_FLOAT: 5, FixType.DEAD_RECKONING: 6}
 

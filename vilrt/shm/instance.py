@@ -176,15 +176,3 @@ def pid_alive(pid: int) -> bool:
     except (OSError, OverflowError, ValueError):  # ProcessLookupError among them
         return False
     return True
-
-
-def wait_for_instance(ns: Namespace, timeout_s: float) -> Manifest:
-    """Poll until the instance's manifest appears (for tools started right after `vilrt start`)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            return read_manifest(ns)
-        except NoInstance:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.05)

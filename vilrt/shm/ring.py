@@ -123,10 +123,6 @@ class _Ring:
         """Records lost by all readers of this topic together."""
         return _seqlock.load_u64(self._buf, _OFF_LOST)
 
-    @property
-    def writer_pid(self) -> int:
-        return _seqlock.load_u64(self._buf, _OFF_PID)
-
     def close(self) -> None:
         self.detach()  # the C side (Publisher / Cursor) lets go of the mapping first
         self._seg.close()

@@ -46,6 +46,7 @@ import math
 import tempfile
 from collections import deque
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import libsumo
 import numpy as np
@@ -57,6 +58,9 @@ from vilrt.sim.params import SumoWorldParams
 from vilrt.sim.sumo_net import lane_position, write_loop_net
 from vilrt.sim.vehicle_controller import CavObservation, ControllerFactory
 from vilrt.sim.world import EgoLaps, Neighbour, Plan, VehicleType
+
+if TYPE_CHECKING:
+    from vilrt.track import Track
 
 _VIRTUAL_ID_BASE = 10_000  # wire ids of virtual vehicles: 10000 + index
 _ROUTE_REPEATS = 1000  # laps a route lasts (> 2,000 km: no run ends by running out of route)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from vilrt.msgs.enums import FixType
@@ -42,9 +42,6 @@ class Epoch:
     def has(self, name: str) -> bool:
         value = getattr(self, name)
         return value is not None and not (isinstance(value, float) and math.isnan(value))
-
-
-EPOCH_FIELDS = frozenset(f.name for f in fields(Epoch))
 
 
 class Observation(NamedTuple):
