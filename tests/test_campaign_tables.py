@@ -21,7 +21,7 @@ def entry(controller: str, seed: int, energy_per_lap: float, status: str = "done
 
 def test_a_campaigns_seeds_are_the_draws_of_its_paper_table():
     wie_paper = PAPER[("microsim", "ev")]["wie"][4] / 5
-    entries = [entry("w99", 1, wie_paper), entry("w99", 2, 1.2 * wie_paper),
+    entries = [entry("w99", 2, 1.2 * wie_paper), entry("w99", 1, wie_paper),   # in the order the runs ended
                entry("idm", 1, 0.9 * wie_paper), entry("idm", 2, 0.9 * wie_paper),
                entry("idm", 3, 5.0 * wie_paper),                       # no WIE of seed 3: not paired
                entry("mpc_u", 1, wie_paper, status="failed"),          # a failed run scores nothing

@@ -37,7 +37,7 @@ def paper_tables(entries: list[dict]) -> list[str]:
     """The paper's tables of the (scenario, vehicle) pairs among the finished stack runs, each
     controller's repetitions (its runs' seeds) as the table's draws."""
     groups: dict[tuple[str, str], dict[str, dict]] = {}
-    for e in entries:
+    for e in sorted(entries, key=lambda e: e["seed"]):  # the draws in seed order, not in the order runs ended
         if e["status"] != "done":
             continue
         scenario, vehicle, controller = experiment_of(e["settings"], e["config"])
