@@ -37,6 +37,17 @@ def test_a_campaigns_seeds_are_the_draws_of_its_paper_table():
     assert [cell.split(",")[0].strip() for cell in per_draw.split("|")[3:5]] == ["-10.0", "-25.0"]
 
 
+def test_draws_without_a_scored_wie_have_no_savings_but_every_other_metric():
+    wie_paper = PAPER[("microsim", "ev")]["wie"][4] / 5
+    entries = [entry("idm", s, 0.9 * wie_paper) for s in (1, 2)] + [entry("mpc_u", s, wie_paper) for s in (1, 2)]
+    entries += [entry("w99", s, wie_paper) | {"metrics": {"paper_laps": []}} for s in (1, 2)]
+    (text,) = paper_tables(entries)
+    rows = [line for line in text.splitlines() if line.count("|") == 5][2:]
+    assert [r.split("|")[1].strip() for r in rows] == ["idm", "mpc-u"]     # the paper's order, no WIE draws
+    assert all(cell.split(",")[0].strip() == "-" for r in rows for cell in r.split("|")[3:5])
+    assert "wie: no scored lap (missed in every draw)" in text
+
+
 def test_a_campaign_without_seeds_prints_the_single_runs():
     wie_paper = PAPER[("microsim", "ev")]["wie"][4] / 5
     (text,) = paper_tables([entry("w99", 0, wie_paper), entry("idm", 0, 0.9 * wie_paper)])

@@ -311,13 +311,14 @@ def draws_table(scenario: str, vehicle: str, draws: Draws, labels: Sequence[obje
     cols = " | ".join(f"seed {label}" for label in labels)
     rows = ["per draw: % vs WIE, travel time [s], avg headway [s] (paper first)", "",
             f"| controller | paper | {cols} |", "|---|---|" + "---|" * len(labels)]
-    for ctl, d in draws.items():
+    for ctl in CONTROLLERS:
+        d = draws.get(ctl)
         if not d:
             continue
         save_p = None if ctl == "wie" else pct(paper[ctl][4], paper["wie"][4])
         cells = []
         for label in labels:
-            s, w = d[label], draws["wie"][label] if "wie" in draws else None
+            s, w = d[label], draws.get("wie", {}).get(label)
             save = pct(s.energy, w.energy) if w and ctl != "wie" else None
             cells.append(f"{value_or_dash(save, '+.1f')}, {s.travel_s:.0f}, {value_or_dash(s.headway_s, '.2f')}")
         rows.append(f"| {ctl} | {value_or_dash(save_p, '+.1f')}, {paper[ctl][0]:.0f}, {paper[ctl][1]:.2f} | "
