@@ -323,8 +323,10 @@ def test_a_damaged_chunk_of_a_finished_recording_is_read_up_to_the_damage(tmp_pa
     data[third.chunk_start_offset + third.chunk_length // 2] ^= 0xFF  # inside its compressed records
     full.write_bytes(bytes(data))
     run = load_run(full)
-    assert run.complete and "reading it record by record up to the damage" in caplog.text
+    assert "reading it record by record up to the damage" in caplog.text
     assert 0 < len(run.topics["ego.state"]["t_s"]) < 1600
+    assert not run.complete, "part of it is missing: not reported as a complete recording"
+    assert "INCOMPLETE" in _rendered(metrics(run))
 
 
 def test_a_cut_at_any_byte_never_crashes_the_report(tmp_path):

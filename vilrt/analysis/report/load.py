@@ -52,7 +52,7 @@ class RunData:
     counts: dict[str, int]
     config: dict  # the embedded runtime config, parsed ({} when absent or unparsable)
     metadata: dict[str, dict[str, str]]
-    complete: bool  # the file was finished (closing magic); False when cut short by a crash
+    complete: bool  # the file was finished (closing magic) and read whole; False when cut short or damaged
 
     def has(self, topic: str) -> bool:
         return topic in self.topics and len(self.topics[topic]["t_s"]) > 0
@@ -92,6 +92,7 @@ def load_run(path: Path | str) -> RunData:
     index = read_summary_index(path) if complete else None
     read = _read_indexed(path, index) if index is not None else None
     rows, counts, t_first, t_last = read if read is not None else _scan(path)
+    complete = complete and read is not None  # a damaged chunk: only what comes before it was read
     if t_first is None:
         raise RecordingError(f"{path} holds no messages (empty or cut short before the first flush)")
     topics = {}

@@ -48,7 +48,7 @@ def render_table(m: Metrics) -> Group:
         unit = "L" if m.truth.quantity == "fuel_l" else "kWh"
         rows.append((f"OBD estimate vs truth [{unit}]", f"{m.truth.estimate:.3f} vs {m.truth.truth:.3f} "
                      f"({m.truth.error:+.3f}, {value_or_dash(m.truth.error_pct, '+.1f', dash='—')} %)"))
-    rows.append(("Recording", f"{m.duration_s:.1f} s, {'complete' if m.complete else 'INCOMPLETE (cut short)'}"))
+    rows.append(("Recording", f"{m.duration_s:.1f} s, {'complete' if m.complete else 'INCOMPLETE (cut short or damaged: read up to where it ends)'}"))
     for name, value in rows:
         main.add_row(Text(name), Text(value))
     parts: list = [main]
