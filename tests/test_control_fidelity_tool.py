@@ -141,6 +141,11 @@ def test_compare_holds_each_row_to_the_docs_current_table_and_names_what_differs
     assert [d.split(":")[0] for d in differences] == ["us06 icev wie", "us06 icev idm", "us06 icev mpc-u",
                                                       "us06 icev mpc-c", "us06 icev targets"]
     assert tool.compare(now.replace("us06 icev", "udds ev"), doc)[0] == f"udds ev wie: not in {doc}"
+    # one cell of the table (--only us06:icev:wie): its row is compared, the partial targets line is not
+    off_wie = tool.table("us06", "icev", {"wie": {None: _paper_score(tool, "us06", "icev", "wie", 0.7)}})
+    assert "targets: WIE energy -30.0 %" in off_wie
+    assert tool.compare(off_wie, doc)[0].startswith("us06 icev wie:") and len(tool.compare(off_wie, doc)) == 1
+    assert tool.compare(tool.table("us06", "icev", {"wie": exact["wie"]}), doc) == []
 
 
 def test_every_cell_runs_with_the_overrides_given(tool, tmp_path):
@@ -225,6 +230,9 @@ def test_seeds_repeat_only_the_ring_cells_each_in_its_own_run_directory(tool, tm
     assert argv[argv.index("--run-dir") + 1] == str(tmp_path / "out" / "microsim-ev-wie-s1")
     with pytest.raises(SystemExit):                              # --seeds and a seed of --set
         tool.main(["--seeds", "1,2", "--set", "sim_server.sumo.seed=3", "--rescore", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as usage:                     # a --compare file that is not there: before any run
+        tool.main(["--compare", str(tmp_path / "missing.md"), "--rescore", "--out", str(tmp_path)])
+    assert usage.value.code == 2
 
 
 def test_a_mean_of_draws_compares_only_with_a_mean_of_the_same_draws(tool, tmp_path):

@@ -204,12 +204,21 @@ def table_rows(text: str) -> dict[tuple[str, str], str]:
     return rows
 
 
+def comparable_rows(printed: str) -> dict[tuple[str, str], str]:
+    """The rows of `printed` that a doc's tables can hold: the targets line only of a table with
+    every controller (a subset's verdicts, e.g. the WIE energy alone, differ from the whole's)."""
+    rows = table_rows(printed)
+    controllers = {group: {ctl for g, ctl in rows if g == group} for group, _ in rows}
+    return {key: row for key, row in rows.items()
+            if key[1] != "targets" or controllers[key[0]] >= {*CONTROLLERS, "targets"}}
+
+
 def compare(printed: str, doc: Path) -> list[str]:
-    """How the tables just printed differ from the current tables of `doc`: one line per row
-    that differs or that the doc lacks (empty: every row the same)."""
+    """How the tables just printed differ from the current tables of `doc`: one line per
+    comparable row (`comparable_rows`) that differs or that the doc lacks (empty: all the same)."""
     current = table_rows(doc.read_text())
     out = []
-    for key, row in table_rows(printed).items():
+    for key, row in comparable_rows(printed).items():
         if key not in current:
             out.append(f"{key[0]} {key[1]}: not in {doc}")
         elif current[key] != row:
@@ -235,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compare", type=Path, metavar="DOC",
                     help="then compare every row with DOC's current tables (docs/fidelity.md); exit 1 if one differs")
     args = ap.parse_args(argv)
+    if args.compare is not None and not args.compare.is_file():
+        ap.error(f"--compare: no such file: {args.compare}")
     cells = with_seeds(parse_only(args.only), args.seeds)
     if any(override.split("=")[0].strip() == RING_SEED_KEY for override in args.set) and args.seeds:
         ap.error(f"--seeds and --set {RING_SEED_KEY}=... are alternatives")
@@ -253,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
             done[0] += 1
             elapsed = time.monotonic() - t0
             eta = elapsed / done[0] * (len(cells) - done[0])
-            print(f"[{done[0]}/{len(cells)}] {cell.name}: {'scored' if result[0] else 'NOT scored'} "
+            state = "scored" if result[0] else "no recording" if rec is None else "NOT scored (no complete scored lap)"
+            print(f"[{done[0]}/{len(cells)}] {cell.name}: {state} "
                   f"({time.monotonic() - started:.0f} s; {elapsed / 60:.1f} min so far, ~{eta / 60:.0f} min to go)",
                   file=sys.stderr, flush=True)
         return result
@@ -278,8 +290,10 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.compare is None:
         return 0
-    rows, differences = len(table_rows(text)), compare(text, args.compare)
-    print(f"compared with {args.compare}: {rows - len(differences)} of {rows} rows the same", flush=True)
+    rows, differences = len(comparable_rows(text)), compare(text, args.compare)
+    skipped = len(table_rows(text)) - rows
+    print(f"compared with {args.compare}: {rows - len(differences)} of {rows} rows the same"
+          + (f" ({skipped} targets line(s) of partial tables not compared)" if skipped else ""), flush=True)
     for line in differences:
         print(line)
     return 1 if differences else 0
