@@ -12,6 +12,7 @@ from track_shapes import rounded_rectangle
 from vilrt.survey.build import survey_track
 from vilrt.survey.centreline import Fixes, SurveyError
 from vilrt.survey.track_dir import NETWORK, SUMMARY, load_track, write_track_directory
+from vilrt.ops.cli import main
 from vilrt.track import Track, TrackParams
 
 
@@ -103,12 +104,35 @@ def test_bad_recordings_are_a_clear_error_and_write_nothing(tmp_path):
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
     out = tmp_path / "out"
-    for path, why in ((tmp_path / "missing.mcap", "cannot read"), (garbage, "no sensors.rtk records")):
+    empty, csv = tmp_path / "empty.mcap", tmp_path / "drive.csv"
+    empty.write_bytes(b"")
+    csv.write_text("t,x,y\n0,1,2\n")
+    for path, why in ((tmp_path / "missing.mcap", "no such recording"), (garbage, "no sensors.rtk records"),
+                      (empty, "is empty"), (csv, "is not an MCAP recording")):
         result = vilrt("track", "survey", str(path), "--out", str(out))
         assert result.returncode == 2 and why in result.stderr and "Traceback" not in result.stderr
+        assert ("WARNING" in result.stderr and "read only up to the damage" in result.stderr) == (path == garbage)
     assert not out.exists()
     result = vilrt("track", "survey", "--out", str(out))
     assert result.returncode == 2 and not out.exists()
+
+
+@pytest.mark.parametrize("option, value", [
+    ("--smooth-m", "nan"), ("--smooth-m", "-3"), ("--top-speed", "0"), ("--top-speed", "inf"),
+    ("--lat-accel", "0"), ("--lat-accel", "-1"), ("--min-fix", "9"), ("--min-fix", "4.5")])
+def test_bad_numbers_are_a_usage_error_naming_the_option(option, value, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["track", "survey", str(tmp_path / "drive.mcap"), "--out", str(tmp_path / "out"), option, value])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and f"argument {option}: expected" in err.splitlines()[-1] and "Traceback" not in err
+
+
+def test_fixes_all_below_the_fix_type_say_so_with_the_rejection_counts():
+    truth = Track.from_params(TrackParams(straight_length_m=200.0, uturn_length_m=100.0))
+    fixes = drive(truth, 1.2)
+    fixes.fix_type[:] = 4  # RTK float throughout
+    with pytest.raises(SurveyError, match=rf"no fix passed the filters \(min fix type 5.*'fix': {fixes.x_m.size}"):
+        survey_track([fixes])
 
 
 def test_start_on_a_track_that_is_not_there_is_a_config_error(tmp_path, ns):

@@ -116,15 +116,18 @@ def recordings_in(run_dir: Path, stem: str = "recording") -> list[Path]:
     return [numbered[i] for i in sorted(numbered)]
 
 
-def _records(path: Path | str, open_chunks: bool = True) -> Iterator[object]:
+def _records(path: Path | str, open_chunks: bool = True,
+             damaged: Callable[[Exception], None] | None = None) -> Iterator[object]:
     """Every record of a recording in file order, stopping cleanly at the end of a file that was
-    cut short by a crash; the chunks' records (schemas, channels, messages) in place of each chunk,
-    or with `open_chunks=False` the chunks themselves, neither decompressed nor parsed."""
+    cut short by a crash or at a damaged record (then `damaged` gets the reader's error); the
+    chunks' records (schemas, channels, messages) in place of each chunk, or with
+    `open_chunks=False` the chunks themselves, neither decompressed nor parsed."""
     with open(path, "rb") as fh:
         try:
             yield from StreamReader(fh, skip_magic=False, emit_chunks=not open_chunks, validate_crcs=True).records
-        except (McapError, EOFError, ValueError, OSError, struct.error):  # struct.error: cut inside a record
-            return
+        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # struct.error: cut inside a record
+            if damaged is not None:
+                damaged(exc)
 
 
 def _decoder(path: Path | str, channel: Channel, schemas: dict[int, Schema]) -> Callable[[bytes], dict]:
@@ -145,13 +148,16 @@ def _decoder(path: Path | str, channel: Channel, schemas: dict[int, Schema]) -> 
     return checked
 
 
-def read_messages(path: Path | str, decode: Container[str] | None = None) -> Iterator[tuple[str, int, dict | None]]:
+def read_messages(path: Path | str, decode: Container[str] | None = None,
+                  damaged: Callable[[Exception], None] | None = None) -> Iterator[tuple[str, int, dict | None]]:
     """(topic, log_time_ns, decoded record) of every message, in file order: the values of
     `vilrt.msgs.ros1.Ros1Decoder` (arrays as lists, a missing float as None, text as str).
-    `decode`: only these topics' records are decoded, every other message comes with None."""
+    `decode`: only these topics' records are decoded, every other message comes with None.
+    `damaged`: called with the reader's error when the file ends before its footer (cut short) or
+    a record is damaged, where reading stopped."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[str, Callable[[bytes], dict] | None]] = {}
-    for record in _records(path):
+    for record in _records(path, damaged=damaged):
         if isinstance(record, Message):
             if (channel := channels.get(record.channel_id)) is not None:
                 topic, decoder = channel

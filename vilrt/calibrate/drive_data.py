@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -21,14 +22,29 @@ from vilrt.analysis.recording import read_messages
 from vilrt.control.calibration import CalibrationLog
 from vilrt.energy.fuel import FuelRow, FuelRowAssembler
 
+log = logging.getLogger(__name__)
+
 
 class DriveDataError(ValueError):
     """A recording is unreadable or lacks the topics a calibration needs."""
 
 
-def _messages(path: Path, topics: set[str]):
+def recorded_messages(path: Path, topics: set[str]):
+    """(topic, log time [ns], record) of `topics` in a recording; DriveDataError with `vilrt report`'s
+    message when it is missing, empty or not MCAP, and a warning when it was read only up to damage
+    or a cut (crash)."""
+    from vilrt.analysis.report.load import RecordingError, _check_file  # the report's checks of the file
+
+    def damaged(exc: Exception) -> None:
+        log.warning("WARNING: %s is damaged or cut short (%s%s): read only up to the damage", path,
+                    type(exc).__name__, f": {exc}" if str(exc) else "")
+
     try:
-        yield from ((topic, t, r) for topic, t, r in read_messages(path, decode=topics) if topic in topics)
+        _check_file(Path(path))
+        yield from ((topic, t, r) for topic, t, r in read_messages(path, decode=topics, damaged=damaged)
+                    if topic in topics)
+    except RecordingError as exc:
+        raise DriveDataError(str(exc)) from None
     except OSError as exc:
         raise DriveDataError(f"cannot read {path}: {exc.strerror or exc}") from None
 
@@ -43,7 +59,7 @@ def pedal_log(paths: list[Path]) -> CalibrationLog:
     for k, path in enumerate(paths):
         state: dict[int, tuple[float, float]] = {}
         pedal: dict[int, float] = {}
-        for topic, t_ns, r in _messages(path, {"ego.state", "lowlevel.status"}):
+        for topic, t_ns, r in recorded_messages(path, {"ego.state", "lowlevel.status"}):
             if topic == "ego.state":
                 state[t_ns] = (_number(r["v_mps"]), _number(r["a_mps2"]))
             else:
@@ -65,7 +81,7 @@ def fuel_rows(paths: list[Path]) -> tuple[list[FuelRow], float]:
     for path in paths:
         assembler = FuelRowAssembler()
         fuel = []
-        for topic, t_ns, r in _messages(path, {"obd.samples", "plant.truth"}):
+        for topic, t_ns, r in recorded_messages(path, {"obd.samples", "plant.truth"}):
             if topic == "plant.truth":
                 fuel.append(_number(r["fuel_l"]))
                 continue
@@ -86,7 +102,7 @@ def battery_series(paths: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     rows = []
     for path in paths:
         latest = {"voltage_v": math.nan, "soc_pct": math.nan}
-        for _, t_ns, r in _messages(path, {"obd.samples"}):
+        for _, t_ns, r in recorded_messages(path, {"obd.samples"}):
             name, value = str(r["name"]), _number(r["value"])
             if name in latest:
                 latest[name] = value

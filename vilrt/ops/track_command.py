@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vilrt.argtypes import positive, whole
+from vilrt.msgs.enums import FixType
 from vilrt.survey.centreline import Fixes, SurveyError, SurveyParams
 from vilrt.survey.zones import ZoneParams
 
@@ -21,16 +23,15 @@ _NAN = math.nan
 
 def rtk_fixes(path: Path) -> Fixes:
     """The ``sensors.rtk`` records of a recording as :class:`Fixes` (SurveyError when it has none)."""
-    from vilrt.analysis.recording import read_messages  # loaded when a survey runs, not for every `vilrt` command
+    from vilrt.calibrate.drive_data import DriveDataError, recorded_messages  # loaded when a survey runs
 
     rows = []
     try:
-        for topic, _, r in read_messages(path, decode={"sensors.rtk"}):
-            if topic == "sensors.rtk":
-                rows.append([_NAN if r.get(k) is None else r[k]
-                             for k in ("x_m", "y_m", "fix_type", "std_e_m", "std_n_m", "speed_mps")])
-    except OSError as exc:
-        raise SurveyError(f"cannot read {path}: {exc.strerror or exc}") from None
+        for _, _, r in recorded_messages(path, {"sensors.rtk"}):
+            rows.append([_NAN if r.get(k) is None else r[k]
+                         for k in ("x_m", "y_m", "fix_type", "std_e_m", "std_n_m", "speed_mps")])
+    except DriveDataError as exc:
+        raise SurveyError(str(exc)) from None
     if not rows:
         raise SurveyError(f"{path}: no sensors.rtk records (not a vilrt recording, or the GNSS driver never published)")
     a = np.array(rows, dtype=float)
@@ -70,10 +71,10 @@ def add_parser(sub) -> None:
     s = actions.add_parser("survey", help="centre line, 1 m waypoints, speed zones, SUMO network, plot")
     s.add_argument("recordings", type=Path, nargs="+", help="MCAP recordings of drives around the track (runs/<run>/recording.mcap)")
     s.add_argument("--out", type=Path, required=True, help="the track directory to write (etc/tracks/NAME/)")
-    s.add_argument("--lat-accel", type=float, default=zp.lat_accel_mps2,
+    s.add_argument("--lat-accel", type=positive("m/s^2"), default=zp.lat_accel_mps2,
                    help="lateral-acceleration limit of the curve zones [m/s^2] (default %(default)s: the paper's 7.0 m/s U-turns)")
-    s.add_argument("--top-speed", type=float, default=zp.top_speed_mps, help="limit outside curve zones [m/s]")
-    s.add_argument("--smooth-m", type=float, default=sp.smooth_m, help="smoothing along the loop [m]")
-    s.add_argument("--min-fix", type=int, default=sp.min_fix,
-                   help="lowest fix type surveyed (5 RTK fixed, 4 RTK float, 3 DGPS)")
+    s.add_argument("--top-speed", type=positive("m/s"), default=zp.top_speed_mps, help="limit outside curve zones [m/s]")
+    s.add_argument("--smooth-m", type=positive("metres"), default=sp.smooth_m, help="smoothing along the loop [m]")
+    s.add_argument("--min-fix", type=whole(int(FixType.NO_FIX), "fix type", int(FixType.RTK_FIXED)), default=sp.min_fix,
+                   help="lowest fix type surveyed (5 RTK fixed, 4 RTK float, 3 DGPS; default %(default)s)")
     s.set_defaults(func=cmd_track)

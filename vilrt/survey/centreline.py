@@ -205,6 +205,9 @@ def fit_centre_line(drives: list[Fixes], p: SurveyParams = SurveyParams()) -> Ce
         drive_laps = split_laps(points, p.close_m)
         rejected["partial_lap"] = rejected.get("partial_lap", 0) + len(points) - sum(len(lap) - 1 for lap in drive_laps)
         laps += drive_laps
+    if not laps and not rejected["partial_lap"]:
+        raise SurveyError(f"no fix passed the filters (min fix type {p.min_fix}, std <= {p.max_std_m} m, speed >= "
+                          f"{p.min_speed_mps} m/s, multipath jumps; rejected: {rejected})")
     if not laps:
         raise SurveyError(f"no complete lap: the drive never came back within {p.close_m} m of its first usable fix "
                           f"(rejected: {rejected})")
