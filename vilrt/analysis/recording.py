@@ -28,6 +28,7 @@ from typing import IO
 
 import foxglove
 import numpy as np
+import zstandard
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
@@ -116,6 +117,11 @@ def recordings_in(run_dir: Path, stem: str = "recording") -> list[Path]:
     return [numbered[i] for i in sorted(numbered)]
 
 
+# what the reader raises on a damaged or cut-short file: struct.error when cut inside a record,
+# ZstdError for a chunk whose compressed bytes are damaged
+_DAMAGE = (McapError, EOFError, ValueError, struct.error, zstandard.ZstdError)
+
+
 def _records(path: Path | str, open_chunks: bool = True,
              damaged: Callable[[Exception], None] | None = None) -> Iterator[object]:
     """Every record of a recording in file order, stopping cleanly at the end of a file that was
@@ -125,7 +131,7 @@ def _records(path: Path | str, open_chunks: bool = True,
     with open(path, "rb") as fh:
         try:
             yield from StreamReader(fh, skip_magic=False, emit_chunks=not open_chunks, validate_crcs=True).records
-        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # struct.error: cut inside a record
+        except (*_DAMAGE, OSError) as exc:
             if damaged is not None:
                 damaged(exc)
 
@@ -210,7 +216,7 @@ def read_indexed_messages(path: Path | str, index: SummaryIndex,
     """(topic, log_time_ns, decoded record) of the messages of `topics` only, in file order (those
     of `read_messages`): only the chunks that hold one are decompressed, and in them only a
     message's channel id is read unless it is wanted. A damaged chunk raises (McapError, ValueError
-    for a CRC mismatch, struct.error): `read_messages` reads such a file up to the damage."""
+    for a CRC mismatch or undecompressible bytes, struct.error): `read_messages` reads such a file up to the damage."""
     wanted = {cid: (c.topic, _decoder(path, c, index.schemas)) for cid, c in index.channels.items() if c.topic in topics}
     with open(path, "rb") as fh:
         for chunk_index in index.chunks:
@@ -218,7 +224,10 @@ def read_indexed_messages(path: Path | str, index: SummaryIndex,
                 continue
             fh.seek(chunk_index.chunk_start_offset + _RECORD_HEAD.size)
             chunk = Chunk.read(ReadDataStream(fh))
-            data = get_chunk_data_stream(chunk, validate_crc=True)[0].read(chunk.uncompressed_size)
+            try:
+                data = get_chunk_data_stream(chunk, validate_crc=True)[0].read(chunk.uncompressed_size)
+            except zstandard.ZstdError as exc:
+                raise ValueError(f"a damaged chunk at byte {chunk_index.chunk_start_offset}: {exc}") from None
             pos, end = 0, len(data)
             while pos < end:
                 opcode, length = _RECORD_HEAD.unpack_from(data, pos)
