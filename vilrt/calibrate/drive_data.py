@@ -12,13 +12,14 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from pathlib import Path
 
 import numpy as np
 
-from vilrt.analysis.recording import read_messages
+from vilrt.analysis.recording import read_messages, read_metadata
 from vilrt.control.calibration import CalibrationLog
 from vilrt.energy.fuel import FuelRow, FuelRowAssembler
 
@@ -51,6 +52,19 @@ def recorded_messages(path: Path, topics: set[str]):
 
 def _number(value) -> float:
     return math.nan if value is None else float(value)
+
+
+def recorded_vehicles(paths: list[Path]) -> dict[Path, str | None]:
+    """The ``experiment.vehicle`` each recording ran (its "vilrt" metadata: the experiment in
+    effect), None where it names none."""
+    vehicles = {}
+    for path in paths:
+        try:
+            experiment = json.loads(read_metadata(path).get("vilrt", {}).get("experiment", "{}"))
+        except ValueError:
+            experiment = {}
+        vehicles[path] = experiment.get("vehicle") if isinstance(experiment, dict) else None
+    return vehicles
 
 
 def pedal_log(paths: list[Path]) -> CalibrationLog:

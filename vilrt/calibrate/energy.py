@@ -18,13 +18,24 @@ from vilrt.energy.battery import battery_energy, fit_series_resistance
 from vilrt.energy.energy_config import EnergyConfig
 from vilrt.energy.fuel import FuelRow, calibrate_e_f, estimate_fuel_volume_l, fit_trim_bins
 
+# |e_F| above this is refused: e_F is the share of the closed-loop fuel trims (LTFT + STFT) that the
+# fuel system causes, constant over MAF (paper eq. mafcorrdef); an ECU's trims saturate at about
+# +-25 %, so a larger e_F says the known volume and the logged MAF disagree (a wrong volume, or
+# recordings of another drive), not that the fuel system is off by that much.
+MAX_E_F = 0.25
+
 
 def calibrate_fuel(rows: list[FuelRow], known_volume_l: float, config: EnergyConfig,
                    bin_width_gps: float = 10.0) -> tuple[EnergyConfig, list[str]]:
-    """E_A_bar per MAF bin and e_F from a drive of known fuel volume."""
+    """E_A_bar per MAF bin and e_F from a drive of known fuel volume; ValueError when
+    |e_F| > MAX_E_F."""
     centres, trims = fit_trim_bins(rows, bin_width_gps=bin_width_gps)
     params = replace(config.fuel, trim_factor_maf_gps=centres, trim_factor=trims, e_f=0.0)
     e_f = calibrate_e_f(rows, known_volume_l, params)
+    if not abs(e_f) <= MAX_E_F:
+        raise ValueError(f"e_F = {e_f:.3f} is outside +-{MAX_E_F} (an ECU's fuel-trim range): the known volume "
+                         f"{known_volume_l:.3f} L and the {estimate_fuel_volume_l(rows, params):.3f} L the OBD samples "
+                         "give at e_F = 0 cannot both be right; nothing written")
     params = replace(params, e_f=e_f)
     lines = [f"{'MAF bin [g/s]':>14} {'E_A_bar':>9}"]
     lines += [f"{c:14.1f} {t - e_f:9.4f}" for c, t in zip(centres, trims)]

@@ -1,7 +1,9 @@
 """``vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE``: calibrate from recorded drives
 (`drive_data`), report the fit, write the TOML the stack loads and a PNG next to it (``FILE.png``).
 
-- ``pedals --vehicle icev|ev``: the three pedal maps and the coast line
+- ``pedals [--vehicle icev|ev]``: the three pedal maps and the coast line of the vehicle the
+  recordings name (``experiment.vehicle`` in their metadata; a mix, or a different ``--vehicle``,
+  is refused)
   (`vilrt.control.calibration.fit_maps`, settings from ``lowlevel.toml`` ``[calibration]``); the
   pedal counts as held while within ``--pedal-tolerance``. A map the drives did not reach keeps the
   shipped surface (``pedal_maps/<vehicle>.toml``), and so does the idle speed when the drives
@@ -9,12 +11,14 @@
   speed-acceleration plane and each map's RMSE next to the shipped map's on the same samples; a
   map on fewer than ``calibrate_fits.FEW_CELLS`` covered cells gets a note suggesting a longer drive.
 - ``fuel``: E_A_bar per MAF bin and e_F (`energy.calibrate_fuel`) against ``--known-volume-l`` or,
-  on the bench, the fuel the car burnt (``plant.truth``).
+  on the bench, the fuel the car burnt (``plant.truth``), over the whole of each recording.
 - ``battery``: R_s (`energy.calibrate_battery`).
-The energy models keep every other parameter of ``energy.toml``.
+The energy models keep every other parameter of the existing ``FILE`` (so fuel and battery
+calibrate into one ``energy.toml``), or of the run's ``energy.toml`` when there is none.
 
-Exit 0 written; 2 when a recording is unreadable or lacks the data, or ``FILE`` (or its PNG)
-cannot be written, tried before the fit (the message says what). The
+Exit 0 written; 2 when a recording is unreadable or lacks the data, an existing ``FILE`` is not
+a valid energy.toml, the fit is impossible (`energy.MAX_E_F`), or ``FILE`` (or its PNG) cannot
+be written, tried before the fit (the message says what). The
 fits live in `vilrt.ops.calibrate_fits`, loaded only when a calibration runs, so that every other
 `vilrt` command starts without them.
 """
@@ -25,6 +29,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from vilrt.argtypes import positive
 from vilrt.output_paths import output_problem
 
 DRIVE_PEDAL_TOLERANCE = 0.02  # pedal travel a closed-loop drive's pedal may wander and still count as held
@@ -62,13 +67,13 @@ def add_parser(sub) -> None:
                        help="TOML to write (" + ("etc/pedal_maps/<vehicle>.toml" if name == "pedals" else "etc/energy.toml") + ")")
         m.set_defaults(func=cmd_calibrate)
         if name == "pedals":
-            m.add_argument("--vehicle", choices=("icev", "ev"), default="icev",
+            m.add_argument("--vehicle", choices=("icev", "ev"), default=None,
                            help="the recorded vehicle; its shipped maps (pedal_maps/<vehicle>.toml) keep what the "
-                                "drives did not reach (default %(default)s)")
-            m.add_argument("--pedal-tolerance", type=float, default=DRIVE_PEDAL_TOLERANCE,
+                                "drives did not reach (default: the one the recordings name; a different one is an error)")
+            m.add_argument("--pedal-tolerance", type=positive("pedal travel"), default=DRIVE_PEDAL_TOLERANCE,
                            help="pedal travel within which the pedal counts as held (default %(default)s)")
         elif name == "fuel":
-            m.add_argument("--known-volume-l", type=float, default=None,
+            m.add_argument("--known-volume-l", type=positive("litres"), default=None,
                            help="fuel used over the drives [L] (default on the bench: from plant.truth)")
-            m.add_argument("--bin-width-gps", type=float, default=10.0,
+            m.add_argument("--bin-width-gps", type=positive("g/s"), default=10.0,
                            help="width of the MAF bins of E_A_bar [g/s] (default %(default)s)")
