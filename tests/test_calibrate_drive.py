@@ -115,5 +115,5 @@ def test_r_s_from_an_ev_drive_and_recordings_without_the_data_are_refused(ev, ud
     assert vilrt_main(["calibrate", "fuel", *map(str, ev), "--out", str(tmp_path / "f.toml")]) == 2
     assert vilrt_main(["calibrate", "pedals", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "p.toml")]) == 2
     err = capsys.readouterr().err
-    assert "EV-CAN" in err and "MAF" in err and "cannot read" in err
+    assert "EV-CAN" in err and "MAF" in err and "no such recording" in err
     assert not any((tmp_path / n).exists() for n in ("b.toml", "f.toml", "p.toml"))

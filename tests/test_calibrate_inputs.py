@@ -12,7 +12,7 @@ import pytest
 
 from dyno import ev_run, icev_run
 from vilrt.analysis.recording import RecordingWriter, read_summary_index
-from vilrt.config import DEFAULT_CONFIG
+from vilrt.config import DEFAULT_CONFIG, ETC_DIR_ENV, OVERRIDES_ENV, find_config, load_runtime, use_runtime
 from vilrt.msgs import topics as T
 from vilrt.ops.cli import main
 
@@ -151,3 +151,18 @@ def test_a_cut_short_or_damaged_recording_is_fitted_up_to_the_damage_with_a_warn
         assert calibrate("fuel", path, "--out", tmp_path / "crc.toml") == 0
     assert f"WARNING: {path} is damaged or cut short (ZstdError" in caplog.text
     assert main(["report", "--no-plots", str(path)]) == 0  # the report, too, reads it up to the damage
+
+
+def test_the_help_suggests_a_config_directory_which_a_run_then_loads(drives, tmp_path, monkeypatch, capsys):
+    with pytest.raises(SystemExit):
+        calibrate("pedals", "--help")
+    help_text = capsys.readouterr().out
+    assert "etc/pedal_maps" not in help_text and "DIR/pedal_maps/<vehicle>.toml" in help_text
+    (tmp_path / "mycar").mkdir()
+    (tmp_path / "mycar" / "vilrt.toml").write_text("")  # docs/calibration.md's config directory
+    out = tmp_path / "mycar" / "pedal_maps" / "ev.toml"
+    assert calibrate("pedals", drives["ev"], "--out", out) == 0
+    monkeypatch.setenv(ETC_DIR_ENV, "")
+    monkeypatch.setenv(OVERRIDES_ENV, "[]")
+    use_runtime(load_runtime(tmp_path / "mycar" / "vilrt.toml", ('experiment.vehicle="ev"',)))
+    assert find_config("pedal_maps/ev.toml") == out

@@ -64,7 +64,9 @@ def add_parser(sub) -> None:
         m = models.add_parser(name, help=f"{what} from recordings")
         m.add_argument("recordings", type=Path, nargs="+", help="MCAP recordings (runs/<run>/recording.mcap)")
         m.add_argument("--out", type=Path, required=True,
-                       help="TOML to write (" + ("etc/pedal_maps/<vehicle>.toml" if name == "pedals" else "etc/energy.toml") + ")")
+                       help="TOML to write, into a config directory of your own (DIR/"
+                            + ("pedal_maps/<vehicle>.toml" if name == "pedals" else "energy.toml")
+                            + "; a run of DIR/vilrt.toml loads it; docs/calibration.md), not the packaged etc/")
         m.set_defaults(func=cmd_calibrate)
         if name == "pedals":
             m.add_argument("--vehicle", choices=("icev", "ev"), default=None,
