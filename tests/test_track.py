@@ -147,3 +147,32 @@ def test_zone_lookups_by_bisection_equal_the_zone_definition(track, s_m):
     bounds = sorted({b for zone in track.uturns for b in zone})
     nxt = next((b for b in bounds if b > s), bounds[0] + track.lap_length_m)
     assert track.limits_ahead(s_m) == (_limit_by_definition(track, s), _limit_by_definition(track, nxt), nxt - s)
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda rows: rows.__setitem__(7, rows[7].replace(",22.3000", ",nan")), "line 8 (speed_limit_mps = nan): a value that is not finite"),
+    (lambda rows: rows.__setitem__(3, rows[3].replace("0.0000,", "inf,", 1)), "line 4 (y_m = inf): a value that is not finite"),
+    (lambda rows: rows.__setitem__(20, rows[20].replace(",22.3000", ",0")), "line 21 (speed_limit_mps = 0): a speed limit <= 0"),
+    (lambda rows: rows.__setitem__(20, rows[20].replace(",22.3000", ",-5")), "line 21 (speed_limit_mps = -5): a speed limit <= 0"),
+    (lambda rows: rows.__delitem__(slice(51, None)), "the loop closes with a 49.0 m segment from the last row (line 51)"),
+], ids=["nan-limit", "inf-y", "zero-limit", "negative-limit", "cut-short"])
+def test_a_waypoint_map_with_bad_rows_names_the_file_and_the_row(edit, says, tmp_path):
+    rows = ETC_MAP.read_text().splitlines()
+    edit(rows)
+    bad = tmp_path / "waypoints.csv"
+    bad.write_text("\n".join(rows) + "\n")
+    with pytest.raises(ValueError) as exc:
+        Track.from_csv(bad)
+    assert str(exc.value).startswith(f"{bad}: ") and says in str(exc.value)
+
+
+def test_start_on_a_bad_waypoint_map_is_a_config_error_before_anything_starts(tmp_path, ns):
+    from instance_helpers import vilrt  # noqa: PLC0415 (a subprocess: the pre-flight of `vilrt start`)
+
+    track = tmp_path / "cut"
+    track.mkdir()
+    (track / "waypoints.csv").write_text("\n".join(ETC_MAP.read_text().splitlines()[:51]) + "\n")
+    result = vilrt("start", "--fast", "--no-dashboard", "--namespace", ns.name, "--duration", "1",
+                   "--run-dir", str(tmp_path / "runs"), "--track", str(track))
+    assert result.returncode == 2 and "experiment.track" in result.stderr and "is the map cut short?" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "runs").exists()

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 _CSV_HEADER = "s_m,x_m,y_m,heading_rad,speed_limit_mps"
+CLOSING_TOLERANCE = 3.0  # a waypoint map's closing segment may be this many times its median spacing
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,12 +120,30 @@ class Track:
     def from_csv(cls, path: str | Path) -> "Track":
         """Load a waypoint map; the loop closes from the last waypoint back to the first, and the
         low-speed zones are the runs of waypoints below the highest speed limit. A sixth column
-        (``curvature_1pm``, written by ``vilrt track survey``) is accepted and not used here."""
-        wp = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        (``curvature_1pm``, written by ``vilrt track survey``) is accepted and not used here.
+        ValueError naming the file (and the line) for a value that is not finite, a speed limit
+        <= 0, or a closing segment more than ``CLOSING_TOLERANCE`` times the median waypoint
+        spacing (a map cut short)."""
+        try:
+            wp = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
         if wp.shape[1] not in (5, 6) or wp.shape[0] < 8 or np.any(np.diff(wp[:, 0]) <= 0):
             raise ValueError(f"{path}: expected >= 8 rows of '{_CSV_HEADER}[,curvature_1pm]' with increasing s_m")
+        no_limit = np.zeros(wp.shape, dtype=bool)
+        no_limit[:, 4] = wp[:, 4] <= 0
+        for bad, what in ((~np.isfinite(wp), "a value that is not finite"), (no_limit, "a speed limit <= 0")):
+            if bad.any():
+                row, col = np.argwhere(bad)[0]
+                raise ValueError(f"{path}: line {row + 2} ({(_CSV_HEADER + ',curvature_1pm').split(',')[col]} = "
+                                 f"{wp[row, col]:g}): {what}")
         wp = wp[:, :5]
         closing = float(np.hypot(*(wp[0, 1:3] - wp[-1, 1:3])))
+        spacing = float(np.median(np.hypot(*np.diff(wp[:, 1:3], axis=0).T)))
+        if closing > CLOSING_TOLERANCE * spacing:
+            raise ValueError(f"{path}: the loop closes with a {closing:.1f} m segment from the last row (line "
+                             f"{len(wp) + 1}) to the first, over {CLOSING_TOLERANCE:g} times the {spacing:.2f} m "
+                             "waypoint spacing: is the map cut short?")
         lap = wp[-1, 0] + closing
         slow = wp[:, 4] < wp[:, 4].max()
         zones = []
