@@ -19,9 +19,7 @@ from vilrt.energy.energy_config import EnergyConfig
 from vilrt.toml_dump import to_toml
 
 FEW_CELLS = 10  # fewer covered cells than this: the report suggests a longer drive (docs/calibration.md)
-
-
-WINDOW = "window: the whole of each recording (vilrt report scores its driving window only)"
+WINDOW = "window: the whole of each recording (vilrt report scores its driving window only)"  # energy reports' line
 
 
 def vehicle_of(recordings: list[Path], given: str | None) -> str:
