@@ -44,3 +44,19 @@ def test_battery_calibration_fits_r_s(tmp_path, capsys):
     r_s = tomllib.loads(out.read_text())["battery"]["series_resistance_ohm"]
     assert r_s == pytest.approx(0.1, rel=0.2)
     assert "E_battery net" in capsys.readouterr().out
+
+
+def test_an_impossible_known_volume_or_a_bad_number_writes_nothing_and_says_why(tmp_path):
+    """A known volume three times what the MAF log gives is no fuel-trim error (|e_F| > MAX_E_F):
+    one line, nothing written; a volume <= 0 is a usage error."""
+    rows, truth_l = icev_run(seed=7, duration_s=200.0)
+    log = tmp_path / "dyno.csv"
+    _write(log, FuelRow._fields, rows)
+    out = tmp_path / "energy.toml"
+    with pytest.raises(SystemExit) as refused:
+        _tool().main(["fuel", "--log", str(log), "--known-volume-l", f"{3 * truth_l:.6f}", "--out", str(out)])
+    assert "outside +-0.25" in str(refused.value.code) and "nothing written" in str(refused.value.code)
+    assert not out.exists()
+    with pytest.raises(SystemExit) as usage:
+        _tool().main(["fuel", "--log", str(log), "--known-volume-l", "0", "--out", str(out)])
+    assert usage.value.code == 2

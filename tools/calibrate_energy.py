@@ -21,6 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from vilrt.argtypes import positive  # noqa: E402
 from vilrt.calibrate.energy import calibrate_battery, calibrate_fuel  # noqa: E402
 from vilrt.energy.energy_config import EnergyConfig  # noqa: E402
 from vilrt.energy.fuel import FuelRow  # noqa: E402
@@ -47,7 +48,10 @@ def read_columns(path: Path, names: tuple[str, ...]) -> list[tuple[float, ...]]:
 
 def calibrate_fuel_log(args: argparse.Namespace, config: EnergyConfig) -> EnergyConfig:
     rows = [FuelRow(*r) for r in read_columns(args.log, FuelRow._fields)]
-    config, lines = calibrate_fuel(rows, args.known_volume_l, config, args.bin_width_gps)
+    try:
+        config, lines = calibrate_fuel(rows, args.known_volume_l, config, args.bin_width_gps)
+    except ValueError as exc:  # an impossible fit (energy.MAX_E_F): nothing written
+        raise SystemExit(f"{args.log}: {exc}") from None
     print("\n".join(lines))
     return config
 
@@ -64,8 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="model", required=True)
     fuel = sub.add_parser("fuel", help="E_A_bar bins and e_F from a known-volume test")
     fuel.add_argument("--log", type=Path, required=True, help="CSV log: t_s, maf_gps, lambda_cmd, stft_pct, ltft_pct")
-    fuel.add_argument("--known-volume-l", type=float, required=True, help="fuel used over the log [L]")
-    fuel.add_argument("--bin-width-gps", type=float, default=10.0, help="width of the MAF bins [g/s] (default %(default)s)")
+    fuel.add_argument("--known-volume-l", type=positive("litres"), required=True, help="fuel used over the log [L]")
+    fuel.add_argument("--bin-width-gps", type=positive("g/s"), default=10.0,
+                      help="width of the MAF bins [g/s] (default %(default)s)")
     battery = sub.add_parser("battery", help="R_s fit and battery energy")
     battery.add_argument("--log", type=Path, required=True, help="CSV log: t_s, voltage_v, current_a, soc_pct")
     for p in (fuel, battery):
