@@ -9,7 +9,7 @@
     vilrt clean   [--namespace N] [--dry-run]   remove what crashed instances left in /dev/shm
     vilrt sim-server [--config etc/sim_server.toml] [flags of vilrt.sim.server_main]
     vilrt report RUN.mcap [--out DIR] [--json] [--x time|position] [--lap-m L] [--no-plots]
-    vilrt track survey RUN.mcap [...] --out etc/tracks/NAME/   a track from recorded RTK fixes
+    vilrt track survey RUN.mcap [...] --out mycar/tracks/NAME/ a track from recorded RTK fixes
     vilrt calibrate pedals|fuel|battery RUN.mcap [...] --out FILE   fit from recorded drives
     vilrt campaign FILE [--jobs N] [--backend local|ray] [--address ADDR] [--out DIR] | --report DIR [--jobs N]
     vilrt soak    [--duration 1h] [--fast [--workers N]] [--seed N] [--fault-interval S] [--faults K,..] [--config F] [--namespace N] [--run-dir D]
@@ -384,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=CONTROLLER_SPELLINGS,
                    help="car-following controller of the planner (the paper's name or the config's)")
     p.add_argument("--vehicle", choices=("icev", "ev"), help="simulated vehicle, pedal maps and OBD set-up")
-    p.add_argument("--track", help="a surveyed track: etc/tracks/NAME (vilrt track survey) or a directory path (default: the paper's stadium)")
+    p.add_argument("--track", help="a surveyed track: tracks/NAME of the config directory (vilrt track survey) or a directory path (default: the paper's stadium)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one key of any config file (repeatable), e.g. --set experiment.plan_max_age_s=0.3, "
                         "--set controllers.mpc_u.q_a=3000, --set sim_server.sumo.num_cavs=5")

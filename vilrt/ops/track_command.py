@@ -1,4 +1,4 @@
-"""``vilrt track survey RUN.mcap [RUN2.mcap ...] --out etc/tracks/NAME/``: a track directory
+"""``vilrt track survey RUN.mcap [RUN2.mcap ...] --out mycar/tracks/NAME/``: a track directory
 (``vilrt.survey.track_dir``) from the ``sensors.rtk`` fixes of recorded drives.
 
 Exit 0 with a one-paragraph summary; 2 when a recording is unreadable, has no RTK fixes, or they do
@@ -70,7 +70,8 @@ def add_parser(sub) -> None:
     actions = p.add_subparsers(dest="action", required=True)
     s = actions.add_parser("survey", help="centre line, 1 m waypoints, speed zones, SUMO network, plot")
     s.add_argument("recordings", type=Path, nargs="+", help="MCAP recordings of drives around the track (runs/<run>/recording.mcap)")
-    s.add_argument("--out", type=Path, required=True, help="the track directory to write (etc/tracks/NAME/)")
+    s.add_argument("--out", type=Path, required=True, help="the track directory to write: tracks/NAME/ of a config directory of your own (mycar/tracks/NAME/, "
+                        "run with --config mycar/vilrt.toml --track NAME; not etc/, the packaged defaults)")
     s.add_argument("--lat-accel", type=positive("m/s^2"), default=zp.lat_accel_mps2,
                    help="lateral-acceleration limit of the curve zones [m/s^2] (default %(default)s: the paper's 7.0 m/s U-turns)")
     s.add_argument("--top-speed", type=positive("m/s"), default=zp.top_speed_mps, help="limit outside curve zones [m/s]")
