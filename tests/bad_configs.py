@@ -114,6 +114,12 @@ CASES = [
     Case("override-range", V, args=("--set", "supervisor.check_period_s=-1"), key="supervisor.check_period_s", found="-1"),
     Case("override-section", V, args=("--set", "clock=3"), key="clock", found="int 3"),
     Case("override-unknown-process", V, args=("--set", "process.rate_hz=1"), key="process.rate_hz", found="unknown process"),
+    Case("override-braking-positive", "controllers.toml", args=("--set", "controllers.fallback_decel_mps2=2.0"),
+         key="fallback_decel_mps2", found="2.0"),
+    Case("override-horizon-short", "controllers.toml", args=("--set", "controllers.mpc_u.horizon_steps=1"),
+         key="mpc_u.horizon_steps", found="int 1"),
+    Case("override-motor-timeout", "vehicles/icev.toml", args=("--set", "vehicles.icev.motor_driver.command_timeout_s=100"),
+         key="motor_driver.command_timeout_s", found="100"),
     # unreadable runtime config
     Case("config-missing", V, delete, found="FileNotFoundError"),
     # every sub-config the stack reads, validated before start

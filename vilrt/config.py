@@ -79,6 +79,18 @@ def between(lo: float, hi: float, default: Any = dataclasses.MISSING) -> Any:
     return field(default=default, metadata={"range": (lo, hi)})
 
 
+# the range of every commanded braking acceleration (e-stop, fallbacks, braking limits): below zero,
+# so a sign slip cannot make "braking" accelerate, and no harder than tyres brake
+BRAKING_MPS2 = (-10.0, -0.1)
+
+
+def check_ranges(obj: Any) -> None:
+    """ConfigError when a field of the dataclass `obj` (one built in code, not read from a file)
+    lies outside its `between` range."""
+    for f in dataclasses.fields(obj):
+        _check_range(f, getattr(obj, f.name), type(obj).__name__, f.name)
+
+
 def _describe(value: Any) -> str:
     text = repr(value)
     if len(text) > 60:
@@ -417,7 +429,7 @@ class ExperimentConfig:
     vehicle: Literal["icev", "ev"] = "icev"
     can_interface: str = "vilrt_shm"  # "socketcan" on the car
     can_channel: str = "vehicle"
-    estop_decel_mps2: float = between(-10.0, -0.1, -3.0)  # controlled stop of the low level when the e-stop is latched
+    estop_decel_mps2: float = between(*BRAKING_MPS2, -3.0)  # controlled stop of the low level when the e-stop is latched
     plan_max_age_s: float = between(0.01, 10.0, 0.5)  # the low level rejects an older plan (brakes)
     ego_max_age_s: float = between(0.01, 10.0, 0.5)  # the planner rejects an older ego state (plans braking)
     actuator_feedback_max_age_s: float = between(0.01, 10.0, 0.5)  # e-stop when the motor driver has been silent this long

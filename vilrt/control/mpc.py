@@ -63,8 +63,6 @@ class MpcController:
         self._connected = variant == "c"
         self.mode = "mpc_c" if self._connected else "mpc_u"
         p = cfg.mpc_c if self._connected else cfg.mpc_u
-        if p.horizon_steps + 1 > PLAN_LEN:
-            raise ValueError(f"horizon_steps {p.horizon_steps} exceeds PLAN_LEN - 1 = {PLAN_LEN - 1}")
         self._p = p
         self.qp = CarFollowingQp(p)
         n = p.horizon_steps

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import piqp
 
+from vilrt.config import check_ranges
 from vilrt.control.following_params import MpcParams
 from vilrt.control.lag_model import discretize, prediction_matrices
 
@@ -57,9 +58,8 @@ class CarFollowingQp:
     """Paper eq. (mini) for one parameter set; call :meth:`solve` once per planner step."""
 
     def __init__(self, p: MpcParams) -> None:
+        check_ranges(p)  # MpcParams built in code, not read by vilrt.config
         n = p.horizon_steps
-        if n < 2:
-            raise ValueError(f"horizon_steps must be >= 2, got {n}")
         if len(p.rho) != 4 or len(p.accel_slope) != 2 or len(p.accel_intercept) != 2:
             raise ValueError("rho needs 4 values, accel_slope and accel_intercept 2 each")
         self.n = n

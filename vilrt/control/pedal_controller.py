@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from vilrt.config import BRAKING_MPS2, between, check_ranges
 from vilrt.control.pedal_map import ACCELERATOR, PedalMap
 from vilrt.control.pid import PID, PIDParams
 from vilrt.msgs.enums import PedalFlag
@@ -50,17 +51,17 @@ SATURATED, RATE_LIMITED, BAD_COMMAND, BAD_ESTIMATE, BAD_ACCEL, BAD_DT, STANDSTIL
 class PedalControllerParams:
     """Ensemble weight, actuator limits and fallbacks (values chosen here; see docstring)."""
 
-    map_weight: float = 0.5
-    accel_max: float = 1.0
-    brake_max: float = 1.0
-    rate_limit_per_s: float = 3.0
-    nominal_dt_s: float = 0.01
-    fallback_decel_mps2: float = -2.0
-    fallback_brake: float = 0.35
-    standstill_speed_mps: float = 0.1
-    standstill_brake: float = 0.3
-    max_abs_accel_mps2: float = 15.0  # plausibility bound for a_d and a_hat
-    max_speed_mps: float = 80.0       # plausibility bound for v_hat
+    map_weight: float = between(0.0, 1.0, 0.5)  # w of the ensemble
+    accel_max: float = between(0.0, 1.0, 1.0)  # pedal fractions
+    brake_max: float = between(0.0, 1.0, 1.0)
+    rate_limit_per_s: float = between(0.01, 1e6, 3.0)
+    nominal_dt_s: float = between(1e-4, 1.0, 0.01)
+    fallback_decel_mps2: float = between(*BRAKING_MPS2, -2.0)  # a_d for a non-finite command: braking
+    fallback_brake: float = between(0.05, 1.0, 0.35)  # with a bad estimate: must press the brake
+    standstill_speed_mps: float = between(0.0, 5.0, 0.1)
+    standstill_brake: float = between(0.0, 1.0, 0.3)
+    max_abs_accel_mps2: float = between(1.0, 100.0, 15.0)  # plausibility bound for a_d and a_hat
+    max_speed_mps: float = between(1.0, 200.0, 80.0)       # plausibility bound for v_hat
     pid: PIDParams = field(default_factory=PIDParams)
 
 
@@ -85,12 +86,7 @@ class PedalController:
     __slots__ = ("params", "pedal_map", "pid", "_pedal")
 
     def __init__(self, params: PedalControllerParams, pedal_map: PedalMap) -> None:
-        if not 0.0 <= params.map_weight <= 1.0:
-            raise ValueError("map_weight must be within [0, 1]")
-        if params.accel_max < 0 or params.brake_max < 0 or params.rate_limit_per_s <= 0:
-            raise ValueError("pedal limits must be >= 0 and the rate limit > 0")
-        if params.nominal_dt_s <= 0:
-            raise ValueError("nominal_dt_s must be positive")
+        check_ranges(params)  # params built in code, not read by vilrt.config
         self.params = params
         self.pedal_map = pedal_map
         self.pid = PID(params.pid)

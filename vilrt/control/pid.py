@@ -18,16 +18,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from vilrt.config import between, check_ranges
+
 
 @dataclass(frozen=True, slots=True)
 class PIDParams:
     """PID gains in signed pedal fraction per m/s^2 (tuned here; the paper gives no values)."""
 
-    kp: float = 0.1
-    ki: float = 2.5
-    kd: float = 0.002
-    derivative_tau_s: float = 0.05
-    integrator_limit: float = 1.0
+    kp: float = between(0.0, 100.0, 0.1)  # gains >= 0: a negative one is positive feedback
+    ki: float = between(0.0, 100.0, 2.5)
+    kd: float = between(0.0, 100.0, 0.002)
+    derivative_tau_s: float = between(0.0, 10.0, 0.05)
+    integrator_limit: float = between(0.0, 100.0, 1.0)
 
 
 class PID:
@@ -36,8 +38,7 @@ class PID:
     __slots__ = ("params", "integral", "last_increment", "_prev_error", "_d_filtered", "output")
 
     def __init__(self, params: PIDParams) -> None:
-        if params.derivative_tau_s < 0 or params.integrator_limit < 0:
-            raise ValueError("derivative_tau_s and integrator_limit must be >= 0")
+        check_ranges(params)  # params built in code, not read by vilrt.config
         self.params = params
         self.reset()
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import can
 
+from vilrt.config import between, check_ranges
 from vilrt.drivers.actuator_protocol import (
     PEDAL_CMD_ID,
     STEER_CMD_ID,
@@ -44,9 +45,11 @@ from vilrt.drivers.canbus import drain
 class MotorDriverParams:
     """Actuator-side safety settings."""
 
-    command_timeout_s: float = 0.025
-    failsafe_brake: float = 0.35  # brake pedal fraction pressed by the failsafe
-    recover_frames: int = 3
+    # the failsafe brakes after this much command silence: at most 0.5 s (11 m at 22 m/s), so a
+    # long one cannot switch it off; at least 5 ms (half a 100 Hz low-level period)
+    command_timeout_s: float = between(0.005, 0.5, 0.025)
+    failsafe_brake: float = between(0.05, 1.0, 0.35)  # brake pedal fraction pressed by the failsafe (it must brake)
+    recover_frames: int = between(1, 1000, 3)
 
 
 class MotorDriverSafety:
@@ -71,6 +74,7 @@ class MotorDriverSafety:
     )
 
     def __init__(self, params: MotorDriverParams = MotorDriverParams()) -> None:
+        check_ranges(params)  # params built in code, not read by vilrt.config
         self.params = params
         self.state = MotorDriverState.NO_COMMAND
         self.rejected = 0

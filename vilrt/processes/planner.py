@@ -13,6 +13,9 @@ Nor is a road whose traffic is unknown: until the simulation link delivers fresh
 road, since the PV may stand 2 m ahead. The controller then gets an unusable PV (NaN), so it
 returns its fallback (the MPC: its last plan while young, else bounded braking; at rest the car
 stays braked), the plan's flags carry NO_TRAFFIC and `inputs_ok = 0`.
+
+A QP that PIQP does not solve (flag SOLVER_FAILED: the MPC falls back) is logged as a warning the
+first time and every `SOLVER_FAILURES_LOGGED_EVERY`th time, with the count, and the total at exit.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from vilrt.msgs.enums import PlanFlag
 from vilrt.track import experiment_track
 
 UNKNOWN_TRAFFIC = PvInfo(math.nan, math.nan, math.nan, None)  # no fresh surroundings: the controller falls back
+SOLVER_FAILURES_LOGGED_EVERY = 100  # 10 s of failing solves at 10 Hz
 
 
 def pv_from_record(sur) -> PvInfo | None:
@@ -54,6 +58,8 @@ class PlannerProcess:
         self.ego, self.surroundings = ctx.reader("ego.state"), ctx.reader("sim.surroundings")
         self.out = ctx.writer("planner.plan")
         self.ego_max_age_ns = round(exp.ego_max_age_s * 1e9)
+        self.log = ctx.log
+        self.cycles = self.solver_failures = 0
 
     def __call__(self, now_ns: int) -> None:
         ego = self.ego.latest()
@@ -69,6 +75,9 @@ class PlannerProcess:
         pv = pv_from_record(sur) if traffic_known else UNKNOWN_TRAFFIC
         cmd = self.controller.step(state, pv, SpeedLimitAhead(v_now, v_next, distance))
         flags = cmd.flags if traffic_known else cmd.flags | PlanFlag.NO_TRAFFIC
+        self.cycles += 1
+        if flags & PlanFlag.SOLVER_FAILED:
+            self._solver_failed(cmd.solver_status, cmd.iterations)
         r = self.out.record
         r["t_ns"] = now_ns
         r["a_d_mps2"], r["v_d_mps"], r["plan_dt_s"] = cmd.a_d_mps2, cmd.v_d_mps, cmd.plan_dt_s
@@ -80,6 +89,16 @@ class PlannerProcess:
         r["speed_limit_mps"], r["collision_slack_m"] = v_now, cmd.collision_slack_m
         r["inputs_ok"] = ego_ok and traffic_known
         self.out.publish()
+
+    def _solver_failed(self, status: str, iterations: int) -> None:
+        self.solver_failures += 1
+        if self.solver_failures == 1 or self.solver_failures % SOLVER_FAILURES_LOGGED_EVERY == 0:
+            self.log.warning("QP not solved (%s after %d iterations), the plan falls back: %d of %d cycles so far",
+                             status, iterations, self.solver_failures, self.cycles)
+
+    def close(self) -> None:
+        if self.solver_failures:
+            self.log.warning("QP not solved in %d of %d cycles", self.solver_failures, self.cycles)
 
 
 def planner(ctx: ProcessContext) -> PlannerProcess:
