@@ -120,6 +120,8 @@ CASES = [
          key="mpc_u.horizon_steps", found="int 1"),
     Case("override-motor-timeout", "vehicles/icev.toml", args=("--set", "vehicles.icev.motor_driver.command_timeout_s=100"),
          key="motor_driver.command_timeout_s", found="100"),
+    Case("override-controllers-kind", "controllers.toml", args=("--set", "controllers.kind=idm"), key="kind",
+         found="unknown key"),
     # unreadable runtime config
     Case("config-missing", V, delete, found="FileNotFoundError"),
     # every sub-config the stack reads, validated before start

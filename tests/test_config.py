@@ -134,6 +134,25 @@ def test_syntax_error_is_reported_with_the_file(tmp_path):
     assert str(path) in str(err.value)
 
 
+def test_the_controller_is_named_by_experiment_controller_in_either_spelling(monkeypatch):
+    """Found in review: controllers.toml's `kind` was accepted and ignored, and
+    `experiment.controller=wie` refused although the command line takes the paper's names."""
+    from vilrt.config import OVERRIDES_ENV, PAPER_CONTROLLER_NAMES, use_runtime
+
+    for kind, paper in PAPER_CONTROLLER_NAMES.items():
+        assert load_runtime(None, (f"experiment.controller={paper}",)).experiment.controller == kind
+        assert load_runtime(None, (f"experiment.controller={kind}",)).experiment.controller == kind
+    with pytest.raises(ConfigError, match="one of 'mpc-u'") as err:
+        load_runtime(None, ("experiment.controller=pid",))
+    assert err.value.key == "experiment.controller"
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    use_runtime(load_runtime(None, ("controllers.kind=idm",)))
+    with pytest.raises(ConfigError, match="an unknown key") as err:
+        load_etc(ControllersConfig, "controllers.toml")
+    assert err.value.key == "kind"
+
+
 def test_unreadable_file(tmp_path):
     missing = tmp_path / "nope.toml"
     with pytest.raises(ConfigError, match="a readable TOML file") as err:

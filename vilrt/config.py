@@ -415,6 +415,19 @@ class ClockConfig:
                              f"lockstep_workers must be 1 (it is {self.lockstep_workers})")
 
 
+# the controller kinds (`experiment.controller`, the keys of `vilrt.control.controllers.BUILDERS`)
+# and the paper's name of each; config files, command lines and campaign files accept either spelling
+PAPER_CONTROLLER_NAMES = {"mpc_u": "mpc-u", "mpc_c": "mpc-c", "idm": "idm", "w99": "wie"}
+CONTROLLER_SPELLINGS = tuple(dict.fromkeys([*PAPER_CONTROLLER_NAMES.values(), *PAPER_CONTROLLER_NAMES]))
+ControllerName = Literal[CONTROLLER_SPELLINGS]  # type: ignore[valid-type]
+
+
+def controller_kind(name: str) -> str:
+    """The controller kind of a paper's name ("wie" -> "w99", "mpc-u" -> "mpc_u"); a kind, or any
+    other name, as it is."""
+    return {paper: kind for kind, paper in PAPER_CONTROLLER_NAMES.items()}.get(name, name)
+
+
 @dataclass(frozen=True, slots=True)
 class ExperimentConfig:
     """What the bench runs: scenario (traffic), controller (planner), vehicle (plant and maps).
@@ -425,7 +438,7 @@ class ExperimentConfig:
     """
 
     scenario: Literal["us06", "udds", "microsim"] = "us06"
-    controller: Literal["mpc_u", "mpc_c", "idm", "w99"] = "mpc_u"
+    controller: ControllerName = "mpc_u"  # a paper's name ("wie") is stored as its kind ("w99")
     vehicle: Literal["icev", "ev"] = "icev"
     can_interface: str = "vilrt_shm"  # "socketcan" on the car
     can_channel: str = "vehicle"
@@ -446,6 +459,9 @@ class ExperimentConfig:
     # standstill behind a close PV, the start of a drive cycle, the MPC-U buffer is violated by design)
     start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
     track: str = ""  # "" = the paper's stadium; a track directory: etc/tracks/<name> (vilrt track survey) or a path with "/"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", controller_kind(self.controller))
 
 
 @dataclass(frozen=True, slots=True)

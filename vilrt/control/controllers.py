@@ -1,7 +1,7 @@
-"""Build the configured high-level controller (the planner switches by ``ControllersConfig.kind``).
+"""Build the configured high-level controller (the planner's is ``experiment.controller``).
 
     from vilrt.control.controllers import build_controller
-    ctl = build_controller(cfg, dt_s=period)     # cfg: ControllersConfig (etc/controllers.toml)
+    ctl = build_controller(cfg, "mpc_u", dt_s=period)  # cfg: ControllersConfig (etc/controllers.toml)
     cmd = ctl.step(ego, pv, limits)              # see vilrt.control.interface
 
 Kinds: "mpc_u" (paper MPC-U), "mpc_c" (MPC-C, falls back to MPC-U per step without a fresh V2V
@@ -29,10 +29,9 @@ BUILDERS: dict[str, Callable[..., Controller]] = {  # (cfg, *, dt_s) -> controll
 }
 
 
-def build_controller(cfg: ControllersConfig, kind: str | None = None, *, dt_s: float) -> Controller:
-    """A new controller of ``kind`` (default ``cfg.kind``) for the control period ``dt_s``;
-    ValueError for an unknown kind or a period that is not a finite number > 0."""
-    kind = cfg.kind if kind is None else kind
+def build_controller(cfg: ControllersConfig, kind: str, *, dt_s: float) -> Controller:
+    """A new controller of ``kind`` for the control period ``dt_s``; ValueError for an unknown
+    kind or a period that is not a finite number > 0."""
     try:
         builder = BUILDERS[kind]
     except KeyError:

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from vilrt.config import BRAKING_MPS2, between
+# the controller names' table is the config's (experiment.controller); imported here by the command lines
+from vilrt.config import CONTROLLER_SPELLINGS, PAPER_CONTROLLER_NAMES, controller_kind  # noqa: F401
 from vilrt.msgs.enums import PLAN_LEN
 
 # Ranges (`between`): weights >= 0 (a negative one makes the QP non-convex: PIQP stops at its
@@ -113,23 +115,10 @@ class W99Params:
     comfort_decel_mps2: float = between(0.1, 10.0, 3.5)  # (vilrt) braking bound (a magnitude) unless a collision is imminent
 
 
-# the controller kinds (ControllersConfig.kind) and the paper's name of each; the command lines
-# and campaign files accept either spelling
-PAPER_CONTROLLER_NAMES = {"mpc_u": "mpc-u", "mpc_c": "mpc-c", "idm": "idm", "w99": "wie"}
-CONTROLLER_SPELLINGS = tuple(dict.fromkeys([*PAPER_CONTROLLER_NAMES.values(), *PAPER_CONTROLLER_NAMES]))
-
-
-def controller_kind(name: str) -> str:
-    """The controller kind of a paper's name ("wie" -> "w99", "mpc-u" -> "mpc_u"); a kind, or any
-    other name, as it is."""
-    return {paper: kind for kind, paper in PAPER_CONTROLLER_NAMES.items()}.get(name, name)
-
-
 @dataclass(frozen=True, slots=True)
 class ControllersConfig:
     """Everything the planner needs to build the configured controller (see controllers.py)."""
 
-    kind: str = "mpc_u"            # (vilrt) "mpc_u" | "mpc_c" | "idm" | "w99"
     fallback_decel_mps2: float = between(*BRAKING_MPS2, -3.0)  # (vilrt) bounded braking when inputs/plans are unusable
     u_min_mps2: float = between(*BRAKING_MPS2, -5.5)  # hardware braking limit for IDM/W99 (Table mpc, underline u)
     mpc_u: MpcParams = field(default_factory=MpcParams)
