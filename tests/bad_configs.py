@@ -101,6 +101,7 @@ CASES = [
          found="-2"),
     Case("cpu-latency-float", V, sub("cpu_latency_us = 0", "cpu_latency_us = 0.5"), "supervisor.cpu_latency_us",
          found="0.5"),
+    Case("etc-dir-missing", V, sub('etc_dir = "."', 'etc_dir = "ect"'), "instance.etc_dir", found="no directory"),
     Case("backoff-inconsistent", V, sub("restart_backoff_max_s = 10.0", "restart_backoff_max_s = 0.1"),
          "supervisor.restart_backoff_max_s", found="restart_backoff_initial_s"),
     # the stack table, resolved before any process is forked

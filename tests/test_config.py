@@ -134,6 +134,27 @@ def test_syntax_error_is_reported_with_the_file(tmp_path):
     assert str(path) in str(err.value)
 
 
+def test_a_leading_utf8_bom_is_ignored(tmp_path):
+    """Found in review: a BOM (as some Windows editors save) gave "syntax error (Invalid statement
+    (at line 1, column 1))"."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD_PROCESS.encode())
+    assert load_runtime(path).processes[0].rate_hz == 10.0
+    (tmp_path / "controllers.toml").write_bytes(b"\xef\xbb\xbf[mpc_u]\nq_a = 1234.0\n")
+    assert load(ControllersConfig, tmp_path / "controllers.toml").mpc_u.q_a == 1234.0
+
+
+def test_a_missing_etc_dir_is_an_error_naming_the_key(tmp_path):
+    """Found in review: a typo in `instance.etc_dir` silently ran the packaged defaults."""
+    path = write(tmp_path, GOOD_PROCESS + "\n[instance]\netc_dir = 'mnie'\n")
+    with pytest.raises(ConfigError, match="no directory") as err:
+        load_runtime(path)
+    assert err.value.key == "instance.etc_dir" and err.value.file == str(path)
+    (tmp_path / "mnie").write_text("")  # a file is no directory either
+    with pytest.raises(ConfigError, match="no directory"):
+        load_runtime(path)
+
+
 def test_the_controller_is_named_by_experiment_controller_in_either_spelling(monkeypatch):
     """Found in review: controllers.toml's `kind` was accepted and ignored, and
     `experiment.controller=wie` refused although the command line takes the paper's names."""

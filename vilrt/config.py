@@ -211,7 +211,7 @@ def read_toml(path: Path | str) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(path, "", "a readable TOML file", f"{type(exc).__name__}: {exc.strerror or exc}") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8").removeprefix("\ufeff")  # a UTF-8 BOM, as some Windows editors write, is no TOML
     except UnicodeDecodeError as exc:
         line = raw.count(b"\n", 0, exc.start) + 1
         raise ConfigError(path, f"line {line}", "a UTF-8 text file",
@@ -383,7 +383,7 @@ class InstanceConfig:
     """Identity of a running instance (its shared-memory namespace) and where its sub-configs are."""
 
     namespace: str = "vilrt"
-    etc_dir: str = ""  # where sub-config files are looked up first, relative to the runtime config file; "" = its directory (then: the packaged defaults)
+    etc_dir: str = ""  # where sub-config files are looked up first, relative to the runtime config file; "" = its directory (then: the packaged defaults); it must exist
 
     def __post_init__(self) -> None:
         try:
@@ -604,6 +604,8 @@ def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()
     stack = load_stack(cfg.stack, path)
     processes = resolve_processes(process_table, stack.profile(cfg.profile), path)
     cfg = dataclasses.replace(cfg, processes=processes, source=str(path.resolve()), overrides=tuple(overrides))
+    if not cfg.etc_dir.is_dir():  # a typo would silently run every sub-config from the packaged defaults
+        raise ConfigError(path, "instance.etc_dir", "a directory (relative to this file)", f"{cfg.etc_dir}, which is no directory")
     for override in sub:
         key = split_override(override, path)[0]
         if sub_config_key(cfg.etc_dir, key) is None:
