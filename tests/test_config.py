@@ -174,6 +174,23 @@ def test_the_controller_is_named_by_experiment_controller_in_either_spelling(mon
     assert err.value.key == "kind"
 
 
+def test_bench_rtk_float_episodes_end_before_the_fix_loss_estop(monkeypatch):
+    """Found in review: with `sensors.bench.fix_changes=true` the shipped mean float episode (4 s)
+    outlasted `rtk.fix_loss_max_age_s` (2 s), so runs latched "RTK fix lost while moving"."""
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.drivers.gnss.sensors_config import SensorDriversConfig
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    use_runtime(load_runtime(None, ("sensors.bench.fix_changes=true",)))
+    cfg = load_etc(SensorDriversConfig, "sensors.toml")
+    assert cfg.bench.float_s < cfg.rtk.fix_loss_max_age_s
+    use_runtime(load_runtime(None, ("sensors.bench.fix_changes=true", "sensors.bench.float_s=4.0")))
+    with pytest.raises(ConfigError, match="rtk.fix_loss_max_age_s") as err:
+        load_etc(SensorDriversConfig, "sensors.toml")
+    assert err.value.key == "bench.float_s" and err.value.file.endswith("sensors.toml")
+
+
 def test_unreadable_file(tmp_path):
     missing = tmp_path / "nope.toml"
     with pytest.raises(ConfigError, match="a readable TOML file") as err:

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from vilrt.config import FieldError
+
 Protocol = Literal["nmea", "ubx"]
 
 
@@ -65,7 +67,10 @@ class BenchEmitterConfig:
     float_std_m: float = 0.3  # reported and added position error while RTK float
     fix_changes: bool = False  # seeded RTK fixed -> float -> fixed episodes
     float_per_min: float = 1.0  # mean episodes a minute
-    float_s: float = 4.0  # mean episode length
+    # mean episode length (exponential; the paper gives none): an episode longer than
+    # rtk.fix_loss_max_age_s latches the e-stop "RTK fix lost while moving", as on the car, so the
+    # mean stays well under it (0.5 s against 2 s: e^-4, 2 % of the episodes)
+    float_s: float = 0.5
     dropout_every_s: float = 0.0  # 0 = never; else receivers fall silent this often (seeded)
     dropout_s: float = 1.0
 
@@ -79,3 +84,9 @@ class SensorDriversConfig:
     geodesy: GeodesyConfig = field(default_factory=GeodesyConfig)
     rtk: RtkGateConfig = field(default_factory=RtkGateConfig)
     bench: BenchEmitterConfig = field(default_factory=BenchEmitterConfig)
+
+    def __post_init__(self) -> None:
+        if self.bench.fix_changes and self.bench.float_s >= self.rtk.fix_loss_max_age_s:
+            raise FieldError("bench.float_s", f"the mean RTK float episode (bench.float_s = {self.bench.float_s:g} s) must be "
+                             f"shorter than rtk.fix_loss_max_age_s ({self.rtk.fix_loss_max_age_s:g} s): more than a "
+                             f"third of the episodes would latch the e-stop 'RTK fix lost while moving'")
