@@ -101,6 +101,7 @@ CASES = [
          found="-2"),
     Case("cpu-latency-float", V, sub("cpu_latency_us = 0", "cpu_latency_us = 0.5"), "supervisor.cpu_latency_us",
          found="0.5"),
+    Case("etc-dir-missing", V, sub('etc_dir = "."', 'etc_dir = "ect"'), "instance.etc_dir", found="no directory"),
     Case("backoff-inconsistent", V, sub("restart_backoff_max_s = 10.0", "restart_backoff_max_s = 0.1"),
          "supervisor.restart_backoff_max_s", found="restart_backoff_initial_s"),
     # the stack table, resolved before any process is forked
@@ -114,6 +115,14 @@ CASES = [
     Case("override-range", V, args=("--set", "supervisor.check_period_s=-1"), key="supervisor.check_period_s", found="-1"),
     Case("override-section", V, args=("--set", "clock=3"), key="clock", found="int 3"),
     Case("override-unknown-process", V, args=("--set", "process.rate_hz=1"), key="process.rate_hz", found="unknown process"),
+    Case("override-braking-positive", "controllers.toml", args=("--set", "controllers.fallback_decel_mps2=2.0"),
+         key="fallback_decel_mps2", found="2.0"),
+    Case("override-horizon-short", "controllers.toml", args=("--set", "controllers.mpc_u.horizon_steps=1"),
+         key="mpc_u.horizon_steps", found="int 1"),
+    Case("override-motor-timeout", "vehicles/icev.toml", args=("--set", "vehicles.icev.motor_driver.command_timeout_s=100"),
+         key="motor_driver.command_timeout_s", found="100"),
+    Case("override-controllers-kind", "controllers.toml", args=("--set", "controllers.kind=idm"), key="kind",
+         found="unknown key"),
     # unreadable runtime config
     Case("config-missing", V, delete, found="FileNotFoundError"),
     # every sub-config the stack reads, validated before start

@@ -134,6 +134,63 @@ def test_syntax_error_is_reported_with_the_file(tmp_path):
     assert str(path) in str(err.value)
 
 
+def test_a_leading_utf8_bom_is_ignored(tmp_path):
+    """Found in review: a BOM (as some Windows editors save) gave "syntax error (Invalid statement
+    (at line 1, column 1))"."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD_PROCESS.encode())
+    assert load_runtime(path).processes[0].rate_hz == 10.0
+    (tmp_path / "controllers.toml").write_bytes(b"\xef\xbb\xbf[mpc_u]\nq_a = 1234.0\n")
+    assert load(ControllersConfig, tmp_path / "controllers.toml").mpc_u.q_a == 1234.0
+
+
+def test_a_missing_etc_dir_is_an_error_naming_the_key(tmp_path):
+    """Found in review: a typo in `instance.etc_dir` silently ran the packaged defaults."""
+    path = write(tmp_path, GOOD_PROCESS + "\n[instance]\netc_dir = 'mnie'\n")
+    with pytest.raises(ConfigError, match="no directory") as err:
+        load_runtime(path)
+    assert err.value.key == "instance.etc_dir" and err.value.file == str(path)
+    (tmp_path / "mnie").write_text("")  # a file is no directory either
+    with pytest.raises(ConfigError, match="no directory"):
+        load_runtime(path)
+
+
+def test_the_controller_is_named_by_experiment_controller_in_either_spelling(monkeypatch):
+    """Found in review: controllers.toml's `kind` was accepted and ignored, and
+    `experiment.controller=wie` refused although the command line takes the paper's names."""
+    from vilrt.config import OVERRIDES_ENV, PAPER_CONTROLLER_NAMES, use_runtime
+
+    for kind, paper in PAPER_CONTROLLER_NAMES.items():
+        assert load_runtime(None, (f"experiment.controller={paper}",)).experiment.controller == kind
+        assert load_runtime(None, (f"experiment.controller={kind}",)).experiment.controller == kind
+    with pytest.raises(ConfigError, match="one of 'mpc-u'") as err:
+        load_runtime(None, ("experiment.controller=pid",))
+    assert err.value.key == "experiment.controller"
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    use_runtime(load_runtime(None, ("controllers.kind=idm",)))
+    with pytest.raises(ConfigError, match="an unknown key") as err:
+        load_etc(ControllersConfig, "controllers.toml")
+    assert err.value.key == "kind"
+
+
+def test_bench_rtk_float_episodes_end_before_the_fix_loss_estop(monkeypatch):
+    """Found in review: with `sensors.bench.fix_changes=true` the shipped mean float episode (4 s)
+    outlasted `rtk.fix_loss_max_age_s` (2 s), so runs latched "RTK fix lost while moving"."""
+    from vilrt.config import OVERRIDES_ENV, use_runtime
+    from vilrt.drivers.gnss.sensors_config import SensorDriversConfig
+
+    monkeypatch.setenv(ETC_DIR_ENV, "")  # recorded: use_runtime below is undone at teardown
+    monkeypatch.setenv(OVERRIDES_ENV, "")
+    use_runtime(load_runtime(None, ("sensors.bench.fix_changes=true",)))
+    cfg = load_etc(SensorDriversConfig, "sensors.toml")
+    assert cfg.bench.float_s < cfg.rtk.fix_loss_max_age_s
+    use_runtime(load_runtime(None, ("sensors.bench.fix_changes=true", "sensors.bench.float_s=4.0")))
+    with pytest.raises(ConfigError, match="rtk.fix_loss_max_age_s") as err:
+        load_etc(SensorDriversConfig, "sensors.toml")
+    assert err.value.key == "bench.float_s" and err.value.file.endswith("sensors.toml")
+
+
 def test_unreadable_file(tmp_path):
     missing = tmp_path / "nope.toml"
     with pytest.raises(ConfigError, match="a readable TOML file") as err:

@@ -79,6 +79,18 @@ def between(lo: float, hi: float, default: Any = dataclasses.MISSING) -> Any:
     return field(default=default, metadata={"range": (lo, hi)})
 
 
+# the range of every commanded braking acceleration (e-stop, fallbacks, braking limits): below zero,
+# so a sign slip cannot make "braking" accelerate, and no harder than tyres brake
+BRAKING_MPS2 = (-10.0, -0.1)
+
+
+def check_ranges(obj: Any) -> None:
+    """ConfigError when a field of the dataclass `obj` (one built in code, not read from a file)
+    lies outside its `between` range."""
+    for f in dataclasses.fields(obj):
+        _check_range(f, getattr(obj, f.name), type(obj).__name__, f.name)
+
+
 def _describe(value: Any) -> str:
     text = repr(value)
     if len(text) > 60:
@@ -199,7 +211,7 @@ def read_toml(path: Path | str) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(path, "", "a readable TOML file", f"{type(exc).__name__}: {exc.strerror or exc}") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8").removeprefix("\ufeff")  # a UTF-8 BOM, as some Windows editors write, is no TOML
     except UnicodeDecodeError as exc:
         line = raw.count(b"\n", 0, exc.start) + 1
         raise ConfigError(path, f"line {line}", "a UTF-8 text file",
@@ -371,7 +383,7 @@ class InstanceConfig:
     """Identity of a running instance (its shared-memory namespace) and where its sub-configs are."""
 
     namespace: str = "vilrt"
-    etc_dir: str = ""  # where sub-config files are looked up first, relative to the runtime config file; "" = its directory (then: the packaged defaults)
+    etc_dir: str = ""  # where sub-config files are looked up first, relative to the runtime config file; "" = its directory (then: the packaged defaults); it must exist
 
     def __post_init__(self) -> None:
         try:
@@ -403,6 +415,19 @@ class ClockConfig:
                              f"lockstep_workers must be 1 (it is {self.lockstep_workers})")
 
 
+# the controller kinds (`experiment.controller`, the keys of `vilrt.control.controllers.BUILDERS`)
+# and the paper's name of each; config files, command lines and campaign files accept either spelling
+PAPER_CONTROLLER_NAMES = {"mpc_u": "mpc-u", "mpc_c": "mpc-c", "idm": "idm", "w99": "wie"}
+CONTROLLER_SPELLINGS = tuple(dict.fromkeys([*PAPER_CONTROLLER_NAMES.values(), *PAPER_CONTROLLER_NAMES]))
+ControllerName = Literal[CONTROLLER_SPELLINGS]  # type: ignore[valid-type]
+
+
+def controller_kind(name: str) -> str:
+    """The controller kind of a paper's name ("wie" -> "w99", "mpc-u" -> "mpc_u"); a kind, or any
+    other name, as it is."""
+    return {paper: kind for kind, paper in PAPER_CONTROLLER_NAMES.items()}.get(name, name)
+
+
 @dataclass(frozen=True, slots=True)
 class ExperimentConfig:
     """What the bench runs: scenario (traffic), controller (planner), vehicle (plant and maps).
@@ -413,11 +438,11 @@ class ExperimentConfig:
     """
 
     scenario: Literal["us06", "udds", "microsim"] = "us06"
-    controller: Literal["mpc_u", "mpc_c", "idm", "w99"] = "mpc_u"
+    controller: ControllerName = "mpc_u"  # a paper's name ("wie") is stored as its kind ("w99")
     vehicle: Literal["icev", "ev"] = "icev"
     can_interface: str = "vilrt_shm"  # "socketcan" on the car
     can_channel: str = "vehicle"
-    estop_decel_mps2: float = between(-10.0, -0.1, -3.0)  # controlled stop of the low level when the e-stop is latched
+    estop_decel_mps2: float = between(*BRAKING_MPS2, -3.0)  # controlled stop of the low level when the e-stop is latched
     plan_max_age_s: float = between(0.01, 10.0, 0.5)  # the low level rejects an older plan (brakes)
     ego_max_age_s: float = between(0.01, 10.0, 0.5)  # the planner rejects an older ego state (plans braking)
     actuator_feedback_max_age_s: float = between(0.01, 10.0, 0.5)  # e-stop when the motor driver has been silent this long
@@ -434,6 +459,9 @@ class ExperimentConfig:
     # standstill behind a close PV, the start of a drive cycle, the MPC-U buffer is violated by design)
     start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
     track: str = ""  # "" = the paper's stadium; a track directory: etc/tracks/<name> (vilrt track survey) or a path with "/"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", controller_kind(self.controller))
 
 
 @dataclass(frozen=True, slots=True)
@@ -576,6 +604,8 @@ def load_runtime(path: Path | str | None = None, overrides: tuple[str, ...] = ()
     stack = load_stack(cfg.stack, path)
     processes = resolve_processes(process_table, stack.profile(cfg.profile), path)
     cfg = dataclasses.replace(cfg, processes=processes, source=str(path.resolve()), overrides=tuple(overrides))
+    if not cfg.etc_dir.is_dir():  # a typo would silently run every sub-config from the packaged defaults
+        raise ConfigError(path, "instance.etc_dir", "a directory (relative to this file)", f"{cfg.etc_dir}, which is no directory")
     for override in sub:
         key = split_override(override, path)[0]
         if sub_config_key(cfg.etc_dir, key) is None:
