@@ -16,6 +16,7 @@ process has threads, the progress display's and Ray's: no fork).
 from __future__ import annotations
 
 import multiprocessing
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
@@ -48,31 +49,45 @@ def _mapper(jobs: int) -> Iterator[Map]:
         yield lambda fn, items: list(pool.map(fn, items))
 
 
-def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float]:
-    """(start, end) of lap `LAP` of the run (see the module docstring for shorter runs)."""
+def _lap_window(run, speed: Series, dist: Series) -> tuple[float, float, str]:
+    """(start, end, "lap N" or "the whole drive") of lap `LAP` of the run (see the module docstring
+    for shorter runs)."""
     lap_m = lap_length_from_config(run.config)
     drive = driving_window(speed)
     laps = [(a, b) for a, b, done in lap_bounds(dist, *drive, lap_m) if done] if lap_m else []
-    return laps[min(LAP, len(laps)) - 1] if laps else drive
+    n = min(LAP, len(laps))
+    return (*laps[n - 1], f"lap {n}") if laps else (*drive, "the whole drive")
+
+
+def _load(entry: dict):
+    """The run's recording; None, with a warning naming the run, when it is missing or unusable."""
+    from vilrt.analysis.report import RecordingError
+
+    try:
+        return load_run(entry["result"])
+    except RecordingError as exc:
+        print(f"vilrt campaign: figures: run {entry['name']} left out: {exc}", file=sys.stderr, flush=True)
+        return None
 
 
 def _lap_lines(entry: dict):
-    """(position [m], speed, rate label, rate position [m], rate) of one run's lap; None without data."""
-    run = load_run(entry["result"])
-    speed = ego_speed(run)
+    """(position [m], speed, rate label, rate position [m], rate, window) of one run's lap (window:
+    "lap N" or "the whole drive"); None without data."""
+    run = _load(entry)
+    speed = ego_speed(run) if run is not None else None
     if speed is None:
         return None
     dist = distance(speed)
     rate = energy_rate(run)
     if rate is None:
         return None
-    a, b = _lap_window(run, speed, dist)
+    a, b, window = _lap_window(run, speed, dist)
     keep = (speed.t_s >= a) & (speed.t_s <= b)
     x0 = float(dist.at(a))
     label, [(series, _)] = rate
     rkeep = (series.t_s >= a) & (series.t_s <= b)
     return (dist.at(speed.t_s[keep]) - x0, speed.y[keep], label,
-            dist.at(series.t_s[rkeep]) - x0, series.y[rkeep])
+            dist.at(series.t_s[rkeep]) - x0, series.y[rkeep], window)
 
 
 def _figure(rows: int):
@@ -93,7 +108,10 @@ def controller_figures(entries: list[dict], out: Path, map_: Map = _serial) -> l
     for (scenario, vehicle), runs in sorted(groups.items()):
         ev = vehicle == "ev"
         fig, axes = _figure(3 if ev else 2)
-        for name, (x, v, _, xr, r) in runs:
+        windows = sorted({lines[5] for _, lines in runs})
+        for name, (x, v, _, xr, r, window) in runs:
+            if len(windows) > 1:
+                name = f"{name}, {window}"
             axes[0].plot(x, v, label=name, linewidth=1.0)
             axes[1].plot(xr, r, label=name, linewidth=1.0)
             if ev:
@@ -106,7 +124,7 @@ def controller_figures(entries: list[dict], out: Path, map_: Map = _serial) -> l
         for ax in axes:
             ax.grid(True, alpha=0.3)
             ax.legend(loc="upper right", fontsize="small")
-        axes[-1].set_xlabel(f"position in lap {LAP} [m]")
+        axes[-1].set_xlabel(f"position in {windows[0] if len(windows) == 1 else 'the window in the legend'} [m]")
         axes[0].set_title(f"{scenario} {vehicle}: velocity and {'battery power' if ev else 'fuel rate'} per controller")
         path = out / f"{scenario}-{vehicle}-controllers.png"
         fig.savefig(path)
@@ -124,11 +142,8 @@ def time_space_figures(entries: list[dict], out: Path, map_: Map = _serial) -> l
 
 def _time_space_figure(e: dict, out: Path) -> Path | None:
     """One microsimulation run's time-space diagram; None when its recording is unusable."""
-    from vilrt.analysis.report import RecordingError
-
-    try:
-        run = load_run(e["result"])
-    except RecordingError:
+    run = _load(e)
+    if run is None:
         return None
     lap_m = lap_length_from_config(run.config) or 1.0
     path = out / f"{e['name']}-time-space.png"
@@ -155,9 +170,13 @@ def plot_time_space(ax, traffic, lap_m: float, cav_ids: set[int] = frozenset()) 
 
 
 def write_figures(entries: list[dict], out: Path, jobs: int = 1) -> list[Path]:
-    """Every figure of these runs into `out`, the recordings read `jobs` at a time."""
+    """Every figure of these runs into `out`, the recordings read `jobs` at a time; the PNGs of an
+    earlier report that these runs do not have are removed."""
     from vilrt.campaign.penetration import penetration_figures
 
     out.mkdir(parents=True, exist_ok=True)
     with _mapper(jobs) as map_:
-        return controller_figures(entries, out, map_) + time_space_figures(entries, out, map_) + penetration_figures(entries, out)
+        paths = controller_figures(entries, out, map_) + time_space_figures(entries, out, map_) + penetration_figures(entries, out)
+    for stale in set(out.glob("*.png")) - set(paths):
+        stale.unlink()
+    return paths

@@ -3,7 +3,7 @@
     [campaign]                      # how every run goes (CampaignSettings)
     kind = "stack"                  # "stack": `vilrt start --fast` runs; "ring": the simulation server alone
     seeds = [1, 2]                  # repetitions: each combination of the axes once per seed
-    seed_keys = ["sim_server.sumo.seed"]   # the keys that take the repetition's seed
+    seed_keys = ["sim_server.sumo.seed"]   # the keys that take the repetition's seed (required with 2+ seeds)
     duration_s = 950.0              # cap on a run's simulated seconds
     laps = 3                        # the scenario ends after this many ego laps (default: sim_server.toml)
     stall_s = 300.0                 # a stack run whose simulated time stands still this long (wall s) is killed
@@ -117,6 +117,7 @@ def load_plan(path: Path | str) -> Plan:
         if key not in SECTIONS:
             raise ConfigError(path, key, "one of the tables " + ", ".join(SECTIONS), "an unknown key")
     settings = build(CampaignSettings, table.get("campaign", {}), file=path, prefix="campaign")
+    _check_seeds(path, settings)
     config = str((path.parent / settings.config).resolve()) if settings.config else None
     base, sources = {}, {}
     for key, value in _flatten(table.get("base", {})).items():
@@ -128,6 +129,8 @@ def load_plan(path: Path | str) -> Plan:
             raise ConfigError(path, f"axes.{key}", "a non-empty array of values", repr(values))
         k = _normalise(key, values[0])[0]
         axes[k], sources[k] = [_normalise(key, v)[1] for v in values], f"axes.{key}"
+        if twice := _repeated(axes[k]):
+            raise ConfigError(path, f"axes.{key}", "distinct values", f"{values!r} ({twice[0]!r} twice)")
     for i, key in enumerate(settings.seed_keys):
         sources[key] = f"campaign.seed_keys[{i}]"
     runs = []
@@ -139,11 +142,27 @@ def load_plan(path: Path | str) -> Plan:
             runs.append(RunSpec(name, values, seed, settings.kind, settings.duration_s, settings.laps, config, sources,
                                 settings.stall_s))
     names = [r.name for r in runs]
-    if len(set(names)) != len(names):
-        raise ConfigError(path, "seeds", "distinct seeds and axis values", "runs with the same name")
+    if twice := _repeated(names):
+        raise ConfigError(path, "axes", "axis values that name runs apart", f"two runs named {twice[0]!r}")
     for run in runs:
         check_run(path, run)
     return Plan(path, settings, tuple(runs))
+
+
+def _repeated(values: list) -> list:
+    """The values of `values` that occur again after their first place."""
+    return [v for i, v in enumerate(values) if v in values[:i]]
+
+
+def _check_seeds(path: Path, settings: CampaignSettings) -> None:
+    """Seeds that give distinct runs: some, none twice, and keys to take them when there are several."""
+    if not settings.seeds:
+        raise ConfigError(path, "campaign.seeds", "a non-empty array of seeds", "[]")
+    if twice := _repeated(list(settings.seeds)):
+        raise ConfigError(path, "campaign.seeds", "distinct seeds", f"{list(settings.seeds)!r} ({twice[0]} twice)")
+    if len(settings.seeds) > 1 and not settings.seed_keys:
+        raise ConfigError(path, "campaign.seed_keys", "the keys that take each repetition's seed (e.g. "
+                          '["sim_server.sumo.seed"]): without them every seed runs the same run', "none")
 
 
 def check_run(path: Path, run: RunSpec) -> None:

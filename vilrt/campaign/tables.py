@@ -23,7 +23,7 @@ def laps_of(entry: dict) -> list[WindowMetrics]:
 def run_table(entries: list[dict]) -> str:
     rows = ["| run | status | travel time [s] | avg headway [s] | mean gap [m] | max gap [m] | net fuel [L] | "
             "net energy [kWh] | laps (complete) |", "|---|---|---|---|---|---|---|---|---|"]
-    for e in entries:
+    for e in sorted(entries, key=lambda e: e["name"]):
         w = (e["metrics"] or {}).get("run") or {}
         laps = (e["metrics"] or {}).get("laps", [])
         rows.append(f"| {e['name']} | {e['status']} | {value_or_dash(w.get('travel_time_s'), '.1f')} | "

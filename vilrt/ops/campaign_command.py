@@ -21,7 +21,7 @@ from vilrt.campaign.execute import RUNNING
 from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import Plan, load_plan
 from vilrt.campaign.progress import Progress
-from vilrt.campaign.results import Results, load_results
+from vilrt.campaign.results import Results, plan_results
 from vilrt.core.cpu_claim import usable_cpus
 from vilrt.output_paths import output_problem
 
@@ -39,7 +39,7 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
         return 2
     out.mkdir(parents=True, exist_ok=True)
     jobs = jobs or usable_cpus()
-    results = Results(out, plan.path)
+    results = Results(out, plan.path, [run.name for run in plan.runs])
     keyed = [(run, run_key(run)) for run in plan.runs]
     todo = [(run, key) for run, key in keyed if not results.finished(run.name, key)]
     console.print(f"vilrt campaign: {plan.path.name}: {len(keyed)} runs, {len(keyed) - len(todo)} already finished, "
@@ -65,9 +65,8 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
             RUNNING.stop_all()
             console.print("vilrt campaign: interrupted; running runs stopped, finished ones kept (re-run to resume)")
             return 1
-    names = {run.name for run, _ in keyed}
-    entries = [e for name, e in results.runs.items() if name in names]
-    report(entries, out, console, min(jobs, usable_cpus()))  # Ray's jobs may be a cluster's
+    entries = results.current()
+    report(entries, out, console, min(jobs, usable_cpus()), len(results.runs) - len(entries))  # Ray's jobs may be a cluster's
     failed = [e["name"] for e in entries if e["status"] != "done"]
     if failed:
         console.print(f"vilrt campaign: {len(failed)} run(s) failed: {', '.join(failed)} (logs in campaign.json)",
@@ -75,18 +74,22 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
     return 1 if failed else 0
 
 
-def report(entries: list[dict], out: Path, console: Console, jobs: int = 1) -> None:
-    """tables.md and the figures of these runs (their recordings read `jobs` at a time), into `out`."""
+def report(entries: list[dict], out: Path, console: Console, jobs: int = 1, left_out: int = 0) -> None:
+    """tables.md and the figures of these runs (their recordings read `jobs` at a time), into `out`;
+    `left_out`: how many runs of earlier plans campaign.json also holds."""
     from vilrt.campaign.figures import write_figures
     from vilrt.campaign.tables import write_tables
 
     write_tables(entries, out / "tables.md")
     figures = write_figures(entries, out / "figures", jobs)
-    console.print(f"vilrt campaign: {out / 'tables.md'}, {len(figures)} figures in {out / 'figures'}",
-                  highlight=False, soft_wrap=True)
+    older = f" ({left_out} run(s) of an earlier campaign file in campaign.json left out)" if left_out else ""
+    console.print(f"vilrt campaign: {out / 'tables.md'}, {len(figures)} figures in {out / 'figures'}, "
+                  f"{len(entries)} runs{older}", highlight=False, soft_wrap=True)
 
 
 def rebuild_report(out: Path, console: Console, jobs: int | None = None) -> int:
-    """`vilrt campaign --report DIR [--jobs N]`: tables and figures from the finished runs, nothing run."""
-    report(list(load_results(out).values()), out, console, jobs or usable_cpus())
+    """`vilrt campaign --report DIR [--jobs N]`: tables and figures of the runs of the campaign file the
+    directory was last run with, nothing run."""
+    entries, left_out = plan_results(out)
+    report(entries, out, console, jobs or usable_cpus(), left_out)
     return 0

@@ -1,0 +1,101 @@
+"""`vilrt campaign` reports from campaign.json without running anything: runs whose recordings are
+gone or unusable, and the runs of an earlier campaign file in the same directory."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from instance_helpers import child_env
+from vilrt.campaign.execute import entry
+from vilrt.campaign.keys import run_key
+from vilrt.campaign.plan import load_plan
+
+C1 = """
+[campaign]
+duration_s = 12.0
+
+[base]
+scenario = "us06"
+vehicle = "icev"
+
+[axes]
+controller = ["w99", "idm"]
+"""
+C3 = C1.replace('["w99", "idm"]', '["mpc-u"]')
+
+
+def campaign(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vilrt.ops.cli", "campaign", *args], capture_output=True, text=True,
+                          env=child_env(), timeout=300)
+
+
+def finished(tmp_path: Path, text: str, name: str) -> tuple[Path, dict[str, dict]]:
+    """The campaign file and its runs recorded as done, each with an empty recording."""
+    path = tmp_path / name
+    path.write_text(text)
+    runs = {}
+    for run in load_plan(path).runs:
+        rec = tmp_path / f"{run.name}.mcap"
+        rec.touch()
+        runs[run.name] = entry(run, run_key(run), "done", [], 1.0, rec)
+    return path, runs
+
+
+def rows(out: Path) -> list[str]:
+    return [line.split("|")[1].strip() for line in (out / "tables.md").read_text().splitlines()
+            if line.startswith("| ") and "| done |" in line]
+
+
+def test_a_report_leaves_out_runs_whose_recording_is_missing_or_empty_naming_them(tmp_path):
+    path, runs = finished(tmp_path, C1, "c1.toml")
+    Path(runs["w99"]["result"]).unlink()  # moved away; idm's is 0 bytes
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "campaign.json").write_text(json.dumps({"campaign": str(path), "runs": runs}))
+    result = campaign("--report", str(out), "--jobs", "1")
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    assert "run w99 left out: no such recording" in result.stderr and "run idm left out:" in result.stderr
+    assert rows(out) == ["idm", "w99"]  # the table from the recorded metrics, in run-name order
+
+
+def test_the_report_has_the_runs_of_the_campaign_file_the_directory_was_last_run_with(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    _, old = finished(tmp_path, C1, "c1.toml")
+    c3, new = finished(tmp_path, C3, "c3.toml")
+    (out / "campaign.json").write_text(json.dumps({"campaign": "c1.toml", "runs": old | new}))
+    (out / "figures").mkdir()
+    (out / "figures" / "us06-icev-controllers.png").write_bytes(b"c1's figure")
+    result = campaign(str(c3), "--out", str(out), "--jobs", "1")  # every run of c3 finished: nothing run
+    assert result.returncode == 0 and "1 already finished, 0 to run" in result.stdout, result.stdout + result.stderr
+    assert rows(out) == ["mpc_u"]
+    assert "2 run(s) of an earlier campaign file in campaign.json left out" in result.stdout
+    assert not (out / "figures" / "us06-icev-controllers.png").exists()  # mpc_u's recording is unusable: no figure
+    (out / "tables.md").unlink()
+    result = campaign("--report", str(out), "--jobs", "1")
+    assert result.returncode == 0, result.stderr
+    assert rows(out) == ["mpc_u"] and "2 run(s) of an earlier campaign file" in result.stdout
+    assert sorted(json.loads((out / "campaign.json").read_text())["runs"]) == ["idm", "mpc_u", "w99"]  # kept
+
+
+def test_the_controller_figure_names_the_window_it_shows(tmp_path, monkeypatch):
+    """A run without lap 2 shows its last complete lap or its whole drive, and the axis says which."""
+    from vilrt.campaign import figures
+
+    path, runs = finished(tmp_path, C1, "c1.toml")
+    drawn = []
+    real = figures._figure
+    monkeypatch.setattr(figures, "_figure", lambda rows: drawn.append(real(rows)) or drawn[-1])
+    line = np.linspace(0.0, 100.0, 5)
+
+    def lines(window):
+        return lambda fn, items: [(line, line, "fuel rate [g/s]", line, line, window) for _ in items]
+
+    figures.controller_figures(list(runs.values()), tmp_path, lines("the whole drive"))
+    assert drawn[-1][1][-1].get_xlabel() == "position in the whole drive [m]"
+    figures.controller_figures(list(runs.values()), tmp_path, lines("lap 1"))
+    assert drawn[-1][1][-1].get_xlabel() == "position in lap 1 [m]"
