@@ -92,7 +92,7 @@ def test_sim_server_subcommand_loads_its_config_and_runs(tmp_path):
     with _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    result = vilrt("sim-server", "--duration-s", "0.5", "--port", str(port))
+    result = vilrt("sim-server", "--duration", "0.5", "--port", str(port))
     assert result.returncode == 0, result.stderr
     assert f"drive_cycle world on 127.0.0.1:{port}" in result.stdout
     bad = tmp_path / "sim.toml"

@@ -13,7 +13,10 @@ SMOKE = Path(__file__).resolve().parents[1] / "etc" / "campaigns" / "smoke.toml"
 
 @pytest.mark.parametrize("args, usage, says", [
     (("soak", "--fault-interval", "-1", "--duration", "1m", "--fast"), "vilrt soak",
-     "argument --fault-interval: expected seconds > 0, got '-1'"),
+     "argument --fault-interval: expected seconds > 0 (90, 600s, 30m, 1h), got '-1'"),
+    (("soak", "--duration", "nan", "--fast"), "vilrt soak", "argument --duration: expected seconds > 0"),
+    (("soak", "--duration", "infs", "--fast"), "vilrt soak", "argument --duration: expected seconds > 0"),
+    (("start", "--duration", "inf", "--fast"), "vilrt start", "argument --duration: expected seconds > 0"),
     (("soak", "--fault-interval", "0", "--duration", "1m", "--fast"), "vilrt soak", "expected seconds > 0"),
     (("report", "run.mcap", "--lap-m", "-5"), "vilrt report", "argument --lap-m: expected metres > 0, got '-5'"),
     (("report", "run.mcap", "--lap-m", "0"), "vilrt report", "argument --lap-m: expected metres > 0"),
@@ -27,7 +30,7 @@ SMOKE = Path(__file__).resolve().parents[1] / "etc" / "campaigns" / "smoke.toml"
      "unrecognized arguments: --bogus"),
     (("start", "--fast", "--fused", "--workers", "2"), "vilrt start",
      "argument --workers: not allowed with argument --fused"),
-], ids=["soak-interval-negative", "soak-interval-zero", "report-lap-negative", "report-lap-zero", "report-lap-nan",
+], ids=["soak-interval-negative", "soak-duration-nan", "soak-duration-inf", "start-duration-inf", "soak-interval-zero", "report-lap-negative", "report-lap-zero", "report-lap-nan",
         "echo-count-negative", "echo-count-zero", "start-misspelt-option", "soak-unknown-option",
         "status-unknown-option", "calibrate-unknown-option", "start-fused-with-workers"])
 def test_bad_arguments_are_the_subcommands_usage_error(args, usage, says, tmp_path):

@@ -97,12 +97,13 @@ def _sim_server(*flags: str) -> subprocess.CompletedProcess:
     (("--world", "sumo", "--num-cavs", "-3"), "argument --num-cavs: expected a whole number >= 0"),
     (("--world", "sumo", "--num-cavs", "75"), "num_cavs must be 0..num_vehicles (74), not 75"),
     (("--world", "sumo", "--num-cavs", "2", "--cav-controller", "mpc-x"), "argument --cav-controller: invalid choice"),
-    (("--duration-s", "-1"), "argument --duration-s: expected seconds > 0"),
-    (("--duration-s", "0"), "argument --duration-s: expected seconds > 0"),
+    (("--duration", "-1"), "argument --duration: expected seconds > 0"),
+    (("--duration", "0"), "argument --duration: expected seconds > 0"),
+    (("--duration", "nan"), "argument --duration: expected seconds > 0"),
     (("--record", "/proc/nope/x.npz"), "cannot write /proc/nope/x.npz"),
     (("--config", "/nonexistent/sim.toml"), "/nonexistent/sim.toml"),
 ], ids=["port-range", "host", "num-cavs-negative", "num-cavs-too-many", "cav-controller", "duration-negative",
-        "duration-zero", "record-path", "config-missing"])
+        "duration-zero", "duration-nan", "record-path", "config-missing"])
 def test_bad_sim_server_flags_exit_2_with_one_line_before_serving(flags, says):
     """Each is refused before the server starts (no `... world on ...` line, nothing run)."""
     result = _sim_server("--port", "0", *flags)
@@ -115,7 +116,7 @@ def test_sim_server_on_a_taken_port_exits_1_naming_the_address():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind(("127.0.0.1", 0))
         port = taken.getsockname()[1]
-        result = _sim_server("--port", str(port), "--duration-s", "5")
+        result = _sim_server("--port", str(port), "--duration-s", "5")  # the old name of --duration
     assert result.returncode == 1, result.stderr
     assert f"cannot listen on 127.0.0.1:{port}: Address already in use" in result.stderr
     assert "Traceback" not in result.stderr and "world on" not in result.stdout

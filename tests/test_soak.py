@@ -1,6 +1,7 @@
 """`vilrt soak`: the fault schedule, the verdict logic, the malformed inputs, and a short lock-step
 soak of the real bench stack in which every fault must get its expected reaction."""
 
+import argparse
 import json
 import os
 import signal
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from instance_helpers import child_env
+from vilrt.argtypes import seconds
 from vilrt.drivers.actuator_protocol import checksum_ok
 from vilrt.sim import vil_pb2
 from vilrt.sim.framing import DropKind, FrameDecoder
@@ -23,7 +25,7 @@ from vilrt.sim.params import DriveCycleParams
 from vilrt.soak.run import laps_outlasting, missing
 from vilrt.track import experiment_track
 from vilrt.soak.schedule import (BURST_RANGE, FORGED_KINDS, FORGED_RANGE, HOLD_RANGE_S, PAUSE_S, Expectation, FaultKind,
-                               Observation, PlannedFault, expectation, make_schedule, parse_duration, parse_kinds,
+                               Observation, PlannedFault, expectation, make_schedule, parse_kinds,
                                verdict)
 
 PROCESSES = [("plant", 100.0), ("gnss", 20.0), ("ins", 100.0), ("lowlevel", 100.0), ("planner", 10.0),
@@ -89,12 +91,12 @@ def test_the_soaks_laps_outlast_its_duration(cycle):
         assert t[-1] > duration_s and s[-1] >= laps_outlasting(duration_s) * track.lap_length_m
 
 
-def test_parse_duration_and_kinds():
-    assert parse_duration("1h") == 3600 and parse_duration("30m") == 1800
-    assert parse_duration("600s") == 600 and parse_duration("90") == 90
-    for bad in ("", "h", "-5m", "ten"):
-        with pytest.raises(ValueError):
-            parse_duration(bad)
+def test_durations_and_kinds():
+    assert seconds("1h") == 3600 and seconds("30m") == 1800
+    assert seconds("600s") == 600 and seconds("90") == 90
+    for bad in ("", "h", "-5m", "ten", "nan", "inf", "infh"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            seconds(bad)
     assert parse_kinds("kill, bad-can") == (FaultKind.KILL, FaultKind.BAD_CAN)
     with pytest.raises(ValueError, match="known"):
         parse_kinds("kill,explode")

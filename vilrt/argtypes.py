@@ -27,7 +27,20 @@ def positive(what: str) -> Callable[[str], float]:
     return parse
 
 
-seconds = positive("seconds")
+UNITS = {"h": 3600.0, "m": 60.0, "s": 1.0}
+
+
+def seconds(text: str) -> float:
+    """A finite duration > 0 in seconds, bare or with a unit: 90, 600s, 30m, 1h."""
+    t = text.strip().lower()
+    scale = UNITS.get(t[-1:])
+    try:
+        value = float(t[:-1] if scale else t) * (scale or 1.0)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected seconds > 0 (90, 600s, 30m, 1h), got {text!r}")
+    return value
 
 
 def whole(lo: int, what: str, hi: int | None = None) -> Callable[[str], int]:

@@ -319,15 +319,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_soak(args: argparse.Namespace) -> int:
     """`vilrt soak`: the bench stack under randomized fault injection; 1 on any unexpected reaction."""
     from vilrt.soak.run import SoakOptions, run_soak
-    from vilrt.soak.schedule import parse_duration, parse_kinds
+    from vilrt.soak.schedule import parse_kinds
 
     try:
-        duration_s = parse_duration(args.duration)
         kinds = parse_kinds(args.faults)
     except ValueError as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    opts = SoakOptions(duration_s=duration_s, fast=args.fast, seed=args.seed, interval_s=args.fault_interval,
+    opts = SoakOptions(duration_s=args.duration, fast=args.fast, seed=args.seed, interval_s=args.fault_interval,
                        namespace=args.namespace or "vilrt-soak", config=args.config, kinds=kinds,
                        **({"run_dir": Path(args.run_dir)} if args.run_dir else {}))
     return run_soak(opts, _console())
@@ -364,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
-    p.add_argument("--duration", type=seconds, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--duration", type=seconds, default=None, help="stop after S seconds, or 30m, 1h (simulated with --fast)")
     p.add_argument("--laps", type=whole(1, "laps"), default=None,
                    help="the scenario ends after N laps of the ego, a drive cycle looped until then (default: "
                         "sim_server.toml: a drive cycle after one pass of its modified cycle, the microsimulation "
@@ -433,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("soak", help="long bench run with randomized fault injection and a summary")
     common(p)
-    p.add_argument("--duration", default="1h", help="run length: 1h, 30m, 600s (simulated with --fast)")
+    p.add_argument("--duration", type=seconds, default="1h", help="run length: 1h, 30m, 600s, 600 (simulated with --fast)")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "

@@ -1,7 +1,7 @@
 """``vilrt sim-server``: the simulation server as a program (real time, at ``rate_hz``).
 
     vilrt sim-server [--config etc/sim_server.toml] [--world drive_cycle|sumo] [--cycle us06|udds] [--track NAME]
-                     [--host H] [--port P] [--duration-s T] [--until-finished] [--record runs/traffic.npz]
+                     [--host H] [--port P] [--duration S] [--until-finished] [--record runs/traffic.npz]
                      [--num-cavs 5 --cav-controller mpc-c]
 
 ``--config`` is the server's parameter file (default: the packaged ``sim_server.toml``); its
@@ -72,7 +72,9 @@ def _parser() -> argparse.ArgumentParser:
                     "(default: the waypoint map of sim_server.toml, the paper's stadium)")
     ap.add_argument("--host", help="address to listen on (default: sim_server.toml's host)")
     ap.add_argument("--port", type=port, help="UDP port to listen on, 0..65535 (default: sim_server.toml's port)")
-    ap.add_argument("--duration-s", type=seconds, default=None, help="stop after this many seconds > 0 (default: run until stopped)")
+    ap.add_argument("--duration", dest="duration_s", type=seconds, default=None,
+                    help="stop after S seconds, or 30m, 1h (default: run until stopped)")
+    ap.add_argument("--duration-s", dest="duration_s", type=seconds, help=argparse.SUPPRESS)  # its old name
     ap.add_argument("--until-finished", action="store_true", help="stop when the world's scenario is complete")
     ap.add_argument("--record", help="save the virtual-vehicle record (.npz) here on exit")
     ap.add_argument("--num-cavs", type=whole(0, "CAVs"), help="SUMO world: simulated CAVs ahead of the ego (paper MPC-C: 5)")

@@ -210,17 +210,3 @@ def parse_kinds(text: str) -> tuple[FaultKind, ...]:
         return tuple(FaultKind(k.strip()) for k in text.split(",") if k.strip())
     except ValueError:
         raise ValueError(f"unknown fault kind in '{text}'; known: {', '.join(FaultKind)}") from None
-
-
-def parse_duration(text: str) -> float:
-    """'1h', '30m', '600s' or '600' -> seconds."""
-    text = text.strip().lower()
-    scale = {"h": 3600.0, "m": 60.0, "s": 1.0}.get(text[-1:], None)
-    number = text[:-1] if scale is not None else text
-    try:
-        value = float(number) * (scale or 1.0)
-    except ValueError:
-        raise ValueError(f"bad duration '{text}' (use e.g. 1h, 30m, 600s)") from None
-    if value <= 0:
-        raise ValueError(f"duration must be > 0, got '{text}'")
-    return value
