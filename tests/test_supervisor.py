@@ -69,6 +69,26 @@ def test_killed_critical_process_latches_estop_with_reason(running):
     assert int(inst.estop()["latch_count"]) == 1
 
 
+def test_a_refused_reset_exits_1_with_the_supervisors_reason(tmp_path, ns):
+    """The supervisor refuses a reset while a critical process is down (here: in a long restart
+    back-off); `vilrt estop --reset` says so, it does not report a request sent."""
+    slow = DEMO_CONFIG.replace("restart_backoff_initial_s = 0.1", "restart_backoff_initial_s = 60.0").replace(
+        "restart_backoff_max_s = 0.4", "restart_backoff_max_s = 60.0")
+    proc = start(write_config(tmp_path, slow), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        wait_running(inst)
+        os.kill({r.name: r for r in inst.processes()}["demo_tracker"].pid, signal.SIGKILL)
+        wait_for(lambda: estop_reason(inst), what="e-stop latched")
+        result = vilrt("estop", "--reset", "--namespace", ns.name)
+        assert result.returncode == 1, result.stdout + result.stderr
+        assert "reset refused" in result.stderr and "critical processes not running: demo_tracker" in result.stderr
+        assert estop_reason(inst) is not None
+    finally:
+        stop(proc)
+        inst.close()
+
+
 def test_operator_estop_command_latches(running):
     inst, _ = running
     result = vilrt("estop", "--reason", "operator test", "--namespace", inst.ns.name)

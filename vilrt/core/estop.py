@@ -6,13 +6,16 @@ JSON command on the POSIX message queue `/vilrt.<namespace>.cmd`:
 `{"cmd": "stop", "reason": ..., "source": ...}` (a clean stop of the instance: the dashboard's `q`
 in `vilrt start`).
 A latch keeps its first reason until an explicit reset; a reset is refused while its cause
-(a critical process not running) persists.
+(a critical process not running) persists. A reset that carries ``"reply": PID`` is answered on
+the asker's queue `/vilrt.<namespace>.reply.<PID>` (`ask`): `{"ok": true}` or `{"ok": false,
+"reason": ...}`.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 
 import posix_ipc
 
@@ -131,6 +134,39 @@ class CommandQueue:
             posix_ipc.unlink_message_queue(self.name)
         except posix_ipc.ExistentialError:
             pass
+
+
+def reply_queue_name(ns: Namespace, pid: int) -> str:
+    return f"/{ns.prefix}reply.{pid}"
+
+
+def send_reply(ns: Namespace, pid: int, answer: dict) -> None:
+    """Answer a command on its asker's reply queue; nothing if the asker is gone or its queue is full."""
+    try:
+        mq = posix_ipc.MessageQueue(reply_queue_name(ns, pid))
+    except posix_ipc.ExistentialError:
+        return
+    try:
+        mq.send(json.dumps(answer).encode(), timeout=0)
+    except posix_ipc.BusyError:
+        pass
+    finally:
+        mq.close()
+
+
+def ask(ns: Namespace, cmd: dict, timeout_s: float) -> dict | None:
+    """Send a command that the supervisor answers; its answer, None if none came within `timeout_s`."""
+    name = reply_queue_name(ns, os.getpid())
+    mq = posix_ipc.MessageQueue(name, posix_ipc.O_CREX, mode=0o600, max_messages=1, max_message_size=MAX_COMMAND_BYTES)
+    try:
+        send_command(ns, cmd | {"reply": os.getpid()})
+        raw, _ = mq.receive(timeout_s)
+        return json.loads(raw)
+    except posix_ipc.BusyError:
+        return None
+    finally:
+        mq.close()
+        posix_ipc.unlink_message_queue(name)
 
 
 def send_command(ns: Namespace, cmd: dict) -> None:

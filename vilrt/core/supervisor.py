@@ -59,7 +59,7 @@ from vilrt.core import faults
 from vilrt.core.clock import LockstepScheduler, StopFlag
 from vilrt.core.cpu_claim import CpuClaim
 from vilrt.core.cpu_latency import CpuLatencyRequest
-from vilrt.core.estop import CommandQueue, EstopLatch
+from vilrt.core.estop import CommandQueue, EstopLatch, send_reply
 from vilrt.core.estop_rules import RULES, violation
 from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
 from vilrt.core.fused import FusedHost, FusedProcess
@@ -733,9 +733,12 @@ class Supervisor:
             return
         blocking = [c.name for c in self.children if c.cfg.critical and c.state is not ProcState.RUNNING]
         if blocking:
-            log.warning("e-stop reset by %s refused: critical processes not running: %s", source, ", ".join(blocking))
-            return
-        self.estop.reset(self.now_ns(), source)
+            refusal = f"critical processes not running: {', '.join(blocking)}"
+            log.warning("e-stop reset by %s refused: %s", source, refusal)
+        else:
+            self.estop.reset(self.now_ns(), source)
+        if isinstance(cmd.get("reply"), int):
+            send_reply(self.ns, cmd["reply"], {"ok": False, "reason": refusal} if blocking else {"ok": True})
 
     # --- shutdown ----------------------------------------------------------------------------
     def _shutdown(self) -> bool:

@@ -38,11 +38,12 @@ from rich.console import Console
 from vilrt.argtypes import positive, seconds, whole
 from vilrt.config import ConfigError, load_runtime
 from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
-from vilrt.core.estop import CommandQueueError, send_command
+from vilrt.core.estop import CommandQueueError, ask, send_command
 from vilrt.ops import calibrate_command, track_command
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace, StaleObjectError
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
+RESET_ANSWER_S = 5.0  # how long `vilrt estop --reset` waits for the supervisor's answer
 
 
 def _namespace(args: argparse.Namespace) -> str:
@@ -213,9 +214,19 @@ def cmd_dash(args: argparse.Namespace) -> int:
 def cmd_estop(args: argparse.Namespace) -> int:
     ns = Namespace(_namespace(args))
     read_manifest(ns)  # NoInstance (exit 3) unless the instance's supervisor is alive
-    cmd = {"cmd": "reset", "source": "cli"} if args.reset else {"cmd": "estop", "reason": args.reason, "source": "cli"}
-    send_command(ns, cmd)
-    print(f"vilrt: {'reset' if args.reset else 'e-stop'} request sent to '{ns.name}'")
+    if not args.reset:
+        send_command(ns, {"cmd": "estop", "reason": args.reason, "source": "cli"})
+        print(f"vilrt: e-stop request sent to '{ns.name}'")
+        return EXIT_OK
+    answer = ask(ns, {"cmd": "reset", "source": "cli"}, RESET_ANSWER_S)
+    if answer is None:
+        read_manifest(ns)  # exit 3 if the instance stopped meanwhile
+        print(f"vilrt: the supervisor of '{ns.name}' did not answer the reset within {RESET_ANSWER_S:.0f} s", file=sys.stderr)
+        return EXIT_FAIL
+    if not answer["ok"]:
+        print(f"vilrt: e-stop reset refused by '{ns.name}': {answer['reason']}", file=sys.stderr)
+        return EXIT_FAIL
+    print(f"vilrt: e-stop reset in '{ns.name}'")
     return EXIT_OK
 
 
