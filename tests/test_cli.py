@@ -2,11 +2,14 @@
 
 import json
 import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import posix_ipc
 import pytest
 
-from instance_helpers import attach, child_env, start, stop, vilrt, wait_running, write_config
+from instance_helpers import attach, child_env, start, stop, vilrt, wait_for, wait_running, write_config
 from vilrt.core.estop import queue_name
 
 
@@ -45,6 +48,29 @@ def test_echo_prints_records_as_json_lines(instance):
     assert len(lines) == 3
     assert [l["index"] for l in lines] == list(range(lines[0]["index"], lines[0]["index"] + 3))
     assert set(lines[0]) == {"t_ns", "value", "rate", "index"}
+
+
+def test_echo_waiting_for_a_record_exits_3_once_the_instance_stops(tmp_path, ns):
+    """An echo waiting for records that no longer come (the instance stopped, its objects removed;
+    or their writer failed before) ends with exit 3."""
+    proc = start(write_config(tmp_path), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    wait_running(inst)
+    echo = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "echo", "demo.signal", "--count", "1000000",
+                             "--namespace", ns.name], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=child_env())
+    segment = f"/dev/shm{ns.segment('demo.signal')}"
+    try:
+        wait_for(lambda: echo.poll() is None and segment in Path(f"/proc/{echo.pid}/maps").read_text(),
+                 what="the echo reading its topic")
+        stop(proc)
+        inst.close()
+        _, err = echo.communicate(timeout=30)
+    finally:
+        echo.kill()
+        stop(proc)
+    assert echo.returncode == 3, err
+    assert f"no running vilrt instance with namespace '{ns.name}'" in err and "Traceback" not in err
 
 
 def test_unknown_topic_and_missing_instance_are_clear_errors(instance):

@@ -111,6 +111,12 @@ class Instance:
         return [dataclasses.replace(r, age_s=(now - r.last_t_ns) * 1e-9) if r.last_t_ns is not None else r
                 for r in rows]
 
+    def check_running(self) -> None:
+        """NoInstance once the attached instance has stopped (its supervisor gone, or another one
+        started in the namespace since)."""
+        if read_manifest(self.ns).supervisor_pid != self.manifest.supervisor_pid:
+            raise NoInstance(f"instance '{self.ns.name}' stopped (another one runs in its namespace now)")
+
     def estop(self) -> np.void | None:
         return self.reader(ESTOP.name).latest()
 

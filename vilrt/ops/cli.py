@@ -44,6 +44,7 @@ from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace, StaleObjectError
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
 RESET_ANSWER_S = 5.0  # how long `vilrt estop --reset` waits for the supervisor's answer
+ECHO_CHECK_S = 0.5  # how often `vilrt echo`, waiting for a record, checks that the instance still runs
 
 
 def _namespace(args: argparse.Namespace) -> str:
@@ -190,10 +191,14 @@ def cmd_echo(args: argparse.Namespace) -> int:
     inst = _attach(args)
     reader = inst.reader(args.topic)
     printed = 0
+    checked = time.monotonic()
     try:
         while args.count is None or printed < args.count:
             rec = reader.next()
             if rec is None:
+                if time.monotonic() - checked > ECHO_CHECK_S:  # nothing new: is the instance still there?
+                    inst.check_running()  # NoInstance: exit 3
+                    checked = time.monotonic()
                 time.sleep(0.005)
                 continue
             print(json.dumps(record_to_dict(rec)), flush=True)
