@@ -1,5 +1,6 @@
-"""`vilrt campaign` reports from campaign.json without running anything: runs whose recordings are
-gone or unusable, and the runs of an earlier campaign file in the same directory."""
+"""`vilrt campaign` without running anything: reports from campaign.json (runs whose recordings are
+gone or unusable, the runs of an earlier campaign file in the same directory), and a Ray cluster
+address that cannot be reached or is given without the Ray backend."""
 
 import json
 import subprocess
@@ -99,3 +100,19 @@ def test_the_controller_figure_names_the_window_it_shows(tmp_path, monkeypatch):
     assert drawn[-1][1][-1].get_xlabel() == "position in the whole drive [m]"
     figures.controller_figures(list(runs.values()), tmp_path, lines("lap 1"))
     assert drawn[-1][1][-1].get_xlabel() == "position in lap 1 [m]"
+
+
+def test_an_unreachable_ray_cluster_exits_1_naming_its_address_nothing_run(tmp_path):
+    path, _ = finished(tmp_path, C3, "c3.toml")
+    out = tmp_path / "out"
+    result = campaign(str(path), "--backend", "ray", "--address", "127.0.0.1:1", "--out", str(out))
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "cannot reach the Ray cluster at 127.0.0.1:1: Connection refused" in result.stderr
+    assert "Traceback" not in result.stderr and not out.exists()
+
+
+def test_an_address_without_the_ray_backend_is_a_usage_error(tmp_path):
+    path, _ = finished(tmp_path, C3, "c3.toml")
+    result = campaign(str(path), "--address", "127.0.0.1:6379", "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and "--address is the Ray cluster's: give it with --backend ray" in result.stderr
+    assert not (tmp_path / "out").exists()

@@ -1,5 +1,6 @@
 """The Ray backend: each run is a Ray task (one CPU) on a Ray cluster, `--address` of an existing
-one or, without it, a local Ray started for the campaign (no dashboard) and shut down after it.
+one (tried by TCP first: `unreachable`) or, without it, a local Ray started for the campaign (no
+dashboard) and shut down after it.
 On a cluster, `--out` must be a directory every node sees (a shared file system).
 
 A task that raises (its run's own failures are retried inside it, see `vilrt.campaign.execute`)
@@ -11,11 +12,29 @@ task: the cancelled worker stops its run cleanly (SIGTERM to the run's superviso
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from vilrt.campaign.execute import ATTEMPTS, entry, execute
 from vilrt.campaign.plan import RunSpec
+
+
+REACH_TIMEOUT_S = 5.0  # for the TCP connection to a cluster's address, before `ray.init` (which waits unbounded)
+
+
+def unreachable(address: str) -> str | None:
+    """Why the Ray cluster at `address` ("host:port" of its GCS, or "ray://host:port" of its Ray
+    Client server) cannot be reached by TCP, None when it can (other forms, e.g. "auto", are left
+    to Ray)."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not (host and port.isdigit()):
+        return None
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=REACH_TIMEOUT_S).close()
+    except OSError as exc:
+        return f"cannot reach the Ray cluster at {address}: {exc.strerror or exc}"
+    return None
 
 
 def _init(address: str | None, jobs: int):

@@ -5,8 +5,8 @@ Every run of the plan is keyed (`keys.run_key`); those already finished under `-
 same key are skipped, the others run on the chosen backend with the live progress display, and
 each finished run is recorded in campaign.json at once. Then tables.md and the figures are built
 from the recorded runs. Exit 0 when every run finished, 1 when one failed or the campaign was
-interrupted (Ctrl-C: every running run is stopped cleanly first), 2 when `--out` cannot be
-written (nothing run).
+interrupted (Ctrl-C: every running run is stopped cleanly first) or the Ray cluster of
+`--address` cannot be reached (nothing run), 2 when `--out` cannot be written (nothing run).
 """
 
 from __future__ import annotations
@@ -37,6 +37,12 @@ def run_plan(plan: Plan, out: Path, jobs: int | None, backend: str, address: str
     if problem := output_problem(out, directory=True):
         print(f"vilrt campaign: {problem}", file=sys.stderr)
         return 2
+    if address:
+        from vilrt.campaign.ray_backend import unreachable
+
+        if problem := unreachable(address):
+            print(f"vilrt campaign: {problem}", file=sys.stderr)
+            return 1
     out.mkdir(parents=True, exist_ok=True)
     jobs = jobs or usable_cpus()
     results = Results(out, plan.path, [run.name for run in plan.runs])

@@ -328,6 +328,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.file is None:
         print("vilrt: campaign: give a campaign FILE (etc/campaigns/*.toml) or --report DIR", file=sys.stderr)
         return EXIT_USAGE
+    if args.address is not None and args.backend != "ray":
+        print("vilrt: campaign: --address is the Ray cluster's: give it with --backend ray", file=sys.stderr)
+        return EXIT_USAGE
     out = args.out or Path("runs") / "campaigns" / args.file.stem
     return run_campaign(args.file, out, args.jobs, args.backend, args.address, _console())
 
@@ -465,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
     p.add_argument("--jobs", type=whole(1, "workers"), default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
-    p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
+    p.add_argument("--address", default=None, help="with --backend ray: address of an existing cluster, HOST:PORT (default: start a local Ray)")
     p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="rebuild tables.md and the figures of a finished campaign directory, run nothing")
