@@ -272,6 +272,18 @@ def test_run_keys_follow_the_effective_config(tmp_path):
     assert len({run_key(r) for r in base}) == 4
 
 
+def test_run_keys_follow_the_files_of_a_track_given_by_path(tmp_path):
+    """Re-surveying a track directory changes its files: the runs on it are run again."""
+    track = tmp_path / "tracks" / "minisurv"
+    track.mkdir(parents=True)
+    (track / "waypoints.csv").write_bytes((ETC_DIR / "track_waypoints.csv").read_bytes())
+    (run,) = load_plan(write(tmp_path, ONE_RUN + f'experiment.track = "{track}"\n')).runs
+    key = run_key(run)
+    assert run_key(run) == key
+    (track / "waypoints.csv").write_text((track / "waypoints.csv").read_text().replace("22.3", "20.0"))
+    assert run_key(run) != key
+
+
 RING = """
 [campaign]
 kind = "ring"

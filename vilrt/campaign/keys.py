@@ -3,7 +3,8 @@ unchanged and reruns what changed.
 
 The effective config is the run's kind, length and seed, its runtime config (vilrt.toml with the
 overrides applied, as loaded) and every file of its sub-config directory as the run reads it: TOML
-files with the run's overrides of that file applied, other files (waypoints, DBC) by content.
+files with the run's overrides of that file applied, other files (waypoints, DBC) by content,
+and the files of its track directory (``experiment.track``, by name or by path) by content.
 Files of the other vehicle (`vehicles/`, `obd/`, `pedal_maps/`) and the campaign files are left
 out: they do not change the run.
 """
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from vilrt.campaign.plan import RunSpec
 from vilrt.config import apply_override, config_names, find_config, load_runtime, read_toml, split_override, sub_config_key, sub_config_overrides
+from vilrt.survey.track_dir import track_directory
 
 PER_VEHICLE_DIRS = ("vehicles", "obd", "pedal_maps")
 
@@ -49,4 +51,9 @@ def run_key(run: RunSpec) -> str:
         if top == "campaigns" or (top in PER_VEHICLE_DIRS and Path(rel).stem != vehicle):
             continue
         digest.update(rel.encode() + b"\0" + _effective_file(etc, rel, sub).encode() + b"\0")
+    if runtime.experiment.track:
+        track = track_directory(runtime.experiment.track, etc)
+        for path in sorted(p for p in track.rglob("*") if p.is_file()):
+            digest.update(f"track:{path.relative_to(track).as_posix()}".encode() + b"\0"
+                          + hashlib.sha256(path.read_bytes()).hexdigest().encode() + b"\0")
     return digest.hexdigest()
