@@ -35,11 +35,11 @@ def test_a_recording_replayed_with_from_gives_identical_topic_contents(tmp_path,
     meta = read_metadata(a)[METADATA]
     assert json.loads(meta["overrides"]) == ["process.demo_signal.rate_hz=20"]
     assert json.loads(meta["etc"])["controllers.toml"] == (ETC_DIR / "controllers.toml").read_text()
-    assert meta["version"] and meta["git_revision"]
+    assert meta["version"] and meta["git_revision"] and meta["duration_s"] == "3.0"
     env = json.loads(meta["environment"])
     assert env["packages"]["numpy"] == np.__version__ and env["python"] == platform.python_version()
     assert env["cpu"] and "piqp" in env["packages"]
-    again = vilrt("start", "--from", str(a), "--namespace", ns.name, "--no-dashboard", "--duration", "3",
+    again = vilrt("start", "--from", str(a), "--namespace", ns.name, "--no-dashboard",  # its --duration 3 too
                   "--run-dir", str(tmp_path / "b"))
     assert again.returncode == 0, again.stderr
     b = only_recording(tmp_path / "b")
@@ -47,6 +47,10 @@ def test_a_recording_replayed_with_from_gives_identical_topic_contents(tmp_path,
     assert {what for section, what, _ in rows if section == "exact"} >= {"demo.signal", "demo.tracked", "estop"}
     assert all(verdict == "identical" for _, _, verdict in rows), rows
     assert json.loads(read_metadata(b)[METADATA]["overrides"])[0] == "process.demo_signal.rate_hz=20"
+    shorter = vilrt("start", "--from", str(a), "--namespace", ns.name, "--no-dashboard", "--duration", "1",
+                    "--run-dir", str(tmp_path / "c"))  # a --duration given again is the cap
+    assert shorter.returncode == 0, shorter.stderr
+    assert read_metadata(only_recording(tmp_path / "c"))[METADATA]["duration_s"] == "1.0"
 
 
 def test_from_refuses_a_config_too_and_a_file_that_is_not_a_recording(tmp_path, ns):

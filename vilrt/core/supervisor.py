@@ -54,6 +54,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vilrt.analysis.provenance import use_duration
 from vilrt.config import ProcessConfig, RuntimeConfig, use_runtime
 from vilrt.core import faults
 from vilrt.core.clock import LockstepScheduler, StopFlag
@@ -131,6 +132,7 @@ class Supervisor:
         # (on two CPUs at once); it creates nothing before its first request. Its processes inherit
         # its environment: this run's sub-config directory and overrides (set again by the pre-flight)
         use_runtime(runtime)
+        use_duration(duration_s)  # for the recording's provenance
         self.lockstep = runtime.clock.mode == "lockstep"
         self.fused = self.lockstep and runtime.clock.lockstep_processes == "fused"
         self._fork_server: ForkServer | None = (self._start_fork_server() if runtime.supervisor.fork_server and not self.fused

@@ -82,15 +82,17 @@ def cmd_start(args: argparse.Namespace) -> int:
     from vilrt.core.supervisor import Supervisor
 
     overrides = start_overrides(args)
-    config = args.config
+    config, duration_s = args.config, args.duration
     if args.from_recording is not None:
-        config, recorded = _restore(args)
+        config, recorded, recorded_duration_s = _restore(args)
         overrides = [*recorded, *overrides]
+        if duration_s is None:
+            duration_s = recorded_duration_s
     runtime = load_runtime(config, tuple(overrides))
     if args.fused and runtime.clock.mode != "lockstep":
         print("vilrt: --fused runs the processes' loops in lock-step: add --fast", file=sys.stderr)
         return EXIT_USAGE
-    sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
+    sup = Supervisor(runtime, namespace=args.namespace, duration_s=duration_s,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
     live = not args.no_dashboard and sys.stdout.isatty()
@@ -114,9 +116,10 @@ def cmd_start(args: argparse.Namespace) -> int:
     return EXIT_OK if clean else EXIT_FAIL
 
 
-def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
-    """The config file and overrides of the recording `--from` names, its files restored into a
-    directory of their own under the run directory's parent, created once the recording is read."""
+def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...], float | None]:
+    """The config file, overrides and duration cap of the recording `--from` names, its files
+    restored into a directory of their own under the run directory's parent, created once the
+    recording is read."""
     from vilrt.analysis.provenance import restore
 
     if args.config is not None:
