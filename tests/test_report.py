@@ -239,6 +239,14 @@ def test_cli_json_and_out_dir(tmp_path, capsys):
     assert not (tmp_path / "run-speed.png").exists()
 
 
+def test_cli_an_out_dir_that_cannot_be_written_exits_2_before_the_metrics(tmp_path, capsys):
+    path = write(tmp_path / "run.mcap", following(300))
+    assert main(["report", str(path), "--out", "/proc/nope"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.splitlines()) == 1
+    assert err.startswith("vilrt: report: cannot write /proc/nope: no file can be created in /proc")
+
+
 @pytest.mark.parametrize("content, message", [
     (None, "no such recording"),
     (b"", "is empty"),

@@ -40,6 +40,7 @@ from vilrt.config import ConfigError, load_runtime
 from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
 from vilrt.core.estop import CommandQueueError, ask, send_command
 from vilrt.ops import calibrate_command, track_command
+from vilrt.output_paths import output_problem
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace, StaleObjectError
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
@@ -297,6 +298,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     """`vilrt report`: the paper's metrics of a recording (table or JSON on stdout) and PNG plots."""
     from vilrt.analysis.report import RecordingError, load_run, metrics, plot, render_table
 
+    if args.out is not None and not args.no_plots and (problem := output_problem(args.out, directory=True)):
+        print(f"vilrt: report: {problem}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         run = load_run(args.recording)
     except RecordingError as exc:
