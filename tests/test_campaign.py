@@ -240,7 +240,7 @@ def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # the run's supervisor is gone (and with it its processes)
     assert Namespace(ns).leftovers() == []
-    assert not (out / "campaign.json").exists()  # an interrupted run is not recorded as failed
+    assert runs_of(out) == {}  # an interrupted run is not recorded as failed (the file holds the plan only)
 
 
 @pytest.mark.parametrize("text, key", [
