@@ -157,6 +157,10 @@ def send_reply(ns: Namespace, pid: int, answer: dict) -> None:
 def ask(ns: Namespace, cmd: dict, timeout_s: float) -> dict | None:
     """Send a command that the supervisor answers; its answer, None if none came within `timeout_s`."""
     name = reply_queue_name(ns, os.getpid())
+    try:
+        posix_ipc.unlink_message_queue(name)  # left by a killed asker of the same pid
+    except posix_ipc.ExistentialError:
+        pass
     mq = posix_ipc.MessageQueue(name, posix_ipc.O_CREX, mode=0o600, max_messages=1, max_message_size=MAX_COMMAND_BYTES)
     try:
         send_command(ns, cmd | {"reply": os.getpid()})
