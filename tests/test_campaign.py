@@ -240,7 +240,7 @@ def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # the run's supervisor is gone (and with it its processes)
     assert Namespace(ns).leftovers() == []
-    assert not (out / "campaign.json").exists()  # an interrupted run is not recorded as failed
+    assert runs_of(out) == {}  # an interrupted run is not recorded as failed (the file holds the plan only)
 
 
 @pytest.mark.parametrize("text, key", [
@@ -248,6 +248,11 @@ def test_ctrl_c_stops_the_running_runs_cleanly(tmp_path):
     ("[campaign]\nduration_s = -1.0\n", "campaign.duration_s"),
     ("[axes]\ncontroller = 'wie'\n", "axes.controller"),
     ("[axes]\ncontroller = ['wie', 'pid']\n", "axes.controller"),
+    ("[axes]\ncontroller = ['idm', 'idm']\n", "axes.controller"),
+    ("[axes]\ncontroller = ['mpc-u', 'mpc_u']\n", "axes.controller"),
+    ("[campaign]\nseeds = []\n", "campaign.seeds"),
+    ("[campaign]\nseeds = [1, 1]\nseed_keys = ['sim_server.sumo.seed']\n", "campaign.seeds"),
+    ("[campaign]\nseeds = [1, 2]\n", "campaign.seed_keys"),
     ("[axes]\ncontrollers.mpc_u.nope = [1, 2]\n", "axes.controllers.mpc_u.nope"),
     ("[base]\ncontrolers.mpc_u.q_a = 1\n", "base.controlers.mpc_u.q_a"),
     ("[base]\nsim_server.sumo.seed = 'x'\n", "base.sim_server.sumo.seed"),
@@ -265,6 +270,18 @@ def test_run_keys_follow_the_effective_config(tmp_path):
     assert [run_key(r) for r in base] == [run_key(r) for r in load_plan(SMOKE).runs]  # stable
     assert all(run_key(a) != run_key(b) for a, b in zip(base, changed))  # controllers.toml changed for all
     assert len({run_key(r) for r in base}) == 4
+
+
+def test_run_keys_follow_the_files_of_a_track_given_by_path(tmp_path):
+    """Re-surveying a track directory changes its files: the runs on it are run again."""
+    track = tmp_path / "tracks" / "minisurv"
+    track.mkdir(parents=True)
+    (track / "waypoints.csv").write_bytes((ETC_DIR / "track_waypoints.csv").read_bytes())
+    (run,) = load_plan(write(tmp_path, ONE_RUN + f'experiment.track = "{track}"\n')).runs
+    key = run_key(run)
+    assert run_key(run) == key
+    (track / "waypoints.csv").write_text((track / "waypoints.csv").read_text().replace("22.3", "20.0"))
+    assert run_key(run) != key
 
 
 RING = """

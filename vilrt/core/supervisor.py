@@ -54,12 +54,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vilrt.analysis.provenance import use_duration
 from vilrt.config import ProcessConfig, RuntimeConfig, use_runtime
 from vilrt.core import faults
 from vilrt.core.clock import LockstepScheduler, StopFlag
 from vilrt.core.cpu_claim import CpuClaim
 from vilrt.core.cpu_latency import CpuLatencyRequest
-from vilrt.core.estop import CommandQueue, EstopLatch
+from vilrt.core.estop import CommandQueue, EstopLatch, send_reply
 from vilrt.core.estop_rules import RULES, violation
 from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
 from vilrt.core.fused import FusedHost, FusedProcess
@@ -131,6 +132,7 @@ class Supervisor:
         # (on two CPUs at once); it creates nothing before its first request. Its processes inherit
         # its environment: this run's sub-config directory and overrides (set again by the pre-flight)
         use_runtime(runtime)
+        use_duration(duration_s)  # for the recording's provenance
         self.lockstep = runtime.clock.mode == "lockstep"
         self.fused = self.lockstep and runtime.clock.lockstep_processes == "fused"
         self._fork_server: ForkServer | None = (self._start_fork_server() if runtime.supervisor.fork_server and not self.fused
@@ -733,9 +735,12 @@ class Supervisor:
             return
         blocking = [c.name for c in self.children if c.cfg.critical and c.state is not ProcState.RUNNING]
         if blocking:
-            log.warning("e-stop reset by %s refused: critical processes not running: %s", source, ", ".join(blocking))
-            return
-        self.estop.reset(self.now_ns(), source)
+            refusal = f"critical processes not running: {', '.join(blocking)}"
+            log.warning("e-stop reset by %s refused: %s", source, refusal)
+        else:
+            self.estop.reset(self.now_ns(), source)
+        if isinstance(cmd.get("reply"), int):
+            send_reply(self.ns, cmd["reply"], {"ok": False, "reason": refusal} if blocking else {"ok": True})
 
     # --- shutdown ----------------------------------------------------------------------------
     def _shutdown(self) -> bool:

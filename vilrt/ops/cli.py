@@ -38,11 +38,14 @@ from rich.console import Console
 from vilrt.argtypes import positive, seconds, whole
 from vilrt.config import ConfigError, load_runtime
 from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
-from vilrt.core.estop import CommandQueueError, send_command
+from vilrt.core.estop import CommandQueueError, ask, send_command
 from vilrt.ops import calibrate_command, track_command
+from vilrt.output_paths import output_problem
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
 from vilrt.shm.namespace import Namespace, StaleObjectError
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_INSTANCE = 0, 1, 2, 3
+RESET_ANSWER_S = 5.0  # how long `vilrt estop --reset` waits for the supervisor's answer
+ECHO_CHECK_S = 0.5  # how often `vilrt echo`, waiting for a record, checks that the instance still runs
 
 
 def _namespace(args: argparse.Namespace) -> str:
@@ -80,15 +83,17 @@ def cmd_start(args: argparse.Namespace) -> int:
     from vilrt.core.supervisor import Supervisor
 
     overrides = start_overrides(args)
-    config = args.config
+    config, duration_s = args.config, args.duration
     if args.from_recording is not None:
-        config, recorded = _restore(args)
+        config, recorded, recorded_duration_s = _restore(args)
         overrides = [*recorded, *overrides]
+        if duration_s is None:
+            duration_s = recorded_duration_s
     runtime = load_runtime(config, tuple(overrides))
     if args.fused and runtime.clock.mode != "lockstep":
         print("vilrt: --fused runs the processes' loops in lock-step: add --fast", file=sys.stderr)
         return EXIT_USAGE
-    sup = Supervisor(runtime, namespace=args.namespace, duration_s=args.duration,
+    sup = Supervisor(runtime, namespace=args.namespace, duration_s=duration_s,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
     live = not args.no_dashboard and sys.stdout.isatty()
@@ -112,9 +117,10 @@ def cmd_start(args: argparse.Namespace) -> int:
     return EXIT_OK if clean else EXIT_FAIL
 
 
-def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...]]:
-    """The config file and overrides of the recording `--from` names, its files restored into a
-    directory of their own under the run directory's parent, created once the recording is read."""
+def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...], float | None]:
+    """The config file, overrides and duration cap of the recording `--from` names, its files
+    restored into a directory of their own under the run directory's parent, created once the
+    recording is read."""
     from vilrt.analysis.provenance import restore
 
     if args.config is not None:
@@ -189,10 +195,14 @@ def cmd_echo(args: argparse.Namespace) -> int:
     inst = _attach(args)
     reader = inst.reader(args.topic)
     printed = 0
+    checked = time.monotonic()
     try:
         while args.count is None or printed < args.count:
             rec = reader.next()
             if rec is None:
+                if time.monotonic() - checked > ECHO_CHECK_S:  # nothing new: is the instance still there?
+                    inst.check_running()  # NoInstance: exit 3
+                    checked = time.monotonic()
                 time.sleep(0.005)
                 continue
             print(json.dumps(record_to_dict(rec)), flush=True)
@@ -213,9 +223,19 @@ def cmd_dash(args: argparse.Namespace) -> int:
 def cmd_estop(args: argparse.Namespace) -> int:
     ns = Namespace(_namespace(args))
     read_manifest(ns)  # NoInstance (exit 3) unless the instance's supervisor is alive
-    cmd = {"cmd": "reset", "source": "cli"} if args.reset else {"cmd": "estop", "reason": args.reason, "source": "cli"}
-    send_command(ns, cmd)
-    print(f"vilrt: {'reset' if args.reset else 'e-stop'} request sent to '{ns.name}'")
+    if not args.reset:
+        send_command(ns, {"cmd": "estop", "reason": args.reason, "source": "cli"})
+        print(f"vilrt: e-stop request sent to '{ns.name}'")
+        return EXIT_OK
+    answer = ask(ns, {"cmd": "reset", "source": "cli"}, RESET_ANSWER_S)
+    if answer is None:
+        read_manifest(ns)  # exit 3 if the instance stopped meanwhile
+        print(f"vilrt: the supervisor of '{ns.name}' did not answer the reset within {RESET_ANSWER_S:.0f} s", file=sys.stderr)
+        return EXIT_FAIL
+    if not answer["ok"]:
+        print(f"vilrt: e-stop reset refused by '{ns.name}': {answer['reason']}", file=sys.stderr)
+        return EXIT_FAIL
+    print(f"vilrt: e-stop reset in '{ns.name}'")
     return EXIT_OK
 
 
@@ -278,6 +298,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     """`vilrt report`: the paper's metrics of a recording (table or JSON on stdout) and PNG plots."""
     from vilrt.analysis.report import RecordingError, load_run, metrics, plot, render_table
 
+    if args.out is not None and not args.no_plots and (problem := output_problem(args.out, directory=True)):
+        print(f"vilrt: report: {problem}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         run = load_run(args.recording)
     except RecordingError as exc:
@@ -312,6 +335,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.file is None:
         print("vilrt: campaign: give a campaign FILE (etc/campaigns/*.toml) or --report DIR", file=sys.stderr)
         return EXIT_USAGE
+    if args.address is not None and args.backend != "ray":
+        print("vilrt: campaign: --address is the Ray cluster's: give it with --backend ray", file=sys.stderr)
+        return EXIT_USAGE
     out = args.out or Path("runs") / "campaigns" / args.file.stem
     return run_campaign(args.file, out, args.jobs, args.backend, args.address, _console())
 
@@ -319,15 +345,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_soak(args: argparse.Namespace) -> int:
     """`vilrt soak`: the bench stack under randomized fault injection; 1 on any unexpected reaction."""
     from vilrt.soak.run import SoakOptions, run_soak
-    from vilrt.soak.schedule import parse_duration, parse_kinds
+    from vilrt.soak.schedule import parse_kinds
 
     try:
-        duration_s = parse_duration(args.duration)
         kinds = parse_kinds(args.faults)
     except ValueError as exc:
         print(f"vilrt: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    opts = SoakOptions(duration_s=duration_s, fast=args.fast, seed=args.seed, interval_s=args.fault_interval,
+    opts = SoakOptions(duration_s=args.duration, fast=args.fast, seed=args.seed, interval_s=args.fault_interval,
                        namespace=args.namespace or "vilrt-soak", config=args.config, kinds=kinds,
                        **({"run_dir": Path(args.run_dir)} if args.run_dir else {}))
     return run_soak(opts, _console())
@@ -364,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("start", help="start and supervise every process of the config")
     common(p)
-    p.add_argument("--duration", type=seconds, default=None, help="stop after S seconds (simulated seconds with --fast)")
+    p.add_argument("--duration", type=seconds, default=None, help="stop after S seconds, or 30m, 1h (simulated with --fast)")
     p.add_argument("--laps", type=whole(1, "laps"), default=None,
                    help="the scenario ends after N laps of the ego, a drive cycle looped until then (default: "
                         "sim_server.toml: a drive cycle after one pass of its modified cycle, the microsimulation "
@@ -433,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("soak", help="long bench run with randomized fault injection and a summary")
     common(p)
-    p.add_argument("--duration", default="1h", help="run length: 1h, 30m, 600s (simulated with --fast)")
+    p.add_argument("--duration", type=seconds, default="1h", help="run length: 1h, 30m, 600s, 600 (simulated with --fast)")
     p.add_argument("--fast", action="store_true", help="lock-step simulated clock, as fast as the CPUs allow")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="lock-step: up to N turns side by side where processes do not interact, on N CPUs, with the "
@@ -450,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, nargs="?", help="campaign file, e.g. etc/campaigns/paper.toml")
     p.add_argument("--jobs", type=whole(1, "workers"), default=None, help="runs at a time, and recordings read at a time for the figures (default: the CPUs this process may use)")
     p.add_argument("--backend", choices=("local", "ray"), default="local", help="local process pool or Ray tasks")
-    p.add_argument("--address", default=None, help="Ray: address of an existing cluster (default: start a local Ray)")
+    p.add_argument("--address", default=None, help="with --backend ray: address of an existing cluster, HOST:PORT (default: start a local Ray)")
     p.add_argument("--out", type=Path, default=None, help="results directory (default: runs/campaigns/<file name>)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="rebuild tables.md and the figures of a finished campaign directory, run nothing")
