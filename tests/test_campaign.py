@@ -18,6 +18,7 @@ from vilrt.analysis.report import load_run, metrics
 from vilrt.campaign.execute import _attempt, _SimulatedTime, command, namespace_of
 from vilrt.campaign.keys import run_key
 from vilrt.campaign.plan import check_run, load_plan
+from vilrt.campaign.results import load_results
 from vilrt.config import ETC_DIR
 from vilrt.core.estop import queue_name
 from vilrt.shm.instance import NoInstance, read_manifest
@@ -67,7 +68,8 @@ def start_campaign(*args: str) -> subprocess.Popen:
 
 
 def runs_of(out: Path) -> dict:
-    return json.loads((out / "campaign.json").read_text())["runs"]
+    """The runs of campaign.json, their paths resolved (stored relative to `out`)."""
+    return load_results(out)
 
 
 def write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:

@@ -116,3 +116,26 @@ def test_an_address_without_the_ray_backend_is_a_usage_error(tmp_path):
     result = campaign(str(path), "--address", "127.0.0.1:6379", "--out", str(tmp_path / "out"))
     assert result.returncode == 2 and "--address is the Ray cluster's: give it with --backend ray" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_a_moved_out_directory_resumes_with_its_finished_runs(tmp_path):
+    """campaign.json keeps paths inside `--out` relative to it: a directory moved or copied to
+    another place still holds its finished runs (nothing re-run) and reports from them."""
+    out = tmp_path / "out"
+    path = tmp_path / "c3.toml"
+    path.write_text(C3)
+    [run] = load_plan(path).runs
+    rec = out / "runs" / run.name / "attempt-1" / "recording.mcap"
+    rec.parent.mkdir(parents=True)
+    rec.touch()
+    from vilrt.campaign.results import Results
+    results = Results(out, path, [run.name])
+    results.record(entry(run, run_key(run), "done", [{"exit": 0, "log": str(rec.parent / "vilrt.log")}], 1.0, rec))
+    stored = json.loads((out / "campaign.json").read_text())["runs"][run.name]
+    assert stored["result"] == f"runs/{run.name}/attempt-1/recording.mcap"
+    assert stored["attempts"][0]["log"] == f"runs/{run.name}/attempt-1/vilrt.log"
+    moved = tmp_path / "elsewhere"
+    out.rename(moved)
+    result = campaign(str(path), "--out", str(moved), "--jobs", "1")
+    assert result.returncode == 0 and "1 already finished, 0 to run" in result.stdout, result.stdout + result.stderr
+    assert Results(moved, path, [run.name]).finished(run.name, run_key(run))

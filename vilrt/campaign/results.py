@@ -3,7 +3,8 @@ attempts with their logs, metrics (per lap and total) and paths, and the run nam
 the directory was last run with (``plan``). Written when a campaign starts and after every
 finished run (atomically), read back to resume: a run whose key is unchanged and that finished
 with its result still on disk is skipped. Runs of earlier plans stay (a later plan may have them
-again) but are not reported.
+again) but are not reported. Paths inside `--out` (results, attempt logs) are stored relative to
+it, so a moved or copied directory resumes and reports as it was.
 """
 
 from __future__ import annotations
@@ -45,8 +46,24 @@ class Results:
 
     def _write(self) -> None:
         tmp = self.path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps({"campaign": self.campaign, "plan": self.plan, "runs": self.runs}, indent=1))
+        out = self.path.parent
+        runs = {name: _paths(e, lambda p: _relative(p, out)) for name, e in self.runs.items()}
+        tmp.write_text(json.dumps({"campaign": self.campaign, "plan": self.plan, "runs": runs}, indent=1))
         os.replace(tmp, self.path)
+
+
+def _relative(path: str, out: Path) -> str:
+    """`path` relative to `out` when it lies inside it, else as it is."""
+    try:
+        return str(Path(path).relative_to(out))
+    except ValueError:
+        return path
+
+
+def _paths(entry: dict, convert) -> dict:
+    """`entry` with its result and attempt-log paths passed through `convert`."""
+    return dict(entry, result=entry["result"] and convert(entry["result"]),
+                attempts=[dict(a, log=convert(a["log"])) if a.get("log") else a for a in entry.get("attempts", [])])
 
 
 def _read(out: Path) -> dict:
@@ -57,7 +74,8 @@ def _read(out: Path) -> dict:
         table = json.loads(path.read_text())
         if not isinstance(table["runs"], dict):
             raise TypeError("runs is not a table")
-    except (ValueError, KeyError, TypeError) as exc:
+        table["runs"] = {name: _paths(e, lambda p: str(out / p)) for name, e in table["runs"].items()}
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise ConfigError(path, "runs", "a campaign.json written by vilrt campaign", f"{type(exc).__name__}: {exc}") from None
     return table
 
