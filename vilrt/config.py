@@ -458,6 +458,9 @@ class ExperimentConfig:
     moving_v_d_mps: float = between(0.0, 50.0, 1.0)  # the collision-slack rule applies above this v_d (at
     # standstill behind a close PV, the start of a drive cycle, the MPC-U buffer is violated by design)
     start_s_m: float = between(0.0, 100_000.0, 20.0)  # where the car starts on the track (clear of the lap seam at s = 0)
+    # the simulated car's random draws (its sensors' noise, the MAF truth's scatter): a campaign's
+    # seed key for repetitions of a drive cycle, whose traffic has no random part
+    plant_seed: int = between(0, 2**31 - 1, 0)
     track: str = ""  # "" = the paper's stadium; a track directory: etc/tracks/<name> (vilrt track survey) or a path with "/"
 
     def __post_init__(self) -> None:

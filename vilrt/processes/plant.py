@@ -54,7 +54,7 @@ class PlantProcess:
             self.start_s_m = exp.start_s_m
             x0, y0, heading0 = self.track.position(exp.start_s_m)
             initial = dict(x0_m=x0, y0_m=y0, heading0_rad=heading0)
-        self.bench = BenchPlant(vehicle_config(exp), self.bus, self.bus, seed=0, **initial)
+        self.bench = BenchPlant(vehicle_config(exp), self.bus, self.bus, seed=exp.plant_seed, **initial)
         self._ev = self.bench.leaf is not None
         if resume:
             self._resume_totals(float(last["fuel_l"]), float(last["battery_kwh"]))
