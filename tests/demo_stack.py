@@ -39,6 +39,8 @@ DEMO = Stack(processes=(
     ProcessConfig(name="driver", entry="fixture_procs:ExitStamp", rate_hz=10.0, enabled=False),
     ProcessConfig(name="surroundings", entry="fixture_procs:colliding_surroundings", rate_hz=10.0, enabled=False,
                   writes=("sim.surroundings",)),
+    # a process whose restart starts its state over (as the simulation server's world)
+    ProcessConfig(name="world", entry="fixture_procs:idle", rate_hz=10.0, enabled=False, resumes=False),
 ), topics=(ESTOP, DEMO_SIGNAL, DEMO_TRACKED, DEMO_STATS, SIM_SERVER, SURROUNDINGS))
 
 

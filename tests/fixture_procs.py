@@ -103,6 +103,11 @@ def colliding_surroundings(ctx):
     return step
 
 
+def idle(ctx):
+    """Does nothing each cycle."""
+    return lambda now_ns: None
+
+
 def affinity_probe(ctx):
     """Writes the CPUs it may run on to VILRT_TEST_AFFINITY (one line, comma-separated) at set-up."""
     Path(os.environ["VILRT_TEST_AFFINITY"]).write_text(",".join(map(str, sorted(os.sched_getaffinity(0)))))

@@ -78,7 +78,7 @@ EXPECTED_KILL = {  # process -> (e-stop expected, reason fragment)
     "lowlevel": (True, "lowlevel"),
     "planner": (True, "planner"),
     "simlink": (True, "simlink"),
-    "simserver": (True, "surroundings"),
+    "simserver": (True, "simserver killed by SIGKILL: a restart starts its state over"),  # the world starts over
     "obdlogger": (False, ""),
     "recorder": (False, ""),
 }
@@ -103,7 +103,7 @@ def test_kill_9_each_process(tmp_path, ns, process):
 
 @pytest.mark.parametrize("fault, fragment", [
     (stall("planner"), "planner"),
-    (stall("simserver"), "surroundings"),
+    (stall("simserver"), "a restart starts its state over"),  # killed as silent, then restarted anew
     (switch(Fault.CAN_CUT), "actuator feedback"),
     (switch(Fault.NAN_INS | Fault.NAN_RTK), "no valid state estimate"),
 ], ids=["stall-planner", "stop-simserver", "cut-can-bus", "nan-sensors"])
@@ -111,7 +111,7 @@ def test_fault_ends_in_estop_and_a_controlled_stop(tmp_path, ns, fault, fragment
     run = run_stack(tmp_path, ns.name, FAULT_RUN_S, fault=fault, fault_at_s=FAULT_AT_S)
     latches = run.estops()
     assert latches and fragment in latches[0]["reason"], [r["reason"] for r in latches]
-    assert_controlled_stop_after(run, FAULT_AT_S, world_restarted="surroundings" in fragment)
+    assert_controlled_stop_after(run, FAULT_AT_S, world_restarted="starts its state over" in fragment)
 
 
 @pytest.mark.parametrize("fault, fragment", [

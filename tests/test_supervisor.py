@@ -52,6 +52,25 @@ def test_killed_noncritical_process_is_restarted_without_estop(running):
     assert estop_reason(inst) is None
 
 
+def test_a_killed_process_whose_restart_starts_over_latches_the_estop_and_is_restarted(tmp_path, ns):
+    """A restarted simulation server starts its scenario over (review: the PV from its start 0.2 m
+    ahead, the simulation clock back to 0): the run is void from there, so its death is a fault
+    latch with that reason, though it is not critical; it still restarts (the link comes back)."""
+    proc = start(write_config(tmp_path, DEMO_CONFIG + enable("world")), ns.name, tmp_path)
+    inst = attach(ns.name, proc)
+    try:
+        wait_running(inst)
+        world = {r.name: r for r in inst.processes()}["world"]
+        os.kill(world.pid, signal.SIGKILL)
+        reason = wait_for(lambda: estop_reason(inst), what="e-stop latched")
+        assert reason.startswith("world killed by SIGKILL: a restart starts its state over"), reason
+        wait_restarted(inst, world)
+    finally:
+        _, out = stop(proc)
+        inst.close()
+    assert proc.returncode == 1 and "e-stop latched 1 time(s) for faults" in out, out
+
+
 def test_killed_critical_process_latches_estop_with_reason(running):
     inst, _ = running
     tracker = {r.name: r for r in inst.processes()}["demo_tracker"]

@@ -276,6 +276,10 @@ class ProcessConfig:
     rate_hz: float = between(0.1, 1000.0)
     critical: bool = False  # death or silence latches the e-stop
     restart: Literal["always", "never"] = "always"
+    # a restart continues where the process left off (the plant from its last truth, the recorder
+    # in a new file); False: a restart starts its state over (the simulation server's world), so
+    # the process's death latches the e-stop for a fault: the run is void from there
+    resumes: bool = True
     heartbeat_timeout_s: float | None = between(0.01, 600.0, None)  # None: from [supervisor] heartbeat_periods, _margin_s
     startup_timeout_s: float = between(0.1, 600.0, 15.0)  # time allowed from spawn to the first heartbeat
     enabled: bool = True

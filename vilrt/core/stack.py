@@ -100,6 +100,7 @@ STACK = Stack(processes=(
         links=(SIM_LINK,)),
     ProcessConfig(  # the embedded simulation server (SUMO needs the long start-up)
         name="simserver", entry="vilrt.processes.simserver:simserver", rate_hz=10.0, startup_timeout_s=30.0,
+        resumes=False,  # a restarted server starts its scenario over (the PV from its start, the ring anew)
         profiles=BENCH, writes=("sim.server", "sim.world"), links=(SIM_LINK,), lane=1),
     ProcessConfig(
         name="obdlogger", entry="vilrt.processes.obdlogger:obdlogger", rate_hz=50.0,

@@ -698,6 +698,9 @@ class Supervisor:
         log.error("%s %s (log: %s)", child.name, how, child.log_path)
         if child.cfg.critical:
             self._latch_fault(f"critical process {child.name} {how}", SUPERVISOR, self.now_ns())
+        elif not child.cfg.resumes and child.state is ProcState.RUNNING:
+            self._latch_fault(f"{child.name} {how}: a restart starts its state over (the run is void from here)",
+                              SUPERVISOR, self.now_ns())
         if child.state is ProcState.STARTING:
             child.start_failures += 1
         if child.start_failures >= MAX_START_FAILURES:

@@ -56,7 +56,7 @@ LOSS_REASONS: dict[str, tuple[str, ...]] = {  # process -> e-stop reason fragmen
     "lowlevel": ("lowlevel",),
     "planner": ("planner",),
     "simlink": ("simlink", "surroundings"),
-    "simserver": ("surroundings",),
+    "simserver": ("simserver", "surroundings"),
 }
 
 
