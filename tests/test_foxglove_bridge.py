@@ -6,6 +6,7 @@ import asyncio
 import json
 import math
 import os
+import socket
 import subprocess
 import sys
 
@@ -200,3 +201,18 @@ def test_a_killed_bridge_is_restarted_and_the_run_goes_on_without_estop(tmp_path
     assert max(r["restarts"] for r in run.topics["sup.foxglove"]) >= 1
     pids = {r["pid"] for r in run.topics["health.foxglove"]}
     assert len(pids) >= 2 and run.times("health.foxglove")[-1] >= 19.0  # a new bridge served to the end
+
+
+def test_a_taken_foxglove_port_is_one_line_before_anything_starts(tmp_path, ns):
+    """Another program on the bridge's port: exit 1 naming it, nothing started (the bridge was
+    restarted three times with a traceback each, the run NOT clean)."""
+    from instance_helpers import vilrt
+
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        result = vilrt("start", "--fast", "--no-dashboard", "--foxglove", str(port), "--duration", "5",
+                       "--namespace", ns.name, "--run-dir", str(tmp_path / "runs"))
+    assert result.returncode == 1, result.stderr
+    assert f"the Foxglove bridge cannot listen on 127.0.0.1:{port}" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "runs").exists()
+    assert ns.leftovers() == []

@@ -28,6 +28,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -93,6 +94,10 @@ def cmd_start(args: argparse.Namespace) -> int:
     if args.fused and runtime.clock.mode != "lockstep":
         print("vilrt: --fused runs the processes' loops in lock-step: add --fast", file=sys.stderr)
         return EXIT_USAGE
+    if (taken := _foxglove_port_taken(runtime)) is not None:
+        print(f"vilrt: the Foxglove bridge cannot listen on {taken}; give another --foxglove PORT (0: any free port)",
+              file=sys.stderr)
+        return EXIT_FAIL
     sup = Supervisor(runtime, namespace=args.namespace, duration_s=duration_s,
                      run_dir=Path(args.run_dir) if args.run_dir else None)
     console = Console(stderr=True)
@@ -115,6 +120,20 @@ def cmd_start(args: argparse.Namespace) -> int:
     console.print(f"vilrt: stopped ({sup.stop_reason}); shutdown "
                   + ("clean" if clean else "NOT clean: " + "; ".join(sup.problems)), highlight=False, soft_wrap=True)
     return EXIT_OK if clean else EXIT_FAIL
+
+
+def _foxglove_port_taken(runtime) -> str | None:
+    """"HOST:PORT: why" when the enabled Foxglove bridge's fixed port cannot be bound now (taken by
+    another program), else None: said before anything starts, not as a bridge given up after
+    three restarts. Port 0 (any free port) always binds."""
+    fox = runtime.foxglove
+    if fox.port == 0 or not any(p.name == "foxglove" for p in runtime.enabled_processes()):
+        return None
+    try:
+        with socket.create_server((fox.host, fox.port)):  # SO_REUSEADDR, as the bridge binds
+            return None
+    except OSError as exc:
+        return f"{fox.host}:{fox.port}: {exc.strerror or exc}"
 
 
 def _restore(args: argparse.Namespace) -> tuple[Path, tuple[str, ...], float | None]:
