@@ -15,7 +15,7 @@ from vilrt.msgs import topics as T
 from vilrt.ops.cli import main
 
 DT_NS = 100_000_000  # 10 Hz synthetic samples
-SPECS = {s.name: s for s in (T.EGO, T.SURROUNDINGS, T.PLAN, T.ENERGY, T.ESTOP, T.PLANT_TRUTH, T.OBD)}
+SPECS = {s.name: s for s in (T.EGO, T.SURROUNDINGS, T.PLAN, T.ENERGY, T.ESTOP, T.PLANT_TRUTH, T.OBD, T.SIM_SERVER)}
 
 
 def records(topic: str, n: int, **fields) -> np.ndarray:
@@ -361,3 +361,28 @@ def test_a_cut_at_any_byte_never_crashes_the_report(tmp_path):
         metrics(run)
         reported += 1
     assert reported > 50
+
+
+def _ended(tmp_path, name, n, cap_s, finished_at=None):
+    """How a recording of `n` 10 Hz records whose run had `cap_s` (None: none recorded) ended."""
+    path = tmp_path / f"{name}.mcap"
+    server = records("sim.server", n, finished=0)
+    if finished_at is not None:
+        server["finished"][finished_at:] = 1
+    writer = RecordingWriter(path, list(SPECS.values()), None, {"clock": "lockstep"},
+                             {"vilrt.inputs": {"duration_s": "" if cap_s is None else repr(cap_s)}})
+    for topic, recs in {**following(n), "sim.server": server}.items():
+        writer.write(topic, recs)
+    writer.close({"messages": str(writer.messages)})
+    return metrics(load_run(path))
+
+
+def test_the_report_says_how_the_run_ended_scenario_cap_or_early(tmp_path):
+    """A supervisor killed part-way (its recorder closing the file cleanly on its parent's death)
+    left a 'complete' recording of 18 s of a 300 s run with no word of it (review)."""
+    assert _ended(tmp_path, "scenario", 600, 300.0, finished_at=590).ended == "scenario"
+    assert _ended(tmp_path, "cap", 600, 60.0).ended == "cap"           # 59.9 s recorded of a 60 s cap
+    early = _ended(tmp_path, "early", 180, 300.0)
+    assert early.complete and early.ended == "early"
+    assert "EARLY: before its scenario's end" in _rendered(early)
+    assert _ended(tmp_path, "uncapped", 180, None).ended == "early"    # no cap, no scenario end: stopped

@@ -44,6 +44,10 @@ relative to the first message of the recording.
   marked incomplete when it is shorter. Each lap gets the same window metrics as the run (the
   paper discards lap 1 of the microsimulation and scores laps 2-6 together: add them up).
 
+- *How the run ended* (``Metrics.ended``): at its scenario's end (``sim.server.finished``), at its
+  ``--duration`` cap (``vilrt.inputs`` metadata), or early (stopped, given up, its supervisor
+  killed: a recording the recorder closed cleanly is still complete).
+
 Missing topics never fail a report: a metric that cannot be computed is ``None`` and
 ``Metrics.missing`` says which input was absent.
 """

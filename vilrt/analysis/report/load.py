@@ -29,6 +29,7 @@ FIELDS: dict[str, tuple[str, ...]] = {
     "energy": ("fuel_l", "fuel_rate_lph", "battery_kwh", "battery_out_kwh", "regen_kwh", "power_kw", "samples"),
     "estop": ("latched", "latch_count", "latched_t_ns", "reason", "source"),
     "obd.samples": ("pid", "value"),  # the ICEV's commanded lambda (vilrt.campaign.paper.richest_lambda)
+    "sim.server": ("finished",),  # the scenario's end (how the run ended, `metrics.ended`)
 }
 STRING_FIELDS = frozenset({"controller", "mode", "reason", "source"})
 

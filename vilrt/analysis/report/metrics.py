@@ -221,6 +221,7 @@ class Metrics:
     estop_events: tuple[EstopEvent, ...]
     truth: TruthComparison | None
     missing: tuple[str, ...] = field(default=())
+    ended: str | None = None  # "scenario" | "cap" | "early" (`how_it_ended`); None: not known
 
     def to_dict(self) -> dict:
         """JSON-ready (NaN and inf become None)."""
@@ -323,6 +324,31 @@ def _controller(run: RunData) -> str | None:
     return run.config.get("experiment", {}).get("controller")
 
 
+CAP_SLACK_S = 2.0  # a recording starts up to this long after its run (the recorder's start in real time)
+
+
+def duration_cap_s(run: RunData) -> float | None:
+    """The run's `--duration` cap from its `vilrt.inputs` metadata (None: uncapped or not recorded)."""
+    value = run.metadata.get("vilrt.inputs", {}).get("duration_s", "")
+    try:
+        return float(value) if value else None
+    except ValueError:
+        return None
+
+
+def how_it_ended(run: RunData) -> str | None:
+    """"scenario" when the simulation server reported its scenario finished, "cap" when the
+    recording reaches the run's `--duration` cap, else "early" (stopped by the operator or a
+    signal, given up, or its supervisor killed; a recording that does not say its cap or its
+    scenario: None)."""
+    if run.has("sim.server") and (run.topics["sim.server"]["finished"] == 1).any():
+        return "scenario"
+    cap = duration_cap_s(run)
+    if cap is not None and run.end_s >= cap - CAP_SLACK_S:
+        return "cap"
+    return "early" if cap is not None or run.has("sim.server") else None
+
+
 def metrics(run: RunData, lap_length_m: float | None = None) -> Metrics:
     """Every metric of the module docstring; ``lap_length_m`` overrides the config's track."""
     missing = [f"{t} (no messages)" for t in ("ego.state", "sim.surroundings", "energy", "estop") if not run.has(t)]
@@ -348,4 +374,4 @@ def metrics(run: RunData, lap_length_m: float | None = None) -> Metrics:
     exp = run.config.get("experiment", {})
     return Metrics(str(run.path), run.complete, run.end_s, kind, _controller(run), exp.get("scenario"),
                    speed.source if speed else None, inp.gap.source if inp.gap else None, run_window, laps,
-                   lap_m, n_estop, estop_s, events, truth, tuple(missing))
+                   lap_m, n_estop, estop_s, events, truth, tuple(missing), how_it_ended(run))

@@ -10,6 +10,11 @@ from vilrt.analysis.report.metrics import Metrics, WindowMetrics
 from vilrt.formatting import value_or_dash
 
 
+ENDED = {"scenario": "at its scenario's end", "cap": "at its --duration cap",
+         "early": "EARLY: before its scenario's end and its --duration cap (stopped by the operator or a signal, "
+                  "a process given up, or its supervisor killed)"}
+
+
 def format_duration(seconds: float) -> str:
     """The paper's travel-time format: 9' 20"."""
     total = int(round(seconds))
@@ -49,6 +54,8 @@ def render_table(m: Metrics) -> Group:
         rows.append((f"OBD estimate vs truth [{unit}]", f"{m.truth.estimate:.3f} vs {m.truth.truth:.3f} "
                      f"({m.truth.error:+.3f}, {value_or_dash(m.truth.error_pct, '+.1f', dash='—')} %)"))
     rows.append(("Recording", f"{m.duration_s:.1f} s, {'complete' if m.complete else 'INCOMPLETE (cut short or damaged: read up to where it ends)'}"))
+    if m.ended is not None:
+        rows.append(("Run ended", ENDED[m.ended]))
     for name, value in rows:
         main.add_row(Text(name), Text(value))
     parts: list = [main]
