@@ -190,17 +190,19 @@ def main() -> None:
     for kind in names:
         thr = run(kind, args.records, 0.0)
         rate = np.mean([got / secs for got, _, secs, _ in thr])
-        lost = sum(l for _, l, _, _ in thr)
+        lost_pct = 100.0 * np.mean([lost / args.records for _, lost, _, _ in thr])  # per reader
         lat = np.concatenate([l for _, _, _, l in run(kind, args.latency_samples, 0.001)]) * 1e-3
-        rows.append((kind, rate, lost, *np.percentile(lat, (50, 99)), lat.max()))
+        rows.append((kind, rate, lost_pct, *np.percentile(lat, (50, 99)), lat.max()))
     print(f"\n1 writer, {READERS} readers, {DTYPE.itemsize}-byte records, {args.records} records (throughput), "
           f"{args.latency_samples} at 1 kHz (latency)\n")
-    print(f"{'transport':<26}{'recv/s per reader':>18}{'lost':>8}{'lat p50 us':>12}{'lat p99 us':>12}{'lat max us':>12}")
-    for kind, rate, lost, p50, p99, mx in rows:
-        print(f"{names[kind]:<26}{rate:>18,.0f}{lost:>8}{p50:>12.1f}{p99:>12.1f}{mx:>12.1f}")
+    print(f"{'transport':<26}{'recv/s per reader':>18}{'lost/reader':>12}{'lat p50 us':>12}{'lat p99 us':>12}{'lat max us':>12}")
+    for kind, rate, lost_pct, p50, p99, mx in rows:
+        print(f"{names[kind]:<26}{rate:>18,.0f}{lost_pct:>11.1f}%{p50:>12.1f}{p99:>12.1f}{mx:>12.1f}")
     queue = rows[-1]
-    for kind, rate, _, p50, _, _ in rows[:-1]:
-        print(f"{names[kind]}: {rate / queue[1]:.1f}x the Queue's throughput, latency p50 {p50 / queue[3]:.2f} of the Queue's")
+    for kind, rate, lost_pct, p50, _, _ in rows[:-1]:
+        print(f"{names[kind]}: {rate / queue[1]:.1f}x the Queue's throughput of records delivered "
+              f"({lost_pct:.0f} % of the writer's lapped and counted lost: the ring never blocks its writer, "
+              f"the Queue buffers without bound), latency p50 {p50 / queue[3]:.2f} of the Queue's")
     print(f"\nring calls in one process, {DTYPE.itemsize}-byte records (p50 / p99 of 200 batches of 1000 calls)\n")
     print(f"{'call':<22}{'p50 us':>10}{'p99 us':>10}")
     for name, ns_per_call in call_costs().items():
