@@ -238,3 +238,22 @@ def test_fuzz_thousands_of_malformed_datagrams_at_client_and_server():
         assert st.fresh and abs(st.gap_m - 2.0) < 1e-6 and 1 in server.clients
     finally:
         client.close(); server.close()
+
+
+def test_before_the_server_is_up_the_surroundings_say_nothing_was_measured(ns, tmp_path):
+    """The simlink's records before the embedded server published its port: not fresh, no leader,
+    and NaN where nothing was measured (the recording's missing value), not gap 0 m and age 0 s."""
+    from process_helpers import process_context
+    from vilrt.processes.simlink import NOT_MEASURED, simlink
+
+    ctx = process_context(ns, tmp_path, "simlink")
+    link = simlink(ctx)
+    reader = ns.reader(ctx.topics["sim.surroundings"])
+    try:
+        link(1_000_000)
+        rec = reader.latest()
+        assert rec["t_ns"] == 1_000_000 and not rec["fresh"] and not rec["has_leader"]
+        assert all(np.isnan(rec[name]).all() for name in NOT_MEASURED), {n: rec[n] for n in NOT_MEASURED}
+    finally:
+        link.close()
+        reader.close()

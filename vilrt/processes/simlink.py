@@ -24,6 +24,11 @@ from vilrt.sim.client import EgoState, SimLinkClient
 from vilrt.sim.params import SimLinkParams
 
 
+# the sim.surroundings fields that are NaN before the link has a server (the recording's "missing")
+NOT_MEASURED = ("gap_m", "pv_v_mps", "pv_a_mps2", "age_s", "plan_s_m", "plan_v_mps", "sim_time_s", "clock_offset_s",
+                "delay_s")
+
+
 class SimlinkProcess:
     def __init__(self, ctx: ProcessContext):
         params = load_etc(SimLinkParams, "simlink.toml")
@@ -59,8 +64,11 @@ class SimlinkProcess:
         return self.client
 
     def __call__(self, now_ns: int) -> None:
-        if self._connect() is None:  # no server yet: surroundings stay "not fresh"
-            self.out.record["t_ns"], self.out.record["fresh"] = now_ns, False
+        if self._connect() is None:  # no server yet: surroundings stay "not fresh", nothing measured
+            r = self.out.record
+            r["t_ns"], r["fresh"], r["subscribed"], r["has_leader"] = now_ns, False, False, False
+            for name in NOT_MEASURED:
+                r[name] = math.nan
             self.out.publish()
             return
         wall_offset = time.time_ns() - now_ns if self.wall_clock else 0  # client clock - runtime clock
