@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from vilrt.config import RealtimeConfig
-from vilrt.core.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, LoopStats, apply_realtime
+from vilrt.core.loop import MAX_CONSECUTIVE_ERRORS, LoopRunner, LoopState, LoopStats, apply_realtime, next_on_grid
 from vilrt.msgs.topics import HEALTH_DTYPE
 from vilrt.shm.namespace import TopicSpec
 
@@ -132,3 +132,14 @@ def test_statistics_are_numpys_percentiles_of_the_window(cycles, window):
         assert got[f"{kind}_max_us"] == column.max()
         for q in (50, 99):
             assert np.isclose(got[f"{kind}_p{q}_us"], np.percentile(column, q), rtol=1e-12, atol=1e-9), (kind, q)
+
+
+@given(st.integers(0, 10**12), st.integers(0, 10**10), st.integers(1, 10**9))
+def test_the_next_deadline_is_the_first_grid_point_after_now(deadline, late_ns, period_ns):
+    """The loop's and the supervisor's publishing schedule (it drifted to 9 Hz when it restarted
+    its period at each publish): on the grid, after `now`, with the points passed over counted."""
+    now = deadline + late_ns
+    nxt, skipped = next_on_grid(deadline, now, period_ns)
+    assert nxt > now >= nxt - period_ns   # the first grid point after now
+    assert (nxt - deadline) % period_ns == 0 and nxt == deadline + (skipped + 1) * period_ns
+    assert skipped == max(0, (now - deadline) // period_ns)

@@ -150,12 +150,10 @@ class LoopRunner:
         compute = timer() - t0
         stats.add(woke - deadline, compute)
         end = clock.now_ns()
-        deadline += period
-        if end >= deadline:
+        deadline, skipped = next_on_grid(deadline, end, period)
+        if skipped:
             stats.overruns += 1
-            skipped = (end - deadline) // period + 1
             stats.missed += skipped
-            deadline += skipped * period
         if stats.cycles % self._stats_every == 0:
             self._refresh_summary(end)
             if self.manual_gc:  # automatic gc is off: collect here, in slack time, once per window
@@ -194,6 +192,17 @@ class LoopRunner:
         if self.lost_counter is not None:
             r.lost = self.lost_counter()
         self.health.publish()
+
+
+def next_on_grid(deadline: int, now_ns: int, period_ns: int) -> tuple[int, int]:
+    """The first deadline of the grid ``deadline + k period`` (k >= 1) after `now_ns`, and how many
+    grid points it passed over (0: on time): a late cycle skips to the next slot, with no drift and
+    no burst of catch-up cycles."""
+    deadline += period_ns
+    if now_ns < deadline:
+        return deadline, 0
+    skipped = (now_ns - deadline) // period_ns + 1
+    return deadline + skipped * period_ns, skipped
 
 
 def apply_realtime(rt: RealtimeConfig, name: str) -> list[str]:

@@ -64,7 +64,7 @@ from vilrt.core.estop import CommandQueue, EstopLatch, send_reply
 from vilrt.core.estop_rules import RULES, violation
 from vilrt.core.forkserver import ForkedProcess, ForkServer, ForkServerError
 from vilrt.core.fused import FusedHost, FusedProcess
-from vilrt.core.loop import LoopStats
+from vilrt.core.loop import LoopStats, next_on_grid
 from vilrt.core.preflight import preflight
 from vilrt.core.stack import VEHICLE_COMPUTER, runtime_topics
 from vilrt.core.systemd import SystemdNotifier
@@ -616,7 +616,8 @@ class Supervisor:
                 self._poll_registration(child, timeout_s=0)
         if not self.lockstep and now >= self._next_publish_ns:
             self._publish(now)
-            self._next_publish_ns = now + PUBLISH_PERIOD_NS
+            # on the grid: 10 Hz, not one period plus each check's lateness (the topics ran at 9 Hz)
+            self._next_publish_ns, _ = next_on_grid(self._next_publish_ns, now, PUBLISH_PERIOD_NS)
         self._systemd.ping_watchdog()
 
     def _publish(self, t_ns: int) -> None:
