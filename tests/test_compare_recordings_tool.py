@@ -81,3 +81,17 @@ def test_a_recording_that_cannot_be_read_is_one_line_and_exit_2(name, content, s
     assert compare_recordings.main([str(a), str(b)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("compare_recordings: ") and says in err and str(b) in err and err.count("\n") == 1
+
+
+def test_an_incomplete_recording_is_named_and_the_verdict_says_it_is_partial(tmp_path, capsys):
+    """Two copies of a recording cut short compared IDENTICAL with no word of it (review)."""
+    full = recording(tmp_path / "full.mcap")
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 3 // 4])
+    assert compare_recordings.main([str(cut), str(cut)]) == 0
+    out = capsys.readouterr().out
+    assert "recording  A" in out and "INCOMPLETE" in out
+    assert out.rstrip().endswith("IDENTICAL (an incomplete recording: up to where it ends)")
+    assert compare_recordings.main([str(full), str(full)]) == 0
+    assert capsys.readouterr().out.rstrip().endswith("\nIDENTICAL")

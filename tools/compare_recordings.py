@@ -76,13 +76,15 @@ def compare_fields(a: list[dict], b: list[dict], fields: tuple[str, ...] | None)
 
 
 def metric_rows(path: Path) -> dict[str, object]:
-    """The run's and each lap's metrics and the e-stop count, flat by name."""
+    """The run's and each lap's metrics and the e-stop count, flat by name, and whether the
+    recording is complete (a cut-short or damaged file compares only up to where it ends)."""
     m = metrics(load_run(path)).to_dict()
     flat = {f"run.{key}": value for key, value in (m.get("run") or {}).items()}
     for i, lap in enumerate(m.get("laps") or ()):
         for key, value in lap.items():
             flat[f"lap{i + 1}.{key}"] = value
     flat["estop_latches"] = m.get("estop_latches")
+    flat["complete"] = m.get("complete")
     return flat
 
 
@@ -90,7 +92,8 @@ def compare(a_path: Path, b_path: Path, exact: bool) -> list[tuple[str, str, str
     """(section, what, verdict) rows; RecordingError or ValueError when a recording cannot be read."""
     ma, mb = metric_rows(a_path), metric_rows(b_path)
     a, b = topics_of(a_path), topics_of(b_path)
-    rows = []
+    rows = [("recording", name, "INCOMPLETE (cut short or damaged): compared up to where it ends")
+            for name, m in (("A", ma), ("B", mb)) if not m["complete"]]
     for section, table in (("trajectory", TRAJECTORY), ("plan", PLAN)):
         for topic, fields in table.items():
             if topic in a or topic in b:
@@ -134,8 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         width = max(len(w) for _, w, _ in rows)
         for section, what, verdict in rows:
             print(f"{section:<10} {what:<{width}}  {verdict}")
-    same = all(verdict == IDENTICAL for section, _, verdict in rows if section != "expected")
-    print("IDENTICAL" if same else "DIFFERENT")
+    same = all(verdict == IDENTICAL for section, _, verdict in rows if section not in ("expected", "recording"))
+    partial = any(section == "recording" for section, _, _ in rows)
+    print(("IDENTICAL" if same else "DIFFERENT") + (" (an incomplete recording: up to where it ends)" if partial else ""))
     return 0 if same else 1
 
 
