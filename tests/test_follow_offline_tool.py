@@ -44,3 +44,8 @@ def test_set_overrides_reach_the_controllers_and_a_bad_one_is_refused(tool, caps
     assert tool.controllers_config([]).speed_limit.mpc_anticipation_s == 0.0  # the paper's bound by default
     assert tool.main(["--set", "controllers.speed_limit.mpc_margin_mps=fast"]) == 2
     assert "controllers.toml: key 'speed_limit.mpc_margin_mps'" in capsys.readouterr().err
+    for argv, says in ((["--set", "sim_server.sumo.num_cavs=3"], "only controllers.KEY=VALUE applies offline"),
+                       (["--trace", "200", "100"], "FROM_M must be below TO_M")):
+        with pytest.raises(SystemExit) as usage:     # accepted and ignored / silently empty before
+            tool.main(argv)
+        assert usage.value.code == 2 and says in capsys.readouterr().err

@@ -84,6 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="controllers.KEY=VALUE",
                     help="override a controllers.toml key, as vilrt start --set does (repeatable)")
     args = ap.parse_args(argv)
+    if others := [o for o in args.set if not o.startswith("controllers.")]:
+        ap.error(f"--set {others[0]!r}: only controllers.KEY=VALUE applies offline (no stack, no simulation server)")
+    if args.trace and not args.trace[0] < args.trace[1]:
+        ap.error(f"--trace FROM_M TO_M: FROM_M must be below TO_M, got {args.trace[0]:g} {args.trace[1]:g}")
     try:
         cfg = controllers_config(args.set)
     except ConfigError as exc:
