@@ -1,16 +1,19 @@
 """The dashboard: rendering from records on real shm topics, degraded terminals, and live under tmux."""
 
 import io
+import json
 import math
 import re
 import shlex
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
 
+import posix_ipc
 import pytest
 from rich.console import Console
 
@@ -18,9 +21,10 @@ from dash_fixtures import PROCESSES, SyntheticInstance
 from instance_helpers import (TESTS_DIR, attach, child_env, start, stop, vilrt, wait_for, wait_running,
                               write_config)
 from vilrt.control.interface import Flag
+from vilrt.core.estop import MAX_COMMAND_BYTES, queue_name, send_reply
 from vilrt.msgs.topics import EGO, ENERGY, ESTOP, LOWLEVEL_STATUS, PLAN, SIM_SERVER, SURROUNDINGS
 from vilrt.ops.attach import Instance
-from vilrt.ops.dashboard import flag_names, headway_s, read_snapshot, render
+from vilrt.ops.dashboard import Dashboard, app, flag_names, headway_s, read_snapshot, render
 
 REPO = TESTS_DIR.parent
 
@@ -312,3 +316,37 @@ def test_status_shows_the_dashboards_process_table_and_estop_line(synthetic):
                       reason=b"operator e-stop", source=b"cli")
     status = vilrt("status", "--namespace", synthetic.ns.name)
     assert re.search(r"E-STOP LATCHED operator e-stop \[cli\] \d+\.\d s ago", status.stdout), status.stdout
+
+
+class FakeSupervisor:
+    """The command queue of `ns`, each reset answered with the next of `answers` (None: not answered)."""
+
+    def __init__(self, ns, answers):
+        self.mq = posix_ipc.MessageQueue(queue_name(ns), posix_ipc.O_CREX, max_message_size=MAX_COMMAND_BYTES)
+        self.thread = threading.Thread(target=self._serve, args=(ns, list(answers)), daemon=True)
+        self.thread.start()
+
+    def _serve(self, ns, answers):
+        for answer in answers:
+            cmd = json.loads(self.mq.receive()[0])
+            if answer is not None:
+                send_reply(ns, cmd["reply"], answer)
+
+    def close(self):
+        self.mq.close()
+        self.mq.unlink()
+
+
+def test_reset_key_shows_the_supervisors_answer(synthetic, monkeypatch):
+    monkeypatch.setattr(app, "RESET_ANSWER_S", 0.5)
+    supervisor = FakeSupervisor(synthetic.ns, [{"ok": True}, {"ok": False, "reason": "critical processes not running: planner"},
+                                               None])
+    dash = Dashboard(synthetic.ns.name, Console(file=io.StringIO()))
+    try:
+        for expected in ("reset accepted at", "reset refused: critical processes not running: planner at",
+                         "reset: no answer within"):
+            dash.handle_key("r")
+            wait_for(lambda: dash.notice.startswith(expected), 10, expected)
+    finally:
+        dash.inst.close()
+        supervisor.close()

@@ -18,8 +18,9 @@ Panels (all from the topic table, `vilrt.msgs.topics`):
 - sensors (`sensors.rtk`, `sensors.ins`): RTK fix type (and "LOST" while the fix-loss e-stop
   flag is set), satellites used, age of the corrections, position std East/North, the age of
   the newest RTK and INS records, the INS's speed and heading std;
-- a key help line: `e` latches the e-stop, `r` requests a reset, `q` quits (in `vilrt start`:
-  stops the instance).
+- a key help line: `e` latches the e-stop, `r` asks for a reset (the line then shows the
+  supervisor's answer: accepted, refused with its reason, or no answer within `RESET_ANSWER_S`),
+  `q` quits (in `vilrt start`: stops the instance).
 
 Degradation (deliberate choices):
 - a value that is missing (topic never written, e.g. under the demo config), NaN or infinite is
@@ -36,11 +37,11 @@ Degradation (deliberate choices):
   dashboard with "instance stopped" and exit status 0.
 """
 
-from vilrt.ops.dashboard.app import DUMB_REFRESH_HZ, REFRESH_HZ, Dashboard, run_dash
+from vilrt.ops.dashboard.app import DUMB_REFRESH_HZ, REFRESH_HZ, RESET_ANSWER_S, Dashboard, run_dash
 from vilrt.ops.dashboard.panels import (FIX_NAMES, HEADWAY_MIN_SPEED_MPS, PANEL_WIDTH, PANELS_PER_ROW, SIDE_PANELS,
                                         SidePanel, estop_full, flag_names, header_line, headway_s, key_line, render)
 from vilrt.ops.dashboard.snapshot import Snapshot, instance_alive, read_snapshot
 
 __all__ = ["DUMB_REFRESH_HZ", "FIX_NAMES", "HEADWAY_MIN_SPEED_MPS", "PANELS_PER_ROW", "PANEL_WIDTH", "REFRESH_HZ",
-           "SIDE_PANELS", "Dashboard", "SidePanel", "Snapshot", "estop_full", "flag_names", "header_line", "headway_s",
-           "instance_alive", "key_line", "read_snapshot", "render", "run_dash"]
+           "RESET_ANSWER_S", "SIDE_PANELS", "Dashboard", "SidePanel", "Snapshot", "estop_full", "flag_names",
+           "header_line", "headway_s", "instance_alive", "key_line", "read_snapshot", "render", "run_dash"]

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import threading
 import time
 
+import posix_ipc
 from rich.console import Console, RenderableType
 from rich.live import Live
 
 from vilrt.core.clock import StopFlag
-from vilrt.core.estop import send_command
+from vilrt.core.estop import ask, send_command
 from vilrt.ops.attach import Instance
 from vilrt.ops.dashboard.panels import render
 from vilrt.ops.dashboard.snapshot import instance_alive, read_snapshot
@@ -19,6 +21,7 @@ from vilrt.shm.instance import NoInstance
 
 REFRESH_HZ = 4.0
 DUMB_REFRESH_HZ = 1.0  # a dumb terminal cannot redraw in place: print whole frames, slowly
+RESET_ANSWER_S = 5.0  # how long `r` waits for the supervisor's answer (as `vilrt estop --reset`)
 
 
 class Dashboard:
@@ -36,6 +39,7 @@ class Dashboard:
         self.on_quit = on_quit
         self.quit_label = quit_label
         self.notice = ""
+        self._reset: threading.Thread | None = None
 
     def run(self) -> int:
         """Show the dashboard until `q`, the stop flag, Ctrl-C or the instance stopping; exit status."""
@@ -85,9 +89,32 @@ class Dashboard:
             self.send({"cmd": "estop", "reason": "operator e-stop (dashboard)", "source": "dashboard"},
                        "e-stop requested")
         elif key == "r":
-            self.send({"cmd": "reset", "source": "dashboard"},
-                       "reset requested (refused while a critical process is down)")
+            self.request_reset()
         return False
+
+    def request_reset(self) -> None:
+        """Ask the supervisor for a reset on a worker thread (frames go on); the key line shows its
+        answer. One at a time: the reply queue is the process's own."""
+        if self._reset is not None and self._reset.is_alive():
+            self.notice = "reset: still waiting for the supervisor's answer"
+            return
+        self.notice = f"reset requested at {time.strftime('%H:%M:%S')}"
+        self._reset = threading.Thread(target=self._ask_reset, name="dash-reset", daemon=True)
+        self._reset.start()
+
+    def _ask_reset(self) -> None:
+        try:
+            answer = ask(self.inst.ns, {"cmd": "reset", "source": "dashboard"}, RESET_ANSWER_S)
+        except (NoInstance, OSError, posix_ipc.Error) as exc:
+            self.notice = f"could not send: {exc}"
+            return
+        if answer is None:
+            outcome = f"reset: no answer within {RESET_ANSWER_S:.0f} s"
+        elif answer.get("ok"):
+            outcome = "reset accepted"
+        else:
+            outcome = f"reset refused: {answer.get('reason', 'no reason given')}"
+        self.notice = f"{outcome} at {time.strftime('%H:%M:%S')}"
 
     def send(self, cmd: dict, notice: str) -> None:
         """Send the supervisor `cmd`; the key line shows `notice` (or why it could not be sent)."""
