@@ -95,7 +95,26 @@ def test_missing_topics_nan_and_slow_speed_show_dashes(synthetic):
     assert field_value(text, "headway") == "-"  # v < 0.1 m/s: no headway
     assert field_value(text, "link") == "STALE, age -"
     assert field_value(text, "mode") == "idm (inputs stale)"
-    assert field_value(text, "solve") == "-, 0 it"
+    assert field_value(text, "solve") == "-"
+
+
+def test_estop_stop_shows_the_plan_as_not_applied_and_no_made_up_values(synthetic):
+    synthetic.publish(EGO.name, v_mps=-0.01, valid=1)
+    synthetic.publish(LOWLEVEL_STATUS.name, mode=0)
+    synthetic.publish(PLAN.name, controller=b"mpc_u", mode=b"mpc_u", a_d_mps2=2.06, v_d_mps=3.0, inputs_ok=1)
+    synthetic.publish(SURROUNDINGS.name, fresh=0, age_s=math.inf)  # no Sim2V yet
+    synthetic.publish(ESTOP.name, latched=0)
+    text = screen(Instance(synthetic.ns.name))
+    assert field_value(text, "plan a/v") == "+2.06 m/s² / 3.00 m/s"
+    assert field_value(text, "speed") == "0.00 m/s"  # standstill noise, not reversing
+    assert field_value(text, "offset/delay") == "-"
+    assert field_value(text, "solve") == "-"  # the planner never solved
+
+    synthetic.publish(LOWLEVEL_STATUS.name, mode=2)  # ESTOP_STOP
+    synthetic.publish(ESTOP.name, latched=1, latched_t_ns=time.monotonic_ns(), reason=b"operator e-stop", source=b"cli")
+    text = screen(Instance(synthetic.ns.name))
+    assert field_value(text, "plan a/v") == "not applied: e-stop +2.06/3.00"
+    assert field_value(text, "lowlevel") == "ESTOP_STOP"
 
 
 def test_latched_estop_shows_reason_and_source(synthetic):

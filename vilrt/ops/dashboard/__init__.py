@@ -7,14 +7,15 @@ dashboards may attach and none ever slows a loop down. It refreshes at `REFRESH_
 Panels (all from the topic table, `vilrt.msgs.topics`):
 - e-stop: state, reason, source and how long ago it latched (a red banner when latched);
 - processes: state, measured/nominal rate, wake latency p99, overruns, restarts, heartbeat age;
-- vehicle (`ego.state`, `sim.surroundings`): speed, acceleration, PV gap, time headway
-  (gap / v, '-' below `HEADWAY_MIN_SPEED_MPS`, as the paper discards v < 0.1 m/s), the
-  low-level mode;
-- controller (`planner.plan`): controller, its mode, decoded `Flag` bits, a_d / v_d, solver
-  status, iterations and solve time;
+- vehicle (`ego.state`, `sim.surroundings`): speed (a negative one above -0.05 m/s, standstill
+  noise, as 0.00), acceleration, PV gap, time headway (gap / v, '-' below
+  `HEADWAY_MIN_SPEED_MPS`, as the paper discards v < 0.1 m/s), the low-level mode;
+- controller (`planner.plan`): controller, its mode, decoded `Flag` bits, the plan's a_d / v_d
+  (dim and "not applied: e-stop" while the e-stop is latched or the low level is in ESTOP_STOP),
+  solver status, iterations and solve time ('-' when it has not solved);
 - energy and link (`energy`, `sim.surroundings`, `sim.server`): fuel [L] for the ICEV or
-  battery energy [kWh] for the EV, surroundings freshness and age, clock offset, one-way delay,
-  drops, simulation time;
+  battery energy [kWh] for the EV, surroundings freshness and age, clock offset, one-way delay
+  ('-' before the first Sim2V), drops, simulation time;
 - sensors (`sensors.rtk`, `sensors.ins`): RTK fix type (and "LOST" while the fix-loss e-stop
   flag is set), satellites used, age of the corrections, position std East/North, the age of
   the newest RTK and INS records, the INS's speed and heading std;

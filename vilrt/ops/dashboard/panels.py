@@ -21,6 +21,7 @@ from vilrt.ops.dashboard.snapshot import Snapshot
 from vilrt.ops.status_view import estop_line, latched_when, line as _line, process_line, process_table, text_field
 
 HEADWAY_MIN_SPEED_MPS = 0.1
+STANDSTILL_NOISE_MPS = 0.05  # a negative speed above -this is shown as 0.00
 PANEL_WIDTH = 34  # least width of one vehicle-side panel; as many side by side as the terminal allows,
 PANELS_PER_ROW = 3  # ... up to this many
 
@@ -73,6 +74,8 @@ def estop_full(snap: Snapshot) -> RenderableType:
 def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
     ego, sur = snap.ego, snap.surroundings
     v = float(ego["v_mps"]) if ego is not None else None
+    if v is not None and -STANDSTILL_NOISE_MPS < v < 0.0:
+        v = 0.0  # estimator noise at standstill, not reversing
     gap = float(sur["gap_m"]) if sur is not None and sur["has_leader"] else None
     mode = DASH if snap.status is None else _enum_name(LowLevelMode, int(snap.status["mode"]))
     if ego is not None and not ego["valid"]:
@@ -85,17 +88,28 @@ def _vehicle_values(snap: Snapshot) -> list[tuple[str, str]]:
             ("lowlevel", mode)]
 
 
-def _controller_values(snap: Snapshot) -> list[tuple[str, str]]:
+def _controller_values(snap: Snapshot) -> list[tuple[str, str | Text]]:
     plan = snap.plan
     if plan is None:
-        return [(k, DASH) for k in ("controller", "mode", "flags", "a_d / v_d", "solver", "solve")]
-    solve = f"{value_or_dash(plan['solve_us'] * 1e-3, '.2f', 'ms')}, {int(plan['iterations'])} it"
+        return [(k, DASH) for k in ("controller", "mode", "flags", "plan a/v", "solver", "solve")]
+    solve_us = float(plan["solve_us"])
+    solve = f"{solve_us * 1e-3:.2f} ms, {int(plan['iterations'])} it" if math.isfinite(solve_us) and solve_us > 0 else DASH
+    a_d, v_d = value_or_dash(plan["a_d_mps2"], "+.2f"), value_or_dash(plan["v_d_mps"], ".2f")
+    target = f"{a_d} m/s² / {v_d} m/s"
+    if _estop_stopping(snap):  # the low level brakes to a stop and ignores the plan
+        target = Text(f"not applied: e-stop {a_d}/{v_d}", style="dim", no_wrap=True, overflow="ellipsis")
     return [("controller", text_field(plan, "controller")),
             ("mode", text_field(plan, "mode") + ("" if plan["inputs_ok"] else " (inputs stale)")),
             ("flags", flag_names(int(plan["flags"]))),
-            ("a_d / v_d", f"{value_or_dash(plan['a_d_mps2'], '+.2f')} m/s² / {value_or_dash(plan['v_d_mps'], '.2f')} m/s"),
+            ("plan a/v", target),
             ("solver", text_field(plan, "solver_status")),
             ("solve", solve)]
+
+
+def _estop_stopping(snap: Snapshot) -> bool:
+    """The e-stop is latched or the low level is in its e-stop stop."""
+    return ((snap.estop is not None and bool(snap.estop["latched"]))
+            or (snap.status is not None and int(snap.status["mode"]) == LowLevelMode.ESTOP_STOP))
 
 
 def _energy_values(snap: Snapshot) -> list[tuple[str, str]]:
@@ -110,9 +124,11 @@ def _energy_values(snap: Snapshot) -> list[tuple[str, str]]:
     if sur is None:
         link = [("link", DASH)]
     else:
+        synced = math.isfinite(sur["age_s"])  # a Sim2V arrived: the clock offset and delay are measured
+        clock = (f"{value_or_dash(sur['clock_offset_s'] * 1e3, '+.1f')} / {value_or_dash(sur['delay_s'] * 1e3, '.1f')} ms"
+                 if synced else DASH)
         link = [("link", f"{'fresh' if sur['fresh'] else 'STALE'}, age {value_or_dash(sur['age_s'], '.2f', 's')}"),
-                ("offset/delay", f"{value_or_dash(sur['clock_offset_s'] * 1e3, '+.1f')} / {value_or_dash(sur['delay_s'] * 1e3, '.1f')} ms"),
-                ("drops", str(int(sur["drops"])))]
+                ("offset/delay", clock), ("drops", str(int(sur["drops"])))]
     sim = [("sim time", value_or_dash(srv["sim_time_s"], ".1f", "s") + (" (finished)" if srv["finished"] else ""))] if srv is not None else []
     return energy + link + sim
 
@@ -136,7 +152,7 @@ def _sensor_values(snap: Snapshot) -> list[tuple[str, str]]:
                    ("INS std v/hdg", f"{value_or_dash(ins['speed_std_mps'], '.2f')} m/s / {value_or_dash(math.degrees(ins['heading_std_rad']), '.2f')}°")]
 
 
-def _values_line(title: str, values: list[tuple[str, str]]) -> Text:
+def _values_line(title: str, values: list[tuple[str, str | Text]]) -> Text:
     return _line((f"{title}: ", "bold"), "  ".join(f"{k} {v}" for k, v in values))
 
 
