@@ -155,6 +155,23 @@ def test_small_terminals_fit_without_wrapping(synthetic, width, height):
     assert "E-STOP" in text  # the e-stop is the last thing to go
 
 
+@pytest.mark.parametrize("latched", [0, 1])
+def test_80x24_keeps_the_title_processes_and_a_readable_link_and_sensors_line(synthetic, latched):
+    synthetic.publish(EGO.name, v_mps=12.5, valid=1)
+    synthetic.publish(SURROUNDINGS.name, fresh=1, age_s=0.04, clock_offset_s=0.0021, delay_s=0.0035)
+    synthetic.publish(SIM_SERVER.name, sim_time_s=42.0)
+    synthetic.publish("sensors.rtk", fix_type=5, sats=17)
+    synthetic.publish(ESTOP.name, latched=latched, latched_t_ns=time.monotonic_ns(), reason=b"simulation link lost",
+                      source=b"supervisor")
+    text = screen(Instance(synthetic.ns.name), 80, 24)
+    assert len(text.splitlines()) <= 24
+    assert f"vilrt '{synthetic.ns.name}' (realtime)" in text
+    assert ("E-STOP LATCHED" if latched else "e-stop clear") in text
+    assert re.search(r"planner\s+running", text), text
+    assert re.search(r"sim time 42\.0 s\s+link fresh, age 0\.04 s", text), text
+    assert "fix RTK fixed, 17 sats" in text
+
+
 @pytest.mark.parametrize("env", [{"NO_COLOR": "1"}, {"TERM": "dumb"}])
 def test_no_colour_terminals_get_no_colour_codes(synthetic, monkeypatch, env):
     for key, value in env.items():

@@ -27,9 +27,11 @@ Degradation (deliberate choices):
 - a value that is missing (topic never written, e.g. under the demo config), NaN or infinite is
   shown as '-';
 - the frame always fits the terminal: every line is cropped with an ellipsis instead of wrapping;
-  when the height is short, panels fall back to a one-line form and then are dropped, lowest
-  priority first (sensors, link/energy, controller, vehicle); the e-stop line, the process table and the
-  key line are kept longest;
+  when the height is short, blocks fall back to their one-line forms, lowest priority first
+  (sensors, link/energy, controller, vehicle, process table, e-stop banner), and only when all are
+  one-line are they dropped in the same order (the title after the panels); the energy & link
+  line leads with the simulation time and link age, the sensors line with the RTK fix and its
+  age, so 80x24 keeps the title, the e-stop banner, the process table and both, latched or not;
 - colour follows rich's detection (`NO_COLOR`, `TERM=dumb`, not a terminal); without colour the
   latched e-stop is still unmistakable (capitals, reverse video where supported);
 - the vehicle is taken to be an EV when the `energy` record carries battery energy (any of

@@ -159,18 +159,21 @@ def _values_line(title: str, values: list[tuple[str, str | Text]]) -> Text:
 @dataclass(frozen=True)
 class SidePanel:
     title: str
-    values: Callable[[Snapshot], list[tuple[str, str]]]
+    values: Callable[[Snapshot], list[tuple[str, str | Text]]]
+    line_first: tuple[str, ...] = ()  # keys the one-line form leads with (the rest may be cropped)
 
     def full(self, snap: Snapshot, width: int) -> Panel:
         return Panel(_kv_table(self.values(snap)), title=self.title, title_align="left", box=box.ROUNDED,
                      width=width, padding=(0, 1))
 
     def line(self, snap: Snapshot) -> Text:
-        return _values_line(self.title, self.values(snap))
+        order = {key: i for i, key in enumerate(self.line_first)}
+        return _values_line(self.title, sorted(self.values(snap), key=lambda kv: order.get(kv[0], len(order))))
 
 
 SIDE_PANELS = (SidePanel("vehicle", _vehicle_values), SidePanel("controller", _controller_values),
-               SidePanel("energy & link", _energy_values), SidePanel("sensors", _sensor_values))  # in priority order
+               SidePanel("energy & link", _energy_values, ("sim time", "link")),
+               SidePanel("sensors", _sensor_values, ("fix", "RTK age")))  # in priority order
 
 
 def header_line(snap: Snapshot) -> Text:
@@ -235,7 +238,7 @@ def render(snap: Snapshot, console: Console, width: int, height: int) -> Rendera
     panel_width = max(PANEL_WIDTH, (width + 1) // per_row - 1)  # share the row's width
     slots = [
         _Slot(0, [lambda: estop_full(snap), lambda: estop_line(snap.estop, snap.clock_mode, snap.now_ns)]),
-        _Slot(6, [lambda: header_line(snap)]),
+        _Slot(1, [lambda: header_line(snap)]),
         _Slot(1, [lambda: process_table(snap.processes, width), lambda: process_line(snap.processes)]),
     ]
     for i in range(0, len(SIDE_PANELS), per_row):  # rows of side-by-side panels, in priority order
@@ -245,17 +248,20 @@ def render(snap: Snapshot, console: Console, width: int, height: int) -> Rendera
             forms.insert(0, lambda panels=panels: _side_by_side([p.full(snap, panel_width) for p in panels],
                                                                 panel_width, console, options))
         slots.append(_Slot(2 + i, forms))
-    slots.append(_Slot(0, [lambda: key_line(snap)]))
+    slots.append(_Slot(1, [lambda: key_line(snap)]))
     _fit(slots, height, console, options)
     lines = [line for slot in slots for line in slot.lines(console, options)]
     return _Lines(lines[:height])  # a terminal too small for even the one-line forms: cut at the bottom
 
 
 def _fit(slots: list[_Slot], height: int, console: Console, options: ConsoleOptions) -> None:
-    """Degrade the lowest-priority slots (next form, then drop) until the frame fits `height`."""
+    """Until the frame fits `height`: every slot to its more compact forms, lowest priority first;
+    then drop slots, lowest priority first (a compact form of each before any is dropped)."""
     def total() -> int:
         return sum(len(s.lines(console, options)) for s in slots)
 
-    for slot in sorted(slots, key=lambda s: -s.priority):  # lowest priority first
-        while total() > height and slot.choice < len(slot.forms):
-            slot.choice += 1
+    by_priority = sorted(slots, key=lambda s: -s.priority)  # lowest priority first; equal ones in frame order
+    for last in (-1, 0):  # the last form, then none
+        for slot in by_priority:
+            while total() > height and slot.choice < len(slot.forms) + last:
+                slot.choice += 1
