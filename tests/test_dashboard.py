@@ -186,6 +186,22 @@ def test_no_colour_terminals_get_no_colour_codes(synthetic, monkeypatch, env):
     assert "E-STOP LATCHED" in out.getvalue() and "operator e-stop" in out.getvalue()
 
 
+def test_dash_to_a_file_prints_plain_frames(synthetic, tmp_path):
+    synthetic.publish(ESTOP.name, latched=0, latch_count=1)
+    out = tmp_path / "dash.txt"
+    with out.open("w") as stdout:
+        proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "dash", "-n", synthetic.ns.name],
+                                stdin=subprocess.DEVNULL, stdout=stdout, stderr=subprocess.PIPE, env=child_env())
+    try:
+        wait_for(lambda: out.read_text().count("e-stop clear") >= 2, 20, "two frames in the file")
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0, proc.stderr.read()
+    text = out.read_text()
+    assert f"vilrt '{synthetic.ns.name}'" in text and re.search(r"planner\s+running", text)
+    assert "\x1b" not in text  # plain text, no escape sequences
+
+
 def test_dash_without_an_instance_is_a_clear_error():
     result = vilrt("dash", "--namespace", "nobody-runs-this")
     assert result.returncode == 3 and "no running vilrt instance" in result.stderr

@@ -32,6 +32,8 @@ Degradation (deliberate choices):
   one-line are they dropped in the same order (the title after the panels); the energy & link
   line leads with the simulation time and link age, the sensors line with the RTK fix and its
   age, so 80x24 keeps the title, the e-stop banner, the process table and both, latched or not;
+- a dumb terminal (`TERM=dumb`) or an output that is no terminal (a file, a pipe) gets whole
+  plain frames, one after the other, at `DUMB_REFRESH_HZ`;
 - colour follows rich's detection (`NO_COLOR`, `TERM=dumb`, not a terminal); without colour the
   latched e-stop is still unmistakable (capitals, reverse video where supported);
 - the vehicle is taken to be an EV when the `energy` record carries battery energy (any of

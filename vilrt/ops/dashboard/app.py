@@ -43,7 +43,7 @@ class Dashboard:
 
     def run(self) -> int:
         """Show the dashboard until `q`, the stop flag, Ctrl-C or the instance stopping; exit status."""
-        dumb = self.console.is_dumb_terminal
+        dumb = self.console.is_dumb_terminal or not self.console.is_terminal  # e.g. redirected to a file
         period_s = 1.0 / (DUMB_REFRESH_HZ if dumb else REFRESH_HZ)
         stopped = False
         try:
