@@ -202,6 +202,13 @@ def test_dash_to_a_file_prints_plain_frames(synthetic, tmp_path):
     assert "\x1b" not in text  # plain text, no escape sequences
 
 
+def test_readme_dash_row_says_its_keys_send_commands():
+    row = next(line for line in (REPO / "README.md").read_text(encoding="utf-8").splitlines()
+               if line.startswith("| `vilrt dash"))
+    assert "read-only" not in row
+    assert "`e` and `r` send the supervisor e-stop and reset commands" in row
+
+
 def test_dash_without_an_instance_is_a_clear_error():
     result = vilrt("dash", "--namespace", "nobody-runs-this")
     assert result.returncode == 3 and "no running vilrt instance" in result.stderr

@@ -2,7 +2,8 @@
 
 It attaches to a running instance through shared memory exactly like `vilrt status`: it only
 opens readers and takes the newest record of each topic (`RingReader.latest`), so any number of
-dashboards may attach and none ever slows a loop down. It refreshes at `REFRESH_HZ`.
+dashboards may attach and none ever slows a loop down. It is not read-only: its `e` and `r` keys
+send the supervisor e-stop and reset commands (`vilrt.core.estop`). It refreshes at `REFRESH_HZ`.
 
 Panels (all from the topic table, `vilrt.msgs.topics`):
 - e-stop: state, reason, source and how long ago it latched (a red banner when latched);
