@@ -3,6 +3,7 @@
 import io
 import json
 import math
+import os
 import re
 import shlex
 import shutil
@@ -278,8 +279,9 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
     try:
         wait_running(inst)
         dash = tmux.session("dash", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name)
-        text = tmux.wait_screen(dash, "demo_tracker", "demo_monitor", "e-stop clear", "q quit")
-        assert re.search(r"demo_tracker\s+running", text), text
+        tmux.wait_screen(dash, "demo_tracker", "demo_monitor", "e-stop clear", "q quit")
+        wait_for(lambda: re.search(r"demo_tracker\s+running", tmux.capture(dash)), 20,
+                 "demo_tracker running (no longer starting) on the screen")
         again = tmux.session("again", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name,
                              width=60, height=15)  # a second dashboard, attached at the same time
         tmux.wait_screen(again, "demo_tracker", "e-stop clear")
@@ -293,7 +295,7 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
 
         tmux.keys(dash, "r")  # every critical process runs: the supervisor accepts the reset
         wait_for(lambda: not inst.estop()["latched"], 10, "e-stop reset")
-        tmux.wait_screen(dash, "e-stop clear")
+        tmux.wait_screen(dash, "e-stop clear", "reset accepted at")
 
         tmux.keys(dash, "q")
         tmux.wait_screen(dash, "[exit status 0] [tty icanon]")
@@ -354,6 +356,14 @@ def test_the_sensors_panel_shows_fix_type_corrections_age_and_std_devs(synthetic
     assert field_value(text, "std E/N") == "3.4 / 1.2 cm"
     assert field_value(text, "INS std v/hdg") == "0.05 m/s / 0.25°"
     assert re.match(r"0\.\d\d s", field_value(text, "RTK age"))
+
+
+def test_a_restarted_process_without_a_rate_yet_shows_starting(synthetic):
+    synthetic.publish("sup.planner", pid=os.getpid(), state=2, restarts=2)  # running again after a restart
+    synthetic.publish("health.planner", pid=os.getpid(), rate_hz=0.0, mono_ns=time.monotonic_ns())
+    text = screen(Instance(synthetic.ns.name))
+    assert re.search(r"planner\s+starting\s", text), text
+    assert re.search(r"lowlevel\s+running\s", text), text
 
 
 def process_cells(text: str) -> dict[str, list[str]]:

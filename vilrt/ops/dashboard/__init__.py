@@ -7,7 +7,9 @@ send the supervisor e-stop and reset commands (`vilrt.core.estop`). It refreshes
 
 Panels (all from the topic table, `vilrt.msgs.topics`):
 - e-stop: state, reason, source and how long ago it latched (a red banner when latched);
-- processes: state, measured/nominal rate, wake latency p99, overruns, restarts, heartbeat age;
+- processes: state, measured/nominal rate, wake latency p99, overruns, restarts, heartbeat age
+  (a running process without a rate measurement yet, its first second after a (re)start, is
+  shown 'starting', not running at 0.0 Hz);
 - vehicle (`ego.state`, `sim.surroundings`): speed (a negative one above -0.05 m/s, standstill
   noise, as 0.00), acceleration, PV gap, time headway (gap / v, '-' below
   `HEADWAY_MIN_SPEED_MPS`, as the paper discards v < 0.1 m/s), the low-level mode;

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -45,10 +45,17 @@ def read_snapshot(inst: Instance) -> Snapshot:
         records[spec.name] = None if rec is None else rec.copy()
     estop = records[ESTOP.name]
     now_ns = inst.now_ns(estop)
-    return Snapshot(inst.ns.name, inst.manifest.clock_mode, inst.processes(), estop, records[EGO.name],
-                    records[PLAN.name], records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
+    processes = [_starting(r) for r in inst.processes()]
+    return Snapshot(inst.ns.name, inst.manifest.clock_mode, processes, estop, records[EGO.name], records[PLAN.name],
+                    records[SURROUNDINGS.name], records[ENERGY.name], records[SIM_SERVER.name],
                     now_ns, time.time() - inst.manifest.started_unix_ns * 1e-9,
                     rtk=records[RTK.name], ins=records[INS.name], status=records[LOWLEVEL_STATUS.name])
+
+
+def _starting(row: ProcessRow) -> ProcessRow:
+    """A running process without a rate measurement yet (its first second, e.g. after a restart)
+    as 'starting', not running at 0.0 Hz."""
+    return replace(row, state="starting") if row.state == "running" and row.rate_hz == 0.0 else row
 
 
 def instance_alive(inst: Instance) -> bool:
