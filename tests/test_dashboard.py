@@ -1,16 +1,20 @@
 """The dashboard: rendering from records on real shm topics, degraded terminals, and live under tmux."""
 
 import io
+import json
 import math
+import os
 import re
 import shlex
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
 
+import posix_ipc
 import pytest
 from rich.console import Console
 
@@ -18,9 +22,10 @@ from dash_fixtures import PROCESSES, SyntheticInstance
 from instance_helpers import (TESTS_DIR, attach, child_env, start, stop, vilrt, wait_for, wait_running,
                               write_config)
 from vilrt.control.interface import Flag
+from vilrt.core.estop import MAX_COMMAND_BYTES, queue_name, send_reply
 from vilrt.msgs.topics import EGO, ENERGY, ESTOP, LOWLEVEL_STATUS, PLAN, SIM_SERVER, SURROUNDINGS
 from vilrt.ops.attach import Instance
-from vilrt.ops.dashboard import flag_names, headway_s, read_snapshot, render
+from vilrt.ops.dashboard import Dashboard, app, flag_names, headway_s, read_snapshot, render
 
 REPO = TESTS_DIR.parent
 
@@ -91,7 +96,26 @@ def test_missing_topics_nan_and_slow_speed_show_dashes(synthetic):
     assert field_value(text, "headway") == "-"  # v < 0.1 m/s: no headway
     assert field_value(text, "link") == "STALE, age -"
     assert field_value(text, "mode") == "idm (inputs stale)"
-    assert field_value(text, "solve") == "-, 0 it"
+    assert field_value(text, "solve") == "-"
+
+
+def test_estop_stop_shows_the_plan_as_not_applied_and_no_made_up_values(synthetic):
+    synthetic.publish(EGO.name, v_mps=-0.01, valid=1)
+    synthetic.publish(LOWLEVEL_STATUS.name, mode=0)
+    synthetic.publish(PLAN.name, controller=b"mpc_u", mode=b"mpc_u", a_d_mps2=2.06, v_d_mps=3.0, inputs_ok=1)
+    synthetic.publish(SURROUNDINGS.name, fresh=0, age_s=math.inf)  # no Sim2V yet
+    synthetic.publish(ESTOP.name, latched=0)
+    text = screen(Instance(synthetic.ns.name))
+    assert field_value(text, "plan a/v") == "+2.06 m/s² / 3.00 m/s"
+    assert field_value(text, "speed") == "0.00 m/s"  # standstill noise, not reversing
+    assert field_value(text, "offset/delay") == "-"
+    assert field_value(text, "solve") == "-"  # the planner never solved
+
+    synthetic.publish(LOWLEVEL_STATUS.name, mode=2)  # ESTOP_STOP
+    synthetic.publish(ESTOP.name, latched=1, latched_t_ns=time.monotonic_ns(), reason=b"operator e-stop", source=b"cli")
+    text = screen(Instance(synthetic.ns.name))
+    assert field_value(text, "plan a/v") == "not applied: e-stop +2.06/3.00"
+    assert field_value(text, "lowlevel") == "ESTOP_STOP"
 
 
 def test_latched_estop_shows_reason_and_source(synthetic):
@@ -132,6 +156,23 @@ def test_small_terminals_fit_without_wrapping(synthetic, width, height):
     assert "E-STOP" in text  # the e-stop is the last thing to go
 
 
+@pytest.mark.parametrize("latched", [0, 1])
+def test_80x24_keeps_the_title_processes_and_a_readable_link_and_sensors_line(synthetic, latched):
+    synthetic.publish(EGO.name, v_mps=12.5, valid=1)
+    synthetic.publish(SURROUNDINGS.name, fresh=1, age_s=0.04, clock_offset_s=0.0021, delay_s=0.0035)
+    synthetic.publish(SIM_SERVER.name, sim_time_s=42.0)
+    synthetic.publish("sensors.rtk", fix_type=5, sats=17)
+    synthetic.publish(ESTOP.name, latched=latched, latched_t_ns=time.monotonic_ns(), reason=b"simulation link lost",
+                      source=b"supervisor")
+    text = screen(Instance(synthetic.ns.name), 80, 24)
+    assert len(text.splitlines()) <= 24
+    assert f"vilrt '{synthetic.ns.name}' (realtime)" in text
+    assert ("E-STOP LATCHED" if latched else "e-stop clear") in text
+    assert re.search(r"planner\s+running", text), text
+    assert re.search(r"sim time 42\.0 s\s+link fresh, age 0\.04 s", text), text
+    assert "fix RTK fixed, 17 sats" in text
+
+
 @pytest.mark.parametrize("env", [{"NO_COLOR": "1"}, {"TERM": "dumb"}])
 def test_no_colour_terminals_get_no_colour_codes(synthetic, monkeypatch, env):
     for key, value in env.items():
@@ -144,6 +185,29 @@ def test_no_colour_terminals_get_no_colour_codes(synthetic, monkeypatch, env):
     colour = [code for code in ansi if re.search(r"(^|;)(3[0-9]|4[0-9]|9[0-7]|10[0-7])(;|$)", code)]
     assert not colour, colour
     assert "E-STOP LATCHED" in out.getvalue() and "operator e-stop" in out.getvalue()
+
+
+def test_dash_to_a_file_prints_plain_frames(synthetic, tmp_path):
+    synthetic.publish(ESTOP.name, latched=0, latch_count=1)
+    out = tmp_path / "dash.txt"
+    with out.open("w") as stdout:
+        proc = subprocess.Popen([sys.executable, "-m", "vilrt.ops.cli", "dash", "-n", synthetic.ns.name],
+                                stdin=subprocess.DEVNULL, stdout=stdout, stderr=subprocess.PIPE, env=child_env())
+    try:
+        wait_for(lambda: out.read_text().count("e-stop clear") >= 2, 20, "two frames in the file")
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0, proc.stderr.read()
+    text = out.read_text()
+    assert f"vilrt '{synthetic.ns.name}'" in text and re.search(r"planner\s+running", text)
+    assert "\x1b" not in text  # plain text, no escape sequences
+
+
+def test_readme_dash_row_says_its_keys_send_commands():
+    row = next(line for line in (REPO / "README.md").read_text(encoding="utf-8").splitlines()
+               if line.startswith("| `vilrt dash"))
+    assert "read-only" not in row
+    assert "`e` and `r` send the supervisor e-stop and reset commands" in row
 
 
 def test_dash_without_an_instance_is_a_clear_error():
@@ -215,8 +279,9 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
     try:
         wait_running(inst)
         dash = tmux.session("dash", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name)
-        text = tmux.wait_screen(dash, "demo_tracker", "demo_monitor", "e-stop clear", "q quit")
-        assert re.search(r"demo_tracker\s+running", text), text
+        tmux.wait_screen(dash, "demo_tracker", "demo_monitor", "e-stop clear", "q quit")
+        wait_for(lambda: re.search(r"demo_tracker\s+running", tmux.capture(dash)), 20,
+                 "demo_tracker running (no longer starting) on the screen")
         again = tmux.session("again", sys.executable, "-m", "vilrt.ops.cli", "dash", "--namespace", ns.name,
                              width=60, height=15)  # a second dashboard, attached at the same time
         tmux.wait_screen(again, "demo_tracker", "e-stop clear")
@@ -230,7 +295,7 @@ def test_dash_under_tmux_latches_and_resets_the_estop_and_quits(tmp_path, ns, tm
 
         tmux.keys(dash, "r")  # every critical process runs: the supervisor accepts the reset
         wait_for(lambda: not inst.estop()["latched"], 10, "e-stop reset")
-        tmux.wait_screen(dash, "e-stop clear")
+        tmux.wait_screen(dash, "e-stop clear", "reset accepted at")
 
         tmux.keys(dash, "q")
         tmux.wait_screen(dash, "[exit status 0] [tty icanon]")
@@ -293,6 +358,14 @@ def test_the_sensors_panel_shows_fix_type_corrections_age_and_std_devs(synthetic
     assert re.match(r"0\.\d\d s", field_value(text, "RTK age"))
 
 
+def test_a_restarted_process_without_a_rate_yet_shows_starting(synthetic):
+    synthetic.publish("sup.planner", pid=os.getpid(), state=2, restarts=2)  # running again after a restart
+    synthetic.publish("health.planner", pid=os.getpid(), rate_hz=0.0, mono_ns=time.monotonic_ns())
+    text = screen(Instance(synthetic.ns.name))
+    assert re.search(r"planner\s+starting\s", text), text
+    assert re.search(r"lowlevel\s+running\s", text), text
+
+
 def process_cells(text: str) -> dict[str, list[str]]:
     """The process table's rows by process name, without the heartbeat age (it ages between views)."""
     names = {name for name, _ in PROCESSES}
@@ -312,3 +385,37 @@ def test_status_shows_the_dashboards_process_table_and_estop_line(synthetic):
                       reason=b"operator e-stop", source=b"cli")
     status = vilrt("status", "--namespace", synthetic.ns.name)
     assert re.search(r"E-STOP LATCHED operator e-stop \[cli\] \d+\.\d s ago", status.stdout), status.stdout
+
+
+class FakeSupervisor:
+    """The command queue of `ns`, each reset answered with the next of `answers` (None: not answered)."""
+
+    def __init__(self, ns, answers):
+        self.mq = posix_ipc.MessageQueue(queue_name(ns), posix_ipc.O_CREX, max_message_size=MAX_COMMAND_BYTES)
+        self.thread = threading.Thread(target=self._serve, args=(ns, list(answers)), daemon=True)
+        self.thread.start()
+
+    def _serve(self, ns, answers):
+        for answer in answers:
+            cmd = json.loads(self.mq.receive()[0])
+            if answer is not None:
+                send_reply(ns, cmd["reply"], answer)
+
+    def close(self):
+        self.mq.close()
+        self.mq.unlink()
+
+
+def test_reset_key_shows_the_supervisors_answer(synthetic, monkeypatch):
+    monkeypatch.setattr(app, "RESET_ANSWER_S", 0.5)
+    supervisor = FakeSupervisor(synthetic.ns, [{"ok": True}, {"ok": False, "reason": "critical processes not running: planner"},
+                                               None])
+    dash = Dashboard(synthetic.ns.name, Console(file=io.StringIO()))
+    try:
+        for expected in ("reset accepted at", "reset refused: critical processes not running: planner at",
+                         "reset: no answer within"):
+            dash.handle_key("r")
+            wait_for(lambda: dash.notice.startswith(expected), 10, expected)
+    finally:
+        dash.inst.close()
+        supervisor.close()
