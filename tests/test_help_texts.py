@@ -63,3 +63,15 @@ def test_each_tool_describes_itself_in_a_whole_sentence_and_documents_its_option
 
 def test_every_vilrt_option_has_a_help_string():
     assert undocumented(build_parser(), "vilrt") == []
+
+
+def test_tables_written_to_a_file_are_wide_not_wrapped_at_80_columns(tmp_path):
+    """tools/fault_campaign.py's verdict table wrapped at 80 columns, one word per line, when
+    redirected (review): every table console is wide off a terminal."""
+    import subprocess
+    import sys
+
+    code = ("from rich.table import Table\nfrom vilrt.formatting import table_console\n"
+            "t = Table('fault'); t.add_row('kill simserver: ' + 'word ' * 25)\ntable_console().print(t)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "word " * 25 in out

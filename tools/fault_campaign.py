@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from bad_configs import CASES, prepare, problems  # noqa: E402  (the tests' table, shared)
 
-from vilrt.formatting import doc_summary  # noqa: E402
+from vilrt.formatting import doc_summary, table_console  # noqa: E402
 from vilrt.shm.namespace import Namespace  # noqa: E402
 from vilrt.soak.run import Soak, SoakOptions  # noqa: E402
 from vilrt.soak.schedule import FORGED_KINDS, WARMUP_S, FaultKind, PlannedFault  # noqa: E402
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if min(args.kills_per_process, args.udp_bursts, args.can_bursts, args.forged_per_kind) < 0 or args.burst < 1:
         ap.error("counts must be >= 0 and --burst >= 1")
-    console = Console()
+    console = table_console()
     opts = SoakOptions(duration_s=0.0, fast=args.fast, seed=args.seed, namespace=args.namespace, run_dir=args.run_dir)
     summary = Campaign(opts, console, args).run()
     print_summary(summary, console)

@@ -23,3 +23,12 @@ def doc_summary(doc: str | None) -> str:
     """The first paragraph of a docstring on one line (its lines joined): the description a
     program's `--help` shows, a whole sentence rather than its first line cut off."""
     return " ".join((doc or "").strip().split("\n\n")[0].split())
+
+
+def table_console():
+    """A rich Console for tables: the terminal's width on a terminal, a wide fixed width when the
+    output is a file or a pipe (rich's 80 columns would wrap every name, one word per line)."""
+    from rich.console import Console
+
+    console = Console()
+    return console if console.is_terminal else Console(width=200)

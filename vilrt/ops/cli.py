@@ -40,6 +40,7 @@ from vilrt.argtypes import positive, seconds, whole
 from vilrt.config import ConfigError, load_runtime
 from vilrt.control.following_params import CONTROLLER_SPELLINGS, controller_kind
 from vilrt.core.estop import CommandQueueError, ask, send_command
+from vilrt.formatting import table_console
 from vilrt.ops import calibrate_command, track_command
 from vilrt.output_paths import output_problem
 from vilrt.shm.instance import InstanceRunning, NoInstance, read_manifest
@@ -180,12 +181,6 @@ def _end_client(view: subprocess.Popen, grace_s: float = 5.0) -> int:
         return view.wait()
 
 
-def _console() -> Console:
-    """Terminal width on a terminal; a wide fixed width when piped, so tables never wrap names."""
-    console = Console()
-    return console if console.is_terminal else Console(width=200)
-
-
 def _attach(args: argparse.Namespace):
     from vilrt.ops.attach import Instance
 
@@ -196,7 +191,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     from vilrt.ops.status_view import status_view
 
     inst = _attach(args)
-    console = _console()
+    console = table_console()
     console.print(status_view(inst, console.width))
     return EXIT_OK
 
@@ -204,7 +199,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 def cmd_topics(args: argparse.Namespace) -> int:
     from vilrt.ops.attach import topics_table
 
-    _console().print(topics_table(_attach(args)))
+    table_console().print(topics_table(_attach(args)))
     return EXIT_OK
 
 
@@ -267,7 +262,7 @@ def cmd_clean(args: argparse.Namespace) -> int:
 
     found = [survey(name) for name in ([args.namespace] if args.namespace else namespaces_present())]
     found = [f for f in found if f.objects or not f.stale]
-    console = _console()
+    console = table_console()
     if not found:
         console.print(f"vilrt clean: namespace {args.namespace!r} has no objects left" if args.namespace else
                       "vilrt clean: no vilrt namespace has objects in /dev/shm (or /dev/mqueue)")
@@ -334,7 +329,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result.to_dict() | {"plots": [str(p) for p in plots]}, indent=2))
     else:
-        console = _console()
+        console = table_console()
         console.print(render_table(result))
         for path in plots:
             console.print(f"plot: {path}", highlight=False, soft_wrap=True)
@@ -347,7 +342,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     if args.report is not None:
         try:
-            return rebuild_report(args.report, _console(), args.jobs)
+            return rebuild_report(args.report, table_console(), args.jobs)
         except FileNotFoundError as exc:
             print(f"vilrt: {exc}", file=sys.stderr)
             return EXIT_USAGE
@@ -358,7 +353,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         print("vilrt: campaign: --address is the Ray cluster's: give it with --backend ray", file=sys.stderr)
         return EXIT_USAGE
     out = args.out or Path("runs") / "campaigns" / args.file.stem
-    return run_campaign(args.file, out, args.jobs, args.backend, args.address, _console())
+    return run_campaign(args.file, out, args.jobs, args.backend, args.address, table_console())
 
 
 def cmd_soak(args: argparse.Namespace) -> int:
@@ -374,7 +369,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
     opts = SoakOptions(duration_s=args.duration, fast=args.fast, seed=args.seed, interval_s=args.fault_interval,
                        namespace=args.namespace or "vilrt-soak", config=args.config, kinds=kinds,
                        **({"run_dir": Path(args.run_dir)} if args.run_dir else {}))
-    return run_soak(opts, _console())
+    return run_soak(opts, table_console())
 
 
 def _namespace_arg(text: str) -> str:
