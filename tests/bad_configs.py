@@ -54,6 +54,16 @@ def process_table(name: str, text: str) -> Callable[[bytes], bytes]:
     return append(f"\n[process.{name}]\n{text}\n")
 
 
+def can(interface: str, channel: str) -> Callable[[bytes], bytes]:
+    """The experiment's CAN bus set to `interface` and `channel`."""
+    set_interface = sub('can_interface = "vilrt_shm"', f'can_interface = "{interface}"')
+    set_channel = sub('can_channel = "vehicle"', f'can_channel = "{channel}"')
+    return lambda raw: set_channel(set_interface(raw))
+
+
+CAR = ("--set", "profile=car")  # the vehicle computer's processes
+
+
 def disable_all(raw: bytes) -> bytes:
     """Every process of the bench profile disabled."""
     names = [p.name for p in STACK.profile("bench") if p.name != "foxglove"]  # the file already disables foxglove
@@ -147,6 +157,12 @@ CASES = [
          found="four"),
     Case("sensors-unknown-key", "sensors.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
     Case("actuators-unknown-key", "actuators.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
+    # what the car's processes would meet at their start: its CAN bus
+    Case("can-unknown-interface", V, can("nosuchcan", "can0"), "experiment.can_interface", found="nosuchcan"),
+    Case("car-socketcan-no-such-channel", V, can("socketcan", "vilrt_nocan"), "experiment.can_channel", args=CAR,
+         found="/sys/class/net/vilrt_nocan"),
+    Case("car-socketcan-not-a-can-interface", V, can("socketcan", "lo"), "experiment.can_interface", args=CAR,
+         found="'socketcan'"),
 ]
 
 

@@ -275,6 +275,18 @@ def test_a_process_that_cannot_start_is_given_up_and_a_lockstep_run_ends(tmp_pat
     assert ns.leftovers() == []
 
 
+def test_a_critical_process_that_cannot_start_ends_a_realtime_run(tmp_path, ns):
+    """Given up, a critical process stays dead: the run ends there instead of at --duration (under
+    systemd there is none), not clean (review: the car's lowlevel without CAN hardware)."""
+    broken = DEMO_CONFIG + enable("broken") + "critical = true\n"
+    result = vilrt("start", "--config", str(write_config(tmp_path, broken)), "--namespace", ns.name,
+                   "--no-dashboard", "--duration", "30", "--run-dir", str(tmp_path / "runs"))
+    assert result.returncode == 1
+    assert "broken failed to start 3 times in a row" in result.stderr
+    assert "stopped (broken cannot start), shutdown NOT clean" in result.stderr
+    assert ns.leftovers() == []
+
+
 def test_a_latch_and_the_periodic_record_at_one_instant_are_one_record(ns):
     """A rule that latches inside the periodic publish used to give two identical `estop` records."""
     from vilrt.core.estop import EstopLatch

@@ -2,7 +2,8 @@
 
 `preflight(runtime)` loads every sub-config file the enabled processes read, with the same
 loaders the processes use, then resolves the `entry` of every enabled process (module imported,
-factory found). Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
+factory found); it also checks what the processes would otherwise meet only at their start: the
+experiment's CAN bus opens (`_can`). Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
 is refused with exit status 2 by `vilrt start` instead of surfacing in a child's log.
 
 `CHECKS` is the table of what each process module reads; a module that is not in it (a demo or
@@ -12,9 +13,12 @@ test process) reads no sub-config.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 from vilrt.config import ConfigError, RuntimeConfig, find_config, load, load_etc, use_runtime
 from vilrt.core.runner import load_factory
+
+SYS_CLASS_NET = Path("/sys/class/net")  # the network interfaces, socketcan's channels among them
 
 
 def preflight(runtime: RuntimeConfig) -> None:
@@ -89,6 +93,24 @@ def _sensors(runtime: RuntimeConfig) -> None:
     load_etc(SensorDriversConfig, "sensors.toml")
 
 
+def _can(runtime: RuntimeConfig) -> None:
+    """The experiment's CAN bus opens: socketcan's channel is a network interface of this machine, and
+    any interface but the bench's own `vilrt_shm` (made by the instance) is opened and closed with python-can."""
+    exp = runtime.experiment
+    if exp.can_interface == "vilrt_shm":
+        return
+    if exp.can_interface == "socketcan" and not (SYS_CLASS_NET / exp.can_channel).exists():
+        raise ConfigError(runtime.source, "experiment.can_channel", "a CAN network interface of this machine (ip -details link show type can)",
+                          f"{exp.can_channel!r}: no {SYS_CLASS_NET / exp.can_channel}")
+    from vilrt.processes.bench_parts import bench_bus
+
+    try:
+        bench_bus(exp).shutdown()
+    except Exception as exc:  # noqa: BLE001 - whatever python-can raises, the bus of this interface and channel does not open
+        raise ConfigError(runtime.source, "experiment.can_interface", f"a python-can interface that opens channel {exp.can_channel!r}",
+                          f"{exp.can_interface!r} ({type(exc).__name__}: {exc})") from None
+
+
 def _embedded_link(runtime: RuntimeConfig) -> None:
     """The simlink and the embedded server must agree: the link's vehicle id is one the server
     hosts, and both use the same shared key (else every datagram is refused at run time)."""
@@ -111,14 +133,14 @@ def _obd(runtime: RuntimeConfig) -> None:
     load_etc(ObdLoggerParams, f"obd/{runtime.experiment.vehicle}.toml")
 
 
-ORDER = (_simlink, _sensors, _controllers, _obd, _track, _vehicle, _lowlevel)
+ORDER = (_can, _simlink, _sensors, _controllers, _obd, _track, _vehicle, _lowlevel)
 CHECKS: dict[str, tuple[Callable[[RuntimeConfig], None], ...]] = {
-    "vilrt.processes.plant": (_vehicle, _track, _sensors),
+    "vilrt.processes.plant": (_vehicle, _track, _sensors, _can),
     "vilrt.processes.sensor_drivers": (_sensors,),
-    "vilrt.processes.lowlevel": (_lowlevel, _track),
+    "vilrt.processes.lowlevel": (_lowlevel, _track, _can),
     "vilrt.processes.planner": (_controllers, _track),
     "vilrt.processes.simlink": (_simlink,),
     "vilrt.processes.simserver": (_track, _controllers),  # the microsimulation's CAVs
-    "vilrt.processes.obdlogger": (_obd,),
+    "vilrt.processes.obdlogger": (_obd, _can),
     "vilrt.processes.recorder": (_track,),
 }

@@ -9,7 +9,8 @@ Responsibilities, in order of a run:
    the systemd watchdog;
 3. react: a non-critical process is restarted with exponential backoff (restart counter kept);
    a critical one also latches the e-stop with reason, source and time; a silent one is killed
-   and handled like an exit;
+   and handled like an exit; one that exits `MAX_START_FAILURES` times before its first heartbeat is
+   given up, and the run ends when it is critical or the clock is lock-step;
 4. stop on SIGINT/SIGTERM/SIGHUP (an SSH session ending), after `duration`, or when the simulation
    server reports its scenario finished (`finished` on `sim.server`: the ego drove its laps, or
    its pass of a drive cycle): latch e-stop "shutdown", give processes `shutdown_grace_s` to stop,
@@ -707,7 +708,9 @@ class Supervisor:
             child.state = ProcState.FAILED
             log.error("%s failed to start %d times in a row: giving up (see %s)", child.name,
                       child.start_failures, child.log_path)
-            if self.lockstep:  # simulated time waits for restarts: a run cannot go on without it
+            # lock-step: simulated time waits for restarts, a run cannot go on without it; real time:
+            # a critical process given up stays dead (under systemd, with no duration, for ever)
+            if self.lockstep or child.cfg.critical:
                 self.request_stop(f"{child.name} cannot start")
             return
         if child.cfg.restart == "always":
