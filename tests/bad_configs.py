@@ -157,12 +157,15 @@ CASES = [
          found="four"),
     Case("sensors-unknown-key", "sensors.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
     Case("actuators-unknown-key", "actuators.toml", append("\nbogus = 1\n"), "bogus", found="unknown key"),
-    # what the car's processes would meet at their start: its CAN bus
+    # what the car's processes would meet at their start: its CAN bus, its receivers
     Case("can-unknown-interface", V, can("nosuchcan", "can0"), "experiment.can_interface", found="nosuchcan"),
     Case("car-socketcan-no-such-channel", V, can("socketcan", "vilrt_nocan"), "experiment.can_channel", args=CAR,
          found="/sys/class/net/vilrt_nocan"),
     Case("car-socketcan-not-a-can-interface", V, can("socketcan", "lo"), "experiment.can_interface", args=CAR,
          found="'socketcan'"),
+    Case("car-gnss-bench-pty", "sensors.toml", None, "gnss.device", args=CAR, found="bench's emulated receiver"),
+    Case("car-ins-bench-pty", "sensors.toml", sub('device = "gnss.pty"', 'device = "/dev/ttyACM0"'), "ins.device", args=CAR,
+         found="bench's emulated receiver"),
 ]
 
 

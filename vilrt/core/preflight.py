@@ -3,7 +3,8 @@
 `preflight(runtime)` loads every sub-config file the enabled processes read, with the same
 loaders the processes use, then resolves the `entry` of every enabled process (module imported,
 factory found); it also checks what the processes would otherwise meet only at their start: the
-experiment's CAN bus opens (`_can`). Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
+experiment's CAN bus opens (`_can`), the car's receivers are not the bench's emulated ones
+(`_sensors`). Whatever is wrong raises a `ConfigError` naming the file and the dotted key, so a bad file
 is refused with exit status 2 by `vilrt start` instead of surfacing in a child's log.
 
 `CHECKS` is the table of what each process module reads; a module that is not in it (a demo or
@@ -88,9 +89,19 @@ def _simlink(runtime: RuntimeConfig) -> None:
 
 
 def _sensors(runtime: RuntimeConfig) -> None:
-    from vilrt.drivers.gnss.sensors_config import SensorDriversConfig
+    """sensors.toml loads; on the car no receiver driver waits for a bench pty (only the simulated car creates it)."""
+    from vilrt.drivers.gnss.sensors_config import BENCH_PTY, SensorDriversConfig
 
-    load_etc(SensorDriversConfig, "sensors.toml")
+    cfg = load_etc(SensorDriversConfig, "sensors.toml")
+    if runtime.profile != "car":
+        return
+    drivers = {p.entry.partition(":")[2] for p in runtime.enabled_processes() if p.entry.startswith("vilrt.processes.sensor_drivers:")}
+    for kind in sorted(drivers):
+        receiver = getattr(cfg, kind)
+        if receiver.transport == "serial" and receiver.device == BENCH_PTY[kind]:
+            raise ConfigError(find_config("sensors.toml"), f"{kind}.device",
+                              f"the {kind} receiver's serial device (e.g. /dev/ttyACM0), or transport \"tcp\"/\"udp\" with its host and port",
+                              f"{receiver.device!r}, the bench's emulated receiver (profile \"car\" has no simulated car to create it)")
 
 
 def _can(runtime: RuntimeConfig) -> None:

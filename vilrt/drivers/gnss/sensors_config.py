@@ -11,13 +11,17 @@ from vilrt.config import FieldError
 
 Protocol = Literal["nmea", "ubx"]
 
+# the receivers' default devices: the bench's emulated receivers, pty links that only the simulated
+# car creates in the run directory (`vilrt.plant.receivers`)
+BENCH_PTY = {"gnss": "gnss.pty", "ins": "ins.pty"}
+
 
 @dataclass(frozen=True, slots=True)
 class ReceiverConfig:
     """Where one receiver's bytes come from and which protocols it speaks."""
 
     transport: Literal["serial", "tcp", "udp"] = "serial"
-    device: str = "gnss.pty"  # serial device; a relative path is in the run directory (the bench pty)
+    device: str = BENCH_PTY["gnss"]  # serial device; a relative path is in the run directory (the bench pty)
     baud: int = 115200
     host: str = "127.0.0.1"  # tcp: the receiver's address; udp: the local address to bind
     port: int = 0
@@ -80,7 +84,7 @@ class SensorDriversConfig:
     """Root of `etc/sensors.toml`."""
 
     gnss: ReceiverConfig = field(default_factory=ReceiverConfig)
-    ins: ReceiverConfig = field(default_factory=lambda: ReceiverConfig(device="ins.pty", protocols=("ubx",)))
+    ins: ReceiverConfig = field(default_factory=lambda: ReceiverConfig(device=BENCH_PTY["ins"], protocols=("ubx",)))
     geodesy: GeodesyConfig = field(default_factory=GeodesyConfig)
     rtk: RtkGateConfig = field(default_factory=RtkGateConfig)
     bench: BenchEmitterConfig = field(default_factory=BenchEmitterConfig)
