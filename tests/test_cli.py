@@ -97,7 +97,7 @@ def test_estop_on_a_dead_instance_exits_3_even_with_its_command_queue_left(tmp_p
     assert result.returncode == 3
 
 
-def test_systemd_ready_and_watchdog_notifications(tmp_path, ns):
+def test_systemd_ready_watchdog_and_stopping_notifications(tmp_path, ns):
     sock_path = str(tmp_path / "notify.sock")
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(sock_path)
@@ -107,6 +107,15 @@ def test_systemd_ready_and_watchdog_notifications(tmp_path, ns):
     try:
         messages = {sock.recv(256).decode() for _ in range(3)}
         assert "READY=1" in messages and "WATCHDOG=1" in messages
+        stop(proc)
+        sock.setblocking(False)
+        rest = []
+        while True:  # everything it sent is queued on the socket once it has exited
+            try:
+                rest.append(sock.recv(256).decode())
+            except BlockingIOError:
+                break
+        assert "STOPPING=1" in rest
     finally:
         stop(proc)
         sock.close()

@@ -752,6 +752,7 @@ class Supervisor:
     def _shutdown(self) -> bool:
         reason = self.stop_reason or "supervisor exiting"
         self.stop.set()
+        self._systemd.notify("STOPPING=1")
         if self._turns_began is not None:  # before the processes stop: the turns' wall time only
             wall_s, simulated_s = time.monotonic() - self._turns_began, self.now_ns() * 1e-9
             log.info("lock-step: %.1f simulated s in %.1f s wall, %.1fx real time", simulated_s, wall_s,

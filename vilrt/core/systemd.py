@@ -1,4 +1,4 @@
-"""Minimal sd_notify(3): READY=1, WATCHDOG=1 and STATUS= to systemd when NOTIFY_SOCKET is set."""
+"""Minimal sd_notify(3): READY=1, WATCHDOG=1, STOPPING=1 and STATUS= to systemd when NOTIFY_SOCKET is set."""
 
 from __future__ import annotations
 
