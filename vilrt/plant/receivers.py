@@ -38,7 +38,7 @@ from vilrt.config import load_etc
 from vilrt.drivers.gnss.epoch import FixType
 from vilrt.drivers.gnss.geodesy import LocalFrame, reference_to_antenna
 from vilrt.drivers.gnss.nmea import KNOT_MPS
-from vilrt.drivers.gnss.sensors_config import BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
+from vilrt.drivers.gnss.sensors_config import BENCH_PTY, BenchEmitterConfig, GeodesyConfig, SensorDriversConfig
 from vilrt.drivers.gnss.ubx_layout import fletcher
 from vilrt.plant.sensors import InsSample, RtkSample
 from vilrt.shm.record_view import RecordView
@@ -294,8 +294,8 @@ class BenchReceivers:
                  tcp_ports: tuple[int, int] = (0, 0)) -> None:
         self.cfg, self.geodesy = cfg, geodesy
         self.frame = LocalFrame(geodesy.origin_lat_deg, geodesy.origin_lon_deg, geodesy.origin_alt_m)
-        self.gnss = self._link(run_dir / "gnss.pty", tcp_ports[0]) if gnss else None
-        self.ins = self._link(run_dir / "ins.pty", tcp_ports[1]) if ins else None
+        self.gnss = self._link(run_dir / BENCH_PTY["gnss"], tcp_ports[0]) if gnss else None
+        self.ins = self._link(run_dir / BENCH_PTY["ins"], tcp_ports[1]) if ins else None
         self.gnss_schedule = FixSchedule(cfg, cfg.seed)
         self.ins_schedule = FixSchedule(dataclasses.replace(cfg, fix_changes=False), cfg.seed + 1)  # dropouts only
         self._motion = (0.0, 0.0)  # speed, heading of the last INS sample (for RMC / VTG / HDT)
