@@ -251,21 +251,22 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seeds and --set {RING_SEED_KEY}=... are alternatives")
     out = Path(args.out).resolve()
 
-    t0, done, lock = time.monotonic(), [0], threading.Lock()
+    t0, done, lock = time.monotonic(), 0, threading.Lock()
 
     def scored(cell: Cell) -> tuple[Score | None, FuelSplit | None]:
         """Run the cell (unless re-scoring) and score it: a cell is scored as soon as its run ends,
         beside the runs still going, not all of them after the last. Prints a progress line."""
+        nonlocal done
         started = time.monotonic()
         rec = (latest_recording(out / cell.name) if args.rescore
                else run_cell(cell, out, args.duration, Path(args.root), not args.separate, tuple(args.set)))
         result = score(cell, rec) if rec is not None else (None, None)
         with lock:
-            done[0] += 1
+            done += 1
             elapsed = time.monotonic() - t0
-            eta = elapsed / done[0] * (len(cells) - done[0])
+            eta = elapsed / done * (len(cells) - done)
             state = "scored" if result[0] else "no recording" if rec is None else "NOT scored (no complete scored lap)"
-            print(f"[{done[0]}/{len(cells)}] {cell.name}: {state} "
+            print(f"[{done}/{len(cells)}] {cell.name}: {state} "
                   f"({time.monotonic() - started:.0f} s; {elapsed / 60:.1f} min so far, ~{eta / 60:.0f} min to go)",
                   file=sys.stderr, flush=True)
         return result

@@ -260,8 +260,7 @@ def table(scenario: str, vehicle: str, draws: Draws) -> str:
     follows: the paper drove each cell once, so a fair comparison is with the spread."""
     paper = PAPER[(scenario, vehicle)]
     labels = paired_draws(draws)
-    scores = {ctl: mean_score([d[label] for label in labels] if labels else list(d.values())) if d else None
-              for ctl, d in draws.items()}
+    scores = {ctl: mean_score([d[label] for label in labels]) if d else None for ctl, d in draws.items()}
     energy = "net fuel [L]" if vehicle == "icev" else "net energy [kWh]"
     heading = f"### {scenario} {vehicle}" + (f", mean of {len(labels)} draws (seeds {', '.join(map(str, labels))})"
                                             if len(labels) > 1 else "")
@@ -287,19 +286,15 @@ def table(scenario: str, vehicle: str, draws: Draws) -> str:
         return "\n".join(rows)
     per_draw = [target_misses(scenario, vehicle, {ctl: d.get(label) for ctl, d in draws.items()}) for label in labels]
 
-    def missed_in(key: str) -> list[object]:
-        return [label for label, m in zip(labels, per_draw) if key in m]
-
-    def count(missed: list[object]) -> str:
-        return "in every draw" if len(missed) == len(labels) else f"in {len(missed)} of {len(labels)} draws"
-
-    verdicts = [f"{message} (missed {count(missed_in(key))}"
-                + ("" if len(missed_in(key)) == len(labels) else
-                   ": " + (", ".join(f"seed {label}" for label in missed_in(key)) or "none")) + ")"
-                for key, message in misses.items()]
-    verdicts += [f"met on the mean, missed {count(missed_in(key))} ("
-                 + ", ".join(f"seed {label}: {per_draw[labels.index(label)][key]}" for label in missed_in(key)) + ")"
-                 for key in dict.fromkeys(k for m in per_draw for k in m) if key not in misses]
+    verdicts = []
+    for key in dict.fromkeys([*misses, *(k for m in per_draw for k in m)]):
+        missed = [(label, m[key]) for label, m in zip(labels, per_draw) if key in m]
+        count = "in every draw" if len(missed) == len(labels) else f"in {len(missed)} of {len(labels)} draws"
+        if key in misses:
+            seeds = "" if len(missed) == len(labels) else ": " + (", ".join(f"seed {s}" for s, _ in missed) or "none")
+            verdicts.append(f"{misses[key]} (missed {count}{seeds})")
+        else:
+            verdicts.append(f"met on the mean, missed {count} (" + ", ".join(f"seed {s}: {m}" for s, m in missed) + ")")
     rows += ["", "targets (on the mean): " + ("all met" if not verdicts else "; ".join(verdicts)), "",
              draws_table(scenario, vehicle, draws, labels)]
     return "\n".join(rows)

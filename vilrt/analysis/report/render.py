@@ -11,7 +11,7 @@ from vilrt.formatting import value_or_dash
 
 
 ENDED = {"scenario": "at its scenario's end", "cap": "at its --duration cap",
-         "early": "EARLY: before its scenario's end and its --duration cap (stopped by the operator or a signal, "
+         "early": "EARLY: before its scenario's end or --duration cap (stopped by the operator or a signal, "
                   "a process given up, or its supervisor killed)"}
 
 
